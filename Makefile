@@ -1,0 +1,71 @@
+# bakefarm: `make demo` and `make test` work on a bare Debian 12 machine as root.
+SHELL := /bin/bash
+.DEFAULT_GOAL := help
+
+VENV      := .venv
+PYTHON    := $(VENV)/bin/python
+BAKEFARM  := $(VENV)/bin/bakefarm
+BUILD_DIR := build/baker-worker
+WORKER    := $(BUILD_DIR)/bakefarm-worker
+STAMPS    := build/stamps
+DEMO_DIR  := out/demo
+
+APT_PACKAGES := build-essential cmake ninja-build pkg-config git python3 python3-venv python3-dev \
+  libembree-dev libopenimageio-dev openimageio-tools libopenexr-dev libglm-dev libtbb-dev \
+  libtinygltf-dev libtinyobjloader-dev nlohmann-json3-dev libcurl4-openssl-dev libgtest-dev \
+  libbenchmark-dev
+
+.PHONY: help setup build test test-cpp test-python demo bench clean
+
+help:
+	@echo "make demo    install what is missing, build, bake an example zone"
+	@echo "make test    install what is missing, build, run every test"
+	@echo "make bench   benchmarks (not tests)"
+
+# Debian packages: only the missing ones are installed, so a second run is quick.
+$(STAMPS)/apt: Makefile
+	@mkdir -p $(STAMPS)
+	@missing=$$(for p in $(APT_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null | grep -q "ok installed" || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  echo "installing Debian packages:" $$missing; \
+	  export DEBIAN_FRONTEND=noninteractive; \
+	  apt-get update -q && apt-get install -y -q --no-install-recommends $$missing; \
+	fi
+	@touch $@
+
+$(STAMPS)/venv: scheduler/pyproject.toml $(STAMPS)/apt
+	@mkdir -p $(STAMPS)
+	@test -x $(PYTHON) || python3 -m venv $(VENV)
+	$(PYTHON) -m pip install -q --upgrade pip
+	$(PYTHON) -m pip install -q -e 'scheduler[test,delft]'
+	@touch $@
+
+setup: $(STAMPS)/apt $(STAMPS)/venv
+
+build: setup
+	@test -f $(BUILD_DIR)/build.ninja || cmake -S baker-worker -B $(BUILD_DIR) -G Ninja -DCMAKE_BUILD_TYPE=Release
+	cmake --build $(BUILD_DIR)
+
+test-cpp: build
+	cd $(BUILD_DIR) && ctest --output-on-failure -j2
+
+test-python: build
+	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m pytest -q scheduler/tests tests
+
+test: test-cpp test-python
+
+demo: build
+	rm -rf $(DEMO_DIR)
+	$(BAKEFARM) examples create $(DEMO_DIR)/assets
+	$(BAKEFARM) bake $(DEMO_DIR)/assets/zones/harbour --tod noon --quality preview --out $(DEMO_DIR)/harbour-noon
+	@echo
+	@echo "Baked the example zone 'harbour' at noon:"
+	@echo "  slices:   $(abspath $(DEMO_DIR))/harbour-noon/slices"
+	@echo "  previews: $(abspath $(DEMO_DIR))/harbour-noon/previews"
+	@echo "  manifest: $(abspath $(DEMO_DIR))/harbour-noon/manifest.json"
+
+bench: build
+	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm.bench
+
+clean:
+	rm -rf build out

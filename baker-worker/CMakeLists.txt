@@ -1,0 +1,58 @@
+cmake_minimum_required(VERSION 3.20)
+project(bakefarm_worker VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+# Same inputs, same bytes: no -ffast-math, and no FMA contraction that could differ between
+# translation units compiled with different flags.
+add_compile_options(-Wall -Wextra -ffp-contract=off)
+
+find_package(embree 3.13 REQUIRED)
+find_package(OpenImageIO REQUIRED)
+find_package(TBB REQUIRED)
+find_package(TinyGLTF REQUIRED)
+find_package(tinyobjloader REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(glm REQUIRED)
+find_package(GTest REQUIRED)
+
+# Debian's OpenImageIO target names an opencv4 include folder that is not installed.
+foreach(prop INTERFACE_INCLUDE_DIRECTORIES INTERFACE_SYSTEM_INCLUDE_DIRECTORIES)
+  get_target_property(dirs OpenImageIO::OpenImageIO ${prop})
+  if(dirs)
+    list(FILTER dirs EXCLUDE REGEX "opencv4")
+    set_target_properties(OpenImageIO::OpenImageIO PROPERTIES ${prop} "${dirs}")
+  endif()
+endforeach()
+
+add_library(bake STATIC
+  src/job.cpp
+  src/scene.cpp
+  src/lights.cpp
+  src/integrators.cpp
+  src/bake.cpp
+  src/exr_io.cpp
+)
+target_include_directories(bake PUBLIC src)
+target_compile_definitions(bake PUBLIC BAKEFARM_VERSION="${PROJECT_VERSION}")
+target_link_libraries(bake PUBLIC embree OpenImageIO::OpenImageIO TBB::tbb TinyGLTF::TinyGLTF
+  tinyobjloader::tinyobjloader nlohmann_json::nlohmann_json glm::glm)
+
+add_executable(bakefarm-worker src/main.cpp src/bench.cpp)
+target_link_libraries(bakefarm-worker PRIVATE bake)
+
+enable_testing()
+add_executable(bake_tests
+  src/samplers_test.cpp
+  src/lights_test.cpp
+  src/job_test.cpp
+  src/scene_test.cpp
+  src/integrators_test.cpp
+  src/bake_test.cpp
+)
+target_link_libraries(bake_tests PRIVATE bake GTest::gtest_main)
+include(GoogleTest)
+gtest_discover_tests(bake_tests DISCOVERY_TIMEOUT 60)

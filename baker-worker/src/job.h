@@ -1,0 +1,90 @@
+// job.h: one bake job, as the scheduler writes it (docs/job-format.md).
+#pragma once
+
+#include "math.h"
+#include "samplers.h"
+
+#include <nlohmann/json.hpp>
+
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace bakefarm {
+
+struct GeometryFile {
+  std::string path;    // absolute, or resolved against the job file's folder
+  std::string sha256;  // may be empty for local bakes
+};
+
+struct ZoneSpec {
+  std::string name;
+  double x0 = 0, z0 = 0, x1 = 0, z1 = 0;  // footprint, metres
+  int resolution = 0;                     // level-0 texels a side, power of two
+  std::vector<double> levels;             // slice heights h_k, metres, increasing
+  std::vector<GeometryFile> geometry;
+  int level_size(int level) const { return resolution >> level; }
+};
+
+struct Sun {
+  vec3 direction{0, 1, 0};  // unit vector towards the sun
+  vec3 irradiance{0};       // RGB W/m^2 on a surface facing the sun
+  float angular_radius = 0;  // radians
+};
+
+struct SkySpec {
+  enum class Type { kConstant, kGradient, kEnvmap } type = Type::kConstant;
+  vec3 radiance{0};                     // constant
+  vec3 zenith{0}, horizon{0}, ground{0};  // gradient
+  std::string envmap_path;              // envmap
+  float envmap_scale = 1, envmap_rotation = 0;  // rotation in radians about +y
+};
+
+struct PointLight {
+  vec3 position{0};
+  vec3 intensity{0};  // RGB W/sr
+};
+
+struct SpotLight {
+  vec3 position{0}, direction{0, -1, 0};
+  vec3 intensity{0};  // RGB W/sr on the axis
+  float cos_outer = 0, cos_inner = 1;
+};
+
+struct LightingSpec {
+  std::optional<Sun> sun;
+  SkySpec sky;
+  std::vector<PointLight> point_lights;
+  std::vector<SpotLight> spot_lights;
+};
+
+struct Tile {
+  int x = 0, y = 0, width = 0, height = 0;
+};
+
+struct BakeSettings {
+  int max_bounces = 64;
+  bool include_direct = false;
+  double ao_radius = 10.0;
+};
+
+struct Job {
+  std::string job_id;
+  ZoneSpec zone;
+  LightingSpec lighting;
+  Product product = Product::kIrradiance;
+  int level = 0;
+  Tile tile;
+  int samples = 16;
+  uint64_t seed = 1;
+  BakeSettings settings;
+};
+
+// Parse and validate; `source` names the document in errors (a file path, or "job").
+// Relative geometry and envmap paths are resolved against `base_dir`.
+Job parse_job(const nlohmann::json& doc, const std::string& source, const std::string& base_dir);
+Job load_job_file(const std::string& path);
+
+const char* product_name(Product p);
+
+}  // namespace bakefarm

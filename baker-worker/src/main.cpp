@@ -1,0 +1,217 @@
+// main.cpp: bakefarm-worker subcommands: bake | bench.
+#include "bake.h"
+#include "check.h"
+#include "exr_io.h"
+#include "job.h"
+#include "scene.h"
+
+#include <nlohmann/json.hpp>
+
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <mutex>
+#include <thread>
+
+namespace bakefarm {
+int bench_main(int argc, char** argv);  // bench.cpp
+}
+
+namespace {
+
+using namespace bakefarm;
+using nlohmann::json;
+
+const char* kUsage =
+    "usage: bakefarm-worker <command> [options]\n"
+    "\n"
+    "commands:\n"
+    "  bake    bake jobs into result EXRs (docs/job-format.md)\n"
+    "  bench   measure Embree throughput against the baker's effective ray rate\n"
+    "\n"
+    "`bakefarm-worker <command> --help` describes each command.\n";
+
+const char* kBakeUsage =
+    "usage: bakefarm-worker bake --job JOB.json --out TILE.exr [--threads N]\n"
+    "       bakefarm-worker bake --jobs JOBS.jsonl --out-dir DIR [--threads N]\n"
+    "\n"
+    "Bakes one job, or one job per line of a JSON-lines file (jobs of the same geometry share\n"
+    "one Embree scene; results go to DIR/<job_id>.exr). Progress goes to stdout as JSON lines.\n"
+    "  --threads N   worker threads (default: all cores)\n"
+    "exit codes: 0 done, 2 bad input (one line on stderr names the file and field), 1 failure\n";
+
+// Prints {"event":"progress"} lines at most every 200 ms from its own thread.
+class ProgressReporter {
+ public:
+  ProgressReporter(std::string job_id, int total) : job_id_(std::move(job_id)), total_(total) {
+    thread_ = std::thread([this] { run(); });
+  }
+  ~ProgressReporter() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      stop_ = true;
+    }
+    wake_.notify_all();
+    thread_.join();
+    print(done_.load());
+  }
+  void rows_done(int rows) {
+    int prev = done_.load();
+    while (rows > prev && !done_.compare_exchange_weak(prev, rows)) {}
+  }
+
+ private:
+  void run() {
+    std::unique_lock<std::mutex> lock(mutex_);
+    int printed = -1;
+    while (!wake_.wait_for(lock, std::chrono::milliseconds(200), [this] { return stop_; })) {
+      int d = done_.load();
+      if (d != printed) print(printed = d);
+    }
+  }
+  void print(int done) {
+    std::lock_guard<std::mutex> lock(print_mutex_);
+    std::cout << json{{"event", "progress"}, {"job_id", job_id_}, {"done", done}, {"total", total_}}.dump()
+              << std::endl;
+  }
+  std::string job_id_;
+  int total_;
+  std::atomic<int> done_{0};
+  std::mutex mutex_, print_mutex_;
+  std::condition_variable wake_;
+  bool stop_ = false;
+  std::thread thread_;
+};
+
+std::string geometry_key(const Job& job) {
+  std::string key;
+  for (const auto& g : job.zone.geometry) key += g.path + "|" + g.sha256 + ";";
+  return key;
+}
+
+// Keeps the last zone's scene across jobs: consecutive jobs of one zone share its BVH.
+class SceneCache {
+ public:
+  const Scene& get(const Job& job) {
+    std::string key = geometry_key(job);
+    if (!scene_ || key != key_) {
+      scene_.reset();
+      auto scene = std::make_unique<Scene>();
+      for (const auto& g : job.zone.geometry) scene->load_file(g.path);
+      scene->commit();
+      scene_ = std::move(scene);
+      key_ = key;
+    }
+    return *scene_;
+  }
+
+ private:
+  std::unique_ptr<Scene> scene_;
+  std::string key_;
+};
+
+void run_job(SceneCache& cache, const Job& job, const std::string& out_path) {
+  auto start = std::chrono::steady_clock::now();
+  const Scene& scene = cache.get(job);
+  TileResult tile;
+  {
+    ProgressReporter progress(job.job_id, job.tile.height);
+    tile = bake_tile(scene, job, [&](int rows) { progress.rows_done(rows); });
+  }
+  write_tile_exr(out_path, job, tile);
+  double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  std::cout << json{{"event", "done"}, {"job_id", job.job_id}, {"out", out_path},
+                    {"seconds", seconds}, {"rays", tile.intersect_rays + tile.occluded_rays}}.dump()
+            << std::endl;
+}
+
+bool safe_file_name(const std::string& id) {
+  if (id.empty() || id.size() > 200 || id == "." || id == "..") return false;
+  for (char c : id)
+    if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.')) return false;
+  return true;
+}
+
+int bake_main(int argc, char** argv) {
+  std::string job_path, jobs_path, out_path, out_dir;
+  int threads = 0;
+  for (int i = 2; i < argc; ++i) {
+    std::string a = argv[i];
+    auto value = [&]() -> std::string {
+      if (i + 1 >= argc) throw InputError("command line", a, "needs a value");
+      return argv[++i];
+    };
+    if (a == "--help" || a == "-h") {
+      std::cout << kBakeUsage;
+      return 0;
+    } else if (a == "--job") job_path = value();
+    else if (a == "--jobs") jobs_path = value();
+    else if (a == "--out") out_path = value();
+    else if (a == "--out-dir") out_dir = value();
+    else if (a == "--threads") {
+      std::string v = value();
+      char* end = nullptr;
+      long t = std::strtol(v.c_str(), &end, 10);
+      if (*end || t < 0 || t > 4096) throw InputError("command line", "--threads", "must be a count, got " + v);
+      threads = static_cast<int>(t);
+    } else throw InputError("command line", a, "unknown option (see bakefarm-worker bake --help)");
+  }
+  ThreadSetup thread_setup(threads);
+  SceneCache cache;
+  if (!job_path.empty()) {
+    if (out_path.empty()) throw InputError("command line", "--out", "missing (where to write the result)");
+    run_job(cache, load_job_file(job_path), out_path);
+    return 0;
+  }
+  if (jobs_path.empty() || out_dir.empty()) {
+    std::cerr << kBakeUsage;
+    return 2;
+  }
+  std::ifstream in(jobs_path);
+  if (!in) throw InputError(jobs_path, "", "cannot open the jobs file");
+  std::filesystem::create_directories(out_dir);
+  const std::string base = std::filesystem::path(jobs_path).parent_path().string();
+  std::string line;
+  for (int line_no = 1; std::getline(in, line); ++line_no) {
+    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
+    const std::string source = jobs_path + ":" + std::to_string(line_no);
+    json doc;
+    try {
+      doc = json::parse(line);
+    } catch (const json::parse_error& e) {
+      throw InputError(source, "", std::string("not valid JSON: ") + e.what());
+    }
+    Job job = parse_job(doc, source, base);
+    if (!safe_file_name(job.job_id))
+      throw InputError(source, "job_id", "must be letters, digits, '-', '_' or '.' (it names a file)");
+    run_job(cache, job, (std::filesystem::path(out_dir) / (job.job_id + ".exr")).string());
+  }
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::ios::sync_with_stdio(true);
+  if (argc < 2 || !std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h")) {
+    std::cout << kUsage;
+    return argc < 2 ? 2 : 0;
+  }
+  std::string command = argv[1];
+  try {
+    if (command == "bake") return bake_main(argc, argv);
+    if (command == "bench") return bench_main(argc, argv);
+    std::cerr << "bakefarm-worker: unknown command '" << command << "'\n" << kUsage;
+    return 2;
+  } catch (const InputError& e) {
+    std::cerr << "bakefarm-worker: error: " << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << "bakefarm-worker: failed: " << e.what() << "\n";
+    return 1;
+  }
+}

@@ -1,0 +1,96 @@
+// samplers.h: deterministic, well-stratified sample sequences.
+//
+// Every texel's samples depend only on (bake seed, product, level, texel, sample index): the
+// texel key hashes those, and sample i of dimension pair d is point i of a 2D Sobol (0,2)-sequence
+// with hash-based Owen scrambling and an Owen-scrambled index per pair (Burley 2020, "Practical
+// Hash-based Owen Scrambling"). Pairs are decorrelated by their own seeds ("padding"), so any
+// number of dimensions is available and each 2D projection stays stratified for 2^m samples.
+#pragma once
+
+#include <cstdint>
+
+namespace bakefarm {
+
+inline uint32_t reverse_bits(uint32_t x) {
+  x = ((x >> 1) & 0x55555555u) | ((x & 0x55555555u) << 1);
+  x = ((x >> 2) & 0x33333333u) | ((x & 0x33333333u) << 2);
+  x = ((x >> 4) & 0x0F0F0F0Fu) | ((x & 0x0F0F0F0Fu) << 4);
+  x = ((x >> 8) & 0x00FF00FFu) | ((x & 0x00FF00FFu) << 8);
+  return (x >> 16) | (x << 16);
+}
+
+// 64-bit mix (SplitMix64 finaliser): a good avalanche for combining keys.
+inline uint64_t mix64(uint64_t z) {
+  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+  z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+  return z ^ (z >> 31);
+}
+inline uint64_t hash_combine(uint64_t seed, uint64_t v) {
+  return mix64(seed ^ (v + 0x9e3779b97f4a7c15ull + (seed << 6) + (seed >> 2)));
+}
+
+enum class Product : uint32_t { kIrradiance = 1, kAo = 2, kHeight = 3 };
+
+// The identity of one texel's sample stream.
+inline uint64_t texel_key(uint64_t bake_seed, Product product, int level, int ix, int iy) {
+  uint64_t k = hash_combine(mix64(bake_seed), static_cast<uint32_t>(product));
+  k = hash_combine(k, static_cast<uint32_t>(level));
+  k = hash_combine(k, static_cast<uint32_t>(ix));
+  return hash_combine(k, static_cast<uint32_t>(iy));
+}
+
+inline uint32_t laine_karras_permutation(uint32_t x, uint32_t seed) {
+  x += seed;
+  x ^= x * 0x6c50b47cu;
+  x ^= x * 0xb82f1e52u;
+  x ^= x * 0xc7afe638u;
+  x ^= x * 0x8d22f6e6u;
+  return x;
+}
+inline uint32_t nested_uniform_scramble(uint32_t x, uint32_t seed) {
+  return reverse_bits(laine_karras_permutation(reverse_bits(x), seed));
+}
+
+// The first two Sobol dimensions: van der Corput, and the (x+1) polynomial dimension.
+inline uint32_t sobol_dim0(uint32_t index) { return reverse_bits(index); }
+inline uint32_t sobol_dim1(uint32_t index) {
+  uint32_t result = 0, v = 1u << 31;
+  for (; index; index >>= 1, v ^= v >> 1)
+    if (index & 1) result ^= v;
+  return result;
+}
+
+inline float to_unit_float(uint32_t x) {
+  // 24 high bits so the result is exactly representable and strictly below 1.
+  return static_cast<float>(x >> 8) * 0x1p-24f;
+}
+
+struct Sample2 {
+  float u0, u1;
+};
+
+// Point `index` of the scrambled 2D sequence for dimension pair `pair` of stream `key`.
+inline Sample2 sample_2d(uint64_t key, uint32_t pair, uint32_t index) {
+  uint64_t h = hash_combine(key, pair);
+  uint32_t seed_index = static_cast<uint32_t>(h);
+  uint32_t seed_x = static_cast<uint32_t>(h >> 32);
+  uint32_t seed_y = static_cast<uint32_t>(mix64(h));
+  uint32_t i = nested_uniform_scramble(index, seed_index);
+  return {to_unit_float(nested_uniform_scramble(sobol_dim0(i), seed_x)),
+          to_unit_float(nested_uniform_scramble(sobol_dim1(i), seed_y))};
+}
+
+// One texel's stream: sample index fixed, dimension pairs drawn in order.
+class SampleStream {
+ public:
+  SampleStream(uint64_t key, uint32_t index) : key_(key), index_(index) {}
+  Sample2 next_2d() { return sample_2d(key_, pair_++, index_); }
+  float next_1d() { return next_2d().u0; }
+
+ private:
+  uint64_t key_;
+  uint32_t index_;
+  uint32_t pair_ = 0;
+};
+
+}  // namespace bakefarm

@@ -1,0 +1,458 @@
+// scene.cpp: loading glTF 2.0 / OBJ into one Embree scene.
+#include "scene.h"
+
+#include "check.h"
+
+#include <tiny_gltf.h>
+#include <tiny_obj_loader.h>
+
+#include <glm/gtc/matrix_transform.hpp>
+#include <glm/gtc/quaternion.hpp>
+#include <glm/gtc/type_ptr.hpp>
+
+#include <algorithm>
+#include <cstring>
+#include <filesystem>
+
+namespace bakefarm {
+namespace {
+
+void embree_error(void*, RTCError code, const char* message) {
+  std::fprintf(stderr, "embree error %d: %s\n", static_cast<int>(code), message ? message : "");
+}
+
+bool has_extension(const std::string& path, const char* ext) {
+  std::string e = std::filesystem::path(path).extension().string();
+  std::transform(e.begin(), e.end(), e.begin(), ::tolower);
+  return e == ext;
+}
+
+float srgb_to_linear(float c) {
+  return c <= 0.04045f ? c / 12.92f : std::pow((c + 0.055f) / 1.055f, 2.4f);
+}
+
+// ---- glTF --------------------------------------------------------------------------------
+
+class GltfReader {
+ public:
+  GltfReader(const tinygltf::Model& model, const std::string& path) : model_(model), path_(path) {}
+
+  [[noreturn]] void fail(const std::string& field, const std::string& why) const {
+    throw InputError(path_, field, why);
+  }
+
+  // Mean linear colour of an sRGB texture (one albedo per material is enough for bounce light).
+  vec3 texture_mean(int texture_index, const std::string& field) const {
+    if (texture_index < 0) return vec3(1);
+    if (texture_index >= static_cast<int>(model_.textures.size())) fail(field, "no such texture");
+    int source = model_.textures[texture_index].source;
+    if (source < 0 || source >= static_cast<int>(model_.images.size()))
+      fail(field, "texture has no image");
+    const tinygltf::Image& img = model_.images[source];
+    if (img.image.empty() || img.width <= 0 || img.height <= 0 || img.component < 3) return vec3(1);
+    const size_t texels = static_cast<size_t>(img.width) * img.height;
+    dvec3 sum(0);
+    const bool sixteen = img.bits == 16;
+    for (size_t i = 0; i < texels; ++i) {
+      for (int c = 0; c < 3; ++c) {
+        size_t at = i * img.component + c;
+        float v = sixteen ? reinterpret_cast<const uint16_t*>(img.image.data())[at] / 65535.0f
+                          : img.image[at] / 255.0f;
+        sum[c] += srgb_to_linear(v);
+      }
+    }
+    return vec3(sum / static_cast<double>(texels));
+  }
+
+  Material material(int index) const {
+    Material m;
+    if (index < 0) return m;
+    if (index >= static_cast<int>(model_.materials.size())) fail("materials", "index out of range");
+    const tinygltf::Material& mat = model_.materials[index];
+    const std::string field = "materials[" + std::to_string(index) + "]";
+    const auto& pbr = mat.pbrMetallicRoughness;
+    vec3 base(1);
+    for (int c = 0; c < 3 && c < static_cast<int>(pbr.baseColorFactor.size()); ++c)
+      base[c] = static_cast<float>(pbr.baseColorFactor[c]);
+    base *= texture_mean(pbr.baseColorTexture.index, field + ".baseColorTexture");
+    if (!all_finite(base) || base.x < 0 || base.y < 0 || base.z < 0)
+      fail(field + ".baseColorFactor", "must be finite and non-negative");
+    // An albedo of 1 would make a closed room's light diverge.
+    m.albedo = glm::min(base, vec3(0.999f));
+    vec3 emissive(0);
+    for (int c = 0; c < 3 && c < static_cast<int>(mat.emissiveFactor.size()); ++c)
+      emissive[c] = static_cast<float>(mat.emissiveFactor[c]);
+    emissive *= texture_mean(mat.emissiveTexture.index, field + ".emissiveTexture");
+    auto strength = mat.extensions.find("KHR_materials_emissive_strength");
+    if (strength != mat.extensions.end() && strength->second.Has("emissiveStrength"))
+      emissive *= static_cast<float>(strength->second.Get("emissiveStrength").GetNumberAsDouble());
+    if (!all_finite(emissive) || emissive.x < 0 || emissive.y < 0 || emissive.z < 0)
+      fail(field + ".emissiveFactor", "must be finite and non-negative");
+    m.emission = emissive;
+    return m;
+  }
+
+  // Bytes of accessor `index` with its stride, after bounds checks.
+  const unsigned char* accessor_data(int index, const std::string& field, size_t element_size,
+                                     size_t& count, size_t& stride) const {
+    if (index < 0 || index >= static_cast<int>(model_.accessors.size()))
+      fail(field, "accessor index out of range");
+    const tinygltf::Accessor& acc = model_.accessors[index];
+    if (acc.sparse.isSparse) fail(field, "sparse accessors are not supported");
+    if (acc.bufferView < 0 || acc.bufferView >= static_cast<int>(model_.bufferViews.size()))
+      fail(field, "accessor has no buffer view");
+    const tinygltf::BufferView& view = model_.bufferViews[acc.bufferView];
+    if (view.buffer < 0 || view.buffer >= static_cast<int>(model_.buffers.size()))
+      fail(field, "buffer view has no buffer");
+    const tinygltf::Buffer& buffer = model_.buffers[view.buffer];
+    count = acc.count;
+    stride = view.byteStride ? view.byteStride : element_size;
+    size_t start = view.byteOffset + acc.byteOffset;
+    size_t end = count ? start + (count - 1) * stride + element_size : start;
+    if (end > view.byteOffset + view.byteLength || end > buffer.data.size())
+      fail(field, "accessor reaches past the end of its buffer");
+    return buffer.data.data() + start;
+  }
+
+  void primitive(const tinygltf::Primitive& prim, const glm::mat4& transform,
+                 const std::string& field, Mesh& mesh, std::vector<Material>& materials) {
+    int mode = prim.mode < 0 ? TINYGLTF_MODE_TRIANGLES : prim.mode;
+    if (mode == TINYGLTF_MODE_POINTS || mode == TINYGLTF_MODE_LINE ||
+        mode == TINYGLTF_MODE_LINE_LOOP || mode == TINYGLTF_MODE_LINE_STRIP)
+      return;  // points and lines cast no shadow
+    auto pos_it = prim.attributes.find("POSITION");
+    if (pos_it == prim.attributes.end()) fail(field + ".attributes.POSITION", "missing");
+    const std::string pos_field = field + ".attributes.POSITION";
+    const tinygltf::Accessor& pos_acc = model_.accessors.at(pos_it->second);
+    if (pos_acc.componentType != TINYGLTF_COMPONENT_TYPE_FLOAT || pos_acc.type != TINYGLTF_TYPE_VEC3)
+      fail(pos_field, "must be a float VEC3 accessor");
+    size_t vcount = 0, vstride = 0;
+    const unsigned char* vdata = accessor_data(pos_it->second, pos_field, 12, vcount, vstride);
+
+    std::vector<uint32_t> idx;
+    if (prim.indices >= 0) {
+      const tinygltf::Accessor& ia = model_.accessors.at(prim.indices);
+      size_t size = ia.componentType == TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE    ? 1
+                    : ia.componentType == TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT ? 2
+                    : ia.componentType == TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT   ? 4
+                                                                                 : 0;
+      if (!size || ia.type != TINYGLTF_TYPE_SCALAR)
+        fail(field + ".indices", "must be unsigned byte, short or int scalars");
+      size_t icount = 0, istride = 0;
+      const unsigned char* idata = accessor_data(prim.indices, field + ".indices", size, icount, istride);
+      idx.resize(icount);
+      for (size_t i = 0; i < icount; ++i) {
+        const unsigned char* p = idata + i * istride;
+        uint32_t v = size == 1 ? *p : size == 2 ? *reinterpret_cast<const uint16_t*>(p)
+                                                : *reinterpret_cast<const uint32_t*>(p);
+        if (v >= vcount)
+          fail(field + ".indices", "index " + std::to_string(v) + " at " + std::to_string(i) +
+                                       " is past the " + std::to_string(vcount) + " vertices");
+        idx[i] = v;
+      }
+    } else {
+      idx.resize(vcount);
+      for (size_t i = 0; i < vcount; ++i) idx[i] = static_cast<uint32_t>(i);
+    }
+    std::vector<uint32_t> tris;
+    if (mode == TINYGLTF_MODE_TRIANGLES) {
+      tris.assign(idx.begin(), idx.end() - idx.size() % 3);
+    } else if (mode == TINYGLTF_MODE_TRIANGLE_STRIP) {
+      for (size_t i = 2; i < idx.size(); ++i) {
+        bool odd = i & 1;
+        tris.insert(tris.end(), {idx[i - 2 + odd], idx[i - 1 - odd], idx[i]});
+      }
+    } else if (mode == TINYGLTF_MODE_TRIANGLE_FAN) {
+      for (size_t i = 2; i < idx.size(); ++i) tris.insert(tris.end(), {idx[0], idx[i - 1], idx[i]});
+    } else {
+      fail(field + ".mode", "unknown primitive mode " + std::to_string(mode));
+    }
+
+    // A mirroring transform turns counter-clockwise into clockwise.
+    const bool flip = glm::determinant(glm::mat3(transform)) < 0;
+    uint32_t base = static_cast<uint32_t>(mesh.positions.size());
+    for (size_t i = 0; i < vcount; ++i) {
+      float xyz[3];
+      std::memcpy(xyz, vdata + i * vstride, 12);
+      vec3 p(xyz[0], xyz[1], xyz[2]);
+      if (!all_finite(p))
+        fail(pos_field, "vertex " + std::to_string(i) + " is not finite (NaN or Inf)");
+      vec3 w = vec3(transform * glm::vec4(p, 1.0f));
+      if (!all_finite(w)) fail(pos_field, "vertex " + std::to_string(i) + " is not finite after its node transform");
+      mesh.positions.push_back(w);
+    }
+    uint32_t material_id = static_cast<uint32_t>(materials.size());
+    materials.push_back(material(prim.material));
+    for (size_t t = 0; t + 2 < tris.size(); t += 3) {
+      mesh.indices.push_back(base + tris[t]);
+      mesh.indices.push_back(base + tris[t + (flip ? 2 : 1)]);
+      mesh.indices.push_back(base + tris[t + (flip ? 1 : 2)]);
+      mesh.material_of_triangle.push_back(material_id);
+    }
+  }
+
+  glm::mat4 local_transform(const tinygltf::Node& node, const std::string& field) const {
+    if (node.matrix.size() == 16) {
+      glm::mat4 m;
+      for (int i = 0; i < 16; ++i) glm::value_ptr(m)[i] = static_cast<float>(node.matrix[i]);
+      return m;
+    }
+    if (!node.matrix.empty()) fail(field + ".matrix", "must have 16 numbers");
+    glm::mat4 m(1.0f);
+    if (node.translation.size() == 3)
+      m = glm::translate(m, vec3(node.translation[0], node.translation[1], node.translation[2]));
+    if (node.rotation.size() == 4)
+      m *= glm::mat4_cast(glm::quat(static_cast<float>(node.rotation[3]), static_cast<float>(node.rotation[0]),
+                                    static_cast<float>(node.rotation[1]), static_cast<float>(node.rotation[2])));
+    if (node.scale.size() == 3) m = glm::scale(m, vec3(node.scale[0], node.scale[1], node.scale[2]));
+    return m;
+  }
+
+  void node(int index, const glm::mat4& parent, int depth, Mesh& mesh, std::vector<Material>& materials) {
+    const std::string field = "nodes[" + std::to_string(index) + "]";
+    if (index < 0 || index >= static_cast<int>(model_.nodes.size())) fail(field, "no such node");
+    if (depth > 64) fail(field, "node hierarchy deeper than 64 (a cycle?)");
+    const tinygltf::Node& n = model_.nodes[index];
+    glm::mat4 transform = parent * local_transform(n, field);
+    if (n.mesh >= 0) {
+      if (n.mesh >= static_cast<int>(model_.meshes.size())) fail(field + ".mesh", "no such mesh");
+      const tinygltf::Mesh& m = model_.meshes[n.mesh];
+      for (size_t p = 0; p < m.primitives.size(); ++p)
+        primitive(m.primitives[p], transform,
+                  "meshes[" + std::to_string(n.mesh) + "].primitives[" + std::to_string(p) + "]",
+                  mesh, materials);
+    }
+    for (int child : n.children) node(child, transform, depth + 1, mesh, materials);
+  }
+
+  void read(Mesh& mesh, std::vector<Material>& materials) {
+    if (model_.scenes.empty()) {
+      // No scene: every mesh once, untransformed.
+      for (size_t m = 0; m < model_.meshes.size(); ++m)
+        for (size_t p = 0; p < model_.meshes[m].primitives.size(); ++p)
+          primitive(model_.meshes[m].primitives[p], glm::mat4(1.0f),
+                    "meshes[" + std::to_string(m) + "].primitives[" + std::to_string(p) + "]",
+                    mesh, materials);
+      return;
+    }
+    int scene = model_.defaultScene >= 0 ? model_.defaultScene : 0;
+    if (scene >= static_cast<int>(model_.scenes.size())) fail("scene", "no such scene");
+    for (int root : model_.scenes[scene].nodes) node(root, glm::mat4(1.0f), 0, mesh, materials);
+  }
+
+ private:
+  const tinygltf::Model& model_;
+  std::string path_;
+};
+
+}  // namespace
+
+// ---- Scene -------------------------------------------------------------------------------
+
+Scene::Scene() {
+  device_ = rtcNewDevice(nullptr);
+  CHECK(device_ != nullptr);
+  rtcSetDeviceErrorFunction(device_, embree_error, nullptr);
+  scene_ = rtcNewScene(device_);
+  // Robust mode: rays through shared edges of adjacent triangles must not slip through cracks.
+  rtcSetSceneFlags(scene_, RTC_SCENE_FLAG_ROBUST);
+  rtcSetSceneBuildQuality(scene_, RTC_BUILD_QUALITY_HIGH);
+}
+
+Scene::~Scene() {
+  if (scene_) rtcReleaseScene(scene_);
+  if (device_) rtcReleaseDevice(device_);
+}
+
+Scene::RayCounts& Scene::thread_rays() {
+  thread_local RayCounts counts;
+  return counts;
+}
+
+void Scene::load_file(const std::string& path) {
+  if (!std::filesystem::exists(path)) throw InputError(path, "", "file not found");
+  if (has_extension(path, ".glb") || has_extension(path, ".gltf")) load_gltf(path);
+  else if (has_extension(path, ".obj")) load_obj(path);
+  else throw InputError(path, "", "unsupported geometry format (use .glb, .gltf or .obj)");
+}
+
+void Scene::load_gltf(const std::string& path) {
+  tinygltf::TinyGLTF loader;
+  tinygltf::Model model;
+  std::string err, warn;
+  bool ok = has_extension(path, ".glb") ? loader.LoadBinaryFromFile(&model, &err, &warn, path)
+                                        : loader.LoadASCIIFromFile(&model, &err, &warn, path);
+  if (!ok) {
+    std::string why = err.empty() ? "not a valid glTF 2.0 file" : err;
+    while (!why.empty() && (why.back() == '\n' || why.back() == '\r')) why.pop_back();
+    for (char& c : why) if (c == '\n') c = ' ';
+    throw InputError(path, "", "malformed glTF: " + why);
+  }
+  Mesh mesh;
+  std::vector<Material> materials;
+  GltfReader(model, path).read(mesh, materials);
+  add_triangles(mesh, materials, path);
+}
+
+void Scene::load_obj(const std::string& path) {
+  tinyobj::ObjReaderConfig config;
+  config.triangulate = true;
+  config.mtl_search_path = std::filesystem::path(path).parent_path().string();
+  tinyobj::ObjReader reader;
+  if (!reader.ParseFromFile(path, config)) {
+    std::string why = reader.Error();
+    for (char& c : why) if (c == '\n') c = ' ';
+    throw InputError(path, "", "malformed OBJ: " + why);
+  }
+  const auto& attrib = reader.GetAttrib();
+  Mesh mesh;
+  std::vector<Material> materials;
+  for (const auto& m : reader.GetMaterials()) {
+    Material mat;
+    mat.albedo = glm::min(vec3(m.diffuse[0], m.diffuse[1], m.diffuse[2]), vec3(0.999f));
+    mat.emission = vec3(m.emission[0], m.emission[1], m.emission[2]);
+    if (!all_finite(mat.albedo) || !all_finite(mat.emission))
+      throw InputError(path, "material " + m.name, "Kd and Ke must be finite");
+    materials.push_back(mat);
+  }
+  const uint32_t default_material = static_cast<uint32_t>(materials.size());
+  materials.push_back(Material{});
+  for (size_t v = 0; v + 2 < attrib.vertices.size(); v += 3) {
+    vec3 p(attrib.vertices[v], attrib.vertices[v + 1], attrib.vertices[v + 2]);
+    if (!all_finite(p))
+      throw InputError(path, "v", "vertex " + std::to_string(v / 3 + 1) + " is not finite (NaN or Inf)");
+    mesh.positions.push_back(p);
+  }
+  for (const auto& shape : reader.GetShapes()) {
+    const auto& ids = shape.mesh.material_ids;
+    for (size_t f = 0; f < shape.mesh.num_face_vertices.size(); ++f) {
+      if (shape.mesh.num_face_vertices[f] != 3) continue;
+      for (int k = 0; k < 3; ++k) {
+        int vi = shape.mesh.indices[3 * f + k].vertex_index;
+        if (vi < 0 || vi >= static_cast<int>(mesh.positions.size()))
+          throw InputError(path, "f", "face index out of range in shape '" + shape.name + "'");
+        mesh.indices.push_back(static_cast<uint32_t>(vi));
+      }
+      int mid = f < ids.size() ? ids[f] : -1;
+      mesh.material_of_triangle.push_back(mid >= 0 && mid < static_cast<int>(default_material)
+                                              ? static_cast<uint32_t>(mid) : default_material);
+    }
+  }
+  add_triangles(mesh, materials, path);
+}
+
+void Scene::add_mesh(const std::vector<vec3>& positions, const std::vector<uint32_t>& indices,
+                     const Material& material, const std::string& source) {
+  Mesh mesh;
+  mesh.positions = positions;
+  mesh.indices = indices;
+  mesh.material_of_triangle.assign(indices.size() / 3, 0);
+  for (size_t i = 0; i < positions.size(); ++i)
+    if (!all_finite(positions[i]))
+      throw InputError(source, "positions", "vertex " + std::to_string(i) + " is not finite (NaN or Inf)");
+  add_triangles(mesh, {material}, source);
+}
+
+void Scene::add_triangles(const Mesh& mesh, const std::vector<Material>& materials,
+                          const std::string& source) {
+  CHECK(!committed_);
+  CHECK(mesh.indices.size() % 3 == 0);
+  CHECK(mesh.material_of_triangle.size() == mesh.indices.size() / 3);
+  (void)source;
+  const uint32_t material_base = static_cast<uint32_t>(materials_.size());
+  materials_.insert(materials_.end(), materials.begin(), materials.end());
+  for (size_t t = 0; t < mesh.material_of_triangle.size(); ++t) {
+    vec3 a = mesh.positions[mesh.indices[3 * t]];
+    vec3 b = mesh.positions[mesh.indices[3 * t + 1]];
+    vec3 c = mesh.positions[mesh.indices[3 * t + 2]];
+    vec3 n = glm::cross(b - a, c - a);
+    float len = glm::length(n);
+    float scale = std::fmax(glm::length(b - a), std::fmax(glm::length(c - a), glm::length(c - b)));
+    // Zero-area and needle triangles have no usable normal; they cannot hide anything either.
+    if (!(len > 1e-7f * scale * scale) || !std::isfinite(len)) {
+      ++stats_.degenerate_dropped;
+      continue;
+    }
+    vertices_.insert(vertices_.end(), {a, b, c});
+    normals_.push_back(n / len);
+    material_ids_.push_back(material_base + mesh.material_of_triangle[t]);
+    bounds_min_ = glm::min(bounds_min_, glm::min(a, glm::min(b, c)));
+    bounds_max_ = glm::max(bounds_max_, glm::max(a, glm::max(b, c)));
+  }
+  stats_.triangles = normals_.size();
+}
+
+void Scene::commit() {
+  CHECK(!committed_);
+  committed_ = true;
+  if (!normals_.empty()) {
+    RTCGeometry geom = rtcNewGeometry(device_, RTC_GEOMETRY_TYPE_TRIANGLE);
+    const size_t count = normals_.size();
+    float* vb = static_cast<float*>(rtcSetNewGeometryBuffer(
+        geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, sizeof(vec3), vertices_.size()));
+    std::memcpy(vb, vertices_.data(), vertices_.size() * sizeof(vec3));
+    unsigned* ib = static_cast<unsigned*>(rtcSetNewGeometryBuffer(
+        geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(unsigned), count));
+    for (size_t i = 0; i < 3 * count; ++i) ib[i] = static_cast<unsigned>(i);
+    rtcCommitGeometry(geom);
+    rtcAttachGeometry(scene_, geom);
+    rtcReleaseGeometry(geom);
+    float extent = std::fmax(max_component(glm::abs(bounds_min_)), max_component(glm::abs(bounds_max_)));
+    scene_scale_ = std::fmax(1.0f, extent);
+  }
+  rtcCommitScene(scene_);
+  vertices_.clear();
+  vertices_.shrink_to_fit();  // Embree holds its own copy now
+}
+
+float Scene::ray_epsilon(const vec3& p) const {
+  // Float spacing at the larger of the point and the scene extent, with a wide safety factor.
+  float m = std::fmax(max_component(glm::abs(p)), scene_scale_);
+  return 1e-4f + 4e-6f * m;
+}
+
+SurfaceHit Scene::intersect(const vec3& origin, const vec3& direction, float tmax) const {
+  SurfaceHit result;
+  ++thread_rays().intersect;
+  if (normals_.empty()) return result;
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  RTCRayHit rh;
+  rh.ray.org_x = origin.x; rh.ray.org_y = origin.y; rh.ray.org_z = origin.z;
+  rh.ray.dir_x = direction.x; rh.ray.dir_y = direction.y; rh.ray.dir_z = direction.z;
+  rh.ray.tnear = 0.0f;
+  rh.ray.tfar = tmax;
+  rh.ray.mask = 0xFFFFFFFFu;
+  rh.ray.flags = 0;
+  rh.ray.time = 0.0f;
+  rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+  rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+  rtcIntersect1(scene_, &context, &rh);
+  if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return result;
+  result.hit = true;
+  result.t = rh.ray.tfar;
+  result.position = origin + direction * rh.ray.tfar;
+  result.normal = normals_[rh.hit.primID];
+  result.back_face = glm::dot(direction, result.normal) > 0.0f;
+  result.material = &materials_[material_ids_[rh.hit.primID]];
+  return result;
+}
+
+bool Scene::occluded(const vec3& origin, const vec3& direction, float tmax) const {
+  ++thread_rays().occluded;
+  if (normals_.empty()) return false;
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  RTCRay ray;
+  ray.org_x = origin.x; ray.org_y = origin.y; ray.org_z = origin.z;
+  ray.dir_x = direction.x; ray.dir_y = direction.y; ray.dir_z = direction.z;
+  ray.tnear = 0.0f;
+  ray.tfar = tmax;
+  ray.mask = 0xFFFFFFFFu;
+  ray.flags = 0;
+  ray.time = 0.0f;
+  rtcOccluded1(scene_, &context, &ray);
+  return ray.tfar < 0.0f;  // Embree sets tfar to -inf on a hit
+}
+
+}  // namespace bakefarm

@@ -1,0 +1,75 @@
+// test_scenes.h: small closed-form scenes shared by the tests.
+#pragma once
+
+#include "bake.h"
+#include "job.h"
+#include "scene.h"
+
+#include <vector>
+
+namespace bakefarm::testing {
+
+// An axis-aligned box; outward faces counter-clockwise seen from outside, or inward (a room).
+inline void add_box(Scene& scene, const vec3& lo, const vec3& hi, const Material& m, bool inward = false) {
+  std::vector<vec3> p = {{lo.x, lo.y, lo.z}, {hi.x, lo.y, lo.z}, {hi.x, hi.y, lo.z}, {lo.x, hi.y, lo.z},
+                         {lo.x, lo.y, hi.z}, {hi.x, lo.y, hi.z}, {hi.x, hi.y, hi.z}, {lo.x, hi.y, hi.z}};
+  std::vector<uint32_t> idx = {0, 3, 2, 0, 2, 1,   // -z
+                               4, 5, 6, 4, 6, 7,   // +z
+                               0, 4, 7, 0, 7, 3,   // -x
+                               1, 2, 6, 1, 6, 5,   // +x
+                               0, 1, 5, 0, 5, 4,   // -y
+                               3, 7, 6, 3, 6, 2};  // +y
+  if (inward)
+    for (size_t t = 0; t < idx.size(); t += 3) std::swap(idx[t + 1], idx[t + 2]);
+  scene.add_mesh(p, idx, m, "box");
+}
+
+// A square plane at height y facing up.
+inline void add_ground(Scene& scene, float half_size, float y, const Material& m) {
+  std::vector<vec3> p = {{-half_size, y, -half_size}, {half_size, y, -half_size},
+                         {half_size, y, half_size}, {-half_size, y, half_size}};
+  scene.add_mesh(p, {0, 2, 1, 0, 3, 2}, m, "ground");
+}
+
+inline Job make_job(Product product, double half_extent, int resolution, std::vector<double> levels,
+                    int level, int samples) {
+  Job job;
+  job.job_id = "test";
+  job.zone.name = "test";
+  job.zone.x0 = -half_extent;
+  job.zone.z0 = -half_extent;
+  job.zone.x1 = half_extent;
+  job.zone.z1 = half_extent;
+  job.zone.resolution = resolution;
+  job.zone.levels = std::move(levels);
+  job.product = product;
+  job.level = level;
+  int size = resolution >> level;
+  job.tile = {0, 0, size, size};
+  job.samples = samples;
+  job.seed = 1;
+  job.lighting.sky.type = SkySpec::Type::kConstant;
+  job.lighting.sky.radiance = vec3(0);
+  return job;
+}
+
+// Mean and standard error of channel c over a tile's texels (texel means are independent).
+struct TileMean {
+  double mean = 0, standard_error = 0;
+};
+inline TileMean tile_mean(const TileResult& t, int c = 0) {
+  const size_t n = static_cast<size_t>(t.width) * t.height;
+  double sum = 0, sum_sq = 0;
+  for (size_t i = 0; i < n; ++i) {
+    double v = t.value[i * t.channels + c];
+    sum += v;
+    sum_sq += v * v;
+  }
+  TileMean m;
+  m.mean = sum / n;
+  double var = n > 1 ? std::max(0.0, (sum_sq - n * m.mean * m.mean) / (n - 1)) : 0.0;
+  m.standard_error = std::sqrt(var / n);
+  return m;
+}
+
+}  // namespace bakefarm::testing
