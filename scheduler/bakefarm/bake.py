@@ -1,0 +1,340 @@
+"""A local bake: validate, plan, run the C++ worker once, stitch, fill, write slices.
+
+Output folder layout::
+
+    DIR/jobs/jobs.jsonl               every job of the run (docs/job-format.md)
+    DIR/tiles/<job_id>.exr            raw tile results from bakefarm-worker
+    DIR/slices/<product>_L<k>.exr     filled level slices (docs/slices.md)
+    DIR/previews/<product>_L<k>.png   tonemapped previews
+    DIR/manifest.json                 inputs' hashes, settings, outputs' hashes
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from . import __version__
+from .plan import PRODUCTS, group_jobs, parse_products, plan_jobs, write_jobs
+from .slices import (
+    LevelImage,
+    SliceError,
+    fill_level,
+    level_from,
+    slice_attributes,
+    stitch_level,
+    write_preview_png,
+    write_slice_exr,
+)
+from .zones import Lighting, content_hash, load_lighting, load_zone, sha256_file
+
+__all__ = [
+    "BakeError",
+    "WorkerError",
+    "BakeResult",
+    "MANIFEST_SCHEMA",
+    "repo_root",
+    "find_worker",
+    "run_worker",
+    "bake",
+]
+
+MANIFEST_SCHEMA = "bakefarm.manifest/1"
+WORKER_NAME = "bakefarm-worker"
+
+
+class BakeError(Exception):
+    """A bake could not run or finish (not an input problem)."""
+
+
+class WorkerError(BakeError):
+    """bakefarm-worker failed.  ``bad_input`` when it exited with code 2."""
+
+    def __init__(self, message: str, returncode: int, stderr: str):
+        super().__init__(message)
+        self.returncode = returncode
+        self.stderr = stderr
+
+    @property
+    def bad_input(self) -> bool:
+        return self.returncode == 2
+
+
+@dataclass
+class BakeResult:
+    out_dir: Path
+    manifest: Path
+    jobs: list[dict]
+    slices: list[Path] = field(default_factory=list)
+    previews: list[Path] = field(default_factory=list)
+    manifest_data: dict = field(default_factory=dict)
+
+
+def repo_root() -> Path:
+    """The repository this package lives in (``<repo>/scheduler/bakefarm``)."""
+    return Path(__file__).resolve().parents[2]
+
+
+def _usable(p: Path) -> bool:
+    return p.is_file() and os.access(p, os.X_OK)
+
+
+def find_worker(explicit: str | Path | None = None) -> Path:
+    """``--worker``, else ``$BAKEFARM_WORKER``, else ``<repo>/build/baker-worker/bakefarm-worker``,
+    else ``bakefarm-worker`` on PATH."""
+    if explicit:
+        p = Path(explicit)
+        if not _usable(p):
+            raise BakeError(f"--worker {explicit}: not an executable file")
+        return p.absolute()
+    env = os.environ.get("BAKEFARM_WORKER")
+    if env:
+        p = Path(env)
+        if not _usable(p):
+            raise BakeError(f"BAKEFARM_WORKER={env}: not an executable file")
+        return p.absolute()
+    built = repo_root() / "build" / "baker-worker" / WORKER_NAME
+    if _usable(built):
+        return built
+    found = shutil.which(WORKER_NAME)
+    if found:
+        return Path(found)
+    raise BakeError(
+        f"{WORKER_NAME} not found: build it (expected at {built}), put it on PATH, "
+        "set BAKEFARM_WORKER or pass --worker PATH"
+    )
+
+
+def _tail(text: str, lines: int = 20) -> str:
+    parts = [ln.rstrip() for ln in text.strip().splitlines() if ln.strip()]
+    return " | ".join(parts[-lines:])
+
+
+def run_worker(
+    worker: Path | str,
+    jobs_path: Path,
+    tiles_dir: Path,
+    jobs: Sequence[dict],
+    threads: int | None = None,
+    on_progress: Callable[[int, int], None] | None = None,
+) -> dict[str, dict]:
+    """Run ``bakefarm-worker bake --jobs`` once; returns ``{job_id: done event}``.
+
+    ``on_progress(rows_done, rows_total)`` is called as JSON-lines progress arrives.
+    """
+    total_rows = {j["job_id"]: int(j["tile"]["height"]) for j in jobs}
+    grand_total = sum(total_rows.values())
+    done_rows = {k: 0 for k in total_rows}
+    finished: dict[str, dict] = {}
+    cmd = [str(worker), "bake", "--jobs", str(jobs_path), "--out-dir", str(tiles_dir)]
+    if threads is not None:
+        cmd += ["--threads", str(int(threads))]
+    with tempfile.TemporaryFile(mode="w+b") as err:
+        try:
+            proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, stdin=subprocess.DEVNULL)
+        except OSError as e:
+            raise BakeError(f"cannot run {worker}: {e.strerror or e}") from None
+        assert proc.stdout is not None
+        try:
+            for raw in proc.stdout:
+                try:
+                    ev = json.loads(raw)
+                except (ValueError, UnicodeDecodeError):
+                    continue  # not a progress line
+                if not isinstance(ev, dict):
+                    continue
+                jid = ev.get("job_id")
+                if jid not in total_rows:
+                    continue
+                if ev.get("event") == "progress":
+                    try:
+                        d = int(ev.get("done", 0))
+                    except (TypeError, ValueError):
+                        continue
+                    done_rows[jid] = max(done_rows[jid], min(d, total_rows[jid]))
+                elif ev.get("event") == "done":
+                    done_rows[jid] = total_rows[jid]
+                    finished[jid] = ev
+                else:
+                    continue
+                if on_progress:
+                    on_progress(sum(done_rows.values()), grand_total)
+            rc = proc.wait()
+        except BaseException:
+            proc.kill()
+            proc.wait()
+            raise
+        err.seek(0)
+        stderr = err.read().decode("utf-8", errors="replace")
+    if rc != 0:
+        what = "rejected the jobs" if rc == 2 else "failed"
+        detail = _tail(stderr) or "(no error output)"
+        raise WorkerError(f"{WORKER_NAME} {what} (exit code {rc}): {detail}", rc, stderr)
+    return finished
+
+
+def _nearest(k: int, have: Sequence[int]) -> int | None:
+    if not have:
+        return None
+    return min(have, key=lambda j: (abs(j - k), j))
+
+
+def bake(
+    zone_dir: Path | str,
+    tod: str | None,
+    out_dir: Path | str,
+    *,
+    quality: str = "preview",
+    products: Sequence[str] | str = PRODUCTS,
+    samples: int | None = None,
+    threads: int | None = None,
+    worker: str | Path | None = None,
+    progress: bool = True,
+) -> BakeResult:
+    """Bake one zone (and time of day) locally into ``out_dir``.  See the module docstring."""
+    products = parse_products(products)
+    zone = load_zone(zone_dir)
+    lighting: Lighting | None = None
+    if tod is not None:
+        lighting = load_lighting(zone, tod)
+    elif "irradiance" in products:
+        raise BakeError("the irradiance product needs a time of day (--tod NAME)")
+    if quality not in dict(zone.quality):
+        raise BakeError(f"unknown quality {quality!r} (expected {', '.join(dict(zone.quality))})")
+    if samples is not None and samples < 1:
+        raise BakeError(f"samples must be at least 1, got {samples}")
+    if threads is None:
+        threads = os.cpu_count() or 1
+    exe = find_worker(worker)
+
+    out = Path(out_dir).absolute()
+    jobs = plan_jobs(zone, lighting if "irradiance" in products else None, products, quality,
+                     samples=samples)
+    jobs_path = write_jobs(jobs, out / "jobs" / "jobs.jsonl")
+    tiles_dir = out / "tiles"
+    tiles_dir.mkdir(parents=True, exist_ok=True)
+    for j in jobs:  # never stitch a stale tile from an earlier run
+        (tiles_dir / f"{j['job_id']}.exr").unlink(missing_ok=True)
+
+    if progress:
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+        total = sum(int(j["tile"]["height"]) for j in jobs)
+        bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                       TextColumn("rows"), TimeElapsedColumn(), TimeRemainingColumn(),
+                       console=Console(stderr=True))
+        label = f"{zone.name} {tod or 'geom'} {','.join(products)}"
+        with bar:
+            task = bar.add_task(label, total=total)
+            run_worker(exe, jobs_path, tiles_dir, jobs, threads,
+                       lambda d, t: bar.update(task, completed=d))
+            bar.update(task, completed=total)
+    else:
+        run_worker(exe, jobs_path, tiles_dir, jobs, threads)
+
+    n_samples = jobs[0]["samples"] if jobs else zone.samples(quality)
+    mvf = zone.bake.min_valid_fraction
+    slices_dir, previews_dir = out / "slices", out / "previews"
+    for product in products:  # drop outputs of an earlier run with more levels
+        for d, ext in ((slices_dir, "exr"), (previews_dir, "png")):
+            if d.is_dir():
+                for p in d.glob(f"{product}_L*.{ext}"):
+                    p.unlink()
+
+    result = BakeResult(out, out / "manifest.json", jobs)
+    fill_info: list[dict] = []
+    baker_versions: set[str] = set()
+    groups = group_jobs(jobs)
+    for product in products:
+        levels: dict[int, LevelImage] = {}
+        with_values: list[int] = []
+        passes: dict[int, int] = {}
+        for (p, k), gjobs in groups.items():
+            if p != product:
+                continue
+            try:
+                img = stitch_level(product, k, zone.level_size(k),
+                                   [(j, tiles_dir / f"{j['job_id']}.exr") for j in gjobs])
+            except SliceError as e:
+                raise BakeError(f"{WORKER_NAME} output: {e}") from None
+            if "baker_version" in img.attrs:
+                baker_versions.add(str(img.attrs["baker_version"]))
+            filled, res = fill_level(img, mvf)
+            levels[k] = filled
+            passes[k] = res.passes
+            if not res.empty:
+                with_values.append(k)
+        if product != "height":
+            for k in sorted(levels):
+                if k not in with_values:
+                    src = _nearest(k, with_values)
+                    levels[k] = level_from(levels[k], levels[src] if src is not None else None)
+        for k in sorted(levels):
+            img = levels[k]
+            attrs = slice_attributes(zone, img, samples=n_samples, seed=zone.bake.seed,
+                                     baker_version=img.attrs.get("baker_version", "unknown"),
+                                     tod=lighting.name if lighting and product == "irradiance" else None,
+                                     min_valid_fraction=mvf)
+            result.slices.append(write_slice_exr(slices_dir / f"{product}_L{k}.exr", img, attrs))
+            result.previews.append(write_preview_png(previews_dir / f"{product}_L{k}.png", img))
+            fill_info.append({
+                "product": product,
+                "level": k,
+                "size": img.size,
+                "filled_texels": int(img.filled.sum()) if img.filled is not None else 0,
+                "passes": passes[k],
+                "had_values": k in with_values,
+                "from_level": img.source_level,
+            })
+
+    inputs: dict[str, str] = {}
+    for f in zone.input_files():
+        inputs[Path(f).resolve().relative_to(zone.root.resolve()).as_posix()] = sha256_file(f)
+    input_hash: dict[str, str] = {"geometry": zone.geometry_hash()}
+    if lighting is not None and "irradiance" in products:
+        for f in lighting.input_files():
+            inputs[Path(f).resolve().relative_to(zone.root.resolve()).as_posix()] = sha256_file(f)
+        input_hash["lighting"] = content_hash(lighting.input_files(), root=zone.root)
+    input_hash["all"] = content_hash(
+        [zone.root / k for k in inputs], root=zone.root)
+
+    manifest: dict[str, Any] = {
+        "schema": MANIFEST_SCHEMA,
+        "zone": zone.name,
+        "tod": lighting.name if lighting is not None and "irradiance" in products else None,
+        "products": list(products),
+        "quality": quality,
+        "resolution": zone.resolution,
+        "bounds": zone.bounds.to_job(),
+        "levels": [float(h) for h in zone.levels],
+        "samples": n_samples,
+        "seed": zone.bake.seed,
+        "settings": {
+            "max_bounces": zone.bake.max_bounces,
+            "include_direct": zone.bake.include_direct,
+            "ao_radius": zone.bake.ao_radius,
+            "min_valid_fraction": mvf,
+        },
+        "baker_version": (sorted(baker_versions)[0] if len(baker_versions) == 1
+                          else sorted(baker_versions) or None),
+        "scheduler_version": __version__,
+        "inputs": dict(sorted(inputs.items())),
+        "input_hash": input_hash,
+        "fill": fill_info,
+        "outputs": [
+            {"path": p.relative_to(out).as_posix(), "sha256": sha256_file(p)}
+            for p in result.slices + result.previews
+        ],
+    }
+    tmp = result.manifest.with_name("manifest.json.tmp")
+    tmp.write_text(json.dumps(manifest, indent=2, sort_keys=False) + "\n", encoding="utf-8")
+    tmp.replace(result.manifest)
+    result.manifest_data = manifest
+    return result

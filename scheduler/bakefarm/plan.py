@@ -1,0 +1,152 @@
+"""Turn a validated zone (+ lighting) into bake jobs (docs/job-format.md).
+
+One (product, level) becomes one or more jobs: a level of ``resolution >> k``
+texels a side that is bigger than the zone's ``bake.tile_size`` is cut into
+tiles of at most ``tile_size`` texels a side, in row-major order (row = z).
+``irradiance`` and ``ao`` are planned for every level, ``height`` only for
+level 0.  ``ao`` and ``height`` depend on geometry only: their job ids carry
+``geom`` instead of the time of day, so every time of day shares them.
+
+Job ids: ``<zone>-<tod|geom>-<product>-L<k>-T<tx>_<ty>`` (tile column, row).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Iterable, Sequence
+
+from .zones import Lighting, Zone
+
+__all__ = [
+    "JOB_SCHEMA",
+    "PRODUCTS",
+    "GEOMETRY_PRODUCTS",
+    "parse_products",
+    "levels_for",
+    "tiles_for",
+    "job_id",
+    "plan_jobs",
+    "group_jobs",
+    "write_jobs",
+    "read_jobs",
+]
+
+JOB_SCHEMA = "bakefarm.job/1"
+PRODUCTS = ("irradiance", "ao", "height")
+GEOMETRY_PRODUCTS = ("ao", "height")  # do not depend on the time of day
+
+
+def parse_products(spec: str | Iterable[str]) -> tuple[str, ...]:
+    """``"irradiance,ao"`` -> ``("irradiance", "ao")`` in canonical order, validated."""
+    items = [p.strip() for p in spec.split(",")] if isinstance(spec, str) else [str(p).strip() for p in spec]
+    items = [p for p in items if p]
+    if not items:
+        raise ValueError("no products given")
+    for p in items:
+        if p not in PRODUCTS:
+            raise ValueError(f"unknown product {p!r} (expected one of {', '.join(PRODUCTS)})")
+    return tuple(p for p in PRODUCTS if p in items)
+
+
+def levels_for(zone: Zone, product: str) -> list[int]:
+    """The levels a product is baked at."""
+    if product == "height":
+        return [0]
+    return list(range(zone.num_levels))
+
+
+def tiles_for(size: int, tile_size: int) -> list[dict]:
+    """Tiles covering a ``size`` x ``size`` level, row-major, each at most ``tile_size`` a side."""
+    if size < 1 or tile_size < 1:
+        raise ValueError("size and tile_size must be positive")
+    out = []
+    for ty, y in enumerate(range(0, size, tile_size)):
+        for tx, x in enumerate(range(0, size, tile_size)):
+            out.append({
+                "x": x,
+                "y": y,
+                "width": min(tile_size, size - x),
+                "height": min(tile_size, size - y),
+                "tx": tx,
+                "ty": ty,
+            })
+    return out
+
+
+def job_id(zone: Zone | str, tod: str | None, product: str, level: int, tx: int, ty: int) -> str:
+    name = zone if isinstance(zone, str) else zone.name
+    part = "geom" if product in GEOMETRY_PRODUCTS or tod is None else tod
+    return f"{name}-{part}-{product}-L{level}-T{tx}_{ty}"
+
+
+def plan_jobs(
+    zone: Zone,
+    lighting: Lighting | None,
+    products: Sequence[str] | str = PRODUCTS,
+    quality: str = "preview",
+    out_dir: Path | str | None = None,
+    *,
+    samples: int | None = None,
+) -> list[dict]:
+    """All jobs of one bake, grouped by (product, level) in canonical order.
+
+    ``samples`` overrides the quality's sample count.  If ``out_dir`` is given
+    the jobs are also written to ``out_dir/jobs/jobs.jsonl``.
+    """
+    products = parse_products(products)
+    if "irradiance" in products and lighting is None:
+        raise ValueError("the irradiance product needs a lighting file (time of day)")
+    n = zone.samples(quality) if samples is None else int(samples)
+    if n < 1:
+        raise ValueError(f"samples must be at least 1, got {n}")
+    zone_block = zone.job_zone()
+    lighting_block = lighting.to_job() if lighting is not None else None
+    tod = lighting.name if lighting is not None else None
+    jobs: list[dict] = []
+    for product in products:
+        for level in levels_for(zone, product):
+            for t in tiles_for(zone.level_size(level), zone.bake.tile_size):
+                job = {
+                    "schema": JOB_SCHEMA,
+                    "job_id": job_id(zone, tod, product, level, t["tx"], t["ty"]),
+                    "zone": zone_block,
+                }
+                if product == "irradiance":
+                    job["lighting"] = lighting_block
+                job.update({
+                    "product": product,
+                    "level": level,
+                    "tile": {"x": t["x"], "y": t["y"], "width": t["width"], "height": t["height"]},
+                    "samples": n,
+                    "seed": zone.bake.seed,
+                    "settings": zone.bake.to_job(),
+                })
+                jobs.append(job)
+    if out_dir is not None:
+        write_jobs(jobs, Path(out_dir) / "jobs" / "jobs.jsonl")
+    return jobs
+
+
+def group_jobs(jobs: Iterable[dict]) -> dict[tuple[str, int], list[dict]]:
+    """``{(product, level): [jobs...]}`` in first-seen order."""
+    out: dict[tuple[str, int], list[dict]] = {}
+    for j in jobs:
+        out.setdefault((j["product"], j["level"]), []).append(j)
+    return out
+
+
+def write_jobs(jobs: Iterable[dict], path: Path | str) -> Path:
+    """Write jobs as JSON lines (one compact, key-sorted document a line)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = "".join(json.dumps(j, sort_keys=True, separators=(",", ":")) + "\n" for j in jobs)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(path)
+    return path
+
+
+def read_jobs(path: Path | str) -> list[dict]:
+    with open(path, encoding="utf-8") as f:
+        return [json.loads(line) for line in f if line.strip()]

@@ -1,0 +1,176 @@
+"""plan.py: products -> levels -> tiles -> job documents (docs/job-format.md)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import pytest
+
+from bakefarm.plan import group_jobs, job_id, parse_products, plan_jobs, read_jobs, tiles_for, write_jobs
+from bakefarm.zones import load_lighting, load_zone
+
+import zonekit
+
+VEC3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
+JOB_SCHEMA = {
+    "type": "object",
+    "required": ["schema", "job_id", "zone", "product", "level", "tile", "samples", "seed", "settings"],
+    "additionalProperties": False,
+    "properties": {
+        "schema": {"const": "bakefarm.job/1"},
+        "job_id": {"type": "string", "pattern": "^[a-z0-9][a-z0-9_-]*-[a-z0-9_-]+-(irradiance|ao|height)-L[0-9]+-T[0-9]+_[0-9]+$"},
+        "zone": {
+            "type": "object", "additionalProperties": False,
+            "required": ["name", "bounds", "resolution", "levels", "geometry"],
+            "properties": {
+                "name": {"type": "string"},
+                "bounds": {"type": "object", "required": ["x0", "z0", "x1", "z1"], "additionalProperties": False,
+                           "properties": {k: {"type": "number"} for k in ("x0", "z0", "x1", "z1")}},
+                "resolution": {"type": "integer"},
+                "levels": {"type": "array", "items": {"type": "number"}, "minItems": 1},
+                "geometry": {"type": "array", "items": {
+                    "type": "object", "required": ["path", "sha256"], "additionalProperties": False,
+                    "properties": {"path": {"type": "string"}, "sha256": {"type": "string", "pattern": "^[0-9a-f]{64}$"}}}},
+            },
+        },
+        "lighting": {
+            "type": "object", "additionalProperties": False, "required": ["sky"],
+            "properties": {
+                "sun": {"type": "object", "additionalProperties": False,
+                        "required": ["direction", "irradiance", "angular_radius"],
+                        "properties": {"direction": VEC3, "irradiance": VEC3, "angular_radius": {"type": "number"}}},
+                "sky": {"type": "object", "required": ["type"]},
+                "point_lights": {"type": "array", "items": {
+                    "type": "object", "additionalProperties": False, "required": ["position", "intensity"],
+                    "properties": {"position": VEC3, "intensity": VEC3}}},
+                "spot_lights": {"type": "array", "items": {
+                    "type": "object", "additionalProperties": False,
+                    "required": ["position", "direction", "intensity", "cos_outer", "cos_inner"],
+                    "properties": {"position": VEC3, "direction": VEC3, "intensity": VEC3,
+                                   "cos_outer": {"type": "number"}, "cos_inner": {"type": "number"}}}},
+            },
+        },
+        "product": {"enum": ["irradiance", "ao", "height"]},
+        "level": {"type": "integer", "minimum": 0},
+        "tile": {"type": "object", "additionalProperties": False, "required": ["x", "y", "width", "height"],
+                 "properties": {k: {"type": "integer", "minimum": 0} for k in ("x", "y", "width", "height")}},
+        "samples": {"type": "integer", "minimum": 1},
+        "seed": {"type": "integer", "minimum": 0},
+        "settings": {"type": "object", "additionalProperties": False,
+                     "required": ["max_bounces", "include_direct", "ao_radius"],
+                     "properties": {"max_bounces": {"type": "integer"}, "include_direct": {"type": "boolean"},
+                                    "ao_radius": {"type": "number"}}},
+    },
+}
+
+
+@pytest.fixture
+def zone_and_light(tmp_path):
+    z = load_zone(zonekit.make_zone(tmp_path))
+    return z, load_lighting(z, "noon")
+
+
+def test_tiles_row_major_and_cover():
+    tiles = tiles_for(32, 16)
+    assert [(t["tx"], t["ty"], t["x"], t["y"]) for t in tiles] == [
+        (0, 0, 0, 0), (1, 0, 16, 0), (0, 1, 0, 16), (1, 1, 16, 16)]
+    assert all(t["width"] == t["height"] == 16 for t in tiles)
+    assert tiles_for(8, 16) == [{"x": 0, "y": 0, "width": 8, "height": 8, "tx": 0, "ty": 0}]
+
+
+@pytest.mark.parametrize("size,tile", [(32, 12), (64, 64), (64, 1), (512, 128), (16, 7)])
+def test_tiles_cover_exactly_once(size, tile):
+    cover = np.zeros((size, size), int)
+    for t in tiles_for(size, tile):
+        assert t["width"] <= tile and t["height"] <= tile
+        cover[t["y"]:t["y"] + t["height"], t["x"]:t["x"] + t["width"]] += 1
+    assert (cover == 1).all()
+
+
+def test_plan_products_levels_tiles(zone_and_light):
+    z, L = zone_and_light
+    jobs = plan_jobs(z, L, ["irradiance", "ao", "height"], "preview")
+    groups = group_jobs(jobs)
+    # 32 texels at L0 with tile_size 16 -> 4 tiles; L1 (16) and L2 (8) fit in one tile
+    assert {k: len(v) for k, v in groups.items()} == {
+        ("irradiance", 0): 4, ("irradiance", 1): 1, ("irradiance", 2): 1,
+        ("ao", 0): 4, ("ao", 1): 1, ("ao", 2): 1,
+        ("height", 0): 4,
+    }
+    assert list(groups) == [("irradiance", 0), ("irradiance", 1), ("irradiance", 2),
+                            ("ao", 0), ("ao", 1), ("ao", 2), ("height", 0)]
+    ids = [j["job_id"] for j in jobs]
+    assert len(set(ids)) == len(ids)
+    assert ids[:4] == ["harbour-noon-irradiance-L0-T0_0", "harbour-noon-irradiance-L0-T1_0",
+                       "harbour-noon-irradiance-L0-T0_1", "harbour-noon-irradiance-L0-T1_1"]
+    assert "harbour-geom-ao-L2-T0_0" in ids and "harbour-geom-height-L0-T1_1" in ids
+    for j in jobs:
+        jsonschema.validate(j, JOB_SCHEMA)
+        assert ("lighting" in j) == (j["product"] == "irradiance")
+        assert j["samples"] == 4 and j["seed"] == 7
+        assert j["settings"] == {"max_bounces": 16, "include_direct": False, "ao_radius": 5.0}
+        size = 32 >> j["level"]
+        t = j["tile"]
+        assert t["x"] + t["width"] <= size and t["y"] + t["height"] <= size
+        assert Path(j["zone"]["geometry"][0]["path"]).is_absolute()
+
+
+def test_plan_is_deterministic(zone_and_light, tmp_path):
+    z, L = zone_and_light
+    a = plan_jobs(z, L, "irradiance,ao,height", "final")
+    b = plan_jobs(z, L, "height,ao,irradiance", "final")
+    assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+    assert all(j["samples"] == 64 for j in a)
+    p1 = write_jobs(a, tmp_path / "a" / "jobs.jsonl")
+    p2 = write_jobs(b, tmp_path / "b" / "jobs.jsonl")
+    assert p1.read_bytes() == p2.read_bytes()
+    assert read_jobs(p1) == a
+    assert len(p1.read_text().splitlines()) == len(a)
+
+
+def test_plan_geometry_products_without_lighting(zone_and_light, tmp_path):
+    z, _ = zone_and_light
+    jobs = plan_jobs(z, None, ["ao", "height"], "preview", tmp_path, samples=9)
+    assert all(j["samples"] == 9 for j in jobs)
+    assert all("-geom-" in j["job_id"] for j in jobs)
+    assert (tmp_path / "jobs" / "jobs.jsonl").is_file()
+    with pytest.raises(ValueError, match="lighting"):
+        plan_jobs(z, None, ["irradiance"], "preview")
+
+
+def test_geometry_jobs_shared_across_times_of_day(zone_and_light):
+    z, noon = zone_and_light
+    dusk = load_lighting(z, "dusk")
+    a = {j["job_id"]: j for j in plan_jobs(z, noon, ["ao"], "preview")}
+    b = {j["job_id"]: j for j in plan_jobs(z, dusk, ["ao"], "preview")}
+    assert a == b
+
+
+def test_big_level_tiling(tmp_path):
+    toml = zonekit.ZONE_TOML.replace("resolution = 32", "resolution = 512").replace("tile_size = 16", "tile_size = 128")
+    z = load_zone(zonekit.make_zone(tmp_path, zone_toml=toml))
+    groups = group_jobs(plan_jobs(z, None, ["ao"], "preview"))
+    assert len(groups[("ao", 0)]) == 16 and len(groups[("ao", 1)]) == 4 and len(groups[("ao", 2)]) == 1
+    assert groups[("ao", 0)][5]["job_id"] == "harbour-geom-ao-L0-T1_1"
+    assert groups[("ao", 0)][5]["tile"] == {"x": 128, "y": 128, "width": 128, "height": 128}
+
+
+def test_job_lighting_block_physical(zone_and_light):
+    z, L = zone_and_light
+    (j,) = [j for j in plan_jobs(z, L, ["irradiance"], "preview") if j["level"] == 2]
+    sun = j["lighting"]["sun"]
+    assert math.isclose(sum(c * c for c in sun["direction"]), 1.0)
+    assert sun["direction"][1] == pytest.approx(math.sin(math.radians(35)))
+
+
+def test_parse_products():
+    assert parse_products("ao, irradiance") == ("irradiance", "ao")
+    with pytest.raises(ValueError, match="unknown product"):
+        parse_products("irradiance,light")
+    with pytest.raises(ValueError):
+        parse_products("")
+    assert job_id("z", "noon", "height", 0, 1, 2) == "z-geom-height-L0-T1_2"
