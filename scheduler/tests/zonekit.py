@@ -82,8 +82,8 @@ def glb_bytes(positions=None, version: int = 2, asset_version: str = "2.0",
               magic: bytes = b"glTF", json_override: bytes | None = None) -> bytes:
     """A minimal binary glTF: one mesh of triangles (default: a 40 m ground quad at y=0)."""
     if positions is None:
-        positions = [(-20, 0, -20), (20, 0, -20), (20, 0, 20),
-                     (-20, 0, -20), (20, 0, 20), (-20, 0, 20)]
+        positions = [(-20, 0, -20), (-20, 0, 20), (20, 0, 20),  # counter-clockwise seen from +y
+                     (-20, 0, -20), (20, 0, 20), (20, 0, -20)]
     pos = np.asarray(positions, np.float32)
     binary = pos.tobytes()
     doc = {
