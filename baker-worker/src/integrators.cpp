@@ -5,6 +5,12 @@
 
 namespace bakefarm {
 
+bool starts_inside(const Scene& scene, const vec3& p, const vec3& w, const SurfaceHit& first) {
+  if (first.hit && first.back_face) return true;
+  SurfaceHit behind = scene.intersect(p, -w);
+  return behind.hit && behind.back_face;
+}
+
 IrradianceIntegrator::IrradianceIntegrator(const Scene& scene, const LightingSpec& lighting,
                                            const Sky& sky, const BakeSettings& settings)
     : scene_(scene), sky_(sky), local_(lighting), settings_(settings) {
@@ -81,7 +87,7 @@ SampleValue IrradianceIntegrator::sample(const vec3& p, SampleStream& stream) co
   vec3 w = uniform_sphere(u.u0, u.u1);
   SurfaceHit first = scene_.intersect(p, w);
   SampleValue out;
-  if (first.hit && first.back_face) return out;  // p is inside solid geometry
+  if (starts_inside(scene_, p, w, first)) return out;
   out.valid = true;
   out.value = kPi * incoming(first, w, stream);
   if (settings_.include_direct) out.value += direct_at_point(p, stream);
@@ -94,7 +100,7 @@ SampleValue AoIntegrator::sample(const vec3& p, SampleStream& stream) const {
   // Traced to infinity so that validity is judged exactly as for irradiance.
   SurfaceHit first = scene_.intersect(p, w);
   SampleValue out;
-  if (first.hit && first.back_face) return out;
+  if (starts_inside(scene_, p, w, first)) return out;
   out.valid = true;
   out.value = vec3(first.hit && first.t < radius_ ? 0.0f : 1.0f);
   return out;

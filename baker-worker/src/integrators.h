@@ -1,7 +1,8 @@
 // integrators.h: per-sample estimators of the three products.
 //
 // Each estimator takes one sample's stream and returns its value, or invalid when the sample
-// started inside solid geometry (its first hit is a back face).
+// started inside solid geometry.
+
 #pragma once
 
 #include "job.h"
@@ -12,6 +13,12 @@
 #include <optional>
 
 namespace bakefarm {
+
+// A point is inside solid geometry when the nearest surface along its sample direction w, or
+// along -w, is a back face: the line through p crosses the solid's boundary from inside on one
+// side. Looking both ways catches terrain that runs through a building's interior (w hits the
+// floor's front face, -w the roof's back face).
+bool starts_inside(const Scene& scene, const vec3& p, const vec3& w, const SurfaceHit& first);
 
 struct SampleValue {
   bool valid = false;

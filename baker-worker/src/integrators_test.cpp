@@ -156,3 +156,23 @@ TEST(Validity, EmptySceneSeesTheSky) {
 }
 
 }  // namespace bakefarm
+
+namespace bakefarm {
+
+TEST(Validity, TerrainThroughABuildingDoesNotMakeItsInsideValid) {
+  // Terrain at y = 0 runs through a closed building; a slice at 1 m inside the building must be
+  // invalid although every downward sample ray sees the terrain's front face.
+  Scene scene;
+  add_ground(scene, 100, 0, Material{});
+  add_box(scene, vec3(-20, -1, -20), vec3(20, 30, 20), Material{});
+  scene.commit();
+  Job job = make_job(Product::kIrradiance, 8.0, 8, {1}, 0, 64);
+  job.lighting.sky.radiance = vec3(1);
+  TileResult t = bake_tile(scene, job);
+  for (float v : t.valid) EXPECT_EQ(v, 0.0f);
+  job.product = Product::kAo;
+  TileResult ao = bake_tile(scene, job);
+  for (float v : ao.valid) EXPECT_EQ(v, 0.0f);
+}
+
+}  // namespace bakefarm
