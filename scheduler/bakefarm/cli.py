@@ -5,6 +5,10 @@
     bakefarm validate ZONE_DIR
     bakefarm examples create DIR [--delft-source PATH]
 
+Further command groups live in their own modules (one line each in COMMAND_MODULES): a module
+defines ``register(subparsers)``, which adds its parsers and sets ``run=<function(args) -> int>``
+with ``set_defaults``.
+
 Bad input (asset errors, bad usage) exits with code 2 and one line on stderr,
 ``bakefarm: error: <message>``; other failures exit with 1, the same way.
 """
@@ -20,9 +24,12 @@ from . import __version__
 
 PROG = "bakefarm"
 
+# Modules that add command groups; each has register(subparsers). Order sets --help order.
+COMMAND_MODULES: tuple[str, ...] = ()
+
 
 class UsageError(Exception):
-    pass
+    """Bad usage or bad input: exit code 2."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -75,6 +82,11 @@ def build_parser() -> argparse.ArgumentParser:
     ec.add_argument("dir", metavar="DIR", type=Path)
     ec.add_argument("--delft-source", metavar="PATH", default=None,
                     help="source data for the Delft example (optional)")
+
+    import importlib
+
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
     return p
 
 
@@ -144,6 +156,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_bake(args)
         if args.command == "examples":
             return _cmd_examples(args)
+        if getattr(args, "run", None) is not None:
+            return args.run(args)
         raise UsageError(f"unknown command {args.command!r}")
     except SystemExit as e:  # --help / --version
         return e.code if isinstance(e.code, int) else 0
