@@ -5,10 +5,18 @@
 
 namespace bakefarm {
 
+namespace {
+// The nearest surface along the ray shows its inside: a back face, or a front face with a
+// coplanar back face at the same distance (two solids touching there).
+bool sees_inside(const Scene& scene, const vec3& p, const vec3& w, const SurfaceHit& hit) {
+  if (!hit.hit) return false;
+  if (hit.back_face) return true;
+  return scene.back_face_near(p, w, hit.t, scene.ray_epsilon(hit.position));
+}
+}  // namespace
+
 bool starts_inside(const Scene& scene, const vec3& p, const vec3& w, const SurfaceHit& first) {
-  if (first.hit && first.back_face) return true;
-  SurfaceHit behind = scene.intersect(p, -w);
-  return behind.hit && behind.back_face;
+  return sees_inside(scene, p, w, first) || sees_inside(scene, p, -w, scene.intersect(p, -w));
 }
 
 IrradianceIntegrator::IrradianceIntegrator(const Scene& scene, const LightingSpec& lighting,

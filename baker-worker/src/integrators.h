@@ -17,7 +17,8 @@ namespace bakefarm {
 // A point is inside solid geometry when the nearest surface along its sample direction w, or
 // along -w, is a back face: the line through p crosses the solid's boundary from inside on one
 // side. Looking both ways catches terrain that runs through a building's interior (w hits the
-// floor's front face, -w the roof's back face).
+// floor's front face, -w the roof's back face). Where two solids touch, their coplanar faces
+// tie and the back face wins.
 bool starts_inside(const Scene& scene, const vec3& p, const vec3& w, const SurfaceHit& first);
 
 struct SampleValue {

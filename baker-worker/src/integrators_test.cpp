@@ -176,3 +176,25 @@ TEST(Validity, TerrainThroughABuildingDoesNotMakeItsInsideValid) {
 }
 
 }  // namespace bakefarm
+
+namespace bakefarm {
+
+TEST(Validity, InsideTouchingSolidsIsInvalid) {
+  // Two boxes sharing a wall at x = 0 (coplanar opposite faces), terrain through both.
+  Scene scene;
+  add_ground(scene, 100, 0, Material{});
+  add_box(scene, vec3(-10, -1, -10), vec3(0, 20, 10), Material{});
+  add_box(scene, vec3(0, -1, -10), vec3(10, 30, 10), Material{});
+  add_box(scene, vec3(-10, 20, -10), vec3(0, 25, 10), Material{});  // stacked on the first
+  scene.commit();
+  Job job = make_job(Product::kIrradiance, 8.0, 8, {1, 19.5}, 0, 256);
+  job.lighting.sky.radiance = vec3(1);
+  for (int level = 0; level < 2; ++level) {
+    job.level = level;
+    job.tile = {0, 0, 8 >> level, 8 >> level};
+    TileResult t = bake_tile(scene, job);
+    for (float v : t.valid) EXPECT_EQ(v, 0.0f) << "level " << level;
+  }
+}
+
+}  // namespace bakefarm

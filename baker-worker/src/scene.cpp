@@ -17,6 +17,24 @@
 namespace bakefarm {
 namespace {
 
+// An intersect context that also knows the scene's face normals, for the back-face filter.
+struct BackFaceContext {
+  RTCIntersectContext base;
+  const vec3* normals;
+};
+
+// Accepts only hits on back faces (the ray and the front normal point the same way).
+void keep_back_faces(const RTCFilterFunctionNArguments* args) {
+  const auto* context = reinterpret_cast<const BackFaceContext*>(args->context);
+  for (unsigned i = 0; i < args->N; ++i) {
+    if (args->valid[i] != -1) continue;
+    vec3 d(RTCRayN_dir_x(args->ray, args->N, i), RTCRayN_dir_y(args->ray, args->N, i),
+           RTCRayN_dir_z(args->ray, args->N, i));
+    const vec3& n = context->normals[RTCHitN_primID(args->hit, args->N, i)];
+    if (glm::dot(d, n) <= 0.0f) args->valid[i] = 0;
+  }
+}
+
 void embree_error(void*, RTCError code, const char* message) {
   std::fprintf(stderr, "embree error %d: %s\n", static_cast<int>(code), message ? message : "");
 }
@@ -255,7 +273,7 @@ Scene::Scene() {
   rtcSetDeviceErrorFunction(device_, embree_error, nullptr);
   scene_ = rtcNewScene(device_);
   // Robust mode: rays through shared edges of adjacent triangles must not slip through cracks.
-  rtcSetSceneFlags(scene_, RTC_SCENE_FLAG_ROBUST);
+  rtcSetSceneFlags(scene_, RTC_SCENE_FLAG_ROBUST | RTC_SCENE_FLAG_CONTEXT_FILTER_FUNCTION);
   rtcSetSceneBuildQuality(scene_, RTC_BUILD_QUALITY_HIGH);
 }
 
@@ -453,6 +471,29 @@ bool Scene::occluded(const vec3& origin, const vec3& direction, float tmax) cons
   ray.time = 0.0f;
   rtcOccluded1(scene_, &context, &ray);
   return ray.tfar < 0.0f;  // Embree sets tfar to -inf on a hit
+}
+
+}  // namespace bakefarm
+
+namespace bakefarm {
+
+bool Scene::back_face_near(const vec3& origin, const vec3& direction, float t, float tolerance) const {
+  ++thread_rays().occluded;
+  if (normals_.empty()) return false;
+  BackFaceContext context;
+  rtcInitIntersectContext(&context.base);
+  context.base.filter = keep_back_faces;
+  context.normals = normals_.data();
+  RTCRay ray;
+  ray.org_x = origin.x; ray.org_y = origin.y; ray.org_z = origin.z;
+  ray.dir_x = direction.x; ray.dir_y = direction.y; ray.dir_z = direction.z;
+  ray.tnear = std::fmax(0.0f, t - tolerance);
+  ray.tfar = t + tolerance;
+  ray.mask = 0xFFFFFFFFu;
+  ray.flags = 0;
+  ray.time = 0.0f;
+  rtcOccluded1(scene_, &context.base, &ray);
+  return ray.tfar < 0.0f;
 }
 
 }  // namespace bakefarm

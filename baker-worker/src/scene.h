@@ -54,6 +54,10 @@ class Scene {
 
   SurfaceHit intersect(const vec3& origin, const vec3& direction, float tmax = INFINITY) const;
   bool occluded(const vec3& origin, const vec3& direction, float tmax = INFINITY) const;
+  // Whether a back face lies along the ray within [t - tolerance, t + tolerance]. Touching
+  // solids have coplanar faces at the same t; which one the closest hit reports is arbitrary,
+  // and this lets the inside test break the tie towards "inside".
+  bool back_face_near(const vec3& origin, const vec3& direction, float t, float tolerance) const;
 
   size_t triangle_count() const { return normals_.size(); }
   const LoadStats& stats() const { return stats_; }
