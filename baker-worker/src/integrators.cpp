@@ -43,9 +43,9 @@ vec3 IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
     const vec3 n = hit.normal;
     const vec3 x = hit.position + n * scene_.ray_epsilon(hit.position);
     const vec3 brdf = m.albedo * kInvPi;
-    // Next event: sun.
-    Sample2 sun_u = stream.next_2d();
+    // Next event: sun (a point sun needs no random numbers).
     if (sun_) {
+      Sample2 sun_u = sun_->sun.angular_radius > 0 ? stream.next_2d() : Sample2{0, 0};
       vec3 ws = sun_->sample_direction(sun_u.u0, sun_u.u1);
       float cos_s = glm::dot(n, ws);
       if (cos_s > 0 && !scene_.occluded(x, ws))

@@ -12,11 +12,10 @@
 namespace bakefarm {
 
 inline uint32_t reverse_bits(uint32_t x) {
+  x = __builtin_bswap32(x);  // bytes reversed; now the bits within each byte
   x = ((x >> 1) & 0x55555555u) | ((x & 0x55555555u) << 1);
   x = ((x >> 2) & 0x33333333u) | ((x & 0x33333333u) << 2);
-  x = ((x >> 4) & 0x0F0F0F0Fu) | ((x & 0x0F0F0F0Fu) << 4);
-  x = ((x >> 8) & 0x00FF00FFu) | ((x & 0x00FF00FFu) << 8);
-  return (x >> 16) | (x << 16);
+  return ((x >> 4) & 0x0F0F0F0Fu) | ((x & 0x0F0F0F0Fu) << 4);
 }
 
 // 64-bit mix (SplitMix64 finaliser): a good avalanche for combining keys.
@@ -53,11 +52,29 @@ inline uint32_t nested_uniform_scramble(uint32_t x, uint32_t seed) {
 
 // The first two Sobol dimensions: van der Corput, and the (x+1) polynomial dimension.
 inline uint32_t sobol_dim0(uint32_t index) { return reverse_bits(index); }
+
+// Dimension 1's generator matrix applied a byte at a time: table[b][v] is the XOR of the
+// direction numbers of the set bits of v, for the bits 8b..8b+7 of the index.
+struct SobolDim1Tables {
+  uint32_t table[4][256];
+  constexpr SobolDim1Tables() : table() {
+    uint32_t direction[32] = {};
+    uint32_t v = 1u << 31;
+    for (int bit = 0; bit < 32; ++bit, v ^= v >> 1) direction[bit] = v;
+    for (int b = 0; b < 4; ++b)
+      for (int byte = 0; byte < 256; ++byte) {
+        uint32_t x = 0;
+        for (int k = 0; k < 8; ++k)
+          if (byte & (1 << k)) x ^= direction[8 * b + k];
+        table[b][byte] = x;
+      }
+  }
+};
+inline constexpr SobolDim1Tables kSobolDim1{};
+
 inline uint32_t sobol_dim1(uint32_t index) {
-  uint32_t result = 0, v = 1u << 31;
-  for (; index; index >>= 1, v ^= v >> 1)
-    if (index & 1) result ^= v;
-  return result;
+  return kSobolDim1.table[0][index & 0xFF] ^ kSobolDim1.table[1][(index >> 8) & 0xFF] ^
+         kSobolDim1.table[2][(index >> 16) & 0xFF] ^ kSobolDim1.table[3][index >> 24];
 }
 
 inline float to_unit_float(uint32_t x) {
@@ -76,7 +93,8 @@ inline Sample2 sample_2d(uint64_t key, uint32_t pair, uint32_t index) {
   uint32_t seed_x = static_cast<uint32_t>(h >> 32);
   uint32_t seed_y = static_cast<uint32_t>(mix64(h));
   uint32_t i = nested_uniform_scramble(index, seed_index);
-  return {to_unit_float(nested_uniform_scramble(sobol_dim0(i), seed_x)),
+  // nested_uniform_scramble(sobol_dim0(i)) without the two reversals that cancel.
+  return {to_unit_float(reverse_bits(laine_karras_permutation(i, seed_x))),
           to_unit_float(nested_uniform_scramble(sobol_dim1(i), seed_y))};
 }
 

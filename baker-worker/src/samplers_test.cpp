@@ -62,3 +62,21 @@ TEST(Samplers, PairsAreDecorrelated) {
 }
 
 }  // namespace bakefarm
+
+namespace bakefarm {
+
+TEST(Samplers, TableSobolMatchesTheBitLoop) {
+  auto reference = [](uint32_t index) {
+    uint32_t result = 0, v = 1u << 31;
+    for (; index; index >>= 1, v ^= v >> 1)
+      if (index & 1) result ^= v;
+    return result;
+  };
+  for (uint32_t i : {0u, 1u, 2u, 3u, 255u, 256u, 65535u, 0x12345678u, 0xFFFFFFFFu})
+    EXPECT_EQ(sobol_dim1(i), reference(i)) << i;
+  for (uint32_t x : {0u, 1u, 0x80000000u, 0x12345678u}) EXPECT_EQ(reverse_bits(reverse_bits(x)), x);
+  EXPECT_EQ(reverse_bits(1u), 0x80000000u);
+  EXPECT_EQ(reverse_bits(0x12345678u), 0x1E6A2C48u);
+}
+
+}  // namespace bakefarm
