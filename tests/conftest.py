@@ -94,3 +94,59 @@ def run_worker(worker: Path, job: dict, tmp: Path, name="job") -> subprocess.Com
     job_path.write_text(json.dumps(job))
     return subprocess.run([str(worker), "bake", "--job", str(job_path), "--out", str(tmp / f"{name}.exr")],
                           capture_output=True, text=True, timeout=120)
+
+
+def write_zone(root: Path, meshes: dict[str, tuple], *, resolution=32, levels=(1.0, 4.0, 9.0),
+               samples=8, tile_size=32, half=16.0, lighting: str | None = None) -> Path:
+    """A zone folder: one glb per entry of `meshes` (name -> (positions, indices[, albedo])),
+    and a `noon` lighting file."""
+    (root / "geometry").mkdir(parents=True, exist_ok=True)
+    (root / "lighting").mkdir(exist_ok=True)
+    names = []
+    for name, mesh in meshes.items():
+        write_glb(root / "geometry" / f"{name}.glb", *mesh)
+        names.append(f"geometry/{name}.glb")
+    (root / "zone.toml").write_text(f"""\
+resolution = {resolution}
+levels = {list(levels)}
+geometry = {json.dumps(names)}
+
+[bounds]
+x0 = {-half}
+z0 = {-half}
+x1 = {half}
+z1 = {half}
+
+[bake]
+seed = 3
+ao_radius = 6.0
+tile_size = {tile_size}
+
+[quality.preview]
+samples = {samples}
+[quality.final]
+samples = {samples * 4}
+""")
+    (root / "lighting" / "noon.toml").write_text(lighting or """\
+[sun]
+azimuth = 135.0
+elevation = 40.0
+irradiance = 900.0
+angular_radius = 0.27
+
+[sky]
+type = "gradient"
+zenith = [0.25, 0.45, 0.9]
+horizon = [0.7, 0.8, 0.95]
+ground = [0.1, 0.1, 0.1]
+""")
+    return root
+
+
+def merge(*meshes):
+    """One (positions, indices) from several."""
+    positions, indices = [], []
+    for p, i in meshes:
+        indices += [k + len(positions) for k in i]
+        positions += list(p)
+    return positions, indices

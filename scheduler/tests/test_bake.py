@@ -35,7 +35,7 @@ def _bake(zone_dir, out, worker, *extra):
                  "--threads", "1", *extra])
 
 
-def test_bake_writes_everything(zone_dir, fake_worker, tmp_path, capsys):
+def test_bake_writes_everything_with_fake_worker(zone_dir, fake_worker, tmp_path, capsys):
     out = tmp_path / "out"
     assert _bake(zone_dir, out, fake_worker) == 0, capsys.readouterr().err
     jobs = [json.loads(l) for l in (out / "jobs" / "jobs.jsonl").read_text().splitlines()]
@@ -65,7 +65,7 @@ def test_bake_writes_everything(zone_dir, fake_worker, tmp_path, capsys):
     assert "manifest" in capsys.readouterr().out
 
 
-def test_bake_reproducible_and_tiling_independent(zone_dir, fake_worker, tmp_path):
+def test_bake_reproducible_and_tiling_independent_with_fake_worker(zone_dir, fake_worker, tmp_path):
     assert _bake(zone_dir, tmp_path / "a", fake_worker) == 0
     assert _bake(zone_dir, tmp_path / "b", fake_worker, "--samples", "4") == 0
     text = (zone_dir / "zone.toml").read_text().replace("tile_size = 16", "tile_size = 8")
@@ -79,7 +79,7 @@ def test_bake_reproducible_and_tiling_independent(zone_dir, fake_worker, tmp_pat
     assert (tmp_path / "a" / "manifest.json").read_bytes() == (tmp_path / "b" / "manifest.json").read_bytes()
 
 
-def test_empty_level_filled_from_nearest(zone_dir, fake_worker, tmp_path, monkeypatch):
+def test_empty_level_filled_from_nearest_with_fake_worker(zone_dir, fake_worker, tmp_path, monkeypatch):
     monkeypatch.setenv("FAKE_EMPTY_LEVEL", "1")
     out = tmp_path / "out"
     assert _bake(zone_dir, out, fake_worker, "--products", "ao") == 0
@@ -95,7 +95,7 @@ def test_empty_level_filled_from_nearest(zone_dir, fake_worker, tmp_path, monkey
     assert m["tod"] is None and "lighting" not in m["input_hash"]
 
 
-def test_geometry_products_need_no_tod(zone_dir, fake_worker, tmp_path, capsys):
+def test_geometry_products_need_no_tod_with_fake_worker(zone_dir, fake_worker, tmp_path, capsys):
     out = tmp_path / "out"
     rc = main(["bake", str(zone_dir), "--out", str(out), "--products", "height", "--worker", str(fake_worker)])
     assert rc == 0, capsys.readouterr().err
@@ -109,7 +109,7 @@ def test_irradiance_needs_tod(zone_dir, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("code,want_rc", [("1", 1), ("2", 2)])
-def test_worker_failure_reports_stderr(zone_dir, fake_worker, tmp_path, capsys, monkeypatch, code, want_rc):
+def test_worker_failure_reports_stderr_with_fake_worker(zone_dir, fake_worker, tmp_path, capsys, monkeypatch, code, want_rc):
     monkeypatch.setenv("FAKE_WORKER_FAIL", code)
     rc = _bake(zone_dir, tmp_path / "out", fake_worker)
     err = capsys.readouterr().err
@@ -129,7 +129,7 @@ def test_missing_worker(zone_dir, tmp_path, capsys, monkeypatch):
         find_worker()
 
 
-def test_find_worker_order(fake_worker, monkeypatch, tmp_path):
+def test_find_worker_order_with_fake_worker(fake_worker, monkeypatch, tmp_path):
     (tmp_path / "x").mkdir()
     other = zonekit.make_fake_worker(tmp_path / "x")
     monkeypatch.setenv("BAKEFARM_WORKER", str(other))
