@@ -43,6 +43,7 @@ __all__ = [
     "find_worker",
     "run_worker",
     "bake",
+    "write_outputs",
 ]
 
 MANIFEST_SCHEMA = "bakefarm.manifest/1"
@@ -238,7 +239,15 @@ def bake(
             bar.update(task, completed=total)
     else:
         run_worker(exe, jobs_path, tiles_dir, jobs, threads)
+    return write_outputs(zone, lighting, products, quality, jobs, tiles_dir, out)
 
+
+def write_outputs(zone, lighting: Lighting | None, products: Sequence[str], quality: str,
+                  jobs: list[dict], tiles_dir: Path, out: Path) -> BakeResult:
+    """Stitch and fill the tiles ``tiles_dir/<job_id>.exr`` of ``jobs`` into ``out``: slices,
+    previews and manifest.json.  The local bake and the farm (which fetches the tiles from
+    its blob store) both end here, so the same tiles give the same bytes."""
+    out = Path(out)
     n_samples = jobs[0]["samples"] if jobs else zone.samples(quality)
     mvf = zone.bake.min_valid_fraction
     slices_dir, previews_dir = out / "slices", out / "previews"
