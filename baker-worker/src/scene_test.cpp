@@ -76,17 +76,13 @@ TEST(Scene, MalformedFilesNameTheFile) {
 }
 
 TEST(Scene, LoadsTheCornellBoxObj) {
-  const char* path = "../shared/scenes/cornell/CornellBox-Original.obj";
-  std::string found;
-  for (std::string prefix : {"", "../", "../../", "../../../"})
-    if (std::filesystem::exists(prefix + path)) found = prefix + path;
-  if (found.empty()) GTEST_SKIP() << "shared scenes not found";
+  const std::string found = std::string(BAKEFARM_SHARED_DIR) + "/scenes/cornell/CornellBox-Original.obj";
+  ASSERT_TRUE(std::filesystem::exists(found)) << found;
   Scene scene;
   scene.load_file(found);
   scene.commit();
   EXPECT_GT(scene.triangle_count(), 20u);
-  // Looking down from above the box onto its ceiling from inside? The camera sits in front
-  // (z > 0 side open): a ray from the centre of the room hits the floor's front face.
+  // A ray down from the centre of the room meets the floor's front face.
   vec3 centre = 0.5f * (scene.bounds_min() + scene.bounds_max());
   SurfaceHit down = scene.intersect(centre, vec3(0, -1, 0));
   ASSERT_TRUE(down.hit);
