@@ -54,5 +54,7 @@ add_executable(bake_tests
   src/bake_test.cpp
 )
 target_link_libraries(bake_tests PRIVATE bake GTest::gtest_main)
+# The third-party test scenes live beside the project (../shared/scenes).
+target_compile_definitions(bake_tests PRIVATE BAKEFARM_SHARED_DIR="${CMAKE_CURRENT_SOURCE_DIR}/../../shared")
 include(GoogleTest)
 gtest_discover_tests(bake_tests DISCOVERY_TIMEOUT 60)
