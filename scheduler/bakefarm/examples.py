@@ -53,8 +53,9 @@ PREVIEW_SAMPLES = 16
 FINAL_SAMPLES = 256
 TIMES_OF_DAY = ("dawn", "noon", "night")
 
-#: Where the Delft CityJSON lives when no source is given (override: $BAKEFARM_DELFT_SOURCE).
-DEFAULT_DELFT_SOURCE = Path("/work/shared/scenes/delft/delft.json")
+#: Where the Delft CityJSON lives when no source is given (override: $BAKEFARM_DELFT_SOURCE):
+#: the shared scenes folder beside the repository (<repo>/../shared).
+DEFAULT_DELFT_SOURCE = Path(__file__).resolve().parents[3] / "shared" / "scenes" / "delft" / "delft.json"
 
 _GENERATOR = "bakefarm.examples"
 _Q = 0.125  # layout grid (exactly representable in float32)
