@@ -18,6 +18,8 @@ find_package(tinyobjloader REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(glm REQUIRED)
 find_package(GTest REQUIRED)
+find_package(CURL REQUIRED)
+find_package(OpenSSL REQUIRED)
 
 # Debian's OpenImageIO target names an opencv4 include folder that is not installed.
 foreach(prop INTERFACE_INCLUDE_DIRECTORIES INTERFACE_SYSTEM_INCLUDE_DIRECTORIES)
@@ -35,14 +37,27 @@ add_library(bake STATIC
   src/integrators.cpp
   src/bake.cpp
   src/exr_io.cpp
+  src/scene_cache.cpp
 )
 target_include_directories(bake PUBLIC src)
 target_compile_definitions(bake PUBLIC BAKEFARM_VERSION="${PROJECT_VERSION}")
 target_link_libraries(bake PUBLIC embree OpenImageIO::OpenImageIO TBB::tbb TinyGLTF::TinyGLTF
   tinyobjloader::tinyobjloader nlohmann_json::nlohmann_json glm::glm)
 
+# The farm worker daemon (`bakefarm-worker run`): protocol client, blob cache, spool, lease loop.
+add_library(worker STATIC
+  src/sha256.cpp
+  src/log.cpp
+  src/http_client.cpp
+  src/protocol.cpp
+  src/blob_cache.cpp
+  src/spool.cpp
+  src/daemon.cpp
+)
+target_link_libraries(worker PUBLIC bake CURL::libcurl OpenSSL::Crypto)
+
 add_executable(bakefarm-worker src/main.cpp src/bench.cpp)
-target_link_libraries(bakefarm-worker PRIVATE bake)
+target_link_libraries(bakefarm-worker PRIVATE bake worker)
 
 enable_testing()
 add_executable(bake_tests
@@ -58,3 +73,13 @@ target_link_libraries(bake_tests PRIVATE bake GTest::gtest_main)
 target_compile_definitions(bake_tests PRIVATE BAKEFARM_SHARED_DIR="${CMAKE_CURRENT_SOURCE_DIR}/../../shared")
 include(GoogleTest)
 gtest_discover_tests(bake_tests DISCOVERY_TIMEOUT 60)
+
+add_executable(worker_tests
+  src/http_client_test.cpp
+  src/blob_cache_test.cpp
+  src/spool_test.cpp
+  src/scene_cache_test.cpp
+)
+target_link_libraries(worker_tests PRIVATE worker GTest::gtest_main)
+gtest_discover_tests(worker_tests DISCOVERY_TIMEOUT 60)
+

@@ -70,7 +70,8 @@ ThreadSetup::ThreadSetup(int threads) : impl_(std::make_unique<Impl>()) {
 }
 ThreadSetup::~ThreadSetup() = default;
 
-TileResult bake_tile(const Scene& scene, const Job& job, const RowCallback& on_row) {
+TileResult bake_tile(const Scene& scene, const Job& job, const RowCallback& on_row,
+                     const std::atomic<bool>* cancel) {
   const ZoneSpec& zone = job.zone;
   const int size = zone.level_size(job.level);
   const double texel_w = (zone.x1 - zone.x0) / size, texel_d = (zone.z1 - zone.z0) / size;
@@ -101,6 +102,7 @@ TileResult bake_tile(const Scene& scene, const Job& job, const RowCallback& on_r
     set_ftz_daz();
     const Scene::RayCounts before = Scene::thread_rays();
     for (int row = rows.begin(); row != rows.end(); ++row) {
+      if (cancel && cancel->load(std::memory_order_relaxed)) break;
       const int iy = job.tile.y + row;
       for (int col = 0; col < out.width; ++col) {
         const int ix = job.tile.x + col;
@@ -143,6 +145,7 @@ TileResult bake_tile(const Scene& scene, const Job& job, const RowCallback& on_r
     rays.local().intersect += after.intersect - before.intersect;
     rays.local().occluded += after.occluded - before.occluded;
   });
+  out.cancelled = cancel && cancel->load();
   for (const auto& r : rays) {
     out.intersect_rays += r.intersect;
     out.occluded_rays += r.occluded;

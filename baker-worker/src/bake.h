@@ -20,12 +20,16 @@ struct TileResult {
   std::vector<float> valid;     // fraction of samples that were valid
   std::vector<float> count;     // number of valid samples
   uint64_t intersect_rays = 0, occluded_rays = 0;  // rays traced
+  bool cancelled = false;       // `cancel` was set: rows are missing, do not use the result
 };
 
 // Rows finished so far, for progress reports from another thread.
 using RowCallback = std::function<void(int rows_done)>;
 
-TileResult bake_tile(const Scene& scene, const Job& job, const RowCallback& on_row = {});
+// Setting `*cancel` (from any thread) stops the bake at the next row; the result is then
+// marked `cancelled`. It never changes the bits of a bake that runs to the end.
+TileResult bake_tile(const Scene& scene, const Job& job, const RowCallback& on_row = {},
+                     const std::atomic<bool>* cancel = nullptr);
 
 // Sets flush-to-zero / denormals-are-zero on every TBB worker (Embree wants it, and it keeps
 // float results identical across threads) and optionally limits the thread count.

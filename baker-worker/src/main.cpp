@@ -1,9 +1,10 @@
-// main.cpp: bakefarm-worker subcommands: bake | bench.
+// main.cpp: bakefarm-worker subcommands: bake | bench | run.
 #include "bake.h"
 #include "check.h"
 #include "exr_io.h"
 #include "job.h"
 #include "scene.h"
+#include "scene_cache.h"
 
 #include <nlohmann/json.hpp>
 
@@ -19,6 +20,7 @@
 
 namespace bakefarm {
 int bench_main(int argc, char** argv);  // bench.cpp
+int run_main(int argc, char** argv);    // daemon.cpp
 }
 
 namespace {
@@ -32,6 +34,7 @@ const char* kUsage =
     "commands:\n"
     "  bake    bake jobs into result EXRs (docs/job-format.md)\n"
     "  bench   measure Embree throughput against the baker's effective ray rate\n"
+    "  run     the farm worker daemon: lease jobs from a scheduler (docs/protocol.md)\n"
     "\n"
     "`bakefarm-worker <command> --help` describes each command.\n";
 
@@ -87,36 +90,10 @@ class ProgressReporter {
   std::thread thread_;
 };
 
-std::string geometry_key(const Job& job) {
-  std::string key;
-  for (const auto& g : job.zone.geometry) key += g.path + "|" + g.sha256 + ";";
-  return key;
-}
-
-// Keeps the last zone's scene across jobs: consecutive jobs of one zone share its BVH.
-class SceneCache {
- public:
-  const Scene& get(const Job& job) {
-    std::string key = geometry_key(job);
-    if (!scene_ || key != key_) {
-      scene_.reset();
-      auto scene = std::make_unique<Scene>();
-      for (const auto& g : job.zone.geometry) scene->load_file(g.path);
-      scene->commit();
-      scene_ = std::move(scene);
-      key_ = key;
-    }
-    return *scene_;
-  }
-
- private:
-  std::unique_ptr<Scene> scene_;
-  std::string key_;
-};
-
 void run_job(SceneCache& cache, const Job& job, const std::string& out_path) {
   auto start = std::chrono::steady_clock::now();
-  const Scene& scene = cache.get(job);
+  std::shared_ptr<const Scene> cached = cache.get(job);
+  const Scene& scene = *cached;
   TileResult tile;
   {
     ProgressReporter progress(job.job_id, job.tile.height);
@@ -205,6 +182,7 @@ int main(int argc, char** argv) {
   try {
     if (command == "bake") return bake_main(argc, argv);
     if (command == "bench") return bench_main(argc, argv);
+    if (command == "run") return run_main(argc, argv);
     std::cerr << "bakefarm-worker: unknown command '" << command << "'\n" << kUsage;
     return 2;
   } catch (const InputError& e) {

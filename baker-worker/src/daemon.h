@@ -1,0 +1,28 @@
+// daemon.h: `bakefarm-worker run`, the lease loop of docs/protocol.md.
+#pragma once
+
+#include <string>
+
+namespace bakefarm {
+
+struct DaemonConfig {
+  std::string server;          // scheduler base URL
+  std::string token;           // the farm's worker token (registration only)
+  std::string name;            // default: host name
+  std::string cache_dir;       // blobs, zone layouts, spool
+  int threads = 0;             // 0 = all cores
+  bool once = false;           // one job, then sign off and exit
+  int wait_s = 30;             // long-poll wait (the server caps it at 60)
+  double grace_s = 25;         // on SIGTERM: finish the job if it ends within this, else sign off
+  double backoff_initial_s = 1, backoff_max_s = 60;  // retries when the server is unreachable
+  size_t scenes = 2;           // Embree scenes kept in memory (last zones)
+};
+
+// Runs until SIGTERM/SIGINT (or one job with `once`). Returns the process exit code: 0 after a
+// clean stop, 2 when the server refuses the worker token, 1 on other fatal errors.
+int run_daemon(const DaemonConfig& config);
+
+// Parses the command line of `bakefarm-worker run` and calls run_daemon.
+int run_main(int argc, char** argv);
+
+}  // namespace bakefarm
