@@ -13,7 +13,7 @@ DEMO_DIR  := out/demo
 APT_PACKAGES := build-essential cmake ninja-build pkg-config git python3 python3-venv python3-dev \
   libembree-dev libopenimageio-dev openimageio-tools libopenexr-dev libglm-dev libtbb-dev \
   libtinygltf-dev libtinyobjloader-dev nlohmann-json3-dev libcurl4-openssl-dev libssl-dev libgtest-dev \
-  libbenchmark-dev
+  libbenchmark-dev postgresql
 
 .PHONY: help setup build test test-cpp test-python demo bench clean
 
@@ -33,11 +33,11 @@ $(STAMPS)/apt: Makefile
 	fi
 	@touch $@
 
-$(STAMPS)/venv: scheduler/pyproject.toml $(STAMPS)/apt
+$(STAMPS)/venv: scheduler/pyproject.toml services/pyproject.toml $(STAMPS)/apt
 	@mkdir -p $(STAMPS)
 	@test -x $(PYTHON) || python3 -m venv $(VENV)
 	$(PYTHON) -m pip install -q --upgrade pip
-	$(PYTHON) -m pip install -q -e 'scheduler[test,delft]'
+	$(PYTHON) -m pip install -q -e 'scheduler[test,delft]' -e services
 	@touch $@
 
 setup: $(STAMPS)/apt $(STAMPS)/venv

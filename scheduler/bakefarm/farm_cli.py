@@ -1,0 +1,439 @@
+"""Farm commands of the ``bakefarm`` CLI (registered in cli.COMMAND_MODULES).
+
+    bakefarm serve   [--host H] [--port P] [--data DIR] [--db URL] [--store DIR|s3://...]
+                     [--worker-token T] [--submit-token T] [--lease-seconds S] ...
+    bakefarm worker  --count N [--server URL] [--token T] [--worker PATH] [-- EXTRA ARGS]
+    bakefarm submit  ZONE_DIR [--tod NAME] [--products LIST] [--quality Q] [--samples N]
+                     [--source artist|commit] [--ref TEXT] [--priority W] [--wait] [--out DIR]
+    bakefarm status  [--json] [--once] [--bake ID]
+    bakefarm cancel  BAKE_ID
+
+Server and tokens come from flags or the environment: ``BAKEFARM_SERVER`` (default
+http://127.0.0.1:8600), ``BAKEFARM_WORKER_TOKEN``, ``BAKEFARM_SUBMIT_TOKEN``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+DEFAULT_SERVER = "http://127.0.0.1:8600"
+TERMINAL = ("done", "failed", "cancelled")
+
+
+def _server(args) -> str:
+    return (getattr(args, "server", None) or os.environ.get("BAKEFARM_SERVER") or DEFAULT_SERVER).rstrip("/")
+
+
+def _token(args, env: str) -> str:
+    from .cli import UsageError
+
+    t = getattr(args, "token", None) or os.environ.get(env)
+    if not t:
+        raise UsageError(f"no token: pass --token or set {env}")
+    return t
+
+
+def register(sub) -> None:
+    from .cli import _positive_int, _products
+
+    s = sub.add_parser("serve", help="run the scheduler (web API + queue)")
+    s.add_argument("--host", default="127.0.0.1")
+    s.add_argument("--port", type=int, default=8600, help="0 picks a free port (see --ready-file)")
+    s.add_argument("--data", metavar="DIR", type=Path, help="state folder (default ./farm or $BAKEFARM_DATA_DIR)")
+    s.add_argument("--db", metavar="URL", help="database: SQLite file or URL, postgresql://... (default DATA/bakefarm.db)")
+    s.add_argument("--store", metavar="DIR|URL", help="blob store: folder or s3://bucket/prefix (default DATA/blobs)")
+    s.add_argument("--results", metavar="DIR", type=Path, help="assembled bakes (default DATA/results)")
+    s.add_argument("--worker-token", metavar="T", help="workers' registration secret ($BAKEFARM_WORKER_TOKEN)")
+    s.add_argument("--submit-token", metavar="T", help="submitters' secret ($BAKEFARM_SUBMIT_TOKEN)")
+    s.add_argument("--lease-seconds", type=float)
+    s.add_argument("--heartbeat-interval", type=float)
+    s.add_argument("--max-attempts", type=int)
+    s.add_argument("--blocklist-after", type=int)
+    s.add_argument("--log-level")
+    s.add_argument("--ready-file", type=Path, help="write the server's URL here once it listens")
+    s.set_defaults(run=cmd_serve)
+
+    w = sub.add_parser("worker", help="start N local C++ workers (bakefarm-worker run)")
+    w.add_argument("--count", type=_positive_int, default=1, metavar="N")
+    w.add_argument("--server", metavar="URL")
+    w.add_argument("--token", metavar="T", help="the farm's worker token ($BAKEFARM_WORKER_TOKEN)")
+    w.add_argument("--worker", metavar="PATH", help="bakefarm-worker binary")
+    w.add_argument("extra", nargs=argparse.REMAINDER, help="after --: more arguments for bakefarm-worker run")
+    w.set_defaults(run=cmd_worker)
+
+    b = sub.add_parser("submit", help="queue a bake of a zone through the farm")
+    b.add_argument("zone_dir", metavar="ZONE_DIR", type=Path)
+    b.add_argument("--tod", metavar="NAME", help="time of day (needed for irradiance)")
+    b.add_argument("--products", type=_products, default=None, metavar="LIST",
+                   help="comma-separated (default: irradiance,ao,height; ao,height without --tod)")
+    b.add_argument("--quality", choices=("preview", "final"), default="preview")
+    b.add_argument("--samples", type=_positive_int, metavar="N")
+    b.add_argument("--source", choices=("artist", "commit"), default="artist")
+    b.add_argument("--ref", default="", help="commit id or submitter name")
+    b.add_argument("--priority", type=_positive_int, metavar="W", help="fair-share weight")
+    b.add_argument("--force", action="store_true", help="bake again even if identical inputs were baked")
+    b.add_argument("--wait", action="store_true", help="wait until the bakes end")
+    b.add_argument("--out", type=Path, metavar="DIR", help="download the results here (implies --wait)")
+    b.add_argument("--server", metavar="URL")
+    b.add_argument("--token", metavar="T", help="submit token ($BAKEFARM_SUBMIT_TOKEN)")
+    b.add_argument("--json", action="store_true", help="print the bakes as JSON")
+    b.set_defaults(run=cmd_submit)
+
+    t = sub.add_parser("status", help="the farm's bakes and workers (live table)")
+    t.add_argument("--server", metavar="URL")
+    t.add_argument("--json", action="store_true", help="one JSON document, for scripts")
+    t.add_argument("--once", action="store_true", help="print the table once (default when not a terminal)")
+    t.add_argument("--bake", metavar="ID", help="one bake, with its jobs")
+    t.add_argument("--interval", type=float, default=1.0)
+    t.set_defaults(run=cmd_status)
+
+    c = sub.add_parser("cancel", help="cancel a bake and its jobs")
+    c.add_argument("bake_id", metavar="BAKE_ID")
+    c.add_argument("--server", metavar="URL")
+    c.add_argument("--token", metavar="T", help="submit token ($BAKEFARM_SUBMIT_TOKEN)")
+    c.set_defaults(run=cmd_cancel)
+
+
+# --------------------------------------------------------------------------- serve
+
+
+def cmd_serve(args) -> int:
+    import socket
+
+    import uvicorn
+    from pydantic import ValidationError
+
+    from .cli import UsageError
+
+    try:
+        from bakefarm_service import Settings, create_app
+    except ImportError as e:  # pragma: no cover
+        raise RuntimeError(f"the scheduler service is not installed (pip install -e services): {e}") from None
+    kw = {}
+    for flag, key in (("data", "data_dir"), ("db", "db_url"), ("store", "store"), ("results", "results_dir"),
+                      ("worker_token", "worker_token"), ("submit_token", "submit_token"),
+                      ("lease_seconds", "lease_seconds"), ("heartbeat_interval", "heartbeat_interval_s"),
+                      ("max_attempts", "max_attempts"), ("blocklist_after", "blocklist_after"),
+                      ("log_level", "log_level")):
+        v = getattr(args, flag)
+        if v is not None:
+            kw[key] = v
+    try:
+        settings = Settings(**kw)
+    except ValidationError as e:
+        parts = []
+        for err in e.errors():
+            loc = ".".join(str(x) for x in err.get("loc", ())) or "settings"
+            parts.append(f"{loc}: {err.get('msg')}")
+        raise UsageError("serve: bad settings: " + "; ".join(parts)) from None
+    sock = socket.socket(socket.AF_INET6 if ":" in args.host else socket.AF_INET)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((args.host, args.port))
+    except OSError as e:
+        raise UsageError(f"serve: cannot listen on {args.host}:{args.port}: {e.strerror or e}") from None
+    port = sock.getsockname()[1]
+    host = f"[{args.host}]" if ":" in args.host else args.host
+    url = f"http://{host}:{port}"
+    app = create_app(settings)
+    config = uvicorn.Config(app, log_level="warning", access_log=False, timeout_graceful_shutdown=3,
+                            lifespan="on")
+    server = uvicorn.Server(config)
+
+    if args.ready_file is not None:
+        ready = Path(args.ready_file)
+
+        async def _announce():
+            import asyncio
+
+            while not server.started:
+                await asyncio.sleep(0.02)
+            tmp = ready.with_name(ready.name + ".tmp")
+            tmp.write_text(url + "\n")
+            tmp.replace(ready)
+
+        @app.on_event("startup")  # runs before the server is marked started; the task waits for it
+        async def _ready_task():
+            import asyncio
+
+            asyncio.get_running_loop().create_task(_announce())
+
+    print(f"bakefarm scheduler on {url} (database {settings.database_url.split('@')[-1]}, "
+          f"results {settings.results_path})", file=sys.stderr, flush=True)
+    server.run(sockets=[sock])
+    return 0
+
+
+# --------------------------------------------------------------------------- worker
+
+
+def _worker_has_run(exe: Path) -> bool:
+    try:
+        r = subprocess.run([str(exe), "run", "--help"], capture_output=True, timeout=20)
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return r.returncode == 0
+
+
+def cmd_worker(args) -> int:
+    from .bake import find_worker
+    from .cli import UsageError
+
+    exe = find_worker(args.worker)
+    if not _worker_has_run(exe):
+        raise UsageError(f"{exe} has no 'run' command (the worker daemon): rebuild it")
+    token = _token(args, "BAKEFARM_WORKER_TOKEN")
+    extra = [a for a in (args.extra or []) if a != "--"]
+    cmd = [str(exe), "run", "--server", _server(args), "--token", token] + extra
+    procs = [subprocess.Popen(cmd) for _ in range(args.count)]
+    print(f"started {args.count} worker{'s' if args.count > 1 else ''}: "
+          f"{' '.join(str(p.pid) for p in procs)} -> {_server(args)}", file=sys.stderr, flush=True)
+
+    def forward(signum, _frame):
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signum)
+
+    old = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        codes = [p.wait() for p in procs]
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    return max((c for c in codes if c > 0), default=0)
+
+
+# --------------------------------------------------------------------------- client helpers
+
+
+def _client(args, token_env: str | None):
+    import httpx
+
+    headers = {}
+    if token_env is not None:
+        headers["Authorization"] = f"Bearer {_token(args, token_env)}"
+    return httpx.Client(base_url=_server(args) + "/api/v1", headers=headers, timeout=60.0)
+
+
+def _check(r, what: str):
+    if r.status_code >= 400:
+        try:
+            d = r.json()
+            msg = d.get("detail")
+            if d.get("field"):
+                msg = f"{msg} (field {d['field']})"
+        except ValueError:
+            msg = r.text[:300]
+        raise RuntimeError(f"{what}: HTTP {r.status_code}: {msg}")
+    return r
+
+
+def zone_files(zone, lighting) -> list[dict]:
+    """(path relative to the zone folder, sha256, absolute path) of every input file."""
+    from .zones import sha256_file
+
+    files = list(zone.input_files()) + (list(lighting.input_files()) if lighting is not None else [])
+    out, seen = [], set()
+    root = zone.root.resolve()
+    for f in files:
+        rel = Path(f).resolve().relative_to(root).as_posix()
+        if rel in seen:
+            continue
+        seen.add(rel)
+        out.append({"path": rel, "sha256": sha256_file(f), "file": Path(f)})
+    return out
+
+
+def upload_inputs(client, files: list[dict]) -> int:
+    """Upload the blobs the server lacks; returns how many were sent."""
+    r = _check(client.post("/blobs/missing", json={"sha256": sorted({f["sha256"] for f in files})}), "blobs")
+    missing = set(r.json()["missing"])
+    sent = 0
+    for f in files:
+        if f["sha256"] in missing:
+            _check(client.put(f"/blobs/{f['sha256']}", content=f["file"].read_bytes(),
+                              headers={"Content-Type": "application/octet-stream"}), f"upload {f['path']}")
+            missing.discard(f["sha256"])
+            sent += 1
+    return sent
+
+
+def submit(client, zone_dir: Path, tod: str | None, products, *, quality="preview", samples=None,
+           source="artist", ref="", priority=None, force=False) -> list[dict]:
+    """Validate locally, upload the inputs, queue one bake per product; returns the bakes."""
+    from .zones import load_lighting, load_zone
+
+    zone = load_zone(zone_dir)
+    lighting = load_lighting(zone, tod) if tod else None
+    if products is None:
+        products = ("irradiance", "ao", "height") if tod else ("ao", "height")
+    if "irradiance" in products and lighting is None:
+        from .cli import UsageError
+
+        raise UsageError("submit: --tod NAME is required for the irradiance product")
+    files = zone_files(zone, lighting)
+    upload_inputs(client, files)
+    bakes = []
+    for product in products:
+        use = files if product == "irradiance" else zone_files(zone, None)
+        body = {"zone": zone.name, "tod": tod if product == "irradiance" else None, "product": product,
+                "quality": quality, "samples": samples, "source": source, "source_ref": ref,
+                "priority": priority, "force": force,
+                "files": [{"path": f["path"], "sha256": f["sha256"]} for f in use]}
+        bakes.append(_check(client.post("/bakes", json=body), f"submit {product}").json())
+    return bakes
+
+
+def wait_for(client, bake_ids: list[str], *, progress: bool = False, timeout: float | None = None,
+             interval: float = 0.5) -> list[dict]:
+    deadline = None if timeout is None else time.monotonic() + timeout
+    bar = None
+    if progress:
+        from rich.console import Console
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>5.1f}%"),
+                       TimeElapsedColumn(), console=Console(stderr=True))
+        bar.start()
+        tasks = {b: bar.add_task(b[:8], total=1.0) for b in bake_ids}
+    try:
+        while True:
+            rows = [_check(client.get(f"/bakes/{b}"), "status").json() for b in bake_ids]
+            if bar is not None:
+                for r in rows:
+                    bar.update(tasks[r["bake_id"]], completed=r["progress"]["fraction"],
+                               description=f"{r['zone']} {r['tod'] or 'geom'} {r['product']} [{r['state']}]")
+            if all(r["state"] in TERMINAL for r in rows):
+                return rows
+            if deadline is not None and time.monotonic() > deadline:
+                raise RuntimeError("timed out waiting for the bakes: "
+                                   + ", ".join(f"{r['bake_id'][:8]} {r['state']}" for r in rows))
+            time.sleep(interval)
+    finally:
+        if bar is not None:
+            bar.stop()
+
+
+def download_outputs(client, bake: dict, dest: Path) -> list[Path]:
+    out = []
+    for o in bake.get("outputs", []):
+        p = dest / o["path"]
+        p.parent.mkdir(parents=True, exist_ok=True)
+        r = _check(client.get(f"/blobs/{o['sha256']}"), f"download {o['path']}")
+        tmp = p.with_name(p.name + ".part")
+        tmp.write_bytes(r.content)
+        tmp.replace(p)
+        out.append(p)
+    return out
+
+
+def cmd_submit(args) -> int:
+    with _client(args, "BAKEFARM_SUBMIT_TOKEN") as client:
+        bakes = submit(client, args.zone_dir, args.tod, args.products, quality=args.quality,
+                       samples=args.samples, source=args.source, ref=args.ref, priority=args.priority,
+                       force=args.force)
+        for b in bakes:
+            note = " (identical inputs: reusing it)" if b.get("deduplicated") else ""
+            print(f"bake {b['bake_id']} {b['zone']} {b['tod'] or 'geom'} {b['product']}: {b['state']}, "
+                  f"{b['jobs']} jobs{note}", file=sys.stderr if args.json else sys.stdout)
+        if not (args.wait or args.out):
+            if args.json:
+                print(json.dumps(bakes, indent=2))
+            return 0
+        rows = wait_for(client, [b["bake_id"] for b in bakes], progress=sys.stderr.isatty())
+        ok = all(r["state"] == "done" for r in rows)
+        for r in rows:
+            line = f"bake {r['bake_id']} {r['product']}: {r['state']}"
+            if r["state"] == "done" and r.get("result_dir"):
+                line += f" -> {r['result_dir']}"
+            elif r["message"]:
+                line += f": {r['message']}"
+            print(line, file=sys.stderr if args.json else sys.stdout)
+        if args.out and ok:
+            for r in rows:
+                files = download_outputs(client, r, args.out / r["product"])
+                print(f"{len(files)} files -> {args.out / r['product']}", file=sys.stderr if args.json else sys.stdout)
+        if args.json:
+            print(json.dumps(rows, indent=2))
+        return 0 if ok else 1
+
+
+def cmd_cancel(args) -> int:
+    with _client(args, "BAKEFARM_SUBMIT_TOKEN") as client:
+        r = _check(client.post(f"/bakes/{args.bake_id}/cancel"), "cancel").json()
+        print(f"bake {r['bake_id']}: {r['state']}")
+    return 0
+
+
+# --------------------------------------------------------------------------- status
+
+
+def _snapshot(client, bake: str | None) -> dict:
+    if bake:
+        return {"bake": _check(client.get(f"/bakes/{bake}"), "status").json()}
+    return {"bakes": _check(client.get("/bakes"), "status").json(),
+            "workers": _check(client.get("/workers"), "status").json()}
+
+
+def _table(snap: dict):
+    from rich.console import Group
+    from rich.progress_bar import ProgressBar
+    from rich.table import Table
+
+    if "bake" in snap:
+        b = snap["bake"]
+        t = Table(title=f"bake {b['bake_id']} {b['zone']} {b['tod'] or 'geom'} {b['product']}: {b['state']}")
+        for c in ("job", "state", "progress", "worker", "leases", "failures", "seconds"):
+            t.add_column(c)
+        for j in b["jobs_detail"]:
+            frac = 1.0 if j["state"] == "done" else (j["done"] / j["total"] if j["total"] else 0.0)
+            t.add_row(j["job_id"], j["state"], ProgressBar(total=1.0, completed=frac, width=20),
+                      (j["worker_id"] or "")[:8], str(j["leases"]), str(j["failures"]),
+                      f"{j['seconds']:.2f}" if j["seconds"] is not None else "")
+        return t
+    t = Table(title="bakes")
+    for c in ("bake", "zone", "tod", "product", "source", "prio", "state", "progress", "", "jobs", "leased"):
+        t.add_column(c)
+    for b in snap["bakes"]:
+        p = b["progress"]
+        t.add_row(b["bake_id"][:8], b["zone"], b["tod"] or "-", b["product"], b["source"], str(b["priority"]),
+                  b["state"], ProgressBar(total=1.0, completed=p["fraction"], width=24), f"{100 * p['fraction']:.0f}%",
+                  f"{p['done']}/{b['jobs']}", str(p["leased"]))
+    w = Table(title="workers")
+    for c in ("worker", "name", "host", "threads", "online", "job"):
+        w.add_column(c)
+    for x in snap["workers"]:
+        if x["signed_off"]:
+            continue
+        w.add_row(x["worker_id"][:8], x["name"], x["hostname"], str(x["threads"]), "yes" if x["online"] else "no",
+                  x["job_id"] or "")
+    return Group(t, w)
+
+
+def cmd_status(args) -> int:
+    from rich.console import Console
+    from rich.live import Live
+
+    with _client(args, None) as client:
+        snap = _snapshot(client, args.bake)
+        if args.json:
+            print(json.dumps(snap, indent=2))
+            return 0
+        console = Console()
+        if args.once or not console.is_terminal:
+            console.print(_table(snap))
+            return 0
+        try:
+            with Live(_table(snap), console=console, refresh_per_second=4) as live:
+                while True:
+                    time.sleep(max(0.2, args.interval))
+                    live.update(_table(_snapshot(client, args.bake)))
+        except KeyboardInterrupt:
+            return 0

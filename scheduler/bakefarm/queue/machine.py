@@ -1,0 +1,625 @@
+"""The job state machine: the one module that changes job and bake states.
+
+Job states and the only transitions::
+
+    queued --lease--> leased --result--> done
+      ^                 |  \\--failure / rejected upload / lease expiry--> queued (or failed
+      |                 |                                                   after max_attempts)
+      +---release-------+  (sign-off: back at once, not counted)
+    queued | leased --cancel--> cancelled        (the bake is cancelled or has failed)
+
+Bake states: queued -> running (first lease) -> assembling (every job done) -> done,
+or failed (a job failed: its other jobs are cancelled) or cancelled.  A bake that is
+not assembled by the farm (synthetic bakes of the benchmark) goes running -> done.
+
+Rules (docs/protocol.md, docs/farm.md):
+
+* A lease lasts ``lease_seconds`` from the last heartbeat.  Expired leases are put
+  back by :meth:`Farm.expire_leases`, which the service runs in a background task and
+  which :meth:`Farm.lease` and :meth:`Farm.heartbeat` also apply first.
+* ``failures`` counts failed, rejected and expired attempts; at ``max_attempts`` the
+  job fails with the collected messages.  A worker that failed a job (or let its
+  lease expire) is never given that job again (``job_exclusions``); one that failed
+  ``blocklist_after`` jobs of a bake is kept off that bake (``bake_blocks``).
+* Fair share between bakes by stride scheduling: each lease advances its bake's
+  virtual time ``vpass`` by ``1 / priority``, and the next lease goes to the bake with
+  work and the smallest ``vpass``.  Artist bakes (default priority 10) so get ten
+  leases for every one a commit bake (priority 1) gets, and commit bakes never
+  starve.  A new bake starts at the smallest ``vpass`` of the active bakes, so it
+  neither jumps ahead on old credit nor waits for a backlog.
+* Every method is one database transaction; each returns plain values.  Concurrent
+  callers are safe on PostgreSQL (conditional updates, row locks on the bake in
+  job-then-bake order) and serialised by ``BEGIN IMMEDIATE`` on SQLite.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import secrets
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Callable, Iterable, Sequence
+
+from sqlalchemy import and_, exists, func, insert, not_, select, update
+from sqlalchemy.engine import Connection, Engine
+from sqlalchemy.exc import IntegrityError
+
+from .models import Attempt, Bake, BakeBlock, Job, JobExclusion, Worker
+
+__all__ = ["Farm", "FarmConfig", "FarmError", "Conflict", "Forbidden", "NotFound", "Invalid",
+           "LeaseGrant", "token_hash"]
+
+W = Worker.__table__
+B = Bake.__table__
+J = Job.__table__
+A = Attempt.__table__
+X = JobExclusion.__table__
+BB = BakeBlock.__table__
+
+ACTIVE_BAKE_STATES = ("queued", "running")
+FAILURE_OUTCOMES = ("failed", "rejected", "expired")
+
+
+class FarmError(Exception):
+    """A request the state machine refuses; ``status`` is the HTTP answer."""
+
+    status = 400
+
+    def __init__(self, message: str, field: str | None = None):
+        super().__init__(message)
+        self.field = field
+
+
+class NotFound(FarmError):
+    status = 404
+
+
+class Forbidden(FarmError):
+    status = 403
+
+
+class Conflict(FarmError):
+    """The caller no longer holds the lease (or the bake is not in a state for it)."""
+
+    status = 409
+
+
+class Invalid(FarmError):
+    status = 422
+
+
+@dataclass(frozen=True)
+class FarmConfig:
+    lease_seconds: float = 30.0
+    heartbeat_interval_s: float = 5.0
+    max_attempts: int = 3
+    blocklist_after: int = 3
+    artist_priority: int = 10
+    commit_priority: int = 1
+
+
+@dataclass(frozen=True)
+class LeaseGrant:
+    lease_id: str
+    lease_expiry: float
+    job_id: int
+    bake_id: str
+    job: dict
+
+
+def token_hash(token: str) -> str:
+    return hashlib.sha256(token.encode("utf-8")).hexdigest()
+
+
+def _new_id() -> str:
+    return secrets.token_hex(16)
+
+
+class Farm:
+    """The queue over one database.  ``on_event(kind, fields)`` sees every transition
+    (after commit); ``on_queued()`` is called when jobs became leasable."""
+
+    def __init__(self, engine: Engine, config: FarmConfig | None = None, *,
+                 clock: Callable[[], float] = time.time,
+                 on_event: Callable[[str, dict], None] | None = None,
+                 on_queued: Callable[[], None] | None = None):
+        self.engine = engine
+        self.config = config or FarmConfig()
+        self.clock = clock
+        self.on_event = on_event or (lambda kind, fields: None)
+        self.on_queued = on_queued or (lambda: None)
+        self._tokens: dict[str, str] = {}
+        self._seen: dict[str, float] = {}
+        self._lock = threading.Lock()
+
+    # ------------------------------------------------------------------ plumbing
+    def _emit(self, events: list[tuple[str, dict]]) -> None:
+        queued = False
+        for kind, fields in events:
+            if kind in ("requeued", "bake_created", "released"):
+                queued = True
+            try:
+                self.on_event(kind, fields)
+            except Exception:  # pragma: no cover - observers never break the queue
+                pass
+        if queued:
+            self.on_queued()
+
+    def _tx(self, fn, *args, retries: int = 5, **kw):
+        """Run ``fn(conn, events, *args)`` in one transaction, emit its events after commit."""
+        for attempt in range(retries):
+            events: list[tuple[str, dict]] = []
+            try:
+                with self.engine.begin() as conn:
+                    out = fn(conn, events, *args, **kw)
+            except IntegrityError:
+                if attempt == retries - 1:
+                    raise
+                continue
+            self._emit(events)
+            return out
+        raise RuntimeError("unreachable")  # pragma: no cover
+
+    # ------------------------------------------------------------------ workers
+    def register_worker(self, name: str, hostname: str, version: str, threads: int) -> tuple[str, str]:
+        """A new worker; returns (worker_id, session_token).  Only the token's hash is stored."""
+        worker_id = _new_id()
+        token = secrets.token_urlsafe(32)
+        th = token_hash(token)
+        now = self.clock()
+
+        def tx(conn, events):
+            conn.execute(insert(W).values(id=worker_id, name=name, hostname=hostname, version=version,
+                                          threads=threads, token_hash=th, registered_at=now,
+                                          last_seen=now, signed_off=False))
+            events.append(("worker_registered", {"worker_id": worker_id, "name": name,
+                                                 "hostname": hostname, "version": version}))
+
+        self._tx(tx)
+        with self._lock:
+            self._tokens[th] = worker_id
+        return worker_id, token
+
+    def worker_for_token(self, token: str) -> str | None:
+        """The worker a session token belongs to (None if unknown or signed off)."""
+        th = token_hash(token)
+        with self._lock:
+            wid = self._tokens.get(th)
+        if wid is not None:
+            return wid
+        with self.engine.connect() as conn:
+            row = conn.execute(select(W.c.id).where(W.c.token_hash == th, W.c.signed_off.is_(False))).first()
+        if row is None:
+            return None
+        with self._lock:
+            self._tokens[th] = row.id
+        return row.id
+
+    def _touch(self, conn: Connection, worker_id: str, now: float) -> None:
+        if now - self._seen.get(worker_id, 0.0) >= 2.0:
+            conn.execute(update(W).where(W.c.id == worker_id).values(last_seen=now))
+            self._seen[worker_id] = now
+
+    def sign_off(self, worker_id: str) -> int:
+        """The worker leaves: its leases go back to the queue at once (not counted as failures)."""
+        now = self.clock()
+
+        def tx(conn, events):
+            rows = conn.execute(select(J).where(J.c.worker_id == worker_id, J.c.state == "leased")).all()
+            for job in rows:
+                self._end_attempt(conn, events, job, "released", "worker signed off", now)
+            conn.execute(update(W).where(W.c.id == worker_id).values(signed_off=True, last_seen=now))
+            events.append(("worker_signed_off", {"worker_id": worker_id, "released": len(rows)}))
+            return len(rows)
+
+        n = self._tx(tx)
+        with self._lock:
+            for k in [k for k, v in self._tokens.items() if v == worker_id]:
+                del self._tokens[k]
+        return n
+
+    # ------------------------------------------------------------------ bakes
+    def find_bake(self, key: str) -> dict | None:
+        """The newest bake with this key that is not failed or cancelled (dedupe)."""
+        with self.engine.connect() as conn:
+            row = conn.execute(select(B).where(B.c.key == key, B.c.state.not_in(("failed", "cancelled")))
+                               .order_by(B.c.seq.desc()).limit(1)).first()
+        return dict(row._mapping) if row else None
+
+    def create_bake(self, *, zone: str, tod: str | None, product: str, quality: str,
+                    source: str, jobs: Sequence[dict], key: str, source_ref: str = "",
+                    priority: int | None = None, samples: int | None = None,
+                    inputs: Iterable[dict] = (), assemble: bool = True) -> str:
+        """Queue a bake and its jobs (protocol job documents, in order); returns its id."""
+        if source not in ("commit", "artist"):
+            raise Invalid(f"source must be commit or artist, got {source!r}", "source")
+        if priority is None:
+            priority = self.config.artist_priority if source == "artist" else self.config.commit_priority
+        if priority < 1:
+            raise Invalid("priority must be at least 1", "priority")
+        if not jobs:
+            raise Invalid("a bake needs at least one job", "jobs")
+        bake_id = _new_id()
+        now = self.clock()
+        inputs_json = json.dumps(list(inputs), sort_keys=True)
+
+        def tx(conn, events):
+            seq = (conn.execute(select(func.max(B.c.seq))).scalar() or 0) + 1
+            vmin = conn.execute(select(func.min(B.c.vpass)).where(B.c.state.in_(ACTIVE_BAKE_STATES))).scalar()
+            conn.execute(insert(B).values(
+                id=bake_id, seq=seq, key=key, zone=zone, tod=tod, product=product, quality=quality,
+                samples=samples, source=source, source_ref=source_ref, priority=priority,
+                vpass=float(vmin or 0.0), state="queued", inputs=inputs_json, job_count=len(jobs),
+                created_at=now, message="", assemble=assemble))
+            conn.execute(insert(J), [{
+                "bake_id": bake_id, "seq": i, "name": str(doc["job_id"]), "product": str(doc["product"]),
+                "level": int(doc["level"]), "tile_w": int(doc["tile"]["width"]),
+                "tile_h": int(doc["tile"]["height"]), "doc": json.dumps(doc, sort_keys=True),
+                "state": "queued", "leases": 0, "failures": 0, "progress_done": 0, "progress_total": 0,
+                "message": "",
+            } for i, doc in enumerate(jobs)])
+            events.append(("bake_created", {"bake_id": bake_id, "zone": zone, "tod": tod,
+                                            "product": product, "source": source, "priority": priority,
+                                            "jobs": len(jobs)}))
+
+        self._tx(tx)
+        return bake_id
+
+    def cancel_bake(self, bake_id: str) -> dict:
+        now = self.clock()
+
+        def tx(conn, events):
+            bake = conn.execute(select(B).where(B.c.id == bake_id)).first()
+            if bake is None:
+                raise NotFound(f"no bake {bake_id}", "bake_id")
+            if bake.state in ("done", "failed", "cancelled"):
+                raise Conflict(f"bake {bake_id} is already {bake.state}", "bake_id")
+            self._cancel_jobs(conn, events, bake_id, now, "bake cancelled")
+            conn.execute(update(B).where(B.c.id == bake_id).values(state="cancelled", finished_at=now,
+                                                                    message="cancelled"))
+            events.append(("bake_cancelled", {"bake_id": bake_id}))
+
+        self._tx(tx)
+        return self.bake(bake_id)
+
+    def _cancel_jobs(self, conn, events, bake_id: str, now: float, why: str) -> None:
+        leased = conn.execute(select(J.c.id, J.c.lease_id, J.c.worker_id).where(
+            J.c.bake_id == bake_id, J.c.state == "leased")).all()
+        for j in leased:
+            conn.execute(update(A).where(A.c.lease_id == j.lease_id, A.c.outcome.is_(None))
+                         .values(outcome="cancelled", ended_at=now, message=why))
+        # leased jobs keep lease_id/worker_id so that a heartbeat answers "abort"
+        conn.execute(update(J).where(J.c.bake_id == bake_id, J.c.state.in_(("queued", "leased")))
+                     .values(state="cancelled", lease_expiry=None))
+
+    # ------------------------------------------------------------------ leases
+    def lease(self, worker_id: str) -> LeaseGrant | None:
+        """The next job for this worker, or None when there is none it may take."""
+        now = self.clock()
+        self.expire_leases(now)
+        expiry = now + self.config.lease_seconds
+
+        def tx(conn, events):
+            self._touch(conn, worker_id, now)
+            excluded = exists().where(X.c.job_id == J.c.id, X.c.worker_id == worker_id)
+            has_work = exists().where(J.c.bake_id == B.c.id, J.c.state == "queued", not_(excluded))
+            blocked = exists().where(BB.c.bake_id == B.c.id, BB.c.worker_id == worker_id)
+            cands = conn.execute(
+                select(B.c.id, B.c.priority, B.c.state)
+                .where(B.c.state.in_(ACTIVE_BAKE_STATES), has_work, not_(blocked))
+                .order_by(B.c.vpass, B.c.priority.desc(), B.c.seq).limit(4)).all()
+            for bake in cands:
+                for _ in range(8):
+                    job = conn.execute(
+                        select(J.c.id, J.c.doc, J.c.name).where(J.c.bake_id == bake.id, J.c.state == "queued",
+                                                                not_(excluded))
+                        .order_by(J.c.seq).limit(1)).first()
+                    if job is None:
+                        break
+                    lease_id = _new_id()
+                    got = conn.execute(update(J).where(J.c.id == job.id, J.c.state == "queued").values(
+                        state="leased", lease_id=lease_id, worker_id=worker_id, lease_expiry=expiry,
+                        leased_at=now, leases=J.c.leases + 1, progress_done=0, progress_total=0)).rowcount
+                    if got != 1:
+                        continue  # taken by a concurrent lease (PostgreSQL): try the next one
+                    conn.execute(insert(A).values(lease_id=lease_id, job_id=job.id, bake_id=bake.id,
+                                                  worker_id=worker_id, started_at=now, message=""))
+                    vals: dict[str, Any] = {"vpass": B.c.vpass + 1.0 / bake.priority}
+                    if bake.state == "queued":
+                        vals.update(state="running", started_at=now)
+                    conn.execute(update(B).where(B.c.id == bake.id).values(**vals))
+                    events.append(("leased", {"job_id": job.name, "job": job.id, "bake_id": bake.id,
+                                              "worker_id": worker_id, "lease_id": lease_id}))
+                    return LeaseGrant(lease_id, expiry, job.id, bake.id, json.loads(job.doc))
+            return None
+
+        return self._tx(tx)
+
+    def _lease_row(self, conn, lease_id: str, worker_id: str | None):
+        att = conn.execute(select(A).where(A.c.lease_id == lease_id)).first()
+        if att is None:
+            raise NotFound(f"no lease {lease_id}", "lease_id")
+        if worker_id is not None and att.worker_id != worker_id:
+            raise Forbidden(f"lease {lease_id} belongs to another worker", "lease_id")
+        job = conn.execute(select(J).where(J.c.id == att.job_id)).first()
+        return att, job
+
+    def heartbeat(self, worker_id: str, lease_id: str, done: int, total: int) -> tuple[str, float | None]:
+        """Extend a lease; returns (action, lease_expiry).  Conflict when the lease is lost."""
+        now = self.clock()
+
+        def tx(conn, events):
+            att, job = self._lease_row(conn, lease_id, worker_id)
+            self._touch(conn, worker_id, now)
+            if job.lease_id != lease_id or job.state not in ("leased", "cancelled"):
+                raise Conflict(f"lease {lease_id} is no longer held (job {job.name} is {job.state})", "lease_id")
+            if job.state == "cancelled":
+                return "abort", None
+            if job.lease_expiry is not None and job.lease_expiry < now:
+                self._end_attempt(conn, events, job, "expired", "lease expired", now)
+                raise _Deferred(Conflict(f"lease {lease_id} expired", "lease_id"))
+            expiry = now + self.config.lease_seconds
+            conn.execute(update(J).where(J.c.id == job.id).values(
+                lease_expiry=expiry, progress_done=max(0, int(done)), progress_total=max(0, int(total))))
+            return "continue", expiry
+
+        return self._run_deferred(tx)
+
+    def _run_deferred(self, tx):
+        """Run ``tx``; a _Deferred error commits the transaction's changes, then raises."""
+        box: list[FarmError] = []
+
+        def wrapped(conn, events):
+            try:
+                return tx(conn, events)
+            except _Deferred as d:
+                box.append(d.error)
+                return None
+
+        out = self._tx(wrapped)
+        if box:
+            raise box[0]
+        return out
+
+    def lease_info(self, lease_id: str, worker_id: str | None = None) -> dict:
+        """What the result endpoint needs to know before it reads the upload."""
+        with self.engine.connect() as conn:
+            att, job = self._lease_row(conn, lease_id, worker_id)
+        held = job.lease_id == lease_id and job.state == "leased"
+        return {"lease_id": lease_id, "worker_id": att.worker_id, "job": job.id, "job_id": job.name,
+                "bake_id": job.bake_id, "state": job.state, "held": held, "product": job.product,
+                "level": job.level, "width": job.tile_w, "height": job.tile_h,
+                "result_sha256": job.result_sha256, "expired": held and (job.lease_expiry or 0) < self.clock()}
+
+    def complete(self, worker_id: str, lease_id: str, sha256: str, size: int) -> tuple[str, str | None]:
+        """Record a verified result.  Returns ("created" | "identical", bake_id if the bake's
+        last job just finished).  Conflict when the lease is lost and the hash differs."""
+        now = self.clock()
+
+        def tx(conn, events):
+            att, job = self._lease_row(conn, lease_id, worker_id)
+            held = job.lease_id == lease_id and job.state == "leased"
+            if held and job.lease_expiry is not None and job.lease_expiry < now:
+                self._end_attempt(conn, events, job, "expired", "lease expired before the upload", now)
+                held = False
+                job = conn.execute(select(J).where(J.c.id == job.id)).first()
+            if not held:
+                if job.state == "done" and job.result_sha256 == sha256:
+                    events.append(("result_identical", {"job_id": job.name, "bake_id": job.bake_id,
+                                                        "worker_id": worker_id, "lease_id": lease_id}))
+                    return "identical", None
+                raise _Deferred(Conflict(
+                    f"lease {lease_id} is no longer held (job {job.name} is {job.state}"
+                    + (", its recorded result differs" if job.result_sha256 else "") + ")", "lease_id"))
+            seconds = now - (job.leased_at or now)
+            conn.execute(update(J).where(J.c.id == job.id).values(
+                state="done", result_sha256=sha256, result_size=size, seconds=seconds, lease_expiry=None,
+                progress_done=job.progress_total or job.tile_h, progress_total=job.progress_total or job.tile_h))
+            conn.execute(update(A).where(A.c.lease_id == lease_id).values(outcome="done", ended_at=now))
+            events.append(("done", {"job_id": job.name, "bake_id": job.bake_id, "worker_id": worker_id,
+                                    "lease_id": lease_id, "sha256": sha256, "seconds": seconds}))
+            bake = conn.execute(select(B).where(B.c.id == job.bake_id).with_for_update()).first()
+            left = conn.execute(select(func.count()).select_from(J).where(
+                J.c.bake_id == job.bake_id, J.c.state != "done")).scalar()
+            if left == 0 and bake.state in ACTIVE_BAKE_STATES:
+                state = "assembling" if bake.assemble else "done"
+                vals: dict[str, Any] = {"state": state}
+                if state == "done":
+                    vals["finished_at"] = now
+                conn.execute(update(B).where(B.c.id == job.bake_id).values(**vals))
+                events.append(("bake_" + state, {"bake_id": job.bake_id}))
+                return "created", job.bake_id if state == "assembling" else None
+            return "created", None
+
+        return self._run_deferred(tx)
+
+    def fail(self, worker_id: str, lease_id: str, message: str, *, bad_input: bool = False,
+             outcome: str = "failed") -> str:
+        """The worker reports failure (or its upload was rejected: ``outcome="rejected"``).
+        Returns the job's new state.  Conflict when the lease is no longer held."""
+        now = self.clock()
+        if outcome not in ("failed", "rejected"):
+            raise ValueError(outcome)
+
+        def tx(conn, events):
+            att, job = self._lease_row(conn, lease_id, worker_id)
+            if job.lease_id != lease_id or job.state != "leased":
+                raise Conflict(f"lease {lease_id} is no longer held (job {job.name} is {job.state})", "lease_id")
+            text = ("bad input: " if bad_input else "") + (message or "(no message)")
+            return self._end_attempt(conn, events, job, outcome, text, now)
+
+        return self._tx(tx)
+
+    def expire_leases(self, now: float | None = None) -> int:
+        """Put every job whose lease has expired back in the queue; returns how many."""
+        now = self.clock() if now is None else now
+        with self.engine.connect() as conn:
+            first = conn.execute(select(J.c.id).where(J.c.state == "leased", J.c.lease_expiry < now).limit(1)).first()
+        if first is None:
+            return 0
+
+        def tx(conn, events):
+            rows = conn.execute(select(J).where(J.c.state == "leased", J.c.lease_expiry < now)).all()
+            for job in rows:
+                self._end_attempt(conn, events, job, "expired", "lease expired", now)
+            return len(rows)
+
+        return self._tx(tx)
+
+    def _end_attempt(self, conn, events, job, outcome: str, message: str, now: float) -> str:
+        """End the job's current lease with ``outcome``; requeue, or fail it at max_attempts."""
+        lease_id, worker_id = job.lease_id, job.worker_id
+        got = conn.execute(update(J).where(J.c.id == job.id, J.c.lease_id == lease_id, J.c.state == "leased")
+                           .values(state="queued", lease_id=None, worker_id=None, lease_expiry=None,
+                                   progress_done=0, progress_total=0)).rowcount
+        if got != 1:
+            return job.state
+        conn.execute(update(A).where(A.c.lease_id == lease_id).values(outcome=outcome, ended_at=now,
+                                                                      message=message))
+        fields = {"job_id": job.name, "bake_id": job.bake_id, "worker_id": worker_id, "lease_id": lease_id,
+                  "outcome": outcome, "message": message}
+        if outcome not in FAILURE_OUTCOMES:
+            events.append(("released", fields))
+            return "queued"
+        failures = job.failures + 1
+        conn.execute(update(J).where(J.c.id == job.id).values(failures=failures))
+        if conn.execute(select(X.c.job_id).where(X.c.job_id == job.id, X.c.worker_id == worker_id)).first() is None:
+            conn.execute(insert(X).values(job_id=job.id, worker_id=worker_id))
+        # blocklist: the worker's failed attempts on distinct jobs of this bake
+        n = conn.execute(select(func.count(func.distinct(A.c.job_id))).where(
+            A.c.bake_id == job.bake_id, A.c.worker_id == worker_id, A.c.outcome.in_(FAILURE_OUTCOMES))).scalar()
+        if n >= self.config.blocklist_after and conn.execute(select(BB.c.bake_id).where(
+                BB.c.bake_id == job.bake_id, BB.c.worker_id == worker_id)).first() is None:
+            conn.execute(insert(BB).values(bake_id=job.bake_id, worker_id=worker_id, created_at=now))
+            events.append(("worker_blocklisted", {"bake_id": job.bake_id, "worker_id": worker_id,
+                                                  "failed_jobs": n}))
+        if failures < self.config.max_attempts:
+            events.append(("requeued", fields | {"failures": failures}))
+            return "queued"
+        msgs = conn.execute(select(A.c.worker_id, A.c.outcome, A.c.message).where(
+            A.c.job_id == job.id, A.c.outcome.in_(FAILURE_OUTCOMES)).order_by(A.c.started_at)).all()
+        text = f"{job.name} failed after {failures} attempts: " + "; ".join(
+            f"worker {m.worker_id[:8]} {m.outcome}: {m.message}" for m in msgs)
+        conn.execute(update(J).where(J.c.id == job.id).values(state="failed", message=text))
+        events.append(("failed", fields | {"message": text}))
+        bake = conn.execute(select(B).where(B.c.id == job.bake_id).with_for_update()).first()
+        if bake.state in ACTIVE_BAKE_STATES:
+            self._cancel_jobs(conn, events, job.bake_id, now, "another job of the bake failed")
+            conn.execute(update(B).where(B.c.id == job.bake_id).values(state="failed", finished_at=now,
+                                                                        message=text))
+            events.append(("bake_failed", {"bake_id": job.bake_id, "message": text}))
+        return "failed"
+
+    # ------------------------------------------------------------------ assembly
+    def bakes_to_assemble(self) -> list[str]:
+        with self.engine.connect() as conn:
+            return [r.id for r in conn.execute(select(B.c.id).where(B.c.state == "assembling").order_by(B.c.seq))]
+
+    def finish_assembly(self, bake_id: str, result: dict | None, error: str | None = None) -> None:
+        now = self.clock()
+
+        def tx(conn, events):
+            bake = conn.execute(select(B).where(B.c.id == bake_id).with_for_update()).first()
+            if bake is None or bake.state != "assembling":
+                return
+            if error is None:
+                conn.execute(update(B).where(B.c.id == bake_id).values(
+                    state="done", finished_at=now, result=json.dumps(result, sort_keys=True)))
+                events.append(("bake_done", {"bake_id": bake_id}))
+            else:
+                conn.execute(update(B).where(B.c.id == bake_id).values(state="failed", finished_at=now,
+                                                                        message=f"assembly failed: {error}"))
+                events.append(("bake_failed", {"bake_id": bake_id, "message": error}))
+
+        self._tx(tx)
+
+    # ------------------------------------------------------------------ reads
+    def bake_row(self, bake_id: str) -> dict:
+        with self.engine.connect() as conn:
+            row = conn.execute(select(B).where(B.c.id == bake_id)).first()
+        if row is None:
+            raise NotFound(f"no bake {bake_id}", "bake_id")
+        return dict(row._mapping)
+
+    def jobs(self, bake_id: str, *, with_docs: bool = False) -> list[dict]:
+        cols = [c for c in J.c if with_docs or c.name != "doc"]
+        with self.engine.connect() as conn:
+            rows = conn.execute(select(*cols).where(J.c.bake_id == bake_id).order_by(J.c.seq)).all()
+        return [dict(r._mapping) for r in rows]
+
+    def attempts(self, bake_id: str) -> list[dict]:
+        with self.engine.connect() as conn:
+            rows = conn.execute(select(A).where(A.c.bake_id == bake_id).order_by(A.c.started_at)).all()
+        return [dict(r._mapping) for r in rows]
+
+    def _progress(self, conn, bake_ids: list[str]) -> dict[str, dict]:
+        out: dict[str, dict] = {b: {"queued": 0, "leased": 0, "done": 0, "failed": 0, "cancelled": 0,
+                                    "rows_total": 0, "rows_done": 0.0} for b in bake_ids}
+        if not bake_ids:
+            return out
+        rows = conn.execute(select(J.c.bake_id, J.c.state, func.count(), func.sum(J.c.tile_h))
+                            .where(J.c.bake_id.in_(bake_ids)).group_by(J.c.bake_id, J.c.state)).all()
+        for bid, state, n, rows_h in rows:
+            p = out[bid]
+            p[state] = int(n)
+            p["rows_total"] += int(rows_h or 0)
+            if state == "done":
+                p["rows_done"] += float(rows_h or 0)
+        part = conn.execute(select(J.c.bake_id, J.c.tile_h, J.c.progress_done, J.c.progress_total).where(
+            J.c.bake_id.in_(bake_ids), J.c.state == "leased", J.c.progress_total > 0)).all()
+        for bid, h, d, t in part:
+            out[bid]["rows_done"] += h * min(1.0, d / t)
+        return out
+
+    def bake(self, bake_id: str) -> dict:
+        with self.engine.connect() as conn:
+            row = conn.execute(select(B).where(B.c.id == bake_id)).first()
+            if row is None:
+                raise NotFound(f"no bake {bake_id}", "bake_id")
+            d = dict(row._mapping)
+            d["progress"] = self._progress(conn, [bake_id])[bake_id]
+        return d
+
+    def list_bakes(self, limit: int = 200, states: Sequence[str] | None = None) -> list[dict]:
+        with self.engine.connect() as conn:
+            q = select(B).order_by(B.c.seq.desc()).limit(limit)
+            if states:
+                q = q.where(B.c.state.in_(list(states)))
+            rows = [dict(r._mapping) for r in conn.execute(q)]
+            prog = self._progress(conn, [r["id"] for r in rows])
+        for r in rows:
+            r["progress"] = prog[r["id"]]
+        return rows
+
+    def list_workers(self) -> list[dict]:
+        now = self.clock()
+        with self.engine.connect() as conn:
+            rows = [dict(r._mapping) for r in conn.execute(select(W).order_by(W.c.registered_at))]
+            busy = dict(conn.execute(select(J.c.worker_id, J.c.name).where(J.c.state == "leased")).all())
+        online_for = self.config.lease_seconds + 60.0
+        for r in rows:
+            r.pop("token_hash", None)
+            r["online"] = (not r["signed_off"]) and now - r["last_seen"] <= online_for
+            r["job_id"] = busy.get(r["id"])
+        return rows
+
+    def stats(self) -> dict:
+        """Numbers for /metrics: jobs and bakes by state, online workers."""
+        now = self.clock()
+        with self.engine.connect() as conn:
+            jobs = dict(conn.execute(select(J.c.state, func.count()).group_by(J.c.state)).all())
+            bakes = dict(conn.execute(select(B.c.state, func.count()).group_by(B.c.state)).all())
+            online = conn.execute(select(func.count()).select_from(W).where(
+                W.c.signed_off.is_(False), W.c.last_seen >= now - (self.config.lease_seconds + 60.0))).scalar()
+        return {"jobs": {k: int(v) for k, v in jobs.items()}, "bakes": {k: int(v) for k, v in bakes.items()},
+                "workers_online": int(online or 0)}
+
+
+class _Deferred(Exception):
+    """Raised inside a transaction to commit what was done and then raise ``error``."""
+
+    def __init__(self, error: FarmError):
+        super().__init__(str(error))
+        self.error = error

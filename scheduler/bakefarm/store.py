@@ -1,0 +1,338 @@
+"""Content-addressed blob store (sha256): zone inputs and bake results.
+
+One interface, two backends:
+
+* :class:`LocalStore` -- a directory, ``<root>/<aa>/<bb>/<sha256>`` (the default);
+* :class:`S3Store` -- any S3-compatible object store through boto3,
+  key ``<prefix><aa>/<sha256>``.
+
+A blob is named only by its hash, and every entry point checks the name
+against ``^[0-9a-f]{64}$`` (:func:`check_sha256`) before a path or key is
+made from it, so no name can point outside the store: there is nothing to
+traverse.  Writes verify the hash of the bytes they store and are atomic
+(temporary file + rename locally; S3 puts are atomic), so a reader never sees
+half a blob and a duplicate write is harmless.
+
+``open_store(spec)`` makes a store from a settings string: a directory path,
+``file:///dir`` or ``s3://bucket/prefix`` (endpoint, region and credentials
+from boto3's usual environment, or ``?endpoint_url=...`` in the spec).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import os
+import re
+import tempfile
+from pathlib import Path
+from typing import BinaryIO, Iterable, Iterator
+from urllib.parse import parse_qs, urlparse
+
+__all__ = [
+    "SHA256_RE",
+    "BlobError",
+    "BlobNotFound",
+    "BlobHashMismatch",
+    "check_sha256",
+    "sha256_bytes",
+    "BlobStore",
+    "LocalStore",
+    "S3Store",
+    "open_store",
+]
+
+SHA256_RE = re.compile(r"^[0-9a-f]{64}$")
+_CHUNK = 1 << 20
+
+
+class BlobError(Exception):
+    """A blob operation failed."""
+
+
+class BlobNotFound(BlobError, KeyError):
+    pass
+
+
+class BlobHashMismatch(BlobError, ValueError):
+    pass
+
+
+def check_sha256(sha: str) -> str:
+    """``sha`` if it is 64 lower-case hex digits, else ValueError.  The only way to a path."""
+    if not isinstance(sha, str) or not SHA256_RE.fullmatch(sha):
+        raise ValueError(f"not a sha256 (64 lower-case hex digits): {str(sha)[:80]!r}")
+    return sha
+
+
+def sha256_bytes(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+class BlobStore:
+    """The interface.  Subclasses implement ``_has``, ``_size``, ``_put_file``, ``_open``, ``_delete``."""
+
+    def has(self, sha: str) -> bool:
+        return self._has(check_sha256(sha))
+
+    def size(self, sha: str) -> int | None:
+        """Size in bytes, None when absent."""
+        return self._size(check_sha256(sha))
+
+    def missing(self, shas: Iterable[str]) -> list[str]:
+        """The hashes of ``shas`` not in the store (order kept, duplicates dropped)."""
+        out, seen = [], set()
+        for s in shas:
+            check_sha256(s)
+            if s not in seen:
+                seen.add(s)
+                if not self._has(s):
+                    out.append(s)
+        return out
+
+    def put_bytes(self, data: bytes, sha: str | None = None) -> str:
+        """Store ``data``; if ``sha`` is given the bytes must hash to it.  Returns the hash."""
+        actual = sha256_bytes(data)
+        if sha is not None and check_sha256(sha) != actual:
+            raise BlobHashMismatch(f"bytes hash to {actual}, not {sha}")
+        if not self._has(actual):
+            self._put_bytes(actual, data)
+        return actual
+
+    def put_file(self, path: Path | str, sha: str | None = None) -> str:
+        """Store a file's bytes (streamed); returns the hash."""
+        h = hashlib.sha256()
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(_CHUNK), b""):
+                h.update(block)
+        actual = h.hexdigest()
+        if sha is not None and check_sha256(sha) != actual:
+            raise BlobHashMismatch(f"{path}: hashes to {actual}, not {sha}")
+        if not self._has(actual):
+            self._put_file(actual, Path(path))
+        return actual
+
+    def get_bytes(self, sha: str) -> bytes:
+        with self.open(sha) as f:
+            return f.read()
+
+    def open(self, sha: str) -> BinaryIO:
+        """A readable binary file object; BlobNotFound when absent."""
+        return self._open(check_sha256(sha))
+
+    def iter_chunks(self, sha: str, chunk: int = _CHUNK) -> Iterator[bytes]:
+        with self.open(sha) as f:
+            for block in iter(lambda: f.read(chunk), b""):
+                yield block
+
+    def get_file(self, sha: str, dest: Path | str) -> Path:
+        """Copy a blob to ``dest`` atomically, verifying its hash on the way."""
+        dest = Path(dest)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        h = hashlib.sha256()
+        fd, tmp = tempfile.mkstemp(dir=dest.parent, prefix=f".{dest.name}.")
+        try:
+            with os.fdopen(fd, "wb") as out:
+                for block in self.iter_chunks(sha):
+                    h.update(block)
+                    out.write(block)
+            if h.hexdigest() != sha:
+                raise BlobHashMismatch(f"blob {sha} is corrupt in the store (hashes to {h.hexdigest()})")
+            os.replace(tmp, dest)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return dest
+
+    def delete(self, sha: str) -> None:
+        self._delete(check_sha256(sha))
+
+    # backends -------------------------------------------------------------------------
+    def _has(self, sha: str) -> bool:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def _size(self, sha: str) -> int | None:  # pragma: no cover
+        raise NotImplementedError
+
+    def _put_bytes(self, sha: str, data: bytes) -> None:
+        fd, tmp = tempfile.mkstemp(prefix="bakefarm-blob-")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+            self._put_file(sha, Path(tmp))
+        finally:
+            Path(tmp).unlink(missing_ok=True)
+
+    def _put_file(self, sha: str, path: Path) -> None:  # pragma: no cover
+        raise NotImplementedError
+
+    def _open(self, sha: str) -> BinaryIO:  # pragma: no cover
+        raise NotImplementedError
+
+    def _delete(self, sha: str) -> None:  # pragma: no cover
+        raise NotImplementedError
+
+
+class LocalStore(BlobStore):
+    """Blobs in a directory: ``<root>/<sha[0:2]>/<sha[2:4]>/<sha>``."""
+
+    def __init__(self, root: Path | str):
+        self.root = Path(root).absolute()
+        self.root.mkdir(parents=True, exist_ok=True)
+        self._tmp = self.root / "tmp"
+        self._tmp.mkdir(exist_ok=True)
+
+    def __repr__(self) -> str:
+        return f"LocalStore({str(self.root)!r})"
+
+    def path(self, sha: str) -> Path:
+        sha = check_sha256(sha)
+        return self.root / sha[:2] / sha[2:4] / sha
+
+    def _has(self, sha: str) -> bool:
+        return self.path(sha).is_file()
+
+    def _size(self, sha: str) -> int | None:
+        try:
+            return self.path(sha).stat().st_size
+        except FileNotFoundError:
+            return None
+
+    def _write_atomic(self, sha: str, write) -> None:
+        dest = self.path(sha)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=self._tmp, prefix=sha[:16] + ".")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                write(f)
+            os.replace(tmp, dest)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+    def _put_bytes(self, sha: str, data: bytes) -> None:
+        self._write_atomic(sha, lambda f: f.write(data))
+
+    def _put_file(self, sha: str, path: Path) -> None:
+        def copy(f):
+            with open(path, "rb") as src:
+                for block in iter(lambda: src.read(_CHUNK), b""):
+                    f.write(block)
+
+        self._write_atomic(sha, copy)
+
+    def _open(self, sha: str) -> BinaryIO:
+        try:
+            return open(self.path(sha), "rb")
+        except FileNotFoundError:
+            raise BlobNotFound(sha) from None
+
+    def _delete(self, sha: str) -> None:
+        self.path(sha).unlink(missing_ok=True)
+
+
+class S3Store(BlobStore):
+    """Blobs in an S3-compatible bucket, key ``<prefix><sha[0:2]>/<sha>``."""
+
+    def __init__(self, bucket: str, prefix: str = "", *, endpoint_url: str | None = None,
+                 region_name: str | None = None, client=None, create_bucket: bool = False, **client_kw):
+        if client is None:
+            import boto3
+
+            client = boto3.client("s3", endpoint_url=endpoint_url, region_name=region_name, **client_kw)
+        self.client = client
+        self.bucket = bucket
+        self.prefix = prefix.strip("/") + "/" if prefix.strip("/") else ""
+        if create_bucket:
+            try:
+                self.client.head_bucket(Bucket=bucket)
+            except Exception:
+                self.client.create_bucket(Bucket=bucket)
+
+    def __repr__(self) -> str:
+        return f"S3Store(s3://{self.bucket}/{self.prefix})"
+
+    def key(self, sha: str) -> str:
+        sha = check_sha256(sha)
+        return f"{self.prefix}{sha[:2]}/{sha}"
+
+    def _head(self, sha: str):
+        from botocore.exceptions import ClientError
+
+        try:
+            return self.client.head_object(Bucket=self.bucket, Key=self.key(sha))
+        except ClientError as e:
+            code = str(e.response.get("Error", {}).get("Code", ""))
+            if code in ("404", "NoSuchKey", "NotFound"):
+                return None
+            raise BlobError(f"S3 head {self.key(sha)}: {e}") from None
+
+    def _has(self, sha: str) -> bool:
+        return self._head(sha) is not None
+
+    def _size(self, sha: str) -> int | None:
+        h = self._head(sha)
+        return None if h is None else int(h["ContentLength"])
+
+    def _put_bytes(self, sha: str, data: bytes) -> None:
+        self.client.put_object(Bucket=self.bucket, Key=self.key(sha), Body=data)
+
+    def _put_file(self, sha: str, path: Path) -> None:
+        self.client.upload_file(str(path), self.bucket, self.key(sha))
+
+    def _open(self, sha: str) -> BinaryIO:
+        from botocore.exceptions import ClientError
+
+        try:
+            obj = self.client.get_object(Bucket=self.bucket, Key=self.key(sha))
+        except ClientError as e:
+            code = str(e.response.get("Error", {}).get("Code", ""))
+            if code in ("404", "NoSuchKey", "NotFound"):
+                raise BlobNotFound(sha) from None
+            raise BlobError(f"S3 get {self.key(sha)}: {e}") from None
+        body = obj["Body"]
+        return _Closing(body)
+
+    def _delete(self, sha: str) -> None:
+        self.client.delete_object(Bucket=self.bucket, Key=self.key(sha))
+
+
+class _Closing(io.RawIOBase):
+    """A botocore StreamingBody as a context-managed binary file."""
+
+    def __init__(self, body):
+        self._body = body
+
+    def readable(self) -> bool:
+        return True
+
+    def read(self, n: int = -1) -> bytes:
+        return self._body.read() if n is None or n < 0 else self._body.read(n)
+
+    def readinto(self, b) -> int:
+        data = self._body.read(len(b))
+        b[: len(data)] = data
+        return len(data)
+
+    def close(self) -> None:
+        try:
+            self._body.close()
+        finally:
+            super().close()
+
+
+def open_store(spec: str | Path) -> BlobStore:
+    """A store from a settings string: ``DIR``, ``file:///DIR`` or ``s3://bucket/prefix[?endpoint_url=URL&region=R]``."""
+    text = str(spec)
+    if text.startswith("s3://"):
+        u = urlparse(text)
+        if not u.netloc:
+            raise ValueError(f"{text}: no bucket")
+        q = {k: v[-1] for k, v in parse_qs(u.query).items()}
+        return S3Store(u.netloc, u.path.lstrip("/"), endpoint_url=q.get("endpoint_url"),
+                       region_name=q.get("region"), create_bucket=q.get("create") in ("1", "true"))
+    if text.startswith("file://"):
+        return LocalStore(urlparse(text).path)
+    if "://" in text:
+        raise ValueError(f"{text}: unknown store (expected a folder, file:///folder or s3://bucket/prefix)")
+    return LocalStore(text)

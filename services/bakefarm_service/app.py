@@ -1,0 +1,116 @@
+"""The FastAPI app: ``create_app(settings)``.  One process owns the queue (the database is
+the truth: a restarted scheduler resumes from it)."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI, HTTPException, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+
+from bakefarm import __version__
+from bakefarm.queue.db import make_engine, migrate
+from bakefarm.queue.machine import Farm, FarmConfig
+from bakefarm.store import open_store
+
+from .logs import log, setup_logging
+from .metrics import FarmMetrics
+from .routers import bakes, blobs, health, metrics, workers
+from .settings import Settings
+from .state import Assembler, FarmState, Notifier
+
+__all__ = ["create_app", "TITLE"]
+
+TITLE = "bakefarm scheduler"
+_EVENT_LEVEL = {"requeued": "warning", "failed": "error", "bake_failed": "error", "worker_blocklisted": "warning"}
+
+
+def _log_event(kind: str, fields: dict) -> None:
+    level = _EVENT_LEVEL.get(kind, "info")
+    msg = kind.replace("_", " ")
+    getattr(log, level)(msg, extra={"event": kind, **{k: v for k, v in fields.items() if k != "job"}})
+
+
+def create_app(settings: Settings | None = None, *, start_background: bool = True) -> FastAPI:
+    """The app; ``settings`` defaults to the environment (``BAKEFARM_*``)."""
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        s = app.state.settings
+        setup_logging(s.log_level)
+        engine = make_engine(s.database_url)
+        revision = migrate(engine)
+        store = open_store(s.store_spec)
+        loop = asyncio.get_running_loop()
+        notifier = Notifier(loop)
+        cfg = FarmConfig(lease_seconds=s.lease_seconds, heartbeat_interval_s=s.heartbeat_interval_s,
+                         max_attempts=s.max_attempts, blocklist_after=s.blocklist_after,
+                         artist_priority=s.artist_priority, commit_priority=s.commit_priority)
+        farm = Farm(engine, cfg, on_queued=notifier.notify)
+        m = FarmMetrics(farm)
+
+        def on_event(kind, fields):
+            m.on_event(kind, fields)
+            _log_event(kind, fields)
+
+        farm.on_event = on_event
+        # SQLite takes one writer at a time: one database thread, no lock waits.
+        workers_n = 1 if engine.url.get_backend_name() == "sqlite" else 8
+        st = FarmState(settings=s, farm=farm, store=store, metrics=m,
+                       executor=ThreadPoolExecutor(workers_n, thread_name_prefix="bakefarm-db"),
+                       notifier=notifier, revision=revision)
+        app.state.farm = st
+        if start_background:
+            st.assembler = Assembler(st)
+            st.assembler.start()
+
+            async def expiry_loop():
+                while True:
+                    await asyncio.sleep(s.expiry_check_s)
+                    try:
+                        await st.run(farm.expire_leases)
+                    except Exception:  # pragma: no cover - keep checking
+                        log.exception("lease expiry check failed", extra={"event": "expiry_error"})
+
+            st.tasks.append(asyncio.create_task(expiry_loop()))
+        log.info("scheduler started", extra={"event": "started", "url": str(engine.url.render_as_string(hide_password=True)),
+                                             "path": str(s.results_path)})
+        try:
+            yield
+        finally:
+            for t in st.tasks:
+                t.cancel()
+            if st.assembler is not None:
+                await asyncio.get_running_loop().run_in_executor(None, st.assembler.stop)
+            st.executor.shutdown(wait=True)
+            engine.dispose()
+
+    app = FastAPI(title=TITLE, version=__version__, lifespan=lifespan,
+                  description="The bake farm's scheduler: worker protocol (docs/protocol.md), bakes, blobs.")
+    app.state.settings = settings if settings is not None else Settings()
+
+    @app.exception_handler(HTTPException)
+    async def _http_error(request: Request, exc: HTTPException):
+        field = (exc.headers or {}).get("X-Error-Field")
+        headers = {k: v for k, v in (exc.headers or {}).items() if k != "X-Error-Field"} or None
+        return JSONResponse(status_code=exc.status_code, content={"detail": exc.detail, "field": field},
+                            headers=headers)
+
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(request: Request, exc: RequestValidationError):
+        errs = exc.errors()
+        first = errs[0] if errs else {}
+        loc = [str(p) for p in first.get("loc", ()) if p not in ("body",)]
+        field = ".".join(loc) if loc else None
+        detail = f"{field}: {first.get('msg')}" if field else str(first.get("msg", "invalid request"))
+        return JSONResponse(status_code=422, content={
+            "detail": detail, "field": field,
+            "errors": [{"loc": list(e.get("loc", ())), "msg": e.get("msg"), "type": e.get("type")} for e in errs]})
+
+    for r in (workers.router, bakes.router, blobs.router, health.router, metrics.router):
+        app.include_router(r)
+    return app

@@ -1,0 +1,1 @@
+"""Thin routers: parse, authorise, call bakefarm.queue / bakefarm.store, shape the answer."""

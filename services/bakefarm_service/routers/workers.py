@@ -1,0 +1,160 @@
+"""Worker calls: register, lease (long poll), heartbeat, result, failure, sign-off."""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import random
+import time
+from typing import Annotated
+
+from fastapi import APIRouter, Header, HTTPException, Path, Query, Request, Response
+from fastapi.responses import JSONResponse
+
+from bakefarm.queue.machine import FarmError
+
+from ..deps import RegisterAuth, State, WorkerSessionAuth
+from ..logs import log
+from ..schemas import (FailureCreate, FailurePublic, HeartbeatCreate, HeartbeatPublic, LeasePublic, Problem,
+                       ResultPublic, WorkerCreate, WorkerPublic, WorkerSession)
+from ..state import iso
+from ..verify import ResultInvalid, verify_result
+from .common import API, LEASE_ID, SHA256, WORKER_ID, http_error
+
+router = APIRouter(prefix=API, tags=["workers"])
+_errors = {401: {"model": Problem}, 403: {"model": Problem}}
+JITTER = 0.2
+WorkerId = Annotated[str, Path(pattern=WORKER_ID)]
+LeaseId = Annotated[str, Path(pattern=LEASE_ID)]
+
+
+def _own(caller, worker_id: str) -> None:
+    if caller.worker_id != worker_id:
+        raise HTTPException(403, detail="this session belongs to another worker")
+
+
+@router.post("/workers/register", status_code=201, response_model=WorkerSession, responses=_errors)
+async def register(body: WorkerCreate, st: State, _: RegisterAuth) -> WorkerSession:
+    wid, token = await st.run(st.farm.register_worker, body.name, body.hostname, body.version, body.threads)
+    log.info("worker registered", extra={"event": "worker_registered", "worker_id": wid, "name": body.name,
+                                         "hostname": body.hostname, "version": body.version})
+    return WorkerSession(worker_id=wid, session_token=token, heartbeat_interval_s=st.settings.heartbeat_interval_s,
+                         lease_seconds=st.settings.lease_seconds)
+
+
+@router.get("/workers", response_model=list[WorkerPublic])
+async def list_workers(st: State) -> list[WorkerPublic]:
+    rows = await st.run(st.farm.list_workers)
+    return [WorkerPublic(worker_id=r["id"], name=r["name"], hostname=r["hostname"], version=r["version"],
+                         threads=r["threads"], registered_at=iso(r["registered_at"]), last_seen=iso(r["last_seen"]),
+                         online=r["online"], signed_off=r["signed_off"], job_id=r["job_id"]) for r in rows]
+
+
+@router.post("/workers/{worker_id}/lease", response_model=LeasePublic,
+             responses={**_errors, 204: {"description": "no job came within the wait"}})
+async def lease(worker_id: WorkerId, st: State, caller: WorkerSessionAuth,
+                wait: Annotated[float, Query(ge=0, le=60, description="long poll, seconds")] = 0.0):
+    _own(caller, worker_id)
+    loop = asyncio.get_running_loop()
+    wait = min(wait, st.settings.max_wait_s)
+    start = loop.time()
+    deadline = start + wait * (1.0 - JITTER * random.random())
+    while True:
+        ev = st.notifier.current()
+        grant = await st.run(st.farm.lease, worker_id)
+        if grant is not None:
+            st.metrics.lease_wait.observe(loop.time() - start)
+            return LeasePublic(lease_id=grant.lease_id, lease_expiry=iso(grant.lease_expiry), job=grant.job)
+        remaining = deadline - loop.time()
+        if remaining <= 0:
+            st.metrics.lease_wait.observe(loop.time() - start)
+            return Response(status_code=204)
+        try:
+            await asyncio.wait_for(ev.wait(), timeout=min(remaining, 2.0))
+        except asyncio.TimeoutError:
+            pass
+
+
+@router.post("/leases/{lease_id}/heartbeat", response_model=HeartbeatPublic,
+             responses={**_errors, 404: {"model": Problem}, 409: {"model": Problem}})
+async def heartbeat(lease_id: LeaseId, body: HeartbeatCreate, st: State, caller: WorkerSessionAuth):
+    try:
+        action, expiry = await st.run(st.farm.heartbeat, caller.worker_id, lease_id, body.done, body.total)
+    except FarmError as e:
+        raise http_error(e) from None
+    return HeartbeatPublic(action=action, lease_expiry=iso(expiry))
+
+
+async def _read_body(request: Request, limit: int) -> bytes:
+    cl = request.headers.get("content-length")
+    if cl is not None and cl.isdigit() and int(cl) > limit:
+        raise ResultInvalid(f"{cl} bytes exceeds the limit of {limit}", "body")
+    chunks, n = [], 0
+    async for chunk in request.stream():
+        n += len(chunk)
+        if n > limit:
+            raise ResultInvalid(f"more than {limit} bytes", "body")
+        chunks.append(chunk)
+    return b"".join(chunks)
+
+
+_RESULT_BODY = {"requestBody": {"required": True, "description": "the result EXR (docs/job-format.md)",
+                                "content": {"application/octet-stream": {"schema": {"type": "string",
+                                                                                    "format": "binary"}}}}}
+
+
+@router.put("/leases/{lease_id}/result", status_code=201, response_model=ResultPublic, openapi_extra=_RESULT_BODY,
+            responses={**_errors, 200: {"model": ResultPublic, "description": "this exact result is already recorded"},
+                       404: {"model": Problem}, 409: {"model": Problem}, 422: {"model": Problem}})
+async def upload_result(lease_id: LeaseId, request: Request, st: State, caller: WorkerSessionAuth,
+                        x_content_sha256: Annotated[str, Header(pattern=SHA256)]):
+    try:
+        info = await st.run(st.farm.lease_info, lease_id, caller.worker_id)
+    except FarmError as e:
+        raise http_error(e) from None
+    extra = {"lease_id": lease_id, "worker_id": caller.worker_id, "job_id": info["job_id"], "bake_id": info["bake_id"]}
+    try:
+        data = await _read_body(request, st.settings.max_result_bytes)
+        sha = hashlib.sha256(data).hexdigest()
+        if sha != x_content_sha256:
+            raise ResultInvalid(f"the body hashes to {sha}, not {x_content_sha256}", "X-Content-SHA256")
+        if info["held"] and not info["expired"]:
+            await asyncio.get_running_loop().run_in_executor(None, lambda: verify_result(
+                data, product=info["product"], width=info["width"], height=info["height"], job_id=info["job_id"]))
+    except ResultInvalid as bad:
+        if info["held"]:
+            try:
+                await st.run(st.farm.fail, caller.worker_id, lease_id, f"invalid result: {bad}", outcome="rejected")
+            except FarmError:
+                pass
+        log.warning("result rejected", extra={**extra, "event": "result_rejected", "message": str(bad)})
+        return JSONResponse(status_code=422, content={"detail": f"invalid result: {bad}", "field": bad.field})
+    if info["held"] and not info["expired"]:
+        await asyncio.get_running_loop().run_in_executor(None, st.store.put_bytes, data, sha)
+    try:
+        outcome, assemble = await st.run(st.farm.complete, caller.worker_id, lease_id, sha, len(data))
+    except FarmError as e:
+        log.info("late result refused", extra={**extra, "event": "result_conflict", "sha256": sha})
+        raise http_error(e) from None
+    if assemble and st.assembler is not None:
+        st.assembler.kick()
+    if outcome == "identical":
+        return JSONResponse(status_code=200, content={"sha256": sha})
+    return ResultPublic(sha256=sha)
+
+
+@router.post("/leases/{lease_id}/failure", response_model=FailurePublic,
+             responses={**_errors, 404: {"model": Problem}, 409: {"model": Problem}})
+async def report_failure(lease_id: LeaseId, body: FailureCreate, st: State, caller: WorkerSessionAuth):
+    try:
+        state = await st.run(st.farm.fail, caller.worker_id, lease_id, body.message, bad_input=body.bad_input)
+    except FarmError as e:
+        raise http_error(e) from None
+    return FailurePublic(state=state)
+
+
+@router.post("/workers/{worker_id}/sign-off", status_code=204, responses=_errors)
+async def sign_off(worker_id: WorkerId, st: State, caller: WorkerSessionAuth) -> Response:
+    _own(caller, worker_id)
+    await st.run(st.farm.sign_off, worker_id)
+    return Response(status_code=204)

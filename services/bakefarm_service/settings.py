@@ -1,0 +1,77 @@
+"""Scheduler settings: environment (``BAKEFARM_*``) or keyword arguments, validated once at start."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field, SecretStr, field_validator, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+__all__ = ["Settings"]
+
+
+class Settings(BaseSettings):
+    """Everything the scheduler needs.  ``bakefarm serve`` fills these from its flags and the
+    environment; a bad value stops the server before it listens, naming the setting."""
+
+    model_config = SettingsConfigDict(env_prefix="BAKEFARM_", extra="forbid", frozen=True)
+
+    data_dir: Path = Field(Path("farm"), description="scheduler state: database, blobs, results, zones")
+    db_url: str | None = Field(None, description="SQLAlchemy URL or SQLite file (default: DATA_DIR/bakefarm.db)")
+    store: str | None = Field(None, description="blob store: a folder, file:///folder or s3://bucket/prefix "
+                                                "(default: DATA_DIR/blobs)")
+    results_dir: Path | None = Field(None, description="assembled bakes (default: DATA_DIR/results)")
+    worker_token: SecretStr = Field(..., description="shared secret workers register with")
+    submit_token: SecretStr = Field(..., description="secret of submitters (CLI, artists, webhooks)")
+    lease_seconds: float = Field(30.0, gt=0, le=3600)
+    heartbeat_interval_s: float = Field(5.0, gt=0, le=600)
+    max_attempts: int = Field(3, ge=1, le=100)
+    blocklist_after: int = Field(3, ge=1, le=1000)
+    max_wait_s: float = Field(60.0, gt=0, le=60)
+    artist_priority: int = Field(10, ge=1, le=1_000_000)
+    commit_priority: int = Field(1, ge=1, le=1_000_000)
+    max_result_bytes: int = Field(256 << 20, ge=1024)
+    max_blob_bytes: int = Field(4 << 30, ge=1024)
+    expiry_check_s: float = Field(1.0, gt=0, le=60, description="period of the lease expiry task")
+    log_level: str = Field("INFO")
+    public_url: str | None = Field(None, description="URL shown to users (default: from the request)")
+
+    @field_validator("worker_token", "submit_token")
+    @classmethod
+    def _long_enough(cls, v: SecretStr) -> SecretStr:
+        if len(v.get_secret_value()) < 8:
+            raise ValueError("must be at least 8 characters")
+        return v
+
+    @field_validator("log_level")
+    @classmethod
+    def _level(cls, v: str) -> str:
+        v = v.upper()
+        if v not in ("DEBUG", "INFO", "WARNING", "ERROR"):
+            raise ValueError("must be DEBUG, INFO, WARNING or ERROR")
+        return v
+
+    @model_validator(mode="after")
+    def _distinct(self) -> "Settings":
+        if self.worker_token.get_secret_value() == self.submit_token.get_secret_value():
+            raise ValueError("worker_token and submit_token must differ")
+        if self.heartbeat_interval_s >= self.lease_seconds:
+            raise ValueError("heartbeat_interval_s must be shorter than lease_seconds")
+        return self
+
+    # resolved paths ---------------------------------------------------------------
+    @property
+    def database_url(self) -> str:
+        return self.db_url or str((self.data_dir / "bakefarm.db").absolute())
+
+    @property
+    def store_spec(self) -> str:
+        return self.store or str((self.data_dir / "blobs").absolute())
+
+    @property
+    def results_path(self) -> Path:
+        return (self.results_dir or self.data_dir / "results").absolute()
+
+    @property
+    def zones_path(self) -> Path:
+        return (self.data_dir / "zones").absolute()

@@ -1,0 +1,188 @@
+"""Server-side zone work: materialise a submitted zone from its blobs, plan its jobs in the
+protocol's form (inputs by content hash), and assemble a finished bake.
+
+A submitted zone is only a list of (relative path, sha256).  The server lays those blobs
+out under ``<data>/zones/<hash of the list>/<zone>/`` and validates the zone itself with
+:mod:`bakefarm.zones` -- it never trusts the client's checks -- then plans with
+:func:`bakefarm.plan.plan_jobs` and, when every job is done, stitches and fills with
+:func:`bakefarm.bake.write_outputs`, exactly as ``bakefarm bake`` does.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any, Sequence
+
+from bakefarm import __version__ as BAKEFARM_VERSION
+from bakefarm.plan import plan_jobs
+from bakefarm.store import BlobStore
+from bakefarm.zones import Lighting, Zone, load_lighting, load_zone
+
+__all__ = ["ZoneInputError", "files_hash", "materialise", "plan_bake", "to_protocol", "bake_key",
+           "assemble_bake", "BAKE_KEY_SCHEMA"]
+
+BAKE_KEY_SCHEMA = "bakefarm.bake-key/1"
+
+
+class ZoneInputError(Exception):
+    def __init__(self, message: str, field: str):
+        super().__init__(message)
+        self.field = field
+
+
+def files_hash(files: Sequence[dict]) -> str:
+    h = hashlib.sha256()
+    for f in sorted(files, key=lambda f: f["path"]):
+        h.update(f["path"].encode() + b"\0" + f["sha256"].encode() + b"\n")
+    return h.hexdigest()
+
+
+def materialise(store: BlobStore, zones_root: Path, zone: str, files: Sequence[dict]) -> Path:
+    """The zone folder for these files (made once; later calls reuse it)."""
+    seen: set[str] = set()
+    for i, f in enumerate(files):
+        if f["path"] in seen:
+            raise ZoneInputError(f"{f['path']} is listed twice", f"files[{i}].path")
+        seen.add(f["path"])
+    key = files_hash(files)
+    final = zones_root / key / zone
+    if (final.parent / ".complete").is_file():
+        return final
+    missing = store.missing(f["sha256"] for f in files)
+    if missing:
+        i = next(i for i, f in enumerate(files) if f["sha256"] == missing[0])
+        raise ZoneInputError(f"blob {missing[0]} ({files[i]['path']}) is not in the store: upload it first "
+                             f"({len(missing)} missing)", f"files[{i}].sha256")
+    zones_root.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=zones_root, prefix=f".{key[:12]}."))
+    try:
+        for f in files:
+            # paths were checked to be relative plain names (schemas.InputFile); check again
+            dest = (tmp / zone / f["path"]).resolve()
+            if not str(dest).startswith(str((tmp / zone).resolve()) + os.sep):
+                raise ZoneInputError(f"{f['path']}: outside the zone folder", "files")
+            store.get_file(f["sha256"], dest)
+        (tmp / ".complete").write_text(json.dumps(sorted(files, key=lambda f: f["path"])))
+        try:
+            os.rename(tmp, zones_root / key)
+        except OSError:  # made concurrently: keep the other one
+            shutil.rmtree(tmp, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return final
+
+
+def plan_bake(zone_dir: Path, tod: str | None, product: str, quality: str,
+              samples: int | None) -> tuple[Zone, Lighting | None, list[dict]]:
+    """Validate and plan (AssetError / ValueError on bad input)."""
+    zone = load_zone(zone_dir)
+    lighting = None
+    if product == "irradiance":
+        if not tod:
+            raise ZoneInputError("the irradiance product needs a time of day", "tod")
+        lighting = load_lighting(zone, tod)
+    if quality not in dict(zone.quality):
+        raise ZoneInputError(f"unknown quality {quality!r} (zone has {', '.join(dict(zone.quality))})", "quality")
+    jobs = plan_jobs(zone, lighting, (product,), quality, samples=samples)
+    return zone, lighting, jobs
+
+
+def _plain(name: str, what: str) -> str:
+    if "/" in name or "\\" in name or name in ("", ".", ".."):
+        raise ZoneInputError(f"{what} {name!r}: the farm needs every file a geometry file references "
+                             "beside it (a plain file name)", "files")
+    return name
+
+
+def to_protocol(job: dict, zone: Zone, lighting: Lighting | None) -> dict:
+    """The leased form of a planned job: geometry and sky map by (name, sha256)."""
+    from bakefarm.zones import sha256_file
+
+    doc = json.loads(json.dumps(job))
+    geometry = []
+    names: set[str] = set()
+    for g in zone.geometry:
+        entry: dict[str, Any] = {"name": _plain(g.path.name, "geometry file"), "sha256": g.sha256}
+        res = []
+        for d in g.deps:
+            rel = os.path.relpath(d, g.path.parent)
+            res.append({"name": _plain(rel, f"{g.rel} references"), "sha256": sha256_file(d)})
+        if res:
+            entry["resources"] = res
+        for n in [entry["name"]] + [r["name"] for r in res]:
+            if n in names:
+                raise ZoneInputError(f"two files of the zone are named {n!r}: the farm lays them out "
+                                     "in one folder", "files")
+            names.add(n)
+        geometry.append(entry)
+    doc["zone"]["geometry"] = geometry
+    sky = doc.get("lighting", {}).get("sky") if doc.get("lighting") else None
+    if sky and sky.get("type") == "envmap" and lighting is not None and lighting.sky.path is not None:
+        sky.pop("path", None)
+        sky["name"] = _plain(lighting.sky.path.name, "sky map")
+        sky["sha256"] = lighting.sky.sha256 or sha256_file(lighting.sky.path)
+    return doc
+
+
+def bake_key(zone: Zone, lighting: Lighting | None, product: str, quality: str, samples: int | None,
+             jobs: Sequence[dict]) -> str:
+    """Content hash of everything the bake's output depends on (inputs, settings, the jobs)."""
+    files = zone.input_files() + (lighting.input_files() if lighting is not None else [])
+    from bakefarm.zones import sha256_file
+
+    inputs = {Path(f).resolve().relative_to(zone.root.resolve()).as_posix(): sha256_file(f) for f in files}
+    doc = {"schema": BAKE_KEY_SCHEMA, "product": product, "quality": quality, "samples": samples,
+           "tod": lighting.name if lighting is not None else None, "inputs": inputs,
+           "jobs": hashlib.sha256(json.dumps([{k: v for k, v in j.items() if k != "zone"} for j in jobs],
+                                             sort_keys=True).encode()).hexdigest(),
+           "scheduler": BAKEFARM_VERSION}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+
+def assemble_bake(bake: dict, job_rows: Sequence[dict], store: BlobStore, zones_root: Path,
+                  results_root: Path) -> dict:
+    """Stitch, fill and (when bakefarm.texture exists) assemble a finished bake into
+    ``results_root/<bake_id>``; every output also goes into the blob store."""
+    from bakefarm.bake import write_outputs
+
+    files = json.loads(bake["inputs"])
+    zone_dir = materialise(store, zones_root, bake["zone"], files)
+    zone, lighting, jobs = plan_bake(zone_dir, bake["tod"], bake["product"], bake["quality"], bake["samples"])
+    by_name = {r["name"]: r for r in job_rows}
+    if sorted(by_name) != sorted(j["job_id"] for j in jobs):
+        raise RuntimeError("the planned jobs differ from the bake's jobs in the database")
+    out = results_root / bake["id"]
+    with tempfile.TemporaryDirectory(prefix="bakefarm-tiles-") as td:
+        tiles = Path(td)
+        for j in jobs:
+            sha = by_name[j["job_id"]]["result_sha256"]
+            if not sha:
+                raise RuntimeError(f"job {j['job_id']} has no result")
+            store.get_file(sha, tiles / f"{j['job_id']}.exr")
+        tmp_out = results_root / f".{bake['id']}.tmp"
+        shutil.rmtree(tmp_out, ignore_errors=True)
+        res = write_outputs(zone, lighting, (bake["product"],), bake["quality"], jobs, tiles, tmp_out)
+    texture_note = None
+    try:
+        from bakefarm import texture  # mip-packed textures (docs/texture-format.md)
+    except ImportError:
+        texture = None
+        texture_note = "bakefarm.texture not available: slices only"
+    if texture is not None and not getattr(res, "textures", None):  # write_outputs did not assemble
+        try:
+            texture.assemble(tmp_out, tmp_out, products=[bake["product"]], previews=False)
+        except TypeError:
+            texture.assemble(tmp_out, tmp_out)
+    shutil.rmtree(out, ignore_errors=True)
+    os.replace(tmp_out, out)
+    outputs = []
+    for p in sorted(q for q in out.rglob("*") if q.is_file()):
+        sha = store.put_file(p)
+        outputs.append({"path": p.relative_to(out).as_posix(), "sha256": sha, "size": p.stat().st_size})
+    return {"dir": str(out), "outputs": outputs, "note": texture_note}
