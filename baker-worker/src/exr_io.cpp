@@ -34,6 +34,7 @@ void write_tile_exr(const std::string& path, const Job& job, const TileResult& t
   spec.channelnames = names;
   spec.channelformats = formats;
   spec.attribute("compression", "zip");
+  spec.attribute("DateTime", "");  // no timestamp: a re-bake must give the same bytes (same sha256)
   spec.attribute("bakefarm:job_id", job.job_id);
   spec.attribute("bakefarm:product", product_name(job.product));
   spec.attribute("bakefarm:level", job.level);
