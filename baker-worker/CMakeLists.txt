@@ -83,3 +83,13 @@ add_executable(worker_tests
 target_link_libraries(worker_tests PRIVATE worker GTest::gtest_main)
 gtest_discover_tests(worker_tests DISCOVERY_TIMEOUT 60)
 
+# The runtime sampler engines copy (../engine, header-only): its unit tests and the
+# bakefarm-sample checker that tests/test_sampler_cpp.py compares with the Python sampler.
+set(BAKEFARM_ENGINE_DIR ${CMAKE_CURRENT_SOURCE_DIR}/../engine)
+add_executable(bakefarm-sample ${BAKEFARM_ENGINE_DIR}/tools/bakefarm_sample.cpp)
+target_include_directories(bakefarm-sample PRIVATE ${BAKEFARM_ENGINE_DIR})
+target_link_libraries(bakefarm-sample PRIVATE OpenImageIO::OpenImageIO nlohmann_json::nlohmann_json glm::glm)
+add_executable(sampler_tests ${BAKEFARM_ENGINE_DIR}/tests/sampler_test.cpp)
+target_include_directories(sampler_tests PRIVATE ${BAKEFARM_ENGINE_DIR})
+target_link_libraries(sampler_tests PRIVATE glm::glm GTest::gtest_main)
+gtest_discover_tests(sampler_tests DISCOVERY_TIMEOUT 60)

@@ -75,6 +75,7 @@ class BakeResult:
     slices: list[Path] = field(default_factory=list)
     previews: list[Path] = field(default_factory=list)
     manifest_data: dict = field(default_factory=dict)
+    textures: dict[str, Path] = field(default_factory=dict)  # product -> assembled texture
 
 
 def repo_root() -> Path:
@@ -322,6 +323,7 @@ def write_outputs(zone, lighting: Lighting | None, products: Sequence[str], qual
         "quality": quality,
         "resolution": zone.resolution,
         "bounds": zone.bounds.to_job(),
+        "datum": ({"crs": zone.datum.crs, "origin": list(zone.datum.origin)} if zone.datum else None),
         "levels": [float(h) for h in zone.levels],
         "samples": n_samples,
         "seed": zone.bake.seed,
@@ -342,6 +344,18 @@ def write_outputs(zone, lighting: Lighting | None, products: Sequence[str], qual
             for p in result.slices + result.previews
         ],
     }
+    # the bake ends by assembling the textures the game loads (bakefarm.texture)
+    from .texture import TextureError, assemble
+
+    try:
+        tex = assemble(out, out, products=products, manifest=manifest, zone=zone.name,
+                       write_manifest=False)
+    except TextureError as e:
+        raise BakeError(f"assembly: {e}") from None
+    result.textures = dict(tex.textures)
+    result.previews += tex.previews
+    manifest["outputs"] += [{"path": p.relative_to(out).as_posix(), "sha256": sha256_file(p)}
+                            for p in list(tex.textures.values()) + tex.previews]
     tmp = result.manifest.with_name("manifest.json.tmp")
     tmp.write_text(json.dumps(manifest, indent=2, sort_keys=False) + "\n", encoding="utf-8")
     tmp.replace(result.manifest)

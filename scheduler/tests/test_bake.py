@@ -54,7 +54,10 @@ def test_bake_writes_everything_with_fake_worker(zone_dir, fake_worker, tmp_path
     assert set(m["inputs"]) == {"zone.toml", "geometry/ground.glb", "lighting/noon.toml"}
     assert m["inputs"]["zone.toml"] == hashlib.sha256((zone_dir / "zone.toml").read_bytes()).hexdigest()
     assert {"geometry", "lighting", "all"} <= set(m["input_hash"])
-    assert len(m["outputs"]) == 14
+    # 7 slices + 7 previews, then the assembled textures and their previews (bakefarm.texture)
+    assert len(m["outputs"]) == 14 + 3 + 4
+    for name in ("irradiance.exr", "ao.exr", "height.exr"):
+        assert (out / name).is_file()
     for o in m["outputs"]:
         assert hashlib.sha256((out / o["path"]).read_bytes()).hexdigest() == o["sha256"]
     s = read_slice_exr(out / "slices" / "irradiance_L1.exr")
@@ -75,7 +78,11 @@ def test_bake_reproducible_and_tiling_independent_with_fake_worker(zone_dir, fak
     mb = json.loads((tmp_path / "b" / "manifest.json").read_text())
     mc = json.loads((tmp_path / "c" / "manifest.json").read_text())
     assert ma == mb
-    assert ma["outputs"] == mc["outputs"]  # different tiling, same bytes
+    def level_outputs(m):  # the textures carry zone.toml's hash, which changed with tile_size
+        return [o for o in m["outputs"] if o["path"].startswith(("slices/", "previews/"))
+                and "_contact" not in o["path"] and "_section" not in o["path"]]
+
+    assert level_outputs(ma) == level_outputs(mc)  # different tiling, same bytes
     assert (tmp_path / "a" / "manifest.json").read_bytes() == (tmp_path / "b" / "manifest.json").read_bytes()
 
 
