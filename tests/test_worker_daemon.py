@@ -1,0 +1,532 @@
+"""The real C++ worker daemon (`bakefarm-worker run`) against a protocol *stub* server.
+
+The stub below is not the scheduler: it is a small in-test HTTP server that speaks
+docs/protocol.md (register, lease long poll, heartbeat, result, failure, sign-off, blobs),
+records every call, and can be told to abort, lose a lease, refuse uploads or go down. It lets
+these tests check the worker's side of the contract on its own: flows, spool recovery when the
+server is down, SIGTERM and kill -9.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import signal
+import subprocess
+import threading
+import time
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from urllib.parse import parse_qs, urlparse
+
+import pytest
+
+from conftest import box, ground, job_document, write_glb
+
+WORKER_TOKEN = "farm-token"
+EXR_MAGIC = b"\x76\x2f\x31\x01"
+
+
+class ProtocolStub:
+    """A protocol stub server: in-memory state, one thread per request, HTTP/1.0 (one request
+    per connection, so stopping it really makes the port refuse connections)."""
+
+    def __init__(self, heartbeat_interval=0.2, lease_seconds=5.0):
+        self.heartbeat_interval = heartbeat_interval
+        self.lease_seconds = lease_seconds
+        self.lock = threading.Condition()
+        self.port = 0
+        self.httpd = None
+        self.jobs: list[dict] = []          # queue of job documents (geometry by hash)
+        self.blobs: dict[str, bytes] = {}
+        self.sessions: dict[str, str] = {}  # session token -> worker id
+        self.registrations: list[dict] = []
+        self.leases: dict[str, dict] = {}   # lease id -> {job, worker_id}
+        self.heartbeats: list[dict] = []
+        self.results: dict[str, dict] = {}  # lease id -> {sha256, bytes, worker_id}
+        self.failures: list[dict] = []
+        self.sign_offs: list[str] = []
+        self.downloads: list[str] = []
+        self.calls: list[tuple[str, str, str]] = []  # (method, path, worker id or "")
+        self.abort_leases: set[str] = set()  # heartbeat answers "abort"
+        self.lost_leases: set[str] = set()   # heartbeat and upload answer 409
+        self.upload_status: int | None = None  # e.g. 503: refuse every upload
+        self.start()
+
+    # -- control --------------------------------------------------------------------------
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    def start(self):
+        stub = self
+
+        class Handler(StubHandler):
+            pass
+
+        Handler.stub = stub
+        self.httpd = ThreadingHTTPServer(("127.0.0.1", self.port), Handler)
+        self.httpd.daemon_threads = True
+        self.port = self.httpd.server_address[1]
+        threading.Thread(target=self.httpd.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True).start()
+
+    def stop(self):
+        """The server goes down: the port refuses connections until start()."""
+        self.httpd.shutdown()
+        self.httpd.server_close()
+        with self.lock:
+            self.lock.notify_all()
+
+    def add_job(self, job: dict):
+        with self.lock:
+            self.jobs.append(job)
+            self.lock.notify_all()
+
+    def add_blob(self, data: bytes) -> str:
+        sha = hashlib.sha256(data).hexdigest()
+        self.blobs[sha] = data
+        return sha
+
+
+class StubHandler(BaseHTTPRequestHandler):
+    stub: ProtocolStub
+
+    def log_message(self, *args):  # quiet
+        pass
+
+    def answer(self, status: int, body=None, raw: bytes | None = None):
+        data = raw if raw is not None else (b"" if body is None else json.dumps(body).encode())
+        self.send_response(status)
+        self.send_header("Content-Length", str(len(data)))
+        self.send_header("Content-Type", "application/octet-stream" if raw is not None else "application/json")
+        self.end_headers()
+        self.wfile.write(data)
+
+    def body(self) -> bytes:
+        return self.rfile.read(int(self.headers.get("Content-Length") or 0))
+
+    def session(self) -> str | None:
+        auth = self.headers.get("Authorization", "")
+        if not auth.startswith("Bearer "):
+            return None
+        return self.stub.sessions.get(auth[len("Bearer "):])
+
+    def do_GET(self):
+        self.route("GET")
+
+    def do_POST(self):
+        self.route("POST")
+
+    def do_PUT(self):
+        self.route("PUT")
+
+    def route(self, method: str):
+        stub = self.stub
+        url = urlparse(self.path)
+        path = url.path
+        worker = self.session()
+        with stub.lock:
+            stub.calls.append((method, path, worker or ""))
+        if method == "POST" and path == "/api/v1/workers/register":
+            return self.register()
+        if worker is None:
+            return self.answer(401, {"detail": "missing or unknown credentials"})
+        if m := re.fullmatch(r"/api/v1/workers/([^/]+)/lease", path):
+            if m[1] != worker:
+                return self.answer(403, {"detail": "not your worker"})
+            return self.lease(worker, float(parse_qs(url.query).get("wait", ["1"])[0]))
+        if m := re.fullmatch(r"/api/v1/workers/([^/]+)/sign-off", path):
+            with stub.lock:
+                stub.sign_offs.append(worker)
+            return self.answer(204)
+        if m := re.fullmatch(r"/api/v1/leases/([^/]+)/(heartbeat|result|failure)", path):
+            lease = stub.leases.get(m[1])
+            if lease is None:
+                return self.answer(404, {"detail": "unknown lease"})
+            if lease["worker_id"] != worker:
+                return self.answer(403, {"detail": "another worker's lease"})
+            return getattr(self, m[2])(m[1])
+        if m := re.fullmatch(r"/api/v1/blobs/([^/]+)", path):
+            if not re.fullmatch(r"[0-9a-f]{64}", m[1]):
+                return self.answer(422, {"detail": "sha256"})
+            with stub.lock:
+                stub.downloads.append(m[1])
+            if m[1] not in stub.blobs:
+                return self.answer(404, {"detail": "unknown blob"})
+            return self.answer(200, raw=stub.blobs[m[1]])
+        return self.answer(404, {"detail": f"no route {method} {path}"})
+
+    def register(self):
+        if self.headers.get("Authorization") != f"Bearer {WORKER_TOKEN}":
+            return self.answer(401, {"detail": "bad worker token"})
+        doc = json.loads(self.body())
+        with self.stub.lock:
+            n = len(self.stub.registrations) + 1
+            worker_id, token = f"w{n}", f"session-{n}"
+            self.stub.sessions[token] = worker_id
+            self.stub.registrations.append({**doc, "worker_id": worker_id})
+        self.answer(201, {"worker_id": worker_id, "session_token": token,
+                          "heartbeat_interval_s": self.stub.heartbeat_interval,
+                          "lease_seconds": self.stub.lease_seconds})
+
+    def lease(self, worker: str, wait: float):
+        stub = self.stub
+        deadline = time.monotonic() + min(wait, 60)
+        with stub.lock:
+            while not stub.jobs and time.monotonic() < deadline:
+                stub.lock.wait(deadline - time.monotonic())
+            if not stub.jobs:
+                return self.answer(204)
+            job = stub.jobs.pop(0)
+            lease_id = f"L{len(stub.leases) + 1}"
+            stub.leases[lease_id] = {"job": job, "worker_id": worker}
+        self.answer(200, {"lease_id": lease_id, "lease_expiry": "2099-01-01T00:00:00Z", "job": job})
+
+    def heartbeat(self, lease_id: str):
+        doc = json.loads(self.body())
+        with self.stub.lock:
+            self.stub.heartbeats.append({"lease_id": lease_id, **doc})
+        if lease_id in self.stub.lost_leases:
+            return self.answer(409, {"detail": "lease lost"})
+        action = "abort" if lease_id in self.stub.abort_leases else "continue"
+        self.answer(200, {"action": action, "lease_expiry": "2099-01-01T00:00:00Z"})
+
+    def result(self, lease_id: str):
+        data = self.body()
+        stub = self.stub
+        if stub.upload_status:
+            return self.answer(stub.upload_status, {"detail": "stub refuses uploads"})
+        sha = hashlib.sha256(data).hexdigest()
+        if self.headers.get("X-Content-SHA256") != sha:
+            return self.answer(422, {"detail": "X-Content-SHA256 does not match the body"})
+        if not data.startswith(EXR_MAGIC):
+            return self.answer(422, {"detail": "not an EXR"})
+        with stub.lock:
+            recorded = stub.results.get(lease_id)
+            if recorded and recorded["sha256"] == sha:
+                return self.answer(200, {"sha256": sha})
+            if lease_id in stub.lost_leases:
+                return self.answer(409, {"detail": "lease lost"})
+            stub.results[lease_id] = {"sha256": sha, "bytes": data, "worker_id": self.session()}
+        self.answer(201, {"sha256": sha})
+
+    def failure(self, lease_id: str):
+        doc = json.loads(self.body())
+        with self.stub.lock:
+            self.stub.failures.append({"lease_id": lease_id, **doc})
+        self.answer(200, {})
+
+
+# -- helpers --------------------------------------------------------------------------------
+
+def wait_for(predicate, timeout=20.0, what="condition"):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+class Daemon:
+    """One `bakefarm-worker run` process; its JSON log lines go to a file."""
+
+    def __init__(self, worker: Path, stub: ProtocolStub, cache: Path, log: Path, *extra: str,
+                 token=WORKER_TOKEN):
+        self.log_path = log
+        self.log_file = open(log, "ab")
+        self.proc = subprocess.Popen(
+            [str(worker), "run", "--server", stub.url, "--token", token, "--cache", str(cache),
+             "--name", "test-worker", "--wait", "1", "--backoff-initial", "0.1", "--backoff-max", "0.4",
+             *extra],
+            stdout=subprocess.DEVNULL, stderr=self.log_file)
+
+    def lines(self) -> list[dict]:
+        out = []
+        for line in self.log_path.read_text().splitlines():
+            if line.startswith("{"):
+                out.append(json.loads(line))
+        return out
+
+    def logged(self, msg: str) -> bool:
+        return any(line["msg"] == msg for line in self.lines())
+
+    def wait(self, timeout=20.0) -> int:
+        try:
+            return self.proc.wait(timeout)
+        finally:
+            self.log_file.close()
+
+    def kill(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        self.log_file.close()
+
+
+@pytest.fixture
+def stub():
+    s = ProtocolStub()
+    yield s
+    try:
+        s.stop()
+    except Exception:
+        pass
+
+
+@pytest.fixture
+def daemons():
+    started: list[Daemon] = []
+    yield started
+    for d in started:
+        d.kill()
+
+
+def city(tmp: Path) -> Path:
+    """A ground and one tall box: bakes take long enough to be watched."""
+    gp, gi = ground(100)
+    bp, bi = box((-4, 0, -4), (4, 12, 4))
+    return write_glb(tmp / "city.glb", list(gp) + list(bp), list(gi) + [i + len(gp) for i in bi])
+
+
+def farm_job(stub: ProtocolStub, geometry: Path, job_id: str, resolution=16, samples=8, **kw) -> tuple[dict, dict]:
+    """(the leased job with geometry by hash, the same job with local paths)."""
+    local = job_document([geometry], resolution=resolution, samples=samples, **kw)
+    local["job_id"] = job_id
+    leased = json.loads(json.dumps(local))
+    sha = stub.add_blob(geometry.read_bytes())
+    leased["zone"]["geometry"] = [{"name": geometry.name, "sha256": sha}]
+    return leased, local
+
+
+def start(worker, stub, tmp_path, daemons, *extra, cache="cache", log="daemon.log", **kw) -> Daemon:
+    d = Daemon(worker, stub, tmp_path / cache, tmp_path / log, *extra, **kw)
+    daemons.append(d)
+    return d
+
+
+def spool_files(cache: Path) -> list[str]:
+    spool = cache / "spool"
+    return sorted(p.name for p in spool.iterdir() if p.is_file()) if spool.exists() else []
+
+
+# -- tests ----------------------------------------------------------------------------------
+
+def test_register_lease_heartbeat_upload_sign_off(worker, stub, daemons, tmp_path):
+    geometry = city(tmp_path)
+    leased, local = farm_job(stub, geometry, "city-irr-L0", resolution=64, samples=1024)
+    stub.add_job(leased)
+    d = start(worker, stub, tmp_path, daemons, "--once")
+    assert d.wait(30) == 0, d.log_path.read_text()
+
+    reg = stub.registrations[0]
+    assert reg["name"] == "test-worker" and reg["hostname"] and reg["version"] and reg["threads"] >= 1
+    assert stub.downloads == [leased["zone"]["geometry"][0]["sha256"]]
+    assert list(stub.results) == ["L1"]
+    assert stub.failures == [] and stub.sign_offs == ["w1"]
+    beats = [h for h in stub.heartbeats if h["lease_id"] == "L1"]
+    assert beats and all(h["total"] == 64 and 0 <= h["done"] <= 64 for h in beats)
+    # Every call after registration carried the session, in protocol order.
+    kinds = [path.rsplit("/", 1)[-1] for method, path, w in stub.calls if path != "/api/v1/workers/register"]
+    assert all(w == "w1" for method, path, w in stub.calls if path != "/api/v1/workers/register")
+    sha = leased["zone"]["geometry"][0]["sha256"]
+    assert kinds[:2] == ["lease", sha] and kinds.count("result") == 1 and kinds[-1] == "sign-off"
+    assert set(kinds[2:-1]) == {"heartbeat", "result"}
+
+    # The farm path gives the bytes of a local bake of the same job.
+    job_path = tmp_path / "local.json"
+    job_path.write_text(json.dumps(local))
+    subprocess.run([str(worker), "bake", "--job", str(job_path), "--out", str(tmp_path / "local.exr")],
+                   check=True, capture_output=True)
+    assert stub.results["L1"]["bytes"] == (tmp_path / "local.exr").read_bytes()
+
+    # Zone files laid out by geometry hash; the spool is empty once the server has the result.
+    cache = tmp_path / "cache"
+    laid_out = list((cache / "zones").glob("*/city.glb"))
+    assert len(laid_out) == 1 and laid_out[0].read_bytes() == geometry.read_bytes()
+    assert spool_files(cache) == []
+    # Structured logs: JSON lines with the worker and job ids.
+    lines = d.lines()
+    uploaded = [line for line in lines if line["msg"] == "uploaded"]
+    assert uploaded and uploaded[0]["worker_id"] == "w1" and uploaded[0]["job_id"] == "city-irr-L0"
+    assert uploaded[0]["lease_id"] == "L1"
+
+
+def test_loops_and_keeps_blobs_and_scene_across_jobs(worker, stub, daemons, tmp_path):
+    geometry = city(tmp_path)
+    for k in range(3):
+        stub.add_job(farm_job(stub, geometry, f"job-{k}", level=k % 2)[0])
+    d = start(worker, stub, tmp_path, daemons)
+    wait_for(lambda: len(stub.results) == 3, what="three results")
+    d.proc.send_signal(signal.SIGTERM)
+    assert d.wait() == 0
+    assert len(stub.downloads) == 1  # one download for three jobs of one zone
+    msgs = [line["msg"] for line in d.lines()]
+    assert msgs.count("scene loaded") == 1 and msgs.count("scene reused") == 2
+    assert stub.sign_offs == ["w1"]
+
+
+def test_failures_are_reported_with_bad_input_flag(worker, stub, daemons, tmp_path):
+    geometry = city(tmp_path)
+    evil, _ = farm_job(stub, geometry, "evil-name")
+    evil["zone"]["geometry"][0]["name"] = "../../etc/passwd"
+    broken = tmp_path / "broken.glb"
+    broken.write_bytes(b"glTF\x02\x00\x00\x00garbage")
+    malformed, _ = farm_job(stub, broken, "malformed")
+    missing, _ = farm_job(stub, geometry, "missing-blob")
+    missing["zone"]["geometry"][0]["sha256"] = "0" * 64  # not in the store: 404
+    bad_field, _ = farm_job(stub, geometry, "bad-field", resolution=12)
+    for job in (evil, malformed, missing, bad_field):
+        stub.add_job(job)
+    d = start(worker, stub, tmp_path, daemons)
+    wait_for(lambda: len(stub.failures) == 4, what="four failure reports")
+    d.proc.send_signal(signal.SIGTERM)
+    assert d.wait() == 0
+    by_lease = {f["lease_id"]: f for f in stub.failures}
+    assert by_lease["L1"]["bad_input"] is True and "zone.geometry[0].name" in by_lease["L1"]["message"]
+    assert by_lease["L2"]["bad_input"] is True and "broken.glb" in by_lease["L2"]["message"]
+    assert by_lease["L3"]["bad_input"] is False and "0" * 64 in by_lease["L3"]["message"]
+    assert by_lease["L4"]["bad_input"] is True and "zone.resolution" in by_lease["L4"]["message"]
+    assert stub.results == {}
+    assert not any(p.name == "passwd" for p in (tmp_path / "cache").rglob("*"))
+    failed = [line for line in d.lines() if line["msg"] == "job failed"]
+    assert {line["job_id"] for line in failed} == {"evil-name", "malformed", "missing-blob", "bad-field"}
+
+
+@pytest.mark.parametrize("how", ["abort", "lost"])
+def test_abort_or_lost_lease_stops_the_bake(worker, stub, daemons, tmp_path, how):
+    geometry = city(tmp_path)
+    (stub.abort_leases if how == "abort" else stub.lost_leases).add("L1")
+    stub.add_job(farm_job(stub, geometry, "long", resolution=256, samples=1024)[0])  # ~30 s of work
+    stub.add_job(farm_job(stub, geometry, "next")[0])
+    d = start(worker, stub, tmp_path, daemons)
+    t0 = time.monotonic()
+    wait_for(lambda: "L2" in stub.results, timeout=15, what="the next job's result")
+    assert time.monotonic() - t0 < 10  # the long bake was stopped, not finished
+    d.proc.send_signal(signal.SIGTERM)
+    assert d.wait() == 0
+    assert "L1" not in stub.results and stub.failures == []  # dropped, not failed
+    stopped = [line for line in d.lines() if line["msg"] == "job stopped"]
+    assert stopped and stopped[0]["job_id"] == "long"
+
+
+def test_server_down_then_up_keeps_the_result(worker, stub, daemons, tmp_path):
+    geometry = city(tmp_path)
+    stub.add_job(farm_job(stub, geometry, "survivor", resolution=128, samples=128)[0])
+    d = start(worker, stub, tmp_path, daemons, "--once")
+    wait_for(lambda: "L1" in stub.leases, what="the lease")
+    stub.stop()  # down while the worker bakes: heartbeats and the upload find nobody
+    wait_for(lambda: d.logged("baked"), what="the bake to finish")
+    wait_for(lambda: any(line["msg"] == "server unreachable, retrying" and line.get("call") == "upload"
+                         for line in d.lines()), what="upload retries")
+    cache = tmp_path / "cache"
+    assert [n for n in spool_files(cache) if n.endswith((".exr", ".json"))] == ["L1.exr", "L1.json"]
+    time.sleep(0.5)
+    stub.start()  # back on the same port
+    assert d.wait(20) == 0
+    assert "L1" in stub.results and stub.sign_offs == ["w1"]
+    assert spool_files(cache) == []
+
+
+def test_spooled_result_is_uploaded_first_after_a_restart(worker, stub, daemons, tmp_path):
+    geometry = city(tmp_path)
+    stub.add_job(farm_job(stub, geometry, "spooled", resolution=32, samples=16)[0])
+    stub.upload_status = 503  # the server answers, but cannot take results now
+    d1 = start(worker, stub, tmp_path, daemons, log="first.log")
+    wait_for(lambda: any(line["msg"] == "server unreachable, retrying" and line.get("call") == "upload"
+                         for line in d1.lines()), what="upload retries")
+    d1.proc.kill()  # kill -9 with a finished result on disk
+    d1.wait()
+    cache = tmp_path / "cache"
+    assert "L1.exr" in spool_files(cache) and "L1.json" in spool_files(cache)
+    assert stub.results == {}
+
+    stub.upload_status = None
+    stub.add_job(farm_job(stub, geometry, "after-restart")[0])
+    d2 = start(worker, stub, tmp_path, daemons, log="second.log")
+    wait_for(lambda: "L2" in stub.results, what="the next job")
+    d2.proc.send_signal(signal.SIGTERM)
+    assert d2.wait() == 0
+    # The old lease's result went up with the session that held it, before any new lease.
+    assert stub.results["L1"]["worker_id"] == "w1"
+    last_upload = max(i for i, c in enumerate(stub.calls) if c[1] == "/api/v1/leases/L1/result")
+    first_lease = min(i for i, c in enumerate(stub.calls) if c[2] == "w2" and c[1].endswith("/lease"))
+    assert last_upload < first_lease
+    assert spool_files(cache) == []
+    assert len(stub.downloads) == 1  # the restart reused the cached blob
+
+
+def test_sigterm_finishes_a_job_that_ends_within_the_grace_period(worker, stub, daemons, tmp_path):
+    geometry = city(tmp_path)
+    stub.add_job(farm_job(stub, geometry, "short", resolution=128, samples=256)[0])  # ~2 s
+    d = start(worker, stub, tmp_path, daemons, "--grace", "30")
+    wait_for(lambda: any(h["done"] > 0 for h in stub.heartbeats), what="progress")
+    d.proc.send_signal(signal.SIGTERM)
+    assert d.wait(30) == 0
+    assert "L1" in stub.results and stub.sign_offs == ["w1"] and stub.failures == []
+    assert d.logged("shutdown requested")
+
+
+def test_sigterm_signs_off_when_the_job_would_outlast_the_grace_period(worker, stub, daemons, tmp_path):
+    geometry = city(tmp_path)
+    stub.add_job(farm_job(stub, geometry, "long", resolution=256, samples=1024)[0])  # ~30 s
+    d = start(worker, stub, tmp_path, daemons, "--grace", "3")
+    wait_for(lambda: any(h["done"] > 0 for h in stub.heartbeats), what="progress")
+    t0 = time.monotonic()
+    d.proc.send_signal(signal.SIGTERM)
+    assert d.wait(10) == 0
+    assert time.monotonic() - t0 < 5
+    assert stub.results == {} and stub.failures == [] and stub.sign_offs == ["w1"]
+    assert spool_files(tmp_path / "cache") == []
+
+
+def test_sigterm_while_idle_signs_off_at_once(worker, stub, daemons, tmp_path):
+    d = start(worker, stub, tmp_path, daemons, "--wait", "30")
+    wait_for(lambda: any(p.endswith("/lease") for m, p, w in stub.calls), what="a long poll")
+    t0 = time.monotonic()
+    d.proc.send_signal(signal.SIGTERM)
+    assert d.wait(5) == 0
+    assert time.monotonic() - t0 < 2  # the long poll was interrupted, not waited out
+    assert stub.sign_offs == ["w1"]
+
+
+def test_kill_9_mid_bake_leaves_no_half_result(worker, stub, daemons, tmp_path):
+    geometry = city(tmp_path)
+    stub.add_job(farm_job(stub, geometry, "killed", resolution=256, samples=1024)[0])
+    d1 = start(worker, stub, tmp_path, daemons, log="first.log")
+    wait_for(lambda: any(h["done"] > 0 for h in stub.heartbeats), what="progress")
+    d1.proc.kill()
+    d1.wait()
+    cache = tmp_path / "cache"
+    assert not any(n.endswith(".json") for n in spool_files(cache))  # nothing that looks finished
+    # A new daemon on the same cache works normally (and needs no download).
+    stub.add_job(farm_job(stub, geometry, "next")[0])
+    d2 = start(worker, stub, tmp_path, daemons, "--once", log="second.log")
+    assert d2.wait(20) == 0
+    assert list(stub.results) == ["L2"] and len(stub.downloads) == 1
+
+
+def test_server_unreachable_at_start_then_registers(worker, stub, daemons, tmp_path):
+    stub.stop()
+    d = start(worker, stub, tmp_path, daemons)
+    wait_for(lambda: any(line.get("call") == "register" for line in d.lines()), what="register retries")
+    stub.start()
+    wait_for(lambda: stub.registrations, what="registration")
+    d.proc.send_signal(signal.SIGTERM)
+    assert d.wait() == 0
+
+
+def test_wrong_worker_token_exits_2(worker, stub, daemons, tmp_path):
+    d = start(worker, stub, tmp_path, daemons, token="wrong")
+    assert d.wait(10) == 2
+    assert any("worker token" in line["msg"] for line in d.lines())
+
+
+def test_run_help_and_bad_command_line(worker):
+    out = subprocess.run([str(worker), "run", "--help"], capture_output=True, text=True)
+    assert out.returncode == 0 and "usage: bakefarm-worker run" in out.stdout
+    out = subprocess.run([str(worker), "run", "--token", "t"], capture_output=True, text=True,
+                         env={**os.environ, "BAKEFARM_WORKER_TOKEN": ""})
+    assert out.returncode == 2 and "--server" in out.stderr
