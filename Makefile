@@ -10,7 +10,7 @@ WORKER    := $(BUILD_DIR)/bakefarm-worker
 STAMPS    := build/stamps
 DEMO_DIR  := out/demo
 
-APT_PACKAGES := build-essential cmake ninja-build pkg-config git python3 python3-venv python3-dev \
+APT_PACKAGES := glslang-tools build-essential cmake ninja-build pkg-config git python3 python3-venv python3-dev \
   libembree-dev libopenimageio-dev openimageio-tools libopenexr-dev libglm-dev libtbb-dev \
   libtinygltf-dev libtinyobjloader-dev nlohmann-json3-dev libcurl4-openssl-dev libssl-dev libgtest-dev \
   libbenchmark-dev postgresql
@@ -40,7 +40,15 @@ $(STAMPS)/venv: scheduler/pyproject.toml services/pyproject.toml $(STAMPS)/apt
 	$(PYTHON) -m pip install -q -e 'scheduler[test,delft]' -e services
 	@touch $@
 
-setup: $(STAMPS)/apt $(STAMPS)/venv
+# npm packages of the KTX2 exporter (scheduler/bakefarm/ktx2: ktx-parse), from its lock file.
+KTX2_DIR := scheduler/bakefarm/ktx2
+$(STAMPS)/npm: $(KTX2_DIR)/package-lock.json $(STAMPS)/apt
+	@mkdir -p $(STAMPS)
+	@command -v npm >/dev/null || { export DEBIAN_FRONTEND=noninteractive; apt-get update -q && apt-get install -y -q --no-install-recommends nodejs npm; }
+	npm ci --prefix $(KTX2_DIR) --no-audit --no-fund --loglevel=error
+	@touch $@
+
+setup: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/npm
 
 build: setup
 	@test -f $(BUILD_DIR)/build.ninja || cmake -S baker-worker -B $(BUILD_DIR) -G Ninja -DCMAKE_BUILD_TYPE=Release

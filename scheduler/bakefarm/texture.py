@@ -382,9 +382,9 @@ def write_texture_exr(path: Path | str, chain: Sequence[np.ndarray], channels: S
             if k == 0:
                 spec.attribute("textureformat", "Plain Texture")
                 spec.attribute("wrapmodes", "clamp,clamp")
-                if len(chain) > 1:
-                    spec.attribute("openexr:levelmode", 1)  # MIPMAP_LEVELS
-                    spec.attribute("openexr:roundingmode", 0)  # ROUND_DOWN
+                # MIPMAP_LEVELS (rounding down) or ONE_LEVEL: tiled EXRs default to a MIP map
+                spec.attribute("openexr:levelmode", 1 if len(chain) > 1 else 0)
+                spec.attribute("openexr:roundingmode", 0)
                 for name, value in sorted(attrs.items()):
                     _set_attr(spec, name, value)
             mode = "Create" if k == 0 else "AppendMIPLevel"
@@ -568,7 +568,7 @@ def export_ktx2(exr_path: Path | str, out_path: Path | str, *, node: str | None 
         "levels": len(levels),
         "levels_file": str(raw),
         "out": str(tmp),
-        "key_values": {"KTXorientation": "rd", "KTXwriter": "bakefarm (ktx-parse)",
+        "key_values": {"KTXorientation": "rd",
                        "bakefarm:description": json.dumps(desc, sort_keys=True, separators=(",", ":"))},
     }
     try:
