@@ -430,15 +430,21 @@ def test_server_down_then_up_keeps_the_result(worker, stub, daemons, tmp_path):
     assert spool_files(cache) == []
 
 
-def test_spooled_result_is_uploaded_first_after_a_restart(worker, stub, daemons, tmp_path):
+@pytest.mark.parametrize("stop", ["kill -9", "SIGTERM"])
+def test_spooled_result_is_uploaded_first_after_a_restart(worker, stub, daemons, tmp_path, stop):
     geometry = city(tmp_path)
     stub.add_job(farm_job(stub, geometry, "spooled", resolution=32, samples=16)[0])
     stub.upload_status = 503  # the server answers, but cannot take results now
-    d1 = start(worker, stub, tmp_path, daemons, log="first.log")
+    d1 = start(worker, stub, tmp_path, daemons, "--grace", "1", log="first.log")
     wait_for(lambda: any(line["msg"] == "server unreachable, retrying" and line.get("call") == "upload"
                          for line in d1.lines()), what="upload retries")
-    d1.proc.kill()  # kill -9 with a finished result on disk
-    d1.wait()
+    if stop == "kill -9":  # dies with a finished result on disk
+        d1.proc.kill()
+        d1.wait()
+    else:  # gives up the upload when the grace period ends, keeps the result and its session
+        d1.proc.send_signal(signal.SIGTERM)
+        assert d1.wait(10) == 0
+        assert stub.sign_offs == [] and d1.logged("not signing off: a finished result is still spooled for the next start")
     cache = tmp_path / "cache"
     assert "L1.exr" in spool_files(cache) and "L1.json" in spool_files(cache)
     assert stub.results == {}

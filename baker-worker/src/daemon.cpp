@@ -16,6 +16,7 @@
 #include "sha256.h"
 #include "spool.h"
 
+#include <OpenImageIO/imageio.h>
 #include <tbb/info.h>
 #include <unistd.h>
 
@@ -23,6 +24,7 @@
 #include <chrono>
 #include <condition_variable>
 #include <csignal>
+#include <ctime>
 #include <filesystem>
 #include <iostream>
 #include <mutex>
@@ -36,8 +38,22 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
 
+// Signals counted, and when the first came (CLOCK_MONOTONIC ns; clock_gettime is
+// async-signal-safe). A signal within 1 s of the first is the same request: a terminal's Ctrl-C
+// reaches `bakefarm worker` and its children at once, and it forwards one more.
 std::atomic<int> g_signals{0};
-extern "C" void on_signal(int) { g_signals.fetch_add(1); }
+std::atomic<long long> g_first_signal_ns{0};
+extern "C" void on_signal(int) {
+  timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  const long long now = ts.tv_sec * 1000000000LL + ts.tv_nsec;
+  long long first = 0;
+  if (g_first_signal_ns.compare_exchange_strong(first, now)) {
+    g_signals.store(1);
+  } else if (now - first > 1000000000LL) {
+    g_signals.fetch_add(1);
+  }
+}
 
 double seconds_since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
@@ -358,6 +374,7 @@ class Daemon {
     } catch (const Stopped&) {
       Log::warn("shutdown before the upload was answered: the result stays spooled for the next start",
                 {{"lease_id", rec.lease_id}, {"sha256", rec.sha256}});
+      left_spooled_ = true;
       throw;
     } catch (const ProtocolError& e) {
       Log::error("upload refused; result kept in spool/rejected", {{"error", e.what()}, {"sha256", rec.sha256}});
@@ -431,6 +448,12 @@ class Daemon {
 
   void sign_off() {
     if (!registered_) return;
+    if (left_spooled_) {
+      // Signing off would end the session the spooled result's lease belongs to: keep it, so
+      // the result can still go up after a restart (the lease expires on its own otherwise).
+      Log::warn("not signing off: a finished result is still spooled for the next start");
+      return;
+    }
     try {
       ProtocolClient c(config_.server, HttpClient::Options{3, 5, {}});
       c.set_session(client_.worker_id(), client_.session_token());
@@ -450,6 +473,7 @@ class Daemon {
   Shutdown shutdown_;
   Registration reg_;
   bool registered_ = false;
+  bool left_spooled_ = false;  // a result of this run is still in the spool
 };
 
 const char* kRunUsage =
@@ -493,6 +517,7 @@ int run_daemon(const DaemonConfig& config) {
   sigaction(SIGTERM, &sa, nullptr);
   sigaction(SIGINT, &sa, nullptr);
   std::signal(SIGPIPE, SIG_IGN);
+  OIIO::attribute("debug", 0);  // stderr carries JSON lines only
   Daemon daemon(config);
   return daemon.run();
 }
