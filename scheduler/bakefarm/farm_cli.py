@@ -148,22 +148,20 @@ def cmd_serve(args) -> int:
     server = uvicorn.Server(config)
 
     if args.ready_file is not None:
+        import threading
+
         ready = Path(args.ready_file)
 
-        async def _announce():
-            import asyncio
-
+        def _announce():
             while not server.started:
-                await asyncio.sleep(0.02)
+                if server.should_exit:
+                    return
+                time.sleep(0.02)
             tmp = ready.with_name(ready.name + ".tmp")
             tmp.write_text(url + "\n")
             tmp.replace(ready)
 
-        @app.on_event("startup")  # runs before the server is marked started; the task waits for it
-        async def _ready_task():
-            import asyncio
-
-            asyncio.get_running_loop().create_task(_announce())
+        threading.Thread(target=_announce, daemon=True).start()
 
     print(f"bakefarm scheduler on {url} (database {settings.database_url.split('@')[-1]}, "
           f"results {settings.results_path})", file=sys.stderr, flush=True)

@@ -26,13 +26,15 @@ from .state import Assembler, FarmState, Notifier
 __all__ = ["create_app", "TITLE"]
 
 TITLE = "bakefarm scheduler"
+_RENAME = {"message": "detail", "name": "worker_name"}  # LogRecord attributes
 _EVENT_LEVEL = {"requeued": "warning", "failed": "error", "bake_failed": "error", "worker_blocklisted": "warning"}
 
 
 def _log_event(kind: str, fields: dict) -> None:
     level = _EVENT_LEVEL.get(kind, "info")
     msg = kind.replace("_", " ")
-    getattr(log, level)(msg, extra={"event": kind, **{k: v for k, v in fields.items() if k != "job"}})
+    extra = {_RENAME.get(k, k): v for k, v in fields.items() if k != "job"}
+    getattr(log, level)(msg, extra={"event": kind, **extra})
 
 
 def create_app(settings: Settings | None = None, *, start_background: bool = True) -> FastAPI:
@@ -89,7 +91,7 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
             st.executor.shutdown(wait=True)
             engine.dispose()
 
-    app = FastAPI(title=TITLE, version=__version__, lifespan=lifespan,
+    app = FastAPI(title=TITLE, version=__version__, lifespan=lifespan, redirect_slashes=False,
                   description="The bake farm's scheduler: worker protocol (docs/protocol.md), bakes, blobs.")
     app.state.settings = settings if settings is not None else Settings()
 

@@ -11,7 +11,7 @@ __all__ = ["setup_logging", "log", "JsonFormatter"]
 
 log = logging.getLogger("bakefarm.farm")
 _FIELDS = ("event", "job_id", "bake_id", "worker_id", "lease_id", "outcome", "status", "path", "method",
-           "seconds", "message", "zone", "tod", "product", "source", "priority", "jobs", "name",
+           "seconds", "detail", "zone", "tod", "product", "source", "priority", "jobs", "worker_name",
            "hostname", "version", "failures", "sha256", "released", "failed_jobs", "url", "error")
 
 

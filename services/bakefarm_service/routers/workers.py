@@ -36,7 +36,7 @@ def _own(caller, worker_id: str) -> None:
 @router.post("/workers/register", status_code=201, response_model=WorkerSession, responses=_errors)
 async def register(body: WorkerCreate, st: State, _: RegisterAuth) -> WorkerSession:
     wid, token = await st.run(st.farm.register_worker, body.name, body.hostname, body.version, body.threads)
-    log.info("worker registered", extra={"event": "worker_registered", "worker_id": wid, "name": body.name,
+    log.info("worker registered", extra={"event": "worker_registered", "worker_id": wid, "worker_name": body.name,
                                          "hostname": body.hostname, "version": body.version})
     return WorkerSession(worker_id=wid, session_token=token, heartbeat_interval_s=st.settings.heartbeat_interval_s,
                          lease_seconds=st.settings.lease_seconds)
@@ -127,7 +127,7 @@ async def upload_result(lease_id: LeaseId, request: Request, st: State, caller: 
                 await st.run(st.farm.fail, caller.worker_id, lease_id, f"invalid result: {bad}", outcome="rejected")
             except FarmError:
                 pass
-        log.warning("result rejected", extra={**extra, "event": "result_rejected", "message": str(bad)})
+        log.warning("result rejected", extra={**extra, "event": "result_rejected", "detail": str(bad)})
         return JSONResponse(status_code=422, content={"detail": f"invalid result: {bad}", "field": bad.field})
     if info["held"] and not info["expired"]:
         await asyncio.get_running_loop().run_in_executor(None, st.store.put_bytes, data, sha)
