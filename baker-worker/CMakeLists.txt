@@ -37,6 +37,8 @@ add_library(bake STATIC
   src/integrators.cpp
   src/bake.cpp
   src/exr_io.cpp
+  src/radiance_cache.cpp
+  src/estimators.cpp
   src/scene_cache.cpp
 )
 target_include_directories(bake PUBLIC src)
@@ -56,7 +58,7 @@ add_library(worker STATIC
 )
 target_link_libraries(worker PUBLIC bake CURL::libcurl OpenSSL::Crypto)
 
-add_executable(bakefarm-worker src/main.cpp src/bench.cpp)
+add_executable(bakefarm-worker src/main.cpp src/bench.cpp src/points.cpp)
 target_link_libraries(bakefarm-worker PRIVATE bake worker)
 
 enable_testing()
@@ -67,6 +69,7 @@ add_executable(bake_tests
   src/scene_test.cpp
   src/integrators_test.cpp
   src/bake_test.cpp
+  src/estimators_test.cpp
 )
 target_link_libraries(bake_tests PRIVATE bake GTest::gtest_main)
 # The third-party test scenes live beside the project (../shared/scenes).

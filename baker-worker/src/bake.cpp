@@ -4,6 +4,7 @@
 #include "bake.h"
 
 #include "check.h"
+#include "estimators.h"
 #include "integrators.h"
 #include "lights.h"
 
@@ -72,6 +73,12 @@ ThreadSetup::~ThreadSetup() = default;
 
 TileResult bake_tile(const Scene& scene, const Job& job, const RowCallback& on_row,
                      const std::atomic<bool>* cancel) {
+  // Adaptive sampling, the radiance cache and the other variants live in estimators.cpp.
+  if (job.product != Product::kHeight && job.settings.extended()) {
+    TileResult extended = bake_tile_extended(scene, job, on_row, cancel);
+    extended.cancelled = cancel && cancel->load();
+    return extended;
+  }
   const ZoneSpec& zone = job.zone;
   const int size = zone.level_size(job.level);
   const double texel_w = (zone.x1 - zone.x0) / size, texel_d = (zone.z1 - zone.z0) / size;

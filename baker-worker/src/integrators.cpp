@@ -37,7 +37,7 @@ vec3 IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
     // A path that reaches the inside of a solid (seen through a single-sided surface) ends dark.
     if (hit.back_face) break;
     const Material& m = *hit.material;
-    radiance += throughput * m.emission;
+    if (!settings_.skip_emissive) radiance += throughput * m.emission;
     if (vertex >= settings_.max_bounces || max_component(m.albedo) <= 0) break;
 
     const vec3 n = hit.normal;

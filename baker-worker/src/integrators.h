@@ -37,9 +37,11 @@ class IrradianceIntegrator {
   SampleValue sample(const vec3& p, SampleStream& stream) const;
   // Radiance arriving at p from direction w (first hit given), for tests and the reference.
   vec3 incoming(const SurfaceHit& first, const vec3& w, SampleStream& stream) const;
+  // Direct sun and local light at a free-space point (the include_direct term).
+  vec3 direct_at_point(const vec3& p, SampleStream& stream) const;
+  const Sky& sky() const { return sky_; }
 
  private:
-  vec3 direct_at_point(const vec3& p, SampleStream& stream) const;
 
   const Scene& scene_;
   const Sky& sky_;

@@ -209,6 +209,39 @@ LightingSpec parse_lighting(Fields f, const std::string& base_dir) {
   return l;
 }
 
+// The optional estimator settings (docs/job-format.md, "Estimators").
+void parse_estimator_settings(Fields& s, BakeSettings& out) {
+  if (s.has("estimator")) {
+    std::string e = s.string("estimator");
+    if (e == "path") out.estimator = Estimator::kPath;
+    else if (e == "cache") out.estimator = Estimator::kCache;
+    else s.fail("estimator", "must be path or cache, got '" + e + "'");
+  }
+  out.target_rel_error = s.number_or("target_rel_error", 0.0);
+  if (out.target_rel_error < 0 || out.target_rel_error > 1)
+    s.fail("target_rel_error", "must be within 0..1 (0: no adaptive sampling)");
+  if (s.has("min_samples")) {
+    long long m = s.integer("min_samples");
+    if (m < 1 || m > (1 << 20)) s.fail("min_samples", "must be within 1..1048576");
+    out.min_samples = static_cast<int>(m);
+  }
+  out.area_average = s.boolean_or("area_average", true);
+  out.skip_emissive = s.boolean_or("skip_emissive", false);
+  if (s.has("sampler")) {
+    std::string k = s.string("sampler");
+    if (k == "sobol") out.sampler = SamplerKind::kSobol;
+    else if (k == "random") out.sampler = SamplerKind::kRandom;
+    else s.fail("sampler", "must be sobol or random, got '" + k + "'");
+  }
+  out.cache_cell = s.number_or("cache_cell", 0.0);
+  if (out.cache_cell < 0) s.fail("cache_cell", "must not be negative");
+  if (s.has("cache_samples")) {
+    long long m = s.integer("cache_samples");
+    if (m < 1 || m > (1 << 16)) s.fail("cache_samples", "must be within 1..65536");
+    out.cache_samples = static_cast<int>(m);
+  }
+}
+
 }  // namespace
 
 const char* product_name(Product p) {
@@ -268,6 +301,7 @@ Job parse_job(const json& doc, const std::string& source, const std::string& bas
     job.settings.include_direct = s.boolean_or("include_direct", false);
     job.settings.ao_radius = s.number_or("ao_radius", job.settings.ao_radius);
     if (!(job.settings.ao_radius > 0)) s.fail("ao_radius", "must be positive");
+    parse_estimator_settings(s, job.settings);
   }
   return job;
 }

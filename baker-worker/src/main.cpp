@@ -20,6 +20,7 @@
 
 namespace bakefarm {
 int bench_main(int argc, char** argv);  // bench.cpp
+int points_main(int argc, char** argv);  // points.cpp
 int run_main(int argc, char** argv);    // daemon.cpp
 }
 
@@ -34,6 +35,7 @@ const char* kUsage =
     "commands:\n"
     "  bake    bake jobs into result EXRs (docs/job-format.md)\n"
     "  bench   measure Embree throughput against the baker's effective ray rate\n"
+    "  points  estimate A (or AO) at given points with standard errors\n"
     "  run     the farm worker daemon: lease jobs from a scheduler (docs/protocol.md)\n"
     "\n"
     "`bakefarm-worker <command> --help` describes each command.\n";
@@ -182,6 +184,7 @@ int main(int argc, char** argv) {
   try {
     if (command == "bake") return bake_main(argc, argv);
     if (command == "bench") return bench_main(argc, argv);
+    if (command == "points") return points_main(argc, argv);
     if (command == "run") return run_main(argc, argv);
     std::cerr << "bakefarm-worker: unknown command '" << command << "'\n" << kUsage;
     return 2;

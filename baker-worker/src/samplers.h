@@ -99,15 +99,24 @@ inline Sample2 sample_2d(uint64_t key, uint32_t pair, uint32_t index) {
 }
 
 // One texel's stream: sample index fixed, dimension pairs drawn in order.
+// With `random`, independent hashed uniforms instead (a sampler variant for the benchmarks).
 class SampleStream {
  public:
-  SampleStream(uint64_t key, uint32_t index) : key_(key), index_(index) {}
-  Sample2 next_2d() { return sample_2d(key_, pair_++, index_); }
+  SampleStream(uint64_t key, uint32_t index, bool random = false)
+      : key_(key), index_(index), random_(random) {}
+  Sample2 next_2d() {
+    if (random_) {
+      uint64_t h = hash_combine(hash_combine(key_, index_), pair_++);
+      return {to_unit_float(static_cast<uint32_t>(h)), to_unit_float(static_cast<uint32_t>(h >> 32))};
+    }
+    return sample_2d(key_, pair_++, index_);
+  }
   float next_1d() { return next_2d().u0; }
 
  private:
   uint64_t key_;
   uint32_t index_;
+  bool random_ = false;
   uint32_t pair_ = 0;
 };
 

@@ -11,6 +11,7 @@
 #include <glm/gtc/type_ptr.hpp>
 
 #include <algorithm>
+#include <atomic>
 #include <cstring>
 #include <filesystem>
 
@@ -268,6 +269,8 @@ class GltfReader {
 // ---- Scene -------------------------------------------------------------------------------
 
 Scene::Scene() {
+  static std::atomic<uint64_t> next_id{1};
+  id_ = next_id++;
   device_ = rtcNewDevice(nullptr);
   CHECK(device_ != nullptr);
   rtcSetDeviceErrorFunction(device_, embree_error, nullptr);
@@ -453,6 +456,9 @@ SurfaceHit Scene::intersect(const vec3& origin, const vec3& direction, float tma
   result.normal = normals_[rh.hit.primID];
   result.back_face = glm::dot(direction, result.normal) > 0.0f;
   result.material = &materials_[material_ids_[rh.hit.primID]];
+  result.primitive = rh.hit.primID;
+  result.u = rh.hit.u;
+  result.v = rh.hit.v;
   return result;
 }
 
@@ -494,6 +500,19 @@ bool Scene::back_face_near(const vec3& origin, const vec3& direction, float t, f
   ray.time = 0.0f;
   rtcOccluded1(scene_, &context.base, &ray);
   return ray.tfar < 0.0f;
+}
+
+}  // namespace bakefarm
+
+namespace bakefarm {
+
+void Scene::triangle(uint32_t primitive, vec3& a, vec3& b, vec3& c) const {
+  CHECK(committed_ && primitive < normals_.size());
+  const auto* v = static_cast<const vec3*>(
+      rtcGetGeometryBufferData(rtcGetGeometry(scene_, 0), RTC_BUFFER_TYPE_VERTEX, 0));
+  a = v[3 * primitive];
+  b = v[3 * primitive + 1];
+  c = v[3 * primitive + 2];
 }
 
 }  // namespace bakefarm

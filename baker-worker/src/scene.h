@@ -30,6 +30,8 @@ struct SurfaceHit {
   vec3 normal{0};  // unit geometric normal of the front face
   bool back_face = false;
   const Material* material = nullptr;
+  uint32_t primitive = 0;  // triangle index (for per-triangle caches)
+  float u = 0, v = 0;      // barycentric coordinates of the hit on that triangle
 };
 
 struct LoadStats {
@@ -60,11 +62,15 @@ class Scene {
   bool back_face_near(const vec3& origin, const vec3& direction, float t, float tolerance) const;
 
   size_t triangle_count() const { return normals_.size(); }
+  // The corners of triangle `primitive` (after commit), as Embree stores them.
+  void triangle(uint32_t primitive, vec3& a, vec3& b, vec3& c) const;
   const LoadStats& stats() const { return stats_; }
   vec3 bounds_min() const { return bounds_min_; }
   vec3 bounds_max() const { return bounds_max_; }
   bool empty() const { return normals_.empty(); }
   RTCScene embree_scene() const { return scene_; }
+  // Unique per Scene object in this process (caches keyed by scene never mix two scenes).
+  uint64_t id() const { return id_; }
   // Distance to push a ray origin off a surface at p so it does not hit that surface again.
   float ray_epsilon(const vec3& p) const;
 
@@ -91,6 +97,7 @@ class Scene {
   LoadStats stats_;
   vec3 bounds_min_{INFINITY}, bounds_max_{-INFINITY};
   float scene_scale_ = 1;
+  uint64_t id_ = 0;
 };
 
 }  // namespace bakefarm

@@ -1,0 +1,214 @@
+// The extended estimators: adaptive sampling, the radiance cache, centre samples, the random
+// sampler; closed forms, and determinism across tiling and threads.
+#include "adaptive.h"
+#include "bake.h"
+#include "estimators.h"
+#include "radiance_cache.h"
+#include "test_scenes.h"
+
+#include <gtest/gtest.h>
+
+#include <cstring>
+
+namespace bakefarm {
+
+using testing::add_box;
+using testing::add_ground;
+using testing::make_job;
+using testing::tile_mean;
+
+namespace {
+
+void build_street(Scene& scene) {
+  Material ground, wall, sign;
+  ground.albedo = vec3(0.3f);
+  wall.albedo = vec3(0.6f, 0.5f, 0.4f);
+  sign.emission = vec3(20, 5, 2);
+  sign.albedo = vec3(0.1f);
+  add_ground(scene, 200, 0, ground);
+  add_box(scene, vec3(-10, -1, -10), vec3(-2, 15, 10), wall);
+  add_box(scene, vec3(2, -1, -6), vec3(9, 8, 3), wall);
+  add_box(scene, vec3(1.5f, 3, 4), vec3(2, 4, 6), sign);
+}
+
+Job street_job() {
+  Job job = make_job(Product::kIrradiance, 16.0, 32, {1, 5, 12}, 0, 64);
+  job.lighting.sky.type = SkySpec::Type::kGradient;
+  job.lighting.sky.zenith = vec3(0.3f, 0.5f, 1.0f);
+  job.lighting.sky.horizon = vec3(0.8f);
+  job.lighting.sky.ground = vec3(0.1f);
+  Sun sun;
+  sun.direction = glm::normalize(vec3(0.4f, 0.7f, -0.5f));
+  sun.irradiance = vec3(900, 850, 800);
+  job.lighting.sun = sun;
+  job.lighting.point_lights.push_back({vec3(0, 3, 0), vec3(50)});
+  return job;
+}
+
+TileResult bake_tiled(const Scene& scene, Job job, int n) {
+  const int size = job.zone.level_size(job.level);
+  TileResult whole;
+  whole.width = whole.height = size;
+  whole.channels = 3;
+  whole.value.resize(size * size * 3);
+  whole.variance.resize(size * size * 3);
+  whole.valid.resize(size * size);
+  whole.count.resize(size * size);
+  for (int ty = 0; ty < n; ++ty)
+    for (int tx = 0; tx < n; ++tx) {
+      job.tile = {tx * size / n, ty * size / n, size / n, size / n};
+      TileResult t = bake_tile(scene, job);
+      for (int y = 0; y < t.height; ++y)
+        for (int x = 0; x < t.width; ++x) {
+          size_t dst = static_cast<size_t>(job.tile.y + y) * size + job.tile.x + x, src = y * t.width + x;
+          for (int c = 0; c < 3; ++c) {
+            whole.value[dst * 3 + c] = t.value[src * 3 + c];
+            whole.variance[dst * 3 + c] = t.variance[src * 3 + c];
+          }
+          whole.valid[dst] = t.valid[src];
+          whole.count[dst] = t.count[src];
+        }
+    }
+  return whole;
+}
+
+bool same_bits(const std::vector<float>& a, const std::vector<float>& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0;
+}
+
+}  // namespace
+
+TEST(Adaptive, ChecksOnlyAtPowersOfTwoTimesTheMinimum) {
+  AdaptiveRule rule(256, 0.05, 16);
+  EXPECT_TRUE(rule.is_check(16));
+  EXPECT_TRUE(rule.is_check(32));
+  EXPECT_TRUE(rule.is_check(128));
+  EXPECT_FALSE(rule.is_check(17));
+  EXPECT_FALSE(rule.is_check(48));
+  EXPECT_FALSE(rule.is_check(256));  // the end, not a check
+  EXPECT_TRUE(rule.stop(256, 0, 0, 0));
+  // Constant samples: zero variance, stops at the first check.
+  EXPECT_TRUE(rule.stop(16, 16, 16.0, 16.0));
+  EXPECT_FALSE(rule.stop(15, 15, 15.0, 15.0));
+  // Noisy samples (mean 1, sd 1): standard error 1/sqrt(n) > 0.05 until n >= 400.
+  EXPECT_FALSE(rule.stop(128, 128, 128.0, 256.0));
+  AdaptiveRule off(256, 0, 0);
+  EXPECT_FALSE(off.stop(16, 16, 16.0, 16.0));
+}
+
+TEST(Estimators, DeterministicAcrossTilesAndThreads) {
+  Scene scene;
+  build_street(scene);
+  scene.commit();
+  for (int variant = 0; variant < 3; ++variant) {
+    Job job = street_job();
+    if (variant == 0) job.settings.target_rel_error = 0.05;
+    if (variant == 1) job.settings.estimator = Estimator::kCache;
+    if (variant == 2) {
+      job.settings.estimator = Estimator::kCache;
+      job.settings.target_rel_error = 0.05;
+      job.settings.sampler = SamplerKind::kRandom;
+    }
+    TileResult one, four, threads1;
+    {
+      ThreadSetup t(2);
+      one = bake_tiled(scene, job, 1);
+      four = bake_tiled(scene, job, 4);
+    }
+    {
+      ThreadSetup t(1);
+      threads1 = bake_tiled(scene, job, 2);
+    }
+    EXPECT_TRUE(same_bits(one.value, four.value)) << variant;
+    EXPECT_TRUE(same_bits(one.value, threads1.value)) << variant;
+    EXPECT_TRUE(same_bits(one.variance, threads1.variance)) << variant;
+    EXPECT_TRUE(same_bits(one.count, four.count)) << variant;
+  }
+}
+
+TEST(Estimators, CacheMatchesTheFurnace) {
+  // Closed room of albedo rho emitting Le: the cached radiance is Le / (1 - rho) everywhere.
+  const float rho = 0.8f, le = 1.0f;
+  Scene scene;
+  Material wall;
+  wall.albedo = vec3(rho);
+  wall.emission = vec3(le);
+  add_box(scene, vec3(-5), vec3(5), wall, /*inward=*/true);
+  scene.commit();
+  Job job = make_job(Product::kIrradiance, 4.0, 16, {-3, 0, 3}, 1, 64);
+  job.settings.estimator = Estimator::kCache;
+  job.settings.cache_samples = 256;
+  const double expected = M_PI * le / (1.0 - rho);
+  TileResult t = bake_tile(scene, job);
+  EXPECT_NEAR(tile_mean(t, 0).mean, expected, 0.01 * expected);
+}
+
+TEST(Estimators, CacheAndAdaptiveMatchThePathTracerOnAStreet) {
+  Scene scene;
+  build_street(scene);
+  scene.commit();
+  Job job = street_job();
+  job.samples = 256;
+  TileResult path = bake_tile(scene, job);
+  Job cached = job;
+  cached.settings.estimator = Estimator::kCache;
+  cached.settings.cache_cell = 0.25;
+  cached.settings.cache_samples = 128;
+  TileResult cache = bake_tile(scene, cached);
+  Job adaptive = job;
+  adaptive.settings.target_rel_error = 0.1;
+  TileResult ad = bake_tile(scene, adaptive);
+  Job centre = job;
+  centre.settings.area_average = false;
+  TileResult c = bake_tile(scene, centre);
+  const double ref = tile_mean(path, 1).mean;
+  EXPECT_NEAR(tile_mean(cache, 1).mean, ref, 0.03 * ref);
+  EXPECT_NEAR(tile_mean(ad, 1).mean, ref, 0.02 * ref);
+  EXPECT_NEAR(tile_mean(c, 1).mean, ref, 0.03 * ref);
+  double samples_adaptive = 0, samples_path = 0;
+  for (size_t i = 0; i < path.count.size(); ++i) {
+    samples_adaptive += ad.count[i];
+    samples_path += path.count[i];
+  }
+  EXPECT_LT(samples_adaptive, 0.9 * samples_path);  // it does stop early somewhere
+}
+
+TEST(Estimators, PointsAgreeWithTexelCentresAndDoNotDependOnThreads) {
+  Scene scene;
+  build_street(scene);
+  scene.commit();
+  Job job = street_job();
+  std::vector<vec3> points = {{0, 1, 0}, {-1, 2, 5}, {12, 1, -12}, {-5, 5, 0} /* inside */};
+  std::vector<PointEstimate> a, b;
+  {
+    ThreadSetup t(1);
+    a = estimate_points(scene, job, points, 512);
+  }
+  {
+    ThreadSetup t(2);
+    b = estimate_points(scene, job, points, 512);
+  }
+  for (size_t i = 0; i < points.size(); ++i) {
+    EXPECT_EQ(a[i].mean.y, b[i].mean.y);
+    EXPECT_EQ(a[i].valid, b[i].valid);
+  }
+  EXPECT_EQ(a[3].valid, 0);
+  EXPECT_EQ(a[0].valid, 512);
+  EXPECT_GT(a[0].mean.y, 0);
+}
+
+TEST(RadianceCache, CellKeysStayInsideTheTriangle) {
+  for (int k : {1, 2, 7, 4096})
+    for (float u : {0.0f, 0.3f, 0.999f, 1.0f})
+      for (float v : {0.0f, 0.5f, 1.0f}) {
+        if (u + v > 1.0001f) continue;
+        uint64_t key = RadianceCache::cell_key(5, k, u, v);
+        EXPECT_EQ(key >> 26, 5u);
+        uint64_t index = key & ((1ull << 26) - 1);
+        int i = static_cast<int>((index >> 1) / k), j = static_cast<int>((index >> 1) % k);
+        EXPECT_LE(i + j, k - 1);
+        if (index & 1) EXPECT_LE(i + j, k - 2);
+      }
+}
+
+}  // namespace bakefarm

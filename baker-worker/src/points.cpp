@@ -1,0 +1,127 @@
+// points.cpp: `bakefarm-worker points`: A (or AO) at exact points, with standard errors, for
+// comparisons with other renderers and for the accuracy benchmarks.
+#include "check.h"
+#include "estimators.h"
+#include "job.h"
+#include "scene.h"
+
+#include <nlohmann/json.hpp>
+
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <iostream>
+
+namespace bakefarm {
+namespace {
+
+const char* kPointsUsage =
+    "usage: bakefarm-worker points --job JOB.json --points POINTS.json --out RESULT.json\n"
+    "                              [--samples N] [--threads N]\n"
+    "\n"
+    "Estimates the job's product (irradiance: A(p) in W/m^2; ao: unoccluded fraction) at each\n"
+    "point of POINTS.json ({\"points\": [[x, y, z], ...]}) with the job's lighting and settings\n"
+    "(estimator, adaptive sampling, sampler), N samples each (default: the job's samples), no\n"
+    "area averaging. RESULT.json: {\"points\": [{\"mean\": [r,g,b], \"stderr\": [r,g,b],\n"
+    "\"variance\": [r,g,b], \"n\": valid samples, \"taken\": samples drawn, \"valid\": fraction}],\n"
+    "\"load_seconds\", \"seconds\" (estimation only)}. Point i's samples depend only on\n"
+    "(seed, product, i), never on threads.\n";
+
+double since(std::chrono::steady_clock::time_point t) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+}
+
+}  // namespace
+
+int points_main(int argc, char** argv) {
+  std::string job_path, points_path, out_path;
+  int threads = 0;
+  long samples = -1;
+  for (int i = 2; i < argc; ++i) {
+    std::string a = argv[i];
+    auto value = [&]() -> std::string {
+      if (i + 1 >= argc) throw InputError("command line", a, "needs a value");
+      return argv[++i];
+    };
+    auto count = [&](long lo, long hi) {
+      std::string v = value();
+      char* end = nullptr;
+      long n = std::strtol(v.c_str(), &end, 10);
+      if (v.empty() || *end || n < lo || n > hi)
+        throw InputError("command line", a, "must be a count within " + std::to_string(lo) + ".." +
+                                                std::to_string(hi) + ", got " + v);
+      return n;
+    };
+    if (a == "--help" || a == "-h") {
+      std::cout << kPointsUsage;
+      return 0;
+    } else if (a == "--job") job_path = value();
+    else if (a == "--points") points_path = value();
+    else if (a == "--out") out_path = value();
+    else if (a == "--samples") samples = count(1, 1 << 24);
+    else if (a == "--threads") threads = static_cast<int>(count(0, 4096));
+    else throw InputError("command line", a, "unknown option (see bakefarm-worker points --help)");
+  }
+  if (job_path.empty()) throw InputError("command line", "--job", "missing");
+  if (points_path.empty()) throw InputError("command line", "--points", "missing");
+  if (out_path.empty()) throw InputError("command line", "--out", "missing");
+  Job job = load_job_file(job_path);
+  if (job.product == Product::kHeight) throw InputError(job_path, "product", "points need irradiance or ao");
+
+  std::ifstream in(points_path);
+  if (!in) throw InputError(points_path, "", "cannot open the points file");
+  nlohmann::json doc;
+  try {
+    doc = nlohmann::json::parse(in);
+  } catch (const nlohmann::json::parse_error& e) {
+    throw InputError(points_path, "", std::string("not valid JSON: ") + e.what());
+  }
+  const nlohmann::json& list = doc.is_object() && doc.contains("points") ? doc["points"] : doc;
+  if (!list.is_array()) throw InputError(points_path, "points", "must be an array of [x, y, z]");
+  std::vector<vec3> points;
+  for (size_t i = 0; i < list.size(); ++i) {
+    const auto& p = list[i];
+    if (!p.is_array() || p.size() != 3 || !p[0].is_number() || !p[1].is_number() || !p[2].is_number())
+      throw InputError(points_path, "points[" + std::to_string(i) + "]", "must be [x, y, z]");
+    vec3 v(p[0].get<float>(), p[1].get<float>(), p[2].get<float>());
+    if (!all_finite(v)) throw InputError(points_path, "points[" + std::to_string(i) + "]", "must be finite");
+    points.push_back(v);
+  }
+
+  ThreadSetup thread_setup(threads);
+  auto load_start = std::chrono::steady_clock::now();
+  Scene scene;
+  for (const auto& g : job.zone.geometry) scene.load_file(g.path);
+  scene.commit();
+  const double load_seconds = since(load_start);
+  const Scene::RayCounts before = Scene::thread_rays();
+  auto start = std::chrono::steady_clock::now();
+  std::vector<PointEstimate> est = estimate_points(scene, job, points, samples > 0 ? static_cast<int>(samples) : job.samples);
+  const double seconds = since(start);
+  (void)before;
+
+  nlohmann::json out_points = nlohmann::json::array();
+  for (const PointEstimate& e : est) {
+    nlohmann::json mean = nlohmann::json::array(), se = nlohmann::json::array(), var = nlohmann::json::array();
+    for (int k = 0; k < 3; ++k) {
+      mean.push_back(e.mean[k]);
+      var.push_back(e.variance[k]);
+      se.push_back(e.valid > 0 ? std::sqrt(e.variance[k] / e.valid) : 0.0);
+    }
+    out_points.push_back({{"mean", mean}, {"stderr", se}, {"variance", var}, {"n", e.valid},
+                          {"taken", e.taken}, {"valid", e.taken ? static_cast<double>(e.valid) / e.taken : 0.0}});
+  }
+  nlohmann::json result = {{"schema", "bakefarm.points/1"}, {"job_id", job.job_id},
+                           {"product", product_name(job.product)}, {"load_seconds", load_seconds},
+                           {"seconds", seconds}, {"points", out_points}};
+  std::string tmp = out_path + ".tmp";
+  {
+    std::ofstream f(tmp);
+    if (!f) throw InputError(out_path, "", "cannot write the result");
+    f << result.dump() << "\n";
+  }
+  if (std::rename(tmp.c_str(), out_path.c_str()) != 0) throw InputError(out_path, "", "cannot write the result");
+  return 0;
+}
+
+}  // namespace bakefarm
