@@ -1,0 +1,359 @@
+"""The watched asset repository through pygit2 (libgit2): fetch, walk, read trees, update the branch.
+
+Two modes (:class:`bakefarm.vcs.config.VcsConfig`):
+
+* **mirror** -- ``repo`` is a URL (``file://``, ``https://``, ``ssh://``, ``user@host:path``).
+  A bare mirror at ``mirror_dir`` fetches the branch into ``refs/remotes/<remote>/<branch>``;
+  a check-in is a commit in the mirror pushed to ``refs/heads/<branch>`` of the remote
+  (never forced: a non-fast-forward is a rejection, and the caller fetches and re-commits).
+* **local** -- ``repo`` is a path to a repository (bare, or one whose working copy does not
+  have the branch checked out).  It is read in place; a check-in moves ``refs/heads/<branch>``
+  with a compare-and-swap (libgit2's ``git_reference_create_matching``), so a concurrent update
+  is a rejection too.
+
+Nothing here ever rewrites history: the branch only ever moves to a descendant of where it was.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+import pygit2
+from pygit2.enums import FileMode, ObjectType, SortMode
+
+from .config import VcsConfig
+
+__all__ = ["AssetRepo", "RepoError", "PushRejected", "WalkResult", "parse_trailers"]
+
+log = logging.getLogger("bakefarm.vcs")
+
+
+class RepoError(Exception):
+    """The repository cannot be read, fetched or updated."""
+
+
+class PushRejected(RepoError):
+    """The branch moved (non-fast-forward) or the remote refused the update."""
+
+
+@dataclass
+class WalkResult:
+    """New first-parent commits (oldest first) and the commit to diff the first one against.
+
+    ``replan`` is set (with ``why``) when the history no longer leads to the last processed
+    commit: the caller then plans from the tree of ``head``.
+    """
+
+    head: str | None
+    commits: list[str]
+    base: str | None
+    replan: bool = False
+    why: str = ""
+
+
+def parse_trailers(message: str) -> list[tuple[str, str]]:
+    """``Key: value`` lines of the last paragraph of a commit message, in order (repeats kept)."""
+    paras = [p for p in message.strip().split("\n\n") if p.strip()]
+    if len(paras) < 2:
+        return []
+    out = []
+    for line in paras[-1].splitlines():
+        key, sep, value = line.partition(":")
+        if sep and key and " " not in key.strip() and value.startswith(" "):
+            out.append((key.strip(), value.strip()))
+        elif line.strip():
+            return []  # not a trailer block
+    return out
+
+
+class _Callbacks(pygit2.RemoteCallbacks):
+    def __init__(self):
+        super().__init__()
+        self.rejected: dict[str, str] = {}
+
+    def push_update_reference(self, refname, message):
+        if message:
+            self.rejected[refname] = message
+
+
+class AssetRepo:
+    """One watched repository and branch.  Thread-safe: one lock around libgit2 calls."""
+
+    def __init__(self, config: VcsConfig):
+        self.config = config
+        self.lock = threading.RLock()
+        self.repo = self._open()
+
+    # ------------------------------------------------------------------ opening
+    def _open(self) -> pygit2.Repository:
+        c = self.config
+        if c.is_url:
+            path = Path(c.mirror_dir)
+            if (path / "HEAD").exists():
+                repo = pygit2.Repository(str(path))
+            else:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                repo = pygit2.init_repository(str(path), bare=True)
+            names = [r.name for r in repo.remotes]
+            spec = f"+refs/heads/{c.branch}:refs/remotes/{c.remote_name}/{c.branch}"
+            if c.remote_name in names:
+                if repo.remotes[c.remote_name].url != c.repo:
+                    repo.remotes.set_url(c.remote_name, c.repo)
+            else:
+                repo.remotes.create(c.remote_name, c.repo, spec)
+            return repo
+        p = Path(c.repo)
+        try:
+            repo = pygit2.Repository(str(p))
+        except (pygit2.GitError, KeyError) as e:
+            raise RepoError(f"vcs repo {c.repo}: not a git repository ({e})") from None
+        if not repo.is_bare and not repo.head_is_unborn and not repo.head_is_detached \
+                and repo.head.name == c.branch_ref:
+            raise RepoError(f"vcs repo {c.repo}: branch {c.branch} is checked out in its working copy; "
+                            "the farm cannot commit under it -- point it at a bare repository or use "
+                            f"file://{p.absolute()} (mirror mode)")
+        return repo
+
+    @property
+    def path(self) -> Path:
+        return Path(self.repo.path)
+
+    # ------------------------------------------------------------------ reading
+    def fetch(self) -> str | None:
+        """Bring the branch up to date (mirror mode); returns its head (None: no such branch)."""
+        with self.lock:
+            if self.config.is_url:
+                try:
+                    self.repo.remotes[self.config.remote_name].fetch(
+                        [f"+refs/heads/{self.config.branch}:{self.config.tracking_ref()}"],
+                        prune=pygit2.enums.FetchPrune.NO_PRUNE)
+                except pygit2.GitError as e:
+                    raise RepoError(f"fetch {self.config.repo} {self.config.branch}: {e}") from None
+            return self.head()
+
+    def head(self) -> str | None:
+        with self.lock:
+            try:
+                ref = self.repo.references.get(self.config.tracking_ref())
+            except pygit2.GitError:
+                ref = None
+            if ref is None:
+                return None
+            return str(ref.resolve().target)
+
+    def has(self, sha: str | None) -> bool:
+        if not sha:
+            return False
+        with self.lock:
+            try:
+                obj = self.repo.get(sha)
+            except (ValueError, pygit2.GitError):
+                return False
+            return obj is not None and obj.type == ObjectType.COMMIT
+
+    def commit(self, sha: str) -> pygit2.Commit:
+        with self.lock:
+            c = self.repo.get(sha)
+            if c is None or c.type != ObjectType.COMMIT:
+                raise RepoError(f"no commit {sha}")
+            return c
+
+    def is_ancestor(self, ancestor: str, descendant: str) -> bool:
+        """``ancestor`` == ``descendant`` or reachable from it."""
+        if ancestor == descendant:
+            return True
+        with self.lock:
+            return self.repo.descendant_of(descendant, ancestor)
+
+    def first_parent_walk(self, last: str | None, head: str | None, limit: int = 10000) -> WalkResult:
+        """The first-parent commits after ``last`` up to ``head``, oldest first.
+
+        The walk goes down ``head``'s first parents until a commit that ``last`` contains
+        (``last`` itself, or the fork point when a merge brought ``last`` in as a second
+        parent); the first new commit is diffed against ``last`` -- what was processed -- and
+        each later one against its first parent.  When ``last`` is unknown, gone (a force-push
+        and garbage collection) or not contained in ``head`` (history rewritten), the answer
+        is ``replan``: plan from the tree of ``head``.
+        """
+        if head is None:
+            return WalkResult(None, [], last)
+        if last is None:
+            return WalkResult(head, [], None, replan=True, why="no earlier commit was processed")
+        if last == head:
+            return WalkResult(head, [], last)
+        if not self.has(last):
+            return WalkResult(head, [], last, replan=True,
+                              why=f"the last processed commit {last[:12]} is not in the repository any more")
+        if not self.is_ancestor(last, head):
+            return WalkResult(head, [], last, replan=True,
+                              why=f"{self.config.branch} at {head[:12]} no longer contains the last processed "
+                                  f"commit {last[:12]} (force-push?)")
+        chain: list[str] = []
+        with self.lock:
+            walker = self.repo.walk(head, SortMode.NONE)
+            walker.simplify_first_parent()
+            for c in walker:
+                sha = str(c.id)
+                if sha == last or self.repo.descendant_of(last, sha):
+                    break
+                chain.append(sha)
+                if len(chain) > limit:
+                    return WalkResult(head, [], last, replan=True,
+                                      why=f"more than {limit} new commits: planning from the tree")
+            else:
+                return WalkResult(head, [], last, replan=True,
+                                  why=f"the first-parent history of {head[:12]} does not meet {last[:12]}")
+        chain.reverse()
+        return WalkResult(head, chain, last)
+
+    def first_parent(self, sha: str) -> str | None:
+        c = self.commit(sha)
+        return str(c.parent_ids[0]) if c.parent_ids else None
+
+    def tree_of(self, sha: str | None) -> pygit2.Tree | None:
+        if sha is None:
+            return None
+        with self.lock:
+            return self.commit(sha).tree
+
+    def entry(self, tree: pygit2.Tree | None, path: str):
+        """The object at ``path`` in ``tree`` (blob or tree), or None."""
+        if tree is None:
+            return None
+        with self.lock:
+            try:
+                return self.repo.get(tree[path].id)
+            except KeyError:
+                return None
+
+    def entry_id(self, tree: pygit2.Tree | None, path: str) -> str | None:
+        if tree is None:
+            return None
+        with self.lock:
+            try:
+                return str(tree[path].id)
+            except KeyError:
+                return None
+
+    def read(self, tree: pygit2.Tree | None, path: str) -> bytes | None:
+        obj = self.entry(tree, path)
+        if obj is None or obj.type != ObjectType.BLOB:
+            return None
+        return obj.data
+
+    def list_dir(self, tree: pygit2.Tree | None, path: str) -> list[tuple[str, str, str]]:
+        """(name, kind "tree"|"blob", oid) of the entries of folder ``path`` (sorted)."""
+        sub = tree if path in ("", ".") else self.entry(tree, path)
+        if sub is None or sub.type != ObjectType.TREE:
+            return []
+        with self.lock:
+            return sorted((e.name, "tree" if e.type == ObjectType.TREE else "blob", str(e.id)) for e in sub)
+
+    def walk_files(self, tree: pygit2.Tree | pygit2.Object | None, prefix: str = "") -> Iterator[tuple[str, str, int]]:
+        """(path relative to ``tree``, blob oid, filemode) of every file below ``tree``."""
+        if tree is None:
+            return
+        with self.lock:
+            stack = [(tree, prefix)]
+            out = []
+            while stack:
+                t, base = stack.pop()
+                for e in t:
+                    p = f"{base}{e.name}"
+                    if e.type == ObjectType.TREE:
+                        stack.append((self.repo.get(e.id), p + "/"))
+                    elif e.type == ObjectType.BLOB:
+                        out.append((p, str(e.id), int(e.filemode)))
+        yield from sorted(out)
+
+    def changed_paths(self, old: str | None, new: str) -> list[str]:
+        """Paths that differ between the trees of two commits (renames as delete + add)."""
+        with self.lock:
+            new_tree = self.commit(new).tree
+            if old is None:
+                return [p for p, _, _ in self.walk_files(new_tree)]
+            diff = self.repo.diff(self.commit(old).tree, new_tree)
+            paths = set()
+            for d in diff.deltas:
+                paths.add(d.old_file.path)
+                paths.add(d.new_file.path)
+            return sorted(paths)
+
+    def blob_bytes(self, oid: str) -> bytes:
+        with self.lock:
+            return self.repo.get(oid).data
+
+    def describe(self, sha: str) -> str:
+        c = self.commit(sha)
+        return f"{sha[:12]} {c.message.strip().splitlines()[0] if c.message.strip() else ''}"[:120]
+
+    # ------------------------------------------------------------------ writing
+    def make_commit(self, parent: str, changes: dict[str, bytes | None], message: str) -> str:
+        """A commit on ``parent`` whose tree is the parent's with ``changes`` applied
+        (path -> bytes to write, or None to remove the file or folder).  No working copy."""
+        c = self.config
+        with self.lock:
+            base = self.commit(parent)
+            index = pygit2.Index()
+            index.read_tree(base.tree)
+            for path, data in sorted(changes.items()):
+                if data is None:
+                    try:
+                        index.remove_directory(path)
+                    except (OSError, pygit2.GitError, KeyError):
+                        pass
+                    try:
+                        index.remove(path)
+                    except (OSError, pygit2.GitError, KeyError):
+                        pass
+                    continue
+                blob = self.repo.create_blob(data)
+                index.add(pygit2.IndexEntry(path, blob, FileMode.BLOB))
+            tree = index.write_tree(self.repo)
+            sig = pygit2.Signature(c.author_name, c.author_email)
+            oid = self.repo.create_commit(None, sig, sig, message, tree, [base.id])
+            return str(oid)
+
+    def tree_id(self, sha: str) -> str:
+        return str(self.commit(sha).tree_id)
+
+    def update_branch(self, new: str, expected: str) -> None:
+        """Move the branch from ``expected`` to ``new`` (a descendant of it), or PushRejected."""
+        if not self.is_ancestor(expected, new):
+            raise RepoError(f"refusing to move {self.config.branch} to {new[:12]}: not a descendant of "
+                            f"{expected[:12]} (history is never rewritten)")
+        with self.lock:
+            if self.config.is_url:
+                self._push(new, expected)
+            else:
+                self._cas(new, expected)
+
+    def _cas(self, new: str, expected: str) -> None:
+        name = self.config.branch_ref
+        ref = self.repo.references.get(name)
+        if ref is None or str(ref.target) != expected:
+            raise PushRejected(f"{self.config.branch} moved to {str(ref.target)[:12] if ref else '(deleted)'}")
+        try:
+            ref.set_target(pygit2.Oid(hex=new), f"bakefarm: check-in {new[:12]}")
+        except pygit2.GitError as e:  # GIT_EMODIFIED: changed since we looked
+            raise PushRejected(f"{self.config.branch} moved during the update: {e}") from None
+
+    def _push(self, new: str, expected: str) -> None:
+        remote = self.repo.remotes[self.config.remote_name]
+        cb = _Callbacks()
+        try:
+            remote.push([f"{new}:{self.config.branch_ref}"], callbacks=cb)
+        except pygit2.GitError as e:
+            text = str(e)
+            if any(w in text for w in ("not present locally", "non-fast-forward", "rejected", "fetch first",
+                                      "cannot push")):
+                raise PushRejected(text) from None
+            raise RepoError(f"push to {self.config.repo}: {text}") from None
+        if cb.rejected:
+            raise PushRejected("; ".join(f"{k}: {v}" for k, v in cb.rejected.items()))
+        # the push went through: the tracking ref follows without another fetch
+        self.repo.references.create(self.config.tracking_ref(), new, force=True)
