@@ -7,6 +7,8 @@ Job states and the only transitions::
       |                 |                                                   after max_attempts)
       +---release-------+  (sign-off: back at once, not counted)
     queued | leased --cancel--> cancelled        (the bake is cancelled or has failed)
+    queued --supersede--> cancelled              (bakefarm.vcs: a newer commit changed the product;
+                                                  leased jobs finish, their results are kept)
 
 Bake states: queued -> running (first lease) -> assembling (every job done) -> done,
 or failed (a job failed: its other jobs are cancelled) or cancelled.  A bake that is
@@ -283,6 +285,51 @@ class Farm:
 
         self._tx(tx)
         return self.bake(bake_id)
+
+    def supersede_bake(self, bake_id: str, message: str) -> dict:
+        """A newer commit changed the bake's product (bakefarm.vcs): cancel its queued jobs, let
+        its leased jobs finish (their results are recorded: kept as cache).  A bake with nothing
+        queued any more is left to finish and be assembled -- a cache for the same inputs."""
+        now = self.clock()
+
+        def tx(conn, events):
+            bake = conn.execute(select(B).where(B.c.id == bake_id).with_for_update()).first()
+            if bake is None:
+                raise NotFound(f"no bake {bake_id}", "bake_id")
+            if bake.state not in ACTIVE_BAKE_STATES:
+                return
+            n = conn.execute(update(J).where(J.c.bake_id == bake_id, J.c.state == "queued")
+                             .values(state="cancelled")).rowcount
+            if n == 0:
+                conn.execute(update(B).where(B.c.id == bake_id).values(
+                    message=f"{message} (finishing: kept as cache)"))
+                return
+            conn.execute(update(B).where(B.c.id == bake_id).values(state="cancelled", finished_at=now,
+                                                                    message=message))
+            events.append(("bake_cancelled", {"bake_id": bake_id, "detail": message}))
+
+        self._tx(tx)
+        return self.bake(bake_id)
+
+    def record_failed_bake(self, *, zone: str, tod: str | None, product: str, quality: str, source: str,
+                           source_ref: str, message: str) -> str:
+        """A bake that failed before it had jobs (its inputs do not validate): a ``failed`` row
+        with the message, so that status shows it beside the others.  Returns its id."""
+        bake_id = _new_id()
+        now = self.clock()
+        key = hashlib.sha256(f"failed\0{zone}\0{tod}\0{product}\0{source_ref}\0{bake_id}".encode()).hexdigest()
+
+        def tx(conn, events):
+            seq = (conn.execute(select(func.max(B.c.seq))).scalar() or 0) + 1
+            conn.execute(insert(B).values(
+                id=bake_id, seq=seq, key=key, zone=zone, tod=tod, product=product, quality=quality,
+                samples=None, source=source, source_ref=source_ref, priority=1, vpass=0.0, state="failed",
+                inputs="[]", job_count=0, created_at=now, finished_at=now, message=message, assemble=False))
+            events.append(("bake_failed", {"bake_id": bake_id, "zone": zone, "tod": tod, "product": product,
+                                           "source": source, "message": message}))
+
+        self._tx(tx)
+        return bake_id
 
     def _cancel_jobs(self, conn, events, bake_id: str, now: float, why: str) -> None:
         leased = conn.execute(select(J.c.id, J.c.lease_id, J.c.worker_id).where(
