@@ -678,6 +678,40 @@ paths:
             text/plain:
               schema:
                 type: string
+  /api/v1/vcs/webhook:
+    post:
+      tags:
+      - vcs
+      summary: Webhook
+      operationId: webhook_api_v1_vcs_webhook_post
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema: {}
+        '401':
+          description: missing or wrong signature / token
+        '404':
+          description: no repository is watched
+        '413':
+          description: payload too large
+        '422':
+          description: verified, but not the provider's JSON
+  /api/v1/vcs/status:
+    get:
+      tags:
+      - vcs
+      summary: Status
+      description: 'The watcher''s state: last processed commit, bakes in flight, recent check-ins and
+        failures.'
+      operationId: status_api_v1_vcs_status_get
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema: {}
 components:
   schemas:
     AttemptPublic:

@@ -20,6 +20,7 @@ from bakefarm.store import open_store
 from .logs import log, setup_logging
 from .metrics import FarmMetrics
 from .routers import bakes, blobs, health, metrics, workers
+from .routers import vcs as vcs_router
 from .settings import Settings
 from .state import Assembler, FarmState, Notifier
 
@@ -37,8 +38,9 @@ def _log_event(kind: str, fields: dict) -> None:
     getattr(log, level)(msg, extra={"event": kind, **extra})
 
 
-def create_app(settings: Settings | None = None, *, start_background: bool = True) -> FastAPI:
-    """The app; ``settings`` defaults to the environment (``BAKEFARM_*``)."""
+def create_app(settings: Settings | None = None, *, start_background: bool = True, vcs=None) -> FastAPI:
+    """The app; ``settings`` defaults to the environment (``BAKEFARM_*``).  ``vcs`` (a
+    :class:`bakefarm.vcs.VcsConfig`, else ``BAKEFARM_VCS_REPO``) starts the repository watcher."""
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -79,6 +81,9 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
                         log.exception("lease expiry check failed", extra={"event": "expiry_error"})
 
             st.tasks.append(asyncio.create_task(expiry_loop()))
+            from .vcswatch import start_watcher
+
+            app.state.vcs = start_watcher(app, st, app.state.vcs_config)
         log.info("scheduler started", extra={"event": "started", "url": str(engine.url.render_as_string(hide_password=True)),
                                              "path": str(s.results_path)})
         try:
@@ -86,6 +91,8 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
         finally:
             for t in st.tasks:
                 t.cancel()
+            if getattr(app.state, "vcs", None) is not None:
+                await asyncio.get_running_loop().run_in_executor(None, app.state.vcs.stop)
             if st.assembler is not None:
                 await asyncio.get_running_loop().run_in_executor(None, st.assembler.stop)
             st.executor.shutdown(wait=True)
@@ -94,6 +101,8 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
     app = FastAPI(title=TITLE, version=__version__, lifespan=lifespan, redirect_slashes=False,
                   description="The bake farm's scheduler: worker protocol (docs/protocol.md), bakes, blobs.")
     app.state.settings = settings if settings is not None else Settings()
+    app.state.vcs_config = vcs
+    app.state.vcs = None
 
     @app.exception_handler(HTTPException)
     async def _http_error(request: Request, exc: HTTPException):
@@ -113,6 +122,6 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
             "detail": detail, "field": field,
             "errors": [{"loc": list(e.get("loc", ())), "msg": e.get("msg"), "type": e.get("type")} for e in errs]})
 
-    for r in (workers.router, bakes.router, blobs.router, health.router, metrics.router):
+    for r in (workers.router, bakes.router, blobs.router, health.router, metrics.router, vcs_router.router):
         app.include_router(r)
     return app

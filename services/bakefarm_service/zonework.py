@@ -49,7 +49,8 @@ def materialise(store: BlobStore, zones_root: Path, zone: str, files: Sequence[d
         if f["path"] in seen:
             raise ZoneInputError(f"{f['path']} is listed twice", f"files[{i}].path")
         seen.add(f["path"])
-    key = files_hash(files)
+    # the zone's name is part of the folder's key: two zones with identical files are two folders
+    key = hashlib.sha256(f"{zone}\0{files_hash(files)}".encode()).hexdigest()
     final = zones_root / key / zone
     if (final.parent / ".complete").is_file():
         return final
