@@ -425,6 +425,8 @@ def cmd_status(args) -> int:
             print(json.dumps(snap, indent=2))
             return 0
         console = Console()
+        if not console.is_terminal:
+            console = Console(width=max(console.width, 140))
         if args.once or not console.is_terminal:
             console.print(_table(snap))
             return 0

@@ -26,6 +26,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 PG_BIN = Path(os.environ.get("BAKEFARM_PG_BIN", "/usr/lib/postgresql/15/bin"))
+BAKEFARM = str(Path(sys.executable).parent / "bakefarm")  # the console script
 WORKER_TOKEN = "worker-secret-0123"
 SUBMIT_TOKEN = "submit-secret-4567"
 _db_counter = itertools.count(1)
@@ -176,7 +177,7 @@ class ServeProcess:
 
     def start(self, timeout: float = 60.0):
         ready = self.tmp_path / f"ready-{time.monotonic_ns()}"
-        cmd = [sys.executable, "-m", "bakefarm.cli", "serve", "--port", "0", "--data", str(self.tmp_path / "farm"),
+        cmd = [BAKEFARM, "serve", "--port", "0", "--data", str(self.tmp_path / "farm"),
                "--db", self.db_url, "--worker-token", WORKER_TOKEN, "--submit-token", SUBMIT_TOKEN,
                "--log-level", "WARNING", "--ready-file", str(ready), *self.extra]
         self.log = open(self.tmp_path / "serve.log", "ab")

@@ -14,7 +14,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from farmkit import WORKER_TOKEN, submit_zone, submitter, wait_bake, wait_until
+from farmkit import BAKEFARM, WORKER_TOKEN, submit_zone, submitter, wait_bake, wait_until
 
 REPO = Path(__file__).resolve().parents[2]
 PRODUCT_FILES = {"irradiance": "irradiance.exr", "ao": "ao.exr", "height": "height.exr"}
@@ -58,7 +58,7 @@ def harbour(tmp_path_factory):
     refs = {}
     for samples, products in ((4, "irradiance,ao,height"), (256, "irradiance")):
         out = base / f"local-{samples}"
-        subprocess.run([sys.executable, "-m", "bakefarm.cli", "bake", str(z), "--tod", "noon", "--out", str(out),
+        subprocess.run([BAKEFARM, "bake", str(z), "--tod", "noon", "--out", str(out),
                         "--samples", str(samples), "--threads", "2", "--products", products, "--no-progress",
                         "--worker", str(_worker_exe())], check=True, capture_output=True, timeout=300)
         refs[samples] = out
@@ -99,7 +99,7 @@ def test_two_real_workers_bake_byte_identical_to_local(start_farm, harbour, tmp_
     env = {**os.environ, "BAKEFARM_WORKER_TOKEN": WORKER_TOKEN, "BAKEFARM_WORKER": str(_worker_exe())}
     # `bakefarm worker --count 2` starts the two C++ workers
     (tmp_path / "cache").mkdir()
-    workers = subprocess.Popen([sys.executable, "-m", "bakefarm.cli", "worker", "--count", "2", "--server", farm.url,
+    workers = subprocess.Popen([BAKEFARM, "worker", "--count", "2", "--server", farm.url,
                                 "--", "--cache", str(tmp_path / "cache"), "--threads", "1", "--wait", "2"],
                                env=env, stdout=subprocess.DEVNULL, stderr=open(tmp_path / "workers.log", "wb"))
     try:

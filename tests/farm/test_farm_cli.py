@@ -1,0 +1,71 @@
+"""The farm's CLI: serve's settings validation, submit, status (--json and the table)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+
+from bakefarm.farm_sim import SimulatedWorker
+from farmkit import BAKEFARM, SUBMIT_TOKEN, WORKER_TOKEN
+
+
+def bakefarm(*args, env=None, timeout=120):
+    return subprocess.run([BAKEFARM, *args], capture_output=True, text=True,
+                          timeout=timeout, env={**os.environ, **(env or {})})
+
+
+def test_serve_refuses_bad_settings(tmp_path):
+    r = bakefarm("serve", "--data", str(tmp_path), "--worker-token", "short", "--submit-token", "long-enough-1")
+    assert r.returncode == 2 and "worker_token" in r.stderr and "at least 8" in r.stderr
+    r = bakefarm("serve", "--data", str(tmp_path), "--worker-token", "same-token-1", "--submit-token", "same-token-1")
+    assert r.returncode == 2 and "must differ" in r.stderr
+    r = bakefarm("serve", "--data", str(tmp_path), "--worker-token", "tok-aaaaaaa", "--submit-token", "tok-bbbbbbbb",
+                 "--lease-seconds", "-1")
+    assert r.returncode == 2 and "lease_seconds" in r.stderr
+    env = {k: v for k, v in os.environ.items() if not k.startswith("BAKEFARM_")}
+    r = subprocess.run([BAKEFARM, "serve", "--data", str(tmp_path)], capture_output=True,
+                       text=True, env=env, timeout=60)
+    assert r.returncode == 2 and "worker_token" in r.stderr and "submit_token" in r.stderr
+
+
+def test_submit_wait_out_and_status(farm, zone, tmp_path):
+    env = {"BAKEFARM_SERVER": farm.url, "BAKEFARM_SUBMIT_TOKEN": SUBMIT_TOKEN}
+    r = bakefarm("submit", str(zone), "--products", "height", env={"BAKEFARM_SERVER": farm.url,
+                                                                   "BAKEFARM_SUBMIT_TOKEN": ""})
+    assert r.returncode == 2 and "token" in r.stderr
+    r = bakefarm("submit", str(zone), "--products", "irradiance", env=env)
+    assert r.returncode == 2 and "--tod" in r.stderr
+    stop = threading.Event()
+
+    def work():
+        with SimulatedWorker(farm.url, WORKER_TOKEN, "sim") as w:
+            w.register()
+            while not stop.is_set():
+                w.run_until_idle(wait=0.2)
+
+    t = threading.Thread(target=work, daemon=True)
+    t.start()
+    try:
+        r = bakefarm("submit", str(zone), "--tod", "noon", "--out", str(tmp_path / "got"), "--json", env=env)
+        assert r.returncode == 0, r.stderr
+        rows = json.loads(r.stdout)
+        assert [b["product"] for b in rows] == ["irradiance", "ao", "height"]
+        assert all(b["state"] == "done" for b in rows)
+        assert (tmp_path / "got" / "irradiance" / "slices" / "irradiance_L0.exr").is_file()
+        assert (tmp_path / "got" / "height" / "manifest.json").is_file()
+    finally:
+        stop.set()
+        t.join(timeout=10)
+    r = bakefarm("status", "--json", env=env)
+    assert r.returncode == 0
+    snap = json.loads(r.stdout)
+    assert len(snap["bakes"]) == 3 and snap["workers"][0]["name"] == "sim"
+    r = bakefarm("status", "--once", env=env)
+    assert r.returncode == 0 and "irradiance" in r.stdout and "100%" in r.stdout
+    r = bakefarm("status", "--bake", rows[0]["bake_id"], "--once", env=env)
+    assert r.returncode == 0 and "plaza-noon-irradiance-L0-T0_0" in r.stdout
+    r = bakefarm("cancel", rows[0]["bake_id"], env=env)
+    assert r.returncode == 1 and "already done" in r.stderr
