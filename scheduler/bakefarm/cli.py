@@ -25,7 +25,7 @@ from . import __version__
 PROG = "bakefarm"
 
 # Modules that add command groups; each has register(subparsers). Order sets --help order.
-COMMAND_MODULES: tuple[str, ...] = ("bakefarm.texcmd", "bakefarm.farm_cli")
+COMMAND_MODULES: tuple[str, ...] = ("bakefarm.texcmd", "bakefarm.farm_cli", "bakefarm.vcs.cli")
 
 
 class UsageError(Exception):
