@@ -184,6 +184,13 @@ class Heartbeat {
       }
     } catch (const TransportError& e) {
       if (!e.aborted()) Log::warn("heartbeat: no answer", {{"error", e.what()}});
+    } catch (const ProtocolError& e) {
+      if (e.status() == 403 || e.status() == 404) {  // not (or no longer) a lease of ours: it cannot come back
+        Log::warn("heartbeat: the server does not know this lease as ours; dropping the job", {{"error", e.what()}});
+        state_.stop(StopReason::kLost);
+      } else {
+        Log::warn("heartbeat: unexpected answer", {{"error", e.what()}});
+      }
     } catch (const std::exception& e) {
       Log::warn("heartbeat: unexpected answer", {{"error", e.what()}});
     }

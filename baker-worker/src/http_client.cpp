@@ -126,6 +126,11 @@ HttpResponse HttpClient::perform(const std::string& method, const std::string& p
   curl_easy_setopt(c, CURLOPT_XFERINFOFUNCTION, on_progress);
   curl_easy_setopt(c, CURLOPT_XFERINFODATA, &t);
   curl_easy_setopt(c, CURLOPT_PROTOCOLS_STR, "http,https");
+  if (sink) {
+    // Downloads may be large: give up on a stalled one (under 1 KB/s for 60 s), not a slow one.
+    curl_easy_setopt(c, CURLOPT_LOW_SPEED_LIMIT, 1024L);
+    curl_easy_setopt(c, CURLOPT_LOW_SPEED_TIME, 60L);
+  }
 
   struct curl_slist* list = nullptr;
   for (const auto& h : headers) list = curl_slist_append(list, h.c_str());

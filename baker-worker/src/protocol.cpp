@@ -171,7 +171,7 @@ void ProtocolClient::sign_off() {
 
 bool ProtocolClient::get_blob(const std::string& sha256, const std::function<void(const char*, size_t)>& sink) {
   const std::string what = "blob " + sha256;
-  HttpResponse r = http_.download("/blobs/" + segment(sha256), sink, auth(), 600);
+  HttpResponse r = http_.download("/blobs/" + segment(sha256), sink, auth(), 6 * 3600);  // stalls end it sooner
   if (r.status == 404) return false;
   if (r.status != 200) throw ProtocolError(what, r.status, r.body);
   return true;
