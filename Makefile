@@ -13,9 +13,9 @@ DEMO_DIR  := out/demo
 APT_PACKAGES := glslang-tools build-essential cmake ninja-build pkg-config git python3 python3-venv python3-dev \
   libembree-dev libopenimageio-dev openimageio-tools libopenexr-dev libglm-dev libtbb-dev \
   libtinygltf-dev libtinyobjloader-dev nlohmann-json3-dev libcurl4-openssl-dev libssl-dev libgtest-dev \
-  libbenchmark-dev postgresql
+  libbenchmark-dev postgresql libllvm19
 
-.PHONY: help setup build test test-cpp test-python demo bench clean
+.PHONY: help setup build test test-cpp test-python demo bench bench-accuracy clean
 
 help:
 	@echo "make demo    install what is missing, build, bake an example zone"
@@ -74,6 +74,10 @@ demo: build
 
 bench: build
 	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm.bench
+
+# Speed against accuracy (docs/results/accuracy-*.md): baker vs Mitsuba, estimators, simplifications, stability.
+bench-accuracy: build
+	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm.bench.accuracy
 
 clean:
 	rm -rf build out
