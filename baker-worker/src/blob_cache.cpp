@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <chrono>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -56,6 +57,15 @@ void check_sha256(const std::string& sha, const std::string& source, const std::
 BlobCache::BlobCache(std::string root) : root_(std::move(root)) {
   fs::create_directories(fs::path(root_) / "blobs");
   fs::create_directories(fs::path(root_) / "zones");
+  // Downloads cut off by a kill -9 leave temporary files. A live download (perhaps by another
+  // daemon sharing this cache) writes to its file all the time, so only untouched ones go.
+  std::error_code ec;
+  const auto now = fs::file_time_type::clock::now();
+  for (const auto& item : fs::directory_iterator(fs::path(root_) / "blobs", ec)) {
+    if (item.path().filename().string().find(".partial-") == std::string::npos) continue;
+    auto mtime = fs::last_write_time(item.path(), ec);
+    if (!ec && now - mtime > std::chrono::minutes(10)) fs::remove(item.path(), ec);
+  }
 }
 
 std::string BlobCache::blob_path(const std::string& sha256) const {

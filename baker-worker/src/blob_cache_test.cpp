@@ -119,6 +119,20 @@ TEST(BlobCache, MissingBlobAndFailingSinkAreErrors) {
   EXPECT_TRUE(fs::is_empty(root / "blobs"));
 }
 
+TEST(BlobCache, StaleDownloadLeftoversAreCleanedFreshOnesKept) {
+  fs::path root = temp_dir("leftovers");
+  BlobCache(root.string());
+  const std::string sha = sha256_hex("x");
+  fs::path stale = root / "blobs" / (sha + ".partial-1-2-3"), fresh = root / "blobs" / (sha + ".partial-4-5-6");
+  std::ofstream(stale) << "half";
+  std::ofstream(fresh) << "half";
+  fs::last_write_time(stale, fs::file_time_type::clock::now() - std::chrono::hours(2));
+  BlobCache restarted(root.string());
+  EXPECT_FALSE(fs::exists(stale));
+  EXPECT_TRUE(fs::exists(fresh));  // perhaps another daemon's download in progress
+  EXPECT_FALSE(restarted.has(sha));
+}
+
 TEST(BlobNames, PlainFileNamesOnly) {
   for (const char* ok : {"city.glb", "city.bin", "a-b_c.1.gltf", "..hidden", "x..y"})
     EXPECT_NO_THROW(check_plain_file_name(ok, "lease", "name")) << ok;
