@@ -11,7 +11,7 @@ import pytest
 from bakefarm.cli import main
 from bakefarm.slices import read_slice_exr
 
-from conftest import box, ground, merge, write_zone
+from testkit import box, ground, merge, write_zone
 
 PRODUCTS = ("irradiance", "ao", "height")
 

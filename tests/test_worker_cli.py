@@ -9,7 +9,7 @@ import subprocess
 import numpy as np
 import OpenImageIO as oiio
 
-from conftest import box, ground, job_document, run_worker, write_glb
+from testkit import box, ground, job_document, run_worker, write_glb
 
 
 def read_channels(path):

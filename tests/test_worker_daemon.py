@@ -25,17 +25,7 @@ from urllib.parse import parse_qs, urlparse
 import pytest
 
 
-def _load_helpers():
-    # tests/conftest.py by path: "conftest" as a module name is ambiguous once tests/farm/ (with
-    # its own conftest.py) is collected in the same run.
-    spec = importlib.util.spec_from_file_location("bakefarm_tests_conftest", Path(__file__).with_name("conftest.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-_helpers = _load_helpers()
-box, ground, job_document, write_glb = _helpers.box, _helpers.ground, _helpers.job_document, _helpers.write_glb
+from testkit import box, ground, job_document, write_glb
 
 WORKER_TOKEN = "farm-token"
 EXR_MAGIC = b"\x76\x2f\x31\x01"
