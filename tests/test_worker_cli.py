@@ -35,6 +35,7 @@ def test_bake_writes_result_channels_and_progress(worker, tmp_path):
     channels, spec = read_channels(tmp_path / "job.exr")
     assert set(channels) == {"R", "G", "B", "valid", "n", "var.R", "var.G", "var.B"}
     assert spec.getattribute("bakefarm:product") == "irradiance"
+    assert spec.getattribute("bakefarm:tile") == "0,0,16,16"
     assert (channels["valid"] == 1).all() and (channels["n"] == 8).all()
     for values in channels.values():
         assert np.isfinite(values).all()

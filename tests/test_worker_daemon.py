@@ -10,7 +10,6 @@ server is down, SIGTERM and kill -9.
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import json
 import os
 import re

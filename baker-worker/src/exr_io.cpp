@@ -39,8 +39,9 @@ void write_tile_exr(const std::string& path, const Job& job, const TileResult& t
   spec.attribute("bakefarm:product", product_name(job.product));
   spec.attribute("bakefarm:level", job.level);
   spec.attribute("bakefarm:height", static_cast<float>(job.zone.levels[job.level]));
-  int rect[4] = {job.tile.x, job.tile.y, job.tile.width, job.tile.height};
-  spec.attribute("bakefarm:tile", TypeDesc(TypeDesc::INT, 4), rect);
+  // A string: OpenEXR has no attribute type for four plain integers, and OIIO drops int[4].
+  spec.attribute("bakefarm:tile", std::to_string(job.tile.x) + "," + std::to_string(job.tile.y) + "," +
+                                      std::to_string(job.tile.width) + "," + std::to_string(job.tile.height));
   spec.attribute("bakefarm:samples", job.samples);
   spec.attribute("bakefarm:seed", std::to_string(job.seed));
   spec.attribute("bakefarm:baker_version", BAKEFARM_VERSION);
