@@ -234,15 +234,17 @@ class Planner:
         return self.materialise_tree(oid, zone)
 
     def materialise_tree(self, tree_oid: str, zone: str) -> Path:
+        """``<work>/zones/<zone>-<tree oid>/zones/<zone>``: a parent called ``zones`` makes the
+        validator name files as in the repository (``zones/harbour/lighting/noon.toml``)."""
         final = self.zones_root / f"{zone}-{tree_oid}"  # equal trees of two zones are two folders
         if (final / ".complete").is_file():
-            return final / zone
+            return final / "zones" / zone
         self.zones_root.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(dir=self.zones_root, prefix=f".{tree_oid[:12]}."))
         try:
             tree = self.repo.repo.get(tree_oid)
             for rel, blob, mode in self.repo.walk_files(tree):
-                dest = tmp / zone / rel
+                dest = tmp / "zones" / zone / rel
                 dest.parent.mkdir(parents=True, exist_ok=True)
                 dest.write_bytes(self.repo.blob_bytes(blob))
             (tmp / ".complete").write_text(tree_oid + "\n")
@@ -257,7 +259,14 @@ class Planner:
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
-        return final / zone
+        return final / "zones" / zone
+
+    def _message(self, e: Exception) -> str:
+        """The validator's message with repository paths (``zones_dir`` may not be ``zones``)."""
+        text = str(e)
+        if self.config.zones_dir != "zones" and text.startswith("zones/"):
+            text = self.config.zones_dir + text[len("zones"):]
+        return text
 
     # ------------------------------------------------------------------ products of a zone
     def lighting_names(self, commit: str | None, zone: str) -> list[str]:
@@ -299,7 +308,7 @@ class Planner:
             zone = load_zone(folder)
             zone.samples(c.quality)
         except (AssetError, ValueError) as e:
-            msg = str(e)
+            msg = self._message(e)
             for k in keys:
                 out[k] = ProductState(k, None, msg, zone_tree=oid)
             return out
@@ -315,7 +324,7 @@ class Planner:
                                      baker=self.baker)
                 out[k] = ProductState(k, inputs_hash(doc), None, doc, oid)
             except (AssetError, ValueError) as e:
-                out[k] = ProductState(k, None, str(e), zone_tree=oid)
+                out[k] = ProductState(k, None, self._message(e), zone_tree=oid)
         return out
 
     # ------------------------------------------------------------------ baked state

@@ -3,9 +3,9 @@
     bakefarm watch REPO [--branch main] [--poll S] [--quality final] [--samples N]
                         [--author-name N] [--author-email E] [--data DIR]
                         [--local [--worker PATH] [--threads N]] [--once]
-                        [-- SERVE OPTIONS]
+                        [--serve "SERVE OPTIONS"]
 
-Without ``--local`` it runs the scheduler (``bakefarm serve`` with everything after ``--``) with
+Without ``--local`` it runs the scheduler (``bakefarm serve`` with the ``--serve`` options) with
 the watcher inside, baking through the farm's queue and workers, and answering push webhooks at
 ``/api/v1/vcs/webhook``.  With ``--local`` it needs no farm: each product is baked by
 ``bakefarm-worker`` on this machine.  ``--once`` (local only) processes what is new, waits for
@@ -15,7 +15,6 @@ its bakes and check-ins, and exits.  Webhook secrets come from the environment
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
@@ -46,7 +45,8 @@ def register(sub) -> None:
     w.add_argument("--worker", metavar="PATH", help="bakefarm-worker binary (--local)")
     w.add_argument("--threads", type=_positive_int, metavar="N", help="baker threads (--local)")
     w.add_argument("--once", action="store_true", help="process what is new, wait for it, exit (--local)")
-    w.add_argument("serve_args", nargs=argparse.REMAINDER, help="after --: options of bakefarm serve")
+    w.add_argument("--serve", default="", metavar="OPTIONS",
+                   help='options of bakefarm serve, quoted: --serve "--port 8600 --worker-token T"')
     w.set_defaults(run=cmd_watch)
 
 
@@ -76,7 +76,9 @@ def cmd_watch(args) -> int:
     from ..cli import build_parser
 
     os.environ.update(_env(args))
-    extra = [a for a in (args.serve_args or []) if a != "--"]
+    import shlex
+
+    extra = shlex.split(args.serve or "")
     serve = build_parser().parse_args(["serve", "--data", str(data), *extra])
     return serve.run(serve)
 

@@ -72,7 +72,7 @@ class VcsConfig:
             raise ConfigError(f"vcs branch: {self.branch!r} is not a valid branch name")
         for name in ("zones_dir", "baked_dir"):
             v = getattr(self, name)
-            if not _PREFIX_RE.match(v):
+            if not _PREFIX_RE.match(v) or any(part in (".", "..") for part in v.split("/")):
                 raise ConfigError(f"vcs {name}: {v!r} is not a relative folder path")
         if self.zones_dir == self.baked_dir or self.baked_dir.startswith(self.zones_dir + "/") \
                 or self.zones_dir.startswith(self.baked_dir + "/"):
