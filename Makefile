@@ -18,7 +18,7 @@ APT_PACKAGES := glslang-tools build-essential cmake ninja-build pkg-config git p
 .PHONY: help setup build test test-cpp test-python demo bench bench-accuracy clean
 
 help:
-	@echo "make demo    install what is missing, build, bake an example zone"
+	@echo "make demo    install what is missing, build, run the farm on an example asset repo: push an edit, see it rebaked and checked in"
 	@echo "make test    install what is missing, build, run every test"
 	@echo "make bench   benchmarks (not tests)"
 
@@ -62,15 +62,12 @@ test-python: build
 
 test: test-cpp test-python
 
+# The example asset repo as a bare remote + clone, the farm (SQLite, local store, 2 workers)
+# watching it, an artist's edit pushed, exactly the affected products rebaked and checked in
+# (scheduler/bakefarm/vcs/demo.py).
 demo: build
 	rm -rf $(DEMO_DIR)
-	$(BAKEFARM) examples create $(DEMO_DIR)/assets
-	$(BAKEFARM) bake $(DEMO_DIR)/assets/zones/harbour --tod noon --quality preview --out $(DEMO_DIR)/harbour-noon
-	@echo
-	@echo "Baked the example zone 'harbour' at noon:"
-	@echo "  slices:   $(abspath $(DEMO_DIR))/harbour-noon/slices"
-	@echo "  previews: $(abspath $(DEMO_DIR))/harbour-noon/previews"
-	@echo "  manifest: $(abspath $(DEMO_DIR))/harbour-noon/manifest.json"
+	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm.vcs.demo --dir $(DEMO_DIR)
 
 bench: build
 	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm.bench
