@@ -27,7 +27,7 @@ class Caller:
     worker_id: str | None = None
 
 
-def get_state(request: Request) -> FarmState:
+async def get_state(request: Request) -> FarmState:
     return request.app.state.farm
 
 
@@ -56,12 +56,13 @@ def identify(st: FarmState, creds: HTTPAuthorizationCredentials | None) -> Calle
 Creds = Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
 
 
-def _caller(st: State, creds: Creds) -> Caller:
-    return identify(st, creds)
+async def _caller(request: Request, creds: Creds) -> Caller:
+    return identify(request.app.state.farm, creds)
 
 
 def _need(kind: str, what: str):
-    def dep(caller: Annotated[Caller, Depends(_caller)]) -> Caller:
+    async def dep(request: Request, creds: Creds) -> Caller:
+        caller = identify(request.app.state.farm, creds)
         if caller.kind != kind:
             raise HTTPException(403, detail=f"this call needs {what}, not a {caller.kind} credential")
         return caller

@@ -112,6 +112,7 @@ class FarmState:
     tasks: list[asyncio.Task] = field(default_factory=list)
 
     async def run(self, fn: Callable[..., Any], *args: Any, **kw: Any) -> Any:
-        """Run a (blocking) state machine call on the database executor."""
+        """Run a (blocking) state machine call on the database executor (one thread for
+        SQLite, which takes one writer at a time anyway; a pool for PostgreSQL)."""
         loop = asyncio.get_running_loop()
         return await loop.run_in_executor(self.executor, functools.partial(fn, *args, **kw))

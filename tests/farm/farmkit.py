@@ -185,6 +185,7 @@ class ServeProcess:
         deadline = time.monotonic() + timeout
         while not ready.exists():
             if self.proc.poll() is not None or time.monotonic() > deadline:
+                self.kill()
                 raise RuntimeError(f"bakefarm serve did not start: {(self.tmp_path / 'serve.log').read_text()}")
             time.sleep(0.05)
         self.url = ready.read_text().strip()

@@ -38,13 +38,15 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import secrets
 import threading
 import time
+from collections import namedtuple
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Sequence
 
-from sqlalchemy import and_, exists, func, insert, not_, select, update
+from sqlalchemy import exists, func, insert, not_, select, text, update
 from sqlalchemy.engine import Connection, Engine
 from sqlalchemy.exc import IntegrityError
 
@@ -62,6 +64,83 @@ BB = BakeBlock.__table__
 
 ACTIVE_BAKE_STATES = ("queued", "running")
 FAILURE_OUTCOMES = ("failed", "rejected", "expired")
+
+# Hot paths (lease, heartbeat, result) as prepared text: building and cache-keying Core
+# expressions costs more than the queries themselves.
+_JOB_COLS = ", ".join(f"j.{c.name}" for c in J.c if c.name != "doc")
+_Q = {
+    "expired_one": ("SELECT id FROM jobs WHERE state = 'leased' AND lease_expiry < :now LIMIT 1"),
+    "expired_all": (f"SELECT {_JOB_COLS} FROM jobs j WHERE j.state = 'leased' AND j.lease_expiry < :now"),
+    "candidates": (
+        "SELECT b.id, b.priority, b.state FROM bakes b WHERE b.state IN ('queued', 'running') "
+        "AND EXISTS (SELECT 1 FROM jobs j WHERE j.bake_id = b.id AND j.state = 'queued' AND NOT EXISTS "
+        "(SELECT 1 FROM job_exclusions x WHERE x.job_id = j.id AND x.worker_id = :w)) "
+        "AND NOT EXISTS (SELECT 1 FROM bake_blocks bb WHERE bb.bake_id = b.id AND bb.worker_id = :w) "
+        "ORDER BY b.vpass, b.priority DESC, b.seq LIMIT 4"),
+    "next_job": (
+        "SELECT j.id, j.doc, j.name FROM jobs j WHERE j.bake_id = :b AND j.state = 'queued' AND NOT EXISTS "
+        "(SELECT 1 FROM job_exclusions x WHERE x.job_id = j.id AND x.worker_id = :w) ORDER BY j.seq LIMIT 1"),
+    "claim": (
+        "UPDATE jobs SET state = 'leased', lease_id = :l, worker_id = :w, lease_expiry = :e, leased_at = :now, "
+        "leases = leases + 1, progress_done = 0, progress_total = 0 WHERE id = :id AND state = 'queued'"),
+    "attempt": ("INSERT INTO attempts (lease_id, job_id, bake_id, worker_id, started_at, message) "
+                    "VALUES (:l, :j, :b, :w, :now, '')"),
+    "advance": ("UPDATE bakes SET vpass = vpass + :d WHERE id = :b"),
+    "start": ("UPDATE bakes SET vpass = vpass + :d, state = 'running', started_at = :now WHERE id = :b"),
+    "touch": ("UPDATE workers SET last_seen = :now WHERE id = :w"),
+    "lease_row": (f"SELECT a.worker_id AS att_worker_id, {_JOB_COLS} FROM attempts a "
+                      "JOIN jobs j ON j.id = a.job_id WHERE a.lease_id = :l"),
+    "extend": ("UPDATE jobs SET lease_expiry = :e, progress_done = :d, progress_total = :t WHERE id = :id"),
+    "done": ("UPDATE jobs SET state = 'done', result_sha256 = :sha, result_size = :size, seconds = :sec, "
+                 "lease_expiry = NULL, progress_done = :pd, progress_total = :pd WHERE id = :id"),
+    "attempt_done": ("UPDATE attempts SET outcome = 'done', ended_at = :now WHERE lease_id = :l"),
+    "bake_lock": ("SELECT state, assemble FROM bakes WHERE id = :b"),
+    "bake_lock_pg": ("SELECT state, assemble FROM bakes WHERE id = :b FOR UPDATE"),
+    "unfinished": ("SELECT 1 AS one FROM jobs WHERE bake_id = :b AND state != 'done' LIMIT 1"),
+}
+
+
+_PG_PARAM = re.compile(r"(?<![:\w]):(\w+)")
+_ROW_TYPES: dict[tuple, type] = {}
+
+
+def _sql(conn, name: str) -> str:
+    q = _Q[name]
+    return _PG_PARAM.sub(r"%(\1)s", q) if conn.dialect.name == "postgresql" else q
+
+
+def _cursor(conn, name: str, params: dict):
+    """Run a hot-path statement on the transaction's DBAPI connection (no SQLAlchemy
+    statement machinery: that costs more than the query itself)."""
+    cur = conn.connection.dbapi_connection.cursor()
+    cur.execute(_sql(conn, name), params)
+    return cur
+
+
+def _rows(cur) -> list:
+    if cur.description is None:
+        return []
+    cols = tuple(d[0] for d in cur.description)
+    t = _ROW_TYPES.get(cols)
+    if t is None:
+        t = _ROW_TYPES[cols] = namedtuple("Row", cols, rename=True)
+    return [t(*r) for r in cur.fetchall()]
+
+
+def _one(conn, name: str, params: dict):
+    rows = _rows(_cursor(conn, name, params))
+    return rows[0] if rows else None
+
+
+def _all(conn, name: str, params: dict) -> list:
+    return _rows(_cursor(conn, name, params))
+
+
+def _exec(conn, name: str, params: dict) -> int:
+    cur = _cursor(conn, name, params)
+    n = cur.rowcount
+    cur.close()
+    return n
 
 
 class FarmError(Exception):
@@ -135,6 +214,8 @@ class Farm:
         self._tokens: dict[str, str] = {}
         self._seen: dict[str, float] = {}
         self._lock = threading.Lock()
+        self._local = threading.local()
+        self._keep_connections = engine.url.get_backend_name() == "sqlite"
 
     # ------------------------------------------------------------------ plumbing
     def _emit(self, events: list[tuple[str, dict]]) -> None:
@@ -149,13 +230,30 @@ class Farm:
         if queued:
             self.on_queued()
 
+    def _connection(self) -> Connection:
+        """SQLite: each thread keeps one connection (no pool checkout per transaction)."""
+        conn = getattr(self._local, "conn", None)
+        if conn is None or conn.closed or conn.invalidated:
+            conn = self._local.conn = self.engine.connect()
+        return conn
+
     def _tx(self, fn, *args, retries: int = 5, **kw):
         """Run ``fn(conn, events, *args)`` in one transaction, emit its events after commit."""
         for attempt in range(retries):
             events: list[tuple[str, dict]] = []
             try:
-                with self.engine.begin() as conn:
-                    out = fn(conn, events, *args, **kw)
+                if self._keep_connections:
+                    conn = self._connection()
+                    try:
+                        with conn.begin():
+                            out = fn(conn, events, *args, **kw)
+                    except BaseException:
+                        if conn.invalidated:
+                            self._local.conn = None
+                        raise
+                else:
+                    with self.engine.begin() as conn:
+                        out = fn(conn, events, *args, **kw)
             except IntegrityError:
                 if attempt == retries - 1:
                     raise
@@ -201,7 +299,7 @@ class Farm:
 
     def _touch(self, conn: Connection, worker_id: str, now: float) -> None:
         if now - self._seen.get(worker_id, 0.0) >= 2.0:
-            conn.execute(update(W).where(W.c.id == worker_id).values(last_seen=now))
+            _exec(conn, "touch", {"now": now, "w": worker_id})
             self._seen[worker_id] = now
 
     def sign_off(self, worker_id: str) -> int:
@@ -343,40 +441,31 @@ class Farm:
 
     # ------------------------------------------------------------------ leases
     def lease(self, worker_id: str) -> LeaseGrant | None:
-        """The next job for this worker, or None when there is none it may take."""
+        """The next job for this worker, or None when there is none it may take.  Expired
+        leases are put back first, in the same transaction."""
         now = self.clock()
-        self.expire_leases(now)
         expiry = now + self.config.lease_seconds
 
         def tx(conn, events):
+            if _one(conn, "expired_one", {"now": now}) is not None:
+                for job in _all(conn, "expired_all", {"now": now}):
+                    self._end_attempt(conn, events, job, "expired", "lease expired", now)
             self._touch(conn, worker_id, now)
-            excluded = exists().where(X.c.job_id == J.c.id, X.c.worker_id == worker_id)
-            has_work = exists().where(J.c.bake_id == B.c.id, J.c.state == "queued", not_(excluded))
-            blocked = exists().where(BB.c.bake_id == B.c.id, BB.c.worker_id == worker_id)
-            cands = conn.execute(
-                select(B.c.id, B.c.priority, B.c.state)
-                .where(B.c.state.in_(ACTIVE_BAKE_STATES), has_work, not_(blocked))
-                .order_by(B.c.vpass, B.c.priority.desc(), B.c.seq).limit(4)).all()
-            for bake in cands:
+            for bake in _all(conn, "candidates", {"w": worker_id}):
                 for _ in range(8):
-                    job = conn.execute(
-                        select(J.c.id, J.c.doc, J.c.name).where(J.c.bake_id == bake.id, J.c.state == "queued",
-                                                                not_(excluded))
-                        .order_by(J.c.seq).limit(1)).first()
+                    job = _one(conn, "next_job", {"b": bake.id, "w": worker_id})
                     if job is None:
                         break
                     lease_id = _new_id()
-                    got = conn.execute(update(J).where(J.c.id == job.id, J.c.state == "queued").values(
-                        state="leased", lease_id=lease_id, worker_id=worker_id, lease_expiry=expiry,
-                        leased_at=now, leases=J.c.leases + 1, progress_done=0, progress_total=0)).rowcount
+                    got = _exec(conn, "claim", {"l": lease_id, "w": worker_id, "e": expiry, "now": now,
+                                                "id": job.id})
                     if got != 1:
                         continue  # taken by a concurrent lease (PostgreSQL): try the next one
-                    conn.execute(insert(A).values(lease_id=lease_id, job_id=job.id, bake_id=bake.id,
-                                                  worker_id=worker_id, started_at=now, message=""))
-                    vals: dict[str, Any] = {"vpass": B.c.vpass + 1.0 / bake.priority}
+                    _exec(conn, "attempt", {"l": lease_id, "j": job.id, "b": bake.id, "w": worker_id, "now": now})
                     if bake.state == "queued":
-                        vals.update(state="running", started_at=now)
-                    conn.execute(update(B).where(B.c.id == bake.id).values(**vals))
+                        _exec(conn, "start", {"d": 1.0 / bake.priority, "b": bake.id, "now": now})
+                    else:
+                        _exec(conn, "advance", {"d": 1.0 / bake.priority, "b": bake.id})
                     events.append(("leased", {"job_id": job.name, "job": job.id, "bake_id": bake.id,
                                               "worker_id": worker_id, "lease_id": lease_id}))
                     return LeaseGrant(lease_id, expiry, job.id, bake.id, json.loads(job.doc))
@@ -385,13 +474,12 @@ class Farm:
         return self._tx(tx)
 
     def _lease_row(self, conn, lease_id: str, worker_id: str | None):
-        att = conn.execute(select(A).where(A.c.lease_id == lease_id)).first()
-        if att is None:
+        job = _one(conn, "lease_row", {"l": lease_id})
+        if job is None:
             raise NotFound(f"no lease {lease_id}", "lease_id")
-        if worker_id is not None and att.worker_id != worker_id:
+        if worker_id is not None and job.att_worker_id != worker_id:
             raise Forbidden(f"lease {lease_id} belongs to another worker", "lease_id")
-        job = conn.execute(select(J).where(J.c.id == att.job_id)).first()
-        return att, job
+        return job.att_worker_id, job
 
     def heartbeat(self, worker_id: str, lease_id: str, done: int, total: int) -> tuple[str, float | None]:
         """Extend a lease; returns (action, lease_expiry).  Conflict when the lease is lost."""
@@ -408,8 +496,7 @@ class Farm:
                 self._end_attempt(conn, events, job, "expired", "lease expired", now)
                 raise _Deferred(Conflict(f"lease {lease_id} expired", "lease_id"))
             expiry = now + self.config.lease_seconds
-            conn.execute(update(J).where(J.c.id == job.id).values(
-                lease_expiry=expiry, progress_done=max(0, int(done)), progress_total=max(0, int(total))))
+            _exec(conn, "extend", {"e": expiry, "d": max(0, int(done)), "t": max(0, int(total)), "id": job.id})
             return "continue", expiry
 
         return self._run_deferred(tx)
@@ -431,18 +518,21 @@ class Farm:
         return out
 
     def lease_info(self, lease_id: str, worker_id: str | None = None) -> dict:
-        """What the result endpoint needs to know before it reads the upload."""
+        """A lease and its job, as the result endpoint sees them."""
         with self.engine.connect() as conn:
             att, job = self._lease_row(conn, lease_id, worker_id)
         held = job.lease_id == lease_id and job.state == "leased"
-        return {"lease_id": lease_id, "worker_id": att.worker_id, "job": job.id, "job_id": job.name,
+        return {"lease_id": lease_id, "worker_id": att, "job": job.id, "job_id": job.name,
                 "bake_id": job.bake_id, "state": job.state, "held": held, "product": job.product,
                 "level": job.level, "width": job.tile_w, "height": job.tile_h,
                 "result_sha256": job.result_sha256, "expired": held and (job.lease_expiry or 0) < self.clock()}
 
-    def complete(self, worker_id: str, lease_id: str, sha256: str, size: int) -> tuple[str, str | None]:
-        """Record a verified result.  Returns ("created" | "identical", bake_id if the bake's
-        last job just finished).  Conflict when the lease is lost and the hash differs."""
+    def complete(self, worker_id: str, lease_id: str, sha256: str, size: int,
+                 check: Callable[[Any], None] | None = None) -> tuple[str, str | None]:
+        """Record a result.  Returns ("created" | "identical", bake_id if the bake's last job
+        just finished).  Conflict when the lease is lost and the hash differs.  ``check(job)``
+        runs first while the lease is held (verify and store the upload); whatever it raises
+        leaves everything as it was."""
         now = self.clock()
 
         def tx(conn, events):
@@ -451,7 +541,7 @@ class Farm:
             if held and job.lease_expiry is not None and job.lease_expiry < now:
                 self._end_attempt(conn, events, job, "expired", "lease expired before the upload", now)
                 held = False
-                job = conn.execute(select(J).where(J.c.id == job.id)).first()
+                _, job = self._lease_row(conn, lease_id, None)
             if not held:
                 if job.state == "done" and job.result_sha256 == sha256:
                     events.append(("result_identical", {"job_id": job.name, "bake_id": job.bake_id,
@@ -460,17 +550,17 @@ class Farm:
                 raise _Deferred(Conflict(
                     f"lease {lease_id} is no longer held (job {job.name} is {job.state}"
                     + (", its recorded result differs" if job.result_sha256 else "") + ")", "lease_id"))
+            if check is not None:
+                check(job)
             seconds = now - (job.leased_at or now)
-            conn.execute(update(J).where(J.c.id == job.id).values(
-                state="done", result_sha256=sha256, result_size=size, seconds=seconds, lease_expiry=None,
-                progress_done=job.progress_total or job.tile_h, progress_total=job.progress_total or job.tile_h))
-            conn.execute(update(A).where(A.c.lease_id == lease_id).values(outcome="done", ended_at=now))
+            pd = job.progress_total or job.tile_h
+            _exec(conn, "done", {"sha": sha256, "size": size, "sec": seconds, "pd": pd, "id": job.id})
+            _exec(conn, "attempt_done", {"now": now, "l": lease_id})
             events.append(("done", {"job_id": job.name, "bake_id": job.bake_id, "worker_id": worker_id,
                                     "lease_id": lease_id, "sha256": sha256, "seconds": seconds}))
-            bake = conn.execute(select(B).where(B.c.id == job.bake_id).with_for_update()).first()
-            left = conn.execute(select(func.count()).select_from(J).where(
-                J.c.bake_id == job.bake_id, J.c.state != "done")).scalar()
-            if left == 0 and bake.state in ACTIVE_BAKE_STATES:
+            lock = "bake_lock_pg" if conn.dialect.name == "postgresql" else "bake_lock"
+            bake = _one(conn, lock, {"b": job.bake_id})
+            if bake.state in ACTIVE_BAKE_STATES and _one(conn, "unfinished", {"b": job.bake_id}) is None:
                 state = "assembling" if bake.assemble else "done"
                 vals: dict[str, Any] = {"state": state}
                 if state == "done":
@@ -503,12 +593,12 @@ class Farm:
         """Put every job whose lease has expired back in the queue; returns how many."""
         now = self.clock() if now is None else now
         with self.engine.connect() as conn:
-            first = conn.execute(select(J.c.id).where(J.c.state == "leased", J.c.lease_expiry < now).limit(1)).first()
+            first = _one(conn, "expired_one", {"now": now})
         if first is None:
             return 0
 
         def tx(conn, events):
-            rows = conn.execute(select(J).where(J.c.state == "leased", J.c.lease_expiry < now)).all()
+            rows = _all(conn, "expired_all", {"now": now})
             for job in rows:
                 self._end_attempt(conn, events, job, "expired", "lease expired", now)
             return len(rows)

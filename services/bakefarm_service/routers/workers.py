@@ -64,7 +64,8 @@ async def lease(worker_id: WorkerId, st: State, caller: WorkerSessionAuth,
         grant = await st.run(st.farm.lease, worker_id)
         if grant is not None:
             st.metrics.lease_wait.observe(loop.time() - start)
-            return LeasePublic(lease_id=grant.lease_id, lease_expiry=iso(grant.lease_expiry), job=grant.job)
+            return JSONResponse({"lease_id": grant.lease_id, "lease_expiry": iso(grant.lease_expiry),
+                                 "job": grant.job})
         remaining = deadline - loop.time()
         if remaining <= 0:
             st.metrics.lease_wait.observe(loop.time() - start)
@@ -82,7 +83,7 @@ async def heartbeat(lease_id: LeaseId, body: HeartbeatCreate, st: State, caller:
         action, expiry = await st.run(st.farm.heartbeat, caller.worker_id, lease_id, body.done, body.total)
     except FarmError as e:
         raise http_error(e) from None
-    return HeartbeatPublic(action=action, lease_expiry=iso(expiry))
+    return JSONResponse({"action": action, "lease_expiry": iso(expiry)})
 
 
 async def _read_body(request: Request, limit: int) -> bytes:
@@ -109,38 +110,55 @@ _RESULT_BODY = {"requestBody": {"required": True, "description": "the result EXR
 async def upload_result(lease_id: LeaseId, request: Request, st: State, caller: WorkerSessionAuth,
                         x_content_sha256: Annotated[str, Header(pattern=SHA256)]):
     try:
-        info = await st.run(st.farm.lease_info, lease_id, caller.worker_id)
-    except FarmError as e:
-        raise http_error(e) from None
-    extra = {"lease_id": lease_id, "worker_id": caller.worker_id, "job_id": info["job_id"], "bake_id": info["bake_id"]}
-    try:
         data = await _read_body(request, st.settings.max_result_bytes)
-        sha = hashlib.sha256(data).hexdigest()
-        if sha != x_content_sha256:
-            raise ResultInvalid(f"the body hashes to {sha}, not {x_content_sha256}", "X-Content-SHA256")
-        if info["held"] and not info["expired"]:
-            await asyncio.get_running_loop().run_in_executor(None, lambda: verify_result(
-                data, product=info["product"], width=info["width"], height=info["height"], job_id=info["job_id"]))
     except ResultInvalid as bad:
-        if info["held"]:
-            try:
-                await st.run(st.farm.fail, caller.worker_id, lease_id, f"invalid result: {bad}", outcome="rejected")
-            except FarmError:
-                pass
-        log.warning("result rejected", extra={**extra, "event": "result_rejected", "detail": str(bad)})
-        return JSONResponse(status_code=422, content={"detail": f"invalid result: {bad}", "field": bad.field})
-    if info["held"] and not info["expired"]:
-        await asyncio.get_running_loop().run_in_executor(None, st.store.put_bytes, data, sha)
+        data, too_big = None, bad
+    else:
+        too_big = None
+    # one trip to the database thread: check the lease, verify, store, record
     try:
-        outcome, assemble = await st.run(st.farm.complete, caller.worker_id, lease_id, sha, len(data))
+        status, body = await st.run(_record_upload, st, caller.worker_id, lease_id, data, too_big, x_content_sha256)
     except FarmError as e:
-        log.info("late result refused", extra={**extra, "event": "result_conflict", "sha256": sha})
         raise http_error(e) from None
-    if assemble and st.assembler is not None:
+    if status == 201 and body.pop("assemble", None) and st.assembler is not None:
         st.assembler.kick()
-    if outcome == "identical":
-        return JSONResponse(status_code=200, content={"sha256": sha})
-    return ResultPublic(sha256=sha)
+    body.pop("assemble", None)
+    return JSONResponse(status_code=status, content=body)
+
+
+def _record_upload(st, worker_id: str, lease_id: str, data: bytes | None, too_big: ResultInvalid | None,
+                   claimed: str) -> tuple[int, dict]:
+    farm = st.farm
+    extra = {"lease_id": lease_id, "worker_id": worker_id}
+
+    def reject(bad: ResultInvalid) -> tuple[int, dict]:
+        try:  # the job goes back to the queue (if the lease was still held)
+            farm.fail(worker_id, lease_id, f"invalid result: {bad}", outcome="rejected")
+        except FarmError as e:
+            if e.status in (403, 404):
+                raise
+        log.warning("result rejected", extra={**extra, "event": "result_rejected", "detail": str(bad)})
+        return 422, {"detail": f"invalid result: {bad}", "field": bad.field}
+
+    if too_big is not None:
+        return reject(too_big)
+    sha = hashlib.sha256(data).hexdigest()
+    if sha != claimed:
+        return reject(ResultInvalid(f"the body hashes to {sha}, not {claimed}", "X-Content-SHA256"))
+
+    def check(job) -> None:  # inside the transaction, while the lease is held
+        verify_result(data, product=job.product, width=job.tile_w, height=job.tile_h, job_id=job.name)
+        st.store.put_bytes(data, sha)
+
+    try:
+        outcome, assemble = farm.complete(worker_id, lease_id, sha, len(data), check=check)
+    except ResultInvalid as bad:
+        return reject(bad)
+    except FarmError as e:
+        if e.status == 409:
+            log.info("late result refused", extra={**extra, "event": "result_conflict", "sha256": sha})
+        raise
+    return (200 if outcome == "identical" else 201), {"sha256": sha, "assemble": bool(assemble)}
 
 
 @router.post("/leases/{lease_id}/failure", response_model=FailurePublic,

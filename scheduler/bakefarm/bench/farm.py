@@ -1,0 +1,312 @@
+"""Farm benchmark: simulated lightweight workers drive lease -> heartbeat -> result cycles with
+tiny jobs against a real ``bakefarm serve`` (uvicorn) on loopback, on SQLite and PostgreSQL;
+then the farm's overhead on a real zone bake (2 real C++ workers vs ``bakefarm bake``).
+
+    python -m bakefarm.bench farm          (make bench-farm)
+
+Cycles/s counts complete cycles (lease + heartbeat + verified result upload) per second of
+wall time; lease latency is the client-side time of one lease call (no waiting: the queue is
+never empty during the run).  Clients and server share this machine's cores.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import json
+import os
+import shutil
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+NAME = "farm"
+WORKER_TOKEN = "bench-worker-token"
+SUBMIT_TOKEN = "bench-submit-token"
+CLIENTS = 16
+JOBS = 4000
+PG_BIN = Path(os.environ.get("BAKEFARM_PG_BIN", "/usr/lib/postgresql/15/bin"))
+
+
+# --------------------------------------------------------------------------- a minimal HTTP/1.1 client
+
+
+class Conn:
+    """One keep-alive HTTP/1.1 connection (asyncio streams): the lightest possible client."""
+
+    def __init__(self, host: str, port: int):
+        self.host, self.port = host, port
+        self.r = self.w = None
+
+    async def open(self):
+        self.r, self.w = await asyncio.open_connection(self.host, self.port)
+
+    async def request(self, method: str, path: str, body: bytes = b"", headers: dict | None = None):
+        h = {"Host": f"{self.host}:{self.port}", "Content-Length": str(len(body))}
+        h.update(headers or {})
+        head = f"{method} {path} HTTP/1.1\r\n" + "".join(f"{k}: {v}\r\n" for k, v in h.items()) + "\r\n"
+        self.w.write(head.encode() + body)
+        status_line = await self.r.readline()
+        status = int(status_line.split()[1])
+        length = 0
+        while True:
+            line = await self.r.readline()
+            if line in (b"\r\n", b""):
+                break
+            k, _, v = line.decode().partition(":")
+            if k.lower() == "content-length":
+                length = int(v)
+        data = await self.r.readexactly(length) if length else b""
+        return status, data
+
+    def close(self):
+        if self.w is not None:
+            self.w.close()
+
+
+async def _client(host, port, results: dict, stop_at: float, lat: list, n_done: list):
+    c = Conn(host, port)
+    await c.open()
+    st, data = await c.request("POST", "/api/v1/workers/register",
+                               json.dumps({"name": "bench", "hostname": "localhost", "version": "bench",
+                                           "threads": 1}).encode(),
+                               {"Authorization": f"Bearer {WORKER_TOKEN}", "Content-Type": "application/json"})
+    assert st == 201, data
+    reg = json.loads(data)
+    auth = {"Authorization": f"Bearer {reg['session_token']}"}
+    wid = reg["worker_id"]
+    hb = json.dumps({"done": 1, "total": 1}).encode()
+    while time.monotonic() < stop_at:
+        t0 = time.perf_counter()
+        st, data = await c.request("POST", f"/api/v1/workers/{wid}/lease?wait=0", b"", auth)
+        lat.append(time.perf_counter() - t0)
+        if st == 204:
+            break
+        assert st == 200, (st, data)
+        lease = json.loads(data)
+        lid = lease["lease_id"]
+        st, data = await c.request("POST", f"/api/v1/leases/{lid}/heartbeat", hb,
+                                   {**auth, "Content-Type": "application/json"})
+        assert st == 200, (st, data)
+        exr, sha = results[lease["job"]["job_id"]]
+        st, data = await c.request("PUT", f"/api/v1/leases/{lid}/result", exr,
+                                   {**auth, "X-Content-SHA256": sha, "Content-Type": "application/octet-stream"})
+        assert st == 201, (st, data)
+        n_done[0] += 1
+    c.close()
+
+
+def _drive(url: str, results: dict, seconds: float, clients: int) -> dict:
+    host, port = url.split("//", 1)[1].rsplit(":", 1)
+    lat: list[float] = []
+    n_done = [0]
+
+    async def main():
+        stop_at = time.monotonic() + seconds
+        await asyncio.gather(*[_client(host, int(port), results, stop_at, lat, n_done) for _ in range(clients)])
+
+    t0 = time.perf_counter()
+    asyncio.run(main())
+    wall = time.perf_counter() - t0
+    lat.sort()
+    q = lambda p: lat[min(len(lat) - 1, int(p * len(lat)))] * 1000.0  # noqa: E731
+    return {"cycles": n_done[0], "seconds": wall, "cycles_per_s": n_done[0] / wall,
+            "lease_p50_ms": q(0.50), "lease_p99_ms": q(0.99)}
+
+
+# --------------------------------------------------------------------------- fixtures
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class _Postgres:
+    def __init__(self):
+        self.dir = Path(tempfile.mkdtemp(prefix="bakefarm-bench-pg-"))
+        self.port = _free_port()
+        self.pre = []
+        if os.geteuid() == 0:
+            shutil.chown(self.dir, "postgres", "postgres")
+            self.pre = ["runuser", "-u", "postgres", "--"]
+        data = self.dir / "data"
+        self._run([str(PG_BIN / "initdb"), "-D", str(data), "-U", "postgres", "--auth=trust", "--no-sync",
+                   "--no-instructions"])
+        # durable defaults (fsync on): the numbers are what a real farm would see
+        self._run([str(PG_BIN / "pg_ctl"), "-D", str(data), "-o",
+                   f"-p {self.port} -k {self.dir} -c listen_addresses=127.0.0.1", "-l", str(self.dir / "log"),
+                   "-w", "start"])
+        self.url = f"postgresql+psycopg://postgres@127.0.0.1:{self.port}/postgres"
+
+    def _run(self, cmd):
+        subprocess.run(self.pre + cmd, check=True, capture_output=True, timeout=120)
+
+    def stop(self):
+        try:
+            self._run([str(PG_BIN / "pg_ctl"), "-D", str(self.dir / "data"), "-m", "fast", "stop"])
+        finally:
+            shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def _bakefarm() -> str:
+    return str(Path(sys.executable).parent / "bakefarm")
+
+
+def _serve(work: Path, db_url: str, *extra: str) -> tuple[subprocess.Popen, str]:
+    ready = work / f"ready-{time.monotonic_ns()}"
+    env = {**os.environ, "BAKEFARM_WORKER_TOKEN": WORKER_TOKEN, "BAKEFARM_SUBMIT_TOKEN": SUBMIT_TOKEN}
+    proc = subprocess.Popen([_bakefarm(), "serve", "--port", "0", "--data", str(work / "farm"), "--db", db_url,
+                             "--log-level", "WARNING", "--ready-file", str(ready), *extra],
+                            env=env, stdout=subprocess.DEVNULL, stderr=open(work / "serve.log", "ab"))
+    deadline = time.monotonic() + 60
+    while not ready.exists():
+        if proc.poll() is not None or time.monotonic() > deadline:
+            raise RuntimeError(f"bakefarm serve did not start: {(work / 'serve.log').read_text()[-2000:]}")
+        time.sleep(0.05)
+    return proc, ready.read_text().strip()
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def _queue_jobs(db_url: str, n: int) -> dict:
+    """Synthetic bakes of 1x1 height jobs straight into the database; their result EXRs."""
+    from ..farm_sim import result_exr
+    from ..queue.db import make_engine, migrate
+    from ..queue.machine import Farm
+
+    engine = make_engine(db_url)
+    migrate(engine)
+    farm = Farm(engine)
+    results = {}
+    per = 500
+    for b in range((n + per - 1) // per):
+        jobs = []
+        for i in range(b * per, min(n, (b + 1) * per)):
+            job = {"job_id": f"bench-{i}", "product": "height", "level": 0, "samples": 1, "seed": 1,
+                   "tile": {"x": 0, "y": 0, "width": 1, "height": 1}}
+            data = result_exr(job)
+            results[job["job_id"]] = (data, hashlib.sha256(data).hexdigest())
+            jobs.append(job)
+        farm.create_bake(zone="bench", tod=None, product="height", quality="preview",
+                         source="artist" if b % 2 else "commit", jobs=jobs, key=f"bench-{b}", assemble=False)
+    engine.dispose()
+    return results
+
+
+def bench_cycles(work: Path, db_url: str, label: str, n: int = JOBS, clients: int = CLIENTS) -> dict:
+    results = _queue_jobs(db_url, n)
+    proc, url = _serve(work, db_url)
+    try:
+        r = _drive(url, results, 60.0, clients)
+    finally:
+        _stop(proc)
+    r["backend"] = label
+    return r
+
+
+# --------------------------------------------------------------------------- overhead on a real zone
+
+
+def bench_overhead(work: Path) -> dict | None:
+    """Wall time of a zone bake through the farm (2 real workers, 1 thread each) over
+    ``bakefarm bake --threads 2`` of the same zone."""
+    from ..bake import find_worker
+
+    try:
+        exe = find_worker()
+    except Exception:
+        return None
+    if subprocess.run([str(exe), "run", "--help"], capture_output=True).returncode != 0:
+        return None
+    from ..examples import PROCEDURAL_ZONES
+
+    gen, desc = PROCEDURAL_ZONES["harbour"]
+    z = work / "assets" / "zones" / "harbour"
+    gen().write(z, desc)
+    t = (z / "zone.toml").read_text().replace("resolution = 512", "resolution = 128")
+    t = t.replace("levels = [1, 3, 6, 10, 16, 25, 40, 70, 120]", "levels = [1, 3, 6, 10, 16, 25, 40, 70]")
+    t = t.replace("[bake]\n", "[bake]\ntile_size = 64\n")
+    (z / "zone.toml").write_text(t)
+    samples = "64"
+    t0 = time.perf_counter()
+    subprocess.run([_bakefarm(), "bake", str(z), "--tod", "noon", "--out", str(work / "local"), "--samples", samples,
+                    "--threads", "2", "--no-progress"], check=True, capture_output=True)
+    local = time.perf_counter() - t0
+    db = f"sqlite:///{work / 'overhead.db'}"
+    proc, url = _serve(work, db, "--heartbeat-interval", "2")
+    env = {**os.environ, "BAKEFARM_WORKER_TOKEN": WORKER_TOKEN, "BAKEFARM_SUBMIT_TOKEN": SUBMIT_TOKEN,
+           "BAKEFARM_SERVER": url}
+    workers = subprocess.Popen([_bakefarm(), "worker", "--count", "2", "--", "--cache", str(work / "cache"),
+                                "--threads", "1", "--wait", "5"], env=env,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(1.0)  # let both register (not counted)
+        t0 = time.perf_counter()
+        subprocess.run([_bakefarm(), "submit", str(z), "--tod", "noon", "--samples", samples, "--wait"],
+                       env=env, check=True, capture_output=True)
+        farm = time.perf_counter() - t0
+    finally:
+        _stop(workers)
+        _stop(proc)
+    same = all((work / "local" / "slices" / p.name).read_bytes() == p.read_bytes()
+               for p in (work / "farm" / "results").glob("*/slices/*.exr"))
+    return {"local_s": local, "farm_s": farm, "ratio": farm / local, "identical": same}
+
+
+def run(work: Path) -> str:
+    (work / "sqlite").mkdir(parents=True, exist_ok=True)
+    rows = [bench_cycles(work / "sqlite", f"sqlite:///{work / 'sqlite' / 'bench.db'}", "SQLite (WAL, one file)")]
+    pg_note = ""
+    if (PG_BIN / "initdb").exists():
+        pg = _Postgres()
+        try:
+            (work / "pg").mkdir()
+            rows.append(bench_cycles(work / "pg", pg.url, "PostgreSQL 15 (loopback)"))
+        finally:
+            pg.stop()
+    else:
+        pg_note = "\n(PostgreSQL not installed: skipped.)\n"
+    ov = bench_overhead(work)
+    lines = [
+        "## Farm",
+        "",
+        "`make bench-farm` (`python -m bakefarm.bench farm`): a real `bakefarm serve` (uvicorn, one process) on",
+        f"loopback; {CLIENTS} simulated workers (asyncio keep-alive HTTP clients in one process, sharing the",
+        "machine's 2 cores with the server) each loop lease -> heartbeat -> result upload on "
+        f"{JOBS} tiny jobs",
+        "(1x1 height tiles; every upload is hashed, its EXR header verified and stored in the blob store).",
+        "",
+        "| database | cycles | seconds | cycles/s | lease p50 (ms) | lease p99 (ms) |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(f"| {r['backend']} | {r['cycles']} | {r['seconds']:.2f} | **{r['cycles_per_s']:.0f}** | "
+                     f"{r['lease_p50_ms']:.1f} | {r['lease_p99_ms']:.1f} |")
+    lines.append(pg_note)
+    if ov is not None:
+        lines += [
+            "Farm overhead on a real zone (harbour at 128 texels, 8 levels, 64-texel tiles, 64 samples, "
+            "irradiance + ao + height):",
+            "",
+            "| `bakefarm bake --threads 2` (s) | farm, 2 workers x 1 thread, SQLite (s) | ratio | byte-identical |",
+            "|---:|---:|---:|---|",
+            f"| {ov['local_s']:.2f} | {ov['farm_s']:.2f} | {ov['ratio']:.2f} | {'yes' if ov['identical'] else 'NO'} |",
+            "",
+            "The farm time runs from `bakefarm submit` (input upload included) until every bake is assembled.",
+        ]
+    return "\n".join(lines)
