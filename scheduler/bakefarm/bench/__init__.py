@@ -4,4 +4,4 @@ the same run and prints ratios. ``python -m bakefarm.bench [NAME ...]`` runs the
 A benchmark module has ``NAME`` and ``run(workdir: Path) -> str`` (Markdown for docs/results.md).
 """
 
-BENCHMARKS = ("bakefarm.bench.baker", "bakefarm.bench.farm")
+BENCHMARKS = ("bakefarm.bench.baker", "bakefarm.bench.vcs", "bakefarm.bench.farm")
