@@ -5,35 +5,36 @@ zone, plus ``(zone, None, "ao")`` and ``(zone, None, "height")``.  Its **inputs 
 sha256 over a canonical JSON document of everything its baked bytes depend on and nothing
 else (:func:`product_inputs`):
 
-=================  ==========  ====  ======
-input              irradiance  ao    height
-=================  ==========  ====  ======
-geometry files and everything they reference (content, ``bakefarm.zones.content_hash``),
-the zone.toml ``geometry`` list in order          yes  yes  yes
-lighting file + its sky map (content)            yes   --    --
-``resolution``, ``bounds``, ``bake.seed``, ``bake.min_valid_fraction``, ``datum``, the
-samples of the commit quality, the baker version  yes  yes  yes
-``levels``                                        yes  yes   --  (height is one level-0 map)
-``bake.max_bounces``, ``bake.include_direct``     yes   --    --
-``bake.ao_radius``                                 --  yes    --
-``bake.tile_size``; the samples of other qualities; comments and formatting   --  --  --
-=================  ==========  ====  ======
+=====================================================================  ==========  ===  ======
+input                                                                  irradiance  ao   height
+=====================================================================  ==========  ===  ======
+geometry files and what they reference (content), the ``geometry`` list  yes       yes  yes
+``resolution``, ``bounds``, ``bake.seed``, ``bake.min_valid_fraction``,  yes       yes  yes
+``datum``, samples of the commit quality, baker version
+``levels``                                                               yes       yes  --
+``bake.max_bounces``, ``bake.include_direct``                            yes       --   --
+``bake.ao_radius``                                                       --        yes  --
+the lighting file and its sky map (content)                              yes       --   --
+``bake.tile_size``, other qualities' samples, comments, formatting       --        --   --
+any other ``[bake]`` setting (until it is classified here)               yes       yes  yes
+=====================================================================  ==========  ===  ======
 
-Values are the validated, defaulted ones, so writing out a default changes nothing.  So a
-geometry change affects every time of day of its zone and its AO and height map, one lighting
-file affects that time of day only, and a zone.toml edit affects exactly the products whose
-rows above it touches.  ``bake.tile_size`` affects nothing: tiling never changes a bit.
+Values are the validated, defaulted ones, so writing out a default changes nothing; tiling
+never changes a bit, so ``tile_size`` affects nothing.  So a geometry change affects every time
+of day of its zone and its AO and height map, one lighting file that time of day only, and a
+zone.toml edit exactly the products whose rows above it touches.
 
 :class:`Planner` turns the changed paths between two commits into affected products: only
 zones with a changed path under ``zones/<zone>/`` are looked at, and in those the products
-whose inputs hash (or validation error) differs between the two commits.  A new zone
-brings all its products; a deleted zone or lighting file brings the removal of its baked
-folder.  :meth:`Planner.plan_tree` plans a tree from scratch (first start, force-push):
-every product whose hash differs from the one in its checked-in manifest.
+whose inputs hash (or validation error) differs between the two commits.  A new zone brings
+all its products; a deleted zone or lighting file the removal of its baked folder.
+:meth:`Planner.plan_tree` plans a tree from scratch (first start, force-push): every product
+whose hash differs from the one in its checked-in manifest.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -56,6 +57,11 @@ __all__ = ["ProductKey", "ProductState", "CommitPlan", "Planner", "product_input
 log = logging.getLogger("bakefarm.vcs")
 
 INPUTS_SCHEMA = "bakefarm.inputs/1"
+#: [bake] settings that only some products depend on (all others: every product)
+BAKE_ONLY_FOR: dict[str, set[str]] = {"ao_radius": {"ao"}, "max_bounces": {"irradiance"},
+                                      "include_direct": {"irradiance"}}
+#: [bake] settings that change no bit of any product (tiling is invisible in the results)
+BAKE_AFFECTS_NOTHING = {"tile_size"}
 PRODUCT_ORDER = {"irradiance": 0, "ao": 1, "height": 2}
 
 
@@ -151,18 +157,20 @@ def product_inputs(zone: Zone, lighting: Lighting | None, product: str, *, quali
     settings: dict[str, Any] = {
         "resolution": zone.resolution,
         "bounds": zone.bounds.to_job(),
-        "seed": b.seed,
-        "min_valid_fraction": b.min_valid_fraction,
         "datum": None if zone.datum is None else {"crs": zone.datum.crs, "origin": list(zone.datum.origin)},
         "samples": n,
     }
     if product != "height":
         settings["levels"] = [float(h) for h in zone.levels]
-    if product == "irradiance":
-        settings["max_bounces"] = b.max_bounces
-        settings["include_direct"] = b.include_direct
-    if product == "ao":
-        settings["ao_radius"] = b.ao_radius
+    # [bake]: every setting counts for every product unless classified here, so a setting added
+    # to BakeSettings later re-bakes too much rather than too little
+    for f in dataclasses.fields(b):
+        if f.name in BAKE_AFFECTS_NOTHING:
+            continue
+        only = BAKE_ONLY_FOR.get(f.name)
+        if only is None or product in only:
+            v = getattr(b, f.name)
+            settings[f.name] = list(v) if isinstance(v, tuple) else v
     doc: dict[str, Any] = {
         "schema": INPUTS_SCHEMA,
         "zone": zone.name,
