@@ -63,7 +63,9 @@ class Watcher:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._next_fetch = 0.0
+        self._triggers: list[str] = []  # reasons, appended by other threads (list.append is atomic)
         self.state = self._load()
+        self._published = json.dumps(self.state)
         self.errors = 0
 
     # ------------------------------------------------------------------ state
@@ -92,8 +94,10 @@ class Watcher:
         p = Path(self.config.state_path)
         p.parent.mkdir(parents=True, exist_ok=True)
         tmp = p.with_name(p.name + ".tmp")
-        tmp.write_text(json.dumps(self.state, indent=1, sort_keys=True), encoding="utf-8")
+        text = json.dumps(self.state, indent=1, sort_keys=True)
+        tmp.write_text(text, encoding="utf-8")
         os.replace(tmp, p)
+        self._published = text
 
     def _event(self, level: str, msg: str, event: str, **fields) -> None:
         getattr(log, level)(msg, extra={"event": event, **fields})
@@ -102,9 +106,8 @@ class Watcher:
         self.state["events"] = (self.state["events"] + [ev])[-_KEEP * 4:]
 
     def snapshot(self) -> dict:
-        """A copy of the state for status endpoints (thread-safe)."""
-        with self._lock:
-            return json.loads(json.dumps(self.state))
+        """The state as of the end of the last step (thread-safe, never waits for a step)."""
+        return json.loads(self._published)
 
     # ------------------------------------------------------------------ thread
     def start(self) -> None:
@@ -120,8 +123,9 @@ class Watcher:
             self._thread.join(timeout)
 
     def trigger(self, reason: str = "webhook") -> None:
-        """Fetch at once (a webhook said the branch moved)."""
-        self._event("info", f"fetch triggered ({reason})", "vcs_trigger")
+        """Fetch at once (a webhook said the branch moved).  Any thread."""
+        log.info(f"fetch triggered ({reason})", extra={"event": "vcs_trigger"})
+        self._triggers.append(reason)
         self._fetch_now.set()
         self._wake.set()
 
@@ -150,6 +154,10 @@ class Watcher:
         with self._lock:
             summary: dict[str, Any] = {"planned": [], "checkins": []}
             due = fetch if fetch is not None else (self._fetch_now.is_set() or time.monotonic() >= self._next_fetch)
+            while self._triggers:
+                reason = self._triggers.pop(0)
+                ev = {"at": self.clock(), "level": "info", "event": "vcs_trigger", "msg": f"fetch triggered ({reason})"}
+                self.state["events"] = (self.state["events"] + [ev])[-_KEEP * 4:]
             if due:
                 self._fetch_now.clear()
                 self._next_fetch = time.monotonic() + self.config.poll_interval_s
@@ -408,8 +416,8 @@ class Watcher:
 
     # ------------------------------------------------------------------ helpers for callers
     def idle(self) -> bool:
-        with self._lock:
-            return not self.state["products"] and not self.state["groups"]
+        snap = self.snapshot()
+        return not snap["products"] and not snap["groups"]
 
     def run_until_idle(self, timeout: float = 120.0, interval: float = 0.1) -> dict:
         """Step (fetching once first) until nothing is in flight (tests, the demo)."""

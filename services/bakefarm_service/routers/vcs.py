@@ -9,6 +9,7 @@ push for another repository or branch is answered 200 ``{"triggered": false}`` a
 from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException, Request
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
 from bakefarm.vcs.webhooks import WebhookRefused, matches, parse_push, verify
@@ -58,7 +59,7 @@ async def webhook(request: Request):
 async def status(request: Request):
     """The watcher's state: last processed commit, bakes in flight, recent check-ins and failures."""
     w = _watcher(request)
-    snap = w.snapshot()
+    snap = await run_in_threadpool(w.snapshot)
     c = w.config
     return {"repo": c.repo if not c.is_url else c.repo.split("@")[-1], "branch": c.branch,
             "last_commit": snap.get("last_commit"), "fetches": snap.get("fetches", 0),
