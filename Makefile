@@ -72,6 +72,10 @@ demo: build
 bench: build
 	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm.bench
 
+# The farm: simulated workers' lease -> heartbeat -> result cycles on SQLite and PostgreSQL, farm overhead.
+bench-farm: build
+	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm.bench farm
+
 # Speed against accuracy (docs/results/accuracy-*.md): baker vs Mitsuba, estimators, simplifications, stability.
 bench-accuracy: build
 	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm.bench.accuracy

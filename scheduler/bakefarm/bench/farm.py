@@ -269,6 +269,7 @@ def bench_overhead(work: Path) -> dict | None:
 
 
 def run(work: Path) -> str:
+    load0 = os.getloadavg()[0]
     (work / "sqlite").mkdir(parents=True, exist_ok=True)
     rows = [bench_cycles(work / "sqlite", f"sqlite:///{work / 'sqlite' / 'bench.db'}", "SQLite (WAL, one file)")]
     pg_note = ""
@@ -298,6 +299,9 @@ def run(work: Path) -> str:
         lines.append(f"| {r['backend']} | {r['cycles']} | {r['seconds']:.2f} | **{r['cycles_per_s']:.0f}** | "
                      f"{r['lease_p50_ms']:.1f} | {r['lease_p99_ms']:.1f} |")
     lines.append(pg_note)
+    lines.append(f"Load average on the machine when the run started: {load0:.1f} (2 cores; other work running "
+                 "at the same time lowers these figures).")
+    lines.append("")
     if ov is not None:
         lines += [
             "Farm overhead on a real zone (harbour at 128 texels, 8 levels, 64-texel tiles, 64 samples, "

@@ -52,9 +52,10 @@ async def list_workers(st: State) -> list[WorkerPublic]:
 
 @router.post("/workers/{worker_id}/lease", response_model=LeasePublic,
              responses={**_errors, 204: {"description": "no job came within the wait"}})
-async def lease(worker_id: WorkerId, st: State, caller: WorkerSessionAuth,
+async def lease(worker_id: WorkerId, request: Request, caller: WorkerSessionAuth,
                 wait: Annotated[float, Query(ge=0, le=60, description="long poll, seconds")] = 0.0):
     _own(caller, worker_id)
+    st = request.app.state.farm
     loop = asyncio.get_running_loop()
     wait = min(wait, st.settings.max_wait_s)
     start = loop.time()
@@ -78,7 +79,8 @@ async def lease(worker_id: WorkerId, st: State, caller: WorkerSessionAuth,
 
 @router.post("/leases/{lease_id}/heartbeat", response_model=HeartbeatPublic,
              responses={**_errors, 404: {"model": Problem}, 409: {"model": Problem}})
-async def heartbeat(lease_id: LeaseId, body: HeartbeatCreate, st: State, caller: WorkerSessionAuth):
+async def heartbeat(lease_id: LeaseId, body: HeartbeatCreate, request: Request, caller: WorkerSessionAuth):
+    st = request.app.state.farm
     try:
         action, expiry = await st.run(st.farm.heartbeat, caller.worker_id, lease_id, body.done, body.total)
     except FarmError as e:
@@ -107,8 +109,9 @@ _RESULT_BODY = {"requestBody": {"required": True, "description": "the result EXR
 @router.put("/leases/{lease_id}/result", status_code=201, response_model=ResultPublic, openapi_extra=_RESULT_BODY,
             responses={**_errors, 200: {"model": ResultPublic, "description": "this exact result is already recorded"},
                        404: {"model": Problem}, 409: {"model": Problem}, 422: {"model": Problem}})
-async def upload_result(lease_id: LeaseId, request: Request, st: State, caller: WorkerSessionAuth,
+async def upload_result(lease_id: LeaseId, request: Request, caller: WorkerSessionAuth,
                         x_content_sha256: Annotated[str, Header(pattern=SHA256)]):
+    st = request.app.state.farm
     try:
         data = await _read_body(request, st.settings.max_result_bytes)
     except ResultInvalid as bad:
