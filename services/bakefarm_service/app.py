@@ -62,11 +62,11 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
             _log_event(kind, fields)
 
         farm.on_event = on_event
-        # SQLite takes one writer at a time: one database thread, no lock waits.
+        # SQLite takes one writer at a time: its calls run on the event loop (FarmState.run).
         workers_n = 1 if engine.url.get_backend_name() == "sqlite" else 8
         st = FarmState(settings=s, farm=farm, store=store, metrics=m,
                        executor=ThreadPoolExecutor(workers_n, thread_name_prefix="bakefarm-db"),
-                       notifier=notifier, revision=revision)
+                       notifier=notifier, revision=revision, inline=workers_n == 1)
         app.state.farm = st
         if start_background:
             st.assembler = Assembler(st)

@@ -111,8 +111,14 @@ class FarmState:
     assembler: Assembler | None = None
     tasks: list[asyncio.Task] = field(default_factory=list)
 
+    inline: bool = False
+
     async def run(self, fn: Callable[..., Any], *args: Any, **kw: Any) -> Any:
-        """Run a (blocking) state machine call on the database executor (one thread for
-        SQLite, which takes one writer at a time anyway; a pool for PostgreSQL)."""
+        """Run a (blocking) state machine call.  SQLite (``inline``): right here on the event
+        loop -- its calls take a fraction of a millisecond, it takes one writer at a time
+        anyway, and a hop to a thread would cost about as much as the call.  PostgreSQL: on
+        the database thread pool, so that calls overlap."""
+        if self.inline:
+            return fn(*args, **kw)
         loop = asyncio.get_running_loop()
         return await loop.run_in_executor(self.executor, functools.partial(fn, *args, **kw))
