@@ -179,4 +179,8 @@ def entry() -> None:  # pragma: no cover
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    # `python -m bakefarm.cli`: run the imported module, so that the exceptions command modules
+    # raise (bakefarm.cli.UsageError) are the ones main() catches
+    from bakefarm.cli import main as _main
+
+    sys.exit(_main())
