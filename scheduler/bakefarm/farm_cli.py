@@ -131,7 +131,7 @@ def cmd_serve(args) -> int:
         parts = []
         for err in e.errors():
             loc = ".".join(str(x) for x in err.get("loc", ())) or "settings"
-            parts.append(f"{loc}: {err.get('msg')}")
+            parts.append(f"{loc}: {str(err.get('msg')).removeprefix('Value error, ')}")
         raise UsageError("serve: bad settings: " + "; ".join(parts)) from None
     sock = socket.socket(socket.AF_INET6 if ":" in args.host else socket.AF_INET)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
