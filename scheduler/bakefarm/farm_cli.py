@@ -404,6 +404,11 @@ def _table(snap: dict):
         t.add_row(b["bake_id"][:8], b["zone"], b["tod"] or "-", b["product"], b["source"], str(b["priority"]),
                   b["state"], ProgressBar(total=1.0, completed=p["fraction"], width=24), f"{100 * p['fraction']:.0f}%",
                   f"{p['done']}/{b['jobs']}", str(p["leased"]))
+    failed = [b for b in snap["bakes"] if b["state"] == "failed" and b.get("message")][:5]
+    if failed:  # why (bad input in the asset repo, a job that no worker could finish, ...)
+        t.caption = "\n".join(f"failed {b['bake_id'][:8]} {b['zone']}/{b['tod'] or 'geom'}/{b['product']}: "
+                               f"{b['message'][:300]}" for b in failed)
+        t.caption_justify = "left"
     w = Table(title="workers")
     for c in ("worker", "name", "host", "threads", "online", "job"):
         w.add_column(c)

@@ -426,6 +426,9 @@ def test_bad_input_fails_that_product_only_and_the_fix_bakes(vf):
     assert "zones/harbour/lighting/noon.toml: field 'sky.type'" in msg
     assert vf.logs.grep("zones/harbour/lighting/noon.toml: field 'sky.type'")
     assert any("ground.glb" in f["message"] for f in vf.status()["failures"])
+    r = subprocess.run([sys.executable, "-m", "bakefarm.cli", "status", "--once", "--server", vf.server.url],
+                       capture_output=True, text=True, timeout=60, env={**os.environ, "COLUMNS": "200"})
+    assert r.returncode == 0 and "ground.glb" in r.stdout and "field 'sky.type'" in r.stdout, r.stdout
     (c,) = vf.farm_commits(start)
     assert set(inputs_trailers(vf.remote, c)) == {"harbour/dusk/irradiance", "harbour/ao", "harbour/height"}
     assert ("Bakefarm-Source-Commit", src) in trailers(vf.remote, c)
