@@ -173,6 +173,8 @@ class Zone:
     quality: tuple[tuple[str, int], ...] = (("preview", 16), ("final", 256))
     display_base: Path | None = None  # folder that error/display paths are relative to
     sha256: str = ""  # sha256 of zone.toml
+    levels_auto: bool = False  # levels = "auto": heights picked from the geometry (bakefarm.placement)
+    resolution_auto: bool = False  # resolution = "auto": from the zone size
 
     @property
     def toml_path(self) -> Path:
@@ -719,18 +721,34 @@ def load_zone(zone_dir: Path | str) -> Zone:
     if why:
         raise AssetError(_display(root, base), "name", f"zone folder {why}")
     doc = _read_toml(toml_path, shown)
-    t = _Fields(shown, doc).expect("resolution", "levels", "geometry", "bounds", "datum", "bake", "quality")
+    t = _Fields(shown, doc).expect("resolution", "levels", "level_count", "geometry", "bounds", "datum",
+                                   "bake", "quality")
 
-    resolution = t.integer("resolution")
-    if resolution <= 0 or resolution & (resolution - 1):
-        raise t.error("resolution", f"{resolution} is not a power of two")
-    if not MIN_RESOLUTION <= resolution <= MAX_RESOLUTION:
-        raise t.error("resolution", f"{resolution} is outside {MIN_RESOLUTION}..{MAX_RESOLUTION}")
+    resolution_auto = t.has("resolution") and t.table["resolution"] == "auto"
+    if resolution_auto:
+        t.raw("resolution")
+        resolution = MAX_RESOLUTION  # checked against the real value once the bounds are known
+    else:
+        if isinstance(t.table.get("resolution"), str):
+            raise t.error("resolution", f"expected a power of two or \"auto\", got {_describe(t.table['resolution'])}")
+        resolution = t.integer("resolution")
+        if resolution <= 0 or resolution & (resolution - 1):
+            raise t.error("resolution", f"{resolution} is not a power of two")
+        if not MIN_RESOLUTION <= resolution <= MAX_RESOLUTION:
+            raise t.error("resolution", f"{resolution} is outside {MIN_RESOLUTION}..{MAX_RESOLUTION}")
     max_levels = resolution.bit_length()  # log2(R) + 1
 
     raw_levels = t.raw("levels")
-    if not isinstance(raw_levels, list):
-        raise t.error("levels", f"expected an array of heights in metres, got {_describe(raw_levels)}")
+    levels_auto = raw_levels == "auto"
+    level_count = None
+    if t.has("level_count"):
+        if not levels_auto:
+            raise t.error("level_count", 'only applies to levels = "auto" (a list of heights has its own count)')
+        level_count = t.integer("level_count", lo=1, hi=max_levels)
+    if levels_auto:
+        raw_levels = [0.0]  # placeholder: the heights come from the geometry below
+    elif not isinstance(raw_levels, list):
+        raise t.error("levels", f'expected an array of heights in metres or "auto", got {_describe(raw_levels)}')
     if not raw_levels:
         raise t.error("levels", "is empty (at least one slice height is needed)")
     if len(raw_levels) > max_levels:
@@ -798,6 +816,21 @@ def load_zone(zone_dir: Path | str) -> Zone:
     geometry = _zone_geometry(t, root, shown, base)
     t.finish()
 
+    if resolution_auto:
+        from .placement import auto_resolution
+
+        resolution = auto_resolution((x0, z0, x1, z1))
+        max_levels = resolution.bit_length()
+        if level_count is not None and level_count > max_levels:
+            raise t.error("level_count", f"{level_count} is more than the {max_levels} levels of the "
+                                         f"{resolution}x{resolution} mip chain resolution = \"auto\" chose")
+    if levels_auto:
+        from .placement import DEFAULT_LEVEL_COUNT, auto_levels_cached
+
+        n = level_count if level_count is not None else min(DEFAULT_LEVEL_COUNT, max_levels)
+        levels = list(auto_levels_cached(tuple((g.path, g.sha256) for g in geometry),
+                                         (x0, z0, x1, z1), resolution, n))
+
     return Zone(
         name=name,
         root=root,
@@ -810,6 +843,8 @@ def load_zone(zone_dir: Path | str) -> Zone:
         quality=tuple((k, quality[k]) for k in QUALITIES),
         display_base=base,
         sha256=sha256_file(toml_path),
+        levels_auto=levels_auto,
+        resolution_auto=resolution_auto,
     )
 
 
