@@ -20,7 +20,7 @@ from vcskit import FARM_EMAIL, FARM_NAME, commit_all, git, pull
 
 from bakefarm.vcs.backend import BakeStatus
 from bakefarm.vcs.changes import Planner, ProductKey, is_farm_commit
-from bakefarm.vcs.checkin import Checkin, ProductResult, git_blob_id
+from bakefarm.vcs.checkin import ProductResult
 from bakefarm.vcs.config import ConfigError, VcsConfig
 from bakefarm.vcs.repo import AssetRepo, PushRejected, RepoError, parse_trailers
 from bakefarm.vcs.watcher import Watcher

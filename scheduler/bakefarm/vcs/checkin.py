@@ -20,13 +20,12 @@ Layout (docs/asset-format.md, "Baked files")::
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import time
 from dataclasses import dataclass, field
 from typing import Callable
-
-import hashlib
 
 from .changes import Planner, ProductKey
 from .config import TRAILER_INPUTS, TRAILER_REMOVED, TRAILER_SOURCE, VcsConfig

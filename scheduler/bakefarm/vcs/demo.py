@@ -88,7 +88,6 @@ def move_building(glb: Path, shift: float = 6.0, bounds: tuple[float, float, flo
     n = len(labels)
     lo = np.full((n, 3), np.inf)
     hi = np.full((n, 3), -np.inf)
-    flat = tri_pos.reshape(-1, 3)
     for t in range(len(comp)):
         c = comp[t]
         lo[c] = np.minimum(lo[c], tri_pos[t].min(axis=0))
