@@ -3,30 +3,36 @@
 The N slice heights are picked from the geometry alone (no bake, numpy only, deterministic):
 
 1. **Height field.**  The zone's triangles (glTF 2.0 with node transforms, or OBJ) are split
-   until every edge is shorter than half a cell of a G x G grid over the bounds (G = 64), and
-   the highest sample per cell gives H(x, z), the top of the geometry.  The ground level is the
-   10th percentile of H, the tallest structure its maximum.
-2. **A proxy of the light field** at M = 40 candidate heights (denser near the ground) from the
-   ground to the top of the volume the texture serves, [ground, ground + max(120 m,
-   1.25 x tallest)]: P(x, z, y) = 0.2 + V(x, z, y) + D(x, z, y), where V is the fraction of
-   the upper hemisphere of sky seen over the height field (horizon angles in 8 azimuths) and
-   D is what looks down: the Poisson-kernel (solid angle) average of the surfaces' own sky
-   view below the point, which blurs with the height above them.  Points below H are inside
-   geometry and do not count.  0.2 stands for the light that walls and ground reflect into a
-   closed street.  The proxy varies where the real field does (in street canyons, at roof
-   height, above the tallest towers it fades out) and not elsewhere.
-3. **The texture's own reconstruction of the proxy.**  For a candidate height c_i used as level
-   k, the level image is the proxy at c_i area-averaged over free space to R / 2^k texels
-   (filled inside solids like the baker's fill) and read back bilinearly; between two levels
-   the lookup is linear in y, exactly as the runtime sampler does.
-4. **Dynamic programming** over the candidates chooses the N heights that minimise the squared
-   relative reconstruction error of the proxy integrated over the free volume (uniform in y):
-   a segment between level k at c_i and level k+1 at c_j costs a closed form in inner products
-   of the level images, so the optimum over all C(M, N) schedules costs a few matrix products.
+   until every edge is shorter than half a cell of a G x G grid over the bounds (G = 128, or R
+   for smaller textures), and the highest sample per cell gives H(x, z), the top of the
+   geometry (3 m cells over the example zones, so streets stay open).  The ground is the 10th
+   percentile of H, the tallest structure its maximum.
+2. **The ground layer.**  Levels 0, 1, 2 sit 1, 3 and 6 m above the ground.  Near the ground
+   the light changes fastest with height (the patch of ground a point sees grows with its
+   height, so the field is scale-free there and wants geometric spacing) and on scales finer
+   than any proxy grid resolves; level 0 at 1 m is where engines look up most.
+3. **A proxy of the light field** at M = 32 candidate heights above the ground layer (denser
+   low down) up to the top of the volume the texture serves, ground + max(120 m, 1.25 x
+   tallest), under four representative suns (45 degrees up, one per quadrant): sky radiance 1
+   where the upper hemisphere is open (horizon angles over H in 8 azimuths), walls where it is
+   blocked (FLOOR in shade, brighter when they face the sun and the point itself is sunlit, as
+   in a street canyon above its shadow line), and below, the solid-angle (Poisson kernel)
+   average of the surfaces' radiance (lit or shaded by the same suns on H).  Points below H are
+   inside geometry and do not count.
+4. **The texture's own reconstruction of the proxy.**  A candidate height used as level k
+   holds the proxy area-averaged over free space to R / 2^k texels (filled inside solids like
+   the baker's fill), read back bilinearly; between two levels the lookup is linear in y, as
+   the runtime sampler does.
+5. **Dynamic programming** over the candidates picks levels 3..N-1 to minimise the squared
+   relative reconstruction error of the proxy, integrated uniformly in y over the free volume
+   and summed over the suns: a segment between level k at c_i and level k+1 at c_j costs a
+   closed form in inner products of the level images (a few matrix products), so the optimum
+   over all schedules is exact for the proxy.
 
 Because level k has R / 2^k texels a side, the optimum balances vertical spacing against
-horizontal detail: it keeps levels dense where the field changes fast in y, and lifts the
-coarse levels to where the field is smooth enough for their texels.
+horizontal detail: it keeps the fine levels where the buildings are, and lifts the coarse ones
+to where the field is smooth enough for their texels.  Measured against the fixed and uniform
+schedules with real bakes by ``python -m bakefarm.placement_study`` (docs/results.md).
 
 ``auto_resolution`` picks R = 2^round(log2(extent / 1 m)), clamped to 32..1024.
 """
@@ -67,7 +73,6 @@ SUN_AZIMUTHS = (45.0, 135.0, 225.0, 315.0)
 # grid resolves, so these are not left to the proxy.  Level 0 at 1 m is where engines look up
 # most (characters, decals, ground particles).
 GROUND_LEVELS = (1.0, 3.0, 6.0)
-SUBGRID = 0.0  # relative contrast of the surfaces' light pattern finer than the proxy grid
 _AZIMUTHS = 8
 
 
@@ -446,45 +451,6 @@ class PlacementModel:
         vals, _ = _box_mean(P, free, f)
         return _upsample(_fill_nan(vals), G).reshape(M, -1)
 
-    def _subgrid(self, n: int):
-        """The detail finer than the proxy grid, as the same inner products as the proxy's.
-
-        Below one proxy cell the surfaces' light pattern (shadow edges, kerbs, small objects)
-        is modelled as white noise of relative contrast SUBGRID at one level-0 texel above the
-        surface; seen from height d above the surface its Fourier component k is damped by
-        exp(-k d) (the Poisson kernel of the down-looking hemisphere), a level of texel size T
-        keeps exp(-(k T)^2 / 8) of it (box filter and bilinear read-back), the reference
-        exp(-(k T0)^2 / 24).  Surfaces are grouped into height classes (quantiles of H)."""
-        G, M = self.G, len(self.c)
-        x0, z0, x1, z1 = self.bounds
-        cell = max(x1 - x0, z1 - z0) / G
-        t0 = max(x1 - x0, z1 - z0) / self.resolution
-        S = self.P.shape[1]
-        kk = np.geomspace(math.pi / cell, 2.0 * math.pi / t0, 24)
-        dl = np.gradient(np.log(kk))
-        wk = kk * kk * dl  # k dk on a log grid (2-D isotropic spectrum)
-        norm = float((np.exp(-2 * kk * t0) * np.exp(-(kk * t0) ** 2 / 12) * wk).sum())
-        amp = SUBGRID ** 2 / norm
-        Hf = self.H.ravel()
-        qs = np.quantile(Hf, np.linspace(0.0, 1.0, 7))
-        cls = np.clip(np.searchsorted(qs[1:-1], Hf, side="right"), 0, 5)
-        s_c = np.array([Hf[cls == q].mean() if (cls == q).any() else qs[q] for q in range(6)])
-        free = (self.c[:, None] > Hf[None, :])  # (M, G*G)
-        nmc = np.stack([(free & (cls == q)[None]).sum(axis=1) for q in range(6)], axis=1) * S * amp  # (M, 6)
-        d_m = np.maximum(self.c[:, None] - s_c[None, :], 0.0)  # (M, 6)
-        truth = np.exp(-d_m[..., None] * kk) * np.exp(-(kk * t0) ** 2 / 24)  # (M, 6, K)
-        T = [t0 * 2 ** k for k in range(n)]
-        lev = [np.exp(-d_m[..., None] * kk) * np.exp(-(kk * Tk) ** 2 / 8) for Tk in T]  # (M, 6, K) per level
-        Qs = np.einsum("mc,mck,k->m", nmc, truth * truth, wk)
-        Xs = np.stack([np.einsum("mc,mck,ick,k->mi", nmc, truth, lv, wk) for lv in lev])
-        Ys = np.stack([np.einsum("mc,ick,k->mi", nmc, lv * lv, wk) for lv in lev])
-
-        def Zs(k: int) -> np.ndarray:
-            AB = np.einsum("ick,jck,k->ijc", lev[k - 1], lev[k], wk)
-            return np.einsum("mc,ijc->mij", nmc, AB)
-
-        return Qs, Xs, Ys, Zs
-
     def solve(self, n: int) -> list[float]:
         M, G = len(self.c), self.G
         n = max(1, min(n, M))
@@ -495,11 +461,6 @@ class PlacementModel:
         L = [self.level_images(k) for k in range(n)]
         X = np.stack([(W * Pf) @ Lk.T for Lk in L])  # X[k, m, i] = <w_m, P_m L_{k,i}>
         Y = np.stack([W @ (Lk * Lk).T for Lk in L])  # Y[k, m, i] = <w_m, L_{k,i}^2>
-        sub = self._subgrid(n) if SUBGRID > 0 else None
-        if sub is not None:
-            Q = Q + sub[0]
-            X = X + sub[1]
-            Y = Y + sub[2]
         # E_k(m, i): error at height m if level k at c_i is used alone (clamped lookups)
         E = Q[None, :, None] - 2 * X + Y
         c, om = self.c, self.omega
@@ -517,8 +478,6 @@ class PlacementModel:
             Z = np.zeros((M, M, M))
             W32, A32, B32 = W.astype(np.float32), L[k - 1][rows].astype(np.float32), L[k].T.astype(np.float32)
             Z[:, rows, :] = (W32[:, None, :] * A32[None]) @ B32
-            if sub is not None:
-                Z = Z + sub[3](k)
             seg = np.full((M, M), np.inf)
             for i in rows:
                 if i >= M - 1:

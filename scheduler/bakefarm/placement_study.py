@@ -4,31 +4,30 @@
                                        [--window TEXELS] [--heights N] [--tod noon] [--threads N]
 
 For each example zone (written by ``bakefarm examples create`` into a temporary folder unless
-``--examples`` is given):
+``--examples`` is given), at the zone's own resolution (512 for the examples):
 
-1. A sub-region: the ``--window`` x ``--window`` texel square of level 0 (the zone's own
-   resolution, e.g. 512 over the zone) whose height field varies most (most structure).
+1. Sub-regions: four ``--window`` x ``--window`` (32) texel squares of level 0, one centred in
+   each quadrant of the zone (an unbiased sample, neither its busiest nor its emptiest part).
 2. A dense reference: ``--heights`` (64) slices at jittered, stratified heights spread
    uniformly over the volume the texture serves, [ground, ground + max(120 m, 1.25 x tallest)],
-   each at the full level-0 resolution over the sub-region, baked by bakefarm-worker with
-   ``--samples`` samples per texel.
+   each at full level-0 resolution over the sub-regions, baked by bakefarm-worker with
+   ``--samples`` samples per texel (noon).  A second bake of every 8th slice with other seeds
+   gives the noise floor: the median relative difference of two independent bakes of a texel.
 3. Each schedule -- fixed (the original technique: 1, 3, 6, 10, 16, 25, 40, 70, 120 m), uniform
    (N heights evenly from 1 m to 120 m), auto (``bakefarm.placement``) -- baked as the real
    texture would be (level k at R / 2^k texels over the whole zone; only the texels the
-   sub-region's lookups touch, plus a margin, are baked), filled like a real bake and read with
+   sub-regions' lookups touch, plus a margin, are baked), filled like a real bake and read with
    the runtime sampler (``bakefarm.sampler``).
 4. Error: at every reference texel that is entirely in free space (valid fraction 1), the
-   trilinear lookup at the texel centre and height versus the reference texel, relative error of
-   the luminance |L - L_ref| / L_ref; median and 95th percentile.  The noise floor is the
-   median relative standard error of the reference texels themselves (from the baker's
-   variance channels).
+   trilinear lookup at the texel centre and height against the reference texel: relative error
+   of the luminance |L - L_ref| / L_ref; median and 95th percentile, also by height band.
 
-Memory: the same reference gives the error of a uniform 3D grid (box-averaged reference texels
-of 1..8 texels, every 2nd..16th reference slice as layers, evaluated at the held-out slices),
-whose cheapest configuration at or below the auto texture's median error is reported with its
-bytes over the whole zone volume, and a per-surface lightmap at the coarsest texel size whose
-near-ground reconstruction error (reference slices within 3 m of the ground) is at or below
-the same error, with bytes = surface area / texel^2 x 8 B x 1.3 (chart padding).
+Memory at equal error: a uniform 3D grid built from the reference (free-space means of b x b
+level-0 texels, every s-th reference slice as a layer, trilinear, evaluated at the held-out
+slices) and a per-surface lightmap (the coarsest texel size whose rebuild of the slices within
+3 m of the ground reaches the error; bytes = surface area / texel^2 x 8 B x 1.3 chart padding).
+The errors are compared after taking out noise in quadrature (see docs/results.md), and a real
+preview bake of the zone with the auto levels gives the EXR and KTX2 file sizes.
 
 Results go to ``OUT/placement.json`` and ``OUT/placement.md``; reference bakes are cached in
 OUT/<zone>/ (delete to re-bake).
@@ -368,7 +367,15 @@ def main(argv=None) -> int:
             print(f"[{name}] {sname:8s} median {np.median(e):.4f} p95 {np.percentile(e, 95):.4f} "
                   f"({e.size} points) levels {sched}\n    bands {bands}", file=sys.stderr)
         if not args.no_memory:
-            target = zres["schedules"]["auto"]["median"]
+            # equal error, corrected for noise: medians of |error| combine roughly in quadrature,
+            # so the reconstruction part is sqrt(e^2 - n^2) with n the error noise alone gives
+            # (texture: a 512-spp texel against a reference texel = the noise floor F; grid and
+            # lightmap from box means of b x b reference texels: F / sqrt(2) * sqrt(1 + 1/b^2))
+            def recon(e, n):
+                return math.sqrt(max(e * e - n * n, 0.0))
+
+            e_tex = zres["schedules"]["auto"]["median"]
+            target = recon(e_tex, floor)
             t0 = (b.x1 - b.x0) / zone.resolution
             dz = (hi - lo) / K
             opts = []
@@ -378,22 +385,24 @@ def main(argv=None) -> int:
                     sh, sv = t0 * box, dz * stride
                     nbytes = math.ceil((b.x1 - b.x0) / sh) * math.ceil((b.z1 - b.z0) / sh) * \
                         (math.ceil((hi - lo) / sv) + 1) * 8
-                    opts.append({"texel_m": sh, "layer_m": sv, "median": err, "bytes": nbytes})
-            ok = [o for o in opts if o["median"] <= target]
-            grid = dict(min(ok, key=lambda o: o["bytes"]) if ok else min(opts, key=lambda o: o["median"]))
+                    rc = recon(err, floor / math.sqrt(2) * math.sqrt(1 + 1 / box ** 2))
+                    opts.append({"texel_m": sh, "layer_m": sv, "median": err, "recon": rc, "bytes": nbytes})
+            ok = [o for o in opts if o["recon"] <= target]
+            grid = dict(min(ok, key=lambda o: o["bytes"]) if ok else min(opts, key=lambda o: o["recon"]))
             grid["meets_target"] = bool(ok)
             # lightmap: the coarsest texel whose reconstruction within 3 m of the ground meets it
             near = np.array([h <= lo + 3.0 for h in heights])
             lm = None
             for box in (1, 2, 4, 8):
                 err = _slice_error(ref_vals, ref_valid, near, box, zone)
-                if lm is None or err <= target:
-                    lm = {"texel_m": t0 * box, "median": err, "meets_target": err <= target}
+                rc = recon(err, floor / math.sqrt(2) * math.sqrt(1 + 1 / box ** 2))
+                if lm is None or rc <= target:
+                    lm = {"texel_m": t0 * box, "median": err, "recon": rc, "meets_target": rc <= target}
             area = surface_area(zone)
             lm["surface_m2"] = area
             lm["bytes"] = int(area / lm["texel_m"] ** 2 * 8 * 1.3)
             R = zone.resolution
-            zres["memory"] = {"target_median": target, "gpu_rgba16f": texture_bytes(R, 4, 2),
+            zres["memory"] = {"target_median": e_tex, "target_recon": target, "gpu_rgba16f": texture_bytes(R, 4, 2),
                               "uniform_grid": grid, "grid_options": opts, "lightmap": lm}
             # file sizes of a real bake of the zone with the auto levels (preview quality)
             try:
@@ -432,7 +441,7 @@ def render(results) -> str:
         lines.append(f"| {name} | {z['ground']:.2f} | {z['tallest']:.1f} | {z['top']:.1f} | {z['noise_floor']:.4f} |")
     if any("memory" in z for z in results["zones"].values()):
         lines.append("")
-        lines.append("| zone | error target (auto median) | mip-packed RGBA16F in memory | irradiance.exr file (half, ZIP) | irradiance.ktx2 file | uniform 3D grid RGBA16F at equal error (texel, layer spacing, median) | per-surface lightmap RGBA16F at equal error (texel, surface, median) |")
+        lines.append("| zone | auto texture: median error, reconstruction part | mip-packed RGBA16F in memory | irradiance.exr file (half, ZIP) | irradiance.ktx2 file | uniform 3D grid RGBA16F at equal error (texel, layer spacing, reconstruction part) | per-surface lightmap RGBA16F at equal error (texel, surface area, reconstruction part) |")
         lines.append("|---|---|---|---|---|---|---|")
         for name, z in results["zones"].items():
             m = z.get("memory")
@@ -440,12 +449,12 @@ def render(results) -> str:
                 continue
             g, l = m["uniform_grid"], m["lightmap"]
             lines.append(
-                f"| {name} | {m['target_median']:.4f} | {m['gpu_rgba16f'] / 2**20:.2f} MiB | "
+                f"| {name} | {m['target_median']:.4f}, {m['target_recon']:.4f} | {m['gpu_rgba16f'] / 2**20:.2f} MiB | "
                 f"{_mib(m.get('files', {}).get('exr_bytes'))} | {_mib(m.get('files', {}).get('ktx2_bytes'))} | "
-                f"{g['bytes'] / 2**20:.1f} MiB ({g['texel_m']:.2f} m, {g['layer_m']:.1f} m, {g['median']:.4f}"
+                f"{g['bytes'] / 2**20:.1f} MiB ({g['texel_m']:.2f} m, {g['layer_m']:.1f} m, {g['recon']:.4f}"
                 f"{'' if g['meets_target'] else ', the best reachable'}) | "
                 f"{l['bytes'] / 2**20:.1f} MiB ({l['texel_m']:.2f} m, {l['surface_m2'] / 1e3:.0f}k m^2, "
-                f"{l['median']:.4f}{'' if l['meets_target'] else ', the best reachable'}) |")
+                f"{l['recon']:.4f}{'' if l['meets_target'] else ', the best reachable'}) |")
     return "\n".join(lines) + "\n"
 
 
