@@ -208,11 +208,22 @@ def _queue_jobs(db_url: str, n: int) -> dict:
     return results
 
 
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process (Linux /proc)."""
+    try:
+        f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+    except OSError:
+        return float("nan")
+
+
 def bench_cycles(work: Path, db_url: str, label: str, n: int = JOBS, clients: int = CLIENTS) -> dict:
     results = _queue_jobs(db_url, n)
     proc, url = _serve(work, db_url)
     try:
+        c0 = _cpu_seconds(proc.pid)
         r = _drive(url, results, 60.0, clients)
+        r["server_cpu_ms"] = 1000.0 * (_cpu_seconds(proc.pid) - c0) / max(1, r["cycles"])
     finally:
         _stop(proc)
     r["backend"] = label
@@ -292,12 +303,17 @@ def run(work: Path) -> str:
         f"{JOBS} tiny jobs",
         "(1x1 height tiles; every upload is hashed, its EXR header verified and stored in the blob store).",
         "",
-        "| database | cycles | seconds | cycles/s | lease p50 (ms) | lease p99 (ms) |",
-        "|---|---:|---:|---:|---:|---:|",
+        "| database | cycles | seconds | cycles/s | lease p50 (ms) | lease p99 (ms) | server CPU per cycle (ms) |"
+        " cycles/s per free core |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
+        cap = 1000.0 / r["server_cpu_ms"] if r["server_cpu_ms"] > 0 else float("nan")
         lines.append(f"| {r['backend']} | {r['cycles']} | {r['seconds']:.2f} | **{r['cycles_per_s']:.0f}** | "
-                     f"{r['lease_p50_ms']:.1f} | {r['lease_p99_ms']:.1f} |")
+                     f"{r['lease_p50_ms']:.1f} | {r['lease_p99_ms']:.1f} | {r['server_cpu_ms']:.2f} | {cap:.0f} |")
+    lines += ["", "The scheduler is one process (its Python code runs on one core); *cycles/s per free core* is "
+              "1000 / its CPU milliseconds per cycle: the rate when nothing else competes for that core "
+              "(PostgreSQL's own processes not counted)."]
     lines.append(pg_note)
     lines.append(f"Load average on the machine when the run started: {load0:.1f} (2 cores; other work running "
                  "at the same time lowers these figures).")
