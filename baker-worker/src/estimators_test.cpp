@@ -202,12 +202,15 @@ TEST(RadianceCache, CellKeysStayInsideTheTriangle) {
     for (float u : {0.0f, 0.3f, 0.999f, 1.0f})
       for (float v : {0.0f, 0.5f, 1.0f}) {
         if (u + v > 1.0001f) continue;
-        uint64_t key = RadianceCache::cell_key(5, k, u, v);
-        EXPECT_EQ(key >> 26, 5u);
+        uint64_t key = RadianceCache::cell_key(5, 3, k, u, v);
+        EXPECT_EQ(key >> 30, 5u);
+        EXPECT_EQ((key >> 26) & 15, 3u);
         uint64_t index = key & ((1ull << 26) - 1);
         int i = static_cast<int>((index >> 1) / k), j = static_cast<int>((index >> 1) % k);
         EXPECT_LE(i + j, k - 1);
-        if (index & 1) EXPECT_LE(i + j, k - 2);
+        if (index & 1) {
+          EXPECT_LE(i + j, k - 2);
+        }
       }
 }
 

@@ -235,6 +235,8 @@ void parse_estimator_settings(Fields& s, BakeSettings& out) {
   }
   out.cache_cell = s.number_or("cache_cell", 0.0);
   if (out.cache_cell < 0) s.fail("cache_cell", "must not be negative");
+  out.cache_angle = s.number_or("cache_angle", out.cache_angle);
+  if (out.cache_angle < 0 || out.cache_angle > 1) s.fail("cache_angle", "must be within 0..1 radians");
   if (s.has("cache_samples")) {
     long long m = s.integer("cache_samples");
     if (m < 1 || m > (1 << 16)) s.fail("cache_samples", "must be within 1..65536");

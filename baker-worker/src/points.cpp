@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include <chrono>
+#include <ctime>
 #include <cmath>
 #include <fstream>
 #include <iostream>
@@ -24,7 +25,7 @@ const char* kPointsUsage =
     "(estimator, adaptive sampling, sampler), N samples each (default: the job's samples), no\n"
     "area averaging. RESULT.json: {\"points\": [{\"mean\": [r,g,b], \"stderr\": [r,g,b],\n"
     "\"variance\": [r,g,b], \"n\": valid samples, \"taken\": samples drawn, \"valid\": fraction}],\n"
-    "\"load_seconds\", \"seconds\" (estimation only)}. Point i's samples depend only on\n"
+    "\"load_seconds\", \"seconds\" and \"cpu_seconds\" (estimation only, all threads)}. Point i's samples depend only on\n"
     "(seed, product, i), never on threads.\n";
 
 double since(std::chrono::steady_clock::time_point t) {
@@ -96,8 +97,10 @@ int points_main(int argc, char** argv) {
   const double load_seconds = since(load_start);
   const Scene::RayCounts before = Scene::thread_rays();
   auto start = std::chrono::steady_clock::now();
+  const std::clock_t cpu_start = std::clock();
   std::vector<PointEstimate> est = estimate_points(scene, job, points, samples > 0 ? static_cast<int>(samples) : job.samples);
   const double seconds = since(start);
+  const double cpu_seconds = static_cast<double>(std::clock() - cpu_start) / CLOCKS_PER_SEC;
   (void)before;
 
   nlohmann::json out_points = nlohmann::json::array();
@@ -113,7 +116,7 @@ int points_main(int argc, char** argv) {
   }
   nlohmann::json result = {{"schema", "bakefarm.points/1"}, {"job_id", job.job_id},
                            {"product", product_name(job.product)}, {"load_seconds", load_seconds},
-                           {"seconds", seconds}, {"points", out_points}};
+                           {"seconds", seconds}, {"cpu_seconds", cpu_seconds}, {"points", out_points}};
   std::string tmp = out_path + ".tmp";
   {
     std::ofstream f(tmp);

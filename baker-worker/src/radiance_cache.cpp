@@ -13,6 +13,17 @@ namespace bakefarm {
 
 namespace {
 constexpr int kMaxGrid = 4096;  // sub-triangle grid of at most 4096 x 4096 cells per triangle
+constexpr int kMaxLod = 15;
+constexpr uint64_t kIndexBits = 26, kLodBits = 4;
+}  // namespace
+
+int RadianceCache::lod(float t) const {
+  // A cell seen from distance t may be up to t * cache_angle wide: far surfaces use coarser
+  // cells, so a slice's rays share entries instead of each far hit paying for a new one. The
+  // level is a function of the hit distance only.
+  double w = t * settings_.cache_angle / cell_;
+  if (!(w > 1)) return 0;
+  return std::min(kMaxLod, static_cast<int>(std::ceil(std::log2(w))));
 }
 
 RadianceCache::RadianceCache(const Scene& scene, const LightingSpec& lighting,
@@ -23,15 +34,15 @@ RadianceCache::RadianceCache(const Scene& scene, const LightingSpec& lighting,
   CHECK(cell_ > 0);
 }
 
-int RadianceCache::grid_resolution(uint32_t primitive) const {
+int RadianceCache::grid_resolution(uint32_t primitive, int lod) const {
   vec3 a, b, c;
   scene_.triangle(primitive, a, b, c);
   float longest = std::fmax(glm::length(b - a), std::fmax(glm::length(c - a), glm::length(c - b)));
-  double k = std::ceil(longest / cell_);
+  double k = std::ceil(longest / std::ldexp(cell_, lod));
   return static_cast<int>(std::clamp(k, 1.0, static_cast<double>(kMaxGrid)));
 }
 
-uint64_t RadianceCache::cell_key(uint32_t primitive, int k, float u, float v) {
+uint64_t RadianceCache::cell_key(uint32_t primitive, int lod, int k, float u, float v) {
   // (u, v): Embree's barycentrics, p = (1 - u - v) a + u b + v c. The square (i, j) of the
   // k x k grid in (u, v) holds a lower and an upper sub-triangle.
   float fu = std::clamp(u, 0.0f, 1.0f) * k, fv = std::clamp(v, 0.0f, 1.0f) * k;
@@ -42,13 +53,14 @@ uint64_t RadianceCache::cell_key(uint32_t primitive, int k, float u, float v) {
     upper = false;
   }
   uint64_t index = (static_cast<uint64_t>(i) * k + j) * 2 + (upper ? 1 : 0);
-  return (static_cast<uint64_t>(primitive) << 26) | index;
+  return (static_cast<uint64_t>(primitive) << (kIndexBits + kLodBits)) |
+         (static_cast<uint64_t>(lod) << kIndexBits) | index;
 }
 
 vec3 RadianceCache::compute(const SurfaceHit& hit, uint64_t key, int k) const {
   vec3 a, b, c;
   scene_.triangle(hit.primitive, a, b, c);
-  const uint64_t index = key & ((1ull << 26) - 1);
+  const uint64_t index = key & ((1ull << kIndexBits) - 1);
   const bool upper = index & 1;
   const int i = static_cast<int>((index >> 1) / k), j = static_cast<int>((index >> 1) % k);
   // Corners of the sub-triangle in (u, v).
@@ -91,8 +103,9 @@ vec3 RadianceCache::compute(const SurfaceHit& hit, uint64_t key, int k) const {
 }
 
 vec3 RadianceCache::lookup(const SurfaceHit& hit) const {
-  const int k = grid_resolution(hit.primitive);
-  const uint64_t key = cell_key(hit.primitive, k, hit.u, hit.v);
+  const int level = lod(hit.t);
+  const int k = grid_resolution(hit.primitive, level);
+  const uint64_t key = cell_key(hit.primitive, level, k, hit.u, hit.v);
   {
     tbb::concurrent_hash_map<uint64_t, vec3>::const_accessor found;
     if (map_.find(found, key)) return found->second;
@@ -125,7 +138,8 @@ std::string fingerprint(const Scene& scene, const Job& job, double cell) {
   for (const auto& p : l.spot_lights)
     s << "|s" << hex(p.position) << hex(p.direction) << hex(p.intensity) << hex(p.cos_outer) << hex(p.cos_inner);
   const BakeSettings& b = job.settings;
-  s << "|" << b.max_bounces << b.skip_emissive << static_cast<int>(b.sampler) << "|" << b.cache_samples;
+  s << "|" << b.max_bounces << b.skip_emissive << static_cast<int>(b.sampler) << "|" << b.cache_samples << "|"
+    << hex(static_cast<float>(b.cache_angle));
   return s.str();
 }
 

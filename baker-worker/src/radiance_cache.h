@@ -1,6 +1,7 @@
 // radiance_cache.h: the two-pass estimator's cache of surface radiance for one time of day.
 //
-// Every triangle is cut into a barycentric grid of sub-triangles about `cell` metres a side; a
+// Every triangle is cut into a barycentric grid of sub-triangles about `cell` * 2^lod metres a
+// side, where lod grows with the hit distance (far surfaces get coarser cells); a
 // cell's entry is the outgoing radiance of the free part of that sub-triangle, path traced with
 // `samples` stratified points in it (emission + sun and local lights + sky + all bounces, as the
 // baker's path tracer computes at a path vertex). Points inside solid geometry (the ray along
@@ -32,8 +33,10 @@ class RadianceCache {
   double cell() const { return cell_; }
 
   // Cell of a hit: triangle, grid resolution and index of the sub-triangle (for tests).
-  static uint64_t cell_key(uint32_t primitive, int k, float u, float v);
-  int grid_resolution(uint32_t primitive) const;
+  static uint64_t cell_key(uint32_t primitive, int lod, int k, float u, float v);
+  int grid_resolution(uint32_t primitive, int lod) const;
+  // Cell level for a hit at distance t: cells are cell * 2^lod wide.
+  int lod(float t) const;
 
  private:
   vec3 compute(const SurfaceHit& hit, uint64_t key, int k) const;

@@ -72,18 +72,31 @@ def mitsuba_available() -> bool:
         return False
 
 
-def _write_ply(path: Path, triangles: np.ndarray) -> None:
+def _write_ply(path: Path, triangles: np.ndarray, uv_period: float | None = None) -> None:
+    """Unindexed binary PLY; with ``uv_period``, planar texture coordinates in metres / period
+    (x, z on floors and roofs, x + z, y on walls)."""
     v = triangles.reshape(-1, 3).astype("<f4")
     n = len(triangles)
     faces = np.zeros(n, dtype=[("k", "u1"), ("i", "<i4", (3,))])
     faces["k"] = 3
     faces["i"] = np.arange(3 * n, dtype="<i4").reshape(n, 3)
+    props = "property float x\nproperty float y\nproperty float z\n"
+    data = v
+    if uv_period:
+        t = triangles
+        nrm = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        flat = np.repeat(np.abs(nrm[:, 1]) > 0.5 * np.linalg.norm(nrm, axis=1), 3)
+        p = v.astype(np.float64)
+        u = np.where(flat, p[:, 0], p[:, 0] + p[:, 2]) / uv_period
+        w = np.where(flat, p[:, 2], p[:, 1]) / uv_period
+        data = np.column_stack([v, u.astype("<f4"), w.astype("<f4")]).astype("<f4")
+        props += "property float u\nproperty float v\n"
     header = ("ply\nformat binary_little_endian 1.0\n"
-              f"element vertex {len(v)}\nproperty float x\nproperty float y\nproperty float z\n"
+              f"element vertex {len(v)}\n{props}"
               f"element face {n}\nproperty list uchar int vertex_indices\nend_header\n")
     with open(path, "wb") as f:
         f.write(header.encode("ascii"))
-        f.write(v.tobytes())
+        f.write(np.ascontiguousarray(data).tobytes())
         f.write(faces.tobytes())
 
 
@@ -105,7 +118,9 @@ class MitsubaReference:
     """One job's scene in Mitsuba. ``job`` is a job document (docs/job-format.md) whose geometry
     paths are absolute; its ``settings.max_bounces`` and ``include_direct`` are honoured."""
 
-    def __init__(self, job: dict, workdir: Path | str | None = None):
+    def __init__(self, job: dict, workdir: Path | str | None = None, checker: float | None = None):
+        """``checker``: give every material a checkerboard of 0.5x and 1.5x its albedo with
+        squares of this many metres (the same mean albedo), to measure what textures change."""
         mi = _mi()
         self.mi = mi
         self.job = job
@@ -122,9 +137,14 @@ class MitsubaReference:
         self.triangles = 0
         for i, g in enumerate(groups):
             ply = work / f"group{i}.ply"
-            _write_ply(ply, g.triangles)
+            _write_ply(ply, g.triangles, uv_period=2 * checker if checker else None)
+            reflectance = _rgb(mi, g.albedo)
+            if checker:
+                reflectance = {"type": "checkerboard",
+                               "color0": _rgb(mi, [0.5 * c for c in g.albedo]),
+                               "color1": _rgb(mi, [min(1.5 * c, 0.999) for c in g.albedo])}
             shape = {"type": "ply", "filename": str(ply), "face_normals": True,
-                     "bsdf": {"type": "diffuse", "reflectance": _rgb(mi, g.albedo)}}
+                     "bsdf": {"type": "diffuse", "reflectance": reflectance}}
             if max(g.emission) > 0 and not self.skip_emissive:
                 shape["emitter"] = {"type": "area", "radiance": _rgb(mi, g.emission)}
             scene[f"shape{i}"] = shape
@@ -209,13 +229,14 @@ class MitsubaReference:
 
     def estimate(self, points, spp: int, seed: int = 0, batch_rays: int = 1 << 20) -> dict:
         """A(p) at each point: ``mean`` (n, 3), ``stderr`` (n, 3), ``n`` valid samples, ``valid``
-        fraction, ``seconds`` (estimation wall time, excluding scene load)."""
+        fraction, ``seconds`` (estimation wall time, excluding scene load), ``cpu`` (CPU seconds of this
+        process over all threads in that time)."""
         mi = self.mi
         import drjit as dr
 
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         rng = np.random.default_rng(seed)
-        start = time.perf_counter()
+        start, cpu0 = time.perf_counter(), time.process_time()
         per_batch = max(1, batch_rays // spp)
         sums = np.zeros((len(points), 3))
         sq = np.zeros((len(points), 3))
@@ -252,4 +273,4 @@ class MitsubaReference:
             mean = mean + self.direct(points)
         seconds = time.perf_counter() - start
         return {"mean": mean, "stderr": np.sqrt(var / n[:, None]), "n": count, "valid": count / spp,
-                "seconds": seconds}
+                "seconds": seconds, "cpu": time.process_time() - cpu0}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import resource
 import subprocess
 import time
 from pathlib import Path
@@ -67,9 +68,9 @@ def baker_points(worker, job: dict, points, samples: int, workdir: Path | str,
            "--samples", str(int(samples))]
     if threads is not None:
         cmd += ["--threads", str(int(threads))]
-    start = time.perf_counter()
+    start, cpu0 = time.perf_counter(), _cpu_children()
     subprocess.run(cmd, check=True, capture_output=True, text=True)
-    wall = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, _cpu_children() - cpu0
     res = json.loads(rp.read_text())
     pts = res["points"]
     return {
@@ -79,6 +80,13 @@ def baker_points(worker, job: dict, points, samples: int, workdir: Path | str,
         "taken": np.array([p["taken"] for p in pts], dtype=np.float64),
         "valid": np.array([p["valid"] for p in pts], dtype=np.float64),
         "seconds": float(res["seconds"]),
+        "cpu_seconds": float(res.get("cpu_seconds", res["seconds"])),
         "load_seconds": float(res["load_seconds"]),
         "wall": wall,
+        "cpu": cpu,  # CPU seconds of the whole command (scene load included)
     }
+
+
+def _cpu_children() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
