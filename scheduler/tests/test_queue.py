@@ -79,7 +79,7 @@ def test_lifecycle_and_bake_completion(farm):
 
 def test_artist_bakes_go_first_without_starving_commit_bakes(farm):
     w, _ = farm.register_worker("w", "h", "1", 1)
-    c = bake(farm, 40, "commit", "c")
+    bake(farm, 40, "commit", "c")
     a = bake(farm, 40, "artist", "a")
     order = []
     for _ in range(22):
@@ -97,7 +97,7 @@ def test_artist_bakes_go_first_without_starving_commit_bakes(farm):
 def test_expired_lease_requeues_excludes_and_blocklists(farm):
     w1, _ = farm.register_worker("w1", "h", "1", 1)
     w2, _ = farm.register_worker("w2", "h", "1", 1)
-    b = bake(farm, 3)
+    bake(farm, 3)
     g = farm.lease(w1)
     farm.clock_.t += 11
     assert farm.expire_leases() == 1

@@ -4,7 +4,6 @@ the truth: a restarted scheduler resumes from it)."""
 from __future__ import annotations
 
 import asyncio
-import time
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import asynccontextmanager
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-import sys
 import threading
 
 from bakefarm.farm_sim import SimulatedWorker

@@ -7,8 +7,6 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
-import time
 from pathlib import Path
 
 import httpx
@@ -110,7 +108,6 @@ def test_two_real_workers_bake_byte_identical_to_local(start_farm, harbour, tmp_
             assert d["state"] == "done", d["message"]
             checked += assert_same_as_local(Path(d["result_dir"]), refs[4], b["product"])
         assert checked == 7 + 1 + 7 + 1 + 1 + 1
-        names = {w["name"] for w in httpx.get(farm.url + "/api/v1/workers").json()}
         ran = {a["worker_id"] for b in bakes for a in submitter_detail(farm.url, b["bake_id"])["attempts"]}
         assert len(ran) == 2, "both workers baked"
     finally:

@@ -3,13 +3,9 @@
 from __future__ import annotations
 
 import hashlib
-import json
-import os
-import signal
 import time
 
 import httpx
-import pytest
 
 from bakefarm.farm_sim import SimulatedWorker, result_exr
 from farmkit import (SUBMIT_TOKEN, WORKER_TOKEN, ServeProcess, submit_zone, submitter, wait_bake, wait_until)

@@ -4,16 +4,13 @@ SQLite and PostgreSQL."""
 from __future__ import annotations
 
 import hashlib
-import json
-import time
 from pathlib import Path
 
 import httpx
-import pytest
 import yaml
 
-from bakefarm.farm_sim import SimulatedWorker, result_exr
-from farmkit import (REPO, SUBMIT_TOKEN, WORKER_TOKEN, make_zone, submit_zone, submitter, wait_bake, wait_until)
+from bakefarm.farm_sim import SimulatedWorker
+from farmkit import REPO, WORKER_TOKEN, submit_zone, submitter, wait_bake
 
 
 def sim(farm, name="sim") -> SimulatedWorker:
