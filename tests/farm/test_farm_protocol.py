@@ -4,9 +4,11 @@ SQLite and PostgreSQL."""
 from __future__ import annotations
 
 import hashlib
+import json
 from pathlib import Path
 
 import httpx
+import pytest
 import yaml
 
 from bakefarm.farm_sim import SimulatedWorker
@@ -73,3 +75,48 @@ def test_openapi_yaml_matches_the_running_app(farm):
     served = httpx.get(farm.url + "/openapi.json").json()
     committed = yaml.safe_load((REPO / "services" / "openapi.yaml").read_text())
     assert committed == served, "services/openapi.yaml is stale: run .venv/bin/python -m bakefarm_service.openapi"
+
+
+def test_farm_on_an_s3_store_against_moto_mock_server(start_farm, zone, monkeypatch):
+    """The whole farm with its blobs in an S3-compatible store: moto's S3 server (a *mock*
+    of S3) on loopback."""
+    import socket
+
+    moto_server = pytest.importorskip("moto.server")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
+    server.start()
+    for k, v in (("AWS_ACCESS_KEY_ID", "test"), ("AWS_SECRET_ACCESS_KEY", "test"), ("AWS_DEFAULT_REGION", "us-east-1")):
+        monkeypatch.setenv(k, v)
+    try:
+        farm = start_farm(store=f"s3://farm-blobs/prefix?endpoint_url=http://127.0.0.1:{port}&create=1")
+        (bake,) = submit_zone(farm.url, zone, None, ("height",))
+        with sim(farm) as w:
+            assert w.run_until_idle(wait=0) == 4
+            job_blob = w.get_blob(hashlib.sha256((zone / "geometry/city.glb").read_bytes()).hexdigest())
+            assert job_blob.status_code == 200
+        d = wait_bake(farm.url, bake["bake_id"])
+        assert d["state"] == "done", d["message"]
+        import boto3
+
+        s3 = boto3.client("s3", endpoint_url=f"http://127.0.0.1:{port}")
+        keys = {o["Key"] for o in s3.list_objects_v2(Bucket="farm-blobs").get("Contents", [])}
+        assert {f"prefix/{o['sha256'][:2]}/{o['sha256']}" for o in d["outputs"]} <= keys
+    finally:
+        server.stop()
+
+
+def test_logs_are_json_lines_with_ids():
+    import logging
+
+    from bakefarm_service.logs import JsonFormatter
+
+    rec = logging.LogRecord("bakefarm.farm", logging.INFO, __file__, 1, "leased", None, None)
+    rec.__dict__.update(event="leased", job_id="z-noon-irradiance-L0-T0_0", worker_id="w" * 32, lease_id="l" * 32,
+                        bake_id="b" * 32)
+    d = json.loads(JsonFormatter().format(rec))
+    assert d["msg"] == "leased" and d["level"] == "info" and d["ts"].endswith("Z")
+    assert (d["job_id"], d["worker_id"], d["lease_id"], d["bake_id"]) == (rec.job_id, rec.worker_id, rec.lease_id,
+                                                                          rec.bake_id)
