@@ -17,6 +17,7 @@ geometry files and what they reference (content), the ``geometry`` list  yes    
 the lighting file and its sky map (content)                              yes       --   --
 ``bake.tile_size``, other qualities' samples, comments, formatting       --        --   --
 any other ``[bake]`` setting (until it is classified here)               yes       yes  yes
+the planned jobs' ``settings`` (estimators by quality and lighting)      yes       yes  yes
 =====================================================================  ==========  ===  ======
 
 Values are the validated, defaulted ones, so writing out a default changes nothing; tiling
@@ -171,6 +172,13 @@ def product_inputs(zone: Zone, lighting: Lighting | None, product: str, *, quali
         if only is None or product in only:
             v = getattr(b, f.name)
             settings[f.name] = list(v) if isinstance(v, tuple) else v
+    # what the planned jobs tell the baker beyond the zone (estimators chosen by quality and
+    # lighting, bakefarm.estimators), minus what this product does not read
+    from ..plan import plan_jobs
+
+    job = plan_jobs(zone, lighting if product == "irradiance" else None, (product,), quality, samples=n)[0]
+    job_settings = {k: v for k, v in sorted(job.get("settings", {}).items())
+                    if k not in BAKE_AFFECTS_NOTHING and (k not in BAKE_ONLY_FOR or product in BAKE_ONLY_FOR[k])}
     doc: dict[str, Any] = {
         "schema": INPUTS_SCHEMA,
         "zone": zone.name,
@@ -181,6 +189,7 @@ def product_inputs(zone: Zone, lighting: Lighting | None, product: str, *, quali
         "settings": settings,
         "geometry": content_hash(geo_files, root=zone.root) if geo_files else None,
         "geometry_files": [g.rel for g in zone.geometry],
+        "job_settings": job_settings,
     }
     if product == "irradiance":
         if lighting is None:
