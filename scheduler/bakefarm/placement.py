@@ -342,7 +342,8 @@ class PlacementModel:
         self.omega = np.diff(edges)
         P, free = self._proxy()
         # the dynamic programme runs on a coarser grid: free-space means of the proxy
-        f = max(1, G // DP_GRID)
+        # (the levels it places, k >= 3, have at most R / 8 texels a side)
+        f = max(1, G // min(DP_GRID, max(16, self.resolution // 8)))
         g = G // f
         M, S = P.shape[:2]
         fw = free.reshape(M, 1, g, f, g, f).sum(axis=(3, 5))

@@ -3,7 +3,8 @@
 - ``<product>_contact.png``: every level k of the texture side by side at the zone's extent
   (north up, west left, axes in metres), one false-colour scale for all levels with its colour
   bar (irradiance: luminance of A on a log scale, W/m^2; ao: 0..1; height: metres), texels that
-  were inside geometry (valid fraction below ``min_valid_fraction``, so filled) in cyan.
+  were inside geometry (valid fraction below ``min_valid_fraction``, so filled) in a colour the
+  colour map does not have (cyan for irradiance, magenta for ao).
 - ``irradiance_section.png``: a vertical slice of the sampled field along a line through the zone
   (by default east-west through the tallest point of the height map), computed with
   :mod:`bakefarm.sampler` -- the same trilinear lookup the engine does -- with the level heights
@@ -24,7 +25,7 @@ import numpy as np
 
 __all__ = ["contact_sheet", "cross_section", "write_texture_previews"]
 
-INVALID_RGBA = (0.0, 0.85, 1.0, 1.0)  # cyan: texel inside geometry (filled)
+INVALID_RGBA = {"irradiance": (0.0, 0.85, 1.0, 1.0), "ao": (1.0, 0.0, 1.0, 1.0)}  # inside geometry (filled): a colour the colour map lacks
 _METADATA = {"Software": None}
 
 
@@ -77,10 +78,10 @@ def contact_sheet(product: str, levels: Sequence[np.ndarray], valid: Sequence[np
     rows = (n + cols - 1) // cols
     aspect = (b["z1"] - b["z0"]) / (b["x1"] - b["x0"])
     pw = 3.0
-    fig, axes = plt.subplots(rows, cols, figsize=(pw * cols + 1.4, pw * aspect * rows + 0.9),
+    fig, axes = plt.subplots(rows, cols, figsize=(pw * cols + 1.7, pw * aspect * rows + 0.9),
                              squeeze=False)
-    fig.subplots_adjust(left=0.45 / (pw * cols + 1.4), right=1.0 - 1.25 / (pw * cols + 1.4),
-                        top=1.0 - 0.5 / (pw * aspect * rows + 0.9), bottom=0.4 / (pw * aspect * rows + 0.9),
+    fig.subplots_adjust(left=0.75 / (pw * cols + 1.7), right=1.0 - 1.25 / (pw * cols + 1.7),
+                        top=1.0 - 0.75 / (pw * aspect * rows + 0.9), bottom=0.4 / (pw * aspect * rows + 0.9),
                         wspace=0.22, hspace=0.32)
     if product == "irradiance":
         shown = [_luminance(lv[..., :3]) for lv in levels]
@@ -109,7 +110,7 @@ def contact_sheet(product: str, levels: Sequence[np.ndarray], valid: Sequence[np
             bad = valid[k] < min_valid_fraction
             if bad.any():
                 over = np.zeros(bad.shape + (4,), np.float32)
-                over[bad] = INVALID_RGBA
+                over[bad] = INVALID_RGBA[product]
                 ax.imshow(over, extent=extent, interpolation="nearest", origin="upper")
         s = data.shape[0]
         title = f"L{k}  {s}x{s}"
@@ -121,15 +122,15 @@ def contact_sheet(product: str, levels: Sequence[np.ndarray], valid: Sequence[np
             ax.set_xlabel("x (m, east)")
         if k % cols == 0:
             ax.set_ylabel("z (m, south)")
-    right = 1.0 - 1.25 / (pw * cols + 1.4)
-    cax = fig.add_axes((right + 0.25 / (pw * cols + 1.4), 0.12, 0.18 / (pw * cols + 1.4), 0.74))
+    right = 1.0 - 1.25 / (pw * cols + 1.7)
+    cax = fig.add_axes((right + 0.25 / (pw * cols + 1.7), 0.12, 0.18 / (pw * cols + 1.7), 0.74))
     cb = fig.colorbar(im, cax=cax)
     cb.set_label(label)
     tod = f" {desc['tod']}" if desc.get("tod") else ""
     fig.suptitle(f"{desc['zone']}{tod}: {product}, {n} level{'s' if n > 1 else ''} "
                  f"({desc.get('samples')} samples/texel)", fontsize=10)
     if valid is not None and product != "height":
-        fig.legend(handles=[Patch(color=INVALID_RGBA, label="inside geometry (filled)")],
+        fig.legend(handles=[Patch(color=INVALID_RGBA[product], label="inside geometry (filled)")],
                    loc="upper left", fontsize=7, frameon=False)
     path = _save(fig, Path(out_path))
     plt.close(fig)
