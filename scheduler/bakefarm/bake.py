@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from . import __version__
+from .estimators import quality_settings
 from .plan import PRODUCTS, group_jobs, parse_products, plan_jobs, write_jobs
 from .slices import (
     LevelImage,
@@ -332,6 +333,8 @@ def write_outputs(zone, lighting: Lighting | None, products: Sequence[str], qual
             "include_direct": zone.bake.include_direct,
             "ao_radius": zone.bake.ao_radius,
             "min_valid_fraction": mvf,
+            # the estimator of the quality (bakefarm.estimators), irradiance only
+            **quality_settings(quality, lighting.to_job() if lighting is not None and "irradiance" in products else None),
         },
         "baker_version": (sorted(baker_versions)[0] if len(baker_versions) == 1
                           else sorted(baker_versions) or None),

@@ -16,6 +16,7 @@ import json
 from pathlib import Path
 from typing import Iterable, Sequence
 
+from .estimators import quality_settings
 from .zones import Lighting, Zone
 
 __all__ = [
@@ -120,7 +121,8 @@ def plan_jobs(
                     "tile": {"x": t["x"], "y": t["y"], "width": t["width"], "height": t["height"]},
                     "samples": n,
                     "seed": zone.bake.seed,
-                    "settings": zone.bake.to_job(),
+                    "settings": {**zone.bake.to_job(),
+                                 **(quality_settings(quality, lighting_block) if product == "irradiance" else {})},
                 })
                 jobs.append(job)
     if out_dir is not None:
