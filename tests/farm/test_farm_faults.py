@@ -302,3 +302,18 @@ def test_simulated_scheduler_killed_and_restarted_resumes(tmp_path, db_url, zone
         w.close()
     finally:
         srv.stop()
+
+
+def test_a_long_poll_whose_client_left_leases_nothing(farm, zone):
+    with sim(farm.url, "gone") as gone, sim(farm.url, "here") as here:
+        try:
+            gone.http.post(f"/workers/{gone.worker_id}/lease", params={"wait": 10}, headers=gone.auth, timeout=0.5)
+        except httpx.TimeoutException:
+            pass  # the client gives up and closes the connection
+        (bake,) = submit_zone(farm.url, zone, None, ("height",))
+        time.sleep(0.5)
+        d = detail(farm.url, bake["bake_id"])
+        assert all(a["worker_id"] != gone.worker_id or a["outcome"] == "released" for a in d["attempts"])
+        # nothing held against "gone": every job is still there for anyone, none counted as failed
+        assert here.run_until_idle(wait=0) == 4
+        assert all(j["failures"] == 0 for j in detail(farm.url, bake["bake_id"])["jobs_detail"])

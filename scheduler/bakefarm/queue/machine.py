@@ -481,6 +481,18 @@ class Farm:
             raise Forbidden(f"lease {lease_id} belongs to another worker", "lease_id")
         return job.att_worker_id, job
 
+    def release(self, worker_id: str, lease_id: str, why: str = "released") -> None:
+        """Put a lease's job back at once, not counted as a failure (e.g. the long poll's
+        client went away before it got its lease)."""
+        now = self.clock()
+
+        def tx(conn, events):
+            _, job = self._lease_row(conn, lease_id, worker_id)
+            if job.lease_id == lease_id and job.state == "leased":
+                self._end_attempt(conn, events, job, "released", why, now)
+
+        self._tx(tx)
+
     def heartbeat(self, worker_id: str, lease_id: str, done: int, total: int) -> tuple[str, float | None]:
         """Extend a lease; returns (action, lease_expiry).  Conflict when the lease is lost."""
         now = self.clock()

@@ -59,9 +59,15 @@ async def lease(worker_id: WorkerId, request: Request, caller: WorkerSessionAuth
     wait = min(wait, st.settings.max_wait_s)
     start = loop.time()
     deadline = start + wait * (1.0 - JITTER * random.random())
+    waited = False
     while True:
         ev = st.notifier.current()
+        if waited and await request.is_disconnected():
+            return Response(status_code=204)  # nobody to answer: lease nothing
         grant = await st.run(st.farm.lease, worker_id)
+        if grant is not None and waited and await request.is_disconnected():
+            await st.run(st.farm.release, worker_id, grant.lease_id, "the lease's client went away")
+            return Response(status_code=204)
         if grant is not None:
             st.metrics.lease_wait.observe(loop.time() - start)
             return JSONResponse({"lease_id": grant.lease_id, "lease_expiry": iso(grant.lease_expiry),
@@ -74,6 +80,7 @@ async def lease(worker_id: WorkerId, request: Request, caller: WorkerSessionAuth
             await asyncio.wait_for(ev.wait(), timeout=min(remaining, 2.0))
         except asyncio.TimeoutError:
             pass
+        waited = True
 
 
 @router.post("/leases/{lease_id}/heartbeat", response_model=HeartbeatPublic,
