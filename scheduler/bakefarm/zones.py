@@ -730,7 +730,7 @@ def load_zone(zone_dir: Path | str) -> Zone:
         resolution = MAX_RESOLUTION  # checked against the real value once the bounds are known
     else:
         if isinstance(t.table.get("resolution"), str):
-            raise t.error("resolution", f"expected a power of two or \"auto\", got {_describe(t.table['resolution'])}")
+            raise t.error("resolution", f"expected an integer (a power of two) or \"auto\", got {_describe(t.table['resolution'])}")
         resolution = t.integer("resolution")
         if resolution <= 0 or resolution & (resolution - 1):
             raise t.error("resolution", f"{resolution} is not a power of two")

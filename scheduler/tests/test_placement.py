@@ -81,7 +81,7 @@ def test_auto_validation_errors(tmp_path):
     with pytest.raises(AssetError, match="field 'level_count': 8 is greater than 7"):
         load_zone(z3)
     z4 = _town_zone(tmp_path / "d", resolution='"big"')
-    with pytest.raises(AssetError, match="field 'resolution': expected a power of two or \"auto\""):
+    with pytest.raises(AssetError, match=r"field 'resolution': expected an integer \(a power of two\) or \"auto\""):
         load_zone(z4)
 
 
