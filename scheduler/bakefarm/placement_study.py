@@ -122,6 +122,13 @@ def texture_levels(zone, lighting, worker, schedule, windows, size, samples, wor
     from .slices import fill_invalid
 
     R = zone.resolution
+    cache = work / "levels.npz"
+    key = json.dumps({"schedule": list(schedule), "windows": windows, "size": size, "samples": samples,
+                      "zone": zone.name, "geometry": zone.geometry_hash(), "tod": lighting.name})
+    if cache.is_file():
+        d = np.load(cache, allow_pickle=False)
+        if str(d["key"]) == key:
+            return [d[f"L{k}"] for k in range(len(schedule))]
     jobs, crops = [], []
     for k, h in enumerate(schedule):
         s = max(1, R >> k)
@@ -152,6 +159,7 @@ def texture_levels(zone, lighting, worker, schedule, windows, size, samples, wor
         if not ok and good:
             src = min(good, key=lambda j: (abs(j - k), j))
             levels[k] = resample(levels[src], levels[k].shape[0])
+    np.savez_compressed(cache, key=key, **{f"L{k}": lv for k, lv in enumerate(levels)})
     return levels
 
 
@@ -201,7 +209,19 @@ def _box(v, valid, box, mvf):
     return fill_invalid(mean, ws / (box * box), 1e-9).values
 
 
-def grid_error(ref_vals, ref_valid, heights, zone, windows, size, box, stride, use=None):
+BANDS = ((0, 3), (3, 10), (10, 25), (25, 50), (50, 1e9))
+
+
+def band_medians(e, ys, ground) -> dict[str, float]:
+    out = {}
+    for a, c in BANDS:
+        sel = (ys - ground >= a) & (ys - ground < c)
+        if sel.any():
+            out[f"{a}-{c if c < 1e9 else 'top'}"] = float(np.median(e[sel]))
+    return out
+
+
+def grid_error(ref_vals, ref_valid, heights, zone, windows, size, box, stride, use=None, ground=0.0):
     """Median error of a uniform 3D grid built from the reference: horizontal cells of box x box
     level-0 texels (free-space means), every stride-th reference slice as a layer, trilinear
     lookup, evaluated at the other (held-out) slices (and within ``use``)."""
@@ -217,16 +237,18 @@ def grid_error(ref_vals, ref_valid, heights, zone, windows, size, box, stride, u
         held = np.ones(K, bool) if use is None else use.copy()
     b, R = zone.bounds, zone.resolution
     t0x, t0z = (b.x1 - b.x0) / R, (b.z1 - b.z0) / R
-    errs = []
+    errs, yss = [], []
     for w, (wx, wy) in enumerate(windows):
         lv = [_box(ref_vals[w, j], ref_valid[w, j], box, zone.bake.min_valid_fraction) for j in layers]
         wb = replace(b, x0=b.x0 + wx * t0x, x1=b.x0 + (wx + size) * t0x,
                      z0=b.z0 + wy * t0z, z1=b.z0 + (wy + size) * t0z)
         wz = replace(zone, bounds=wb, resolution=size)
-        e, _ = evaluate(lv, [heights[j] for j in layers], wz, [(0, 0)], size, ref_vals[w:w + 1],
-                        ref_valid[w:w + 1], heights, use=held)
+        e, ys = evaluate(lv, [heights[j] for j in layers], wz, [(0, 0)], size, ref_vals[w:w + 1],
+                         ref_valid[w:w + 1], heights, use=held)
         errs.append(e)
-    return float(np.median(np.concatenate(errs)))
+        yss.append(ys)
+    e, ys = np.concatenate(errs), np.concatenate(yss)
+    return float(np.median(e)), band_medians(e, ys, ground)
 
 
 def _slice_error(ref_vals, ref_valid, use, box, zone) -> float:
@@ -270,6 +292,12 @@ def file_sizes(zone, tod, levels, work: Path, worker, threads) -> dict:
     from .bake import bake
     from .texture import export_ktx2
 
+    done = work / "sizes.json"
+    key = {"levels": list(levels), "geometry": zone.geometry_hash(), "tod": tod}
+    if done.is_file():
+        d = json.loads(done.read_text())
+        if d.get("key") == key:
+            return d["sizes"]
     zdir = work / "zone" / zone.name
     if zdir.exists():
         shutil.rmtree(zdir)
@@ -283,8 +311,10 @@ def file_sizes(zone, tod, levels, work: Path, worker, threads) -> dict:
                worker=worker, progress=False)
     exr = res.textures["irradiance"]
     ktx = export_ktx2(exr, work / "out" / "irradiance.ktx2")
-    return {"exr_bytes": exr.stat().st_size, "ktx2_bytes": ktx.stat().st_size,
-            "samples": res.manifest_data.get("samples")}
+    sizes = {"exr_bytes": exr.stat().st_size, "ktx2_bytes": ktx.stat().st_size,
+             "samples": res.manifest_data.get("samples")}
+    done.write_text(json.dumps({"key": key, "sizes": sizes}))
+    return sizes
 
 
 def texture_bytes(R: int, channels: int = 4, bytes_per: int = 2) -> int:
@@ -357,52 +387,46 @@ def main(argv=None) -> int:
                                     work / f"{sname}-tiles", args.threads, tag=sname)
             e, ys = evaluate(levels, sched, zone, windows, args.window, ref_vals, ref_valid, heights)
             low = ys <= model.tallest
-            bands = {}
-            for a, c in ((0, 3), (3, 10), (10, 25), (25, 50), (50, 1e9)):
-                sel = (ys - lo >= a) & (ys - lo < c)
-                if sel.any():
-                    bands[f"{a}-{c if c < 1e9 else 'top'}"] = float(np.median(e[sel]))
+            bands = band_medians(e, ys, lo)
             zres["schedules"][sname] = {"levels": sched, **_stats(e), "below_tallest": _stats(e[low]),
                                         "bands": bands}
             print(f"[{name}] {sname:8s} median {np.median(e):.4f} p95 {np.percentile(e, 95):.4f} "
                   f"({e.size} points) levels {sched}\n    bands {bands}", file=sys.stderr)
         if not args.no_memory:
-            # equal error, corrected for noise: medians of |error| combine roughly in quadrature,
-            # so the reconstruction part is sqrt(e^2 - n^2) with n the error noise alone gives
-            # (texture: a 512-spp texel against a reference texel = the noise floor F; grid and
-            # lightmap from box means of b x b reference texels: F / sqrt(2) * sqrt(1 + 1/b^2))
-            def recon(e, n):
-                return math.sqrt(max(e * e - n * n, 0.0))
-
-            e_tex = zres["schedules"]["auto"]["median"]
-            target = recon(e_tex, floor)
+            # equal error at every height: the cheapest grid whose median error in each height
+            # band is at most the auto texture's in that band (see docs/results.md)
+            tex_bands = zres["schedules"]["auto"]["bands"]
             t0 = (b.x1 - b.x0) / zone.resolution
             dz = (hi - lo) / K
             opts = []
             for box in (1, 2, 4, 8):
                 for stride in (2, 4, 8, 16, 32):
-                    err = grid_error(ref_vals, ref_valid, heights, zone, windows, args.window, box, stride)
+                    med, bands = grid_error(ref_vals, ref_valid, heights, zone, windows, args.window, box,
+                                            stride, ground=lo)
                     sh, sv = t0 * box, dz * stride
                     nbytes = math.ceil((b.x1 - b.x0) / sh) * math.ceil((b.z1 - b.z0) / sh) * \
                         (math.ceil((hi - lo) / sv) + 1) * 8
-                    rc = recon(err, floor / math.sqrt(2) * math.sqrt(1 + 1 / box ** 2))
-                    opts.append({"texel_m": sh, "layer_m": sv, "median": err, "recon": rc, "bytes": nbytes})
-            ok = [o for o in opts if o["recon"] <= target]
-            grid = dict(min(ok, key=lambda o: o["bytes"]) if ok else min(opts, key=lambda o: o["recon"]))
+                    worst = max(bands[k] / tex_bands[k] for k in bands if k in tex_bands)
+                    opts.append({"texel_m": sh, "layer_m": sv, "median": med, "bands": bands,
+                                 "worst_ratio": worst, "bytes": nbytes})
+            ok = [o for o in opts if o["worst_ratio"] <= 1.0]
+            grid = dict(min(ok, key=lambda o: o["bytes"]) if ok else min(opts, key=lambda o: o["worst_ratio"]))
             grid["meets_target"] = bool(ok)
-            # lightmap: the coarsest texel whose reconstruction within 3 m of the ground meets it
+            # lightmap: the coarsest texel whose rebuild of the slices within 3 m of the ground is
+            # at most the texture's error there
             near = np.array([h <= lo + 3.0 for h in heights])
+            target = tex_bands["0-3"]
             lm = None
             for box in (1, 2, 4, 8):
                 err = _slice_error(ref_vals, ref_valid, near, box, zone)
-                rc = recon(err, floor / math.sqrt(2) * math.sqrt(1 + 1 / box ** 2))
-                if lm is None or rc <= target:
-                    lm = {"texel_m": t0 * box, "median": err, "recon": rc, "meets_target": rc <= target}
+                if lm is None or err <= target:
+                    lm = {"texel_m": t0 * box, "median": err, "meets_target": err <= target}
             area = surface_area(zone)
             lm["surface_m2"] = area
             lm["bytes"] = int(area / lm["texel_m"] ** 2 * 8 * 1.3)
             R = zone.resolution
-            zres["memory"] = {"target_median": e_tex, "target_recon": target, "gpu_rgba16f": texture_bytes(R, 4, 2),
+            zres["memory"] = {"target_median": zres["schedules"]["auto"]["median"], "target_bands": tex_bands,
+                              "gpu_rgba16f": texture_bytes(R, 4, 2),
                               "uniform_grid": grid, "grid_options": opts, "lightmap": lm}
             # file sizes of a real bake of the zone with the auto levels (preview quality)
             try:
@@ -435,13 +459,21 @@ def render(results) -> str:
             lines.append(f"| {name} | {sname} | {lv} | {s['median']:.4f} | {s['p95']:.4f} | "
                          f"{s['below_tallest']['median']:.4f} | {s['n']} |")
     lines.append("")
+    names = [f"{a}-{c if c < 1e9 else 'top'}" for a, c in BANDS]
+    lines.append("| zone | schedule | " + " | ".join(f"median, {n} m above ground" for n in names) + " |")
+    lines.append("|---|---|" + "---|" * len(names))
+    for name, z in results["zones"].items():
+        for sname, s in z["schedules"].items():
+            lines.append(f"| {name} | {sname} | " + " | ".join(
+                f"{s['bands'][n]:.4f}" if n in s.get("bands", {}) else "" for n in names) + " |")
+    lines.append("")
     lines.append("| zone | ground (m) | tallest (m) | volume top (m) | noise floor (median rel. difference of two reference bakes) |")
     lines.append("|---|---|---|---|---|")
     for name, z in results["zones"].items():
         lines.append(f"| {name} | {z['ground']:.2f} | {z['tallest']:.1f} | {z['top']:.1f} | {z['noise_floor']:.4f} |")
     if any("memory" in z for z in results["zones"].values()):
         lines.append("")
-        lines.append("| zone | auto texture: median error, reconstruction part | mip-packed RGBA16F in memory | irradiance.exr file (half, ZIP) | irradiance.ktx2 file | uniform 3D grid RGBA16F at equal error (texel, layer spacing, reconstruction part) | per-surface lightmap RGBA16F at equal error (texel, surface area, reconstruction part) |")
+        lines.append("| zone | auto texture: median error (0-3 m) | mip-packed RGBA16F in memory | irradiance.exr file (half, ZIP) | irradiance.ktx2 file | uniform 3D grid RGBA16F at equal error in every height band (texel, layer spacing) | per-surface lightmap RGBA16F at equal error within 3 m of the ground (texel, surface area, median) |")
         lines.append("|---|---|---|---|---|---|---|")
         for name, z in results["zones"].items():
             m = z.get("memory")
@@ -449,12 +481,12 @@ def render(results) -> str:
                 continue
             g, l = m["uniform_grid"], m["lightmap"]
             lines.append(
-                f"| {name} | {m['target_median']:.4f}, {m['target_recon']:.4f} | {m['gpu_rgba16f'] / 2**20:.2f} MiB | "
+                f"| {name} | {m['target_median']:.4f} ({m['target_bands']['0-3']:.4f}) | {m['gpu_rgba16f'] / 2**20:.2f} MiB | "
                 f"{_mib(m.get('files', {}).get('exr_bytes'))} | {_mib(m.get('files', {}).get('ktx2_bytes'))} | "
-                f"{g['bytes'] / 2**20:.1f} MiB ({g['texel_m']:.2f} m, {g['layer_m']:.1f} m, {g['recon']:.4f}"
+                f"{g['bytes'] / 2**20:.1f} MiB ({g['texel_m']:.2f} m, {g['layer_m']:.1f} m"
                 f"{'' if g['meets_target'] else ', the best reachable'}) | "
                 f"{l['bytes'] / 2**20:.1f} MiB ({l['texel_m']:.2f} m, {l['surface_m2'] / 1e3:.0f}k m^2, "
-                f"{l['recon']:.4f}{'' if l['meets_target'] else ', the best reachable'}) |")
+                f"{l['median']:.4f}{'' if l['meets_target'] else ', the best reachable'}) |")
     return "\n".join(lines) + "\n"
 
 
