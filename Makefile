@@ -15,7 +15,7 @@ APT_PACKAGES := glslang-tools build-essential cmake ninja-build pkg-config git p
   libtinygltf-dev libtinyobjloader-dev nlohmann-json3-dev libcurl4-openssl-dev libssl-dev libgtest-dev \
   libbenchmark-dev postgresql libllvm19
 
-.PHONY: help setup build test test-cpp test-python demo bench bench-accuracy clean
+.PHONY: help setup build test test-cpp test-python demo bench bench-accuracy clean bench-placement
 
 help:
 	@echo "make demo    install what is missing, build, run the farm on an example asset repo: push an edit, see it rebaked and checked in"
@@ -82,3 +82,7 @@ bench-accuracy: build
 
 clean:
 	rm -rf build out
+
+# Level placement study + memory comparison (docs/results.md); about 35 minutes on 2 cores.
+bench-placement: build
+	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm.placement_study --out out/placement-study --samples 512 --threads 2
