@@ -1,7 +1,7 @@
-"""The `final` quality's estimators (bakefarm.estimators: adaptive sampling, and the radiance
-cache under a sun) through `bakefarm bake` with the real worker: any tiling and thread count give
-the same bytes, the manifest names the estimator, and the result agrees with the plain path
-tracer within its noise."""
+"""The `final` quality's estimator (bakefarm.estimators: adaptive sampling) through `bakefarm bake`
+with the real worker: any tiling and thread count give the same bytes, the manifest names the
+settings, and the result agrees with the plain path tracer within its noise; the radiance cache
+(an option) is deterministic across tiling and threads too."""
 
 from __future__ import annotations
 
@@ -41,8 +41,39 @@ def test_final_quality_is_deterministic_across_tiles_and_threads(tmp_path, worke
             ref = got
         assert got == ref
     manifest = json.loads((tmp_path / "out-8-1" / "manifest.json").read_text())
-    assert manifest["settings"]["estimator"] == "cache"
     assert manifest["settings"]["target_rel_error"] > 0
+
+
+def test_cache_estimator_is_deterministic_across_tiles_and_threads(tmp_path, worker):
+    zone = _street(tmp_path)
+    text = (zone / "zone.toml").read_text()
+    ref = None
+    for tile_size, threads in ((32, 2), (8, 1)):
+        (zone / "zone.toml").write_text(text.replace(
+            next(l for l in text.splitlines() if l.startswith("tile_size")), f"tile_size = {tile_size}"))
+        from bakefarm.plan import plan_jobs, write_jobs
+        from bakefarm.zones import load_lighting, load_zone
+        import subprocess
+
+        z = load_zone(zone)
+        jobs = plan_jobs(z, load_lighting(z, "noon"), ("irradiance",), "preview", samples=32)
+        for j in jobs:
+            j["settings"].update({"estimator": "cache", "cache_samples": 4, "target_rel_error": 0.05})
+        out = tmp_path / f"cache-{tile_size}-{threads}"
+        jp = write_jobs(jobs, out / "jobs.jsonl")
+        subprocess.run([str(worker), "bake", "--jobs", str(jp), "--out-dir", str(out), "--threads", str(threads)],
+                       check=True, capture_output=True)
+        # Stitch to whole levels so that different tilings compare.
+        from bakefarm.slices import stitch_level
+
+        got = {}
+        for k in range(z.num_levels):
+            img = stitch_level("irradiance", k, z.level_size(k),
+                               [(j, out / f"{j['job_id']}.exr") for j in jobs if j["level"] == k])
+            got[k] = (img.values.tobytes(), img.valid.tobytes())
+        if ref is None:
+            ref = got
+        assert got == ref
 
 
 def test_final_quality_agrees_with_the_path_tracer(tmp_path, worker):

@@ -57,7 +57,7 @@ uint64_t RadianceCache::cell_key(uint32_t primitive, int lod, int k, float u, fl
          (static_cast<uint64_t>(lod) << kIndexBits) | index;
 }
 
-vec3 RadianceCache::compute(const SurfaceHit& hit, uint64_t key, int k) const {
+vec3 RadianceCache::compute(const SurfaceHit& hit, uint64_t key, int k, int level) const {
   vec3 a, b, c;
   scene_.triangle(hit.primitive, a, b, c);
   const uint64_t index = key & ((1ull << kIndexBits) - 1);
@@ -81,7 +81,13 @@ vec3 RadianceCache::compute(const SurfaceHit& hit, uint64_t key, int k) const {
   const bool random = settings_.sampler == SamplerKind::kRandom;
   dvec3 sum(0);
   int valid = 0;
-  for (int sample = 0; sample < samples_; ++sample) {
+  // A cell smaller than a full one (a small triangle's only cell) takes fewer samples, in
+  // proportion to its area: many tiny triangles (terrain, detail) would otherwise cost a full
+  // cell each; their noise is averaged by the many samples that hit neighbouring cells.
+  const double full = 0.5 * std::ldexp(cell_, level) * std::ldexp(cell_, level);
+  const double area = 0.5 * glm::length(glm::cross(b - a, c - a)) / (static_cast<double>(k) * k);
+  const int samples = std::clamp(static_cast<int>(std::ceil(samples_ * area / full)), 1, samples_);
+  for (int sample = 0; sample < samples; ++sample) {
     SampleStream stream(stream_key, static_cast<uint32_t>(sample), random);
     Sample2 q = stream.next_2d();
     // Uniform point in the sub-triangle (fold the unit square).
@@ -110,7 +116,7 @@ vec3 RadianceCache::lookup(const SurfaceHit& hit) const {
     tbb::concurrent_hash_map<uint64_t, vec3>::const_accessor found;
     if (map_.find(found, key)) return found->second;
   }
-  vec3 value = compute(hit, key, k);
+  vec3 value = compute(hit, key, k, level);
   CHECK(all_finite(value));
   map_.insert({key, value});  // a racing thread computed the very same value
   return value;

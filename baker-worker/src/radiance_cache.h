@@ -39,7 +39,7 @@ class RadianceCache {
   int lod(float t) const;
 
  private:
-  vec3 compute(const SurfaceHit& hit, uint64_t key, int k) const;
+  vec3 compute(const SurfaceHit& hit, uint64_t key, int k, int level) const;
 
   const Scene& scene_;
   Sky sky_;

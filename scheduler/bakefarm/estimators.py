@@ -1,13 +1,16 @@
 """Which estimator each bake quality uses (docs/job-format.md, "Estimators").
 
-``preview`` is plain path tracing, as before. ``final`` adds adaptive sampling (a texel stops
-once the relative standard error of its mean is at most ``FINAL_TARGET``; ``samples`` stays the
-most it may take) and, when the time of day has a sun, the two-pass radiance-cache estimator.
-Why, from the charts of ``make bench-accuracy`` (docs/results/accuracy.md): at equal error the
-cache is the fastest estimator in every sunlit scene, and adaptive sampling saves the samples of
-texels that converge early (open sky, flat streets) everywhere; at night, where emissive signs
-are found only by chance hits, cached fireflies spread over whole cells and the cache loses to
-the path tracer, so night keeps the path tracer (with adaptive sampling).
+``preview`` is plain path tracing, as before. ``final`` adds adaptive sampling: a texel stops at
+the first check (32, 64, 128 ... samples) where the standard error of its mean is at most
+``FINAL_TARGET`` of the mean; ``samples`` stays the most it may take, so no texel gets fewer
+samples than it needs for that and none more than before.
+
+Why, from the charts of ``make bench-accuracy`` (docs/results/accuracy.md): with the final
+sample count, adaptive sampling gives the same error as plain path tracing (texels that stop
+early are the ones already converged: open sky, flat streets) in less time, in every zone and
+at night. The two-pass radiance cache is faster at equal error only in the dense downtown; its
+cells cost more than they save where many small triangles are seen (Delft's terrain) and in the
+open harbour, so it stays an option (``estimator = "cache"``), not a default.
 """
 
 from __future__ import annotations
@@ -19,11 +22,8 @@ FINAL_MIN_SAMPLES = 32
 
 
 def quality_settings(quality: str, lighting: dict | None) -> dict:
-    """Extra job ``settings`` for a quality and a lighting block (the job's physical form)."""
+    """Extra job ``settings`` for a quality and a lighting block (the job's physical form);
+    ``lighting`` is None for products that have none (ao, height): those bake as before."""
     if quality != "final" or lighting is None:
         return {}
-    settings = {"target_rel_error": FINAL_TARGET, "min_samples": FINAL_MIN_SAMPLES}
-    sun = lighting.get("sun")
-    if sun and max(sun.get("irradiance", [0])) > 0:
-        settings.update({"estimator": "cache", "cache_samples": 4})
-    return settings
+    return {"target_rel_error": FINAL_TARGET, "min_samples": FINAL_MIN_SAMPLES}

@@ -620,8 +620,11 @@ def write_summary(reports: list[dict], stability_rows, out_dir: Path, minutes: f
              "Speed-up = the time the other needs for the same error / the time of the named one. Against Mitsuba: at "
              "the error Mitsuba reaches with 1024 samples, on the same points and 2 cores. Estimators against plain "
              "path tracing: at the error path tracing reaches with 256 samples (the old final quality).", "",
-             "| zone | baker path vs Mitsuba | baker cache vs Mitsuba | new final default vs path "
-             "at the default's error | default's estimator | cache vs path | path+adaptive vs path | "
+             "The new final default against plain path tracing with the same (most) samples: the time ratio and "
+             "both errors (the default never takes more samples; texels that stop early are converged), and the "
+             "fitted speed-up at the default's error.", "",
+             "| zone | baker path vs Mitsuba | baker cache vs Mitsuba | new final default: path time / default time "
+             "(errors) | fitted, at the default's error | cache vs path | path+adaptive vs path | "
              "cache+adaptive vs path |",
              "|---|---|---|---|---|---|---|---|"]
     for r in reports:
@@ -631,7 +634,8 @@ def write_summary(reports: list[dict], stability_rows, out_dir: Path, minutes: f
         sp5 = sps[list(sps)[-2]] if len(sps) >= 2 else {}
         f = r["final"]
         lines.append(f"| {r['zone']} ({r['tod']}) | {_fmt_ratio(mv.get('baker path'))} | {_fmt_ratio(mv.get('baker cache'))} | "
-                     f"{_fmt_ratio(f['speedup'])} ({100 * f['error']:.1f} %) | {f['settings'].get('estimator', 'path')}+adaptive | "
+                     f"{_fmt_ratio(f['path_seconds'] / f['seconds'])} ({100 * f['path_error']:.1f} % vs {100 * f['error']:.1f} %) | "
+                     f"{_fmt_ratio(f['speedup'])} | "
                      f"{_fmt_ratio(sp5.get('cache'))} | {_fmt_ratio(sp5.get('path+adaptive'))} | {_fmt_ratio(sp5.get('cache+adaptive'))} |")
     lines += ["", "## Convergence slopes (log error vs log samples per texel)", "",
               "| zone | " + " | ".join(ESTIMATORS) + " |", "|---|" + "---|" * len(ESTIMATORS)]
