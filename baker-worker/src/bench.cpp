@@ -2,6 +2,7 @@
 // baker's effective ray rate on the same job, measured in one run.
 #include "bake.h"
 #include "check.h"
+#include "flags.h"
 #include "job.h"
 #include "samplers.h"
 #include "scene.h"
@@ -59,21 +60,16 @@ int bench_main(int argc, char** argv) {
   std::string job_path;
   size_t ray_count = 4000000;
   int threads = 0;
-  for (int i = 2; i < argc; ++i) {
-    std::string a = argv[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= argc) throw InputError("command line", a, "needs a value");
-      return argv[++i];
-    };
-    if (a == "--help" || a == "-h") {
+  for (Flags flags(argc, argv, "bench"); flags.next();) {
+    if (flags.help()) {
       std::cout << kBenchUsage;
       return 0;
-    } else if (a == "--job") job_path = value();
-    else if (a == "--rays") ray_count = std::stoull(value());
-    else if (a == "--threads") threads = std::stoi(value());
-    else throw InputError("command line", a, "unknown option (see bakefarm-worker bench --help)");
+    } else if (flags.is("--job")) job_path = flags.value();
+    else if (flags.is("--rays")) ray_count = static_cast<size_t>(flags.count(1, 1ll << 32));
+    else if (flags.is("--threads")) threads = static_cast<int>(flags.count(0, 4096));
+    else flags.unknown();
   }
-  if (job_path.empty()) throw InputError("command line", "--job", "missing");
+  Flags::require(job_path, "--job");
   ThreadSetup thread_setup(threads);
   Job job = load_job_file(job_path);
   Scene scene;

@@ -3,6 +3,7 @@
 // Threads: the main thread runs the loop and the bake (TBB workers under it); a heartbeat
 // thread per job keeps the lease, reports progress, and turns "abort", 409 or a SIGTERM that
 // the job would not survive into the bake's cancel flag. Each thread has its own HTTP client.
+#include "flags.h"
 #include "daemon.h"
 
 #include "bake.h"
@@ -507,13 +508,6 @@ const char* kRunUsage =
     "  --backoff-max S       longest retry delay (default 60)\n"
     "exit codes: 0 stopped cleanly, 2 bad command line or worker token refused, 1 failure\n";
 
-double parse_number(const std::string& flag, const std::string& v, double lo, double hi) {
-  char* end = nullptr;
-  double d = std::strtod(v.c_str(), &end);
-  if (v.empty() || *end || !(d >= lo && d <= hi))
-    throw InputError("command line", flag, "must be a number in [" + std::to_string(lo) + ", " + std::to_string(hi) + "], got " + v);
-  return d;
-}
 
 }  // namespace
 
@@ -532,27 +526,23 @@ int run_daemon(const DaemonConfig& config) {
 int run_main(int argc, char** argv) {
   DaemonConfig c;
   if (const char* t = std::getenv("BAKEFARM_WORKER_TOKEN")) c.token = t;
-  for (int i = 2; i < argc; ++i) {
-    std::string a = argv[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= argc) throw InputError("command line", a, "needs a value");
-      return argv[++i];
-    };
-    if (a == "--help" || a == "-h") {
+  for (Flags flags(argc, argv, "run"); flags.next();) {
+    const std::string& a = flags.flag();
+    if (flags.help()) {
       std::cout << kRunUsage;
       return 0;
-    } else if (a == "--server") c.server = value();
-    else if (a == "--token") c.token = value();
-    else if (a == "--name") c.name = value();
-    else if (a == "--cache") c.cache_dir = value();
-    else if (a == "--threads") c.threads = static_cast<int>(parse_number(a, value(), 0, 4096));
+    } else if (a == "--server") c.server = flags.value();
+    else if (a == "--token") c.token = flags.value();
+    else if (a == "--name") c.name = flags.value();
+    else if (a == "--cache") c.cache_dir = flags.value();
+    else if (a == "--threads") c.threads = static_cast<int>(flags.number(0, 4096));
     else if (a == "--once") c.once = true;
-    else if (a == "--wait") c.wait_s = static_cast<int>(parse_number(a, value(), 1, 60));
-    else if (a == "--grace") c.grace_s = parse_number(a, value(), 0, 86400);
-    else if (a == "--scenes") c.scenes = static_cast<size_t>(parse_number(a, value(), 1, 64));
-    else if (a == "--backoff-initial") c.backoff_initial_s = parse_number(a, value(), 0.001, 3600);
-    else if (a == "--backoff-max") c.backoff_max_s = parse_number(a, value(), 0.001, 3600);
-    else throw InputError("command line", a, "unknown option (see bakefarm-worker run --help)");
+    else if (a == "--wait") c.wait_s = static_cast<int>(flags.number(1, 60));
+    else if (a == "--grace") c.grace_s = flags.number(0, 86400);
+    else if (a == "--scenes") c.scenes = static_cast<size_t>(flags.number(1, 64));
+    else if (a == "--backoff-initial") c.backoff_initial_s = flags.number(0.001, 3600);
+    else if (a == "--backoff-max") c.backoff_max_s = flags.number(0.001, 3600);
+    else flags.unknown();
   }
   if (c.server.empty()) throw InputError("command line", "--server", "missing (the scheduler's URL)");
   if (c.server.rfind("http://", 0) != 0 && c.server.rfind("https://", 0) != 0)

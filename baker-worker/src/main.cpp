@@ -1,6 +1,7 @@
 // main.cpp: bakefarm-worker subcommands: bake | bench | run.
 #include "bake.h"
 #include "check.h"
+#include "flags.h"
 #include "exr_io.h"
 #include "job.h"
 #include "scene.h"
@@ -118,26 +119,16 @@ bool safe_file_name(const std::string& id) {
 int bake_main(int argc, char** argv) {
   std::string job_path, jobs_path, out_path, out_dir;
   int threads = 0;
-  for (int i = 2; i < argc; ++i) {
-    std::string a = argv[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= argc) throw InputError("command line", a, "needs a value");
-      return argv[++i];
-    };
-    if (a == "--help" || a == "-h") {
+  for (Flags flags(argc, argv, "bake"); flags.next();) {
+    if (flags.help()) {
       std::cout << kBakeUsage;
       return 0;
-    } else if (a == "--job") job_path = value();
-    else if (a == "--jobs") jobs_path = value();
-    else if (a == "--out") out_path = value();
-    else if (a == "--out-dir") out_dir = value();
-    else if (a == "--threads") {
-      std::string v = value();
-      char* end = nullptr;
-      long t = std::strtol(v.c_str(), &end, 10);
-      if (*end || t < 0 || t > 4096) throw InputError("command line", "--threads", "must be a count, got " + v);
-      threads = static_cast<int>(t);
-    } else throw InputError("command line", a, "unknown option (see bakefarm-worker bake --help)");
+    } else if (flags.is("--job")) job_path = flags.value();
+    else if (flags.is("--jobs")) jobs_path = flags.value();
+    else if (flags.is("--out")) out_path = flags.value();
+    else if (flags.is("--out-dir")) out_dir = flags.value();
+    else if (flags.is("--threads")) threads = static_cast<int>(flags.count(0, 4096));
+    else flags.unknown();
   }
   ThreadSetup thread_setup(threads);
   SceneCache cache;

@@ -1,5 +1,6 @@
 // points.cpp: `bakefarm-worker points`: A (or AO) at exact points, with standard errors, for
 // comparisons with other renderers and for the accuracy benchmarks.
+#include "flags.h"
 #include "check.h"
 #include "estimators.h"
 #include "job.h"
@@ -38,34 +39,20 @@ int points_main(int argc, char** argv) {
   std::string job_path, points_path, out_path;
   int threads = 0;
   long samples = -1;
-  for (int i = 2; i < argc; ++i) {
-    std::string a = argv[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= argc) throw InputError("command line", a, "needs a value");
-      return argv[++i];
-    };
-    auto count = [&](long lo, long hi) {
-      std::string v = value();
-      char* end = nullptr;
-      long n = std::strtol(v.c_str(), &end, 10);
-      if (v.empty() || *end || n < lo || n > hi)
-        throw InputError("command line", a, "must be a count within " + std::to_string(lo) + ".." +
-                                                std::to_string(hi) + ", got " + v);
-      return n;
-    };
-    if (a == "--help" || a == "-h") {
+  for (Flags flags(argc, argv, "points"); flags.next();) {
+    if (flags.help()) {
       std::cout << kPointsUsage;
       return 0;
-    } else if (a == "--job") job_path = value();
-    else if (a == "--points") points_path = value();
-    else if (a == "--out") out_path = value();
-    else if (a == "--samples") samples = count(1, 1 << 24);
-    else if (a == "--threads") threads = static_cast<int>(count(0, 4096));
-    else throw InputError("command line", a, "unknown option (see bakefarm-worker points --help)");
+    } else if (flags.is("--job")) job_path = flags.value();
+    else if (flags.is("--points")) points_path = flags.value();
+    else if (flags.is("--out")) out_path = flags.value();
+    else if (flags.is("--samples")) samples = static_cast<long>(flags.count(1, 1 << 24));
+    else if (flags.is("--threads")) threads = static_cast<int>(flags.count(0, 4096));
+    else flags.unknown();
   }
-  if (job_path.empty()) throw InputError("command line", "--job", "missing");
-  if (points_path.empty()) throw InputError("command line", "--points", "missing");
-  if (out_path.empty()) throw InputError("command line", "--out", "missing");
+  Flags::require(job_path, "--job");
+  Flags::require(points_path, "--points");
+  Flags::require(out_path, "--out");
   Job job = load_job_file(job_path);
   if (job.product == Product::kHeight) throw InputError(job_path, "product", "points need irradiance or ao");
 
