@@ -7,10 +7,11 @@ samples than it needs for that and none more than before.
 
 Why, from the charts of ``make bench-accuracy`` (docs/results/accuracy.md): with the final
 sample count, adaptive sampling gives the same error as plain path tracing (texels that stop
-early are the ones already converged: open sky, flat streets) in less time, in every zone and
-at night. The two-pass radiance cache is faster at equal error only in the dense downtown; its
-cells cost more than they save where many small triangles are seen (Delft's terrain) and in the
-open harbour, so it stays an option (``estimator = "cache"``), not a default.
+early are the ones already converged: open sky, flat streets) in 6-29 % less time, in every
+zone and at night. The two-pass radiance cache is not faster at that error in any of the
+benchmark's sub-zones (nearest in the dense downtown; its cells cost more than they save where
+many small triangles are seen, as on Delft's terrain), so it stays an option
+(``estimator = "cache"``), not a default.
 """
 
 from __future__ import annotations

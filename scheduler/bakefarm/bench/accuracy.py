@@ -295,7 +295,7 @@ def chart_bars(path: Path, title: str, names, errors, savings) -> None:
     ax[0].set_xlabel("error vs reference (%)")
     ax[1].barh(y, [100 * s for s in savings], color="tab:green")
     ax[1].set_yticks(y, [""] * len(names))
-    ax[1].set_xlabel("time saved (%)")
+    ax[1].set_xlabel("rays saved (%)")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -424,7 +424,7 @@ def run_zone(worker, assets: Path, zone_name: str, tod: str, work: Path, out_dir
                       ("skip emissive surfaces", {"skip_emissive": True})]:
         b = bake_subzone(worker, zb, lighting, base_spp, st, work, f"simp-{label.split()[0]}-{len(simp)}",
                          repeats=1)
-        simp.append((label, ref.error(b), 1 - b.seconds / base.seconds, b.seconds))
+        simp.append((label, ref.error(b), 1 - b.seconds / base.seconds, b.seconds, 1 - b.rays / base.rays))
     # Lower-resolution upper slices: levels >= 3 at half resolution (box down, bilinear up).
     up = [k for k in range(3, SUB_LEVELS)]
     half = [_lum(lv["value"]) for lv in ref.ref.levels]
@@ -439,8 +439,8 @@ def run_zone(worker, assets: Path, zone_name: str, tod: str, work: Path, out_dir
     texels_all = sum((SUB_RES >> k) ** 2 for k in range(SUB_LEVELS))
     texels_saved = sum(0.75 * (SUB_RES >> k) ** 2 for k in up)
     simp.append(("upper slices (L3+) at half resolution", ref.error_of(half, up) if up else 0.0,
-                 texels_saved / texels_all, None))
-    simp.append(("  (base: the same slices at full resolution)", ref.error(base, up), 0.0, None))
+                 texels_saved / texels_all, None, texels_saved / texels_all))
+    simp.append(("  (base: the same slices at full resolution)", ref.error(base, up), 0.0, None, 0.0))
     report["simplifications"] = {"base_error": ref.error(base), "base_seconds": base.seconds, "spp": base_spp,
                                  "rows": simp}
     if mitsuba_available() and "points" in report:
@@ -580,18 +580,19 @@ def write_zone_report(r: dict, out_dir: Path) -> Path:
     s = r["simplifications"]
     names = [row[0] for row in s["rows"] if row[3] is not None or "half" in row[0]]
     chart_bars(out_dir / f"{base}-simplifications.png", f"{z}: what simplifications cost and save ({s['spp']} spp path)",
-               names, [row[1] for row in s["rows"] if row[0] in names], [row[2] for row in s["rows"] if row[0] in names])
+               names, [row[1] for row in s["rows"] if row[0] in names], [row[4] for row in s["rows"] if row[0] in names])
     lines += ["", "## What simplifications cost and save", "",
               f"Path tracing at {s['spp']} samples per texel; the full model has error "
-              f"{100 * s['base_error']:.1f} % (noise only) in {s['base_seconds']:.2f} s.", "",
+              f"{100 * s['base_error']:.1f} % (noise only) in {s['base_seconds']:.2f} s. Single runs: CPU times "
+              "scatter by about 10 %; the ray counts are exact.", "",
               f"![simplifications]({base}-simplifications.png)", "",
-              "| simplification | error | time saved |", "|---|---|---|"]
-    for label, e, saved, _secs in s["rows"]:
-        lines.append(f"| {label} | {100 * e:.1f} % | {100 * saved:.0f} % |")
+              "| simplification | error | CPU time saved | rays saved |", "|---|---|---|---|"]
+    for label, e, saved, _secs, rays_saved in s["rows"]:
+        lines.append(f"| {label} | {100 * e:.1f} % | {100 * saved:.0f} % | {100 * rays_saved:.0f} % |")
     if "textured" in r:
         t = r["textured"]
         lines.append(f"| mean albedo instead of textures (Mitsuba, 1 m checkerboard of 0.5x/1.5x albedo) | "
-                     f"{100 * t['error']:.1f} % (bias {100 * t['bias']:+.1f} %) | none in this baker (it never samples textures) |")
+                     f"{100 * t['error']:.1f} % (bias {100 * t['bias']:+.1f} %) | none in this baker (it never samples textures) | 0 % |")
     lines += ["", "Lower-resolution upper slices: levels 3+ of the reference boxed down to half resolution "
               "and bilinearly up again; the time saved is the share of texels dropped (texel cost is "
               "nearly uniform). The error of the full-resolution slices at the same samples is in the next row.", ""]
@@ -637,6 +638,15 @@ def write_summary(reports: list[dict], stability_rows, out_dir: Path, minutes: f
                      f"{_fmt_ratio(f['path_seconds'] / f['seconds'])} ({100 * f['path_error']:.1f} % vs {100 * f['error']:.1f} %) | "
                      f"{_fmt_ratio(f['speedup'])} | "
                      f"{_fmt_ratio(sp5.get('cache'))} | {_fmt_ratio(sp5.get('path+adaptive'))} | {_fmt_ratio(sp5.get('cache+adaptive'))} |")
+    lines += ["", "Why the new final default is plain path tracing with adaptive sampling (target 2 %, first check "
+              "at 32 samples, the quality's samples as the most; bakefarm.estimators): at the final sample count "
+              "it reaches the same error as path tracing in less time in every scene above, day and night, "
+              "because the texels that stop early are already converged. The radiance cache has a lower "
+              "per-sample cost but its cells (4 paths each) add a correlated error and cost more than they save "
+              "where many small or distant surfaces are seen: in these sub-zone bakes it is not faster at the old "
+              "final error anywhere (nearest in the dense downtown, slowest on Delft's terrain), so it stays an "
+              "option; whole-zone bakes share its cells across more texels, which these runs do not measure. Sobol samples beat "
+              "independent random ones everywhere (steeper convergence).", ""]
     lines += ["", "## Convergence slopes (log error vs log samples per texel)", "",
               "| zone | " + " | ".join(ESTIMATORS) + " |", "|---|" + "---|" * len(ESTIMATORS)]
     for r in reports:
