@@ -5,6 +5,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cstdio>
+
 namespace bakefarm {
 
 using testing::add_box;
@@ -41,7 +43,9 @@ TEST(Irradiance, SunlitPlaneMatchesClosedFormAtEveryLevel) {
   std::vector<double> levels = {1, 3, 6, 10, 16, 25, 40, 70, 120};
   for (int level = 0; level < static_cast<int>(levels.size()); ++level) {
     Job job = make_job(Product::kIrradiance, 32.0, 256, levels, level, 64);
-    job.tile = {0, 0, std::min(16, 256 >> level), std::min(16, 256 >> level)};
+    const int side = std::min(16, 256 >> level);
+    job.tile = {0, 0, side, side};
+    job.samples = 16384 / (side * side);  // the same 16384 samples at every level
     Sun sun;
     sun.direction = vec3(0, std::sin(elevation), -std::cos(elevation));
     sun.irradiance = vec3(irradiance);
@@ -53,6 +57,8 @@ TEST(Irradiance, SunlitPlaneMatchesClosedFormAtEveryLevel) {
     double infinite = rho * irradiance * std::sin(elevation) / 2.0;
     EXPECT_LT(std::abs(expected - infinite) / infinite, 0.01);
     testing::TileMean m = tile_mean(t, 1);
+    std::printf("sunlit plane h=%5.1f m: A=%.4f expected %.4f (rel. error %+.2e, bound 1e-2)\n", h, m.mean,
+                expected, (m.mean - expected) / expected);
     EXPECT_NEAR(m.mean, expected, 0.01 * expected) << "level " << level << " h " << h;
     for (float v : t.valid) EXPECT_EQ(v, 1.0f);
   }
@@ -72,6 +78,8 @@ TEST(Irradiance, FurnaceMatchesClosedForm) {
     Job job = make_job(Product::kIrradiance, 4.0, 16, {-3, 0, 3}, level, 256);
     TileResult t = bake_tile(scene, job);
     testing::TileMean m = tile_mean(t, 0);
+    std::printf("furnace level %d: A=%.4f expected %.4f (rel. error %+.2e, %.1f standard errors)\n", level,
+                m.mean, expected, (m.mean - expected) / expected, (m.mean - expected) / m.standard_error);
     EXPECT_NEAR(m.mean, expected, 0.01 * expected) << "level " << level;
     EXPECT_LT(std::abs(m.mean - expected), 4 * m.standard_error + 1e-3 * expected);
   }
