@@ -32,27 +32,13 @@ class FtzObserver : public tbb::task_scheduler_observer {
   void on_scheduler_entry(bool) override { set_ftz_daz(); }
 };
 
-// Running mean and variance per texel, in double so the order-fixed sum is exact enough.
-struct Accumulator {
-  dvec3 sum{0}, sum_sq{0};
-  int valid = 0;
-  void add(const vec3& v) {
-    dvec3 d(v);
-    sum += d;
-    sum_sq += d * d;
-    ++valid;
-  }
-};
-
-void store(TileResult& out, size_t texel, const Accumulator& acc, int samples) {
+void store(TileResult& out, size_t texel, const TexelStats& acc) {
   const int c = out.channels;
-  out.valid[texel] = static_cast<float>(acc.valid) / samples;
+  out.valid[texel] = acc.taken ? static_cast<float>(acc.valid) / acc.taken : 0.0f;
   out.count[texel] = static_cast<float>(acc.valid);
   for (int k = 0; k < c; ++k) {
-    double mean = acc.valid ? acc.sum[k] / acc.valid : 0.0;
-    double var = acc.valid > 1 ? std::max(0.0, (acc.sum_sq[k] - acc.valid * mean * mean) / (acc.valid - 1)) : 0.0;
-    out.value[texel * c + k] = static_cast<float>(mean);
-    out.variance[texel * c + k] = static_cast<float>(var);
+    out.value[texel * c + k] = static_cast<float>(acc.mean(k));
+    out.variance[texel * c + k] = static_cast<float>(acc.variance(k));
   }
 }
 
@@ -73,12 +59,6 @@ ThreadSetup::~ThreadSetup() = default;
 
 TileResult bake_tile(const Scene& scene, const Job& job, const RowCallback& on_row,
                      const std::atomic<bool>* cancel) {
-  // Adaptive sampling, the radiance cache and the other variants live in estimators.cpp.
-  if (job.product != Product::kHeight && job.settings.extended()) {
-    TileResult extended = bake_tile_extended(scene, job, on_row, cancel);
-    extended.cancelled = cancel && cancel->load();
-    return extended;
-  }
   const ZoneSpec& zone = job.zone;
   const int size = zone.level_size(job.level);
   const double texel_w = (zone.x1 - zone.x0) / size, texel_d = (zone.z1 - zone.z0) / size;
@@ -94,13 +74,10 @@ TileResult bake_tile(const Scene& scene, const Job& job, const RowCallback& on_r
   out.valid.assign(texels, 0.0f);
   out.count.assign(texels, 0.0f);
 
-  std::unique_ptr<Sky> sky;
-  std::unique_ptr<IrradianceIntegrator> irradiance;
-  if (job.product == Product::kIrradiance) {
-    sky = std::make_unique<Sky>(job.lighting.sky);
-    irradiance = std::make_unique<IrradianceIntegrator>(scene, job.lighting, *sky, job.settings);
-  }
-  AoIntegrator ao(scene, static_cast<float>(job.settings.ao_radius));
+  // Irradiance and AO through the estimator the job's settings choose (estimators.h).
+  std::unique_ptr<TexelEstimator> estimator;
+  if (job.product != Product::kHeight) estimator = std::make_unique<TexelEstimator>(scene, job);
+  const bool area = job.settings.area_average;
   HeightIntegrator height_rays(scene);
 
   std::atomic<int> rows_done{0};
@@ -115,36 +92,31 @@ TileResult bake_tile(const Scene& scene, const Job& job, const RowCallback& on_r
         const int ix = job.tile.x + col;
         const uint64_t key = texel_key(job.seed, job.product, job.level, ix, iy);
         const size_t texel = static_cast<size_t>(row) * out.width + col;
-        Accumulator acc;
-        if (job.product == Product::kHeight) {
+        if (!estimator) {
           // Highest hit over stratified down-rays: a shelter anywhere in the texel counts.
+          TexelStats acc;
           float highest = HeightIntegrator::kNoGeometry;
           for (int s = 0; s < job.samples; ++s) {
             Sample2 u = sample_2d(key, 0, static_cast<uint32_t>(s));
             float x = static_cast<float>(zone.x0 + (ix + u.u0) * texel_w);
             float z = static_cast<float>(zone.z0 + (iy + u.u1) * texel_d);
             SampleValue v = height_rays.sample(x, z);
+            acc.taken = s + 1;
             if (v.valid) {
               highest = std::fmax(highest, v.value.x);
-              acc.add(v.value);
+              acc.add(v.value, v.value.x);
             }
           }
-          store(out, texel, acc, job.samples);
+          store(out, texel, acc);
           out.value[texel] = highest;
           continue;
         }
-        for (int s = 0; s < job.samples; ++s) {
-          SampleStream stream(key, static_cast<uint32_t>(s));
-          Sample2 u = stream.next_2d();
-          vec3 p(static_cast<float>(zone.x0 + (ix + u.u0) * texel_w), height,
-                 static_cast<float>(zone.z0 + (iy + u.u1) * texel_d));
-          SampleValue v = irradiance ? irradiance->sample(p, stream) : ao.sample(p, stream);
-          if (v.valid) {
-            CHECK(all_finite(v.value));
-            acc.add(v.value);
-          }
-        }
-        store(out, texel, acc, job.samples);
+        auto position = [&](Sample2 u) {
+          float fx = area ? u.u0 : 0.5f, fz = area ? u.u1 : 0.5f;
+          return vec3(static_cast<float>(zone.x0 + (ix + fx) * texel_w), height,
+                      static_cast<float>(zone.z0 + (iy + fz) * texel_d));
+        };
+        store(out, texel, estimator->estimate(key, job.samples, position));
       }
       if (on_row) on_row(++rows_done);
     }

@@ -80,11 +80,6 @@ struct BakeSettings {
   double cache_cell = 0;        // cache: surface cell size, metres (0: the level-0 texel size)
   int cache_samples = 16;       // cache: path samples per surface cell
   double cache_angle = 0.1;     // cache: a cell at distance t may be t * cache_angle wide
-  // Anything other than the plain path tracer with Sobol samples over the texel area.
-  bool extended() const {
-    return estimator != Estimator::kPath || target_rel_error > 0 || !area_average ||
-           sampler != SamplerKind::kSobol;
-  }
 };
 
 struct Job {
