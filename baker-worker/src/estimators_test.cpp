@@ -14,6 +14,7 @@ namespace bakefarm {
 
 using testing::add_box;
 using testing::add_ground;
+using testing::bake_tiled;
 using testing::make_job;
 using testing::tile_mean;
 
@@ -43,33 +44,6 @@ Job street_job() {
   job.lighting.sun = sun;
   job.lighting.point_lights.push_back({vec3(0, 3, 0), vec3(50)});
   return job;
-}
-
-TileResult bake_tiled(const Scene& scene, Job job, int n) {
-  const int size = job.zone.level_size(job.level);
-  TileResult whole;
-  whole.width = whole.height = size;
-  whole.channels = 3;
-  whole.value.resize(size * size * 3);
-  whole.variance.resize(size * size * 3);
-  whole.valid.resize(size * size);
-  whole.count.resize(size * size);
-  for (int ty = 0; ty < n; ++ty)
-    for (int tx = 0; tx < n; ++tx) {
-      job.tile = {tx * size / n, ty * size / n, size / n, size / n};
-      TileResult t = bake_tile(scene, job);
-      for (int y = 0; y < t.height; ++y)
-        for (int x = 0; x < t.width; ++x) {
-          size_t dst = static_cast<size_t>(job.tile.y + y) * size + job.tile.x + x, src = y * t.width + x;
-          for (int c = 0; c < 3; ++c) {
-            whole.value[dst * 3 + c] = t.value[src * 3 + c];
-            whole.variance[dst * 3 + c] = t.variance[src * 3 + c];
-          }
-          whole.valid[dst] = t.valid[src];
-          whole.count[dst] = t.count[src];
-        }
-    }
-  return whole;
 }
 
 bool same_bits(const std::vector<float>& a, const std::vector<float>& b) {

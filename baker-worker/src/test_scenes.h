@@ -72,4 +72,32 @@ inline TileMean tile_mean(const TileResult& t, int c = 0) {
   return m;
 }
 
+// The whole level baked as n x n tiles and stitched.
+inline TileResult bake_tiled(const Scene& scene, Job job, int n) {
+  const int size = job.zone.level_size(job.level);
+  TileResult whole;
+  whole.width = whole.height = size;
+  for (int ty = 0; ty < n; ++ty)
+    for (int tx = 0; tx < n; ++tx) {
+      job.tile = {tx * size / n, ty * size / n, size / n, size / n};
+      TileResult t = bake_tile(scene, job);
+      whole.channels = t.channels;
+      whole.value.resize(size * size * t.channels);
+      whole.variance.resize(size * size * t.channels);
+      whole.valid.resize(size * size);
+      whole.count.resize(size * size);
+      for (int y = 0; y < t.height; ++y)
+        for (int x = 0; x < t.width; ++x) {
+          size_t dst = static_cast<size_t>(job.tile.y + y) * size + job.tile.x + x, src = y * t.width + x;
+          for (int c = 0; c < t.channels; ++c) {
+            whole.value[dst * t.channels + c] = t.value[src * t.channels + c];
+            whole.variance[dst * t.channels + c] = t.variance[src * t.channels + c];
+          }
+          whole.valid[dst] = t.valid[src];
+          whole.count[dst] = t.count[src];
+        }
+    }
+  return whole;
+}
+
 }  // namespace bakefarm::testing
