@@ -379,6 +379,23 @@ def _tmp_path(path: Path) -> Path:
     return path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
 
 
+def _write_atomic(path: Path, spec: oiio.ImageSpec, pixels: np.ndarray) -> Path:
+    """Write one image through a temporary file and a rename: a crash never leaves half a file."""
+    tmp = _tmp_path(path)
+    out = oiio.ImageOutput.create(str(tmp))
+    if out is None:
+        raise SliceError(f"{path}: cannot create an image writer: {oiio.geterror()}")
+    try:
+        if not out.open(str(tmp), spec):
+            raise SliceError(f"{path}: cannot open for writing: {out.geterror()}")
+        if not out.write_image(pixels):
+            raise SliceError(f"{path}: write failed: {out.geterror()}")
+    finally:
+        out.close()
+    os.replace(tmp, path)
+    return path
+
+
 def write_slice_exr(path: Path | str, img: LevelImage, attrs: Mapping[str, Any] | None = None) -> Path:
     """Write one level slice: scanline, ZIP, no timestamp; half values (float for height),
     half ``valid``, float statistics."""
@@ -405,19 +422,7 @@ def write_slice_exr(path: Path | str, img: LevelImage, attrs: Mapping[str, Any] 
     spec.attribute("DateTime", "")  # suppress OIIO's automatic timestamp
     for k, v in sorted((attrs or {}).items()):
         _set_attr(spec, k, v)
-    tmp = _tmp_path(path)
-    out = oiio.ImageOutput.create(str(tmp))
-    if out is None:
-        raise SliceError(f"{path}: cannot create EXR writer: {oiio.geterror()}")
-    try:
-        if not out.open(str(tmp), spec):
-            raise SliceError(f"{path}: cannot open for writing: {out.geterror()}")
-        if not out.write_image(data):
-            raise SliceError(f"{path}: write failed: {out.geterror()}")
-    finally:
-        out.close()
-    os.replace(tmp, path)
-    return path
+    return _write_atomic(path, spec, data)
 
 
 def read_slice_exr(path: Path | str) -> LevelImage:
@@ -485,16 +490,4 @@ def write_preview_png(path: Path | str, img: LevelImage, exposure: float | None 
     h, w, c = pix.shape
     spec = oiio.ImageSpec(w, h, c, oiio.UINT8)
     spec.attribute("DateTime", "")
-    tmp = _tmp_path(path)
-    out = oiio.ImageOutput.create(str(tmp))
-    if out is None:
-        raise SliceError(f"{path}: cannot create PNG writer: {oiio.geterror()}")
-    try:
-        if not out.open(str(tmp), spec):
-            raise SliceError(f"{path}: cannot open for writing: {out.geterror()}")
-        if not out.write_image(pix):
-            raise SliceError(f"{path}: write failed: {out.geterror()}")
-    finally:
-        out.close()
-    os.replace(tmp, path)
-    return path
+    return _write_atomic(path, spec, pix)

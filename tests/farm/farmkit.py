@@ -106,13 +106,13 @@ def db_url(request, tmp_path) -> str:
 class ThreadServer:
     """The real app under uvicorn in a thread, on 127.0.0.1:<ephemeral port>."""
 
-    def __init__(self, settings):
+    def __init__(self, settings, vcs=None):
         import uvicorn
 
         from bakefarm_service import create_app
 
         self.settings = settings
-        self.app = create_app(settings)
+        self.app = create_app(settings) if vcs is None else create_app(settings, vcs=vcs)
         self.sock = socket.socket()
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.sock.bind(("127.0.0.1", 0))

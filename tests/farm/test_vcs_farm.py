@@ -13,10 +13,8 @@ import json
 import logging
 import os
 import signal
-import socket
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -26,7 +24,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scheduler" / "tests"))
 
 import vcskit  # noqa: E402
-from farmkit import SUBMIT_TOKEN, WORKER_TOKEN, make_settings, wait_until  # noqa: E402
+from farmkit import SUBMIT_TOKEN, WORKER_TOKEN, ThreadServer, make_settings, wait_until  # noqa: E402
 from vcskit import commit_all, git, pull  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
@@ -45,34 +43,12 @@ def _has_daemon() -> bool:
 pytestmark = pytest.mark.skipif(not _has_daemon(), reason="bakefarm-worker has no 'run' command yet (build it)")
 
 
-class VcsServer:
+class VcsServer(ThreadServer):
     """The app with a watcher, under uvicorn in a thread."""
-
-    def __init__(self, settings, vcs):
-        import uvicorn
-
-        from bakefarm_service import create_app
-
-        self.app = create_app(settings, vcs=vcs)
-        self.sock = socket.socket()
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self.sock.bind(("127.0.0.1", 0))
-        self.url = f"http://127.0.0.1:{self.sock.getsockname()[1]}"
-        self.server = uvicorn.Server(uvicorn.Config(self.app, log_level="warning", access_log=False,
-                                                    timeout_graceful_shutdown=1, lifespan="on"))
-        self.thread = threading.Thread(target=self.server.run, kwargs={"sockets": [self.sock]}, daemon=True)
-        self.thread.start()
-        wait_until(lambda: self.server.started or not self.thread.is_alive(), 60, "server start")
-        assert self.server.started
 
     @property
     def watcher(self):
         return self.app.state.vcs
-
-    def stop(self):
-        self.server.should_exit = True
-        self.thread.join(timeout=30)
-        self.sock.close()
 
 
 class Farm:
