@@ -1,13 +1,20 @@
-"""bakefarm.queue: the job state machine on a real SQLite file, with a controlled clock."""
+"""bakefarm.queue: the job state machine on a real SQLite file and a real PostgreSQL, with a
+controlled clock."""
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import pytest
-from sqlalchemy import inspect
+from sqlalchemy import inspect, select
 
 from bakefarm.queue.db import make_engine, migrate
-from bakefarm.queue.machine import Conflict, Farm, FarmConfig, Forbidden, Invalid, NotFound
-from bakefarm.queue.models import Base
+from bakefarm.queue.machine import WAITING_NO_WORKER, Conflict, Farm, FarmConfig, Forbidden, Invalid, NotFound
+from bakefarm.queue.models import Base, BakeBlock, JobExclusion
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tests" / "farm"))
+from farmkit import postgres  # noqa: E402,F401  (the PostgreSQL cluster fixture)
 
 
 class Clock:
@@ -23,18 +30,27 @@ def jobs(n, prefix="j"):
             for i in range(n)]
 
 
-@pytest.fixture
-def farm(tmp_path):
-    clock = Clock()
-    engine = make_engine(tmp_path / "q.db")
+@pytest.fixture(params=["sqlite", "postgresql"])
+def engine(request, tmp_path):
+    url = tmp_path / "q.db" if request.param == "sqlite" else request.getfixturevalue("postgres").new_database()
+    engine = make_engine(url)
     migrate(engine)
+    yield engine
+    engine.dispose()
+
+
+def make_farm(engine, clock, **cfg):
     events = []
-    f = Farm(engine, FarmConfig(lease_seconds=10, max_attempts=3, blocklist_after=2), clock=clock,
-             on_event=lambda k, d: events.append((k, d)))
+    f = Farm(engine, FarmConfig(**{"lease_seconds": 10, "max_attempts": 3, "blocklist_after": 2, **cfg}),
+             clock=clock, on_event=lambda k, d: events.append((k, d)))
     f.clock_ = clock
     f.events = events
-    yield f
-    engine.dispose()
+    return f
+
+
+@pytest.fixture
+def farm(engine):
+    return make_farm(engine, Clock())
 
 
 def bake(farm, n=3, source="commit", prefix="j", **kw):
@@ -94,47 +110,221 @@ def test_artist_bakes_go_first_without_starving_commit_bakes(farm):
     assert got.count(c2) == 1 and 9 <= got.count(a) <= 11  # neither starved nor ahead of the artist
 
 
-def test_expired_lease_requeues_excludes_and_blocklists(farm):
+def exclusions(farm):
+    with farm.engine.connect() as conn:
+        return (conn.execute(select(JobExclusion.__table__)).all(), conn.execute(select(BakeBlock.__table__)).all())
+
+
+def test_failures_exclude_and_blocklist(farm):
     w1, _ = farm.register_worker("w1", "h", "1", 1)
     w2, _ = farm.register_worker("w2", "h", "1", 1)
     bake(farm, 3)
     g = farm.lease(w1)
-    farm.clock_.t += 11
-    assert farm.expire_leases() == 1
-    with pytest.raises(Conflict):
-        farm.heartbeat(w1, g.lease_id, 1, 1)
+    assert farm.fail(w1, g.lease_id, "crash 1") == "queued"  # w2 may still take it
     g2 = farm.lease(w1)
     assert g2.job["job_id"] == "j1"  # excluded from j0
-    assert farm.fail(w1, g2.lease_id, "crash") == "queued"
+    assert farm.fail(w1, g2.lease_id, "crash 2") == "queued"
     # two failed jobs of the bake: w1 is kept off the whole bake
     assert farm.lease(w1) is None
     assert any(k == "worker_blocklisted" for k, _ in farm.events)
     assert farm.lease(w2).job["job_id"] == "j0"
 
 
-def test_heartbeat_past_expiry_is_a_conflict_and_requeues(farm):
+def test_an_expired_lease_counts_but_does_not_exclude(farm):
+    """Row 2: one worker stopped past its lease gets the job again (the old rule excluded it:
+    the bake hung in running); expiries still count toward max_attempts."""
     w, _ = farm.register_worker("w", "h", "1", 1)
-    bake(farm, 1)
+    b = bake(farm, 2)
+    for attempt in (1, 2):
+        g = farm.lease(w)
+        assert g.job["job_id"] == "j0"
+        farm.clock_.t += 11
+        assert farm.expire_leases() == 1
+        with pytest.raises(Conflict):
+            farm.heartbeat(w, g.lease_id, 1, 1)
+        assert farm.jobs(b)[0]["failures"] == attempt
+    assert exclusions(farm) == ([], [])
+    assert farm.fail_unrunnable() == 0 and farm.bake(b)["state"] == "running"
+    g = farm.lease(w)
+    assert g.job["job_id"] == "j0"  # still the same worker: nothing holds the expiries against it
+    farm.clock_.t += 11
+    farm.expire_leases()
+    d = farm.bake(b)
+    assert d["state"] == "failed" and "j0 failed after 3 attempts" in d["message"], d["message"]
+    assert d["message"].count("expired: lease expired") == 3
+
+
+def test_heartbeat_past_expiry_is_a_conflict_and_a_late_upload_is_recorded(farm):
+    w, _ = farm.register_worker("w", "h", "1", 1)
+    b = bake(farm, 1)
     g = farm.lease(w)
     farm.clock_.t += 10.5
     with pytest.raises(Conflict):
         farm.heartbeat(w, g.lease_id, 1, 1)
-    with pytest.raises(Conflict):
-        farm.complete(w, g.lease_id, "a" * 64, 1)
     assert farm.list_bakes()[0]["progress"]["queued"] == 1
+    # the job is still queued (nobody leased it again): the late result is a valid result
+    assert farm.complete(w, g.lease_id, "a" * 64, 1) == ("created", None)
+    (job,) = farm.jobs(b)
+    assert (job["state"], job["failures"], job["result_sha256"]) == ("done", 0, "a" * 64)
+    assert [a["outcome"] for a in farm.attempts(b)] == ["done"]
+    assert farm.bake(b)["state"] == "done"
+    assert farm.complete(w, g.lease_id, "a" * 64, 1) == ("identical", None)  # done once
+    with pytest.raises(Conflict):
+        farm.complete(w, g.lease_id, "b" * 64, 1)
 
 
-def test_fail_after_max_attempts_cancels_the_rest(farm):
-    ws = [farm.register_worker(f"w{i}", "h", "1", 1)[0] for i in range(3)]
+def test_a_late_upload_after_the_job_was_leased_again_is_refused(farm):
+    w1, _ = farm.register_worker("w1", "h", "1", 1)
+    w2, _ = farm.register_worker("w2", "h", "1", 1)
+    b = bake(farm, 1)
+    g1 = farm.lease(w1)
+    farm.clock_.t += 11
+    g2 = farm.lease(w2)  # expires g1 first, then leases the job again
+    assert g2.job["job_id"] == g1.job["job_id"]
+    with pytest.raises(Conflict):
+        farm.complete(w1, g1.lease_id, "a" * 64, 1)
+    assert farm.complete(w2, g2.lease_id, "a" * 64, 1) == ("created", None)
+    assert farm.complete(w1, g1.lease_id, "a" * 64, 1) == ("identical", None)
+    assert farm.jobs(b)[0]["failures"] == 1
+
+
+def test_bad_input_fails_the_bake_at_once_without_blocklisting(farm):
+    """Row 2: bad input is deterministic: no retry on another worker, nobody blocklisted."""
+    w1, _ = farm.register_worker("w1", "h", "1", 1)
+    w2, _ = farm.register_worker("w2", "h", "1", 1)
     b = bake(farm, 3)
-    other = farm.lease(ws[2])  # j0, held while j1 fails on the others
-    for i, w in enumerate(ws):
-        g = farm.lease(w)
-        assert g.job["job_id"] == "j1"
-        farm.fail(w, g.lease_id, f"boom {i}")
+    other = farm.lease(w2)
+    g = farm.lease(w1)
+    why = "zones/x/geometry/a.glb: accessor 3 past its buffer"
+    assert farm.fail(w1, g.lease_id, why, bad_input=True) == "failed"
     d = farm.bake(b)
-    assert d["state"] == "failed" and "boom 0" in d["message"] and "boom 2" in d["message"]
-    assert farm.heartbeat(ws[2], other.lease_id, 1, 1)[0] == "abort"
+    assert d["state"] == "failed"
+    assert f"{g.job['job_id']} failed: bad input: {why}" in d["message"], d["message"]
+    jobs_ = {j["name"]: j for j in farm.jobs(b)}
+    assert (jobs_[g.job["job_id"]]["state"], jobs_[g.job["job_id"]]["failures"]) == ("failed", 1)
+    assert {j["state"] for n, j in jobs_.items() if n != g.job["job_id"]} == {"cancelled"}
+    assert farm.heartbeat(w2, other.lease_id, 1, 1)[0] == "abort"
+    assert exclusions(farm) == ([], [])
+    assert not any(k == "worker_blocklisted" for k, _ in farm.events)
+    assert [a["outcome"] for a in farm.attempts(b) if a["lease_id"] == g.lease_id] == ["bad_input"]
+    # the workers are fine for the next bake
+    b2 = bake(farm, 1, prefix="k")
+    g2 = farm.lease(w1)
+    assert g2.bake_id == b2
+
+
+def test_a_job_no_online_worker_may_take_fails_naming_them(farm):
+    """Row 2: the only worker failed the job: nobody may take it -> it fails at once with a
+    message that names the worker and its failure (it used to hang in running)."""
+    w, _ = farm.register_worker("solo", "h", "1", 1)
+    b = bake(farm, 2)
+    g = farm.lease(w)
+    assert farm.fail(w, g.lease_id, "segfault in embree") == "failed"
+    d = farm.bake(b)
+    assert d["state"] == "failed"
+    assert "j0 failed: no worker may take it" in d["message"], d["message"]
+    assert f"worker solo ({w[:8]}) failed: segfault in embree" in d["message"]
+    assert [j["state"] for j in farm.jobs(b)] == ["failed", "cancelled"]
+
+
+def test_a_job_every_worker_is_excluded_from_or_blocked_on_fails(farm):
+    w1, _ = farm.register_worker("w1", "h", "1", 1)
+    w2, _ = farm.register_worker("w2", "h", "1", 1)
+    b = bake(farm, 3)
+    assert farm.fail(w1, farm.lease(w1).lease_id, "oom j0") == "queued"  # w2 may take j0
+    assert farm.fail(w1, farm.lease(w1).lease_id, "oom j1") == "queued"  # w1: blocklisted on the bake
+    g = farm.lease(w2)
+    assert g.job["job_id"] == "j0"
+    assert farm.fail(w2, g.lease_id, "oom again") == "failed"
+    d = farm.bake(b)
+    assert d["state"] == "failed" and "j0 failed: no worker may take it" in d["message"], d["message"]
+    assert f"worker w1 ({w1[:8]}) failed: oom j0" in d["message"]
+    assert f"worker w2 ({w2[:8]}) failed: oom again" in d["message"]
+
+
+def test_lost_workers_do_not_count_and_no_worker_online_waits(farm):
+    w1, _ = farm.register_worker("w1", "h", "1", 1)
+    w2, _ = farm.register_worker("w2", "h", "1", 1)  # never seen again
+    b = bake(farm, 2)
+    farm.clock_.t += 5
+    g = farm.lease(w1)
+    assert farm.fail(w1, g.lease_id, "crash") == "queued"  # w2 (seen 5 s ago) may still take it
+    assert farm.fail_unrunnable() == 0
+    farm.clock_.t += 6  # w2 is lost now (not seen for 11 s > the lease)
+    assert {w["name"]: w["state"] for w in farm.list_workers()} == {"w1": "online", "w2": "lost"}
+    assert farm.fail_unrunnable() == 1  # the sweep notices: w1 is the only one left, and excluded
+    d = farm.bake(b)
+    assert d["state"] == "failed" and f"worker w1 ({w1[:8]}) failed: crash" in d["message"], d["message"]
+    assert "w2" not in d["message"]
+    # no worker online at all: a bake waits, and says why
+    farm.clock_.t += 100
+    b2 = bake(farm, 1, prefix="k")
+    assert farm.fail_unrunnable() == 0
+    assert (farm.bake(b2)["state"], farm.bake(b2)["message"]) == ("queued", WAITING_NO_WORKER)
+    w3, _ = farm.register_worker("w3", "h", "1", 1)
+    farm.fail_unrunnable()
+    assert farm.bake(b2)["message"] == ""
+    assert farm.lease(w3).bake_id == b2
+
+
+def test_a_scheduler_restart_graces_every_lease(engine):
+    """Row 3: a restart extends the live leases: an outage is charged to nobody."""
+    clock = Clock()
+    farm = make_farm(engine, clock)
+    w, _ = farm.register_worker("w", "h", "1", 1)
+    b = bake(farm, 2)
+    g1, g2 = farm.lease(w), farm.lease(w)
+    clock.t += 300  # the scheduler is down far past every lease
+    farm = make_farm(engine, clock)  # the new process
+    assert farm.grace_leases() == 2
+    assert farm.heartbeat(w, g1.lease_id, 1, 1)[0] == "continue"
+    clock.t += 9  # g2 has a full lease from the restart
+    assert farm.expire_leases() == 0
+    assert farm.complete(w, g2.lease_id, "a" * 64, 1) == ("created", None)
+    assert farm.complete(w, g1.lease_id, "b" * 64, 1) == ("created", None)
+    assert farm.bake(b)["state"] == "done"
+    assert [j["failures"] for j in farm.jobs(b)] == [0, 0]
+    assert {a["outcome"] for a in farm.attempts(b)} == {"done"}
+
+
+def test_a_gap_in_the_sweep_is_an_outage_not_an_expiry(farm):
+    """Row 3: the process was stopped (SIGSTOP) longer than the lease: whatever call comes
+    first after it (here a heartbeat, before the sweep) finds the lease graced."""
+    w, _ = farm.register_worker("w", "h", "1", 1)
+    b = bake(farm, 1)
+    g = farm.lease(w)
+    farm.sweep(period=1.0)
+    farm.clock_.t += 60
+    assert farm.heartbeat(w, g.lease_id, 1, 1)[0] == "continue"
+    assert farm.sweep(period=1.0) == {"expired": 0, "failed": 0}
+    # a worker that then really goes away is charged as usual
+    for _ in range(11):
+        farm.clock_.t += 1
+        farm.sweep(period=1.0)
+    assert farm.jobs(b)[0]["failures"] == 1 and farm.jobs(b)[0]["state"] == "queued"
+
+
+def test_worker_states(farm):
+    """Row 9: a worker not seen for more than a lease is ``lost`` (it stayed ``online`` for a
+    lease + 60 s before)."""
+    w, _ = farm.register_worker("w", "h", "1", 1)
+    gone, _ = farm.register_worker("gone", "h", "1", 1)
+    bake(farm, 1)
+
+    def states():
+        return {x["name"]: (x["state"], x["online"]) for x in farm.list_workers()}
+
+    assert states() == {"w": ("online", True), "gone": ("online", True)}
+    g = farm.lease(w)
+    assert states()["w"] == ("busy", True)
+    farm.clock_.t += 5
+    assert farm.heartbeat(w, g.lease_id, 1, 1)[0] == "continue"
+    farm.clock_.t += 5.5
+    assert states() == {"w": ("busy", True), "gone": ("lost", False)}
+    assert farm.stats()["workers"] == {"online": 0, "busy": 1, "lost": 1, "signed_off": 0}
+    assert farm.stats()["workers_online"] == 1
+    farm.sign_off(w)
+    assert states()["w"] == ("signed_off", False)
 
 
 def test_sign_off_releases_without_counting(farm):

@@ -61,6 +61,8 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
             _log_event(kind, fields)
 
         farm.on_event = on_event
+        # the leases workers held while no scheduler ran are not their fault (docs/farm.md)
+        farm.grace_leases("the scheduler started")
         # SQLite takes one writer at a time: its calls run on the event loop (FarmState.run).
         workers_n = 1 if engine.url.get_backend_name() == "sqlite" else 8
         st = FarmState(settings=s, farm=farm, store=store, metrics=m,
@@ -75,7 +77,7 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
                 while True:
                     await asyncio.sleep(s.expiry_check_s)
                     try:
-                        await st.run(farm.expire_leases)
+                        await st.run(farm.sweep, s.expiry_check_s)
                     except Exception:  # pragma: no cover - keep checking
                         log.exception("lease expiry check failed", extra={"event": "expiry_error"})
 

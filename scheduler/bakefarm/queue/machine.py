@@ -17,12 +17,26 @@ not assembled by the farm (synthetic bakes of the benchmark) goes running -> don
 Rules (docs/protocol.md, docs/farm.md):
 
 * A lease lasts ``lease_seconds`` from the last heartbeat.  Expired leases are put
-  back by :meth:`Farm.expire_leases`, which the service runs in a background task and
-  which :meth:`Farm.lease` and :meth:`Farm.heartbeat` also apply first.
+  back by :meth:`Farm.sweep` (the service runs it every ``expiry_check_s``), which
+  :meth:`Farm.lease` and :meth:`Farm.heartbeat` also apply first.
+* An outage of the scheduler is never charged to a job or worker: on start
+  (:meth:`Farm.grace_leases`) and after any gap between sweeps longer than the lease
+  (the process was stopped), every live lease is extended to at least now +
+  ``lease_seconds``.  A late upload on an expired lease whose job is still queued (not
+  leased again) is recorded if it verifies: the job is done once.
 * ``failures`` counts failed, rejected and expired attempts; at ``max_attempts`` the
-  job fails with the collected messages.  A worker that failed a job (or let its
-  lease expire) is never given that job again (``job_exclusions``); one that failed
-  ``blocklist_after`` jobs of a bake is kept off that bake (``bake_blocks``).
+  job fails with the collected messages.  A worker that failed a job or whose upload
+  was rejected is never given that job again (``job_exclusions``); one that failed
+  ``blocklist_after`` jobs of a bake is kept off that bake (``bake_blocks``).  An
+  expired lease excludes nobody: it says the worker stopped, not that it cannot do
+  the job.
+* A ``bad_input`` failure fails the job and its bake at once with the worker's
+  message: inputs are content-addressed, so every worker would fail the same way
+  (no retry, no exclusion, no blocklist).
+* A queued job that every online worker (not signed off, seen within
+  ``lease_seconds``) is excluded from or blocked on fails at once, naming the workers
+  and their failures (Flamenco's rule).  With no worker online a bake waits, with the
+  message ``waiting: no worker online``.
 * Fair share between bakes by stride scheduling: each lease advances its bake's
   virtual time ``vpass`` by ``1 / priority``, and the next lease goes to the bake with
   work and the smallest ``vpass``.  Artist bakes (default priority 10) so get ten
@@ -63,7 +77,11 @@ X = JobExclusion.__table__
 BB = BakeBlock.__table__
 
 ACTIVE_BAKE_STATES = ("queued", "running")
-FAILURE_OUTCOMES = ("failed", "rejected", "expired")
+# outcomes counted toward max_attempts
+FAILURE_OUTCOMES = ("failed", "rejected", "expired", "bad_input")
+# outcomes that keep the worker off the job (and count toward the bake's blocklist)
+EXCLUDING_OUTCOMES = ("failed", "rejected")
+WAITING_NO_WORKER = "waiting: no worker online"
 
 # Hot paths (lease, heartbeat, result) as prepared text: building and cache-keying Core
 # expressions costs more than the queries themselves.
@@ -88,7 +106,7 @@ _Q = {
     "advance": ("UPDATE bakes SET vpass = vpass + :d WHERE id = :b"),
     "start": ("UPDATE bakes SET vpass = vpass + :d, state = 'running', started_at = :now WHERE id = :b"),
     "touch": ("UPDATE workers SET last_seen = :now WHERE id = :w"),
-    "lease_row": (f"SELECT a.worker_id AS att_worker_id, {_JOB_COLS} FROM attempts a "
+    "lease_row": (f"SELECT a.worker_id AS att_worker_id, a.outcome AS att_outcome, {_JOB_COLS} FROM attempts a "
                       "JOIN jobs j ON j.id = a.job_id WHERE a.lease_id = :l"),
     "extend": ("UPDATE jobs SET lease_expiry = :e, progress_done = :d, progress_total = :t WHERE id = :id"),
     "done": ("UPDATE jobs SET state = 'done', result_sha256 = :sha, result_size = :size, seconds = :sec, "
@@ -216,6 +234,16 @@ class Farm:
         self._lock = threading.Lock()
         self._local = threading.local()
         self._keep_connections = engine.url.get_backend_name() == "sqlite"
+        # last_seen is written at most this often per worker (it must stay well inside the lease)
+        self._touch_every = min(2.0, self.config.lease_seconds / 4.0)
+        # Outage detection (the service's sweep): the time of the last sweep, and the gap
+        # between sweeps that means the scheduler itself was away.  None: nobody sweeps
+        # (tests with a controlled clock), so no gap is ever an outage.
+        self._last_sweep: float | None = None
+        self._outage_gap = self.config.lease_seconds
+        # no "no worker may take this job" verdict before every live worker has had a
+        # lease's time to be seen again (after a start or an outage)
+        self._quiet_until = 0.0
 
     # ------------------------------------------------------------------ plumbing
     def _emit(self, events: list[tuple[str, dict]]) -> None:
@@ -298,7 +326,7 @@ class Farm:
         return row.id
 
     def _touch(self, conn: Connection, worker_id: str, now: float) -> None:
-        if now - self._seen.get(worker_id, 0.0) >= 2.0:
+        if now - self._seen.get(worker_id, 0.0) >= self._touch_every:
             _exec(conn, "touch", {"now": now, "w": worker_id})
             self._seen[worker_id] = now
 
@@ -444,6 +472,7 @@ class Farm:
         """The next job for this worker, or None when there is none it may take.  Expired
         leases are put back first, in the same transaction."""
         now = self.clock()
+        self._check_outage(now)
         expiry = now + self.config.lease_seconds
 
         def tx(conn, events):
@@ -496,6 +525,7 @@ class Farm:
     def heartbeat(self, worker_id: str, lease_id: str, done: int, total: int) -> tuple[str, float | None]:
         """Extend a lease; returns (action, lease_expiry).  Conflict when the lease is lost."""
         now = self.clock()
+        self._check_outage(now)
 
         def tx(conn, events):
             att, job = self._lease_row(conn, lease_id, worker_id)
@@ -544,16 +574,23 @@ class Farm:
         """Record a result.  Returns ("created" | "identical", bake_id if the bake's last job
         just finished).  Conflict when the lease is lost and the hash differs.  ``check(job)``
         runs first while the lease is held (verify and store the upload); whatever it raises
-        leaves everything as it was."""
+        leaves everything as it was.
+
+        A late upload on a lease that expired while its job stayed queued (nobody leased it
+        again) is a valid result too: it is recorded (the expiry then counts as no failure)."""
         now = self.clock()
+        self._check_outage(now)
 
         def tx(conn, events):
             att, job = self._lease_row(conn, lease_id, worker_id)
+            self._touch(conn, att, now)
             held = job.lease_id == lease_id and job.state == "leased"
             if held and job.lease_expiry is not None and job.lease_expiry < now:
                 self._end_attempt(conn, events, job, "expired", "lease expired before the upload", now)
                 held = False
-                _, job = self._lease_row(conn, lease_id, None)
+                att, job = self._lease_row(conn, lease_id, None)
+            if not held and job.state == "queued" and job.att_outcome == "expired":
+                return self._complete_late(conn, events, job, worker_id, lease_id, sha256, size, check, now)
             if not held:
                 if job.state == "done" and job.result_sha256 == sha256:
                     events.append(("result_identical", {"job_id": job.name, "bake_id": job.bake_id,
@@ -570,19 +607,39 @@ class Farm:
             _exec(conn, "attempt_done", {"now": now, "l": lease_id})
             events.append(("done", {"job_id": job.name, "bake_id": job.bake_id, "worker_id": worker_id,
                                     "lease_id": lease_id, "sha256": sha256, "seconds": seconds}))
-            lock = "bake_lock_pg" if conn.dialect.name == "postgresql" else "bake_lock"
-            bake = _one(conn, lock, {"b": job.bake_id})
-            if bake.state in ACTIVE_BAKE_STATES and _one(conn, "unfinished", {"b": job.bake_id}) is None:
-                state = "assembling" if bake.assemble else "done"
-                vals: dict[str, Any] = {"state": state}
-                if state == "done":
-                    vals["finished_at"] = now
-                conn.execute(update(B).where(B.c.id == job.bake_id).values(**vals))
-                events.append(("bake_" + state, {"bake_id": job.bake_id}))
-                return "created", job.bake_id if state == "assembling" else None
-            return "created", None
+            return "created", self._finish_if_complete(conn, events, job.bake_id, now)
 
         return self._run_deferred(tx)
+
+    def _complete_late(self, conn, events, job, worker_id: str, lease_id: str, sha256: str, size: int,
+                       check, now: float) -> tuple[str, str | None]:
+        """Record the result of an expired lease whose job is still queued."""
+        if check is not None:
+            check(job)
+        got = conn.execute(update(J).where(J.c.id == job.id, J.c.state == "queued").values(
+            state="done", result_sha256=sha256, result_size=size, seconds=None, lease_expiry=None,
+            progress_done=job.tile_h, progress_total=job.tile_h, failures=max(job.failures - 1, 0))).rowcount
+        if got != 1:  # pragma: no cover - the state was read in this transaction
+            raise _Deferred(Conflict(f"lease {lease_id} is no longer held (job {job.name})", "lease_id"))
+        conn.execute(update(A).where(A.c.lease_id == lease_id).values(
+            outcome="done", ended_at=now, message="late upload after the lease expired; recorded"))
+        events.append(("done", {"job_id": job.name, "bake_id": job.bake_id, "worker_id": worker_id,
+                                "lease_id": lease_id, "sha256": sha256, "seconds": None, "late": True}))
+        return "created", self._finish_if_complete(conn, events, job.bake_id, now)
+
+    def _finish_if_complete(self, conn, events, bake_id: str, now: float) -> str | None:
+        """The bake's last job is done: assembling (or done); returns the bake id to assemble."""
+        lock = "bake_lock_pg" if conn.dialect.name == "postgresql" else "bake_lock"
+        bake = _one(conn, lock, {"b": bake_id})
+        if bake.state in ACTIVE_BAKE_STATES and _one(conn, "unfinished", {"b": bake_id}) is None:
+            state = "assembling" if bake.assemble else "done"
+            vals: dict[str, Any] = {"state": state}
+            if state == "done":
+                vals["finished_at"] = now
+            conn.execute(update(B).where(B.c.id == bake_id).values(**vals))
+            events.append(("bake_" + state, {"bake_id": bake_id}))
+            return bake_id if state == "assembling" else None
+        return None
 
     def fail(self, worker_id: str, lease_id: str, message: str, *, bad_input: bool = False,
              outcome: str = "failed") -> str:
@@ -594,12 +651,49 @@ class Farm:
 
         def tx(conn, events):
             att, job = self._lease_row(conn, lease_id, worker_id)
+            self._touch(conn, att, now)
             if job.lease_id != lease_id or job.state != "leased":
                 raise Conflict(f"lease {lease_id} is no longer held (job {job.name} is {job.state})", "lease_id")
             text = ("bad input: " if bad_input else "") + (message or "(no message)")
-            return self._end_attempt(conn, events, job, outcome, text, now)
+            return self._end_attempt(conn, events, job, "bad_input" if bad_input else outcome, text, now)
 
         return self._tx(tx)
+
+    # ------------------------------------------------------------------ outages
+    def grace_leases(self, why: str = "the scheduler started", now: float | None = None) -> int:
+        """The scheduler was away (it starts, or its sweep stalled longer than a lease): extend
+        every live lease to at least now + lease_seconds, so that workers that kept baking
+        through the outage keep their leases.  Returns how many leases were extended."""
+        now = self.clock() if now is None else now
+        expiry = now + self.config.lease_seconds
+
+        def tx(conn, events):
+            n = conn.execute(update(J).where(J.c.state == "leased", J.c.lease_expiry < expiry)
+                             .values(lease_expiry=expiry)).rowcount
+            events.append(("leases_extended", {"leases": n, "detail": why}))
+            return n
+
+        n = self._tx(tx)
+        self._quiet_until = max(self._quiet_until, expiry)
+        return n
+
+    def _check_outage(self, now: float) -> None:
+        """A gap since the last sweep longer than the lease means the scheduler itself was
+        stopped: grace every lease before anything expires them."""
+        last = self._last_sweep
+        if last is not None and now - last > self._outage_gap:
+            self.grace_leases(f"no lease sweep for {now - last:.1f} s (the scheduler was stopped)", now)
+            self._last_sweep = max(now, self._last_sweep or now)
+
+    def sweep(self, period: float | None = None, now: float | None = None) -> dict:
+        """The service's periodic task (every ``period`` seconds): grace leases after an
+        outage, expire the rest, fail jobs no online worker may take.  Returns counts."""
+        now = self.clock() if now is None else now
+        if period is not None:
+            self._outage_gap = max(self.config.lease_seconds, 3.0 * period)
+        self._check_outage(now)
+        self._last_sweep = now
+        return {"expired": self.expire_leases(now), "failed": self.fail_unrunnable(now)}
 
     def expire_leases(self, now: float | None = None) -> int:
         """Put every job whose lease has expired back in the queue; returns how many."""
@@ -618,11 +712,15 @@ class Farm:
         return self._tx(tx)
 
     def _end_attempt(self, conn, events, job, outcome: str, message: str, now: float) -> str:
-        """End the job's current lease with ``outcome``; requeue, or fail it at max_attempts."""
+        """End the job's current lease with ``outcome``; requeue, or fail it (bad input, at
+        max_attempts, or when no online worker may take it any more).  Returns its state."""
         lease_id, worker_id = job.lease_id, job.worker_id
-        got = conn.execute(update(J).where(J.c.id == job.id, J.c.lease_id == lease_id, J.c.state == "leased")
-                           .values(state="queued", lease_id=None, worker_id=None, lease_expiry=None,
-                                   progress_done=0, progress_total=0)).rowcount
+        cond = [J.c.id == job.id, J.c.lease_id == lease_id, J.c.state == "leased"]
+        if outcome == "expired":  # a concurrent outage grace may have extended it meanwhile
+            cond.append(J.c.lease_expiry < now)
+        got = conn.execute(update(J).where(*cond).values(state="queued", lease_id=None, worker_id=None,
+                                                         lease_expiry=None, progress_done=0,
+                                                         progress_total=0)).rowcount
         if got != 1:
             return job.state
         conn.execute(update(A).where(A.c.lease_id == lease_id).values(outcome=outcome, ended_at=now,
@@ -634,32 +732,151 @@ class Farm:
             return "queued"
         failures = job.failures + 1
         conn.execute(update(J).where(J.c.id == job.id).values(failures=failures))
+        if outcome == "bad_input":
+            # deterministic: the same content-addressed inputs fail on every worker
+            text = (f"{job.name} failed: {message} (worker {worker_id[:8]}; the inputs are content-addressed, "
+                    "so it is not retried)")
+            self._fail_job(conn, events, job.id, job.bake_id, text, now, fields)
+            return "failed"
+        if outcome in EXCLUDING_OUTCOMES:
+            self._exclude(conn, events, job, worker_id, now)
+        if failures >= self.config.max_attempts:
+            msgs = conn.execute(select(A.c.worker_id, A.c.outcome, A.c.message).where(
+                A.c.job_id == job.id, A.c.outcome.in_(FAILURE_OUTCOMES)).order_by(A.c.started_at)).all()
+            text = f"{job.name} failed after {failures} attempts: " + "; ".join(
+                f"worker {m.worker_id[:8]} {m.outcome}: {m.message}" for m in msgs)
+            self._fail_job(conn, events, job.id, job.bake_id, text, now, fields)
+            return "failed"
+        events.append(("requeued", fields | {"failures": failures}))
+        if outcome in EXCLUDING_OUTCOMES and self._fail_stuck(conn, events, now, job.bake_id):
+            return conn.execute(select(J.c.state).where(J.c.id == job.id)).scalar()
+        return "queued"
+
+    def _exclude(self, conn, events, job, worker_id: str, now: float) -> None:
+        """Keep the worker off the job; off the whole bake after ``blocklist_after`` such jobs."""
         if conn.execute(select(X.c.job_id).where(X.c.job_id == job.id, X.c.worker_id == worker_id)).first() is None:
             conn.execute(insert(X).values(job_id=job.id, worker_id=worker_id))
-        # blocklist: the worker's failed attempts on distinct jobs of this bake
         n = conn.execute(select(func.count(func.distinct(A.c.job_id))).where(
-            A.c.bake_id == job.bake_id, A.c.worker_id == worker_id, A.c.outcome.in_(FAILURE_OUTCOMES))).scalar()
+            A.c.bake_id == job.bake_id, A.c.worker_id == worker_id, A.c.outcome.in_(EXCLUDING_OUTCOMES))).scalar()
         if n >= self.config.blocklist_after and conn.execute(select(BB.c.bake_id).where(
                 BB.c.bake_id == job.bake_id, BB.c.worker_id == worker_id)).first() is None:
             conn.execute(insert(BB).values(bake_id=job.bake_id, worker_id=worker_id, created_at=now))
             events.append(("worker_blocklisted", {"bake_id": job.bake_id, "worker_id": worker_id,
                                                   "failed_jobs": n}))
-        if failures < self.config.max_attempts:
-            events.append(("requeued", fields | {"failures": failures}))
-            return "queued"
-        msgs = conn.execute(select(A.c.worker_id, A.c.outcome, A.c.message).where(
-            A.c.job_id == job.id, A.c.outcome.in_(FAILURE_OUTCOMES)).order_by(A.c.started_at)).all()
-        text = f"{job.name} failed after {failures} attempts: " + "; ".join(
-            f"worker {m.worker_id[:8]} {m.outcome}: {m.message}" for m in msgs)
-        conn.execute(update(J).where(J.c.id == job.id).values(state="failed", message=text))
+
+    def _fail_job(self, conn, events, job_id: int, bake_id: str, text: str, now: float, fields: dict) -> bool:
+        """A queued job fails for good, and with it its bake (its other jobs are cancelled)."""
+        got = conn.execute(update(J).where(J.c.id == job_id, J.c.state == "queued")
+                           .values(state="failed", message=text)).rowcount
+        if got != 1:
+            return False
         events.append(("failed", fields | {"message": text}))
-        bake = conn.execute(select(B).where(B.c.id == job.bake_id).with_for_update()).first()
+        bake = conn.execute(select(B).where(B.c.id == bake_id).with_for_update()).first()
         if bake.state in ACTIVE_BAKE_STATES:
-            self._cancel_jobs(conn, events, job.bake_id, now, "another job of the bake failed")
-            conn.execute(update(B).where(B.c.id == job.bake_id).values(state="failed", finished_at=now,
-                                                                        message=text))
-            events.append(("bake_failed", {"bake_id": job.bake_id, "message": text}))
-        return "failed"
+            self._cancel_jobs(conn, events, bake_id, now, "another job of the bake failed")
+            conn.execute(update(B).where(B.c.id == bake_id).values(state="failed", finished_at=now,
+                                                                    message=text))
+            events.append(("bake_failed", {"bake_id": bake_id, "message": text}))
+        return True
+
+    # ------------------------------------------------------------------ no worker may take it
+    def _online_workers(self, conn, now: float) -> dict[str, str]:
+        """Workers that may still lease: not signed off, seen within a lease (id -> name)."""
+        rows = conn.execute(select(W.c.id, W.c.name).where(
+            W.c.signed_off.is_(False), W.c.last_seen >= now - self.config.lease_seconds)).all()
+        return {r.id: r.name for r in rows}
+
+    def _stuck_jobs(self, conn, now: float, bake_id: str | None = None) -> list[tuple[int, str, str, str]]:
+        """Queued jobs of active bakes that every online worker is excluded from or blocked on:
+        [(job id, bake id, job name, why)], one per bake.  None while no worker is online (a
+        worker can come) or right after a start or outage (the live ones have not been seen)."""
+        if now < self._quiet_until:
+            return []
+        online = self._online_workers(conn, now)
+        if not online:
+            return []
+        active = B.c.state.in_(ACTIVE_BAKE_STATES)
+        q = select(BB.c.bake_id, BB.c.worker_id).join(B, B.c.id == BB.c.bake_id).where(active)
+        if bake_id is not None:
+            q = q.where(BB.c.bake_id == bake_id)
+        blocked: dict[str, set[str]] = {}
+        for r in conn.execute(q):
+            blocked.setdefault(r.bake_id, set()).add(r.worker_id)
+        candidates: dict[str, tuple[int, str, set[str]]] = {}  # bake -> (job id, name, excluded)
+        for b, ws in blocked.items():  # every online worker is kept off the whole bake
+            if online.keys() <= ws:
+                first = conn.execute(select(J.c.id, J.c.name).where(J.c.bake_id == b, J.c.state == "queued")
+                                     .order_by(J.c.seq).limit(1)).first()
+                if first is not None:
+                    candidates[b] = (first.id, first.name, set())
+        q = (select(J.c.id, J.c.bake_id, J.c.name, X.c.worker_id).join(X, X.c.job_id == J.c.id)
+             .join(B, B.c.id == J.c.bake_id).where(J.c.state == "queued", active).order_by(J.c.seq))
+        if bake_id is not None:
+            q = q.where(J.c.bake_id == bake_id)
+        excluded: dict[int, tuple[str, str, set[str]]] = {}
+        for r in conn.execute(q):
+            excluded.setdefault(r.id, (r.bake_id, r.name, set()))[2].add(r.worker_id)
+        for jid, (b, name, ws) in excluded.items():
+            if b not in candidates and online.keys() <= ws | blocked.get(b, set()):
+                candidates[b] = (jid, name, ws)
+        out = []
+        for b, (jid, name, ws) in candidates.items():
+            out.append((jid, b, name, self._why_nobody(conn, online, b, jid, name, ws, blocked.get(b, set()))))
+        return out
+
+    def _why_nobody(self, conn, online: dict[str, str], bake_id: str, job_id: int, name: str,
+                    excluded: set[str], blocked: set[str]) -> str:
+        parts = []
+        for wid, wname in sorted(online.items(), key=lambda kv: (kv[1], kv[0])):
+            if wid in excluded:
+                last = conn.execute(select(A.c.outcome, A.c.message).where(
+                    A.c.job_id == job_id, A.c.worker_id == wid, A.c.outcome.in_(EXCLUDING_OUTCOMES))
+                    .order_by(A.c.started_at.desc()).limit(1)).first()
+                what = f"{last.outcome}: {last.message}" if last else "is excluded from it"
+                parts.append(f"worker {wname} ({wid[:8]}) {what}")
+            else:
+                n = conn.execute(select(func.count(func.distinct(A.c.job_id))).where(
+                    A.c.bake_id == bake_id, A.c.worker_id == wid, A.c.outcome.in_(EXCLUDING_OUTCOMES))).scalar()
+                parts.append(f"worker {wname} ({wid[:8]}) is blocklisted on this bake ({n} failed jobs)")
+        return (f"{name} failed: no worker may take it (every online worker is excluded from it or "
+                f"blocklisted on its bake): " + "; ".join(parts))
+
+    def _fail_stuck(self, conn, events, now: float, bake_id: str | None = None) -> int:
+        n = 0
+        for jid, b, name, why in self._stuck_jobs(conn, now, bake_id):
+            fields = {"job_id": name, "bake_id": b, "outcome": "no_eligible_worker", "message": why}
+            n += self._fail_job(conn, events, jid, b, why, now, fields)
+        return n
+
+    def fail_unrunnable(self, now: float | None = None) -> int:
+        """Fail every queued job that no online worker may take (with its bake), and show
+        ``waiting: no worker online`` on bakes with queued work while no worker is online.
+        Returns how many jobs failed.  Reads first: a write transaction only when needed."""
+        now = self.clock() if now is None else now
+        with self.engine.connect() as conn:
+            stuck = self._stuck_jobs(conn, now)
+            online = bool(self._online_workers(conn, now))
+            if online:
+                mark = []
+                clear = [r.id for r in conn.execute(select(B.c.id).where(B.c.message == WAITING_NO_WORKER))]
+            else:
+                clear = []
+                mark = [r.id for r in conn.execute(select(B.c.id).where(
+                    B.c.state.in_(ACTIVE_BAKE_STATES), B.c.message == "",
+                    select(J.c.id).where(J.c.bake_id == B.c.id, J.c.state == "queued").exists()))]
+        if not (stuck or mark or clear):
+            return 0
+
+        def tx(conn, events):
+            if mark:
+                conn.execute(update(B).where(B.c.id.in_(mark), B.c.message == "")
+                             .values(message=WAITING_NO_WORKER))
+                events.extend(("bake_waiting", {"bake_id": b, "message": WAITING_NO_WORKER}) for b in mark)
+            if clear:
+                conn.execute(update(B).where(B.c.id.in_(clear), B.c.message == WAITING_NO_WORKER).values(message=""))
+            return self._fail_stuck(conn, events, now) if stuck else 0
+
+        return self._tx(tx)
 
     # ------------------------------------------------------------------ assembly
     def bakes_to_assemble(self) -> list[str]:
@@ -683,6 +900,88 @@ class Farm:
                 events.append(("bake_failed", {"bake_id": bake_id, "message": error}))
 
         self._tx(tx)
+
+    def defer_assembly(self, bake_id: str, message: str) -> None:
+        """Assembly met a condition that passes (a full or read-only disk): the bake stays
+        ``assembling`` (its jobs stay done) with ``message`` saying why and when it retries."""
+
+        def tx(conn, events):
+            n = conn.execute(update(B).where(B.c.id == bake_id, B.c.state == "assembling")
+                             .values(message=message)).rowcount
+            if n:
+                events.append(("assembly_deferred", {"bake_id": bake_id, "message": message}))
+
+        self._tx(tx)
+
+    def reopen_job(self, bake_id: str, job_name: str, message: str) -> str:
+        """Assembly found job ``job_name``'s stored result unusable: the job goes back to the
+        queue (a failure counts against max_attempts) and the bake back to ``running``.
+        Returns the job's new state."""
+        now = self.clock()
+
+        def tx(conn, events):
+            bake = conn.execute(select(B).where(B.c.id == bake_id).with_for_update()).first()
+            job = conn.execute(select(J.c.id, J.c.failures, J.c.state).where(
+                J.c.bake_id == bake_id, J.c.name == job_name)).first()
+            if bake is None or job is None or bake.state != "assembling" or job.state != "done":
+                return job.state if job is not None else "missing"
+            failures = job.failures + 1
+            text = f"assembly refused its result: {message}"
+            fields = {"job_id": job_name, "bake_id": bake_id, "outcome": "rejected", "message": text}
+            if failures >= self.config.max_attempts:
+                text = f"{job_name} failed after {failures} attempts: {text}"
+                conn.execute(update(J).where(J.c.id == job.id).values(
+                    state="failed", failures=failures, message=text, result_sha256=None, result_size=None))
+                conn.execute(update(B).where(B.c.id == bake_id).values(state="failed", finished_at=now,
+                                                                        message=text))
+                events.append(("failed", fields | {"message": text}))
+                events.append(("bake_failed", {"bake_id": bake_id, "message": text}))
+                return "failed"
+            conn.execute(update(J).where(J.c.id == job.id).values(
+                state="queued", failures=failures, message=text, result_sha256=None, result_size=None,
+                lease_id=None, worker_id=None, lease_expiry=None, progress_done=0, progress_total=0))
+            conn.execute(update(B).where(B.c.id == bake_id).values(state="running", message=text))
+            events.append(("requeued", fields | {"failures": failures}))
+            return "queued"
+
+        return self._tx(tx)
+
+    def done_results(self, key: str) -> dict[str, tuple[str, int]]:
+        """``{job name: (result sha256, size)}`` of the done jobs of earlier bakes with this key
+        (the same inputs, settings and jobs: the same results, content-addressed)."""
+        with self.engine.connect() as conn:
+            rows = conn.execute(select(J.c.name, J.c.result_sha256, J.c.result_size).join(B, B.c.id == J.c.bake_id)
+                                .where(B.c.key == key, J.c.state == "done", J.c.result_sha256.is_not(None))
+                                .order_by(B.c.seq)).all()
+        return {r.name: (r.result_sha256, int(r.result_size or 0)) for r in rows}
+
+    def adopt_results(self, bake_id: str, results: dict[str, tuple[str, int]]) -> int:
+        """Mark the queued jobs of a new bake named in ``results`` done with those results (a
+        resubmit of a bake whose jobs were done); the bake assembles when none is left.
+        Returns how many jobs were adopted."""
+        now = self.clock()
+
+        def tx(conn, events):
+            bake = conn.execute(select(B).where(B.c.id == bake_id).with_for_update()).first()
+            if bake is None or bake.state not in ACTIVE_BAKE_STATES:
+                return 0
+            jobs = conn.execute(select(J.c.id, J.c.name).where(J.c.bake_id == bake_id, J.c.state == "queued")).all()
+            n = 0
+            for j in jobs:
+                if j.name in results:
+                    sha, size = results[j.name]
+                    n += conn.execute(update(J).where(J.c.id == j.id, J.c.state == "queued").values(
+                        state="done", result_sha256=sha, result_size=size, seconds=0.0,
+                        message="result reused from an earlier bake of the same inputs")).rowcount
+            if n and _one(conn, "unfinished", {"b": bake_id}) is None:
+                state = "assembling" if bake.assemble else "done"
+                conn.execute(update(B).where(B.c.id == bake_id).values(
+                    state=state, started_at=bake.started_at or now,
+                    **({"finished_at": now} if state == "done" else {})))
+                events.append(("bake_" + state, {"bake_id": bake_id}))
+            return n
+
+        return self._tx(tx)
 
     # ------------------------------------------------------------------ reads
     def bake_row(self, bake_id: str) -> dict:
@@ -742,28 +1041,40 @@ class Farm:
             r["progress"] = prog[r["id"]]
         return rows
 
+    def worker_state(self, signed_off: bool, last_seen: float, busy: bool, now: float) -> str:
+        """signed_off | lost (not seen for more than a lease: its lease would have expired) |
+        busy (holds a lease) | online."""
+        if signed_off:
+            return "signed_off"
+        if now - last_seen > self.config.lease_seconds:
+            return "lost"
+        return "busy" if busy else "online"
+
     def list_workers(self) -> list[dict]:
         now = self.clock()
         with self.engine.connect() as conn:
             rows = [dict(r._mapping) for r in conn.execute(select(W).order_by(W.c.registered_at))]
             busy = dict(conn.execute(select(J.c.worker_id, J.c.name).where(J.c.state == "leased")).all())
-        online_for = self.config.lease_seconds + 60.0
         for r in rows:
             r.pop("token_hash", None)
-            r["online"] = (not r["signed_off"]) and now - r["last_seen"] <= online_for
             r["job_id"] = busy.get(r["id"])
+            r["state"] = self.worker_state(r["signed_off"], r["last_seen"], r["job_id"] is not None, now)
+            r["online"] = r["state"] in ("online", "busy")
         return rows
 
     def stats(self) -> dict:
-        """Numbers for /metrics: jobs and bakes by state, online workers."""
+        """Numbers for /metrics: jobs and bakes by state, workers by state."""
         now = self.clock()
         with self.engine.connect() as conn:
             jobs = dict(conn.execute(select(J.c.state, func.count()).group_by(J.c.state)).all())
             bakes = dict(conn.execute(select(B.c.state, func.count()).group_by(B.c.state)).all())
-            online = conn.execute(select(func.count()).select_from(W).where(
-                W.c.signed_off.is_(False), W.c.last_seen >= now - (self.config.lease_seconds + 60.0))).scalar()
+            seen = conn.execute(select(W.c.signed_off, W.c.last_seen, W.c.id.in_(
+                select(J.c.worker_id).where(J.c.state == "leased")))).all()
+        workers = {"online": 0, "busy": 0, "lost": 0, "signed_off": 0}
+        for signed_off, last_seen, busy in seen:
+            workers[self.worker_state(bool(signed_off), last_seen, bool(busy), now)] += 1
         return {"jobs": {k: int(v) for k, v in jobs.items()}, "bakes": {k: int(v) for k, v in bakes.items()},
-                "workers_online": int(online or 0)}
+                "workers_online": workers["online"] + workers["busy"], "workers": workers}
 
 
 class _Deferred(Exception):
