@@ -18,7 +18,12 @@ from bakefarm.examples import create_examples
 from bakefarm.reference.agreement import CORNELL, cornell_case, run_case, zone_case
 from bakefarm.reference.mitsuba_ref import mitsuba_available
 
-pytestmark = pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 (llvm_ad_rgb) not installed")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _mitsuba_installed():
+    if not mitsuba_available():
+        pytest.fail("Mitsuba 3 (llvm_ad_rgb) is not usable: make setup installs it (pip mitsuba, libllvm19)")
 
 
 @pytest.fixture(scope="module")

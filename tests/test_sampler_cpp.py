@@ -92,8 +92,9 @@ def test_cpp_refuses_a_texture_without_metadata(sample_exe, texture, tmp_path):
     assert run.returncode == 2 and "not a bakefarm texture" in run.stderr
 
 
-@pytest.mark.skipif(shutil.which("glslangValidator") is None, reason="glslang-tools not installed")
 def test_shader_snippets_compile(tmp_path):
+    if shutil.which("glslangValidator") is None:
+        pytest.fail("glslangValidator is missing: apt-get install glslang-tools (make setup does)")
     shutil.copy(ENGINE / "bakefarm_sampler.glsl", tmp_path)
     shutil.copy(ENGINE / "bakefarm_sampler.hlsl", tmp_path)
     (tmp_path / "t.frag").write_text(

@@ -191,8 +191,9 @@ def test_examples_command_calls_create_examples(monkeypatch, tmp_path, capsys):
 REAL = repo_root() / "build" / "baker-worker" / "bakefarm-worker"
 
 
-@pytest.mark.skipif(not (REAL.is_file() and os.access(REAL, os.X_OK)), reason="bakefarm-worker not built")
 def test_real_worker_smoke(zone_dir, tmp_path, capsys):
+    if not (REAL.is_file() and os.access(REAL, os.X_OK)):
+        pytest.fail(f"the C++ worker is not built: {REAL} (run make build)")
     out = tmp_path / "out"
     rc = main(["bake", str(zone_dir), "--tod", "noon", "--out", str(out), "--worker", str(REAL),
                "--threads", "2", "--samples", "2"])

@@ -18,7 +18,13 @@ from bakefarm import examples
 PROCEDURAL = ("harbour", "oldtown", "downtown")
 NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_-]{0,63}$")
 HAVE_DELFT = examples.DEFAULT_DELFT_SOURCE.is_file() and importlib.util.find_spec("cjio") is not None
-needs_delft = pytest.mark.skipif(not HAVE_DELFT, reason="Delft CityJSON or cjio not available")
+
+
+@pytest.fixture
+def needs_delft():
+    """The Delft CityJSON beside the project (../shared/scenes) and cjio (make setup installs it)."""
+    if not HAVE_DELFT:
+        pytest.fail(f"Delft CityJSON ({examples.DEFAULT_DELFT_SOURCE}) or cjio missing: make setup installs cjio")
 
 
 # --------------------------------------------------------------------------- helpers
@@ -282,7 +288,7 @@ def test_procedural_ground_and_content(repo, zone):
     assert not inside.any(), L[inside]
 
 
-@needs_delft
+@pytest.mark.usefixtures("needs_delft")
 def test_delft(repo):
     root, names = repo
     zd = root / "zones" / "delft"
@@ -363,12 +369,9 @@ def test_missing_delft_source_is_skipped(tmp_path):
 
 
 def test_validates_with_zones_module(repo):
-    """Cross-check with the asset validator, when it is importable."""
-    try:
-        from bakefarm import zones
-        load_zone, load_lighting = zones.load_zone, zones.load_lighting
-    except (ImportError, AttributeError) as e:  # pragma: no cover
-        pytest.skip(f"bakefarm.zones not usable: {e}")
+    """Cross-check with the asset validator."""
+    from bakefarm import zones
+    load_zone, load_lighting = zones.load_zone, zones.load_lighting
     root, names = repo
     for z in names:
         zone = load_zone(root / "zones" / z)

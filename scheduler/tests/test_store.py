@@ -63,7 +63,7 @@ def test_open_store_specs(tmp_path):
 def test_s3_store_against_moto_mock_server(tmp_path):
     """The S3 backend over real HTTP against moto's S3 server: a *mock* of S3 (no real
     S3-compatible server installs from PyPI or Debian quickly), on loopback."""
-    moto_server = pytest.importorskip("moto.server")
+    import moto.server as moto_server  # test extra: a missing moto fails the run
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]

@@ -57,7 +57,7 @@ def _halves(path, k, channels):
 def test_oiiotool_lists_the_full_chain(baked):
     _, res = baked
     if shutil.which("oiiotool") is None:
-        pytest.skip("oiiotool not installed (Debian openimageio-tools)")
+        pytest.fail("oiiotool is missing: apt-get install openimageio-tools (make setup does)")
     info = subprocess.run(["oiiotool", "--info", "-v", str(res.textures["irradiance"])],
                           capture_output=True, text=True, check=True).stdout
     assert "MIP-map levels: 32x32 16x16 8x8 4x4 2x2 1x1" in info
@@ -349,9 +349,9 @@ def _parse_ktx2(data: bytes):
                 scheme=scheme, levels=levels, kv=kv, dfd=dfd)
 
 
-@pytest.mark.skipif(not (ktx2_tool_dir() / "node_modules" / "ktx-parse").is_dir() or not shutil.which("node"),
-                    reason="ktx-parse not installed (make setup runs npm ci)")
 def test_ktx2_export_holds_every_level_bit_for_bit(baked, tmp_path):
+    if not (ktx2_tool_dir() / "node_modules" / "ktx-parse").is_dir() or not shutil.which("node"):
+        pytest.fail("ktx-parse or node is missing (make setup runs npm ci)")
     _, res = baked
     p = export_ktx2(res.textures["irradiance"], tmp_path / "irradiance.ktx2")
     k = _parse_ktx2(p.read_bytes())

@@ -82,7 +82,7 @@ def test_farm_on_an_s3_store_against_moto_mock_server(start_farm, zone, monkeypa
     of S3) on loopback."""
     import socket
 
-    moto_server = pytest.importorskip("moto.server")
+    import moto.server as moto_server  # test extra: a missing moto fails the run
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
