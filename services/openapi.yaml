@@ -383,11 +383,18 @@ paths:
                 $ref: '#/components/schemas/Problem'
           description: Forbidden
         '422':
+          description: bad zone input, or more jobs than max_jobs_per_bake (field names the zone file's
+            bake.tile_size)
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Unprocessable Entity
+        '507':
+          description: 'the store is full or read-only: retry later'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
     get:
       tags:
       - bakes
@@ -562,6 +569,9 @@ paths:
       tags:
       - blobs
       summary: Put Blob
+      description: 'The body is streamed to a temporary file in the store while it is hashed, and moved
+
+        into place only when its hash is ``sha256``: memory stays flat whatever the size.'
       operationId: put_blob_api_v1_blobs__sha256__put
       security:
       - HTTPBearer: []
@@ -600,12 +610,24 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Forbidden
+        '413':
+          description: larger than max_blob_bytes
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '422':
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Unprocessable Entity
+        '507':
+          description: 'the store is full or read-only: retry later (Retry-After)'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
       requestBody:
         required: true
         content:
@@ -665,6 +687,12 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/Health'
+        '503':
+          description: the database or the store is unavailable (field names which)
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
   /metrics:
     get:
       tags:
@@ -1091,6 +1119,7 @@ components:
         bad_input:
           type: boolean
           title: Bad Input
+          description: 'the job''s inputs are bad: it fails at once, not retried'
           default: false
       additionalProperties: false
       type: object
@@ -1151,10 +1180,12 @@ components:
       properties:
         done:
           type: integer
+          maximum: 2147483647.0
           minimum: 0.0
           title: Done
         total:
           type: integer
+          maximum: 2147483647.0
           minimum: 0.0
           title: Total
       additionalProperties: false
@@ -1445,9 +1476,19 @@ components:
         last_seen:
           type: string
           title: Last Seen
+        state:
+          type: string
+          enum:
+          - online
+          - busy
+          - lost
+          - signed_off
+          title: State
+          description: 'lost: not seen for more than lease_seconds (its lease would have expired)'
         online:
           type: boolean
           title: Online
+          description: state is online or busy
         signed_off:
           type: boolean
           title: Signed Off
@@ -1465,6 +1506,7 @@ components:
       - threads
       - registered_at
       - last_seen
+      - state
       - online
       - signed_off
       title: WorkerPublic

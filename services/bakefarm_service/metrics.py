@@ -25,8 +25,12 @@ class _QueueCollector:
         for state in ("queued", "running", "assembling", "done", "failed", "cancelled"):
             b.add_metric([state], s["bakes"].get(state, 0))
         yield b
-        yield GaugeMetricFamily("bakefarm_workers", "workers online (registered, not signed off, seen lately)",
+        yield GaugeMetricFamily("bakefarm_workers", "workers online (not signed off, seen within a lease)",
                                 value=s["workers_online"])
+        w = GaugeMetricFamily("bakefarm_workers_by_state", "workers by state", labels=["state"])
+        for state, n in s["workers"].items():
+            w.add_metric([state], n)
+        yield w
 
 
 class FarmMetrics:

@@ -5,13 +5,15 @@ from __future__ import annotations
 import re
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, StringConstraints, field_validator
 
 Sha256 = Annotated[str, StringConstraints(pattern=r"^[0-9a-f]{64}$")]
 Name = Annotated[str, StringConstraints(pattern=r"^[a-z0-9][a-z0-9_-]{0,63}$")]
 Product = Literal["irradiance", "ao", "height"]
 Quality = Literal["preview", "final"]
 _PART = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9._-]{0,127}$")
+# Counters stored in the database's 32-bit INTEGER columns (rows of a tile)
+Count = Annotated[int, Field(ge=0, le=(1 << 31) - 1)]
 
 
 class _In(BaseModel):
@@ -48,7 +50,9 @@ class WorkerPublic(BaseModel):
     threads: int
     registered_at: str
     last_seen: str
-    online: bool
+    state: Literal["online", "busy", "lost", "signed_off"] = Field(
+        description="lost: not seen for more than lease_seconds (its lease would have expired)")
+    online: bool = Field(description="state is online or busy")
     signed_off: bool
     job_id: str | None = None
 
@@ -61,8 +65,8 @@ class LeasePublic(BaseModel):
 
 
 class HeartbeatCreate(_In):
-    done: int = Field(ge=0)
-    total: int = Field(ge=0)
+    done: Count
+    total: Count
 
 
 class HeartbeatPublic(BaseModel):
@@ -72,7 +76,7 @@ class HeartbeatPublic(BaseModel):
 
 class FailureCreate(_In):
     message: str = Field(max_length=20000)
-    bad_input: bool = False
+    bad_input: StrictBool = Field(False, description="the job's inputs are bad: it fails at once, not retried")
 
 
 class FailurePublic(BaseModel):
@@ -125,7 +129,7 @@ class BakeCreate(_In):
     priority: int | None = Field(None, ge=1, le=1_000_000,
                                  description="fair-share weight (default: artist 10, commit 1)")
     files: list[InputFile] = Field(min_length=1, max_length=10000)
-    force: bool = Field(False, description="bake again even if identical inputs were baked")
+    force: StrictBool = Field(False, description="bake again even if identical inputs were baked")
 
 
 class Progress(BaseModel):
