@@ -9,18 +9,23 @@ Further command groups live in their own modules (one line each in COMMAND_MODUL
 defines ``register(subparsers)``, which adds its parsers and sets ``run=<function(args) -> int>``
 with ``set_defaults``.
 
-Bad input (asset errors, bad usage) exits with code 2 and one line on stderr,
-``bakefarm: error: <message>``; other failures exit with 1, the same way.
+Every failure is one line on stderr, ``bakefarm: error: <message>``, and an exit code: 2 for bad
+usage or bad local input (nothing was contacted), 1 for a failure at run time (the scheduler,
+database, repository or worker failed or refused), 130 when interrupted.  The mapping from
+exceptions to that line is in one place, :func:`main` (with :mod:`bakefarm.cli_errors`); commands
+raise, they do not print their own errors.  ``BAKEFARM_DEBUG=1`` shows the traceback as well.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 from typing import Sequence
 
 from . import __version__
+from .cli_errors import CliError, UsageError, describe, one_line
 
 PROG = "bakefarm"
 
@@ -28,13 +33,17 @@ PROG = "bakefarm"
 COMMAND_MODULES: tuple[str, ...] = ("bakefarm.texcmd", "bakefarm.farm_cli", "bakefarm.vcs.cli")
 
 
-class UsageError(Exception):
-    """Bad usage or bad input: exit code 2."""
-
-
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # never print usage + traceback-ish noise; main() reports
         raise UsageError(message)
+
+
+class _CommandListFormatter(argparse.HelpFormatter):
+    """One line a command: room for the longest command name (export-ktx2) before its help."""
+
+    def __init__(self, prog: str):
+        super().__init__(prog, max_help_position=30, width=100)
+        self._action_max_length = 18
 
 
 def _products(text: str) -> tuple[str, ...]:
@@ -57,9 +66,12 @@ def _positive_int(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog=PROG, description="Height-slice indirect lighting bakes for game zones.")
+    p = _Parser(prog=PROG, description="Height-slice indirect lighting bakes for game zones.",
+                epilog="`bakefarm COMMAND --help` shows a command's options.  Exit codes: 0 done, 1 failed at "
+                       "run time, 2 bad usage or input (docs/farm.md, Errors and exit codes).",
+                formatter_class=_CommandListFormatter)
     p.add_argument("--version", action="version", version=f"{PROG} {__version__}")
-    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", title="commands", parser_class=_Parser)
 
     b = sub.add_parser("bake", help="bake a zone locally with bakefarm-worker")
     b.add_argument("zone_dir", metavar="ZONE_DIR", type=Path)
@@ -135,43 +147,65 @@ def _cmd_examples(args) -> int:
 
 
 def _fail(message: str, code: int) -> int:
-    line = " | ".join(part.strip() for part in str(message).splitlines() if part.strip())
-    print(f"{PROG}: error: {line}", file=sys.stderr)
+    print(f"{PROG}: error: {one_line(message)}", file=sys.stderr)
     return code
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def _known(e: BaseException) -> tuple[str, int] | None:
+    """(message, exit code) for an exception a command let through; None: a bug."""
     from .bake import BakeError, WorkerError
     from .slices import SliceError
     from .zones import AssetError
 
+    mapped = describe(e)
+    if mapped is not None:
+        return str(mapped), mapped.exit_code
+    if isinstance(e, AssetError):
+        return str(e), 2
+    if isinstance(e, WorkerError):
+        return str(e), 2 if e.bad_input else 1
+    if isinstance(e, (BakeError, SliceError, RuntimeError)):
+        return str(e), 1
+    if isinstance(e, OSError):
+        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
+        return f"{where}{e.strerror or e}", 1
+    return None
+
+
+def _run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
+    args = parser.parse_args(argv)
+    if args.command is None:  # bare `bakefarm`: the commands, on stderr, as a usage error
+        parser.print_help(sys.stderr)
+        return 2
+    if args.command == "validate":
+        return _cmd_validate(args)
+    if args.command == "bake":
+        return _cmd_bake(args)
+    if args.command == "examples":
+        return _cmd_examples(args)
+    if getattr(args, "run", None) is not None:
+        return args.run(args)
+    raise UsageError(f"unknown command {args.command!r}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     try:
-        args = parser.parse_args(argv)
-        if args.command is None:
-            raise UsageError("expected a command: bake, validate or examples (see --help)")
-        if args.command == "validate":
-            return _cmd_validate(args)
-        if args.command == "bake":
-            return _cmd_bake(args)
-        if args.command == "examples":
-            return _cmd_examples(args)
-        if getattr(args, "run", None) is not None:
-            return args.run(args)
-        raise UsageError(f"unknown command {args.command!r}")
+        return _run(parser, argv)
     except SystemExit as e:  # --help / --version
         return e.code if isinstance(e.code, int) else 0
-    except (UsageError, AssetError) as e:
-        return _fail(str(e), 2)
-    except WorkerError as e:
-        return _fail(str(e), 2 if e.bad_input else 1)
-    except (BakeError, SliceError, RuntimeError) as e:
-        return _fail(str(e), 1)
-    except OSError as e:
-        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
-        return _fail(f"{where}{e.strerror or e}", 1)
     except KeyboardInterrupt:
         return _fail("interrupted", 130)
+    except CliError as e:
+        return _fail(str(e), e.exit_code)
+    except Exception as e:  # the one place errors become a line for people
+        if os.environ.get("BAKEFARM_DEBUG"):
+            raise
+        known = _known(e)
+        if known is not None:
+            return _fail(*known)
+        return _fail(f"unexpected {type(e).__name__}: {e} (a bug: run again with BAKEFARM_DEBUG=1 and report "
+                     "the traceback)", 1)
 
 
 def entry() -> None:  # pragma: no cover

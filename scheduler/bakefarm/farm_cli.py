@@ -10,6 +10,10 @@
 
 Server and tokens come from flags or the environment: ``BAKEFARM_SERVER`` (default
 http://127.0.0.1:8600), ``BAKEFARM_WORKER_TOKEN``, ``BAKEFARM_SUBMIT_TOKEN``.
+
+Errors are raised as :mod:`bakefarm.cli_errors` exceptions (HTTP errors as ``ApiError``, an
+unreachable server as httpx's own errors) and become one line in ``cli.main``.  A bake id may
+be any unique prefix of it (``status`` shows the first 8 characters, ``--json`` the full id).
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ def _server(args) -> str:
 
 
 def _token(args, env: str) -> str:
-    from .cli import UsageError
+    from .cli_errors import UsageError
 
     t = getattr(args, "token", None) or os.environ.get(env)
     if not t:
@@ -90,12 +94,12 @@ def register(sub) -> None:
     t.add_argument("--server", metavar="URL")
     t.add_argument("--json", action="store_true", help="one JSON document, for scripts")
     t.add_argument("--once", action="store_true", help="print the table once (default when not a terminal)")
-    t.add_argument("--bake", metavar="ID", help="one bake, with its jobs")
+    t.add_argument("--bake", metavar="ID", help="one bake, with its jobs (any unique prefix of its id)")
     t.add_argument("--interval", type=float, default=1.0)
     t.set_defaults(run=cmd_status)
 
     c = sub.add_parser("cancel", help="cancel a bake and its jobs")
-    c.add_argument("bake_id", metavar="BAKE_ID")
+    c.add_argument("bake_id", metavar="BAKE_ID", help="the bake's id, or any unique prefix of it")
     c.add_argument("--server", metavar="URL")
     c.add_argument("--token", metavar="T", help="submit token ($BAKEFARM_SUBMIT_TOKEN)")
     c.set_defaults(run=cmd_cancel)
@@ -104,24 +108,74 @@ def register(sub) -> None:
 # --------------------------------------------------------------------------- serve
 
 
+# serve's flags -> Settings fields (the environment spells a field BAKEFARM_<FIELD>)
+_SERVE_FLAGS = (("data", "data_dir"), ("db", "db_url"), ("store", "store"), ("results", "results_dir"),
+                ("worker_token", "worker_token"), ("submit_token", "submit_token"),
+                ("lease_seconds", "lease_seconds"), ("heartbeat_interval", "heartbeat_interval_s"),
+                ("max_attempts", "max_attempts"), ("blocklist_after", "blocklist_after"),
+                ("log_level", "log_level"))
+
+
+def _setting_source(field: str) -> str:
+    """``worker_token (--worker-token / BAKEFARM_WORKER_TOKEN)``: where a person sets a setting."""
+    flags = {key: flag for flag, key in _SERVE_FLAGS}
+    env = f"BAKEFARM_{field.upper()}"
+    if field in flags:
+        return f"{field} (--{flags[field].replace('_', '-')} / {env})"
+    return f"{field} ({env})" if field.isidentifier() else field
+
+
+_DB_HINT = ("set --db / BAKEFARM_DB_URL to a SQLite file or postgresql://USER@HOST:PORT/DB "
+            "(default: DATA/bakefarm.db, DATA from --data / BAKEFARM_DATA_DIR)")
+
+
+def check_database(url: str) -> None:
+    """Open the database and bring its schema up to date before listening: a database that is
+    down, missing or read-only is one line naming --db, not a failed startup inside uvicorn.
+    (The app's startup migrates again; that is a no-op by then.)"""
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import ArgumentError, DBAPIError, NoSuchModuleError, SQLAlchemyError
+
+    from .cli_errors import CliError, UsageError, one_line
+    from .queue.db import make_engine, migrate, normalise_url
+
+    try:
+        shown = make_url(normalise_url(url)).render_as_string(hide_password=True)
+    except (ArgumentError, ValueError):
+        raise UsageError(f"serve: {url!r} is not a database URL: {_DB_HINT}") from None
+    try:
+        engine = make_engine(url)
+    except (ArgumentError, NoSuchModuleError, ValueError, ImportError) as e:  # ImportError: no such driver
+        raise UsageError(f"serve: bad database URL {shown} ({one_line(str(e))}): {_DB_HINT}") from None
+    except OSError as e:
+        raise CliError(f"serve: cannot create the folder of the database {url} "
+                       f"({e.filename}: {e.strerror or e}): {_DB_HINT}") from None
+    try:
+        migrate(engine)
+    except (SQLAlchemyError, OSError) as e:
+        why = one_line(str(e.orig) if isinstance(e, DBAPIError) else str(e)) or type(e).__name__
+        todo = ("check that its folder exists and is writable, or" if engine.url.get_backend_name() == "sqlite"
+                else "start the database server, or")
+        raise CliError(f"serve: cannot open the database {shown} ({why}): {todo} {_DB_HINT}") from None
+    finally:
+        if "engine" in locals():
+            engine.dispose()
+
+
 def cmd_serve(args) -> int:
     import socket
 
     import uvicorn
     from pydantic import ValidationError
 
-    from .cli import UsageError
+    from .cli_errors import CliError, UsageError
 
     try:
         from bakefarm_service import Settings, create_app
     except ImportError as e:  # pragma: no cover
         raise RuntimeError(f"the scheduler service is not installed (pip install -e services): {e}") from None
     kw = {}
-    for flag, key in (("data", "data_dir"), ("db", "db_url"), ("store", "store"), ("results", "results_dir"),
-                      ("worker_token", "worker_token"), ("submit_token", "submit_token"),
-                      ("lease_seconds", "lease_seconds"), ("heartbeat_interval", "heartbeat_interval_s"),
-                      ("max_attempts", "max_attempts"), ("blocklist_after", "blocklist_after"),
-                      ("log_level", "log_level")):
+    for flag, key in _SERVE_FLAGS:
         v = getattr(args, flag)
         if v is not None:
             kw[key] = v
@@ -131,14 +185,16 @@ def cmd_serve(args) -> int:
         parts = []
         for err in e.errors():
             loc = ".".join(str(x) for x in err.get("loc", ())) or "settings"
-            parts.append(f"{loc}: {str(err.get('msg')).removeprefix('Value error, ')}")
+            parts.append(f"{_setting_source(loc)}: {str(err.get('msg')).removeprefix('Value error, ')}")
         raise UsageError("serve: bad settings: " + "; ".join(parts)) from None
+    check_database(settings.database_url)
     sock = socket.socket(socket.AF_INET6 if ":" in args.host else socket.AF_INET)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
         sock.bind((args.host, args.port))
     except OSError as e:
-        raise UsageError(f"serve: cannot listen on {args.host}:{args.port}: {e.strerror or e}") from None
+        raise CliError(f"serve: cannot listen on {args.host}:{args.port} ({e.strerror or e}): "
+                       "choose another --port / --host") from None
     port = sock.getsockname()[1]
     host = f"[{args.host}]" if ":" in args.host else args.host
     url = f"http://{host}:{port}"
@@ -217,20 +273,53 @@ def _client(args, token_env: str | None):
     headers = {}
     if token_env is not None:
         headers["Authorization"] = f"Bearer {_token(args, token_env)}"
-    return httpx.Client(base_url=_server(args) + "/api/v1", headers=headers, timeout=60.0)
+
+    def refused(r):  # a refused credential, whichever call met it, names where the token comes from
+        if r.status_code in (401, 403):
+            r.read()
+            _check(r, getattr(args, "command", None) or "request", token_env=token_env)
+
+    return httpx.Client(base_url=_server(args) + "/api/v1", headers=headers, timeout=60.0,
+                        event_hooks={"response": [refused]})
 
 
-def _check(r, what: str):
+def _check(r, what: str, *, token_env: str | None = None):
+    from .cli_errors import ApiError, problem_detail
+
     if r.status_code >= 400:
-        try:
-            d = r.json()
-            msg = d.get("detail")
-            if d.get("field"):
-                msg = f"{msg} (field {d['field']})"
-        except ValueError:
-            msg = r.text[:300]
-        raise RuntimeError(f"{what}: HTTP {r.status_code}: {msg}")
+        detail, field = problem_detail(r)
+        url = r.request.url
+        raise ApiError(what, r.status_code, detail, f"{url.scheme}://{url.netloc.decode()}",
+                       field=None if r.status_code == 404 else field, token_env=token_env)
     return r
+
+
+BAKE_ID_LENGTH = 32
+PREFIX_SCAN = 1000  # the most recent bakes a prefix is looked up among (the API's list limit)
+
+
+def resolve_bake_id(client, text: str) -> str:
+    """The full id of the bake whose id starts with ``text`` (``status`` shows 8 characters).
+    A full id is taken as it is (a 404 then says the scheduler does not know it)."""
+    from .cli_errors import CliError, UsageError
+
+    prefix = text.strip().lower()
+    if not prefix or len(prefix) > BAKE_ID_LENGTH or any(c not in "0123456789abcdef" for c in prefix):
+        raise UsageError(f"{text!r} is not a bake id: give the id, or its first characters, as "
+                         "`bakefarm status` shows it")
+    if len(prefix) == BAKE_ID_LENGTH:
+        return prefix
+    rows = _check(client.get("/bakes", params={"limit": PREFIX_SCAN}), "bake id").json()
+    found = [b for b in rows if b["bake_id"].startswith(prefix)]
+    if len(found) == 1:
+        return found[0]["bake_id"]
+    if not found:
+        among = f"among the {len(rows)} most recent bakes" if len(rows) >= PREFIX_SCAN else "on the scheduler"
+        raise CliError(f"no bake id starts with {prefix} {among}: `bakefarm status` lists them "
+                       "(`--json` with full ids)")
+    shown = ", ".join(f"{b['bake_id']} ({b['zone']} {b['tod'] or 'geom'} {b['product']})" for b in found[:6])
+    more = f" and {len(found) - 6} more" if len(found) > 6 else ""
+    raise CliError(f"bake id prefix {prefix} is ambiguous: {shown}{more}: give more characters")
 
 
 def zone_files(zone, lighting) -> list[dict]:
@@ -365,7 +454,8 @@ def cmd_submit(args) -> int:
 
 def cmd_cancel(args) -> int:
     with _client(args, "BAKEFARM_SUBMIT_TOKEN") as client:
-        r = _check(client.post(f"/bakes/{args.bake_id}/cancel"), "cancel").json()
+        bake_id = resolve_bake_id(client, args.bake_id)
+        r = _check(client.post(f"/bakes/{bake_id}/cancel"), "cancel").json()
         print(f"bake {r['bake_id']}: {r['state']}")
     return 0
 
@@ -425,6 +515,8 @@ def cmd_status(args) -> int:
     from rich.live import Live
 
     with _client(args, None) as client:
+        if args.bake:
+            args.bake = resolve_bake_id(client, args.bake)
         snap = _snapshot(client, args.bake)
         if args.json:
             print(json.dumps(snap, indent=2))
