@@ -88,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("validate", help="validate a zone and all its lighting files")
     v.add_argument("zone_dir", metavar="ZONE_DIR", type=Path)
 
-    e = sub.add_parser("examples", help="example zones")
+    e = sub.add_parser("examples", help="write the example zones (examples create DIR)")
     esub = e.add_subparsers(dest="examples_command", metavar="ACTION", parser_class=_Parser)
     ec = esub.add_parser("create", help="write the example zones into DIR")
     ec.add_argument("dir", metavar="DIR", type=Path)

@@ -42,7 +42,7 @@ def register(sub) -> None:
 
 
 def _error(message: str):
-    from .cli import UsageError
+    from .cli_errors import UsageError
 
     return UsageError(message)
 

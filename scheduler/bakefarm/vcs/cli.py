@@ -11,6 +11,9 @@ the watcher inside, baking through the farm's queue and workers, and answering p
 ``bakefarm-worker`` on this machine.  ``--once`` (local only) processes what is new, waits for
 its bakes and check-ins, and exits.  Webhook secrets come from the environment
 (``BAKEFARM_VCS_GITHUB_SECRET``, ``BAKEFARM_VCS_GITEA_SECRET``, ``BAKEFARM_VCS_GITLAB_TOKEN``).
+
+Before anything starts, REPO is opened (and fetched, for a URL): a path that is not a git
+repository or a remote that cannot be fetched is one line (exit 1), not a failed startup.
 """
 
 from __future__ import annotations
@@ -60,7 +63,7 @@ def _env(args) -> dict[str, str]:
 
 
 def cmd_watch(args) -> int:
-    from ..cli import UsageError
+    from ..cli_errors import UsageError
     from .config import ConfigError, VcsConfig
 
     data = args.data or Path(os.environ.get("BAKEFARM_DATA_DIR", "farm"))
@@ -69,10 +72,11 @@ def cmd_watch(args) -> int:
         config = VcsConfig.from_env(data, env)
     except ConfigError as e:
         raise UsageError(f"watch: {e}") from None
-    if args.local:
-        return _watch_local(args, config)
-    if args.once:
+    if args.once and not args.local:
         raise UsageError("watch: --once needs --local (the farm's watcher runs as long as the scheduler)")
+    repo = _open_repo(config)
+    if args.local:
+        return _watch_local(args, config, repo)
     from ..cli import build_parser
 
     os.environ.update(_env(args))
@@ -83,7 +87,21 @@ def cmd_watch(args) -> int:
     return serve.run(serve)
 
 
-def _watch_local(args, config) -> int:
+def _open_repo(config):
+    """The watched repository, opened and fetched once, or a CliError saying what to fix."""
+    from ..cli_errors import CliError
+    from .repo import AssetRepo, RepoError
+
+    try:
+        repo = AssetRepo(config)
+        repo.fetch()
+    except RepoError as e:
+        raise CliError(f"watch: {e}: give REPO as a git repository (bare, or without --branch checked out) "
+                       "or a URL that `git fetch` can reach, and the branch with --branch") from None
+    return repo
+
+
+def _watch_local(args, config, repo) -> int:
     import logging
 
     from .backend import LocalBackend
@@ -91,7 +109,7 @@ def _watch_local(args, config) -> int:
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s", stream=sys.stderr)
     backend = LocalBackend(Path(config.work_dir).parent / "results", worker=args.worker, threads=args.threads)
-    watcher = Watcher(config, backend)
+    watcher = Watcher(config, backend, repo=repo)
     try:
         if args.once:
             watcher.run_until_idle(timeout=24 * 3600)
