@@ -345,3 +345,23 @@ def test_bad_bakes_are_refused(farm):
         bake(farm, 1, source="robot")
     with pytest.raises(Invalid):
         bake(farm, 1, priority=0)
+
+
+def test_after_a_restart_workers_online_before_it_count_for_a_lease(engine):
+    """Row 2 and 3: right after a restart nobody has been seen yet; a job is not failed for
+    want of workers that had no chance to come back."""
+    clock = Clock()
+    farm = make_farm(engine, clock)
+    w1, _ = farm.register_worker("w1", "h", "1", 1)
+    w2, _ = farm.register_worker("w2", "h", "1", 1)
+    b = bake(farm, 2)
+    clock.t += 300
+    farm = make_farm(engine, clock)
+    farm.grace_leases()
+    g = farm.lease(w1)
+    assert farm.fail(w1, g.lease_id, "crash") == "queued"  # w2 was online when the scheduler stopped
+    assert farm.fail_unrunnable() == 0
+    clock.t += 11  # a lease after the restart: w1 is back, w2 never came back
+    assert farm.lease(w1).job["job_id"] == "j1"
+    assert farm.fail_unrunnable() == 1
+    assert "no worker may take it" in farm.bake(b)["message"]

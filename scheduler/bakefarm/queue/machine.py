@@ -60,7 +60,7 @@ from collections import namedtuple
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Sequence
 
-from sqlalchemy import func, insert, select, update
+from sqlalchemy import func, insert, or_, select, update
 from sqlalchemy.engine import Connection, Engine
 from sqlalchemy.exc import IntegrityError
 
@@ -241,9 +241,10 @@ class Farm:
         # (tests with a controlled clock), so no gap is ever an outage.
         self._last_sweep: float | None = None
         self._outage_gap = self.config.lease_seconds
-        # no "no worker may take this job" verdict before every live worker has had a
-        # lease's time to be seen again (after a start or an outage)
+        # After a start or an outage the workers that were online when the scheduler went
+        # away count as online for a lease (until then they had no chance to be seen again).
         self._quiet_until = 0.0
+        self._presumed_online: frozenset[str] = frozenset()
 
     # ------------------------------------------------------------------ plumbing
     def _emit(self, events: list[tuple[str, dict]]) -> None:
@@ -674,6 +675,10 @@ class Farm:
             return n
 
         n = self._tx(tx)
+        with self.engine.connect() as conn:
+            seen = conn.execute(select(W.c.id, W.c.last_seen).where(W.c.signed_off.is_(False))).all()
+        last = max((r.last_seen for r in seen), default=0.0)
+        self._presumed_online = frozenset(r.id for r in seen if r.last_seen >= last - self.config.lease_seconds)
         self._quiet_until = max(self._quiet_until, expiry)
         return n
 
@@ -781,17 +786,18 @@ class Farm:
 
     # ------------------------------------------------------------------ no worker may take it
     def _online_workers(self, conn, now: float) -> dict[str, str]:
-        """Workers that may still lease: not signed off, seen within a lease (id -> name)."""
-        rows = conn.execute(select(W.c.id, W.c.name).where(
-            W.c.signed_off.is_(False), W.c.last_seen >= now - self.config.lease_seconds)).all()
+        """Workers that may still lease: not signed off, seen within a lease (id -> name); for
+        a lease after a start or outage also those that were online when it began."""
+        seen = W.c.last_seen >= now - self.config.lease_seconds
+        if now < self._quiet_until and self._presumed_online:
+            seen = or_(seen, W.c.id.in_(sorted(self._presumed_online)))
+        rows = conn.execute(select(W.c.id, W.c.name).where(W.c.signed_off.is_(False), seen)).all()
         return {r.id: r.name for r in rows}
 
     def _stuck_jobs(self, conn, now: float, bake_id: str | None = None) -> list[tuple[int, str, str, str]]:
         """Queued jobs of active bakes that every online worker is excluded from or blocked on:
         [(job id, bake id, job name, why)], one per bake.  None while no worker is online (a
-        worker can come) or right after a start or outage (the live ones have not been seen)."""
-        if now < self._quiet_until:
-            return []
+        worker can come)."""
         online = self._online_workers(conn, now)
         if not online:
             return []
