@@ -236,6 +236,18 @@ def _worker_has_run(exe: Path) -> bool:
     return r.returncode == 0
 
 
+def check_worker_token(args) -> None:
+    """Before starting workers: the scheduler answers and knows the worker token, so that a wrong
+    --server or token is one line here instead of N daemons retrying or exiting in JSON logs.
+    (``bakefarm-worker run`` started directly still retries an unreachable server.)  The probe is a
+    registration that cannot succeed (threads=0): the token is checked (401/403) and the body
+    refused (422), so no worker is created."""
+    with _client(args, "BAKEFARM_WORKER_TOKEN") as client:
+        r = client.post("/workers/register", json={"threads": 0})
+        if r.status_code != 422:
+            _check(r, "worker", token_env="BAKEFARM_WORKER_TOKEN")
+
+
 def cmd_worker(args) -> int:
     from .bake import find_worker
     from .cli import UsageError
@@ -243,6 +255,7 @@ def cmd_worker(args) -> int:
     exe = find_worker(args.worker)
     if not _worker_has_run(exe):
         raise UsageError(f"{exe} has no 'run' command (the worker daemon): rebuild it")
+    check_worker_token(args)
     token = _token(args, "BAKEFARM_WORKER_TOKEN")
     extra = [a for a in (args.extra or []) if a != "--"]
     cmd = [str(exe), "run", "--server", _server(args), "--token", token] + extra
