@@ -151,20 +151,25 @@ def _fail(message: str, code: int) -> int:
     return code
 
 
+class _NotLoaded(Exception):
+    """Stands for an error class whose module was never imported (so nothing raised it)."""
+
+
+def _loaded(module: str, name: str) -> type:
+    """An error class if its module was imported: the error path imports nothing heavy (numpy)."""
+    return getattr(sys.modules.get(module), name, _NotLoaded)
+
+
 def _known(e: BaseException) -> tuple[str, int] | None:
     """(message, exit code) for an exception a command let through; None: a bug."""
-    from .bake import BakeError, WorkerError
-    from .slices import SliceError
-    from .zones import AssetError
-
     mapped = describe(e)
     if mapped is not None:
         return str(mapped), mapped.exit_code
-    if isinstance(e, AssetError):
+    if isinstance(e, _loaded("bakefarm.zones", "AssetError")):
         return str(e), 2
-    if isinstance(e, WorkerError):
-        return str(e), 2 if e.bad_input else 1
-    if isinstance(e, (BakeError, SliceError, RuntimeError)):
+    if isinstance(e, _loaded("bakefarm.bake", "WorkerError")):
+        return str(e), 2 if e.bad_input else 1  # type: ignore[attr-defined]
+    if isinstance(e, (_loaded("bakefarm.bake", "BakeError"), _loaded("bakefarm.slices", "SliceError"), RuntimeError)):
         return str(e), 1
     if isinstance(e, OSError):
         where = f"{e.filename}: " if getattr(e, "filename", None) else ""
