@@ -240,6 +240,10 @@ def test_serve_with_a_database_it_cannot_open_is_one_line_naming_db(tmp_path):
                    "BAKEFARM_DB_URL", str(tmp_path / "a-file"))
     # an unknown database kind
     one_error_line(run("serve", *data, "--db", "mysql://farm@127.0.0.1/farm"), 2, "--db", "BAKEFARM_DB_URL")
+    # a blob store folder that cannot be made, an unknown kind of store
+    one_error_line(run("serve", *data, "--store", str(tmp_path / "a-file" / "blobs")), 1, "--store",
+                   "BAKEFARM_STORE", "Not a directory")
+    one_error_line(run("serve", *data, "--store", "ftp://blobs"), 2, "--store", "BAKEFARM_STORE")
     # bad settings name the flag and the variable
     line = one_error_line(run("serve", "--data", str(tmp_path / "farm"), "--worker-token", "short",
                               "--submit-token", SUBMIT_TOKEN), 2, "--worker-token", "BAKEFARM_WORKER_TOKEN")

@@ -162,6 +162,25 @@ def check_database(url: str) -> None:
             engine.dispose()
 
 
+def check_store(spec: str) -> None:
+    """Open the blob store before listening (a folder that cannot be made is one line naming
+    --store).  An S3 store is not contacted here: /health reports it."""
+    from .cli_errors import CliError, UsageError, one_line
+    from .store import open_store
+
+    hint = ("set --store / BAKEFARM_STORE to a writable folder or s3://bucket/prefix "
+            "(default: DATA/blobs, DATA from --data / BAKEFARM_DATA_DIR)")
+    try:
+        open_store(spec)
+    except ValueError as e:
+        raise UsageError(f"serve: bad blob store ({one_line(str(e))}): {hint}") from None
+    except OSError as e:
+        raise CliError(f"serve: cannot open the blob store {e.filename or spec} ({e.strerror or e}): {hint}") from None
+    except Exception as e:  # an S3 client's own errors (create=1 makes the bucket here)
+        raise CliError(f"serve: cannot open the blob store {spec} ({type(e).__name__}: {one_line(str(e))}): "
+                       f"{hint}") from None
+
+
 def cmd_serve(args) -> int:
     import socket
 
@@ -188,6 +207,7 @@ def cmd_serve(args) -> int:
             parts.append(f"{_setting_source(loc)}: {str(err.get('msg')).removeprefix('Value error, ')}")
         raise UsageError("serve: bad settings: " + "; ".join(parts)) from None
     check_database(settings.database_url)
+    check_store(settings.store_spec)
     sock = socket.socket(socket.AF_INET6 if ":" in args.host else socket.AF_INET)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
