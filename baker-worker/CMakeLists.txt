@@ -84,7 +84,7 @@ add_executable(worker_tests
   src/scene_cache_test.cpp
 )
 target_link_libraries(worker_tests PRIVATE worker GTest::gtest_main)
-gtest_discover_tests(worker_tests DISCOVERY_TIMEOUT 60)
+gtest_discover_tests(worker_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)  # bounds a hang
 
 # The runtime sampler engines copy (../engine, header-only): its unit tests and the
 # bakefarm-sample checker that tests/test_sampler_cpp.py compares with the Python sampler.

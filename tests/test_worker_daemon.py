@@ -5,6 +5,10 @@ docs/protocol.md (register, lease long poll, heartbeat, result, failure, sign-of
 records every call, and can be told to abort, lose a lease, refuse uploads or go down. It lets
 these tests check the worker's side of the contract on its own: flows, spool recovery when the
 server is down, SIGTERM and kill -9.
+
+Each fault is driven by the stub at the moment it tests (it goes down when the last input blob
+has been served, loses a lease when the upload arrives, ...), never after a sleep: waits have
+deadlines only to bound a hang.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import hashlib
 import json
 import os
 import re
+import secrets
 import signal
 import subprocess
 import threading
@@ -49,11 +54,21 @@ class ProtocolStub:
         self.results: dict[str, dict] = {}  # lease id -> {sha256, bytes, worker_id}
         self.failures: list[dict] = []
         self.sign_offs: list[str] = []
+        self.lease_answers = 0  # long polls answered (200 or 204)
+        self.lease_answers_at_sign_off: list[int] = []
         self.downloads: list[str] = []
         self.calls: list[tuple[str, str, str]] = []  # (method, path, worker id or "")
         self.abort_leases: set[str] = set()  # heartbeat answers "abort"
         self.lost_leases: set[str] = set()   # heartbeat and upload answer 409
         self.upload_status: int | None = None  # e.g. 503: refuse every upload
+        self.upload_retry_after: str | None = None  # sent with upload_status
+        self.refusals_left: int | None = None  # refuse only this many uploads, then accept
+        # What the stub does when an upload arrives, before answering (one entry per upload):
+        # "hang up" (no answer), "go down" (no answer, and the port closes), "lose" (the lease
+        # is lost, then the upload is hung up on), "abort" (heartbeats answer abort, hang up).
+        self.upload_faults: list[str] = []
+        self.down_after_inputs = False  # go down once every input blob of a lease was served
+        self.started = 0                # start() calls: the test restarts it on the same port
         self.start()
 
     # -- control --------------------------------------------------------------------------
@@ -72,13 +87,29 @@ class ProtocolStub:
         self.httpd.daemon_threads = True
         self.port = self.httpd.server_address[1]
         threading.Thread(target=self.httpd.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True).start()
+        with self.lock:
+            self.started += 1
+            self.up = True
+            self.lock.notify_all()
 
     def stop(self):
         """The server goes down: the port refuses connections until start()."""
         self.httpd.shutdown()
         self.httpd.server_close()
         with self.lock:
+            self.up = False
             self.lock.notify_all()
+
+    def wait(self, predicate, timeout=60.0, what="condition"):
+        """Waits (on the stub's own events) until predicate() holds under the stub's lock; the
+        deadline only bounds a hang."""
+        with self.lock:
+            if not self.lock.wait_for(predicate, timeout):
+                raise AssertionError(f"timed out waiting for {what}")
+
+    def calls_to(self, path_end: str) -> list[tuple[str, str, str]]:
+        with self.lock:
+            return [c for c in self.calls if c[1].endswith(path_end)]
 
     def add_job(self, job: dict):
         with self.lock:
@@ -89,6 +120,12 @@ class ProtocolStub:
         sha = hashlib.sha256(data).hexdigest()
         self.blobs[sha] = data
         return sha
+
+    def inputs_served(self) -> bool:
+        """Every blob of every leased job has been served."""
+        with self.lock:
+            wanted = {g["sha256"] for lease in self.leases.values() for g in lease["job"]["zone"]["geometry"]}
+            return wanted <= set(self.downloads)
 
 
 class StubHandler(BaseHTTPRequestHandler):
@@ -130,6 +167,7 @@ class StubHandler(BaseHTTPRequestHandler):
         worker = self.session()
         with stub.lock:
             stub.calls.append((method, path, worker or ""))
+            stub.lock.notify_all()
         if method == "POST" and path == "/api/v1/workers/register":
             return self.register()
         if worker is None:
@@ -141,6 +179,7 @@ class StubHandler(BaseHTTPRequestHandler):
         if m := re.fullmatch(r"/api/v1/workers/([^/]+)/sign-off", path):
             with stub.lock:
                 stub.sign_offs.append(worker)
+                stub.lease_answers_at_sign_off.append(stub.lease_answers)
             return self.answer(204)
         if m := re.fullmatch(r"/api/v1/leases/([^/]+)/(heartbeat|result|failure)", path):
             lease = stub.leases.get(m[1])
@@ -156,7 +195,12 @@ class StubHandler(BaseHTTPRequestHandler):
                 stub.downloads.append(m[1])
             if m[1] not in stub.blobs:
                 return self.answer(404, {"detail": "unknown blob"})
-            return self.answer(200, raw=stub.blobs[m[1]])
+            self.answer(200, raw=stub.blobs[m[1]])
+            self.wfile.flush()
+            if stub.down_after_inputs and stub.inputs_served():
+                stub.down_after_inputs = False
+                stub.stop()  # the answer is on its way; the next call finds nobody
+            return None
         return self.answer(404, {"detail": f"no route {method} {path}"})
 
     def register(self):
@@ -165,7 +209,7 @@ class StubHandler(BaseHTTPRequestHandler):
         doc = json.loads(self.body())
         with self.stub.lock:
             n = len(self.stub.registrations) + 1
-            worker_id, token = f"w{n}", f"session-{n}"
+            worker_id, token = f"w{n}", f"session-{n}-{secrets.token_hex(8)}"
             self.stub.sessions[token] = worker_id
             self.stub.registrations.append({**doc, "worker_id": worker_id})
         self.answer(201, {"worker_id": worker_id, "session_token": token,
@@ -179,26 +223,52 @@ class StubHandler(BaseHTTPRequestHandler):
             while not stub.jobs and time.monotonic() < deadline:
                 stub.lock.wait(deadline - time.monotonic())
             if not stub.jobs:
+                stub.lease_answers += 1
                 return self.answer(204)
             job = stub.jobs.pop(0)
+            stub.lease_answers += 1
             lease_id = f"L{len(stub.leases) + 1}"
             stub.leases[lease_id] = {"job": job, "worker_id": worker}
+            stub.lock.notify_all()
         self.answer(200, {"lease_id": lease_id, "lease_expiry": "2099-01-01T00:00:00Z", "job": job})
 
     def heartbeat(self, lease_id: str):
         doc = json.loads(self.body())
-        with self.stub.lock:
-            self.stub.heartbeats.append({"lease_id": lease_id, **doc})
-        if lease_id in self.stub.lost_leases:
+        stub = self.stub
+        with stub.lock:
+            lost = lease_id in stub.lost_leases
+            action = "abort" if lease_id in stub.abort_leases else "continue"
+            stub.heartbeats.append({"lease_id": lease_id, **doc, "answer": 409 if lost else action})
+            stub.lock.notify_all()
+        if lost:
             return self.answer(409, {"detail": "lease lost"})
-        action = "abort" if lease_id in self.stub.abort_leases else "continue"
         self.answer(200, {"action": action, "lease_expiry": "2099-01-01T00:00:00Z"})
 
     def result(self, lease_id: str):
         data = self.body()
         stub = self.stub
-        if stub.upload_status:
-            return self.answer(stub.upload_status, {"detail": "stub refuses uploads"})
+        with stub.lock:
+            fault = stub.upload_faults.pop(0) if stub.upload_faults else None
+            if fault == "lose":
+                stub.lost_leases.add(lease_id)
+            elif fault == "abort":
+                stub.abort_leases.add(lease_id)
+        if fault == "go down":
+            stub.stop()
+        if fault:
+            return None  # no answer: the connection closes
+        if stub.upload_status and stub.refusals_left != 0:
+            if stub.refusals_left is not None:
+                stub.refusals_left -= 1
+            self.send_response(stub.upload_status)
+            data = json.dumps({"detail": "stub refuses uploads: result store full (0 bytes free)"}).encode()
+            self.send_header("Content-Length", str(len(data)))
+            self.send_header("Content-Type", "application/json")
+            if stub.upload_retry_after is not None:
+                self.send_header("Retry-After", stub.upload_retry_after)
+            self.end_headers()
+            self.wfile.write(data)
+            return None
         sha = hashlib.sha256(data).hexdigest()
         if self.headers.get("X-Content-SHA256") != sha:
             return self.answer(422, {"detail": "X-Content-SHA256 does not match the body"})
@@ -211,18 +281,20 @@ class StubHandler(BaseHTTPRequestHandler):
             if lease_id in stub.lost_leases:
                 return self.answer(409, {"detail": "lease lost"})
             stub.results[lease_id] = {"sha256": sha, "bytes": data, "worker_id": self.session()}
+            stub.lock.notify_all()
         self.answer(201, {"sha256": sha})
 
     def failure(self, lease_id: str):
         doc = json.loads(self.body())
         with self.stub.lock:
             self.stub.failures.append({"lease_id": lease_id, **doc})
+            self.stub.lock.notify_all()
         self.answer(200, {})
 
 
 # -- helpers --------------------------------------------------------------------------------
 
-def wait_for(predicate, timeout=20.0, what="condition"):
+def wait_for(predicate, timeout=60.0, what="condition"):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if predicate():
@@ -232,17 +304,29 @@ def wait_for(predicate, timeout=20.0, what="condition"):
 
 
 class Daemon:
-    """One `bakefarm-worker run` process; its JSON log lines go to a file."""
+    """One `bakefarm-worker run` process; its JSON log lines go to a file. The worker token goes
+    in the environment (as `bakefarm worker` passes it), a token file, or on the command line."""
 
     def __init__(self, worker: Path, stub: ProtocolStub, cache: Path, log: Path, *extra: str,
-                 token=WORKER_TOKEN):
+                 token=WORKER_TOKEN, token_via="env"):
         self.log_path = log
         self.log_file = open(log, "ab")
+        env = {k: v for k, v in os.environ.items() if k != "BAKEFARM_WORKER_TOKEN"}
+        token_args: list[str] = []
+        if token_via == "env":
+            env["BAKEFARM_WORKER_TOKEN"] = token
+        elif token_via == "file":
+            path = log.with_suffix(".token")
+            path.touch(mode=0o600)
+            path.write_text(token + "\n")
+            token_args = ["--token-file", str(path)]
+        else:
+            token_args = ["--token", token]
         self.proc = subprocess.Popen(
-            [str(worker), "run", "--server", stub.url, "--token", token, "--cache", str(cache),
+            [str(worker), "run", "--server", stub.url, *token_args, "--cache", str(cache),
              "--name", "test-worker", "--wait", "1", "--backoff-initial", "0.1", "--backoff-max", "0.4",
              *extra],
-            stdout=subprocess.DEVNULL, stderr=self.log_file)
+            stdout=subprocess.DEVNULL, stderr=self.log_file, env=env)
 
     def lines(self) -> list[dict]:
         out = []
@@ -254,7 +338,7 @@ class Daemon:
     def logged(self, msg: str) -> bool:
         return any(line["msg"] == msg for line in self.lines())
 
-    def wait(self, timeout=20.0) -> int:
+    def wait(self, timeout=60.0) -> int:
         try:
             return self.proc.wait(timeout)
         finally:
@@ -403,32 +487,103 @@ def test_abort_or_lost_lease_stops_the_bake(worker, stub, daemons, tmp_path, how
     stub.add_job(farm_job(stub, geometry, "long", resolution=256, samples=1024)[0])  # ~30 s of work
     stub.add_job(farm_job(stub, geometry, "next")[0])
     d = start(worker, stub, tmp_path, daemons)
-    t0 = time.monotonic()
-    wait_for(lambda: "L2" in stub.results, timeout=15, what="the next job's result")
-    assert time.monotonic() - t0 < 10  # the long bake was stopped, not finished
+    wait_for(lambda: "L2" in stub.results, what="the next job's result")
     d.proc.send_signal(signal.SIGTERM)
     assert d.wait() == 0
     assert "L1" not in stub.results and stub.failures == []  # dropped, not failed
     stopped = [line for line in d.lines() if line["msg"] == "job stopped"]
     assert stopped and stopped[0]["job_id"] == "long"
+    # The long bake was stopped, not finished: it never reached "baked", and L1's last
+    # reported progress is short of its 256 rows.
+    assert not any(line["msg"] == "baked" and line.get("job_id") == "long" for line in d.lines())
+    assert max(h["done"] for h in stub.heartbeats if h["lease_id"] == "L1") < 256
+
+
+def upload_retries(d: Daemon, msg="server unreachable, retrying") -> list[dict]:
+    return [line for line in d.lines() if line["msg"] == msg and line.get("call") == "upload"]
 
 
 def test_server_down_then_up_keeps_the_result(worker, stub, daemons, tmp_path):
     geometry = city(tmp_path)
     stub.add_job(farm_job(stub, geometry, "survivor", resolution=128, samples=128)[0])
+    stub.down_after_inputs = True  # down while the worker bakes: heartbeats and the upload find nobody
     d = start(worker, stub, tmp_path, daemons, "--once")
-    wait_for(lambda: "L1" in stub.leases, what="the lease")
-    stub.stop()  # down while the worker bakes: heartbeats and the upload find nobody
+    stub.wait(lambda: not stub.up, what="the stub to go down after serving the inputs")
     wait_for(lambda: d.logged("baked"), what="the bake to finish")
-    wait_for(lambda: any(line["msg"] == "server unreachable, retrying" and line.get("call") == "upload"
-                         for line in d.lines()), what="upload retries")
+    wait_for(lambda: upload_retries(d), what="upload retries")
     cache = tmp_path / "cache"
     assert [n for n in spool_files(cache) if n.endswith((".exr", ".json"))] == ["L1.exr", "L1.json"]
-    time.sleep(0.5)
+    assert stub.calls_to("/result") == []  # nothing reached the server while it was down
     stub.start()  # back on the same port
-    assert d.wait(20) == 0
+    assert d.wait() == 0
     assert "L1" in stub.results and stub.sign_offs == ["w1"]
     assert spool_files(cache) == []
+
+
+# A back-off far longer than any deadline here: the worker may only leave it on an event.
+LONG_BACKOFF = ("--backoff-initial", "600", "--backoff-max", "600")
+
+
+def test_upload_is_retried_at_once_when_the_server_is_back(worker, stub, daemons, tmp_path):
+    """The scheduler goes down as the upload arrives and comes back: the next answered heartbeat
+    ends the upload's back-off (600 s here), the result goes up with one more attempt."""
+    geometry = city(tmp_path)
+    stub.add_job(farm_job(stub, geometry, "restart", resolution=32, samples=16)[0])
+    stub.upload_faults = ["go down"]
+    d = start(worker, stub, tmp_path, daemons, "--once", *LONG_BACKOFF)
+    stub.wait(lambda: not stub.up, what="the stub to go down on the upload")
+    wait_for(lambda: upload_retries(d), what="the upload's back-off")
+    assert upload_retries(d)[0]["retry_in_s"] >= 300
+    stub.start()
+    wait_for(lambda: "L1" in stub.results, what="the upload after the restart")
+    assert d.wait() == 0
+    assert len(stub.calls_to("/L1/result")) == 2  # the refused one, and one at once after contact
+    after_restart = [line for line in d.lines() if line["msg"] == "uploaded"]
+    assert after_restart and after_restart[0]["lease_id"] == "L1"
+    assert spool_files(tmp_path / "cache") == []
+
+
+@pytest.mark.parametrize("how", ["lose", "abort"])
+def test_lease_lost_during_the_upload_back_off_drops_it_and_leases_again(worker, stub, daemons, tmp_path, how):
+    """The upload gets no answer (the worker backs off for 600 s), then the heartbeat says the
+    lease is gone (409) or asks to abort: the worker drops the upload and its spooled result
+    at once and leases the next job, without another upload attempt."""
+    geometry = city(tmp_path)
+    stub.add_job(farm_job(stub, geometry, "orphan", resolution=32, samples=16)[0])
+    stub.add_job(farm_job(stub, geometry, "next", resolution=16, samples=8)[0])
+    stub.upload_faults = [how]
+    d = start(worker, stub, tmp_path, daemons, *LONG_BACKOFF)
+    stub.wait(lambda: "L2" in stub.results, what="the next job's result")
+    d.proc.send_signal(signal.SIGTERM)
+    assert d.wait() == 0
+    assert len(stub.calls_to("/L1/result")) == 1  # no upload retry cycle was waited out
+    assert "L1" not in stub.results and stub.failures == []
+    dropped = [line for line in d.lines() if line["msg"].startswith("upload dropped")]
+    assert [line["lease_id"] for line in dropped] == ["L1"]
+    # One heartbeat carried the news; the worker did not beat a lost lease after it.
+    answers = [h["answer"] for h in stub.heartbeats if h["lease_id"] == "L1"]
+    assert answers.count(409 if how == "lose" else "abort") == 1 and answers[-1] != "continue"
+    assert not any(n.startswith("L1") for n in spool_files(tmp_path / "cache"))
+    assert stub.sign_offs == ["w1"]
+
+
+@pytest.mark.parametrize("status", [503, 507])
+def test_full_store_answer_is_retried_after_retry_after(worker, stub, daemons, tmp_path, status):
+    """The server answers but cannot store results (503/507 with Retry-After): the worker logs
+    the server's message, waits the delay it asked for (longer than the test back-off of 0.4 s)
+    and the result goes up once the store has room."""
+    geometry = city(tmp_path)
+    stub.add_job(farm_job(stub, geometry, "full", resolution=16, samples=8)[0])
+    stub.upload_status, stub.upload_retry_after, stub.refusals_left = status, "1", 2
+    d = start(worker, stub, tmp_path, daemons, "--once")
+    assert d.wait() == 0
+    assert "L1" in stub.results and len(stub.calls_to("/L1/result")) == 3
+    busy = upload_retries(d, "server busy, retrying when it asked")
+    assert len(busy) == 2
+    for line in busy:
+        assert line["status"] == status and "result store full" in line["error"]
+        assert 1.0 <= line["retry_in_s"] <= 1.1
+    assert upload_retries(d) == []  # never "server unreachable": it answered
 
 
 @pytest.mark.parametrize("stop", ["kill -9", "SIGTERM"])
@@ -437,8 +592,7 @@ def test_spooled_result_is_uploaded_first_after_a_restart(worker, stub, daemons,
     stub.add_job(farm_job(stub, geometry, "spooled", resolution=32, samples=16)[0])
     stub.upload_status = 503  # the server answers, but cannot take results now
     d1 = start(worker, stub, tmp_path, daemons, "--grace", "1", log="first.log")
-    wait_for(lambda: any(line["msg"] == "server unreachable, retrying" and line.get("call") == "upload"
-                         for line in d1.lines()), what="upload retries")
+    wait_for(lambda: upload_retries(d1, "server error, retrying"), what="upload retries")
     if stop == "kill -9":  # dies with a finished result on disk
         d1.proc.kill()
         d1.wait()
@@ -481,22 +635,22 @@ def test_sigterm_signs_off_when_the_job_would_outlast_the_grace_period(worker, s
     stub.add_job(farm_job(stub, geometry, "long", resolution=256, samples=1024)[0])  # ~30 s
     d = start(worker, stub, tmp_path, daemons, "--grace", "3")
     wait_for(lambda: any(h["done"] > 0 for h in stub.heartbeats), what="progress")
-    t0 = time.monotonic()
     d.proc.send_signal(signal.SIGTERM)
-    assert d.wait(10) == 0
-    assert time.monotonic() - t0 < 5
+    assert d.wait() == 0
+    # Stopped, not finished: no result, and the last progress is short of the 256 rows.
     assert stub.results == {} and stub.failures == [] and stub.sign_offs == ["w1"]
+    assert max(h["done"] for h in stub.heartbeats) < 256
     assert spool_files(tmp_path / "cache") == []
 
 
 def test_sigterm_while_idle_signs_off_at_once(worker, stub, daemons, tmp_path):
     d = start(worker, stub, tmp_path, daemons, "--wait", "30")
     wait_for(lambda: any(p.endswith("/lease") for m, p, w in stub.calls), what="a long poll")
-    t0 = time.monotonic()
     d.proc.send_signal(signal.SIGTERM)
-    assert d.wait(5) == 0
-    assert time.monotonic() - t0 < 2  # the long poll was interrupted, not waited out
+    assert d.wait() == 0
     assert stub.sign_offs == ["w1"]
+    # The long poll was interrupted, not waited out: the stub had not answered it yet.
+    assert stub.lease_answers_at_sign_off == [0]
 
 
 def test_kill_9_mid_bake_leaves_no_half_result(worker, stub, daemons, tmp_path):

@@ -18,6 +18,7 @@
 #include "spool.h"
 
 #include <OpenImageIO/imageio.h>
+#include <sys/stat.h>
 #include <tbb/info.h>
 #include <unistd.h>
 
@@ -25,8 +26,10 @@
 #include <chrono>
 #include <condition_variable>
 #include <csignal>
+#include <cstring>
 #include <ctime>
 #include <filesystem>
+#include <fstream>
 #include <iostream>
 #include <mutex>
 #include <optional>
@@ -109,14 +112,18 @@ struct JobState {
     cancel = true;
   }
   StopReason why() const { return static_cast<StopReason>(reason.load()); }
+  // The server said the lease is no longer ours (409, 403/404) or asked to abort: nothing of
+  // this job can be recorded any more.
+  bool lease_gone() const { return why() == StopReason::kLost || why() == StopReason::kAbort; }
 };
 
 class Heartbeat {
  public:
   Heartbeat(const DaemonConfig& config, const ProtocolClient& main, double interval_s, std::string lease_id,
-            JobState& state, Shutdown& shutdown)
+            JobState& state, Shutdown& shutdown, ServerContact& contact)
       : config_(config), interval_s_(interval_s), lease_id_(std::move(lease_id)), state_(state), shutdown_(shutdown),
-        client_(config.server, HttpClient::Options{5, std::max(5.0, interval_s * 2), [this] { return stopping(); }}) {
+        client_(config.server, HttpClient::Options{5, std::max(5.0, interval_s * 2), [this] { return stopping(); },
+                                                   "bakefarm-worker", &contact}) {
     client_.set_session(main.worker_id(), main.session_token());
     thread_ = std::thread([this] { run(); });
   }
@@ -143,7 +150,7 @@ class Heartbeat {
       if (stop_) break;
       lock.unlock();
       check_shutdown();
-      if (Clock::now() >= next) {
+      if (Clock::now() >= next && !state_.lease_gone()) {  // a lost lease is not beaten back to life
         beat();
         next = Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(interval_s_));
       }
@@ -222,7 +229,7 @@ class Daemon {
  public:
   explicit Daemon(DaemonConfig config)
       : config_(std::move(config)),
-        client_(config_.server, HttpClient::Options{5, 60, {}}),
+        client_(config_.server, HttpClient::Options{5, 60, {}, "bakefarm-worker", &contact_}),
         blobs_(config_.cache_dir),
         spool_((fs::path(config_.cache_dir) / "spool").string()),
         scenes_(config_.scenes),
@@ -258,9 +265,14 @@ class Daemon {
   std::function<bool()> on_shutdown() {
     return [this] { return shutdown_.requested(); };
   }
-  std::function<void(const std::string&, double)> retry_log(const std::string& call) {
-    return [call](const std::string& why, double delay) {
-      Log::warn("server unreachable, retrying", {{"call", call}, {"error", why}, {"retry_in_s", delay}});
+  std::function<void(const RetryReason&)> retry_log(const std::string& call) {
+    return [call](const RetryReason& why) {
+      if (why.status == 0) {
+        Log::warn("server unreachable, retrying", {{"call", call}, {"error", why.message}, {"retry_in_s", why.delay_s}});
+      } else {  // the server answered: say what it said (a full store, an overloaded proxy, ...)
+        Log::warn(why.server_delay ? "server busy, retrying when it asked" : "server error, retrying",
+                  {{"call", call}, {"status", why.status}, {"error", why.message}, {"retry_in_s", why.delay_s}});
+      }
     };
   }
 
@@ -270,7 +282,7 @@ class Daemon {
     const std::string name = config_.name.empty() ? host : config_.name;
     try {
       reg_ = retry_protocol([&] { return client_.register_worker(config_.token, name, host, BAKEFARM_VERSION, threads); },
-                            backoff_, on_shutdown(), retry_log("register"));
+                            backoff_, on_shutdown(), retry_log("register"), &contact_);
     } catch (const ProtocolError& e) {
       if (e.status() == 401 || e.status() == 403)
         throw FatalError(std::string("the server refused the worker token: ") + e.what(), 2);
@@ -284,7 +296,8 @@ class Daemon {
 
   std::optional<Lease> lease_next(int threads) {
     try {
-      return retry_protocol([&] { return client_.lease(config_.wait_s); }, backoff_, on_shutdown(), retry_log("lease"));
+      return retry_protocol([&] { return client_.lease(config_.wait_s); }, backoff_, on_shutdown(), retry_log("lease"),
+                            &contact_);
     } catch (const ProtocolError& e) {
       if (e.status() == 401 || e.status() == 403 || e.status() == 404) {
         // The server no longer knows this session (its state was reset): register again.
@@ -308,7 +321,7 @@ class Daemon {
       state.total = lease.job.at("tile").at("height").get<long>();
     } catch (const std::exception&) {
     }
-    Heartbeat heartbeat(config_, client_, reg_.heartbeat_interval_s, lease.lease_id, state, shutdown_);
+    Heartbeat heartbeat(config_, client_, reg_.heartbeat_interval_s, lease.lease_id, state, shutdown_, contact_);
     // While this job runs, a transfer stops when the job is cancelled or on a second signal.
     client_.http().set_abort([&] { return state.cancel.load() || shutdown_.immediate(); });
     auto job_stopped = [&] { return state.cancel.load() || shutdown_.immediate(); };
@@ -324,7 +337,7 @@ class Daemon {
               return client_.get_blob(sha, sink);
             });
           },
-          backoff_, job_stopped, retry_log("blob"));
+          backoff_, job_stopped, retry_log("blob"), &contact_);
       Job job = parse_job(doc, "lease " + lease.lease_id, "");
       state.total = job.tile.height;
       const size_t loads = scenes_.loads();
@@ -349,9 +362,11 @@ class Daemon {
       SpoolEntry entry = spool_.put(record);
       Log::info("baked", {{"seconds", bake_s}, {"rays", tile.intersect_rays + tile.occluded_rays},
                           {"sha256", entry.record().sha256}, {"bytes", entry.record().size}});
-      // The heartbeat goes on during the upload, so a slow upload keeps its lease.
-      client_.http().set_abort([&] { return upload_stop(); });
-      upload(entry);
+      // The heartbeat goes on during the upload, so a slow upload keeps its lease, and it ends
+      // the upload (and its back-off) the moment the server says the lease is gone.
+      auto lease_gone = [&] { return state.lease_gone(); };
+      client_.http().set_abort([&] { return upload_stop() || lease_gone(); });
+      upload(entry, lease_gone);
     } catch (const Stopped&) {
       if (state.why() != StopReason::kNone) Log::warn("job stopped", {{"reason", reason_name(state.why())}});
       else Log::warn("job interrupted");
@@ -374,12 +389,21 @@ class Daemon {
 
   // Uploads one spooled entry; deletes it after 2xx or 409, moves it aside after 422 (or when
   // no session is accepted for it). Throws Stopped when the upload must wait for a restart.
-  void upload(SpoolEntry& entry) {
+  // When `lease_gone` turns true (the heartbeat got 409 or "abort") the upload ends at once and
+  // the entry is deleted: the server answers 409 to any upload for a lease it no longer holds
+  // (200 if it already has these bytes), so keeping it would only delay the next lease.
+  void upload(SpoolEntry& entry, const std::function<bool()>& lease_gone = {}) {
     const SpoolRecord& rec = entry.record();
     std::pair<UploadOutcome, std::string> result;
     try {
-      result = send(rec, entry.read_bytes());
+      result = send(rec, entry.read_bytes(), lease_gone);
     } catch (const Stopped&) {
+      if (lease_gone && lease_gone()) {
+        spool_.remove(entry);
+        Log::warn("upload dropped: the server no longer holds this lease for us (heartbeat); back to leasing",
+                  {{"lease_id", rec.lease_id}, {"sha256", rec.sha256}});
+        return;
+      }
       Log::warn("shutdown before the upload was answered: the result stays spooled for the next start",
                 {{"lease_id", rec.lease_id}, {"sha256", rec.sha256}});
       left_spooled_ = true;
@@ -410,16 +434,18 @@ class Daemon {
   }
 
   // PUTs the result with the session that holds its lease, retrying while there is no answer.
-  std::pair<UploadOutcome, std::string> send(const SpoolRecord& rec, const std::string& bytes) {
+  std::pair<UploadOutcome, std::string> send(const SpoolRecord& rec, const std::string& bytes,
+                                             const std::function<bool()>& lease_gone) {
+    auto stop = [&] { return upload_stop() || (lease_gone && lease_gone()); };
     auto attempt = [&](ProtocolClient& c) {
       std::string message;
       UploadOutcome outcome = retry_protocol([&] { return c.upload_result(rec.lease_id, bytes, rec.sha256, &message); },
-                                             backoff_, [this] { return upload_stop(); }, retry_log("upload"));
+                                             backoff_, stop, retry_log("upload"), &contact_);
       return std::make_pair(outcome, message);
     };
     if (rec.worker_id.empty() || rec.session_token == client_.session_token()) return attempt(client_);
     // A result spooled by an earlier run: its lease belongs to that run's session.
-    ProtocolClient old(config_.server, HttpClient::Options{5, 60, [this] { return upload_stop(); }});
+    ProtocolClient old(config_.server, HttpClient::Options{5, 60, stop, "bakefarm-worker", &contact_});
     old.set_session(rec.worker_id, rec.session_token);
     try {
       return attempt(old);
@@ -445,7 +471,7 @@ class Daemon {
     try {
       bool held = retry_protocol([&] { return client_.report_failure(lease_id, message, bad_input); }, backoff_,
                                  [this] { return shutdown_.immediate() || shutdown_.grace_left(config_.grace_s) <= 0; },
-                                 retry_log("failure"));
+                                 retry_log("failure"), &contact_);
       if (!held) Log::warn("failure not recorded: lease already lost (409)");
     } catch (const Stopped&) {
       Log::warn("failure not reported before shutdown; the lease will expire");
@@ -473,6 +499,7 @@ class Daemon {
   }
 
   DaemonConfig config_;
+  ServerContact contact_;  // every client's answers: a sleeping retry wakes when the server is back
   ProtocolClient client_;
   BlobCache blobs_;
   Spool spool_;
@@ -485,7 +512,7 @@ class Daemon {
 };
 
 const char* kRunUsage =
-    "usage: bakefarm-worker run --server URL --token TOKEN [--name NAME] [--cache DIR] [--threads N]\n"
+    "usage: bakefarm-worker run --server URL [--token-file PATH] [--name NAME] [--cache DIR] [--threads N]\n"
     "                           [--once] [--wait S] [--grace S] [--scenes N]\n"
     "                           [--backoff-initial S] [--backoff-max S]\n"
     "\n"
@@ -494,9 +521,13 @@ const char* kRunUsage =
     "heartbeats, spools each result to disk and uploads it, and loops. Logs are JSON lines on\n"
     "stderr. SIGTERM finishes the current job if it ends within the grace period, otherwise\n"
     "signs off (the lease returns to the queue); a second SIGTERM stops at once. Results\n"
-    "spooled by an earlier run are uploaded first.\n"
+    "spooled by an earlier run are uploaded first. A heartbeat answered 409 or \"abort\" drops\n"
+    "the job, its upload included, and the worker leases again.\n"
     "  --server URL          scheduler base URL, e.g. http://127.0.0.1:8000\n"
-    "  --token TOKEN         the farm's worker token (or env BAKEFARM_WORKER_TOKEN)\n"
+    "  --token-file PATH     file holding the farm's worker token (mode 0600); or set the\n"
+    "                        environment variable BAKEFARM_WORKER_TOKEN\n"
+    "  --token TOKEN         the token itself: visible to every user in the process list until\n"
+    "                        the worker starts (kept for old scripts; prefer the two above)\n"
     "  --name NAME           worker name (default: host name)\n"
     "  --cache DIR           blobs, zone files and spool (default: ~/.cache/bakefarm-worker)\n"
     "  --threads N           bake threads (default: all cores)\n"
@@ -505,7 +536,8 @@ const char* kRunUsage =
     "  --grace S             SIGTERM grace period (default 25)\n"
     "  --scenes N            Embree scenes kept in memory (default 2)\n"
     "  --backoff-initial S   first retry delay when the server is unreachable (default 1)\n"
-    "  --backoff-max S       longest retry delay (default 60)\n"
+    "  --backoff-max S       longest retry delay (default 10); an answer to any call (a\n"
+    "                        heartbeat) ends the wait early, a Retry-After from the server wins\n"
     "exit codes: 0 stopped cleanly, 2 bad command line or worker token refused, 1 failure\n";
 
 
@@ -523,16 +555,40 @@ int run_daemon(const DaemonConfig& config) {
   return daemon.run();
 }
 
+namespace {
+
+// The worker token from a file: the first line, without surrounding blanks. A file other users
+// can read is used but named in a warning.
+std::string read_token_file(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw InputError(path, "--token-file", std::string("cannot read: ") + std::strerror(errno));
+  std::string token;
+  std::getline(in, token);
+  const auto b = token.find_first_not_of(" \t\r"), e = token.find_last_not_of(" \t\r");
+  token = b == std::string::npos ? "" : token.substr(b, e - b + 1);
+  if (token.empty()) throw InputError(path, "--token-file", "the first line holds no token");
+  struct stat st {};
+  if (::stat(path.c_str(), &st) == 0 && (st.st_mode & 077))
+    Log::warn("the token file is readable by other users; chmod 600 it", {{"path", path}});
+  return token;
+}
+
+}  // namespace
+
 int run_main(int argc, char** argv) {
   DaemonConfig c;
   if (const char* t = std::getenv("BAKEFARM_WORKER_TOKEN")) c.token = t;
+  bool token_on_command_line = false;
   for (Flags flags(argc, argv, "run"); flags.next();) {
     const std::string& a = flags.flag();
     if (flags.help()) {
       std::cout << kRunUsage;
       return 0;
     } else if (a == "--server") c.server = flags.value();
-    else if (a == "--token") c.token = flags.value();
+    else if (a == "--token") {
+      c.token = flags.secret();
+      token_on_command_line = true;
+    } else if (a == "--token-file") c.token = read_token_file(flags.value());
     else if (a == "--name") c.name = flags.value();
     else if (a == "--cache") c.cache_dir = flags.value();
     else if (a == "--threads") c.threads = static_cast<int>(flags.number(0, 4096));
@@ -547,7 +603,11 @@ int run_main(int argc, char** argv) {
   if (c.server.empty()) throw InputError("command line", "--server", "missing (the scheduler's URL)");
   if (c.server.rfind("http://", 0) != 0 && c.server.rfind("https://", 0) != 0)
     throw InputError("command line", "--server", "must start with http:// or https://, got " + c.server);
-  if (c.token.empty()) throw InputError("command line", "--token", "missing (the farm's worker token)");
+  if (c.token.empty())
+    throw InputError("command line", "--token-file", "missing (the farm's worker token: --token-file PATH or BAKEFARM_WORKER_TOKEN)");
+  if (token_on_command_line)
+    Log::warn("--token puts the worker token in the process list, where every user of this machine can read it; "
+              "pass it in BAKEFARM_WORKER_TOKEN or --token-file instead");
   if (c.cache_dir.empty()) {
     const char* home = std::getenv("HOME");
     c.cache_dir = (fs::path(home ? home : "/tmp") / ".cache" / "bakefarm-worker").string();

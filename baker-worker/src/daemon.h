@@ -14,7 +14,9 @@ struct DaemonConfig {
   bool once = false;           // one job, then sign off and exit
   int wait_s = 30;             // long-poll wait (the server caps it at 60)
   double grace_s = 25;         // on SIGTERM: finish the job if it ends within this, else sign off
-  double backoff_initial_s = 1, backoff_max_s = 60;  // retries when the server is unreachable
+  // Retries when the server is unreachable or busy. The cap is short because an answer to any
+  // call (a heartbeat) already ends the wait early, and a refused connection costs nothing.
+  double backoff_initial_s = 1, backoff_max_s = 10;
   size_t scenes = 2;           // Embree scenes kept in memory (last zones)
 };
 

@@ -29,6 +29,13 @@ class Flags {
     if (next_ >= argc_) throw InputError("command line", flag_, "needs a value");
     return argv_[next_++];
   }
+  // A value that must not stay in the process list (/proc/PID/cmdline is world-readable): it is
+  // copied, then overwritten in argv. Other users may still have seen it before that.
+  std::string secret() {
+    std::string v = value();
+    for (char* c = argv_[next_ - 1]; *c; ++c) *c = 'x';
+    return v;
+  }
   double number(double lo, double hi) {
     std::string v = value();
     char* end = nullptr;

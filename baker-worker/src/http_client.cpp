@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cctype>
 #include <cmath>
+#include <ctime>
 #include <mutex>
 #include <thread>
 
@@ -80,6 +81,20 @@ int on_progress(void* user, curl_off_t, curl_off_t, curl_off_t, curl_off_t) {
 std::string HttpResponse::header(const std::string& lowercase_name) const {
   auto it = headers.find(lowercase_name);
   return it == headers.end() ? std::string() : it->second;
+}
+
+double HttpResponse::retry_after_s() const {
+  const std::string v = header("retry-after");
+  if (v.empty()) return -1;
+  double seconds;
+  if (std::all_of(v.begin(), v.end(), [](unsigned char c) { return std::isdigit(c); })) {
+    seconds = v.size() > 6 ? 3600 : std::stod(v);
+  } else {
+    const time_t at = curl_getdate(v.c_str(), nullptr);  // an HTTP date
+    if (at < 0) return -1;
+    seconds = std::difftime(at, std::time(nullptr));
+  }
+  return std::clamp(seconds, 0.0, 3600.0);
 }
 
 HttpClient::HttpClient(std::string base_url, Options options)
@@ -161,6 +176,7 @@ HttpResponse HttpClient::perform(const std::string& method, const std::string& p
   }
   HttpResponse r;
   curl_easy_getinfo(c, CURLINFO_RESPONSE_CODE, &r.status);
+  if (options_.contact) options_.contact->answered();
   r.body = std::move(t.body);
   r.headers = std::move(t.headers);
   return r;
@@ -174,6 +190,11 @@ double Backoff::next() {
   d = std::min(d, max_s_);
   ++attempt_;
   return std::uniform_real_distribution<double>(d / 2, d)(rng_);
+}
+
+double Backoff::after(double server_delay_s) {
+  const double d = std::max(server_delay_s, initial_s_);
+  return std::uniform_real_distribution<double>(d, d * 1.1)(rng_);
 }
 
 bool sleep_unless(double seconds, const std::function<bool()>& stop) {

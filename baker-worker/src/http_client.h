@@ -5,6 +5,8 @@
 // to get an answer (refused, reset, timed out, aborted) throws TransportError.
 #pragma once
 
+#include "contact.h"
+
 #include <functional>
 #include <map>
 #include <memory>
@@ -20,6 +22,9 @@ struct HttpResponse {
   std::string body;
   std::map<std::string, std::string> headers;  // names lowercased
   std::string header(const std::string& lowercase_name) const;
+  // The server's Retry-After (delta-seconds or an HTTP date) in seconds, clamped to 0..3600;
+  // negative when there is none or it cannot be read.
+  double retry_after_s() const;
 };
 
 class TransportError : public std::runtime_error {
@@ -40,6 +45,7 @@ class HttpClient {
     double timeout_s = 30;                // whole request, unless a call gives its own
     std::function<bool()> abort;          // polled during transfers; true stops the request
     std::string user_agent = "bakefarm-worker";
+    ServerContact* contact = nullptr;     // told of every answer (any status)
   };
   explicit HttpClient(std::string base_url, Options options);
   explicit HttpClient(std::string base_url) : HttpClient(std::move(base_url), Options{}) {}
@@ -49,6 +55,7 @@ class HttpClient {
 
   const std::string& base_url() const { return base_url_; }
   void set_abort(std::function<bool()> abort) { options_.abort = std::move(abort); }
+  void set_contact(ServerContact* contact) { options_.contact = contact; }
 
   // `path` is appended to the base URL. timeout_s <= 0 uses the client's default.
   HttpResponse request(const std::string& method, const std::string& path, const std::string& body = {},
@@ -73,6 +80,9 @@ class Backoff {
  public:
   Backoff(double initial_s = 1, double max_s = 60, uint64_t seed = std::random_device{}());
   double next();
+  // A delay the server asked for (Retry-After), at least initial_s, plus up to 10% jitter so the
+  // clients it told to wait do not come back in step.
+  double after(double server_delay_s);
   void reset() { attempt_ = 0; }
   int attempts() const { return attempt_; }
   double initial() const { return initial_s_; }

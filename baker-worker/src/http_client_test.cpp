@@ -13,6 +13,9 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <condition_variable>
+#include <ctime>
+#include <mutex>
 
 namespace bakefarm {
 namespace {
@@ -21,9 +24,26 @@ using testing::TestHttpServer;
 using testing::TestRequest;
 using testing::TestResponse;
 using nlohmann::json;
-using Clock = std::chrono::steady_clock;
 
-double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+// A one-way event between the test and a server handler. Waits are bounded (60 s) only so a
+// broken client fails the test instead of hanging it; no test depends on how long they take.
+class Event {
+ public:
+  void set() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    set_ = true;
+    cv_.notify_all();
+  }
+  bool wait() {
+    std::unique_lock<std::mutex> lock(mutex_);
+    return cv_.wait_for(lock, std::chrono::seconds(60), [this] { return set_; });
+  }
+
+ private:
+  std::mutex mutex_;
+  std::condition_variable cv_;
+  bool set_ = false;
+};
 
 // A port nothing listens on: bind, read the port, close.
 int closed_port() {
@@ -103,11 +123,19 @@ TEST(HttpClient, RefusedConnectionIsATransportError) {
 }
 
 TEST(HttpClient, SlowServerTimesOut) {
-  TestHttpServer server([](const TestRequest&) { return TestResponse{200, "late", {}, 3000}; });
+  Event release;  // the handler answers only when the test says so (or after the 60 s bound)
+  TestHttpServer server([&](const TestRequest&) {
+    release.wait();
+    return TestResponse{200, "late"};
+  });
   HttpClient client(server.url());
-  auto start = Clock::now();
-  EXPECT_THROW(client.request("GET", "/", "", {}, 0.3), TransportError);
-  EXPECT_LT(since(start), 2.0);
+  try {
+    client.request("GET", "/", "", {}, 0.3);
+    ADD_FAILURE() << "expected a timeout before the server answered";
+  } catch (const TransportError& e) {
+    EXPECT_FALSE(e.aborted());
+  }
+  release.set();
 }
 
 TEST(HttpClient, HangUpWithoutAnswerIsATransportError) {
@@ -121,22 +149,56 @@ TEST(HttpClient, HangUpWithoutAnswerIsATransportError) {
 }
 
 TEST(HttpClient, AbortPredicateStopsALongPoll) {
-  TestHttpServer server([](const TestRequest&) { return TestResponse{204, "", {}, 5000}; });
+  Event arrived, release;
+  TestHttpServer server([&](const TestRequest&) {
+    arrived.set();
+    release.wait();  // a long poll that would answer only after the 60 s bound
+    return TestResponse{204, ""};
+  });
   std::atomic<bool> stop{false};
-  HttpClient client(server.url(), HttpClient::Options{5, 30, [&] { return stop.load(); }});
+  HttpClient client(server.url(), HttpClient::Options{5, 120, [&] { return stop.load(); }});
   std::thread t([&] {
-    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    arrived.wait();  // the poll is open on the server: now stop it
     stop = true;
   });
-  auto start = Clock::now();
   try {
-    client.request("POST", "/lease?wait=5");
-    FAIL() << "expected an aborted transfer";
+    client.request("POST", "/lease?wait=60");
+    ADD_FAILURE() << "expected an aborted transfer";
   } catch (const TransportError& e) {
     EXPECT_TRUE(e.aborted());
   }
-  EXPECT_LT(since(start), 2.0);
   t.join();
+  release.set();
+}
+
+TEST(HttpClient, EveryAnswerIsToldToTheContactNoAnswerIsNot) {
+  TestHttpServer server([](const TestRequest&) { return TestResponse{503, "busy"}; });
+  ServerContact contact;
+  HttpClient::Options options;
+  options.contact = &contact;
+  HttpClient client(server.url(), options);
+  EXPECT_EQ(client.request("GET", "/").status, 503);
+  EXPECT_EQ(contact.answers(), 1u);
+  HttpClient refused("http://127.0.0.1:" + std::to_string(closed_port()), options);
+  EXPECT_THROW(refused.request("GET", "/"), TransportError);
+  EXPECT_EQ(contact.answers(), 1u);
+}
+
+TEST(HttpClient, RetryAfterInSecondsOrAsADate) {
+  HttpResponse r;
+  EXPECT_LT(r.retry_after_s(), 0);
+  r.headers["retry-after"] = "7";
+  EXPECT_EQ(r.retry_after_s(), 7);
+  r.headers["retry-after"] = "99999999999";
+  EXPECT_EQ(r.retry_after_s(), 3600);  // clamped: a server cannot park a worker for days
+  r.headers["retry-after"] = "soon";
+  EXPECT_LT(r.retry_after_s(), 0);
+  char date[64];
+  const time_t later = std::time(nullptr) + 120;
+  std::strftime(date, sizeof date, "%a, %d %b %Y %H:%M:%S GMT", std::gmtime(&later));
+  r.headers["retry-after"] = date;
+  EXPECT_GE(r.retry_after_s(), 100);  // 120 s minus the seconds this test took
+  EXPECT_LE(r.retry_after_s(), 120);
 }
 
 TEST(Backoff, DoublesToTheCapWithJitterInTheUpperHalf) {
@@ -201,16 +263,14 @@ TEST(Retries, GivesUpAfterMaxAttemptsAndStopsOnRequest) {
   int tries = 0;
   EXPECT_THROW(with_retries([&] { ++tries; return client.request("GET", "/"); }, backoff, {}, 3), TransportError);
   EXPECT_EQ(tries, 3);
+  // Stop turns true while the retry sleeps an hour: only an interrupted sleep lets this end.
   std::atomic<bool> stop{false};
-  std::thread t([&] {
-    std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    stop = true;
-  });
-  Backoff slow(10, 10);
-  auto start = Clock::now();
-  EXPECT_THROW(with_retries([&] { return client.request("GET", "/"); }, slow, [&] { return stop.load(); }), Stopped);
-  EXPECT_LT(since(start), 2.0);
-  t.join();
+  Backoff slow(3600, 3600);
+  int calls = 0;
+  EXPECT_THROW(with_retries([&] { ++calls; return client.request("GET", "/"); }, slow, [&] { return stop.load(); }, 0,
+                            [&](const std::string&, double) { stop = true; }),
+               Stopped);
+  EXPECT_EQ(calls, 1);
 }
 
 TEST(Protocol, ApiRootAcceptsBaseUrlOrApiUrl) {
@@ -293,6 +353,71 @@ TEST(Protocol, LeaseAnswers204AsNoJob) {
   ProtocolClient client(server.url());
   client.set_session("w", "s");
   EXPECT_FALSE(client.lease(1).has_value());
+}
+
+TEST(Protocol, ErrorsKeepTheServersMessageAndRetryAfter) {
+  HttpResponse r;
+  r.status = 507;
+  r.body = R"({"detail":"result store full: 0 bytes free on /data"})";
+  r.headers["retry-after"] = "30";
+  ProtocolError e("upload", r);
+  EXPECT_EQ(e.status(), 507);
+  EXPECT_EQ(e.detail(), "result store full: 0 bytes free on /data");
+  EXPECT_EQ(e.retry_after_s(), 30);
+  r.body = "<html>bad gateway</html>";
+  r.headers.clear();
+  ProtocolError plain("upload", r);
+  EXPECT_EQ(plain.detail(), "<html>bad gateway</html>");
+  EXPECT_LT(plain.retry_after_s(), 0);
+}
+
+TEST(Protocol, RetryProtocolWaitsTheServersRetryAfterAndSaysWhy) {
+  std::atomic<int> calls{0};
+  TestHttpServer server([&](const TestRequest&) {
+    return ++calls == 1 ? TestResponse{507, R"({"detail":"store full"})", {"Retry-After: 1"}}
+                        : TestResponse{200, R"({"action":"continue"})"};
+  });
+  ProtocolClient client(server.url());
+  client.set_session("w", "s");
+  Backoff backoff(0.01, 0.02);  // far shorter than what the server asked for
+  std::vector<RetryReason> reasons;
+  EXPECT_EQ(retry_protocol([&] { return client.heartbeat("L", 0, 1); }, backoff, {},
+                           [&](const RetryReason& why) { reasons.push_back(why); }),
+            HeartbeatAction::kContinue);
+  ASSERT_EQ(reasons.size(), 1u);
+  EXPECT_EQ(reasons[0].status, 507);
+  EXPECT_EQ(reasons[0].message, "store full");
+  EXPECT_TRUE(reasons[0].server_delay);
+  EXPECT_GE(reasons[0].delay_s, 1.0);
+  EXPECT_LE(reasons[0].delay_s, 1.1);  // jitter kept, within 10%
+}
+
+TEST(Protocol, AnAnswerToAnotherCallEndsTheBackOffAfterNoAnswer) {
+  // The first try finds nobody and would sleep an hour; while it sleeps another client (the
+  // heartbeat) gets an answer: the retry goes at once, and the back-off starts over.
+  TestHttpServer server([](const TestRequest&) { return TestResponse{200, R"({"action":"continue"})"}; });
+  ServerContact contact;
+  HttpClient::Options options;
+  options.contact = &contact;
+  ProtocolClient down("http://127.0.0.1:" + std::to_string(closed_port()), options);
+  ProtocolClient up(server.url(), options), beat(server.url(), options);  // one client per thread
+  down.set_session("w", "s");
+  up.set_session("w", "s");
+  beat.set_session("w", "s");
+  Backoff backoff(3600, 3600);
+  std::thread heartbeat;
+  int tries = 0;
+  HeartbeatAction a = retry_protocol(
+      [&] { return ++tries == 1 ? down.heartbeat("L", 0, 1) : up.heartbeat("L", 0, 1); }, backoff, {},
+      [&](const RetryReason& why) {
+        EXPECT_EQ(why.status, 0);
+        heartbeat = std::thread([&] { beat.heartbeat("L", 0, 1); });
+      },
+      &contact);
+  heartbeat.join();
+  EXPECT_EQ(a, HeartbeatAction::kContinue);
+  EXPECT_EQ(tries, 2);
+  EXPECT_EQ(backoff.attempts(), 0);
 }
 
 TEST(Protocol, RetryProtocolRetriesOnlyWhatTheServerMightStillAnswer) {

@@ -45,7 +45,18 @@ T field(const std::string& call, const HttpResponse& r, const json& doc, const c
 }  // namespace
 
 ProtocolError::ProtocolError(const std::string& call, long status, const std::string& body)
-    : std::runtime_error(call + ": HTTP " + std::to_string(status) + ": " + body.substr(0, 500)), status_(status) {}
+    : std::runtime_error(call + ": HTTP " + std::to_string(status) + ": " + body.substr(0, 500)),
+      status_(status), detail_(body.substr(0, 500)) {}
+
+ProtocolError::ProtocolError(const std::string& call, const HttpResponse& answer)
+    : ProtocolError(call, answer.status, answer.body) {
+  retry_after_s_ = answer.retry_after_s();
+  try {
+    json doc = json::parse(answer.body);
+    if (doc.is_object() && doc.contains("detail") && doc["detail"].is_string()) detail_ = doc["detail"].get<std::string>().substr(0, 500);
+  } catch (const json::exception&) {
+  }
+}
 
 const char* upload_outcome_name(UploadOutcome o) {
   switch (o) {
@@ -87,7 +98,7 @@ Registration ProtocolClient::register_worker(const std::string& worker_token, co
   json body = {{"name", name}, {"hostname", hostname}, {"version", version}, {"threads", threads}};
   HttpResponse r = call(what, "POST", "/workers/register", body.dump(),
                         {"Authorization: Bearer " + worker_token, "Content-Type: application/json"});
-  if (r.status != 201 && r.status != 200) throw ProtocolError(what, r.status, r.body);
+  if (r.status != 201 && r.status != 200) throw ProtocolError(what, r);
   json doc = parse_body(what, r);
   Registration reg;
   reg.worker_id = field<std::string>(what, r, doc, "worker_id");
@@ -106,7 +117,7 @@ std::optional<Lease> ProtocolClient::lease(int wait_s) {
   HttpResponse r = call(what, "POST", "/workers/" + segment(worker_id_) + "/lease?wait=" + std::to_string(wait_s),
                         "", auth(), timeout);
   if (r.status == 204) return std::nullopt;
-  if (r.status != 200) throw ProtocolError(what, r.status, r.body);
+  if (r.status != 200) throw ProtocolError(what, r);
   json doc = parse_body(what, r);
   Lease lease;
   lease.lease_id = field<std::string>(what, r, doc, "lease_id");
@@ -123,7 +134,7 @@ HeartbeatAction ProtocolClient::heartbeat(const std::string& lease_id, long done
   h.push_back("Content-Type: application/json");
   HttpResponse r = call(what, "POST", "/leases/" + segment(lease_id) + "/heartbeat", body.dump(), h);
   if (r.status == 409) return HeartbeatAction::kLost;
-  if (r.status != 200) throw ProtocolError(what, r.status, r.body);
+  if (r.status != 200) throw ProtocolError(what, r);
   json doc = parse_body(what, r);
   std::string action = field<std::string>(what, r, doc, "action");
   if (lease_expiry && doc.contains("lease_expiry") && doc["lease_expiry"].is_string()) *lease_expiry = doc["lease_expiry"];
@@ -147,7 +158,7 @@ UploadOutcome ProtocolClient::upload_result(const std::string& lease_id, const s
     case 200: return UploadOutcome::kAlreadyRecorded;
     case 409: return UploadOutcome::kLost;
     case 422: return UploadOutcome::kRejected;
-    default: throw ProtocolError(what, r.status, r.body);
+    default: throw ProtocolError(what, r);
   }
 }
 
@@ -159,21 +170,21 @@ bool ProtocolClient::report_failure(const std::string& lease_id, const std::stri
   HttpResponse r = call(what, "POST", "/leases/" + segment(lease_id) + "/failure",
                         body.dump(-1, ' ', false, json::error_handler_t::replace), h);
   if (r.status == 409) return false;
-  if (r.status < 200 || r.status >= 300) throw ProtocolError(what, r.status, r.body);
+  if (r.status < 200 || r.status >= 300) throw ProtocolError(what, r);
   return true;
 }
 
 void ProtocolClient::sign_off() {
   const std::string what = "sign-off";
   HttpResponse r = call(what, "POST", "/workers/" + segment(worker_id_) + "/sign-off", "", auth(), 10);
-  if (r.status < 200 || r.status >= 300) throw ProtocolError(what, r.status, r.body);
+  if (r.status < 200 || r.status >= 300) throw ProtocolError(what, r);
 }
 
 bool ProtocolClient::get_blob(const std::string& sha256, const std::function<void(const char*, size_t)>& sink) {
   const std::string what = "blob " + sha256;
   HttpResponse r = http_.download("/blobs/" + segment(sha256), sink, auth(), 6 * 3600);  // stalls end it sooner
   if (r.status == 404) return false;
-  if (r.status != 200) throw ProtocolError(what, r.status, r.body);
+  if (r.status != 200) throw ProtocolError(what, r);
   return true;
 }
 

@@ -17,10 +17,16 @@ namespace bakefarm {
 class ProtocolError : public std::runtime_error {
  public:
   ProtocolError(const std::string& call, long status, const std::string& body);
+  // From an answer: keeps the server's message ("detail" of a JSON body) and its Retry-After.
+  ProtocolError(const std::string& call, const HttpResponse& answer);
   long status() const { return status_; }
+  const std::string& detail() const { return detail_; }
+  double retry_after_s() const { return retry_after_s_; }  // negative: the server gave none
 
  private:
   long status_;
+  std::string detail_;
+  double retry_after_s_ = -1;
 };
 
 struct Registration {
@@ -84,29 +90,51 @@ class ProtocolClient {
 
 namespace bakefarm {
 
+// Why a call is retried, for the log: no answer (status 0), or a retryable answer with the
+// server's message and, when it gave one, its Retry-After.
+struct RetryReason {
+  long status = 0;
+  std::string message;
+  double delay_s = 0;
+  bool server_delay = false;  // delay_s is the server's Retry-After (plus jitter)
+};
+
 // Retries `f` (one protocol call) while there is no answer (TransportError) or the answer is a
-// retryable status (5xx, 429), sleeping backoff.next() between tries; throws Stopped when
-// `stop` turns true. Other answers and errors go to the caller.
+// retryable status (5xx, 429); throws Stopped when `stop` turns true. Other answers and errors
+// go to the caller. Between tries it sleeps the server's Retry-After if it gave one, else
+// backoff.next(); after no answer, the sleep ends early (and the back-off restarts) as soon as
+// `contact` hears an answer to any other call: the server is back.
 template <class F>
 auto retry_protocol(F&& f, Backoff& backoff, const std::function<bool()>& stop,
-                    const std::function<void(const std::string& why, double delay_s)>& on_retry = {}) -> decltype(f()) {
+                    const std::function<void(const RetryReason&)>& on_retry = {},
+                    const ServerContact* contact = nullptr) -> decltype(f()) {
   while (true) {
     if (stop && stop()) throw Stopped();
-    std::string why;
+    RetryReason why;
+    const uint64_t answers_before = contact ? contact->answers() : 0;
     try {
       auto result = f();
       backoff.reset();
       return result;
     } catch (const TransportError& e) {
       if (e.aborted() && stop && stop()) throw Stopped();
-      why = e.what();
+      why.message = e.what();
     } catch (const ProtocolError& e) {
       if (!retryable_status(e.status())) throw;
-      why = e.what();
+      why.status = e.status();
+      why.message = e.detail();
+      why.server_delay = e.retry_after_s() >= 0;
+      if (why.server_delay) why.delay_s = backoff.after(e.retry_after_s());
     }
-    double delay = backoff.next();
-    if (on_retry) on_retry(why, delay);
-    if (!sleep_unless(delay, stop)) throw Stopped();
+    if (!why.server_delay) why.delay_s = backoff.next();
+    if (on_retry) on_retry(why);
+    std::function<bool()> wake = stop;
+    if (why.status == 0 && contact)
+      wake = [&] { return (stop && stop()) || contact->answers() != answers_before; };
+    if (!sleep_unless(why.delay_s, wake)) {
+      if (stop && stop()) throw Stopped();
+      backoff.reset();  // woken by contact
+    }
   }
 }
 
