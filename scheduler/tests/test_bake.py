@@ -156,13 +156,14 @@ def test_find_worker_order_with_fake_worker(fake_worker, monkeypatch, tmp_path):
 
 
 def test_usage_errors_single_line(capsys, zone_dir):
-    for argv in ([], ["frobnicate"], ["bake"], ["bake", str(zone_dir), "--out", "x", "--products", "light"],
+    for argv in (["frobnicate"], ["bake"], ["bake", str(zone_dir), "--out", "x", "--products", "light"],
                  ["bake", str(zone_dir), "--out", "x", "--samples", "0"], ["examples"],
                  ["bake", str(zone_dir), "--out", "x", "--quality", "ultra"]):
         rc = main(argv)
         err = capsys.readouterr().err
         assert rc == 2, argv
         assert len(err.strip().splitlines()) == 1 and err.startswith("bakefarm: error: "), (argv, err)
+    assert main([]) == 2  # bare `bakefarm`: the list of commands (tests/test_cli_errors.py)
     assert main(["--help"]) == 0
 
 
