@@ -26,6 +26,7 @@ __all__ = [
     "parse_products",
     "levels_for",
     "tiles_for",
+    "count_jobs",
     "job_id",
     "plan_jobs",
     "group_jobs",
@@ -75,6 +76,12 @@ def tiles_for(size: int, tile_size: int) -> list[dict]:
     return out
 
 
+def count_jobs(zone: Zone, products: Sequence[str] | str = PRODUCTS) -> int:
+    """How many jobs :func:`plan_jobs` makes, by arithmetic (nothing is built)."""
+    return sum(((zone.level_size(k) + zone.bake.tile_size - 1) // zone.bake.tile_size) ** 2
+               for p in parse_products(products) for k in levels_for(zone, p))
+
+
 def job_id(zone: Zone | str, tod: str | None, product: str, level: int, tx: int, ty: int) -> str:
     name = zone if isinstance(zone, str) else zone.name
     part = "geom" if product in GEOMETRY_PRODUCTS or tod is None else tod
@@ -89,13 +96,18 @@ def plan_jobs(
     out_dir: Path | str | None = None,
     *,
     samples: int | None = None,
+    max_jobs: int | None = None,
 ) -> list[dict]:
     """All jobs of one bake, grouped by (product, level) in canonical order.
 
     ``samples`` overrides the quality's sample count.  If ``out_dir`` is given
-    the jobs are also written to ``out_dir/jobs/jobs.jsonl``.
+    the jobs are also written to ``out_dir/jobs/jobs.jsonl``.  More than ``max_jobs``
+    jobs: ValueError before any is built.
     """
     products = parse_products(products)
+    if max_jobs is not None and (n_jobs := count_jobs(zone, products)) > max_jobs:
+        raise ValueError(f"{zone.name}: {n_jobs:,} jobs ({', '.join(products)}), more than the {max_jobs:,} "
+                         "one bake may have: raise [bake] tile_size")
     if "irradiance" in products and lighting is None:
         raise ValueError("the irradiance product needs a lighting file (time of day)")
     n = zone.samples(quality) if samples is None else int(samples)

@@ -16,10 +16,18 @@ half a blob and a duplicate write is harmless.
 ``open_store(spec)`` makes a store from a settings string: a directory path,
 ``file:///dir`` or ``s3://bucket/prefix`` (endpoint, region and credentials
 from boto3's usual environment, or ``?endpoint_url=...`` in the spec).
+
+A write the store cannot take now -- the disk is full or read-only, S3 refuses or is
+unreachable -- raises :class:`StoreUnavailable` (message ``store full: <path> (...)``):
+a temporary condition the caller answers with "retry later", never a bad request.
+Streamed writes (:meth:`BlobStore.put_stream`) hash while they write into a temporary
+file and move it into place only when the hash matches, so a request body is never held
+in memory.
 """
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import io
 import os
@@ -34,6 +42,11 @@ __all__ = [
     "BlobError",
     "BlobNotFound",
     "BlobHashMismatch",
+    "BlobTooLarge",
+    "StoreUnavailable",
+    "BlobWriter",
+    "storage_failure",
+    "storage_errors",
     "check_sha256",
     "sha256_bytes",
     "BlobStore",
@@ -56,6 +69,45 @@ class BlobNotFound(BlobError, KeyError):
 
 class BlobHashMismatch(BlobError, ValueError):
     pass
+
+
+class BlobTooLarge(BlobError, ValueError):
+    def __init__(self, limit: int):
+        super().__init__(f"more than {limit} bytes (the limit)")
+        self.limit = limit
+
+
+#: errno -> what it means for a store: the conditions that pass (space freed, remounted rw)
+STORAGE_ERRNOS = {
+    errno.ENOSPC: "full",
+    errno.EDQUOT: "full (quota exceeded)",
+    errno.EFBIG: "full (file too large for the file system)",
+    errno.EROFS: "read-only",
+    errno.EACCES: "not writable (permission denied)",
+    errno.EPERM: "not writable (operation not permitted)",
+    errno.EIO: "failing (I/O error)",
+}
+
+
+class StoreUnavailable(BlobError):
+    """The store (or the disk under the farm's data) cannot take this write now: full,
+    read-only, unreachable.  Temporary: retry later; nothing was stored."""
+
+    def __init__(self, path: str, reason: str, detail: str = ""):
+        super().__init__(f"store {reason}: {path}" + (f" ({detail})" if detail else ""))
+        self.path = path
+        self.reason = reason
+
+
+def storage_failure(exc: BaseException, path: str | Path | None = None) -> StoreUnavailable | None:
+    """``exc`` as a :class:`StoreUnavailable` when it is a disk condition that may pass
+    (ENOSPC, EDQUOT, EROFS, EACCES, EPERM, EIO), else None (a bug or bad input)."""
+    if isinstance(exc, StoreUnavailable):
+        return exc
+    if isinstance(exc, OSError) and exc.errno in STORAGE_ERRNOS:
+        where = str(path or exc.filename or "?")
+        return StoreUnavailable(where, STORAGE_ERRNOS[exc.errno], exc.strerror or "")
+    return None
 
 
 def check_sha256(sha: str) -> str:
@@ -112,6 +164,24 @@ class BlobStore:
             self._put_file(actual, Path(path))
         return actual
 
+    def put_stream(self, chunks: Iterable[bytes], sha: str, limit: int | None = None) -> int:
+        """Store the bytes of ``chunks`` (blocks, never joined in memory), which must hash to
+        ``sha``; at most ``limit`` bytes (BlobTooLarge at once past it).  Returns the size."""
+        with self.writer(sha, limit) as w:
+            for block in chunks:
+                w.write(block)
+            w.commit()
+        return w.size
+
+    def writer(self, sha: str, limit: int | None = None) -> "BlobWriter":
+        """A :class:`BlobWriter` for a blob that must hash to ``sha`` (a context manager:
+        leaving it without ``commit()`` stores nothing)."""
+        return BlobWriter(self, check_sha256(sha), limit)
+
+    def probe(self) -> None:
+        """Write and delete a small object: StoreUnavailable when the store takes no writes."""
+        self._probe(b"bakefarm store probe %d\n" % os.getpid())
+
     def get_bytes(self, sha: str) -> bytes:
         with self.open(sha) as f:
             return f.read()
@@ -128,20 +198,21 @@ class BlobStore:
     def get_file(self, sha: str, dest: Path | str) -> Path:
         """Copy a blob to ``dest`` atomically, verifying its hash on the way."""
         dest = Path(dest)
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        h = hashlib.sha256()
-        fd, tmp = tempfile.mkstemp(dir=dest.parent, prefix=f".{dest.name}.")
-        try:
-            with os.fdopen(fd, "wb") as out:
-                for block in self.iter_chunks(sha):
-                    h.update(block)
-                    out.write(block)
-            if h.hexdigest() != sha:
-                raise BlobHashMismatch(f"blob {sha} is corrupt in the store (hashes to {h.hexdigest()})")
-            os.replace(tmp, dest)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with storage_errors(dest.parent):
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            h = hashlib.sha256()
+            fd, tmp = tempfile.mkstemp(dir=dest.parent, prefix=f".{dest.name}.")
+            try:
+                with os.fdopen(fd, "wb") as out:
+                    for block in self.iter_chunks(sha):
+                        h.update(block)
+                        out.write(block)
+                if h.hexdigest() != sha:
+                    raise BlobHashMismatch(f"blob {sha} is corrupt in the store (hashes to {h.hexdigest()})")
+                os.replace(tmp, dest)
+            except BaseException:
+                Path(tmp).unlink(missing_ok=True)
+                raise
         return dest
 
     def delete(self, sha: str) -> None:
@@ -164,6 +235,18 @@ class BlobStore:
             Path(tmp).unlink(missing_ok=True)
 
     def _put_file(self, sha: str, path: Path) -> None:  # pragma: no cover
+        raise NotImplementedError
+
+    def _spool(self) -> "_Spool":
+        """A temporary file that :meth:`_Spool.commit` moves into the store (the default:
+        in the system's temporary folder, then ``_put_file``)."""
+        return _Spool(self, None)
+
+    def _commit_spool(self, sha: str, path: Path) -> None:
+        if not self._has(sha):
+            self._put_file(sha, path)
+
+    def _probe(self, data: bytes) -> None:  # pragma: no cover - interface
         raise NotImplementedError
 
     def _open(self, sha: str) -> BinaryIO:  # pragma: no cover
@@ -200,15 +283,36 @@ class LocalStore(BlobStore):
 
     def _write_atomic(self, sha: str, write) -> None:
         dest = self.path(sha)
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=self._tmp, prefix=sha[:16] + ".")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                write(f)
-            os.replace(tmp, dest)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with storage_errors(self.root):
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=self._tmp, prefix=sha[:16] + ".")
+            try:
+                with os.fdopen(fd, "wb") as f:
+                    write(f)
+                os.replace(tmp, dest)
+            except BaseException:
+                Path(tmp).unlink(missing_ok=True)
+                raise
+
+    def _spool(self) -> "_Spool":
+        return _Spool(self, self._tmp, self.root)  # same file system: commit is a rename
+
+    def _commit_spool(self, sha: str, path: Path) -> None:
+        dest = self.path(sha)
+        with storage_errors(self.root):
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(path, dest)
+
+    def _probe(self, data: bytes) -> None:
+        with storage_errors(self.root):
+            fd, tmp = tempfile.mkstemp(dir=self._tmp, prefix="probe.")
+            try:
+                with os.fdopen(fd, "wb") as f:
+                    f.write(data)
+                    f.flush()
+                    os.fsync(f.fileno())
+            finally:
+                Path(tmp).unlink(missing_ok=True)
 
     def _put_bytes(self, sha: str, data: bytes) -> None:
         self._write_atomic(sha, lambda f: f.write(data))
@@ -274,11 +378,27 @@ class S3Store(BlobStore):
         h = self._head(sha)
         return None if h is None else int(h["ContentLength"])
 
+    def _s3_write(self, key: str, call) -> None:
+        from botocore.exceptions import BotoCoreError, ClientError
+        from boto3.exceptions import S3UploadFailedError
+
+        try:
+            call()
+        except (ClientError, BotoCoreError, S3UploadFailedError) as e:
+            raise StoreUnavailable(f"s3://{self.bucket}/{key}", "refused the write", str(e)) from None
+
     def _put_bytes(self, sha: str, data: bytes) -> None:
-        self.client.put_object(Bucket=self.bucket, Key=self.key(sha), Body=data)
+        key = self.key(sha)
+        self._s3_write(key, lambda: self.client.put_object(Bucket=self.bucket, Key=key, Body=data))
 
     def _put_file(self, sha: str, path: Path) -> None:
-        self.client.upload_file(str(path), self.bucket, self.key(sha))
+        key = self.key(sha)
+        self._s3_write(key, lambda: self.client.upload_file(str(path), self.bucket, key))
+
+    def _probe(self, data: bytes) -> None:
+        key = f"{self.prefix}probe/{os.getpid()}"
+        self._s3_write(key, lambda: self.client.put_object(Bucket=self.bucket, Key=key, Body=data))
+        self._s3_write(key, lambda: self.client.delete_object(Bucket=self.bucket, Key=key))
 
     def _open(self, sha: str) -> BinaryIO:
         from botocore.exceptions import ClientError
@@ -295,6 +415,89 @@ class S3Store(BlobStore):
 
     def _delete(self, sha: str) -> None:
         self.client.delete_object(Bucket=self.bucket, Key=self.key(sha))
+
+
+class storage_errors:
+    """Turn the OSErrors of a full / read-only disk under ``path`` into StoreUnavailable."""
+
+    def __init__(self, path: str | Path | None):
+        self.path = path
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        if exc is not None and not isinstance(exc, StoreUnavailable):
+            failure = storage_failure(exc, self.path)
+            if failure is not None:
+                raise failure from exc
+        return False
+
+
+class BlobWriter:
+    """A blob being streamed in: each ``write`` hashes the block, checks the size limit and
+    appends it to a temporary file (in the store's folder for a LocalStore); ``commit()``
+    checks the hash and moves the file into place (atomic), else nothing is stored."""
+
+    def __init__(self, store: BlobStore, sha: str, limit: int | None):
+        self.store, self.sha, self.limit = store, sha, limit
+        self.size = 0
+        self._hash = hashlib.sha256()
+        self._spool = store._spool()
+
+    def write(self, block: bytes) -> None:
+        self.size += len(block)
+        if self.limit is not None and self.size > self.limit:
+            raise BlobTooLarge(self.limit)
+        self._hash.update(block)
+        self._spool.write(block)
+
+    def hexdigest(self) -> str:
+        return self._hash.hexdigest()
+
+    def commit(self) -> None:
+        if self._hash.hexdigest() != self.sha:
+            raise BlobHashMismatch(f"the body hashes to {self._hash.hexdigest()}, not {self.sha}")
+        self._spool.commit(self.sha)
+
+    def close(self) -> None:
+        self._spool.close()
+
+    def __enter__(self) -> "BlobWriter":
+        return self
+
+    def __exit__(self, kind, exc, tb) -> bool:
+        self.close()
+        return False
+
+
+class _Spool:
+    """A temporary file; ``commit(sha)`` moves it into the store, ``close()`` removes it
+    (if still there)."""
+
+    def __init__(self, store: BlobStore, directory: Path | None, shown: Path | None = None):
+        self.store = store
+        self.shown = shown or directory or Path(tempfile.gettempdir())
+        with storage_errors(self.shown):
+            fd, tmp = tempfile.mkstemp(dir=directory, prefix="upload.")
+        self.path = Path(tmp)
+        self.file = os.fdopen(fd, "wb")
+
+    def write(self, block: bytes) -> None:
+        with storage_errors(self.shown):
+            self.file.write(block)
+
+    def commit(self, sha: str) -> None:
+        with storage_errors(self.shown):
+            self.file.close()  # flushes: a full disk shows here at the latest
+        self.store._commit_spool(sha, self.path)
+
+    def close(self) -> None:
+        try:
+            self.file.close()
+        except OSError:
+            pass
+        self.path.unlink(missing_ok=True)
 
 
 class _Closing(io.RawIOBase):

@@ -52,6 +52,9 @@ __all__ = [
     "sha256_file",
     "content_hash",
     "sun_direction",
+    "jobs_per_product",
+    "MIN_TILE_SIZE",
+    "MAX_JOBS_PER_BAKE",
 ]
 
 NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_-]{0,63}$")
@@ -64,6 +67,12 @@ MAX_RESOLUTION = 8192
 MAX_EXTENT = 100_000.0  # metres: largest bounds size, largest |height|
 MAX_COORD = 1.0e7  # metres: largest |coordinate| anywhere
 MAX_SAMPLES = 1 << 20
+#: Bounds on the work one bake creates (docs/asset-format.md, "Limits"): a job of fewer texels
+#: costs more in lease, upload and bookkeeping than it bakes, and the job count bounds what
+#: one submission makes the scheduler store and track.  The scheduler may set a lower or
+#: higher job limit (BAKEFARM_MAX_JOBS_PER_BAKE); ``bakefarm validate`` uses this default.
+MIN_TILE_SIZE = 8
+MAX_JOBS_PER_BAKE = 20_000
 MAX_BOUNCES = 1024
 MAX_SUN_RADIUS = 20.0  # degrees (the real sun: 0.27); the baker accepts up to 0.5 rad
 MAX_POWER = 1.0e12  # W
@@ -705,8 +714,9 @@ def _check_geometry_file(gpath: Path, root: Path, shown_base: Path) -> list[Path
 # --------------------------------------------------------------------------- zone
 
 
-def load_zone(zone_dir: Path | str) -> Zone:
-    """Load and validate ``zone_dir/zone.toml`` and the zone's geometry files."""
+def load_zone(zone_dir: Path | str, *, max_jobs: int = MAX_JOBS_PER_BAKE) -> Zone:
+    """Load and validate ``zone_dir/zone.toml`` and the zone's geometry files.  ``max_jobs``:
+    the most jobs one product of the zone may cut into (:data:`MAX_JOBS_PER_BAKE`)."""
     given = Path(zone_dir)
     root = Path(os.path.abspath(given))
     if not root.exists():
@@ -799,6 +809,10 @@ def load_zone(zone_dir: Path | str) -> Zone:
             min_valid_fraction=bk.number("min_valid_fraction", bake.min_valid_fraction, lo=0.0, hi=1.0),
             tile_size=bk.integer("tile_size", bake.tile_size, lo=1, hi=MAX_RESOLUTION),
         )
+        if bake.tile_size < MIN_TILE_SIZE:
+            raise bk.error("tile_size", f"{bake.tile_size} is smaller than {MIN_TILE_SIZE}: a job of fewer than "
+                                        f"{MIN_TILE_SIZE}x{MIN_TILE_SIZE} texels costs more to lease and upload "
+                                        "than it bakes")
         bk.finish()
 
     quality = dict(Zone.__dataclass_fields__["quality"].default)
@@ -831,6 +845,15 @@ def load_zone(zone_dir: Path | str) -> Zone:
         levels = list(auto_levels_cached(tuple((g.path, g.sha256) for g in geometry),
                                          (x0, z0, x1, z1), resolution, n))
 
+    jobs = jobs_per_product(resolution, len(levels), bake.tile_size)
+    if jobs > max_jobs:
+        fits = next(t for t in (1 << k for k in range(3, 15)) if jobs_per_product(resolution, len(levels), t)
+                    <= max_jobs) if jobs_per_product(resolution, len(levels), resolution) <= max_jobs else None
+        hint = f": use tile_size >= {fits}" if fits else ": use fewer levels or a smaller resolution"
+        raise AssetError(shown, "bake.tile_size",
+                         f"tile_size {bake.tile_size} at resolution {resolution} with {len(levels)} levels cuts "
+                         f"a bake into {jobs:,} jobs, more than the {max_jobs:,} one bake may have{hint}")
+
     return Zone(
         name=name,
         root=root,
@@ -846,6 +869,13 @@ def load_zone(zone_dir: Path | str) -> Zone:
         levels_auto=levels_auto,
         resolution_auto=resolution_auto,
     )
+
+
+def jobs_per_product(resolution: int, levels: int, tile_size: int) -> int:
+    """Jobs of one product baked at every level (irradiance, ao: the most of any product),
+    counted without planning them: level k is ``resolution >> k`` texels a side, cut into
+    ceil(size / tile_size)^2 tiles (bakefarm.plan.tiles_for)."""
+    return sum(((max(1, resolution >> k) + tile_size - 1) // tile_size) ** 2 for k in range(levels))
 
 
 def _zone_geometry(t: _Fields, root: Path, shown: str, base: Path) -> tuple[GeometryFile, ...]:

@@ -14,12 +14,13 @@ from fastapi.responses import JSONResponse
 from bakefarm import __version__
 from bakefarm.queue.db import make_engine, migrate
 from bakefarm.queue.machine import Farm, FarmConfig
-from bakefarm.store import open_store
+from bakefarm.store import StoreUnavailable, open_store
 
 from .logs import log, setup_logging
 from .metrics import FarmMetrics
 from .routers import bakes, blobs, health, metrics, workers
 from .routers import vcs as vcs_router
+from .routers.common import store_unavailable_handler
 from .settings import Settings
 from .state import Assembler, FarmState, Notifier
 
@@ -123,6 +124,7 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
             "detail": detail, "field": field,
             "errors": [{"loc": list(e.get("loc", ())), "msg": e.get("msg"), "type": e.get("type")} for e in errs]})
 
+    app.add_exception_handler(StoreUnavailable, store_unavailable_handler)  # 507: full / read-only store
     for r in (workers.router, bakes.router, blobs.router, health.router, metrics.router, vcs_router.router):
         app.include_router(r)
     return app

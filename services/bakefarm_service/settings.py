@@ -7,6 +7,8 @@ from pathlib import Path
 from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from bakefarm.zones import MAX_JOBS_PER_BAKE
+
 __all__ = ["Settings"]
 
 
@@ -30,8 +32,16 @@ class Settings(BaseSettings):
     max_wait_s: float = Field(60.0, gt=0, le=60)
     artist_priority: int = Field(10, ge=1, le=1_000_000)
     commit_priority: int = Field(1, ge=1, le=1_000_000)
-    max_result_bytes: int = Field(256 << 20, ge=1024)
-    max_blob_bytes: int = Field(4 << 30, ge=1024)
+    max_result_bytes: int = Field(256 << 20, ge=1024, description="largest result upload (bytes)")
+    max_blob_bytes: int = Field(2 << 30, ge=1024, description="largest blob upload (bytes): streamed to a "
+                                                              "temporary file in the store, never held in memory")
+    max_jobs_per_bake: int = Field(MAX_JOBS_PER_BAKE, ge=1, le=10_000_000,
+                                   description="most jobs one submission may create (zone.toml [bake] tile_size "
+                                               "and resolution decide the count); checked before planning")
+    assembly_retry_s: float = Field(5.0, gt=0, le=3600, description="first wait before an assembly that met a "
+                                                                    "full or read-only disk is retried (doubles)")
+    assembly_retry_max_s: float = Field(300.0, gt=0, le=86400, description="longest wait between such retries")
+    health_probe_s: float = Field(2.0, ge=0, le=600, description="how long /health reuses a store probe")
     expiry_check_s: float = Field(1.0, gt=0, le=60, description="period of the lease expiry task")
     log_level: str = Field("INFO")
     public_url: str | None = Field(None, description="URL shown to users (default: from the request)")

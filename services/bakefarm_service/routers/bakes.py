@@ -17,7 +17,7 @@ from ..logs import log
 from ..schemas import AttemptPublic, BakeCreate, BakeDetail, BakePublic, JobPublic, Output, Problem, Progress
 from ..state import iso
 from ..zonework import ZoneInputError, bake_key, materialise, plan_bake, to_protocol
-from .common import API, http_error
+from .common import API, http_error, off_loop
 
 router = APIRouter(prefix=API, tags=["bakes"])
 BakeId = Annotated[str, Path(pattern=r"^[0-9a-f]{32}$")]
@@ -47,14 +47,19 @@ def _unprocessable(detail: str, field: str | None) -> JSONResponse:
 @router.post("/bakes", status_code=201, response_model=BakePublic,
              responses={200: {"model": BakePublic, "description": "identical inputs were baked or are baking: "
                                                                   "that bake"},
-                        401: {"model": Problem}, 403: {"model": Problem}, 422: {"model": Problem}})
+                        401: {"model": Problem}, 403: {"model": Problem},
+                        422: {"model": Problem, "description": "bad zone input, or more jobs than max_jobs_per_bake "
+                                                               "(field names the zone file's bake.tile_size)"},
+                        507: {"model": Problem, "description": "the store is full or read-only: retry later"}})
 async def create_bake(body: BakeCreate, st: State, caller: SubmitAuth):
     files = [f.model_dump() for f in body.files]
     tod = body.tod if body.product == "irradiance" else None
 
     def prepare():
         zone_dir = materialise(st.store, st.settings.zones_path, body.zone, files)
-        zone, lighting, jobs = plan_bake(zone_dir, tod, body.product, body.quality, body.samples)
+        # bounded: the job count is checked by arithmetic before planning builds the list
+        zone, lighting, jobs = plan_bake(zone_dir, tod, body.product, body.quality, body.samples,
+                                         max_jobs=st.settings.max_jobs_per_bake)
         docs = [to_protocol(j, zone, lighting) for j in jobs]
         return docs, bake_key(zone, lighting, body.product, body.quality, body.samples, jobs)
 
@@ -67,36 +72,52 @@ async def create_bake(body: BakeCreate, st: State, caller: SubmitAuth):
     except ValueError as e:
         return _unprocessable(str(e), None)
     if not body.force:
-        existing = await st.run(st.farm.find_bake, key)
+        existing = await off_loop(st, st.farm.find_bake, key)
         if existing is not None:
-            row = await st.run(st.farm.bake, existing["id"])
+            row = await off_loop(st, st.farm.bake, existing["id"])
             return JSONResponse(status_code=200, content=bake_public(row, deduplicated=True).model_dump())
+
+    def create():
+        bake_id = st.farm.create_bake(zone=body.zone, tod=tod, product=body.product, quality=body.quality,
+                                      source=body.source, source_ref=body.source_ref, priority=body.priority,
+                                      samples=body.samples, jobs=docs, key=key, inputs=files)
+        # a resubmit of a bake whose jobs were done (it failed, or was cancelled, later): the
+        # same key means the same job documents, so their results are the same bytes
+        # (``force`` asks for a bake from scratch)
+        if body.force:
+            return bake_id, 0
+        earlier = {name: r for name, r in st.farm.done_results(key).items() if st.store.has(r[0])}
+        reused = st.farm.adopt_results(bake_id, earlier) if earlier else 0
+        return bake_id, reused
+
     try:
-        bake_id = await st.run(st.farm.create_bake, zone=body.zone, tod=tod, product=body.product,
-                               quality=body.quality, source=body.source, source_ref=body.source_ref,
-                               priority=body.priority, samples=body.samples, jobs=docs, key=key, inputs=files)
+        bake_id, reused = await off_loop(st, create)
     except FarmError as e:
         raise http_error(e) from None
     log.info("bake queued", extra={"event": "bake_queued", "bake_id": bake_id, "zone": body.zone, "tod": tod,
-                                   "product": body.product, "source": body.source, "jobs": len(docs)})
-    return bake_public(await st.run(st.farm.bake, bake_id))
+                                   "product": body.product, "source": body.source, "jobs": len(docs),
+                                   "reused": reused})
+    if reused and st.assembler is not None:
+        st.assembler.kick()
+    return bake_public(await off_loop(st, st.farm.bake, bake_id))
 
 
 @router.get("/bakes", response_model=list[BakePublic])
 async def list_bakes(st: State, limit: Annotated[int, Query(ge=1, le=1000)] = 200,
                      state: Annotated[list[str] | None, Query(description="only bakes in these states")] = None):
-    rows = await st.run(st.farm.list_bakes, limit, state)
+    rows = await off_loop(st, st.farm.list_bakes, limit, state)
     return [bake_public(r) for r in rows]
 
 
 @router.get("/bakes/{bake_id}", response_model=BakeDetail, responses={404: {"model": Problem}})
 async def get_bake(bake_id: BakeId, st: State):
+    def read():
+        return st.farm.bake(bake_id), st.farm.jobs(bake_id), st.farm.attempts(bake_id)
+
     try:
-        row = await st.run(st.farm.bake, bake_id)
+        row, jobs, attempts = await off_loop(st, read)
     except FarmError as e:
         raise http_error(e) from None
-    jobs = await st.run(st.farm.jobs, bake_id)
-    attempts = await st.run(st.farm.attempts, bake_id)
     names = {j["id"]: j["name"] for j in jobs}
     result = json.loads(row["result"]) if row.get("result") else {}
     base = bake_public(row).model_dump()
@@ -118,7 +139,7 @@ async def get_bake(bake_id: BakeId, st: State):
                         409: {"model": Problem}})
 async def cancel_bake(bake_id: BakeId, st: State, caller: SubmitAuth):
     try:
-        row = await st.run(st.farm.cancel_bake, bake_id)
+        row = await off_loop(st, st.farm.cancel_bake, bake_id)
     except FarmError as e:
         raise http_error(e) from None
     log.info("bake cancelled", extra={"event": "bake_cancelled", "bake_id": bake_id})

@@ -148,7 +148,7 @@ def _record_upload(st, worker_id: str, lease_id: str, data: bytes | None, too_bi
             if e.status in (403, 404):
                 raise
         log.warning("result rejected", extra={**extra, "event": "result_rejected", "detail": str(bad)})
-        return 422, {"detail": f"invalid result: {bad}", "field": bad.field}
+        return 422, {"detail": f"invalid result: {bad}", "field": bad.field, "check": getattr(bad, "check", None)}
 
     if too_big is not None:
         return reject(too_big)
