@@ -365,3 +365,13 @@ def test_after_a_restart_workers_online_before_it_count_for_a_lease(engine):
     assert farm.lease(w1).job["job_id"] == "j1"
     assert farm.fail_unrunnable() == 1
     assert "no worker may take it" in farm.bake(b)["message"]
+
+
+def test_a_stop_before_the_first_sweep_is_an_outage_too(farm):
+    w, _ = farm.register_worker("w", "h", "1", 1)
+    bake(farm, 1)
+    farm.grace_leases(sweep_period=1.0)  # the service starts (and will sweep every second)
+    g = farm.lease(w)
+    farm.clock_.t += 60  # stopped before its first sweep
+    assert farm.sweep(period=1.0) == {"expired": 0, "failed": 0}
+    assert farm.heartbeat(w, g.lease_id, 1, 1)[0] == "continue"

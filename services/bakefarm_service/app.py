@@ -63,7 +63,7 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
 
         farm.on_event = on_event
         # the leases workers held while no scheduler ran are not their fault (docs/farm.md)
-        farm.grace_leases("the scheduler started")
+        farm.grace_leases("the scheduler started", sweep_period=s.expiry_check_s if start_background else None)
         # SQLite takes one writer at a time: its calls run on the event loop (FarmState.run).
         workers_n = 1 if engine.url.get_backend_name() == "sqlite" else 8
         st = FarmState(settings=s, farm=farm, store=store, metrics=m,

@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 import hashlib
+import signal
+import threading
 import time
+from datetime import datetime
 
 import httpx
+from sqlalchemy import update
 
 from bakefarm.farm_sim import SimulatedWorker, result_exr
+from bakefarm.queue.models import Job
 from farmkit import (SUBMIT_TOKEN, WORKER_TOKEN, ServeProcess, submit_zone, submitter, wait_bake, wait_until)
 
 
@@ -22,42 +27,107 @@ def detail(url, bake_id):
         return c.get(f"/bakes/{bake_id}").json()
 
 
+class FarmEvents:
+    """The state machine's events of a ThreadServer (its ``on_event`` hook), to wait on."""
+
+    def __init__(self, server):
+        self.farm = server.state.farm
+        self.seen: list[tuple[str, dict]] = []
+        self.cond = threading.Condition()
+        inner = self.farm.on_event
+
+        def hook(kind, fields):
+            inner(kind, fields)
+            with self.cond:
+                self.seen.append((kind, dict(fields)))
+                self.cond.notify_all()
+
+        self.farm.on_event = hook
+
+    def wait(self, kind: str, timeout: float = 60.0, **match) -> dict:
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while True:
+                for k, f in self.seen:
+                    if k == kind and all(f.get(key) == v for key, v in match.items()):
+                        return f
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise AssertionError(f"no {kind} event {match} within {timeout} s: {self.seen[-10:]}")
+                self.cond.wait(left)
+
+
+def stop_past_lease(server, lease_id: str) -> None:
+    """The worker holding ``lease_id`` stopped past its lease: its expiry is moved into the past
+    (what ``lease_seconds`` of silence does, without waiting for it); the server's own
+    expiry sweep then puts the job back."""
+    with server.state.farm.engine.begin() as conn:
+        conn.execute(update(Job.__table__).where(Job.__table__.c.lease_id == lease_id)
+                     .values(lease_expiry=time.time() - 1.0))
+
+
+def lease_expiry(lease) -> float:
+    return datetime.fromisoformat(lease.lease_expiry.replace("Z", "+00:00")).timestamp()
+
+
 def test_simulated_lease_expiry_requeues_and_late_uploads(start_farm, zone):
-    farm = start_farm(lease_seconds=1.0, heartbeat_interval_s=0.2)
+    farm = start_farm()
+    events = FarmEvents(farm)
     (bake,) = submit_zone(farm.url, zone, None, ("height",))  # 4 jobs
     with sim(farm.url, "slow") as a, sim(farm.url, "fast") as b:
         la = a.lease(0)
         job = la.job
-        # a never heartbeats: the lease expires and the job goes back to the queue
-        wait_until(lambda: detail(farm.url, bake["bake_id"])["progress"]["queued"] == 4, 20, "requeue")
+        # a stops past its lease: the sweep puts the job back in the queue
+        stop_past_lease(farm, la.lease_id)
+        events.wait("requeued", lease_id=la.lease_id, outcome="expired")
         assert a.heartbeat(la, 1, 2).status_code == 409
-        # a is never given that job again; b gets it
-        seen = []
-        while (l := a.lease(0)) is not None:
-            seen.append(l.job["job_id"])
-            assert a.complete(l).status_code == 201
-        assert job["job_id"] not in seen and len(seen) == 3
-        lb = b.lease(0)
-        assert lb.job["job_id"] == job["job_id"]
-        # a's late upload with other bytes: 409 (the lease is lost, nothing recorded)
-        r = a.upload(la, result_exr(job, width=job["tile"]["width"]) + b"junk")
-        assert r.status_code in (409, 422)
-        r = a.upload(la, result_exr(job))  # valid bytes, but b holds the lease and no result is recorded
-        assert r.status_code == 409
-        assert b.complete(lb).status_code == 201
-        # now a's identical late upload is accepted harmlessly, and not recorded again
+        # nobody leased it again: a's late upload is a valid result if it verifies
+        r = a.upload(la, result_exr(job, width=3))
+        assert r.status_code == 422 and r.json()["field"] == "body", r.text  # checked like any upload
         r = a.upload(la, result_exr(job))
+        assert r.status_code == 201, r.text
+        r = a.upload(la, result_exr(job))  # done once: the same result again is "identical"
         assert r.status_code == 200 and r.json()["sha256"] == hashlib.sha256(result_exr(job)).hexdigest()
         r = a.upload(la, result_exr(job, channels=("Y", "valid", "extra")))
         assert r.status_code == 409
+        # a job leased again: the stopped worker's late upload is refused while b holds it
+        la2 = a.lease(0)
+        job2 = la2.job
+        stop_past_lease(farm, la2.lease_id)
+        events.wait("requeued", lease_id=la2.lease_id, outcome="expired")
+        lb = b.lease(0)
+        assert lb.job["job_id"] == job2["job_id"]
+        assert a.upload(la2, result_exr(job2)).status_code == 409  # b holds it, nothing recorded
+        assert b.complete(lb).status_code == 201
+        assert a.upload(la2, result_exr(job2)).status_code == 200  # identical to the recorded one
+        # the expiries hold nothing against a: it bakes the rest
+        assert a.run_until_idle(wait=0) == 2
     d = wait_bake(farm.url, bake["bake_id"])
-    assert d["state"] == "done"
-    mine = [x for x in d["attempts"] if x["job_id"] == job["job_id"]]
-    assert [x["outcome"] for x in mine] == ["expired", "done"]
-    assert sum(1 for x in d["attempts"] if x["outcome"] == "done") == 4
+    assert d["state"] == "done", d["message"]
+    outcomes = {j: [x["outcome"] for x in d["attempts"] if x["job_id"] == j] for j in (job["job_id"], job2["job_id"])}
+    assert outcomes == {job["job_id"]: ["done"], job2["job_id"]: ["expired", "done"]}
+    failures = {j["job_id"]: j["failures"] for j in d["jobs_detail"]}
+    assert (failures[job["job_id"]], failures[job2["job_id"]]) == (0, 1)  # a recorded late result is no failure
     m = httpx.get(farm.url + "/metrics").text
-    assert 'bakefarm_requeues_total{reason="expired"} 1.0' in m
-    assert 'bakefarm_results_total{outcome="identical"} 1.0' in m
+    assert 'bakefarm_requeues_total{reason="expired"} 2.0' in m
+    assert 'bakefarm_results_total{outcome="identical"} 2.0' in m
+
+
+def test_simulated_single_worker_stopped_past_its_lease_still_finishes(start_farm, zone):
+    """Row 2: the only worker stopped past its lease used to be excluded from the job for
+    good: the bake hung in running with one job queued."""
+    farm = start_farm()
+    events = FarmEvents(farm)
+    (bake,) = submit_zone(farm.url, zone, None, ("height",))
+    with sim(farm.url, "solo") as w:
+        lease = w.lease(0)
+        stop_past_lease(farm, lease.lease_id)
+        events.wait("requeued", lease_id=lease.lease_id, outcome="expired")
+        assert w.heartbeat(lease, 1, 2).status_code == 409
+        assert w.run_until_idle(wait=0) == 4
+    d = wait_bake(farm.url, bake["bake_id"])
+    assert d["state"] == "done", d["message"]
+    assert [a["outcome"] for a in d["attempts"] if a["job_id"] == lease.job["job_id"]] == ["expired", "done"]
 
 
 def test_simulated_job_failing_everywhere_fails_after_max_attempts(start_farm, zone):
@@ -69,20 +139,87 @@ def test_simulated_job_failing_everywhere_fails_after_max_attempts(start_farm, z
         lease = w.lease(0)
         target = target or lease.job["job_id"]
         assert lease.job["job_id"] == target  # the same (first) job each time: the others are excluded
-        r = w.fail(lease, f"segfault on w{i}", bad_input=(i == 0))
+        r = w.fail(lease, f"segfault on w{i}")
         assert r.status_code == 200
         assert r.json()["state"] == ("failed" if i == 2 else "queued")
     d = wait_bake(farm.url, bake["bake_id"])
     assert d["state"] == "failed"
     for i in range(3):
         assert f"segfault on w{i}" in d["message"]
-    assert "failed after 3 attempts" in d["message"] and "bad input: segfault on w0" in d["message"]
+    assert "failed after 3 attempts" in d["message"]
     job = next(j for j in d["jobs_detail"] if j["job_id"] == target)
     assert job["state"] == "failed" and job["failures"] == 3
     assert {j["state"] for j in d["jobs_detail"] if j["job_id"] != target} == {"cancelled"}
     assert workers[3].lease(0) is None  # nothing left to do
     for w in workers:
         w.close()
+
+
+def test_simulated_bad_input_fails_the_bake_at_once_with_the_workers_message(start_farm, zone):
+    """Row 2: bad input used to be retried and blocklisted every worker within 0.05 s; the bake
+    sat with its jobs queued and no message."""
+    farm = start_farm()
+    (bake,) = submit_zone(farm.url, zone, None, ("height",))
+    why = "zones/plaza/geometry/city.glb: accessor 3 past its buffer"
+    with sim(farm.url, "w0") as w0, sim(farm.url, "w1") as w1:
+        held = w1.lease(0)
+        lease = w0.lease(0)
+        r = w0.fail(lease, why, bad_input=True)
+        assert r.status_code == 200 and r.json()["state"] == "failed", r.text
+        d = detail(farm.url, bake["bake_id"])
+        assert d["state"] == "failed"
+        assert f"{lease.job['job_id']} failed: bad input: {why}" in d["message"], d["message"]
+        job = next(j for j in d["jobs_detail"] if j["job_id"] == lease.job["job_id"])
+        assert (job["state"], job["failures"]) == ("failed", 1)
+        assert [a["outcome"] for a in d["attempts"] if a["lease_id"] == lease.lease_id] == ["bad_input"]
+        assert w1.heartbeat(held, 1, 2).json()["action"] == "abort"
+        # nobody was blocklisted: both bake the next bake
+        (again,) = submit_zone(farm.url, zone, None, ("height",), force=True)
+        assert w0.lease(0).job["job_id"] and w1.lease(0).job["job_id"]
+    m = httpx.get(farm.url + "/metrics").text
+    assert "bakefarm_job_failures_total 1.0" in m
+
+
+def test_simulated_a_job_no_online_worker_may_take_fails_naming_them(start_farm, zone):
+    """Row 2: the one worker failed a job; nothing noticed that nobody else could take it."""
+    farm = start_farm()
+    (bake,) = submit_zone(farm.url, zone, None, ("height",))
+    with sim(farm.url, "solo") as w:
+        lease = w.lease(0)
+        r = w.fail(lease, "out of memory")
+        assert r.status_code == 200 and r.json()["state"] == "failed", r.text
+    d = detail(farm.url, bake["bake_id"])
+    assert d["state"] == "failed"
+    assert f"{lease.job['job_id']} failed: no worker may take it" in d["message"], d["message"]
+    assert f"worker solo ({w.worker_id[:8]}) failed: out of memory" in d["message"]
+
+
+def test_simulated_with_no_worker_online_a_bake_waits_and_says_so(start_farm, zone):
+    farm = start_farm(lease_seconds=2.0, heartbeat_interval_s=0.5)
+    (bake,) = submit_zone(farm.url, zone, None, ("height",))
+    wait_until(lambda: detail(farm.url, bake["bake_id"])["message"] == "waiting: no worker online", 60,
+               "the bake to say that it waits")
+    assert detail(farm.url, bake["bake_id"])["state"] == "queued"
+    with sim(farm.url, "late") as w:
+        wait_until(lambda: detail(farm.url, bake["bake_id"])["message"] == "", 60, "the message to clear")
+        assert w.run_until_idle(wait=0) == 4
+    assert wait_bake(farm.url, bake["bake_id"])["state"] == "done"
+
+
+def test_simulated_worker_states_lost_after_a_lease(start_farm, zone):
+    """Row 9: a killed worker stayed ``online`` for a lease + 60 s."""
+    farm = start_farm(lease_seconds=1.0, heartbeat_interval_s=0.2)
+    url = farm.url + "/api/v1/workers"
+    with sim(farm.url, "here") as w:
+        assert [(x["state"], x["online"]) for x in httpx.get(url).json()] == [("online", True)]
+        wait_until(lambda: httpx.get(url).json()[0]["state"] == "lost", 30, "the silent worker to be lost")
+        assert httpx.get(url).json()[0]["online"] is False
+        m = httpx.get(farm.url + "/metrics").text
+        assert "bakefarm_workers 0.0" in m and 'bakefarm_workers_by_state{state="lost"} 1.0' in m
+        assert w.lease(0) is None  # seen again
+        assert httpx.get(url).json()[0]["state"] == "online"
+        assert w.sign_off().status_code == 204
+    assert httpx.get(url).json()[0]["state"] == "signed_off"
 
 
 def test_simulated_bad_uploads_rejected_and_retried(start_farm, zone):
@@ -179,6 +316,12 @@ def test_malformed_bodies_422_name_the_field(farm, zone):
         lease = w.lease(0)
         r = w.http.post(f"/leases/{lease.lease_id}/heartbeat", json={"done": -1, "total": 4}, headers=w.auth)
         assert r.status_code == 422 and r.json()["field"] == "done"
+        for body, field in (({"done": 2 ** 63, "total": 4}, "done"), ({"done": 0, "total": 2 ** 31}, "total")):
+            r = w.http.post(f"/leases/{lease.lease_id}/heartbeat", json=body, headers=w.auth)
+            assert r.status_code == 422 and r.json()["field"] == field, r.text  # was 500
+        r = w.http.post(f"/leases/{lease.lease_id}/failure", json={"message": "m", "bad_input": "yes"},
+                        headers=w.auth)
+        assert r.status_code == 422 and r.json()["field"] == "bad_input", r.text
         r = w.http.post(f"/leases/{lease.lease_id}/failure", json={"bad_input": True}, headers=w.auth)
         assert r.status_code == 422 and r.json()["field"] == "message"
         r = w.http.post(f"/workers/{w.worker_id}/lease", params={"wait": 61}, headers=w.auth)
@@ -193,7 +336,8 @@ def test_malformed_bodies_422_name_the_field(farm, zone):
                          ({"files": [{"path": "../../etc/passwd", "sha256": "0" * 64}]}, "files.0.path"),
                          ({"files": [{"path": "/etc/passwd", "sha256": "0" * 64}]}, "files.0.path"),
                          ({"files": [{"path": "zone.toml", "sha256": "XYZ"}]}, "files.0.sha256"),
-                         ({"priority": 0}, "priority"), ({"surprise": 1}, "surprise")):
+                         ({"priority": 0}, "priority"), ({"surprise": 1}, "surprise"),
+                         ({"force": "yes"}, "force"), ({"force": 1}, "force")):
         r = httpx.post(url + "/bakes", json={**good, **patch}, headers=sub)
         assert r.status_code == 422, (patch, r.text)
         assert r.json()["field"] == field, (patch, r.json())
@@ -317,3 +461,53 @@ def test_a_long_poll_whose_client_left_leases_nothing(farm, zone):
         # nothing held against "gone": every job is still there for anyone, none counted as failed
         assert here.run_until_idle(wait=0) == 4
         assert all(j["failures"] == 0 for j in detail(farm.url, bake["bake_id"])["jobs_detail"])
+
+
+def test_simulated_three_outages_longer_than_the_lease_charge_nothing(tmp_path, db_url, zone):
+    """Row 3: leases kept their absolute expiry through a scheduler outage, so a worker that
+    baked on through it got 409 and three outages failed the bake.  Here the scheduler is
+    killed (and restarted) or stopped (SIGSTOP) past the lease three times while a worker
+    holds a lease: every lease survives, nothing is counted, the result is byte-identical."""
+    srv = ServeProcess(tmp_path, db_url, "--lease-seconds", "3", "--heartbeat-interval", "0.5").start()
+    try:
+        (bake,) = submit_zone(srv.url, zone, "noon", ("irradiance",))  # 5 jobs
+        w = SimulatedWorker(srv.url, WORKER_TOKEN, "survivor")
+        w.register()
+        for outage in ("kill", "stop", "kill"):
+            held = w.lease(0)
+            assert held is not None
+            if outage == "kill":
+                srv.kill()
+                srv.proc = None
+            else:
+                srv.proc.send_signal(signal.SIGSTOP)
+            # the worker bakes on; the outage lasts past the lease's expiry
+            wait_until(lambda: time.time() > lease_expiry(held) + 0.5, 30, "the outage to pass the lease")
+            if outage == "kill":
+                srv.start()  # same data folder and database, maybe another port
+                w.http.base_url = srv.url + "/api/v1"
+            else:
+                srv.proc.send_signal(signal.SIGCONT)
+            r = w.heartbeat(held, 3, 8)
+            assert r.status_code == 200 and r.json()["action"] == "continue", (outage, r.status_code, r.text)
+            assert w.complete(held).status_code == 201
+        assert w.run_until_idle(wait=0) == 2
+        d = wait_bake(srv.url, bake["bake_id"])
+        assert d["state"] == "done", d["message"]
+        assert [j["failures"] for j in d["jobs_detail"]] == [0] * 5
+        assert [a["outcome"] for a in d["attempts"]] == ["done"] * 5
+        # the same inputs baked without faults give the same bytes
+        (again,) = submit_zone(srv.url, zone, "noon", ("irradiance",), force=True)
+        assert w.run_until_idle(wait=0) == 5
+        d2 = wait_bake(srv.url, again["bake_id"])
+        assert d2["state"] == "done", d2["message"]
+
+        def images(x):
+            return sorted((o["path"], o["sha256"]) for o in x["outputs"] if o["path"].endswith(".exr"))
+
+        assert images(d) == images(d2) and len(images(d)) >= 2
+        w.close()
+    finally:
+        if srv.proc is not None and srv.proc.poll() is None:
+            srv.proc.send_signal(signal.SIGCONT)
+        srv.stop()

@@ -661,11 +661,17 @@ class Farm:
         return self._tx(tx)
 
     # ------------------------------------------------------------------ outages
-    def grace_leases(self, why: str = "the scheduler started", now: float | None = None) -> int:
+    def grace_leases(self, why: str = "the scheduler started", now: float | None = None, *,
+                     sweep_period: float | None = None) -> int:
         """The scheduler was away (it starts, or its sweep stalled longer than a lease): extend
         every live lease to at least now + lease_seconds, so that workers that kept baking
-        through the outage keep their leases.  Returns how many leases were extended."""
+        through the outage keep their leases.  Returns how many leases were extended.
+        ``sweep_period``: the caller sweeps every that many seconds from now on -- outage
+        detection starts now (a stop before the first sweep is an outage too)."""
         now = self.clock() if now is None else now
+        if sweep_period is not None:
+            self._outage_gap = max(self.config.lease_seconds, 3.0 * sweep_period)
+            self._last_sweep = now
         expiry = now + self.config.lease_seconds
 
         def tx(conn, events):
