@@ -76,6 +76,10 @@ bench: build
 bench-farm: build
 	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm.bench farm
 
+# Chaos: a farm bake under worker and scheduler kills, stops past the lease, a full store and racing human pushes, against the fault-free run.
+bench-chaos: build
+	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm.bench chaos
+
 # Speed against accuracy (docs/results/accuracy-*.md): baker vs Mitsuba, estimators, simplifications, stability.
 bench-accuracy: build
 	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm.bench.accuracy

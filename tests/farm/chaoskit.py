@@ -18,8 +18,9 @@ bakes every zone x time of day of the first commit, a script chosen by a seeded 
 * fills the store's tmpfs while jobs are leased, until an upload or the assembly has hit the
   full disk (the server's or a worker's log says so), then frees it,
 
-and humans push commits to the remote with the git CLI: one whenever a bake ends, and a burst
-as fast as git goes once every bake has ended, racing the farm's check-in.
+and humans push commits to the remote with the git CLI: one whenever a bake ends, and then, from
+the moment the last bake assembles, in a tight loop from two clones at once, racing the farm's
+check-in, until it is recorded.
 
 Events decide every step (a lease held by the victim, a lease past its expiry in the database,
 a log line saying the disk is full, the check-in recorded); the clock only bounds a hang.
@@ -302,7 +303,7 @@ class ChaosFarm:
         return {"BAKEFARM_VCS_REPO": "file://" + str(self.remote), "BAKEFARM_VCS_BRANCH": "main",
                 "BAKEFARM_VCS_POLL_INTERVAL_S": "1", "BAKEFARM_VCS_QUALITY": "preview",
                 "BAKEFARM_VCS_SAMPLES": str(self.plan.samples), "BAKEFARM_VCS_AUTHOR_NAME": FARM_NAME,
-                "BAKEFARM_VCS_AUTHOR_EMAIL": FARM_EMAIL, "BAKEFARM_VCS_PUSH_ATTEMPTS": "20"}
+                "BAKEFARM_VCS_AUTHOR_EMAIL": FARM_EMAIL}
 
     def start_scheduler(self) -> None:
         p = self.plan
@@ -467,11 +468,8 @@ class ChaosFarm:
         self._note(f"SIGCONT {name}: its lease had ended in the database")
 
     def restart_scheduler(self) -> None:
-        def mid_job():  # a worker half-way through a job: it finishes its tile during the outage
-            return bool(self.db("SELECT id FROM jobs WHERE state = 'leased' AND progress_done > 0")) \
-                or self.all_bakes_ended()
-
-        self._wait(mid_job, "a leased job with progress")
+        # any leased job: its tile (well under a second at these sizes) finishes during the outage
+        self._wait(lambda: self.leased() or self.all_bakes_ended(), "a leased job")
         if not self.leased():
             self._note("restart: skipped, every bake had ended")
             return
@@ -541,7 +539,9 @@ class ChaosFarm:
                     seen_ended = ended
                     self._push(*self.rng.choice(clones))
                     continue
-                if len(rows) >= len(self.plan.products()) and ended == len(rows):
+                # the last bake assembling: its end starts the check-in, so the race starts now
+                if len(rows) >= len(self.plan.products()) and ended >= len(rows) - 1 \
+                        and all(s in TERMINAL or s == "assembling" for _, s, _ in rows):
                     break
                 time.sleep(0.05)
             if self.plan.push_burst:
@@ -551,7 +551,8 @@ class ChaosFarm:
 
     def _race_the_checkin(self, clones) -> None:
         """Every human pushes in a tight loop, each from its own thread, from the moment the last
-        bake ended until the farm's check-in is recorded (then once more), at most push_burst in all."""
+        bake began assembling until the farm's check-in is recorded (then once more), at most
+        push_burst in all."""
         budget = [self.plan.push_burst]
         lock = threading.Lock()
 

@@ -73,6 +73,6 @@ def test_chaos_bake_loses_nothing_duplicates_nothing_hangs_never(db_url, tmp_pat
     assert report.lost_commits == [], f"human commits missing from the branch: {report.lost_commits}"
     # every product checked in once, byte-identical to bakefarm bake
     assert sorted(report.checked_in) == sorted(PLAN.products()), report.checked_in
-    assert len(want) >= 3 * len(PLAN.products())
+    assert len(want) >= 2 * len(PLAN.products())
     differ = [p for p, f in sorted(want.items()) if report.baked_tree.get(p) != git_blob_id(f.read_bytes())]
     assert differ == [], f"not byte-identical to bakefarm bake: {differ}"

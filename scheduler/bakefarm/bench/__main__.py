@@ -16,7 +16,9 @@ def main(argv=None) -> int:
     parser.add_argument("names", nargs="*", help="benchmark names (default: all)")
     parser.add_argument("--out", type=Path, help="also write the Markdown reports here")
     args = parser.parse_args(argv)
-    modules = [importlib.import_module(m) for m in BENCHMARKS]
+    # long benchmarks run only when named (python -m bakefarm.bench chaos)
+    on_request = ("bakefarm.bench.chaos",) if args.names else ()
+    modules = [importlib.import_module(m) for m in BENCHMARKS + on_request]
     chosen = [m for m in modules if not args.names or m.NAME in args.names]
     if not chosen:
         print(f"no benchmark named {args.names}; have {[m.NAME for m in modules]}", file=sys.stderr)
