@@ -93,20 +93,20 @@ class StoreUnavailable(BlobError):
     """The store (or the disk under the farm's data) cannot take this write now: full,
     read-only, unreachable.  Temporary: retry later; nothing was stored."""
 
-    def __init__(self, path: str, reason: str, detail: str = ""):
-        super().__init__(f"store {reason}: {path}" + (f" ({detail})" if detail else ""))
+    def __init__(self, path: str, reason: str, detail: str = "", what: str = "store"):
+        super().__init__(f"{what} {reason}: {path}" + (f" ({detail})" if detail else ""))
         self.path = path
         self.reason = reason
 
 
-def storage_failure(exc: BaseException, path: str | Path | None = None) -> StoreUnavailable | None:
+def storage_failure(exc: BaseException, path: str | Path | None = None, what: str = "store") -> StoreUnavailable | None:
     """``exc`` as a :class:`StoreUnavailable` when it is a disk condition that may pass
     (ENOSPC, EDQUOT, EROFS, EACCES, EPERM, EIO), else None (a bug or bad input)."""
     if isinstance(exc, StoreUnavailable):
         return exc
     if isinstance(exc, OSError) and exc.errno in STORAGE_ERRNOS:
         where = str(path or exc.filename or "?")
-        return StoreUnavailable(where, STORAGE_ERRNOS[exc.errno], exc.strerror or "")
+        return StoreUnavailable(where, STORAGE_ERRNOS[exc.errno], exc.strerror or "", what)
     return None
 
 
@@ -198,7 +198,7 @@ class BlobStore:
     def get_file(self, sha: str, dest: Path | str) -> Path:
         """Copy a blob to ``dest`` atomically, verifying its hash on the way."""
         dest = Path(dest)
-        with storage_errors(dest.parent):
+        with storage_errors(dest.parent, "disk"):  # the copy's destination, outside the store
             dest.parent.mkdir(parents=True, exist_ok=True)
             h = hashlib.sha256()
             fd, tmp = tempfile.mkstemp(dir=dest.parent, prefix=f".{dest.name}.")
@@ -420,15 +420,15 @@ class S3Store(BlobStore):
 class storage_errors:
     """Turn the OSErrors of a full / read-only disk under ``path`` into StoreUnavailable."""
 
-    def __init__(self, path: str | Path | None):
-        self.path = path
+    def __init__(self, path: str | Path | None, what: str = "store"):
+        self.path, self.what = path, what
 
     def __enter__(self):
         return self
 
     def __exit__(self, kind, exc, tb):
         if exc is not None and not isinstance(exc, StoreUnavailable):
-            failure = storage_failure(exc, self.path)
+            failure = storage_failure(exc, self.path, self.what)
             if failure is not None:
                 raise failure from exc
         return False
