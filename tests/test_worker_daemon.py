@@ -602,6 +602,7 @@ def test_spooled_result_is_uploaded_first_after_a_restart(worker, stub, daemons,
         assert stub.sign_offs == [] and d1.logged("not signing off: a finished result is still spooled for the next start")
     cache = tmp_path / "cache"
     assert "L1.exr" in spool_files(cache) and "L1.json" in spool_files(cache)
+    assert (cache / "spool" / "L1.json").stat().st_mode & 0o077 == 0  # it holds the session token
     assert stub.results == {}
 
     stub.upload_status = None
@@ -691,3 +692,36 @@ def test_run_help_and_bad_command_line(worker):
     out = subprocess.run([str(worker), "run", "--token", "t"], capture_output=True, text=True,
                          env={**os.environ, "BAKEFARM_WORKER_TOKEN": ""})
     assert out.returncode == 2 and "--server" in out.stderr
+
+
+@pytest.mark.parametrize("token_via", ["env", "file", "argv"])
+def test_tokens_stay_out_of_the_process_list_and_the_logs(worker, stub, daemons, tmp_path, token_via):
+    """The worker token comes from BAKEFARM_WORKER_TOKEN or a 0600 --token-file; --token still
+    works, with a warning, and is blanked in argv once read. No log line carries the worker token
+    or the session token, also when calls fail (an upload refused, the server down)."""
+    geometry = city(tmp_path)
+    stub.add_job(farm_job(stub, geometry, "secret", resolution=16, samples=8)[0])
+    stub.upload_status, stub.refusals_left = 503, 1
+    d = start(worker, stub, tmp_path, daemons, token_via=token_via)
+    stub.wait(lambda: "L1" in stub.results, what="the result")
+    cmdline = Path(f"/proc/{d.proc.pid}/cmdline").read_bytes()
+    assert WORKER_TOKEN.encode() not in cmdline
+    stub.stop()
+    wait_for(lambda: any(line["msg"] == "server unreachable, retrying" for line in d.lines()), what="lease retries")
+    d.proc.send_signal(signal.SIGTERM)
+    assert d.wait() == 0
+    assert len(stub.registrations) == 1  # the token it was given was accepted
+    text = d.log_path.read_text()
+    [session] = list(stub.sessions)
+    assert WORKER_TOKEN not in text and session not in text
+    assert d.logged("--token puts the worker token in the process list, where every user of this machine can "
+                    "read it; pass it in BAKEFARM_WORKER_TOKEN or --token-file instead") == (token_via == "argv")
+
+
+def test_token_file_errors_name_the_file(worker, tmp_path):
+    empty = tmp_path / "empty.token"
+    empty.write_text("\n")
+    for path, why in ((tmp_path / "nowhere.token", "cannot read"), (empty, "holds no token")):
+        out = subprocess.run([str(worker), "run", "--server", "http://127.0.0.1:1", "--token-file", str(path)],
+                             capture_output=True, text=True, env={**os.environ, "BAKEFARM_WORKER_TOKEN": ""})
+        assert out.returncode == 2 and str(path) in out.stderr and why in out.stderr, out.stderr

@@ -2,7 +2,7 @@
 
     bakefarm serve   [--host H] [--port P] [--data DIR] [--db URL] [--store DIR|s3://...]
                      [--worker-token T] [--submit-token T] [--lease-seconds S] ...
-    bakefarm worker  --count N [--server URL] [--token T] [--worker PATH] [-- EXTRA ARGS]
+    bakefarm worker  --count N [--server URL] [--token-file PATH] [--worker PATH] [-- EXTRA ARGS]
     bakefarm submit  ZONE_DIR [--tod NAME] [--products LIST] [--quality Q] [--samples N]
                      [--source artist|commit] [--ref TEXT] [--priority W] [--wait] [--out DIR]
     bakefarm status  [--json] [--once] [--bake ID]
@@ -67,7 +67,10 @@ def register(sub) -> None:
     w = sub.add_parser("worker", help="start N local C++ workers (bakefarm-worker run)")
     w.add_argument("--count", type=_positive_int, default=1, metavar="N")
     w.add_argument("--server", metavar="URL")
-    w.add_argument("--token", metavar="T", help="the farm's worker token ($BAKEFARM_WORKER_TOKEN)")
+    w.add_argument("--token-file", metavar="PATH", type=Path,
+                   help="file holding the farm's worker token (else $BAKEFARM_WORKER_TOKEN)")
+    w.add_argument("--token", metavar="T",
+                   help="the token itself: visible to every user in the process list; prefer the above")
     w.add_argument("--worker", metavar="PATH", help="bakefarm-worker binary")
     w.add_argument("extra", nargs=argparse.REMAINDER, help="after --: more arguments for bakefarm-worker run")
     w.set_defaults(run=cmd_worker)
@@ -268,6 +271,25 @@ def check_worker_token(args) -> None:
             _check(r, "worker", token_env="BAKEFARM_WORKER_TOKEN")
 
 
+def _worker_token(args) -> str:
+    from .cli import UsageError
+
+    if args.token_file is not None:
+        try:
+            token = args.token_file.read_text().splitlines()[0].strip() if args.token_file.stat().st_size else ""
+        except OSError as e:
+            raise UsageError(f"--token-file {args.token_file}: cannot read: {e.strerror}") from None
+        if not token:
+            raise UsageError(f"--token-file {args.token_file}: the first line holds no token")
+        if args.token_file.stat().st_mode & 0o077:
+            print(f"warning: {args.token_file} is readable by other users; chmod 600 it", file=sys.stderr)
+        return token
+    if args.token:
+        print("warning: --token puts the worker token in the process list, where every user of this machine "
+              "can read it; use BAKEFARM_WORKER_TOKEN or --token-file", file=sys.stderr)
+    return _token(args, "BAKEFARM_WORKER_TOKEN")
+
+
 def cmd_worker(args) -> int:
     from .bake import find_worker
     from .cli import UsageError
@@ -275,11 +297,15 @@ def cmd_worker(args) -> int:
     exe = find_worker(args.worker)
     if not _worker_has_run(exe):
         raise UsageError(f"{exe} has no 'run' command (the worker daemon): rebuild it")
+    token = _worker_token(args)
+    args.token = token  # the probe below authenticates with it too (it is not put in any argv)
     check_worker_token(args)
-    token = _token(args, "BAKEFARM_WORKER_TOKEN")
     extra = [a for a in (args.extra or []) if a != "--"]
-    cmd = [str(exe), "run", "--server", _server(args), "--token", token] + extra
-    procs = [subprocess.Popen(cmd) for _ in range(args.count)]
+    # The token goes to the children in their environment (readable only by this user), never
+    # in argv: /proc/PID/cmdline is world-readable.
+    cmd = [str(exe), "run", "--server", _server(args)] + extra
+    env = {**os.environ, "BAKEFARM_WORKER_TOKEN": token}
+    procs = [subprocess.Popen(cmd, env=env) for _ in range(args.count)]
     print(f"started {args.count} worker{'s' if args.count > 1 else ''}: "
           f"{' '.join(str(p.pid) for p in procs)} -> {_server(args)}", file=sys.stderr, flush=True)
 
@@ -323,7 +349,8 @@ def _check(r, what: str, *, token_env: str | None = None):
         detail, field = problem_detail(r)
         url = r.request.url
         raise ApiError(what, r.status_code, detail, f"{url.scheme}://{url.netloc.decode()}",
-                       field=None if r.status_code == 404 else field, token_env=token_env)
+                       field=None if r.status_code == 404 else field, token_env=token_env,
+                       scheduler="json" in r.headers.get("content-type", ""))
     return r
 
 

@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import threading
+from pathlib import Path
+
+import httpx
+import pytest
 
 from bakefarm.farm_sim import SimulatedWorker
-from farmkit import BAKEFARM, SUBMIT_TOKEN, WORKER_TOKEN
+from farmkit import BAKEFARM, SUBMIT_TOKEN, WORKER_TOKEN, wait_until
 
 
 def bakefarm(*args, env=None, timeout=120):
@@ -68,3 +73,57 @@ def test_submit_wait_out_and_status(farm, zone, tmp_path):
     assert r.returncode == 0 and "plaza-noon-irradiance-L0-T0_0" in r.stdout
     r = bakefarm("cancel", rows[0]["bake_id"], env=env)
     assert r.returncode == 1 and "already done" in r.stderr
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        kids += [int(k) for k in (task / "children").read_text().split()]
+    return kids
+
+
+def _cmdline(pid: int) -> bytes:
+    return Path(f"/proc/{pid}/cmdline").read_bytes()
+
+
+@pytest.mark.parametrize("how", ["env", "file", "flag"])
+def test_worker_command_keeps_the_token_out_of_the_children_s_command_lines(farm, tmp_path, how):
+    """`bakefarm worker` hands the token to each bakefarm-worker in its environment (readable by
+    this user only), never in argv: /proc/PID/cmdline is world-readable."""
+    env = {k: v for k, v in os.environ.items() if k != "BAKEFARM_WORKER_TOKEN"}
+    args = [BAKEFARM, "worker", "--count", "1", "--server", farm.url]
+    if how == "env":
+        env["BAKEFARM_WORKER_TOKEN"] = WORKER_TOKEN
+    elif how == "file":
+        token_file = tmp_path / "worker.token"
+        token_file.touch(mode=0o600)
+        token_file.write_text(WORKER_TOKEN + "\n")
+        args += ["--token-file", str(token_file)]
+    else:
+        args += ["--token", WORKER_TOKEN]
+    log = open(tmp_path / "worker.log", "wb")
+    parent = subprocess.Popen([*args, "--", "--wait", "1", "--cache", str(tmp_path / "cache")],
+                              stdout=log, stderr=subprocess.STDOUT, env=env)
+    try:
+        online = wait_until(lambda: [w for w in httpx.get(farm.url + "/api/v1/workers").json() if w["online"]],
+                            60, "the worker to register")
+        assert len(online) == 1  # registered with the token it was given
+        children = _children(parent.pid)
+        assert len(children) == 1
+        child = children[0]
+        assert b"bakefarm-worker" in _cmdline(child)
+        assert WORKER_TOKEN.encode() not in _cmdline(child)
+        assert b"--token" not in _cmdline(child).split(b"\0")
+        assert f"BAKEFARM_WORKER_TOKEN={WORKER_TOKEN}".encode() in Path(f"/proc/{child}/environ").read_bytes().split(b"\0")
+        if how != "flag":  # with --token the parent's own argv has it: the warning says so
+            assert WORKER_TOKEN.encode() not in _cmdline(parent.pid)
+        parent.send_signal(signal.SIGTERM)
+        assert parent.wait(60) == 0
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+            parent.wait()
+        log.close()
+    out = (tmp_path / "worker.log").read_text()
+    assert WORKER_TOKEN not in out  # neither the CLI nor the worker's log lines print it
+    assert ("--token puts the worker token in the process list" in out) == (how == "flag")
