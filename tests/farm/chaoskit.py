@@ -504,13 +504,14 @@ class ChaosFarm:
         self.report.store_full += 1
         self._note(f"store filled during {moment} ({n >> 20} MiB of filler)")
 
-        def hit():
-            text = self._logs_since(sizes)
-            return any(w in text for w in DISK_FULL_WORDS) or self.all_bakes_ended()
+        def said_full() -> bool:  # a log line about the full disk (from the assembler, for that moment)
+            lines = self._logs_since(sizes).splitlines()
+            return any(any(w in line for w in DISK_FULL_WORDS) and (moment == "upload" or "assembl" in line.lower())
+                       for line in lines)
 
         try:
-            self._wait(hit, "a write to hit the full store", timeout=120)
-            if any(w in self._logs_since(sizes) for w in DISK_FULL_WORDS):
+            self._wait(lambda: said_full() or self.all_bakes_ended(), "a write to hit the full store", timeout=120)
+            if said_full():
                 self.report.store_full_hit += 1
                 self._note("a log said the store is full")
             else:

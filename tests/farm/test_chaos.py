@@ -40,16 +40,15 @@ def chaos_inputs(tmp_path_factory):
     zones = base / "template-work" / "zones"
     want: dict[str, Path] = {}
     for zone in PLAN.zones:
-        for i, tod in enumerate(PLAN.tods):
-            products = ("irradiance", "ao", "height") if i == 0 else ("irradiance",)
-            out = reference_bake(zones / zone, tod, base / "reference" / zone / tod, PLAN.samples, ",".join(products))
-            for product in products:
-                folder = f"baked/{zone}/{tod}" if product == "irradiance" else f"baked/{zone}"
-                want[f"{folder}/{product}.exr"] = out / f"{product}.exr"
-                for kind in ("contact", "section"):
-                    preview = out / "previews" / f"{product}_{kind}.png"
-                    if preview.is_file():
-                        want[f"{folder}/{product}_{kind}.png"] = preview
+        # one product a call: a section preview shows what else was baked with it
+        for tod, product in [(t, "irradiance") for t in PLAN.tods] + [(PLAN.tods[0], "ao"), (PLAN.tods[0], "height")]:
+            out = reference_bake(zones / zone, tod, base / "reference" / zone / tod / product, PLAN.samples, product)
+            folder = f"baked/{zone}/{tod}" if product == "irradiance" else f"baked/{zone}"
+            want[f"{folder}/{product}.exr"] = out / f"{product}.exr"
+            for kind in ("contact", "section"):
+                preview = out / "previews" / f"{product}_{kind}.png"
+                if preview.is_file():
+                    want[f"{folder}/{product}_{kind}.png"] = preview
     return template, want
 
 
