@@ -174,3 +174,45 @@ def test_parse_products():
     with pytest.raises(ValueError):
         parse_products("")
     assert job_id("z", "noon", "height", 0, 1, 2) == "z-geom-height-L0-T1_2"
+
+
+@pytest.mark.parametrize("resolution,tile", [(32, 16), (32, 8), (64, 32), (64, 64), (128, 8)])
+def test_count_jobs_is_the_planned_count(tmp_path, resolution, tile):
+    from bakefarm.plan import count_jobs
+
+    toml = zonekit.ZONE_TOML.replace("resolution = 32", f"resolution = {resolution}").replace(
+        "tile_size = 16", f"tile_size = {tile}")
+    zone = load_zone(zonekit.make_zone(tmp_path, zone_toml=toml))
+    light = load_lighting(zone, "noon")
+    for products in (("irradiance",), ("ao",), ("height",), ("irradiance", "ao", "height")):
+        assert count_jobs(zone, products) == len(plan_jobs(zone, light, products))
+
+
+def test_work_per_bake_is_bounded_before_planning(tmp_path):
+    """issue 9 row 5: resolution 512 with tile_size 1 made 349,504 jobs.  Now the zone is
+    refused by arithmetic, naming the field, with the count, the limit and a tile size that fits."""
+    from bakefarm.zones import AssetError
+
+    base = zonekit.ZONE_TOML.replace("resolution = 32", "resolution = 512")
+    with pytest.raises(AssetError) as e:
+        load_zone(zonekit.make_zone(tmp_path / "a", zone_toml=base.replace("tile_size = 16", "tile_size = 1")))
+    assert e.value.field == "bake.tile_size" and "smaller than 8" in str(e.value)
+    zdir = zonekit.make_zone(tmp_path / "b", zone_toml=base.replace("tile_size = 16", "tile_size = 8"))
+    zone = load_zone(zdir)  # 4096 + 1024 + 256 ... jobs: allowed by default
+    with pytest.raises(AssetError) as e:
+        load_zone(zdir, max_jobs=1000)
+    assert e.value.field == "bake.tile_size", e.value
+    assert "more than the 1,000 one bake may have: use tile_size >= " in str(e.value), e.value
+    with pytest.raises(ValueError, match="more than the 10 one bake may have"):
+        plan_jobs(zone, None, ("ao",), max_jobs=10)
+
+
+def test_validate_cli_names_the_job_limit(tmp_path, capsys):
+    from bakefarm.cli import main
+
+    toml = zonekit.ZONE_TOML.replace("resolution = 32", "resolution = 8192").replace(
+        "tile_size = 16", "tile_size = 16")
+    zdir = zonekit.make_zone(tmp_path, zone_toml=toml)
+    code = main(["validate", str(zdir)])
+    err = capsys.readouterr().err
+    assert code != 0 and "bake.tile_size" in err and "one bake may have" in err, err
