@@ -13,7 +13,7 @@ DEMO_DIR  := out/demo
 APT_PACKAGES := glslang-tools build-essential cmake ninja-build pkg-config git python3 python3-venv python3-dev \
   libembree-dev libopenimageio-dev openimageio-tools libopenexr-dev libglm-dev libtbb-dev \
   libtinygltf-dev libtinyobjloader-dev nlohmann-json3-dev libcurl4-openssl-dev libssl-dev libgtest-dev \
-  libbenchmark-dev postgresql libllvm19 clang libclang-rt-14-dev
+  libbenchmark-dev postgresql libllvm19 clang libclang-rt-14-dev libstb-dev
 
 .PHONY: help setup build test test-cpp test-python demo bench bench-accuracy clean bench-placement
 
@@ -60,7 +60,7 @@ test-cpp: build
 test-python: build
 	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m pytest -q scheduler/tests tests
 
-test: test-cpp test-python
+test: test-cpp test-python fuzz-smoke
 
 # The example asset repo as a bare remote + clone, the farm (SQLite, local store, 2 workers)
 # watching it, an artist's edit pushed, exactly the affected products rebaked and checked in
@@ -90,3 +90,20 @@ clean:
 # Level placement study + memory comparison (docs/results.md); about 35 minutes on 2 cores.
 bench-placement: build
 	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm.placement_study --out out/placement-study --samples 512 --threads 2
+
+# Fuzzing of the parsers that take outside input (docs/fuzzing.md): atheris for the Python ones,
+# libFuzzer (clang, ASan + UBSan) for the worker's glTF loading, in its own build dir.
+FUZZ_BUILD   := build/fuzz
+FUZZ_SECONDS ?= 300
+.PHONY: fuzz-build fuzz-smoke fuzz
+fuzz-build: setup
+	@test -f $(FUZZ_BUILD)/build.ninja || cmake -S fuzz/cpp -B $(FUZZ_BUILD) -G Ninja -DCMAKE_CXX_COMPILER=clang++
+	cmake --build $(FUZZ_BUILD)
+
+# Bounded (a fixed number of executions per harness from the committed seeds), in make test.
+fuzz-smoke: fuzz-build
+	$(PYTHON) fuzz/run.py --smoke
+
+# The long run: FUZZ_SECONDS per harness, one at a time, keeping its finds in build/fuzz/work.
+fuzz: fuzz-build
+	$(PYTHON) fuzz/run.py --seconds $(FUZZ_SECONDS)
