@@ -94,7 +94,7 @@ def _server_commands(zone: Path, worker: Path) -> dict[str, list[str]]:
         "submit": ["submit", str(zone), "--tod", "noon", "--token", SUBMIT_TOKEN],
         "submit --wait": ["submit", str(zone), "--products", "height", "--wait", "--token", SUBMIT_TOKEN],
         "cancel": ["cancel", "abc123", "--token", SUBMIT_TOKEN],
-        "worker": ["worker", "--count", "2", "--worker", str(worker), "--token", WORKER_TOKEN],
+        "worker": ["worker", "--count", "2", "--worker", str(worker)],  # token: BAKEFARM_WORKER_TOKEN
     }
 
 
@@ -109,11 +109,12 @@ def test_every_command_with_a_server_option_is_checked_against_a_down_server(tmp
 def test_down_server_is_one_line_naming_the_server_setting(tmp_path, worker, how):
     zone = make_zone(tmp_path / "zones")
     url = f"http://127.0.0.1:{closed_port()}"
+    tokens = {"BAKEFARM_WORKER_TOKEN": WORKER_TOKEN}  # (--token would add a warning line: argv is public)
     for what, argv in _server_commands(zone, worker).items():
         if how == "flag":
-            r = run(*argv, "--server", url)
+            r = run(*argv, "--server", url, env=tokens)
         else:
-            r = run(*argv, env={"BAKEFARM_SERVER": url})
+            r = run(*argv, env={**tokens, "BAKEFARM_SERVER": url})
         line = one_error_line(r, 1, url, "connection refused", "--server", "BAKEFARM_SERVER", "bakefarm serve")
         assert what.split()[0] in ("status", "submit", "cancel", "worker"), line
 
@@ -158,11 +159,13 @@ def test_wrong_tokens_are_one_line_naming_the_token_setting(start_farm, tmp_path
         (["submit", str(zone), "--products", "height", "--token", bad], "BAKEFARM_SUBMIT_TOKEN", "401"),
         (["submit", str(zone), "--products", "height", "--token", WORKER_TOKEN], "BAKEFARM_SUBMIT_TOKEN", "403"),
         (["cancel", "0" * 32, "--token", bad], "BAKEFARM_SUBMIT_TOKEN", "401"),
-        (["worker", "--worker", str(worker), "--token", bad], "BAKEFARM_WORKER_TOKEN", "401"),
-        (["worker", "--worker", str(worker), "--token", SUBMIT_TOKEN], "BAKEFARM_WORKER_TOKEN", "403"),
+        # the worker's token from the environment (--token would add a warning: argv is public)
+        (["worker", "--worker", str(worker)], "BAKEFARM_WORKER_TOKEN", "401", bad),
+        (["worker", "--worker", str(worker)], "BAKEFARM_WORKER_TOKEN", "403", SUBMIT_TOKEN),
     ]
-    for argv, env_name, status in cases:
-        line = one_error_line(run(*argv, env=env), 1, "--token", env_name, f"HTTP {status}", farm.url)
+    for argv, env_name, status, *worker_token in cases:
+        extra = {"BAKEFARM_WORKER_TOKEN": worker_token[0]} if worker_token else {}
+        line = one_error_line(run(*argv, env={**env, **extra}), 1, "--token", env_name, f"HTTP {status}", farm.url)
         assert "refused the token" in line
     # the token from the environment: the same line
     r = run("submit", str(zone), "--products", "height", env={**env, "BAKEFARM_SUBMIT_TOKEN": bad})
@@ -315,3 +318,20 @@ def test_server_gone_during_submit_wait_is_one_line(start_farm, tmp_path):
     out, err = proc.communicate(timeout=120)
     r = subprocess.CompletedProcess(proc.args, proc.returncode, first + out, err)
     one_error_line(r, 1, farm.url, "--server", "BAKEFARM_SERVER")
+
+
+def test_a_server_that_is_not_the_scheduler_is_one_line_naming_the_server_setting(tmp_path):
+    """--server pointing at some other web server (Python's http.server on loopback)."""
+    import http.server
+
+    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), http.server.SimpleHTTPRequestHandler)
+    t = threading.Thread(target=httpd.serve_forever, daemon=True)
+    t.start()
+    url = f"http://127.0.0.1:{httpd.server_address[1]}"
+    try:
+        for argv in (["status"], ["cancel", "abc123", "--token", SUBMIT_TOKEN]):
+            line = one_error_line(run(*argv, "--server", url), 1, url, "--server", "BAKEFARM_SERVER", "HTTP 404")
+            assert "not as the scheduler does" in line and "<" not in line  # no HTML in the line
+    finally:
+        httpd.shutdown()
+        httpd.server_close()

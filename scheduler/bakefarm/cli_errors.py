@@ -51,13 +51,17 @@ class ApiError(CliError):
     ``token_env``/``token_flag`` name where the credential of this call comes from."""
 
     def __init__(self, what: str, status: int, detail: str, server: str, *, field: str | None = None,
-                 token_env: str | None = None, token_flag: str = "--token"):
+                 token_env: str | None = None, token_flag: str = "--token", scheduler: bool = True):
         self.what, self.status, self.detail, self.server, self.field = what, status, detail, server, field
+        self.scheduler = scheduler  # False: the answer was not the scheduler's (not JSON)
         super().__init__(f"{what}: {self._explain(token_env, token_flag)}")
 
     def _explain(self, token_env: str | None, token_flag: str) -> str:
         said = f"{self.detail} (field {self.field})" if self.field else self.detail
         at = f"the scheduler at {self.server}"
+        if not self.scheduler and self.status < 500:
+            return (f"the server at {self.server} answered HTTP {self.status} ({said[:120]}), not as the scheduler "
+                    "does: is --server / BAKEFARM_SERVER the scheduler's URL?")
         if self.status in (401, 403):
             if token_env is None:
                 return f"{at} refused the call (HTTP {self.status}: {said})"
@@ -86,7 +90,8 @@ def problem_detail(response) -> tuple[str, str | None]:
     try:
         body = response.json()
     except ValueError:
-        return (one_line(response.text[:300]) or response.reason_phrase or "no detail"), None
+        text = "" if "html" in response.headers.get("content-type", "") else one_line(response.text[:300])
+        return (text or response.reason_phrase or "no detail"), None
     if not isinstance(body, dict):
         return one_line(str(body)[:300]), None
     detail = body.get("detail") or body.get("title") or "no detail"
