@@ -111,6 +111,13 @@ class GltfReader {
     return m;
   }
 
+  // An index from the file is checked before use: a bad one is the file's error, not ours.
+  const tinygltf::Accessor& accessor(int index, const std::string& field) const {
+    if (index < 0 || index >= static_cast<int>(model_.accessors.size()))
+      fail(field, "accessor index " + std::to_string(index) + " out of range");
+    return model_.accessors[index];
+  }
+
   // Bytes of accessor `index` with its stride, after bounds checks.
   const unsigned char* accessor_data(int index, const std::string& field, size_t element_size,
                                      size_t& count, size_t& stride) const {
@@ -142,7 +149,7 @@ class GltfReader {
     auto pos_it = prim.attributes.find("POSITION");
     if (pos_it == prim.attributes.end()) fail(field + ".attributes.POSITION", "missing");
     const std::string pos_field = field + ".attributes.POSITION";
-    const tinygltf::Accessor& pos_acc = model_.accessors.at(pos_it->second);
+    const tinygltf::Accessor& pos_acc = accessor(pos_it->second, pos_field);
     if (pos_acc.componentType != TINYGLTF_COMPONENT_TYPE_FLOAT || pos_acc.type != TINYGLTF_TYPE_VEC3)
       fail(pos_field, "must be a float VEC3 accessor");
     size_t vcount = 0, vstride = 0;
@@ -150,7 +157,7 @@ class GltfReader {
 
     std::vector<uint32_t> idx;
     if (prim.indices >= 0) {
-      const tinygltf::Accessor& ia = model_.accessors.at(prim.indices);
+      const tinygltf::Accessor& ia = accessor(prim.indices, field + ".indices");
       size_t size = ia.componentType == TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE    ? 1
                     : ia.componentType == TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT ? 2
                     : ia.componentType == TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT   ? 4
@@ -162,8 +169,15 @@ class GltfReader {
       idx.resize(icount);
       for (size_t i = 0; i < icount; ++i) {
         const unsigned char* p = idata + i * istride;
-        uint32_t v = size == 1 ? *p : size == 2 ? *reinterpret_cast<const uint16_t*>(p)
-                                                : *reinterpret_cast<const uint32_t*>(p);
+        // memcpy: a file's offsets need not be aligned, and a misaligned load is undefined
+        uint32_t v = *p;
+        if (size == 2) {
+          uint16_t v16;
+          std::memcpy(&v16, p, 2);
+          v = v16;
+        } else if (size == 4) {
+          std::memcpy(&v, p, 4);
+        }
         if (v >= vcount)
           fail(field + ".indices", "index " + std::to_string(v) + " at " + std::to_string(i) +
                                        " is past the " + std::to_string(vcount) + " vertices");
