@@ -74,6 +74,7 @@ SUN_AZIMUTHS = (45.0, 135.0, 225.0, 315.0)
 # most (characters, decals, ground particles).
 GROUND_LEVELS = (1.0, 3.0, 6.0)
 _AZIMUTHS = 8
+MAX_SPLIT_TRIANGLES = 1 << 21  # bounds the height field's work and memory (~150 MB) on any input
 
 
 # --------------------------------------------------------------------------- geometry
@@ -216,10 +217,13 @@ def height_field(geom: Geometry, bounds: Sequence[float], grid: int = GRID) -> n
     cx, cz = (x1 - x0) / grid, (z1 - z0) / grid
     lim = 0.5 * min(cx, cz)
     H = np.full(grid * grid, -np.inf)
-    t = geom.triangles
-    # keep triangles whose xz bounding box meets the bounds
-    lo, hi = t.min(axis=1), t.max(axis=1)
-    t = t[(hi[:, 0] >= x0) & (lo[:, 0] <= x1) & (hi[:, 2] >= z0) & (lo[:, 2] <= z1)]
+
+    def meeting_bounds(t: np.ndarray) -> np.ndarray:
+        """The triangles whose xz bounding box meets the bounds."""
+        lo, hi = t.min(axis=1), t.max(axis=1)
+        return t[(hi[:, 0] >= x0) & (lo[:, 0] <= x1) & (hi[:, 2] >= z0) & (lo[:, 2] <= z1)]
+
+    t = meeting_bounds(geom.triangles)
 
     def deposit(pts: np.ndarray) -> None:
         ix = np.floor((pts[:, 0] - x0) / cx).astype(np.int64)
@@ -245,7 +249,11 @@ def height_field(geom: Geometry, bounds: Sequence[float], grid: int = GRID) -> n
         b = t[np.arange(len(t)), (longest + 1) % 3]
         c = t[np.arange(len(t)), (longest + 2) % 3]
         mid = 0.5 * (a + b)
-        t = np.concatenate([np.stack([a, mid, c], axis=1), np.stack([mid, b, c], axis=1)])
+        # Halves outside the bounds are dropped at once: a ground plane far larger than the zone
+        # would otherwise double 40 times (2^40 triangles, fuzz/corpus/gltf_python).
+        t = meeting_bounds(np.concatenate([np.stack([a, mid, c], axis=1), np.stack([mid, b, c], axis=1)]))
+        if len(t) > MAX_SPLIT_TRIANGLES:  # slivers: stop refining; their corners still count
+            break
     if len(t):
         deposit(t.reshape(-1, 3))
     return H.reshape(grid, grid)

@@ -8,8 +8,10 @@ albedo clamped to 0.999 like the baker.
 
 from __future__ import annotations
 
+import base64
 import json
 import struct
+import urllib.parse
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -41,7 +43,10 @@ def _read_glb(path: Path) -> tuple[dict, bytes]:
         bufs = doc.get("buffers", [])
         if len(bufs) != 1 or "uri" not in bufs[0]:
             raise ValueError(f"{path}: only single-buffer .gltf files are supported")
-        return doc, (path.parent / bufs[0]["uri"]).read_bytes()
+        uri = bufs[0]["uri"]
+        if uri.startswith("data:"):  # zones.py accepts embedded buffers: read them too
+            return doc, base64.b64decode(uri.split(",", 1)[1])
+        return doc, (path.parent / urllib.parse.unquote(uri)).read_bytes()
     magic, _version, _length = struct.unpack_from("<4sII", data, 0)
     if magic != b"glTF":
         raise ValueError(f"{path}: not a GLB file")
@@ -107,7 +112,20 @@ def _material(doc: dict, index: int | None, ignore_textures: bool, where: str):
 
 
 def load_gltf(path: Path | str, ignore_textures: bool = False) -> list[TriangleGroup]:
+    """Triangles per material; a malformed file raises ValueError naming it."""
     path = Path(path)
+    try:
+        return _load_gltf(path, ignore_textures)
+    except NotImplementedError:
+        raise
+    except (ValueError, KeyError, IndexError, TypeError, AttributeError, OverflowError, RecursionError,
+            struct.error, OSError) as e:
+        if str(e).startswith(f"{path}:"):
+            raise
+        raise ValueError(f"{path}: malformed glTF ({type(e).__name__}: {e})") from None
+
+
+def _load_gltf(path: Path, ignore_textures: bool) -> list[TriangleGroup]:
     doc, blob = _read_glb(path)
     groups: dict[tuple, list[np.ndarray]] = {}
     names: dict[tuple, str] = {}

@@ -1,0 +1,59 @@
+"""Bugs the fuzz harnesses found in the Python parsers (docs/fuzzing.md), one test each.
+
+The inputs are the reproducers committed in fuzz/corpus; tests/test_fuzz_corpus.py also replays
+every corpus file through its harness's property.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bakefarm import placement
+from bakefarm.reference import geometry as reference
+from bakefarm.vcs import webhooks
+
+CORPUS = Path(__file__).resolve().parents[2] / "fuzz" / "corpus"
+
+
+def test_height_field_of_a_ground_far_larger_than_the_zone_is_the_ground():
+    """levels = "auto" on a 3 m zone over the Delft example's 668 m x 468 m ground plane: the
+    split loop kept every half of every triangle, outside the bounds too, and doubled them 40
+    times (the gltf_python harness hung on its first seed). Now the halves outside are dropped."""
+    geom = placement.read_triangles([CORPUS / "gltf_python" / "example-smallest.glb"])
+    assert len(geom.triangles) == 2
+    H = placement.height_field(geom, (-1.0, -1.0, 2.0, 2.0), grid=16)
+    assert H.shape == (16, 16)
+    np.testing.assert_allclose(H, -0.85, atol=1e-6)  # the ground plane's height in every cell
+
+
+def test_height_field_is_unchanged_where_the_geometry_fits_the_bounds():
+    """Dropping halves outside the bounds changes nothing inside them: a unit quad at y = 2 in
+    4 x 4 m bounds covers exactly the cells under it."""
+    quad = np.array([[[0, 2, 0], [1, 2, 1], [1, 2, 0]], [[0, 2, 0], [0, 2, 1], [1, 2, 1]]], np.float64)
+    H = placement.height_field(placement.Geometry(quad), (-2.0, -2.0, 2.0, 2.0), grid=8)
+    covered = np.isfinite(H)
+    assert covered[4:6, 4:6].all() and covered.sum() == 4 + 5  # the 2x2 cells and the edge cells
+    np.testing.assert_allclose(H[covered], 2.0)
+
+
+@pytest.mark.parametrize("name", ["near-accessor-past-buffer.glb", "near-truncated.glb"])
+def test_reference_reader_refuses_a_malformed_glb_naming_the_file(name, tmp_path):
+    """reference.geometry raised bare numpy / struct errors ("buffer is smaller than requested
+    size") that named no file."""
+    path = tmp_path / name
+    path.write_bytes((CORPUS / "gltf_python" / name).read_bytes())
+    with pytest.raises(ValueError, match=f"^{path}: "):
+        reference.load_gltf(path)
+
+
+def test_reference_reader_reads_an_embedded_buffer(tmp_path):
+    """zones.py accepts .gltf files with a data: URI buffer; the reference reader looked for a
+    file called "data:application/..." (FileNotFoundError)."""
+    path = tmp_path / "quad.gltf"
+    path.write_bytes((CORPUS / "gltf_python" / "quad-data-uri.gltf").read_bytes())
+    (group,) = reference.load_gltf(path)
+    assert group.triangles.shape == (2, 3, 3)
