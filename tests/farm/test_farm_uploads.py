@@ -169,7 +169,9 @@ def test_tile_size_one_at_512_is_refused_fast_naming_the_field(start_farm, tmp_p
     z = make_zone(tmp_path / "zones", "huge", resolution=512, tile=8)
     toml = z / "zone.toml"
     toml.write_text(toml.read_text().replace("tile_size = 8", "tile_size = 1"))
+    t0 = time.perf_counter()
     r = _post_zone(farm.url, z)
+    print(f"tile_size 1 at 512: {r.status_code} after {time.perf_counter() - t0:.3f} s (uploads included)")
     assert r.status_code == 422, r.text
     p = r.json()
     assert p["field"] == "files[huge/zone.toml].bake.tile_size", p
