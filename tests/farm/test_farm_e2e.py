@@ -1,18 +1,20 @@
 """End to end: a real uvicorn scheduler and real C++ workers (`bakefarm-worker run`) on loopback
 bake a small example zone; the result must be byte-identical to `bakefarm bake` of the same zone.
-On SQLite and PostgreSQL."""
+On SQLite and PostgreSQL.  A missing worker build fails these tests (the ``worker`` fixture)."""
 
 from __future__ import annotations
 
 import os
 import signal
 import subprocess
+import time
+from datetime import datetime
 from pathlib import Path
 
 import httpx
 import pytest
 
-from farmkit import BAKEFARM, WORKER_TOKEN, submit_zone, submitter, wait_bake, wait_until
+from farmkit import BAKEFARM, WORKER_TOKEN, ServeProcess, submit_zone, submitter, wait_bake, wait_until
 
 REPO = Path(__file__).resolve().parents[2]
 PRODUCT_FILES = {"irradiance": "irradiance.exr", "ao": "ao.exr", "height": "height.exr"}
@@ -22,14 +24,11 @@ def _worker_exe() -> Path:
     return Path(os.environ.get("BAKEFARM_WORKER", REPO / "build/baker-worker/bakefarm-worker"))
 
 
-def _has_daemon() -> bool:
-    exe = _worker_exe()
-    if not exe.exists():
-        return False
-    return subprocess.run([str(exe), "run", "--help"], capture_output=True).returncode == 0
-
-
-pytestmark = pytest.mark.skipif(not _has_daemon(), reason="bakefarm-worker has no 'run' command yet (build it)")
+@pytest.fixture(autouse=True)
+def _worker_is_built(worker):
+    """Every test here runs real workers: a missing or broken build fails, never skips."""
+    r = subprocess.run([str(worker), "run", "--help"], capture_output=True, text=True)
+    assert r.returncode == 0, f"{worker} run --help: {r.returncode} {r.stderr}"
 
 
 def small_harbour(dest: Path) -> Path:
@@ -49,7 +48,7 @@ def small_harbour(dest: Path) -> Path:
 
 
 @pytest.fixture(scope="session")
-def harbour(tmp_path_factory):
+def harbour(tmp_path_factory, worker):
     """The zone and local reference bakes (`bakefarm bake`) at 4 and 256 samples."""
     base = tmp_path_factory.mktemp("harbour")
     z = small_harbour(base)
@@ -58,7 +57,7 @@ def harbour(tmp_path_factory):
         out = base / f"local-{samples}"
         subprocess.run([BAKEFARM, "bake", str(z), "--tod", "noon", "--out", str(out),
                         "--samples", str(samples), "--threads", "2", "--products", products, "--no-progress",
-                        "--worker", str(_worker_exe())], check=True, capture_output=True, timeout=300)
+                        "--worker", str(worker)], check=True, capture_output=True, timeout=300)
         refs[samples] = out
     return z, refs
 
@@ -154,3 +153,81 @@ def test_kill_9_a_real_worker_mid_job_requeues_and_result_is_identical(start_far
         stop(victim)
         if survivor is not None:
             stop(survivor)
+
+
+def _leased_job(url: str, bake_id: str, worker_id: str | None = None):
+    d = submitter_detail(url, bake_id)
+    return next((j for j in d["jobs_detail"] if j["state"] == "leased"
+                 and (worker_id is None or j["worker_id"] == worker_id)), None)
+
+
+def test_a_real_worker_stopped_past_its_lease_finishes_the_bake_alone(start_farm, harbour, tmp_path):
+    """Row 2: the only worker, stopped (SIGSTOP) past its lease, used to be excluded from that
+    job for good: the bake hung in running.  Now it gets the job again (or its late result is
+    recorded) and the result is byte-identical."""
+    zone, refs = harbour
+    farm = start_farm(heartbeat_interval_s=0.5, lease_seconds=2.0)
+    solo = start_worker(farm.url, "solo", tmp_path / "cache")
+    try:
+        (bake,) = submit_zone(farm.url, zone, "noon", ("irradiance",), samples=256)
+        job = None
+        for _ in range(10):  # stop it while it holds a lease (a job may finish just before the stop)
+            leased = wait_until(lambda: _leased_job(farm.url, bake["bake_id"]), 120, "the worker to lease a job")
+            solo.send_signal(signal.SIGSTOP)
+
+            def ended():
+                att = [a for a in submitter_detail(farm.url, bake["bake_id"])["attempts"]
+                       if a["job_id"] == leased["job_id"]]
+                return att[-1]["outcome"] if att and att[-1]["outcome"] else None
+
+            if wait_until(ended, 60, "the stopped worker's lease to end") == "expired":
+                job = leased
+                break
+            solo.send_signal(signal.SIGCONT)
+        assert job is not None, "the worker was never stopped holding a lease"
+        solo.send_signal(signal.SIGCONT)
+        d = wait_bake(farm.url, bake["bake_id"], timeout=240)
+        assert d["state"] == "done", d["message"]
+        mine = [a["outcome"] for a in d["attempts"] if a["job_id"] == job["job_id"]]
+        assert mine[-1] == "done" and mine.count("done") == 1, mine  # a late result counts as the done one
+        assert_same_as_local(Path(d["result_dir"]), refs[256], "irradiance")
+    finally:
+        solo.send_signal(signal.SIGCONT)
+        stop(solo)
+
+
+def test_three_scheduler_outages_past_the_lease_with_a_real_worker(tmp_path, db_url, harbour):
+    """Row 3: the scheduler is killed and restarted (same port), or stopped, past the lease three
+    times while a real worker holds a lease; the bake completes byte-identical with 0 failures."""
+    zone, refs = harbour
+    srv = ServeProcess(tmp_path, db_url, "--lease-seconds", "2", "--heartbeat-interval", "0.5").start()
+    srv.extra = (*srv.extra, "--port", srv.url.rsplit(":", 1)[1])  # restarts keep the worker's URL
+    w = None
+    try:
+        (bake,) = submit_zone(srv.url, zone, "noon", ("irradiance",), samples=256)
+        w = start_worker(srv.url, "through", tmp_path / "cache")
+        for outage in ("kill", "stop", "kill"):
+            wait_until(lambda: _leased_job(srv.url, bake["bake_id"]), 120, "the worker to hold a lease")
+            past_lease = time.time() + 2.0 + 0.5  # the lease ends at most lease_seconds from now
+            if outage == "kill":
+                srv.kill()
+                srv.proc = None
+            else:
+                srv.proc.send_signal(signal.SIGSTOP)
+            wait_until(lambda: time.time() > past_lease, 30, "the outage to pass the lease")
+            if outage == "kill":
+                srv.start()
+            else:
+                srv.proc.send_signal(signal.SIGCONT)
+        d = wait_bake(srv.url, bake["bake_id"], timeout=240)
+        assert d["state"] == "done", d["message"]
+        assert [j["failures"] for j in d["jobs_detail"]] == [0] * bake["jobs"], d["attempts"]
+        outcomes = [a["outcome"] for a in d["attempts"]]
+        assert outcomes.count("done") == bake["jobs"] and set(outcomes) <= {"done", "released"}, d["attempts"]
+        assert_same_as_local(Path(d["result_dir"]), refs[256], "irradiance")
+    finally:
+        if w is not None:
+            stop(w)
+        if srv.proc is not None and srv.proc.poll() is None:
+            srv.proc.send_signal(signal.SIGCONT)
+        srv.stop()
