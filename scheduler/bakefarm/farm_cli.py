@@ -349,7 +349,7 @@ def _check(r, what: str, *, token_env: str | None = None):
         detail, field = problem_detail(r)
         url = r.request.url
         raise ApiError(what, r.status_code, detail, f"{url.scheme}://{url.netloc.decode()}",
-                       field=None if r.status_code == 404 else field, token_env=token_env,
+                       field=field if r.status_code == 422 else None, token_env=token_env,
                        scheduler="json" in r.headers.get("content-type", ""))
     return r
 
