@@ -7,12 +7,14 @@ how often to poll and how hard to push.  ``VcsConfig.from_env()`` reads ``BAKEFA
 
 from __future__ import annotations
 
+import logging
 import os
 import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-__all__ = ["VcsConfig", "ConfigError", "TRAILER_SOURCE", "TRAILER_INPUTS", "TRAILER_REMOVED"]
+__all__ = ["VcsConfig", "ConfigError", "TRAILER_SOURCE", "TRAILER_INPUTS", "TRAILER_REMOVED", "redact",
+           "split_credentials"]
 
 #: the trailer naming the commit whose inputs were baked (exactly one per check-in)
 TRAILER_SOURCE = "Bakefarm-Source-Commit"
@@ -23,6 +25,62 @@ TRAILER_REMOVED = "Bakefarm-Removed"
 
 _BRANCH_RE = re.compile(r"^(?!/)(?!.*//)(?!.*\.\.)(?!.*@\{)[A-Za-z0-9._/-]{1,200}(?<!/)(?<!\.lock)$")
 _PREFIX_RE = re.compile(r"^[A-Za-z0-9._-]+(/[A-Za-z0-9._-]+)*$")
+
+
+_URL_USERINFO_RE = re.compile(r"(?P<scheme>[A-Za-z][A-Za-z0-9+.-]*://)(?P<userinfo>[^/@\s]+)@")
+
+
+def redact(text: str) -> str:
+    """``text`` with the secrets of every URL in it hidden: ``https://u:p@h`` -> ``https://u:***@h``.
+
+    An http(s) user name without a password is usually a token (``https://<token>@host``) and
+    is hidden too; an ssh user name (``ssh://git@host``) is not a secret and is kept.
+    """
+
+    def hide(m: re.Match) -> str:
+        scheme, userinfo = m["scheme"], m["userinfo"]
+        user, sep, _ = userinfo.partition(":")
+        if sep:
+            return f"{scheme}{user}:***@"
+        if scheme.lower().startswith("http"):
+            return f"{scheme}***@"
+        return m[0]
+
+    return _URL_USERINFO_RE.sub(hide, str(text))
+
+
+def split_credentials(url: str) -> tuple[str, str | None, str | None]:
+    """(the URL without user:password, user, password) of an http(s) URL; others unchanged.
+
+    The git CLI gets the URL without them (its command line is world-readable) and the
+    credentials through the environment (see :meth:`bakefarm.vcs.repo.AssetRepo._git`).
+    """
+    from urllib.parse import unquote, urlsplit, urlunsplit
+
+    parts = urlsplit(url)
+    if parts.scheme.lower() not in ("http", "https") or "@" not in parts.netloc:
+        return url, None, None
+    userinfo, _, hostport = parts.netloc.rpartition("@")
+    user, _, password = userinfo.partition(":")
+    return urlunsplit(parts._replace(netloc=hostport)), unquote(user), unquote(password)
+
+
+class _RedactUrls(logging.Filter):
+    """Every line of the ``bakefarm.vcs`` logger goes out with URL credentials hidden."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        msg = record.getMessage()
+        safe = redact(msg)
+        if safe != msg:
+            record.msg, record.args = safe, None
+        for k in ("url", "detail", "error"):
+            v = record.__dict__.get(k)
+            if isinstance(v, str):
+                record.__dict__[k] = redact(v)
+        return True
+
+
+logging.getLogger("bakefarm.vcs").addFilter(_RedactUrls())
 
 
 class ConfigError(ValueError):
@@ -92,6 +150,11 @@ class VcsConfig:
     @property
     def is_url(self) -> bool:
         return is_url(self.repo)
+
+    @property
+    def display_repo(self) -> str:
+        """``repo`` as logs, errors and the API show it: URL credentials hidden."""
+        return redact(self.repo)
 
     @property
     def branch_ref(self) -> str:

@@ -4,19 +4,29 @@ Two modes (:class:`bakefarm.vcs.config.VcsConfig`):
 
 * **mirror** -- ``repo`` is a URL (``file://``, ``https://``, ``ssh://``, ``user@host:path``).
   A bare mirror at ``mirror_dir`` fetches the branch into ``refs/remotes/<remote>/<branch>``;
-  a check-in is a commit in the mirror pushed to ``refs/heads/<branch>`` of the remote
-  (never forced: a non-fast-forward is a rejection, and the caller fetches and re-commits).
+  a check-in is a commit in the mirror pushed to ``refs/heads/<branch>`` of the remote by the
+  git CLI with ``--force-with-lease=refs/heads/<branch>:<the head it was made on>``.  The
+  remote's ``receive-pack`` applies the update only if the branch is still at that head,
+  checked under its lock on the reference: a compare-and-swap that the *remote* enforces, so a
+  human push landing at any moment before it is never overwritten.  (libgit2's push is not
+  used: its local transport checks fast-forward against the ref it read at connect time and
+  then sets the remote ref with force.)  A refused update is :class:`PushRejected`; the
+  caller fetches and re-commits.
 * **local** -- ``repo`` is a path to a repository (bare, or one whose working copy does not
   have the branch checked out).  It is read in place; a check-in moves ``refs/heads/<branch>``
-  with a compare-and-swap (libgit2's ``git_reference_create_matching``), so a concurrent update
-  is a rejection too.
+  with ``git update-ref <ref> <new> <expected>``, which compares under the reference's lock,
+  so a concurrent update is a rejection too.
 
 Nothing here ever rewrites history: the branch only ever moves to a descendant of where it was.
+URL credentials never reach a command line, a log line or an exception text
+(:func:`bakefarm.vcs.config.redact`).
 """
 
 from __future__ import annotations
 
 import logging
+import os
+import subprocess
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +35,7 @@ from typing import Iterator
 import pygit2
 from pygit2.enums import FileMode, ObjectType, SortMode
 
-from .config import VcsConfig
+from .config import VcsConfig, redact, split_credentials
 
 __all__ = ["AssetRepo", "RepoError", "PushRejected", "WalkResult", "parse_trailers"]
 
@@ -70,14 +80,12 @@ def parse_trailers(message: str) -> list[tuple[str, str]]:
     return out
 
 
-class _Callbacks(pygit2.RemoteCallbacks):
-    def __init__(self):
-        super().__init__()
-        self.rejected: dict[str, str] = {}
+GIT_TIMEOUT_S = 600.0  # a push or ref update that takes longer is a failure, never a hang
 
-    def push_update_reference(self, refname, message):
-        if message:
-            self.rejected[refname] = message
+# git's credential helper protocol: the credentials come from the environment of the git
+# process (readable by its owner only), never from its command line
+_CREDENTIAL_HELPER = ('!f() { test "$1" = get && printf "username=%s\\npassword=%s\\n" '
+                      '"$BAKEFARM_GIT_USERNAME" "$BAKEFARM_GIT_PASSWORD"; }; f')
 
 
 class AssetRepo:
@@ -110,10 +118,10 @@ class AssetRepo:
         try:
             repo = pygit2.Repository(str(p))
         except (pygit2.GitError, KeyError) as e:
-            raise RepoError(f"vcs repo {c.repo}: not a git repository ({e})") from None
+            raise RepoError(redact(f"vcs repo {c.repo}: not a git repository ({e})")) from None
         if not repo.is_bare and not repo.head_is_unborn and not repo.head_is_detached \
                 and repo.head.name == c.branch_ref:
-            raise RepoError(f"vcs repo {c.repo}: branch {c.branch} is checked out in its working copy; "
+            raise RepoError(f"vcs repo {c.display_repo}: branch {c.branch} is checked out in its working copy; "
                             "the farm cannot commit under it -- point it at a bare repository or use "
                             f"file://{p.absolute()} (mirror mode)")
         return repo
@@ -132,7 +140,7 @@ class AssetRepo:
                         [f"+refs/heads/{self.config.branch}:{self.config.tracking_ref()}"],
                         prune=pygit2.enums.FetchPrune.NO_PRUNE)
                 except pygit2.GitError as e:
-                    raise RepoError(f"fetch {self.config.repo} {self.config.branch}: {e}") from None
+                    raise RepoError(redact(f"fetch {self.config.repo} {self.config.branch}: {e}")) from None
             return self.head()
 
     def head(self) -> str | None:
@@ -332,28 +340,67 @@ class AssetRepo:
             else:
                 self._cas(new, expected)
 
-    def _cas(self, new: str, expected: str) -> None:
-        name = self.config.branch_ref
-        ref = self.repo.references.get(name)
-        if ref is None or str(ref.target) != expected:
-            raise PushRejected(f"{self.config.branch} moved to {str(ref.target)[:12] if ref else '(deleted)'}")
+    def _git(self, args: list[str], url: str | None = None) -> subprocess.CompletedProcess:
+        """Run the git CLI on this repository; ``url`` (its credentials) goes through the environment."""
+        env = {k: v for k, v in os.environ.items() if not k.startswith("GIT_") or k in (
+            "GIT_SSH", "GIT_SSH_COMMAND", "GIT_SSL_CAINFO", "GIT_SSL_NO_VERIFY", "GIT_CONFIG_GLOBAL",
+            "GIT_CONFIG_NOSYSTEM", "GIT_TRACE", "GIT_CURL_VERBOSE")}
+        env.update(GIT_TERMINAL_PROMPT="0", LC_ALL="C", LANGUAGE="C")
+        cmd = ["git", "--git-dir", str(self.repo.path)]
+        if url is not None:
+            bare_url, user, password = split_credentials(url)
+            if user is not None:
+                env.update(BAKEFARM_GIT_USERNAME=user, BAKEFARM_GIT_PASSWORD=password or "")
+                cmd += ["-c", "credential.helper=", "-c", f"credential.helper={_CREDENTIAL_HELPER}"]
+            args = [bare_url if a == url else a for a in args]
         try:
-            ref.set_target(pygit2.Oid(hex=new), f"bakefarm: check-in {new[:12]}")
-        except pygit2.GitError as e:  # GIT_EMODIFIED: changed since we looked
-            raise PushRejected(f"{self.config.branch} moved during the update: {e}") from None
+            return subprocess.run(cmd + args, env=env, capture_output=True, text=True, timeout=GIT_TIMEOUT_S,
+                                  stdin=subprocess.DEVNULL)
+        except subprocess.TimeoutExpired:
+            raise RepoError(redact(f"git {args[0]} on {self.config.repo}: no answer after {GIT_TIMEOUT_S:g} s")) \
+                from None
+        except OSError as e:
+            raise RepoError(f"cannot run git ({e}): the farm needs the git command line tool") from None
+
+    def _cas(self, new: str, expected: str) -> None:
+        """Local mode: ``git update-ref`` moves the branch only if it is at ``expected`` (under its lock)."""
+        name = self.config.branch_ref
+        r = self._git(["update-ref", "-m", f"bakefarm: check-in {new[:12]}", name, new, expected])
+        if r.returncode != 0:
+            text = redact(r.stderr.strip())
+            if "cannot lock ref" in text or "but expected" in text:
+                raise PushRejected(f"{self.config.branch} moved during the update: {text}")
+            raise RepoError(f"update {name} of {self.config.display_repo}: {text}")
 
     def _push(self, new: str, expected: str) -> None:
-        remote = self.repo.remotes[self.config.remote_name]
-        cb = _Callbacks()
-        try:
-            remote.push([f"{new}:{self.config.branch_ref}"], callbacks=cb)
-        except pygit2.GitError as e:
-            text = str(e)
-            if any(w in text for w in ("not present locally", "non-fast-forward", "rejected", "fetch first",
-                                      "cannot push")):
-                raise PushRejected(text) from None
-            raise RepoError(f"push to {self.config.repo}: {text}") from None
-        if cb.rejected:
-            raise PushRejected("; ".join(f"{k}: {v}" for k, v in cb.rejected.items()))
+        """Mirror mode: a push the remote applies only if the branch is still at ``expected``."""
+        ref = self.config.branch_ref
+        url = self.config.repo
+        r = self._git(["push", "--porcelain", "--no-verify", f"--force-with-lease={ref}:{expected}",
+                       url, f"{new}:{ref}"], url=url)
+        status = _porcelain_status(r.stdout, ref)
+        if status is None:
+            text = redact((r.stderr or r.stdout).strip())
+            raise RepoError(f"push to {self.config.display_repo}: {text or f'git push exited {r.returncode}'}")
+        flag, summary = status
+        if flag == "!":
+            # stale info (the branch moved before the push), non-fast-forward, fetch first, or the
+            # remote refused under its lock ("cannot lock ref ... but expected ..."): fetch, re-commit
+            raise PushRejected(redact(f"{ref}: {summary}" + (f" ({r.stderr.strip()})" if r.stderr.strip() else "")))
+        if r.returncode != 0:
+            raise RepoError(redact(f"push to {self.config.repo}: {summary}: {r.stderr.strip()}"))
         # the push went through: the tracking ref follows without another fetch
         self.repo.references.create(self.config.tracking_ref(), new, force=True)
+
+
+def _porcelain_status(stdout: str, ref: str) -> tuple[str, str] | None:
+    """(flag, summary) of ``ref`` in ``git push --porcelain`` output (None: no line for it).
+
+    Lines are ``<flag>\\t<from>:<to>\\t<summary>``; the flag is ``' '`` (fast-forward), ``'+'``
+    (forced), ``'*'`` (new), ``'='`` (up to date), ``'-'`` (deleted) or ``'!'`` (rejected).
+    """
+    for line in stdout.splitlines():
+        parts = line.split("\t")
+        if len(parts) >= 3 and len(parts[0]) == 1 and parts[1].endswith(":" + ref):
+            return parts[0], "\t".join(parts[2:]).strip()
+    return None
