@@ -154,18 +154,23 @@ def _gltf_triangles(path: Path) -> list[np.ndarray]:
     out: list[np.ndarray] = []
     scene = gltf.scenes[gltf.scene or 0] if gltf.scenes else None
     roots = list(scene.nodes) if scene else list(range(len(gltf.nodes)))
-    stack = [(i, np.eye(4)) for i in roots]
+    stack = [(i, np.eye(4), 0) for i in roots]
     while stack:
-        i, parent = stack.pop()
+        i, parent, depth = stack.pop()
+        if depth > 64:  # as the worker: a cycle would never end
+            raise ValueError(f"nodes[{i}]: node hierarchy deeper than 64 (a cycle?)")
         node = gltf.nodes[i]
         m = parent @ _node_matrix(node)
         for c in node.children or []:
-            stack.append((c, m))
+            stack.append((c, m, depth + 1))
         if node.mesh is None:
             continue
         for prim in gltf.meshes[node.mesh].primitives:
             if prim.mode not in (None, 4) or prim.attributes.POSITION is None:
                 continue
+            pos_acc = gltf.accessors[prim.attributes.POSITION]
+            if pos_acc.type != "VEC3" or pos_acc.componentType != 5126:
+                raise ValueError(f"meshes[{node.mesh}]: POSITION must be a float VEC3 accessor")
             pos = _accessor(gltf, data_of, prim.attributes.POSITION).astype(np.float64)
             idx = (_accessor(gltf, data_of, prim.indices).astype(np.int64).ravel()
                    if prim.indices is not None else np.arange(len(pos)))
@@ -200,11 +205,21 @@ def _obj_triangles(path: Path) -> list[np.ndarray]:
 
 
 def read_triangles(paths: Iterable[Path | str]) -> Geometry:
-    """Every triangle of the files (glTF 2.0 / GLB with node transforms, OBJ), finite only."""
+    """Every triangle of the files (glTF 2.0 / GLB with node transforms, OBJ), finite only.
+
+    A file that cannot be read raises AssetError naming it (field "geometry").
+    """
+    from .zones import AssetError
+
     parts: list[np.ndarray] = []
     for p in paths:
         p = Path(p)
-        parts += _obj_triangles(p) if p.suffix.lower() == ".obj" else _gltf_triangles(p)
+        try:
+            parts += _obj_triangles(p) if p.suffix.lower() == ".obj" else _gltf_triangles(p)
+        except (ValueError, KeyError, IndexError, TypeError, AttributeError, OverflowError, MemoryError,
+                struct.error, OSError) as e:  # what malformed content raises in pygltflib and numpy
+            raise AssetError(p, "geometry", f"cannot be read for levels = \"auto\" "
+                                            f"({type(e).__name__}: {e})") from None
     tris = np.concatenate(parts) if parts else np.zeros((0, 3, 3))
     tris = tris[np.isfinite(tris).all(axis=(1, 2))]
     return Geometry(tris)

@@ -842,8 +842,11 @@ def load_zone(zone_dir: Path | str, *, max_jobs: int = MAX_JOBS_PER_BAKE) -> Zon
         from .placement import DEFAULT_LEVEL_COUNT, auto_levels_cached
 
         n = level_count if level_count is not None else min(DEFAULT_LEVEL_COUNT, max_levels)
-        levels = list(auto_levels_cached(tuple((g.path, g.sha256) for g in geometry),
-                                         (x0, z0, x1, z1), resolution, n))
+        try:
+            levels = list(auto_levels_cached(tuple((g.path, g.sha256) for g in geometry),
+                                             (x0, z0, x1, z1), resolution, n))
+        except AssetError as e:  # placement names the absolute path: show it as every other error
+            raise AssetError(_display(Path(e.path), base), e.field, e.why) from None
 
     jobs = jobs_per_product(resolution, len(levels), bake.tile_size)
     if jobs > max_jobs:

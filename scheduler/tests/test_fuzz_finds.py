@@ -57,3 +57,64 @@ def test_reference_reader_reads_an_embedded_buffer(tmp_path):
     path.write_bytes((CORPUS / "gltf_python" / "quad-data-uri.gltf").read_bytes())
     (group,) = reference.load_gltf(path)
     assert group.triangles.shape == (2, 3, 3)
+
+
+def _auto_levels_zone(root: Path, geometry: Path) -> Path:
+    zone = root / "zones" / "fz"
+    (zone / "geometry").mkdir(parents=True)
+    (zone / "geometry" / geometry.name).write_bytes(geometry.read_bytes())
+    (zone / "zone.toml").write_text(f"""resolution = 16
+levels = "auto"
+level_count = 3
+geometry = ["geometry/{geometry.name}"]
+
+[bounds]
+x0 = -1.0
+z0 = -1.0
+x1 = 2.0
+z1 = 2.0
+""")
+    return zone
+
+
+def test_auto_levels_refuses_geometry_it_cannot_read_as_an_asset_error(tmp_path):
+    """A POSITION accessor of type SCALAR passes zones.py's glTF checks; placement's reader then
+    raised numpy's "matmul: Input operand 1 has a mismatch" out of load_zone (the gltf_python
+    harness, after 16 executions)."""
+    from bakefarm import zones
+
+    zone = _auto_levels_zone(tmp_path, CORPUS / "gltf_python" / "crash-position-not-vec3.gltf")
+    with pytest.raises(zones.AssetError) as info:
+        zones.load_zone(zone)
+    assert info.value.path == "zones/fz/geometry/crash-position-not-vec3.gltf"
+    assert info.value.field == "geometry"
+    assert "POSITION must be a float VEC3 accessor" in info.value.why
+
+
+def test_auto_levels_refuses_a_node_cycle(tmp_path):
+    """A node that is its own child: the stack walk of placement's reader never ended."""
+    from bakefarm import zones
+
+    source = json.loads((CORPUS / "gltf_python" / "quad-data-uri.gltf").read_text())
+    source["nodes"] = [{"mesh": 0, "children": [0]}]
+    cyclic = tmp_path / "cycle.gltf"
+    cyclic.write_text(json.dumps(source))
+    zone = _auto_levels_zone(tmp_path, cyclic)
+    with pytest.raises(zones.AssetError, match="node hierarchy deeper than 64"):
+        zones.load_zone(zone)
+
+
+@pytest.mark.parametrize("provider,event", [("github", "push"), ("gitea", "push"), ("gitlab", "Push Hook")])
+@pytest.mark.parametrize("body", [b'{"repository": [{"distinct": true}]}', b'{"repository": "x"}',
+                                  b'{"object_kind": "push", "project": 5}'])
+def test_push_payload_whose_repository_is_not_an_object_is_a_value_error(provider, event, body):
+    """``"repository": [...]`` in a signed hook raised AttributeError ('list' object has no
+    attribute 'get'), a 500 from the router; now ValueError, which the router answers with 400
+    (the webhook harness, fuzz/corpus/webhook/crash-repository-is-a-list.txt)."""
+    header = {"github": "X-GitHub-Event", "gitea": "X-Gitea-Event", "gitlab": "X-Gitlab-Event"}[provider]
+    if provider != "gitlab" and b"project" in body:
+        ev = webhooks.parse_push(provider, {header: event}, body)  # GitHub/Gitea have no "project"
+        assert ev.repo_names == []
+        return
+    with pytest.raises(ValueError, match="is not a JSON object"):
+        webhooks.parse_push(provider, {header: event}, body)
