@@ -126,14 +126,14 @@ def parse_push(provider: str, headers: Mapping[str, str], body: bytes) -> PushEv
     if provider == "gitlab":
         ev.event = "push" if (doc.get("object_kind") == "push" or event.lower() == "push hook") else \
             (doc.get("object_kind") or event.lower())
-        proj = doc.get("project") or {}
-        repo = doc.get("repository") or {}
+        proj = _object(doc, "project")
+        repo = _object(doc, "repository")
         ev.repo_names = [n for n in (proj.get("path_with_namespace"),) if isinstance(n, str)]
         ev.repo_urls = [u for u in (proj.get("git_http_url"), proj.get("git_ssh_url"), proj.get("web_url"),
                                     repo.get("git_http_url"), repo.get("git_ssh_url"), repo.get("url"),
                                     repo.get("homepage")) if isinstance(u, str)]
     else:
-        repo = doc.get("repository") or {}
+        repo = _object(doc, "repository")
         ev.repo_names = [n for n in (repo.get("full_name"),) if isinstance(n, str)]
         ev.repo_urls = [u for u in (repo.get("clone_url"), repo.get("ssh_url"), repo.get("git_url"),
                                     repo.get("html_url"), repo.get("url")) if isinstance(u, str)]
@@ -142,6 +142,14 @@ def parse_push(provider: str, headers: Mapping[str, str], body: bytes) -> PushEv
     after = doc.get("after")
     ev.after = after if isinstance(after, str) and re.fullmatch(r"[0-9a-f]{40}|[0-9a-f]{64}", after) else None
     return ev
+
+
+def _object(doc: dict, key: str) -> dict:
+    """doc[key] as a JSON object ({} when absent or null); anything else is not the provider's JSON."""
+    value = doc.get(key) or {}
+    if not isinstance(value, dict):
+        raise ValueError(f"body: {key!r} is not a JSON object")
+    return value
 
 
 def _norm_url(u: str) -> str:
