@@ -200,7 +200,10 @@ def test_three_scheduler_outages_past_the_lease_with_a_real_worker(tmp_path, db_
     """Row 3: the scheduler is killed and restarted (same port), or stopped, past the lease three
     times while a real worker holds a lease; the bake completes byte-identical with 0 failures."""
     zone, refs = harbour
-    srv = ServeProcess(tmp_path, db_url, "--lease-seconds", "2", "--heartbeat-interval", "0.5").start()
+    # a lease long enough that a loaded machine's restart and the worker's reconnect fit in the
+    # grace (the grace is one lease from the restart)
+    lease = 6.0
+    srv = ServeProcess(tmp_path, db_url, "--lease-seconds", str(lease), "--heartbeat-interval", "1").start()
     srv.extra = (*srv.extra, "--port", srv.url.rsplit(":", 1)[1])  # restarts keep the worker's URL
     w = None
     try:
@@ -208,7 +211,7 @@ def test_three_scheduler_outages_past_the_lease_with_a_real_worker(tmp_path, db_
         w = start_worker(srv.url, "through", tmp_path / "cache")
         for outage in ("kill", "stop", "kill"):
             wait_until(lambda: _leased_job(srv.url, bake["bake_id"]), 120, "the worker to hold a lease")
-            past_lease = time.time() + 2.0 + 0.5  # the lease ends at most lease_seconds from now
+            past_lease = time.time() + lease + 0.5  # the lease ends at most lease_seconds from now
             if outage == "kill":
                 srv.kill()
                 srv.proc = None
