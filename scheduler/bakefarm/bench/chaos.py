@@ -84,7 +84,7 @@ def _one(work: Path, db: str, seed: int, say) -> list[str]:
             notes.append(f"- {db} {what}: {n}")
     if differ:
         notes.append(f"- {db}: differs from the fault-free run: {differ[:20]}")
-    notes.append(f"- {db} chaos script: " + "; ".join(e.split("  ", 1)[-1].strip() for e in chaos.events
+    notes.append(f"- {db} chaos script: " + "; ".join(e.split(" s  ", 1)[-1].strip() for e in chaos.events
                                                       if "pushed" not in e))
     return rows + ["NOTES"] + notes
 
