@@ -629,6 +629,9 @@ class ChaosFarm:
             script = (["kill"] * p.worker_kills + ["restart"] * p.scheduler_restarts + ["stop"] * p.worker_stops
                       + ["store"] * n_upload)
             self.rng.shuffle(script)
+            # stops last: while one worker is stopped the others use up the queue, and a fault
+            # after that might find no lease to wait for (kills and outages use up nothing)
+            script.sort(key=lambda f: f == "stop")
             script += ["store_assembly"] * (p.store_fulls - n_upload)
             do = {"kill": self.kill_worker, "restart": self.restart_scheduler, "stop": self.stop_worker,
                   "store": self.store_full_episode, "store_assembly": lambda: self.store_full_episode("assembly")}
