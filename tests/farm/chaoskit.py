@@ -219,6 +219,7 @@ class ChaosReport:
     store_full: int = 0
     store_full_hit: int = 0  # episodes in which a log said the disk was full
     human_pushes: int = 0
+    checkin_rejections: int = 0  # the farm's pushes the remote refused (a human pushed first): the race was on
     jobs: int = 0
     attempts: int = 0
     max_job_attempts: int = 0
@@ -256,7 +257,7 @@ class ChaosReport:
     def summary(self) -> str:
         return (f"{self.db}: {self.kills} worker kills, {self.restarts} scheduler restarts, {self.stops} stops past "
                 f"the lease, {self.store_full} store-full episodes ({self.store_full_hit} hit), "
-                f"{self.human_pushes} human pushes; {self.jobs} jobs, {self.attempts} attempts "
+                f"{self.human_pushes} human pushes ({self.checkin_rejections} check-in pushes refused); {self.jobs} jobs, {self.attempts} attempts "
                 f"({self.extra_attempts} extra, at most {self.max_job_attempts} for one job); "
                 f"lost {len(self.lost)}, duplicated {len(self.duplicated)}, hung {len(self.hung)}, "
                 f"failed bakes {len(self.failed)}, lost human commits {len(self.lost_commits)}; {self.wall_s:.1f} s")
@@ -679,6 +680,8 @@ class ChaosFarm:
             if bakes[bake][0] == "done" and (state != "done" or not done):
                 r.lost.append(f"{name}: {state}, {done} results, in a done bake")
         r.failed = [f"{b}: {m}" for b, (s, m) in bakes.items() if s == "failed"]
+        serve_log = (self.root / "serve.log").read_text(encoding="utf-8", errors="replace")
+        r.checkin_rejections = serve_log.count('"vcs_push_rejected"')
         head = git(self.remote, "rev-parse", "main")
         for c in self.pushed:
             if subprocess.run(["git", "merge-base", "--is-ancestor", c, head], cwd=self.remote).returncode != 0:

@@ -72,7 +72,7 @@ def _one(work: Path, db: str, seed: int, say) -> list[str]:
     identical = not differ and bool(free.baked_tree)
     rows = [
         f"| {db} | {chaos.kills} | {chaos.restarts} | {chaos.stops} | {chaos.store_full} ({chaos.store_full_hit}) "
-        f"| {chaos.human_pushes} | {chaos.extra_attempts} ({chaos.unexplained_extra}) | {chaos.max_job_attempts} "
+        f"| {chaos.human_pushes} ({chaos.checkin_rejections}) | {chaos.extra_attempts} ({chaos.unexplained_extra}) | {chaos.max_job_attempts} "
         f"| {free.wall_s:.1f} | {chaos.wall_s:.1f} | {chaos.wall_s / free.wall_s:.2f} "
         f"| {len(chaos.lost)} | {len(chaos.duplicated)} | {len(chaos.hung)} | {len(chaos.lost_commits)} "
         f"| {len(chaos.failed)} | {'yes' if identical else 'NO'} ({len(chaos.baked_tree)} files) |"]
@@ -114,7 +114,8 @@ def run(work: Path) -> str:
         f"{p.samples} samples; {p.workers} C++ workers (1 thread each), lease {p.lease_seconds:g} s, "
         f"max_attempts {p.max_attempts}, seed {seed}. The fault-free run bakes the same repository first.",
         "Extra attempts: attempts beyond one per job (in brackets: those of jobs no fault touched). "
-        "Store full: episodes (in brackets: those a log line said a write hit).",
+        "Store full: episodes (in brackets: those a log line said a write hit). Human pushes (in brackets: "
+        "the farm's check-in pushes the remote refused because a human pushed first).",
         "",
         "| db | worker kills | scheduler restarts | stops past lease | store full | human pushes | extra attempts "
         "| max attempts of a job | fault-free s | chaos s | ratio | lost | duplicated | hung | lost human commits "
