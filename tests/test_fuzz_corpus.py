@@ -71,3 +71,14 @@ def test_worker_bakes_or_refuses_each_gltf_input_as_bad_input(worker, tmp_path):
     # the valid seeds still bake; the crash reproducers are refused, not baked
     assert outcomes["quad-indices-u16.glb"] == 0 and outcomes["textured-png.glb"] == 0, outcomes
     assert all(code == 2 for name, code in outcomes.items() if name.startswith(("crash-", "near-"))), outcomes
+
+
+def test_upload_whose_product_attribute_is_an_array_is_refused_not_a_500():
+    """bakefarm:product read back as a uint8 array ("ao" as two bytes); ``got != product``
+    compared elementwise and raised ValueError, a 500 from the upload route (the verify_exr
+    harness, in its first fuzz-smoke run)."""
+    from bakefarm_service.verify import ResultInvalid, verify_result
+
+    data = (FUZZ / "corpus" / "verify_exr" / "crash-product-attribute-is-an-array.exr").read_bytes()
+    with pytest.raises(ResultInvalid, match="header bakefarm:product = array"):
+        verify_result(data, product="ao", width=8, height=8, job_id="fuzz-ao")

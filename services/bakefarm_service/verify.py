@@ -99,10 +99,11 @@ def _check_header(fmt: str, spec, *, product: str, width: int, height: int, job_
         raise ResultInvalid(f"channels {', '.join(missing)} missing for product {product} "
                             f"(has {', '.join(sorted(have))})", check="channels")
     got = spec.getattribute("bakefarm:job_id")
-    if job_id is not None and got is not None and got != job_id:
+    # not isinstance first: a fuzzed header can hold an array here, whose != is elementwise
+    if job_id is not None and got is not None and (not isinstance(got, str) or got != job_id):
         raise ResultInvalid(f"header bakefarm:job_id = {got!r}, the lease is for {job_id!r}", check="job_id")
     got = spec.getattribute("bakefarm:product")
-    if got is not None and got != product:
+    if got is not None and (not isinstance(got, str) or got != product):
         raise ResultInvalid(f"header bakefarm:product = {got!r}, the job bakes {product!r}", check="product")
 
 
