@@ -535,6 +535,47 @@ def test_push_that_keeps_failing_gives_up_and_retries_later(tmp_path, remote):
     assert len(farm_commits(bare)) == 1 and w.idle()
 
 
+class Killed(BaseException):
+    """The watcher process dies here (nothing after it runs, nothing more is saved)."""
+
+
+def test_a_check_in_pushed_just_before_a_kill_is_recognised_after_the_restart(tmp_path, remote):
+    bare, work = remote
+    be = FakeBackend(auto=False)
+    w = mirror_watcher(tmp_path, bare, be)
+    w.step(fetch=True)  # planned and submitted; the state on disk says "baking"
+    src = git(bare, "rev-parse", "main")
+    be.finish()
+    real_run = w.checkin.run
+
+    def run_then_die(*a, **kw):
+        real_run(*a, **kw)  # the push lands on the remote ...
+        raise Killed()  # ... and the watcher dies before recording it
+
+    w.checkin.run = run_then_die
+    with pytest.raises(Killed):
+        w.step(fetch=False)
+    (c,) = farm_commits(bare)
+    assert json.loads(Path(w.config.state_path).read_text())["checkins"] == []
+    # the restart: same state file, same farm (the bakes are still there)
+    w2 = Watcher(w.config, be)
+    w2.run_until_idle(30)
+    assert farm_commits(bare) == [c], "no second check-in"
+    rec = w2.snapshot()["checkins"][-1]
+    assert rec["commit"] == c and rec["source_commit"] == src and rec["found_on_branch"]
+    assert set(rec["products"]) == EXPECT["all"] and rec["unchanged"] == []
+    msgs = [e["msg"] for e in w2.snapshot()["events"]]
+    assert any(m.startswith(f"checked in {c[:12]} for {src[:12]}") and "found on main" in m for m in msgs), msgs
+    assert not any("nothing to check in" in m for m in msgs)
+    # a product whose bytes merely equal the tree's (no check-in of this source names it) is still
+    # "nothing to check in"
+    key = ProductKey("harbour", "noon", "irradiance")
+    manifest = w2.planner.baked_manifest(c, key)["products"]["irradiance"]
+    files = {name: git_bytes(bare, f"main:baked/harbour/noon/{name}") for name in manifest["files"]}
+    out = w2.checkin.run(c, [ProductResult(key, w2.planner.current(c, key).inputs_hash, c, files)])
+    assert out.commit is None and not out.found_on_branch and out.unchanged == [key]
+
+
 def test_local_mode_commits_with_compare_and_swap(tmp_path, remote):
     bare, work = remote
     w = Watcher(config_for(tmp_path, str(bare)), FakeBackend())  # a path: used in place, no mirror
@@ -611,6 +652,35 @@ def test_webhook_signatures():
             wh.verify(headers, body, nocfg)
 
 
+def test_webhook_precheck_refuses_from_the_headers_and_delivery_ids():
+    # what can be refused without the body is refused by precheck (the router reads nothing then)
+    for headers, why in [({}, "not a GitHub"), ({"X-GitHub-Event": "push"}, "without X-Hub-Signature-256"),
+                         ({"X-Gitea-Event": "push"}, "without X-Gitea-Signature"),
+                         ({"X-Gitlab-Event": "Push Hook", "X-Gitlab-Token": "t0ke"}, "wrong")]:
+        with pytest.raises(wh.WebhookRefused, match=why):
+            wh.precheck(headers, HOOK_CFG)
+    with pytest.raises(wh.WebhookRefused, match="not configured"):
+        wh.precheck({"X-GitHub-Event": "push", "X-Hub-Signature-256": "sha256=00"}, VcsConfig(repo=HOOK_CFG.repo))
+    # a signature header passes the precheck: only the body can refute it
+    assert wh.precheck({"X-GitHub-Event": "push", "X-Hub-Signature-256": "sha256=00"}, HOOK_CFG) == "github"
+    assert wh.delivery_id("github", {"X-GitHub-Delivery": "72d3162e"}) == "72d3162e"
+    assert wh.delivery_id("gitea", {"X-Gitea-Delivery": "g-1", "X-GitHub-Delivery": "g-1"}) == "g-1"
+    assert wh.delivery_id("gitlab", {"X-Gitlab-Event-UUID": "u-1"}) == "u-1"
+    assert wh.delivery_id("github", {}) is None
+
+
+def test_url_credentials_are_redacted_and_split():
+    from bakefarm.vcs.config import redact, split_credentials
+
+    assert redact("push to https://farm:s3cret@git.example.com/a.git: 403") == \
+        "push to https://farm:***@git.example.com/a.git: 403"
+    assert redact("https://ghp_token@github.com/a/b") == "https://***@github.com/a/b"
+    assert redact("ssh://git@host/a.git and git@host:a.git") == "ssh://git@host/a.git and git@host:a.git"
+    assert split_credentials("https://farm:p%40ss@h:8443/a.git") == ("https://h:8443/a.git", "farm", "p@ss")
+    assert split_credentials("file:///srv/a.git") == ("file:///srv/a.git", None, None)
+    assert VcsConfig(repo="https://u:pw@h/a.git").display_repo == "https://u:***@h/a.git"
+
+
 def test_webhook_payload_matching():
     def match(body, provider="github", headers=None):
         h = headers or {"X-GitHub-Event": "push"}
@@ -676,9 +746,10 @@ def _worker() -> Path:
     return Path(os.environ.get("BAKEFARM_WORKER", REPO / "build/baker-worker/bakefarm-worker"))
 
 
-@pytest.mark.skipif(not _worker().exists(), reason="bakefarm-worker not built")
 def test_bakefarm_watch_local_once_bakes_and_checks_in(tmp_path, remote):
     bare, work = remote
+    if not _worker().exists():  # a missing build is a failure, not a skip
+        pytest.fail(f"the C++ worker is not built: {_worker()} (run make build)")
     env = {**os.environ, **vcskit.GIT_ENV}
     cmd = [sys.executable, "-m", "bakefarm.cli", "watch", "file://" + str(bare), "--local", "--once",
            "--samples", "4", "--threads", "2", "--data", str(tmp_path / "farm"), "--worker", str(_worker()),

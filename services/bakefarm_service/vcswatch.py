@@ -36,8 +36,8 @@ def start_watcher(app, st, config: VcsConfig | None = None) -> Watcher | None:
 
     st.farm.on_event = on_event
     watcher.start()
-    log.info(f"watching {config.repo} branch {config.branch} every {config.poll_interval_s:g} s",
-             extra={"event": "vcs_started", "url": config.repo if not config.is_url else config.repo.split("@")[-1]})
+    log.info(f"watching {config.display_repo} branch {config.branch} every {config.poll_interval_s:g} s",
+             extra={"event": "vcs_started", "url": config.display_repo})
     return watcher
 
 

@@ -7,10 +7,15 @@ again against that head: a product whose inputs hash at the head differs from th
 baked from is stale and dropped (a newer bake supersedes it); a product whose files are
 byte-identical to what the tree holds is left out; with nothing left, no commit is made.
 
-Then the branch is moved -- pushed without force in mirror mode, compare-and-swapped in local
-mode.  A rejection (someone pushed meanwhile) means: fetch, check again, commit again on the
+Then the branch is moved -- pushed with a lease on the head it was made on in mirror mode (the
+remote compares and swaps), compare-and-swapped in local mode.  A rejection (someone pushed meanwhile) means: fetch, check again, commit again on the
 new head, push again, up to ``push_attempts`` times with a growing pause.  History is never
 rewritten: the new commit always has the head it was checked against as its only parent.
+
+When there is nothing left to commit because the branch already holds the farm's own check-in
+of this source commit -- its push landed, and the watcher was killed before it recorded it --
+that check-in is found by its trailers (``Bakefarm-Source-Commit`` and one
+``Bakefarm-Inputs-Hash`` per product) and reported as the commit, not as "nothing to check in".
 
 Layout (docs/asset-format.md, "Baked files")::
 
@@ -27,15 +32,16 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-from .changes import Planner, ProductKey
+from .changes import Planner, ProductKey, is_farm_commit
 from .config import TRAILER_INPUTS, TRAILER_REMOVED, TRAILER_SOURCE, VcsConfig
-from .repo import AssetRepo, PushRejected, RepoError
+from .repo import AssetRepo, PushRejected, RepoError, parse_trailers
 
 __all__ = ["ProductResult", "CheckinOutcome", "Checkin", "MANIFEST_SCHEMA", "git_blob_id", "manifest_bytes"]
 
 log = logging.getLogger("bakefarm.vcs")
 
 MANIFEST_SCHEMA = "bakefarm.baked/1"
+LANDED_LOOKBACK = 500  # first-parent commits searched for a check-in that landed unrecorded
 
 
 @dataclass
@@ -62,6 +68,7 @@ class CheckinOutcome:
     rejections: int = 0
     seconds: float = 0.0
     error: str | None = None
+    found_on_branch: bool = False  # ``commit`` is an earlier check-in of these results (pushed, unrecorded)
 
 
 def git_blob_id(data: bytes) -> str:
@@ -187,6 +194,42 @@ class Checkin:
         lines += [f"{TRAILER_REMOVED}: {f}" for f in out.removed]
         return "\n".join(lines) + "\n"
 
+    def _landed(self, head: str, source_commit: str, results: list[ProductResult], removals,
+                out: CheckinOutcome) -> str | None:
+        """The farm's check-in of exactly these results on ``head``'s first-parent history, if any.
+
+        Each product left out as unchanged must be named with its inputs hash by a farm commit
+        whose ``Bakefarm-Source-Commit`` is ``source_commit`` (and each requested removal by its
+        ``Bakefarm-Removed``); the newest such commit is the answer, its products are moved from
+        ``unchanged`` to ``committed``.  Anything else (bytes equal by chance, another source) is
+        None: truly nothing to check in.
+        """
+        wanted = {(r.inputs_hash, str(r.key)) for r in results if r.key in out.unchanged}
+        if not wanted and not removals:
+            return None
+        named: set[tuple[str, str]] = set()
+        removed: set[str] = set()
+        newest = None
+        sha: str | None = head
+        for _ in range(LANDED_LOOKBACK):
+            if sha is None or sha == source_commit:
+                break
+            commit = self.repo.commit(sha)
+            if is_farm_commit(commit, self.config):
+                trailers = parse_trailers(commit.message)
+                if (TRAILER_SOURCE, source_commit) in trailers:
+                    newest = newest or sha
+                    named |= {tuple(v.split(None, 1)) for k, v in trailers if k == TRAILER_INPUTS}
+                    removed |= {v for k, v in trailers if k == TRAILER_REMOVED}
+            sha = self.repo.first_parent(sha)
+        if newest is None or not wanted <= named or not set(removals) <= removed | set(out.removed):
+            return None
+        out.committed, out.unchanged = list(out.unchanged), []
+        out.removed = sorted(set(removals))
+        log.info(f"the check-in of {source_commit[:12]} is already on {self.config.branch} as {newest[:12]} "
+                 "(its push landed before it was recorded)", extra={"event": "vcs_found_checkin"})
+        return newest
+
     # ------------------------------------------------------------------ the loop
     def run(self, source_commit: str, results: list[ProductResult], removals: list[str] = ()) -> CheckinOutcome:
         """Commit and push (with retries); see the module docstring."""
@@ -202,7 +245,8 @@ class Checkin:
                 break
             changes = self._changes(head, list(results), list(removals), out)
             if not changes:
-                out.commit = None
+                out.commit = self._landed(head, source_commit, results, removals, out)
+                out.found_on_branch = out.commit is not None
                 break
             commit = self.repo.make_commit(head, changes, self.message(source_commit, out, results))
             if self.before_push is not None:

@@ -46,6 +46,7 @@ log = logging.getLogger("bakefarm.vcs")
 
 STATE_SCHEMA = "bakefarm.vcs-state/1"
 _KEEP = 50  # recent check-ins / failures / events kept in the state
+DELIVERIES_KEPT = 1000  # webhook delivery ids remembered (replays of older ones fetch once more: harmless)
 
 
 class Watcher:
@@ -65,24 +66,32 @@ class Watcher:
         self._next_fetch = 0.0
         self._triggers: list[str] = []  # reasons, appended by other threads (list.append is atomic)
         self.state = self._load()
+        # webhook delivery ids ("<provider>:<id>", oldest first): written by server threads, saved
+        # with the state by the next step (which the first delivery of an id triggers at once)
+        self._deliveries_lock = threading.Lock()
+        self._save_lock = threading.Lock()
+        self._deliveries: list[str] = [d for d in self.state.get("deliveries", []) if isinstance(d, str)]
+        self._delivery_set = set(self._deliveries)
         self._published = json.dumps(self.state)
         self.errors = 0
 
     # ------------------------------------------------------------------ state
     def _empty(self) -> dict:
-        return {"schema": STATE_SCHEMA, "repo": self.config.repo, "branch": self.config.branch,
+        return {"schema": STATE_SCHEMA, "repo": self.config.display_repo, "branch": self.config.branch,
                 "last_commit": None, "products": {}, "groups": {}, "checkins": [], "failures": [],
-                "events": [], "fetches": 0}
+                "events": [], "fetches": 0, "deliveries": []}
 
     def _load(self) -> dict:
         p = Path(self.config.state_path)
         if p.is_file():
             try:
                 doc = json.loads(p.read_text(encoding="utf-8"))
-                if doc.get("schema") == STATE_SCHEMA and doc.get("repo") == self.config.repo \
+                if doc.get("schema") == STATE_SCHEMA and doc.get("repo") in (self.config.display_repo,
+                                                                             self.config.repo) \
                         and doc.get("branch") == self.config.branch:
                     base = self._empty()
                     base.update(doc)
+                    base["repo"] = self.config.display_repo  # never the credentials of the URL
                     return base
                 log.warning(f"{p}: state of another repository or branch: starting afresh",
                             extra={"event": "vcs_state_reset"})
@@ -91,13 +100,28 @@ class Watcher:
         return self._empty()
 
     def _save(self) -> None:
+        with self._deliveries_lock:
+            self.state["deliveries"] = list(self._deliveries)
         p = Path(self.config.state_path)
         p.parent.mkdir(parents=True, exist_ok=True)
         tmp = p.with_name(p.name + ".tmp")
         text = json.dumps(self.state, indent=1, sort_keys=True)
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, p)
+        with self._save_lock:
+            tmp.write_text(text, encoding="utf-8")
+            os.replace(tmp, p)
         self._published = text
+
+    def first_delivery(self, provider: str, delivery: str) -> bool:
+        """True the first time a webhook delivery id is seen (then remembered), False for a replay."""
+        key = f"{provider}:{delivery}"
+        with self._deliveries_lock:
+            if key in self._delivery_set:
+                return False
+            self._deliveries.append(key)
+            self._delivery_set.add(key)
+            while len(self._deliveries) > DELIVERIES_KEPT:
+                self._delivery_set.discard(self._deliveries.pop(0))
+        return True
 
     def _event(self, level: str, msg: str, event: str, **fields) -> None:
         getattr(log, level)(msg, extra={"event": event, **fields})
@@ -174,7 +198,8 @@ class Watcher:
         last = self.state.get("last_commit")
         if head is None:
             if last is not None:
-                self._event("warning", f"branch {self.config.branch} is gone from {self.config.repo}", "vcs_no_branch")
+                self._event("warning", f"branch {self.config.branch} is gone from {self.config.display_repo}",
+                            "vcs_no_branch")
             return []
         if head == last:
             return []
@@ -393,12 +418,17 @@ class Watcher:
                "attempts": out.attempts, "rejections": out.rejections, "at": self.clock(),
                "checkin_seconds": out.seconds, "package_seconds": t_fetched - t0,
                "detected_at": g.get("detected_at"), "fetched_at": g.get("fetched_at"),
-               "plan_seconds": g.get("plan_seconds"),
+               "plan_seconds": g.get("plan_seconds"), "found_on_branch": out.found_on_branch,
                "bakes": {k: {"handle": products[k].get("handle"), "cached": products[k].get("cached", False),
                              "submitted_at": products[k].get("submitted_at"), "ready_at": products[k].get("ready_at"),
                              "timings": products[k].get("timings", {})} for k in ready if k in products}}
         self.state["checkins"] = (self.state["checkins"] + [rec])[-_KEEP:]
-        if out.commit:
+        if out.commit and out.found_on_branch:
+            self._event("info", f"checked in {out.commit[:12]} for {sha[:12]}: {', '.join(rec['products']) or 'no products'}"
+                                + (f"; removed {', '.join(out.removed)}" if out.removed else "")
+                                + f" (found on {self.config.branch}: its push had landed before it was recorded)",
+                        "vcs_checked_in", commit=out.commit)
+        elif out.commit:
             self._event("info", f"checked in {out.commit[:12]} on {out.head[:12]} for {sha[:12]}: "
                                 f"{', '.join(rec['products']) or 'no products'}"
                                 + (f"; removed {', '.join(out.removed)}" if out.removed else "")

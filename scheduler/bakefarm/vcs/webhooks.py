@@ -11,6 +11,13 @@ The provider is told by its event header (``X-GitHub-Event``, ``X-Gitea-Event``,
 unsigned, wrongly signed or with an unknown provider is refused (the router answers 401) and
 triggers nothing.  A verified push for another repository or branch is ignored with a log
 line saying which; a verified ping is answered and ignored.
+
+:func:`precheck` decides from the headers alone whatever can be decided before the body is read
+(unknown provider, provider not configured, no signature header, a wrong GitLab token), so the
+router refuses those without reading a byte of the body.  :func:`delivery_id` is the
+provider's id of one delivery (``X-GitHub-Delivery``, ``X-Gitea-Delivery``,
+``X-Gitlab-Event-UUID``): a replay of a signed delivery carries the same id and is answered
+without a second fetch (:meth:`bakefarm.vcs.watcher.Watcher.first_delivery`).
 """
 
 from __future__ import annotations
@@ -24,8 +31,8 @@ from typing import Mapping
 
 from .config import VcsConfig
 
-__all__ = ["WebhookRefused", "PushEvent", "verify", "parse_push", "matches", "sign_github", "sign_gitea",
-           "PROVIDERS"]
+__all__ = ["WebhookRefused", "PushEvent", "verify", "precheck", "delivery_id", "parse_push", "matches",
+           "sign_github", "sign_gitea", "PROVIDERS"]
 
 PROVIDERS = ("github", "gitea", "gitlab")
 
@@ -74,31 +81,37 @@ def provider_of(headers: Mapping[str, str]) -> str | None:
     return None
 
 
-def verify(headers: Mapping[str, str], body: bytes, config: VcsConfig) -> str:
-    """The provider if the hook is authentic, else :class:`WebhookRefused` (say why)."""
+_DELIVERY_HEADERS = {"github": ("x-github-delivery",), "gitea": ("x-gitea-delivery", "x-github-delivery"),
+                     "gitlab": ("x-gitlab-event-uuid", "x-gitlab-webhook-uuid", "idempotency-key")}
+
+
+def delivery_id(provider: str, headers: Mapping[str, str]) -> str | None:
+    """The provider's id of this delivery (the same on a redelivery or a replay), or None."""
+    h = _headers(headers)
+    for name in _DELIVERY_HEADERS.get(provider, ()):
+        v = (h.get(name) or "").strip()
+        if v:
+            return v[:200]
+    return None
+
+
+def precheck(headers: Mapping[str, str], config: VcsConfig) -> str:
+    """Everything :func:`verify` can refuse without the body: the provider, else WebhookRefused."""
     h = _headers(headers)
     provider = provider_of(h)
     if provider is None:
         raise WebhookRefused("not a GitHub, Gitea or GitLab webhook (no X-GitHub-Event, X-Gitea-Event "
                              "or X-Gitlab-Event header)")
     if provider == "github":
-        secret = config.github_secret
-        got = h.get("x-hub-signature-256", "")
-        if not secret:
+        if not config.github_secret:
             raise WebhookRefused("GitHub webhooks are not configured (no github secret)")
-        if not got:
+        if not h.get("x-hub-signature-256", ""):
             raise WebhookRefused("GitHub webhook without X-Hub-Signature-256")
-        if not hmac.compare_digest(got.strip().encode(), sign_github(secret, body).encode()):
-            raise WebhookRefused("GitHub webhook: X-Hub-Signature-256 does not match the body")
     elif provider == "gitea":
-        secret = config.gitea_secret
-        got = h.get("x-gitea-signature", "")
-        if not secret:
+        if not config.gitea_secret:
             raise WebhookRefused("Gitea webhooks are not configured (no gitea secret)")
-        if not got:
+        if not h.get("x-gitea-signature", ""):
             raise WebhookRefused("Gitea webhook without X-Gitea-Signature")
-        if not hmac.compare_digest(got.strip().lower().encode(), sign_gitea(secret, body).encode()):
-            raise WebhookRefused("Gitea webhook: X-Gitea-Signature does not match the body")
     else:
         token = config.gitlab_token
         got = h.get("x-gitlab-token", "")
@@ -108,6 +121,21 @@ def verify(headers: Mapping[str, str], body: bytes, config: VcsConfig) -> str:
             raise WebhookRefused("GitLab webhook without X-Gitlab-Token")
         if not hmac.compare_digest(got.encode(), token.encode()):
             raise WebhookRefused("GitLab webhook: X-Gitlab-Token is wrong")
+    return provider
+
+
+def verify(headers: Mapping[str, str], body: bytes, config: VcsConfig) -> str:
+    """The provider if the hook is authentic, else :class:`WebhookRefused` (say why)."""
+    h = _headers(headers)
+    provider = precheck(h, config)
+    if provider == "github":
+        got = h["x-hub-signature-256"]
+        if not hmac.compare_digest(got.strip().encode(), sign_github(config.github_secret, body).encode()):
+            raise WebhookRefused("GitHub webhook: X-Hub-Signature-256 does not match the body")
+    elif provider == "gitea":
+        got = h["x-gitea-signature"]
+        if not hmac.compare_digest(got.strip().lower().encode(), sign_gitea(config.gitea_secret, body).encode()):
+            raise WebhookRefused("Gitea webhook: X-Gitea-Signature does not match the body")
     return provider
 
 

@@ -4,6 +4,13 @@
 credential (bakefarm.vcs.webhooks).  Unsigned or wrongly signed -> 401 and nothing happens; a
 verified push for the watched repository and branch triggers an immediate fetch; a verified
 push for another repository or branch is answered 200 ``{"triggered": false}`` and logged.
+
+The body is never held before it is checked: what the headers alone can refuse (no provider,
+provider not configured, no signature header, wrong GitLab token) is refused with 401 before a
+byte of the body is read; a ``Content-Length`` over the limit is 413 at once; the body is then
+read as a stream and refused with 413 as soon as it passes the limit.  A verified delivery whose
+id (``X-GitHub-Delivery``, ``X-Gitea-Delivery``, ``X-Gitlab-Event-UUID``) was seen before is
+answered 200 ``{"triggered": false, "ignored": "duplicate delivery <id>"}`` and fetches nothing.
 """
 
 from __future__ import annotations
@@ -12,7 +19,7 @@ from fastapi import APIRouter, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
-from bakefarm.vcs.webhooks import WebhookRefused, matches, parse_push, verify
+from bakefarm.vcs.webhooks import WebhookRefused, delivery_id, matches, parse_push, precheck, verify
 
 from ..logs import log
 from .common import API
@@ -34,15 +41,25 @@ def _watcher(request: Request):
                                     422: {"description": "verified, but not the provider's JSON"}})
 async def webhook(request: Request):
     w = _watcher(request)
-    body = await request.body()
-    if len(body) > MAX_HOOK_BYTES:
-        raise HTTPException(413, detail=f"payload larger than {MAX_HOOK_BYTES} bytes")
+    declared = request.headers.get("content-length")
+    if declared is not None and (not declared.strip().isdigit() or int(declared) > MAX_HOOK_BYTES):
+        return _too_large(f"Content-Length {declared[:40]}")
+    try:
+        precheck(request.headers, w.config)  # refuse what the headers alone refuse, body unread
+    except WebhookRefused as e:
+        return _refused(request, e)
+    body = await _bounded_body(request)
+    if body is None:
+        return _too_large("the body")
     try:
         provider = verify(request.headers, body, w.config)
     except WebhookRefused as e:
-        log.warning(f"webhook refused: {e}", extra={"event": "vcs_webhook_refused", "detail": str(e),
-                                                    "url": request.client.host if request.client else None})
-        return JSONResponse(status_code=401, content={"detail": str(e), "field": None})
+        return _refused(request, e)
+    delivery = delivery_id(provider, request.headers)
+    if delivery is not None and not w.first_delivery(provider, delivery):
+        why = f"duplicate delivery {delivery}"
+        log.info(f"{provider} webhook ignored: {why}", extra={"event": "vcs_webhook_duplicate", "detail": why})
+        return {"triggered": False, "provider": provider, "ignored": why}
     try:
         ev = parse_push(provider, request.headers, body)
     except ValueError as e:
@@ -55,13 +72,36 @@ async def webhook(request: Request):
     return {"triggered": True, "provider": provider, "after": ev.after}
 
 
+def _refused(request: Request, e: WebhookRefused) -> JSONResponse:
+    log.warning(f"webhook refused: {e}", extra={"event": "vcs_webhook_refused", "detail": str(e),
+                                                "url": request.client.host if request.client else None})
+    return JSONResponse(status_code=401, content={"detail": str(e), "field": None})
+
+
+def _too_large(what: str) -> JSONResponse:
+    # the connection is closed: the rest of the body is never read
+    return JSONResponse(status_code=413, headers={"Connection": "close"},
+                        content={"detail": f"webhook payload too large: {what} is over {MAX_HOOK_BYTES} bytes",
+                                 "field": "body"})
+
+
+async def _bounded_body(request: Request) -> bytes | None:
+    """The body, read as a stream; None as soon as it passes MAX_HOOK_BYTES."""
+    body = bytearray()
+    async for chunk in request.stream():
+        if len(body) + len(chunk) > MAX_HOOK_BYTES:
+            return None
+        body += chunk
+    return bytes(body)
+
+
 @router.get("/status")
 async def status(request: Request):
     """The watcher's state: last processed commit, bakes in flight, recent check-ins and failures."""
     w = _watcher(request)
     snap = await run_in_threadpool(w.snapshot)
     c = w.config
-    return {"repo": c.repo if not c.is_url else c.repo.split("@")[-1], "branch": c.branch,
+    return {"repo": c.display_repo, "branch": c.branch,
             "last_commit": snap.get("last_commit"), "fetches": snap.get("fetches", 0),
             "products": snap.get("products", {}), "groups": snap.get("groups", {}),
             "checkins": snap.get("checkins", [])[-20:], "failures": snap.get("failures", [])[-20:],
