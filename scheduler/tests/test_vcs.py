@@ -681,6 +681,25 @@ def test_url_credentials_are_redacted_and_split():
     assert VcsConfig(repo="https://u:pw@h/a.git").display_repo == "https://u:***@h/a.git"
 
 
+def test_watcher_shows_no_url_credentials_in_errors_logs_or_state(tmp_path, caplog):
+    import logging
+    import socket
+
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()  # nothing listens there: the fetch fails
+    w = Watcher(config_for(tmp_path, f"https://farm:pa55word@127.0.0.1:{port}/studio/assets.git"), FakeBackend())
+    caplog.set_level(logging.DEBUG, logger="bakefarm")
+    with pytest.raises(RepoError) as ei:
+        w.step(fetch=True)
+    assert "pa55word" not in str(ei.value) and "farm:***@127.0.0.1" in str(ei.value)
+    logging.getLogger("bakefarm.vcs").warning(f"step failed: {ei.value} (was {w.config.repo})")
+    assert caplog.records and not [r for r in caplog.records if "pa55word" in r.getMessage()]
+    w._save()
+    assert "pa55word" not in Path(w.config.state_path).read_text()
+
+
 def test_webhook_payload_matching():
     def match(body, provider="github", headers=None):
         h = headers or {"X-GitHub-Event": "push"}
