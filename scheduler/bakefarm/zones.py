@@ -847,6 +847,11 @@ def load_zone(zone_dir: Path | str, *, max_jobs: int = MAX_JOBS_PER_BAKE) -> Zon
                                              (x0, z0, x1, z1), resolution, n))
         except AssetError as e:  # placement names the absolute path: show it as every other error
             raise AssetError(_display(Path(e.path), base), e.field, e.why) from None
+        # the same bounds as written heights: absurd geometry heights (1e38 m) gave equal levels
+        if not all(abs(h) <= MAX_EXTENT for h in levels) or any(b <= a for a, b in zip(levels, levels[1:])):
+            raise t.error("levels", f'"auto" placed {", ".join(_fmt(h) for h in levels)} from the geometry: '
+                                    f"levels must increase and lie within +-{_fmt(MAX_EXTENT)} m "
+                                    "(are the geometry's heights in metres?)")
 
     jobs = jobs_per_product(resolution, len(levels), bake.tile_size)
     if jobs > max_jobs:

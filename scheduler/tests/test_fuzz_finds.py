@@ -118,3 +118,17 @@ def test_push_payload_whose_repository_is_not_an_object_is_a_value_error(provide
         return
     with pytest.raises(ValueError, match="is not a JSON object"):
         webhooks.parse_push(provider, {header: event}, body)
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # numpy, on the 1e38 m heights
+def test_auto_levels_from_absurd_geometry_heights_are_refused(tmp_path):
+    """One vertex at y = -1.4e38 (finite float32): placement put all three levels at -1.4e38
+    (ground + 1 m rounds to the ground), and load_zone returned them although written levels
+    must strictly increase within +-100 km (the gltf_python harness, 2,519 executions)."""
+    from bakefarm import zones
+
+    zone = _auto_levels_zone(tmp_path, CORPUS / "gltf_python" / "crash-vertex-at-1e38.glb")
+    with pytest.raises(zones.AssetError) as info:
+        zones.load_zone(zone)
+    assert info.value.path == "zones/fz/zone.toml" and info.value.field == "levels"
+    assert "levels must increase and lie within +-100000 m" in info.value.why
