@@ -36,9 +36,10 @@ HARNESSES = {
     "verify_exr": ([sys.executable, str(FUZZ / "fuzz_verify_exr.py")], None),
     "gltf_cpp": ([str(BUILD / "gltf_fuzzer")], "gltf.dict"),
 }
-# --smoke executions per harness: the Python ones run 30-500 inputs/s, the C++ one ~400/s.
-SMOKE_RUNS = {"zone_toml": 1500, "lighting_toml": 1500, "gltf_python": 300, "webhook": 3000,
-              "verify_exr": 1000, "gltf_cpp": 4000}
+# --smoke executions per harness (seeds included), about 60 s in all on the shared 2-core machine:
+# the glTF one runs levels = "auto" per input (~5/s), the EXR one decodes pixels (~8/s).
+SMOKE_RUNS = {"zone_toml": 500, "lighting_toml": 500, "gltf_python": 60, "webhook": 2000,
+              "verify_exr": 100, "gltf_cpp": 1500}
 
 
 def run_one(name: str, *, runs: int | None, seconds: int | None, work: Path, timeout: int) -> tuple[bool, str]:
