@@ -34,7 +34,9 @@ z1 = 2.0
 def scratch_zone() -> Path:
     """zones/fz with the tiny GLB under the names the example zone.toml files list, a sky map,
     and a valid zone.toml; removed when the process exits."""
-    base = Path(tempfile.mkdtemp(prefix="bakefarm-fuzz-", dir="/dev/shm" if os.access("/dev/shm", os.W_OK) else None))
+    # fuzz/run.py names a folder it removes afterwards: atheris exits without running atexit
+    parent = os.environ.get("BAKEFARM_FUZZ_TMP") or ("/dev/shm" if os.access("/dev/shm", os.W_OK) else None)
+    base = Path(tempfile.mkdtemp(prefix="bakefarm-fuzz-", dir=parent))
     atexit.register(shutil.rmtree, base, True)
     zone = base / "zones" / "fz"
     (zone / "geometry").mkdir(parents=True)

@@ -15,6 +15,7 @@ One harness at a time: the machine is shared.
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import shutil
 import subprocess
@@ -60,8 +61,13 @@ def run_one(name: str, *, runs: int | None, seconds: int | None, work: Path, tim
         args += [f"{run_flag}={runs}", "-seed=1"]
     if seconds is not None:
         args.append(f"-max_total_time={seconds}")
+    scratch = tempfile.mkdtemp(prefix=f"bakefarm-fuzz-{name}-", dir="/dev/shm" if os.access("/dev/shm", os.W_OK) else None)
     t0 = time.monotonic()
-    proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, errors="replace")
+    try:
+        proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, errors="replace",
+                              env={**os.environ, "BAKEFARM_FUZZ_TMP": scratch})
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
     took = time.monotonic() - t0
     out = proc.stdout + proc.stderr
     m = re.search(r"stat::number_of_executed_units:\s*(\d+)", out) or re.search(r"Done (\d+) (?:runs )?in", out)

@@ -22,7 +22,9 @@ namespace {
 // Held by a pointer that is never freed, so the exit handler that removes it still sees it.
 const std::string& work_dir() {
   static const std::string* dir = [] {
-    std::string base = access("/dev/shm", W_OK) == 0 ? "/dev/shm" : "/tmp";
+    // fuzz/run.py names a folder it removes afterwards (a crash skips the exit handler)
+    const char* given = std::getenv("BAKEFARM_FUZZ_TMP");
+    std::string base = given && *given ? given : access("/dev/shm", W_OK) == 0 ? "/dev/shm" : "/tmp";
     auto* d = new std::string(base + "/bakefarm-gltf-fuzz-" + std::to_string(getpid()));
     std::filesystem::create_directories(*d);
     std::atexit([] { std::error_code ignored; std::filesystem::remove_all(work_dir(), ignored); });
