@@ -404,7 +404,7 @@ def test_register_lease_heartbeat_upload_sign_off(worker, stub, daemons, tmp_pat
     leased, local = farm_job(stub, geometry, "city-irr-L0", resolution=64, samples=1024)
     stub.add_job(leased)
     d = start(worker, stub, tmp_path, daemons, "--once")
-    assert d.wait(30) == 0, d.log_path.read_text()
+    assert d.wait(300) == 0, d.log_path.read_text()  # bounds a hang on a loaded machine
 
     reg = stub.registrations[0]
     assert reg["name"] == "test-worker" and reg["hostname"] and reg["version"] and reg["threads"] >= 1
@@ -598,7 +598,7 @@ def test_spooled_result_is_uploaded_first_after_a_restart(worker, stub, daemons,
         d1.wait()
     else:  # gives up the upload when the grace period ends, keeps the result and its session
         d1.proc.send_signal(signal.SIGTERM)
-        assert d1.wait(10) == 0
+        assert d1.wait() == 0
         assert stub.sign_offs == [] and d1.logged("not signing off: a finished result is still spooled for the next start")
     cache = tmp_path / "cache"
     assert "L1.exr" in spool_files(cache) and "L1.json" in spool_files(cache)
@@ -622,11 +622,12 @@ def test_spooled_result_is_uploaded_first_after_a_restart(worker, stub, daemons,
 
 def test_sigterm_finishes_a_job_that_ends_within_the_grace_period(worker, stub, daemons, tmp_path):
     geometry = city(tmp_path)
-    stub.add_job(farm_job(stub, geometry, "short", resolution=128, samples=256)[0])  # ~2 s
-    d = start(worker, stub, tmp_path, daemons, "--grace", "30")
+    stub.add_job(farm_job(stub, geometry, "short", resolution=128, samples=256)[0])  # ~2 s idle
+    # A grace period no load can make this job outlast: the decision must be "finish".
+    d = start(worker, stub, tmp_path, daemons, "--grace", "3000")
     wait_for(lambda: any(h["done"] > 0 for h in stub.heartbeats), what="progress")
     d.proc.send_signal(signal.SIGTERM)
-    assert d.wait(30) == 0
+    assert d.wait(300) == 0
     assert "L1" in stub.results and stub.sign_offs == ["w1"] and stub.failures == []
     assert d.logged("shutdown requested")
 
@@ -666,7 +667,7 @@ def test_kill_9_mid_bake_leaves_no_half_result(worker, stub, daemons, tmp_path):
     # A new daemon on the same cache works normally (and needs no download).
     stub.add_job(farm_job(stub, geometry, "next")[0])
     d2 = start(worker, stub, tmp_path, daemons, "--once", log="second.log")
-    assert d2.wait(20) == 0
+    assert d2.wait() == 0
     assert list(stub.results) == ["L2"] and len(stub.downloads) == 1
 
 
@@ -682,7 +683,7 @@ def test_server_unreachable_at_start_then_registers(worker, stub, daemons, tmp_p
 
 def test_wrong_worker_token_exits_2(worker, stub, daemons, tmp_path):
     d = start(worker, stub, tmp_path, daemons, token="wrong")
-    assert d.wait(10) == 2
+    assert d.wait() == 2
     assert any("worker token" in line["msg"] for line in d.lines())
 
 

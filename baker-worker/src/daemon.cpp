@@ -122,8 +122,8 @@ class Heartbeat {
   Heartbeat(const DaemonConfig& config, const ProtocolClient& main, double interval_s, std::string lease_id,
             JobState& state, Shutdown& shutdown, ServerContact& contact)
       : config_(config), interval_s_(interval_s), lease_id_(std::move(lease_id)), state_(state), shutdown_(shutdown),
-        client_(config.server, HttpClient::Options{5, std::max(5.0, interval_s * 2), [this] { return stopping(); },
-                                                   "bakefarm-worker", &contact}) {
+        contact_(contact),
+        client_(config.server, HttpClient::Options{5, std::max(5.0, interval_s * 2), [this] { return stopping(); }}) {
     client_.set_session(main.worker_id(), main.session_token());
     thread_ = std::thread([this] { run(); });
   }
@@ -179,6 +179,7 @@ class Heartbeat {
       state_.stop(StopReason::kShutdown);
     }
   }
+  // Any answer also tells contact_ (after acting on it: a retry it wakes sees the lease's fate).
   void beat() {
     try {
       std::string expiry;
@@ -190,6 +191,7 @@ class Heartbeat {
         Log::warn("heartbeat: lease lost (409)");
         state_.stop(StopReason::kLost);
       }
+      contact_.answered();
     } catch (const TransportError& e) {
       if (!e.aborted()) Log::warn("heartbeat: no answer", {{"error", e.what()}});
     } catch (const ProtocolError& e) {
@@ -199,6 +201,7 @@ class Heartbeat {
       } else {
         Log::warn("heartbeat: unexpected answer", {{"error", e.what()}});
       }
+      contact_.answered();
     } catch (const std::exception& e) {
       Log::warn("heartbeat: unexpected answer", {{"error", e.what()}});
     }
@@ -209,6 +212,7 @@ class Heartbeat {
   std::string lease_id_;
   JobState& state_;
   Shutdown& shutdown_;
+  ServerContact& contact_;
   ProtocolClient client_;
   std::mutex mutex_;
   std::condition_variable wake_;

@@ -103,7 +103,9 @@ struct RetryReason {
 // retryable status (5xx, 429); throws Stopped when `stop` turns true. Other answers and errors
 // go to the caller. Between tries it sleeps the server's Retry-After if it gave one, else
 // backoff.next(); after no answer, the sleep ends early (and the back-off restarts) as soon as
-// `contact` hears an answer to any other call: the server is back.
+// `contact` hears an answer to any other call: the server is back. Whoever tells `contact`
+// must first act on the answer (the heartbeat sets the lease lost, then tells), so that `stop`
+// already holds when the sleep wakes.
 template <class F>
 auto retry_protocol(F&& f, Backoff& backoff, const std::function<bool()>& stop,
                     const std::function<void(const RetryReason&)>& on_retry = {},
@@ -111,7 +113,7 @@ auto retry_protocol(F&& f, Backoff& backoff, const std::function<bool()>& stop,
   while (true) {
     if (stop && stop()) throw Stopped();
     RetryReason why;
-    const uint64_t answers_before = contact ? contact->answers() : 0;
+    uint64_t answers_before = 0;
     try {
       auto result = f();
       backoff.reset();
@@ -119,6 +121,9 @@ auto retry_protocol(F&& f, Backoff& backoff, const std::function<bool()>& stop,
     } catch (const TransportError& e) {
       if (e.aborted() && stop && stop()) throw Stopped();
       why.message = e.what();
+      // Only answers from now on say the server is back (one that came while this try failed
+      // may well be the news that makes `stop` true, e.g. a heartbeat's 409).
+      if (contact) answers_before = contact->answers();
     } catch (const ProtocolError& e) {
       if (!retryable_status(e.status())) throw;
       why.status = e.status();
