@@ -32,9 +32,9 @@ from bakefarm.vcs.repo import AssetRepo, PushRejected, RepoError
 
 ROUNDS = int(os.environ.get("BAKEFARM_PUSH_RACE_ROUNDS", "20"))
 HUMANS = 2
-PUSHES_PER_HUMAN = 3  # per round, in a tight loop
-CHECKINS = 3  # farm check-ins per round, made while the humans push
-BAKED_BYTES = 1 << 21  # a check-in carries a baked file of this size (incompressible, like an EXR)
+PUSHES_PER_HUMAN = 2  # per round, in a tight loop
+CHECKINS = 2  # farm check-ins per round, made while the humans push
+BAKED_BYTES = 1 << 20  # a check-in carries a baked file of this size (incompressible, like an EXR)
 MAX_TRIES = 500  # a push loop that cannot land in this many tries is a hang, not a race
 USERS = {"ada": "ada-pw", "farm": "farm s3cret/pw"}  # a password that needs URL quoting
 

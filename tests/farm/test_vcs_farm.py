@@ -1,5 +1,5 @@
 """Commit-triggered rebakes through the real farm: a bare "remote" and a working clone in temp
-dirs, a real uvicorn scheduler with the watcher inside (SQLite), two real C++ workers
+dirs, a real uvicorn scheduler with the watcher inside (SQLite and PostgreSQL), two real C++ workers
 (``bakefarm-worker run``).  Every change is pushed with the git CLI and announced with a signed
 GitHub webhook (the poll interval is an hour, so only webhooks make the farm look).
 
@@ -15,7 +15,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import httpx
@@ -40,7 +39,6 @@ def _has_daemon() -> bool:
     return exe.exists() and subprocess.run([str(exe), "run", "--help"], capture_output=True).returncode == 0
 
 
-pytestmark = pytest.mark.skipif(not _has_daemon(), reason="bakefarm-worker has no 'run' command yet (build it)")
 
 
 class VcsServer(ThreadServer):
@@ -52,7 +50,7 @@ class VcsServer(ThreadServer):
 
 
 class Farm:
-    def __init__(self, tmp: Path):
+    def __init__(self, tmp: Path, db_url: str):
         self.tmp = tmp
         self.remote, self.work = vcskit.make_remote(tmp)
         self.url_repo = "file://" + str(self.remote)
@@ -61,7 +59,7 @@ class Farm:
         self.vcs = VcsConfig.for_data_dir(tmp / "farm", self.url_repo, author_name=vcskit.FARM_NAME,
                                           author_email=vcskit.FARM_EMAIL, samples=4, poll_interval_s=3600,
                                           push_backoff_s=0.05, **SECRETS)
-        self.settings = make_settings(tmp, f"sqlite:///{tmp / 'farm.db'}", heartbeat_interval_s=0.5,
+        self.settings = make_settings(tmp, db_url, heartbeat_interval_s=0.5,
                                       lease_seconds=30.0, log_level="INFO")
         self.server = VcsServer(self.settings, self.vcs)
         self.workers = [self._worker(i) for i in range(2)]
@@ -94,14 +92,14 @@ class Farm:
     def status(self) -> dict:
         return httpx.get(self.server.url + "/api/v1/vcs/status").json()
 
-    def push_and_wait(self, timeout: float = 90.0) -> dict:
+    def push_and_wait(self, timeout: float = 600.0) -> dict:
         """Announce the remote's head with a signed webhook and wait until the farm is idle again."""
         before = self.status()["fetches"]
         r = self.github(self.payload())
         assert r.status_code == 200 and r.json()["triggered"], r.text
         return self.wait_idle(before, timeout)
 
-    def wait_idle(self, fetches_before: int, timeout: float = 90.0) -> dict:
+    def wait_idle(self, fetches_before: int, timeout: float = 600.0) -> dict:
         def idle():
             s = self.status()
             return s if s["fetches"] > fetches_before and not s["products"] and not s["groups"] else None
@@ -174,11 +172,16 @@ def inputs_trailers(repo: Path, commit: str) -> dict[str, str]:
     return out
 
 
-@pytest.fixture(scope="module")
-def vf(tmp_path_factory):
-    f = Farm(tmp_path_factory.mktemp("vcsfarm"))
+@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
+def vf(request, tmp_path_factory):
+    if not _has_daemon():  # a missing or broken worker build is a failure, not a skip
+        pytest.fail(f"{_worker_exe()} is missing or has no 'run' command (run make build)")
+    tmp = tmp_path_factory.mktemp("vcsfarm")
+    db_url = f"sqlite:///{tmp / 'farm.db'}" if request.param == "sqlite" else \
+        request.getfixturevalue("postgres").new_database()
+    f = Farm(tmp, db_url)
     try:
-        f.wait_idle(0, 120)  # the first fetch plans the whole tree
+        f.wait_idle(0, 900)  # the first fetch plans the whole tree (the deadline only bounds a hang)
         yield f
     finally:
         f.close()
@@ -460,7 +463,7 @@ def test_webhooks_of_the_three_providers_trigger_a_fetch(vf):
         before = vf.status()["fetches"]
         r = send()
         assert r.status_code == 200 and r.json()["triggered"], r.text
-        wait_until(lambda: vf.status()["fetches"] > before, 20, "a fetch")
+        wait_until(lambda: vf.status()["fetches"] > before, 120, "a fetch")
 
 
 def test_wrong_or_missing_signatures_get_401_and_trigger_nothing(vf):
@@ -480,16 +483,27 @@ def test_wrong_or_missing_signatures_get_401_and_trigger_nothing(vf):
         {},
         {"Authorization": f"Bearer {SUBMIT_TOKEN}"},  # a bearer token is not a webhook signature
     ]
+    triggers = len(vf.logs.grep("fetch triggered"))
     for h in cases:
         r = httpx.post(url, content=body, headers=h)
         assert r.status_code == 401, (h, r.text)
-    time.sleep(0.5)
-    assert vf.status()["fetches"] == before
+    # a webhook triggers (or not) before it is answered: none of these did
+    assert len(vf.logs.grep("fetch triggered")) == triggers
+    _fetches_only_for_a_valid_hook(vf, before)
     assert vf.logs.grep("webhook refused")
+
+
+def _fetches_only_for_a_valid_hook(vf, before: int) -> None:
+    """One valid webhook now: once its fetch is done, exactly one fetch happened since ``before``."""
+    r = vf.github(vf.payload())
+    assert r.status_code == 200 and r.json()["triggered"], r.text
+    wait_until(lambda: vf.status()["fetches"] > before, 60, "the fetch of the valid webhook")
+    assert vf.status()["fetches"] == before + 1
 
 
 def test_payload_for_another_repo_or_branch_is_ignored_with_a_log_line(vf):
     before = vf.status()["fetches"]
+    triggers = len(vf.logs.grep("fetch triggered"))
     r = vf.github(vf.payload(ref="refs/heads/feature"))
     assert r.status_code == 200 and not r.json()["triggered"]
     assert "feature" in r.json()["ignored"]
@@ -497,8 +511,8 @@ def test_payload_for_another_repo_or_branch_is_ignored_with_a_log_line(vf):
                               "repository": {"full_name": "someone/else",
                                              "clone_url": "https://git.example.com/someone/else.git"}}).encode())
     assert r.status_code == 200 and not r.json()["triggered"]
-    time.sleep(0.5)
-    assert vf.status()["fetches"] == before
+    assert len(vf.logs.grep("fetch triggered")) == triggers
+    _fetches_only_for_a_valid_hook(vf, before)
     lines = vf.logs.grep("webhook ignored")
     assert any("refs/heads/feature" in line and "watches branch main" in line for line in lines)
     assert any("someone/else" in line for line in lines)
