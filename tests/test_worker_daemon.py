@@ -67,6 +67,7 @@ class ProtocolStub:
         # "hang up" (no answer), "go down" (no answer, and the port closes), "lose" (the lease
         # is lost, then the upload is hung up on), "abort" (heartbeats answer abort, hang up).
         self.upload_faults: list[str] = []
+        self.late_results_ok = False    # a lost lease's result is still recorded (job still queued)
         self.down_after_inputs = False  # go down once every input blob of a lease was served
         self.started = 0                # start() calls: the test restarts it on the same port
         self.start()
@@ -278,7 +279,7 @@ class StubHandler(BaseHTTPRequestHandler):
             recorded = stub.results.get(lease_id)
             if recorded and recorded["sha256"] == sha:
                 return self.answer(200, {"sha256": sha})
-            if lease_id in stub.lost_leases:
+            if lease_id in stub.lost_leases and not stub.late_results_ok:
                 return self.answer(409, {"detail": "lease lost"})
             stub.results[lease_id] = {"sha256": sha, "bytes": data, "worker_id": self.session()}
             stub.lock.notify_all()
@@ -543,26 +544,29 @@ def test_upload_is_retried_at_once_when_the_server_is_back(worker, stub, daemons
     assert spool_files(tmp_path / "cache") == []
 
 
-@pytest.mark.parametrize("how", ["lose", "abort"])
+@pytest.mark.parametrize("how", ["lose", "lose, job still queued", "abort"])
 def test_lease_lost_during_the_upload_back_off_drops_it_and_leases_again(worker, stub, daemons, tmp_path, how):
     """The upload gets no answer (the worker backs off for 600 s), then the heartbeat says the
-    lease is gone (409) or asks to abort: the worker drops the upload and its spooled result
-    at once and leases the next job, without another upload attempt."""
+    lease is gone (409) or asks to abort: the worker ends the back-off at once, tries the upload
+    once more after a 409 (the server takes a late result while nobody else has the job), drops
+    its spooled result and leases the next job."""
     geometry = city(tmp_path)
     stub.add_job(farm_job(stub, geometry, "orphan", resolution=32, samples=16)[0])
     stub.add_job(farm_job(stub, geometry, "next", resolution=16, samples=8)[0])
-    stub.upload_faults = [how]
+    stub.upload_faults = [how.split(",")[0]]
+    stub.late_results_ok = how == "lose, job still queued"
     d = start(worker, stub, tmp_path, daemons, *LONG_BACKOFF)
     stub.wait(lambda: "L2" in stub.results, what="the next job's result")
     d.proc.send_signal(signal.SIGTERM)
     assert d.wait() == 0
-    assert len(stub.calls_to("/L1/result")) == 1  # no upload retry cycle was waited out
-    assert "L1" not in stub.results and stub.failures == []
+    # No back-off was waited out: after "abort" no more tries, after 409 exactly one.
+    assert len(stub.calls_to("/L1/result")) == (1 if how == "abort" else 2)
+    assert ("L1" in stub.results) == (how == "lose, job still queued") and stub.failures == []
     dropped = [line for line in d.lines() if line["msg"].startswith("upload dropped")]
     assert [line["lease_id"] for line in dropped] == ["L1"]
     # One heartbeat carried the news; the worker did not beat a lost lease after it.
     answers = [h["answer"] for h in stub.heartbeats if h["lease_id"] == "L1"]
-    assert answers.count(409 if how == "lose" else "abort") == 1 and answers[-1] != "continue"
+    assert answers.count("abort" if how == "abort" else 409) == 1 and answers[-1] != "continue"
     assert not any(n.startswith("L1") for n in spool_files(tmp_path / "cache"))
     assert stub.sign_offs == ["w1"]
 

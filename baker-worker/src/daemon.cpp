@@ -368,9 +368,8 @@ class Daemon {
                           {"sha256", entry.record().sha256}, {"bytes", entry.record().size}});
       // The heartbeat goes on during the upload, so a slow upload keeps its lease, and it ends
       // the upload (and its back-off) the moment the server says the lease is gone.
-      auto lease_gone = [&] { return state.lease_gone(); };
-      client_.http().set_abort([&] { return upload_stop() || lease_gone(); });
-      upload(entry, lease_gone);
+      client_.http().set_abort([&] { return upload_stop() || state.lease_gone(); });
+      upload(entry, &state);
     } catch (const Stopped&) {
       if (state.why() != StopReason::kNone) Log::warn("job stopped", {{"reason", reason_name(state.why())}});
       else Log::warn("job interrupted");
@@ -393,19 +392,26 @@ class Daemon {
 
   // Uploads one spooled entry; deletes it after 2xx or 409, moves it aside after 422 (or when
   // no session is accepted for it). Throws Stopped when the upload must wait for a restart.
-  // When `lease_gone` turns true (the heartbeat got 409 or "abort") the upload ends at once and
-  // the entry is deleted: the server answers 409 to any upload for a lease it no longer holds
-  // (200 if it already has these bytes), so keeping it would only delay the next lease.
-  void upload(SpoolEntry& entry, const std::function<bool()>& lease_gone = {}) {
+  // When the job's heartbeat hears the lease is gone (`job` given) the upload and its back-off
+  // end at once. After "abort" the entry is deleted. After 409 one more try goes at once: the
+  // server records a late result while nobody else has the job (else 409; 200 if it already has
+  // these bytes); whatever it answers, or if it does not, the entry is then deleted, since no
+  // later try can do better and waiting would only delay the next lease.
+  void upload(SpoolEntry& entry, const JobState* job = nullptr) {
     const SpoolRecord& rec = entry.record();
+    std::function<bool()> lease_gone;
+    if (job) lease_gone = [job] { return job->lease_gone(); };
     std::pair<UploadOutcome, std::string> result;
     try {
       result = send(rec, entry.read_bytes(), lease_gone);
     } catch (const Stopped&) {
-      if (lease_gone && lease_gone()) {
+      if (job && job->lease_gone()) {
+        std::string outcome = "not tried (aborted)";
+        if (job->why() == StopReason::kLost) outcome = last_try(rec, entry.read_bytes());
         spool_.remove(entry);
-        Log::warn("upload dropped: the server no longer holds this lease for us (heartbeat); back to leasing",
-                  {{"lease_id", rec.lease_id}, {"sha256", rec.sha256}});
+        Log::warn("upload dropped: the server no longer holds this lease for us; back to leasing",
+                  {{"lease_id", rec.lease_id}, {"sha256", rec.sha256}, {"reason", reason_name(job->why())},
+                   {"last_try", outcome}});
         return;
       }
       Log::warn("shutdown before the upload was answered: the result stays spooled for the next start",
@@ -434,6 +440,21 @@ class Daemon {
         Log::error("upload rejected as not a valid result (kept in spool/rejected)",
                    {{"lease_id", rec.lease_id}, {"job_id", rec.job_id}, {"answer", result.second}});
         break;
+    }
+  }
+
+  // One upload of a result whose lease was lost, no retry: what came of it, for the log.
+  std::string last_try(const SpoolRecord& rec, const std::string& bytes) {
+    client_.http().set_abort([this] { return upload_stop(); });
+    try {
+      std::string message;
+      UploadOutcome o = client_.upload_result(rec.lease_id, bytes, rec.sha256, &message);
+      if (o == UploadOutcome::kRecorded || o == UploadOutcome::kAlreadyRecorded)
+        Log::info("uploaded", {{"lease_id", rec.lease_id}, {"job_id", rec.job_id}, {"sha256", rec.sha256},
+                               {"outcome", upload_outcome_name(o)}, {"late", true}});
+      return upload_outcome_name(o);
+    } catch (const std::exception& e) {
+      return e.what();
     }
   }
 
