@@ -58,7 +58,7 @@ test-cpp: build
 	cd $(BUILD_DIR) && ctest --output-on-failure -j2
 
 test-python: build
-	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m pytest -q scheduler/tests tests
+	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m pytest -q --durations=25 scheduler/tests tests
 
 test: test-cpp test-python fuzz-smoke
 
