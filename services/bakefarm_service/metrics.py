@@ -3,7 +3,7 @@ from the database at scrape time.  One registry per app, so tests can run severa
 
 from __future__ import annotations
 
-from prometheus_client import CollectorRegistry, Counter, Histogram
+from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram
 from prometheus_client.core import GaugeMetricFamily
 
 __all__ = ["FarmMetrics"]
@@ -47,6 +47,8 @@ class FarmMetrics:
         self.lease_wait = Histogram("bakefarm_lease_wait_seconds", "time a lease request waited for a job",
                                     buckets=(0.001, 0.005, 0.01, 0.05, 0.1, 0.5, 1, 5, 10, 30, 60), registry=r)
         self.registrations = Counter("bakefarm_worker_registrations", "workers registered", registry=r)
+        self.long_polls = Gauge("bakefarm_long_polls_waiting", "lease requests waiting for a job (long polls)",
+                                registry=r)
         r.register(_QueueCollector(farm))
 
     def on_event(self, kind: str, f: dict) -> None:

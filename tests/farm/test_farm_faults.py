@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import signal
+import socket
 import threading
 import time
 from datetime import datetime
@@ -406,6 +407,14 @@ def test_sign_off_releases_leases_at_once(farm, zone):
         assert a.lease_raw(0).status_code == 401  # the session is over
 
 
+def long_polls_waiting(url: str) -> float:
+    """The scheduler's gauge of lease requests in progress (/metrics)."""
+    for line in httpx.get(url + "/metrics").text.splitlines():
+        if line.startswith("bakefarm_long_polls_waiting "):
+            return float(line.split()[1])
+    raise AssertionError("/metrics has no bakefarm_long_polls_waiting")
+
+
 def test_long_poll_waits_and_wakes(farm, zone):
     with sim(farm.url) as w:
         t0 = time.monotonic()
@@ -417,7 +426,7 @@ def test_long_poll_waits_and_wakes(farm, zone):
         got = {}
         th = threading.Thread(target=lambda: got.setdefault("lease", w.lease(20)))
         th.start()
-        time.sleep(0.3)
+        wait_until(lambda: long_polls_waiting(farm.url) == 1, 60, "the lease request to wait")
         submit_zone(farm.url, zone, None, ("height",))
         th.join(timeout=20)
         assert got.get("lease") is not None
@@ -450,12 +459,16 @@ def test_simulated_scheduler_killed_and_restarted_resumes(tmp_path, db_url, zone
 
 def test_a_long_poll_whose_client_left_leases_nothing(farm, zone):
     with sim(farm.url, "gone") as gone, sim(farm.url, "here") as here:
-        try:
-            gone.http.post(f"/workers/{gone.worker_id}/lease", params={"wait": 10}, headers=gone.auth, timeout=0.5)
-        except httpx.TimeoutException:
-            pass  # the client gives up and closes the connection
+        # a long poll on a raw socket, closed once the server holds it: the client went away
+        host, port = farm.url.removeprefix("http://").split(":")
+        head = "".join(f"{k}: {v}\r\n" for k, v in gone.auth.items())
+        with socket.create_connection((host, int(port))) as conn:
+            conn.sendall(f"POST /api/v1/workers/{gone.worker_id}/lease?wait=30 HTTP/1.1\r\nHost: {host}\r\n"
+                         f"{head}Content-Length: 0\r\n\r\n".encode())
+            wait_until(lambda: long_polls_waiting(farm.url) == 1, 60, "the server to hold the long poll")
         (bake,) = submit_zone(farm.url, zone, None, ("height",))
-        time.sleep(0.5)
+        # the submission wakes the abandoned long poll: it leases, finds its client gone, releases
+        wait_until(lambda: long_polls_waiting(farm.url) == 0, 60, "the abandoned long poll to end")
         d = detail(farm.url, bake["bake_id"])
         assert all(a["worker_id"] != gone.worker_id or a["outcome"] == "released" for a in d["attempts"])
         # nothing held against "gone": every job is still there for anyone, none counted as failed

@@ -60,6 +60,11 @@ async def lease(worker_id: WorkerId, request: Request, caller: WorkerSessionAuth
     wait = min(wait, st.settings.max_wait_s)
     start = loop.time()
     deadline = start + wait * (1.0 - JITTER * random.random())
+    with st.metrics.long_polls.track_inprogress():
+        return await _lease_or_wait(st, request, worker_id, loop, start, deadline)
+
+
+async def _lease_or_wait(st, request: Request, worker_id: str, loop, start: float, deadline: float) -> Response:
     waited = False
     while True:
         ev = st.notifier.current()
