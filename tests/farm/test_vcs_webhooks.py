@@ -145,9 +145,12 @@ BODY_CASES = [
     ("unknown sender, streamed", {"Transfer-Encoding": "chunked"}, True, 401, 8),
     ("GitLab with a wrong token, streamed", {"X-Gitlab-Event": "Push Hook", "X-Gitlab-Token": "nope",
                                              "Transfer-Encoding": "chunked"}, True, 401, 8),
-    # a signature header can only be checked against the body: read up to the limit (25 MiB)
+    # a signature header can only be checked against the body: read up to the limit (25 MiB).  The
+    # bytearray's growth and its copy hold about twice that at the peak, and on a loaded machine the
+    # transport's buffers more (66 MiB seen): the bound says "the limit, not the 400 MiB" (the old
+    # code grew by 803 MiB)
     ("signed-looking, streamed 400 MiB", {"X-GitHub-Event": "push", "X-Hub-Signature-256": "sha256=" + "0" * 64,
-                                          "Transfer-Encoding": "chunked"}, True, 413, 64),
+                                          "Transfer-Encoding": "chunked"}, True, 413, 128),
 ]
 
 
