@@ -1,0 +1,33 @@
+"""The bytes of a small bake, pinned: a refactor that changes what the baker writes fails here.
+
+The digests were taken at dbaa772, before the protocol / domain-layer / worker-layout step of
+issue 10, with the Debian 12 OpenImageIO 2.4 / OpenEXR 3.1 and the worker built by `make build`.
+A deliberate change to the estimator, the texture format or the file writer updates them in
+the same commit and says why.
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+from bakefarm.cli import main
+
+from testkit import box, ground, merge, write_zone
+
+PINNED_SHA256 = {
+    "irradiance.exr": "fc36149124ebd7b5d3c77f3f494bcdce3425382d0496144ec3dba3dcbf860e98",
+    "ao.exr": "bf4f0c2c34276edcd72ea84d44795f568fe0fe792e92beb6786cff38bbc57654",
+    "height.exr": "0203c693bdf216c891565cc5ae7e79f15d9ebe489859eaa30ec8bb6bb42eebbe",
+}
+
+
+def test_a_small_bake_has_the_pinned_bytes(tmp_path, worker):
+    city = merge(ground(200), box((-12, -1, -12), (-3, 14, 12)), box((3, -1, -10), (11, 7, 2)),
+                 box((3, -1, 2), (11, 11, 10)), box((-3, 5, -2), (3, 6, 2)))
+    sign = box((2.5, 2, 4), (3, 3, 6))
+    zone = write_zone(tmp_path / "street", {"city": city, "sign": (*sign, (0.1, 0.1, 0.1))})
+    out = tmp_path / "out"
+    assert main(["bake", str(zone), "--tod", "noon", "--out", str(out), "--worker", str(worker),
+                 "--no-progress"]) == 0
+    got = {name: hashlib.sha256((out / name).read_bytes()).hexdigest() for name in PINNED_SHA256}
+    assert got == PINNED_SHA256
