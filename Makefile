@@ -57,8 +57,11 @@ build: setup
 test-cpp: build
 	cd $(BUILD_DIR) && ctest --output-on-failure -j2
 
+# One pytest process per core (pytest-xdist): the farm tests wait on leases and servers as much
+# as they compute, and each process starts its own PostgreSQL cluster on its own port.
+TEST_PROCESSES ?= $(shell nproc)
 test-python: build
-	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m pytest -q --durations=25 scheduler/tests tests
+	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m pytest -q -n $(TEST_PROCESSES) --durations=25 scheduler/tests tests
 
 test: test-cpp test-python fuzz-smoke
 

@@ -470,13 +470,22 @@ class ChaosFarm:
 
     def restart_scheduler(self) -> None:
         # any leased job: its tile (well under a second at these sizes) finishes during the outage
-        self._wait(lambda: self.leased() or self.all_bakes_ended(), "a leased job")
-        if not self.leased():
-            self._note("restart: skipped, every bake had ended")
-            return
-        self.server.kill()
-        self.server.log.close()
-        rows = self.leased()
+        # a lease seen by one query can end before the kill lands (the tile finished): the
+        # database is frozen once the scheduler is dead, so look again then and retry if empty
+        for _ in range(50):
+            self._wait(lambda: self.leased() or self.all_bakes_ended(), "a leased job")
+            if not self.leased() and self.all_bakes_ended():
+                self._note("restart: skipped, every bake had ended")
+                return
+            self.server.kill()
+            self.server.log.close()
+            rows = self.leased()
+            if rows:
+                break
+            self._note("SIGKILL scheduler just after its last lease ended: restarted at once, trying again")
+            self.start_scheduler()
+        else:
+            raise RuntimeError("restart: 50 tries, and every time the lease ended before the kill")
         self._hit(rows)
         self.report.restarts += 1
         latest = max((r[3] for r in rows if r[3] is not None), default=time.time())
