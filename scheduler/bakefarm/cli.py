@@ -5,9 +5,10 @@
     bakefarm validate ZONE_DIR
     bakefarm examples create DIR [--delft-source PATH]
 
-Further command groups live in their own modules (one line each in COMMAND_MODULES): a module
-defines ``register(subparsers)``, which adds its parsers and sets ``run=<function(args) -> int>``
-with ``set_defaults``.
+Further command groups live in their own modules: the core's are listed in COMMAND_MODULES,
+other packages add theirs as ``bakefarm.commands`` entry points (``name = "package.module"`` in
+their pyproject.toml).  A module defines ``register(subparsers)``, which adds its parsers and sets
+``run=<function(args) -> int>`` with ``set_defaults``.
 
 Every failure is one line on stderr, ``bakefarm: error: <message>``, and an exit code: 2 for bad
 usage or bad local input (nothing was contacted), 1 for a failure at run time (the scheduler,
@@ -95,11 +96,24 @@ def build_parser() -> argparse.ArgumentParser:
     ec.add_argument("--delft-source", metavar="PATH", default=None,
                     help="source data for the Delft example (optional)")
 
-    import importlib
-
-    for name in COMMAND_MODULES:
-        importlib.import_module(name).register(sub)
+    for module in command_modules():
+        module.register(sub)
     return p
+
+
+def command_modules() -> list:
+    """The core's command modules, then those other installed packages register under the
+    ``bakefarm.commands`` entry-point group (the service's ``serve``, the tools' ``examples``):
+    the core names no package that depends on it."""
+    import importlib
+    from importlib.metadata import entry_points
+
+    modules = [importlib.import_module(name) for name in COMMAND_MODULES]
+    for ep in sorted(entry_points(group="bakefarm.commands"), key=lambda ep: ep.name):
+        module = ep.load()
+        if module not in modules:
+            modules.append(module)
+    return modules
 
 
 def _cmd_validate(args) -> int:
