@@ -11,14 +11,39 @@ Times are UNIX seconds (float, server clock): leases compare them with
 
 from __future__ import annotations
 
+from enum import StrEnum
+from typing import Any
+
 from sqlalchemy import (Boolean, Float, ForeignKey, Index, Integer, String, Text, UniqueConstraint)
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+from sqlalchemy.types import TypeDecorator
 
-__all__ = ["Base", "Worker", "Bake", "Job", "Attempt", "JobExclusion", "BakeBlock",
+from ..states import AttemptOutcome, BakeState, JobState
+
+__all__ = ["Base", "Worker", "Bake", "Job", "Attempt", "JobExclusion", "BakeBlock", "StateColumn",
            "JOB_STATES", "BAKE_STATES"]
 
-JOB_STATES = ("queued", "leased", "done", "failed", "cancelled")
-BAKE_STATES = ("queued", "running", "assembling", "done", "failed", "cancelled")
+JOB_STATES = tuple(JobState)
+BAKE_STATES = tuple(BakeState)
+
+
+class StateColumn(TypeDecorator):
+    """A state stored as its enum's value in a VARCHAR(16) (the schema of migration 0001):
+    a value that is no member of the enum is refused on the way in (ValueError), and rows read
+    through SQLAlchemy come back as enum members."""
+
+    impl = String(16)
+    cache_ok = True
+
+    def __init__(self, enum: type[StrEnum]):
+        super().__init__()
+        self.enum = enum
+
+    def process_bind_param(self, value: Any, dialect) -> str | None:
+        return None if value is None else self.enum(value).value
+
+    def process_result_value(self, value: Any, dialect) -> StrEnum | None:
+        return None if value is None else self.enum(value)
 
 
 class Base(DeclarativeBase):
@@ -56,7 +81,7 @@ class Bake(Base):
     source_ref: Mapped[str] = mapped_column(String(200), default="")
     priority: Mapped[int] = mapped_column(Integer)  # fair-share weight, >= 1
     vpass: Mapped[float] = mapped_column(Float, default=0.0)  # stride scheduling virtual time
-    state: Mapped[str] = mapped_column(String(16), index=True)
+    state: Mapped[BakeState] = mapped_column(StateColumn(BakeState), index=True)
     inputs: Mapped[str] = mapped_column(Text, default="[]")  # JSON [{path, sha256, size}]
     job_count: Mapped[int] = mapped_column(Integer, default=0)
     created_at: Mapped[float] = mapped_column(Float)
@@ -84,7 +109,7 @@ class Job(Base):
     tile_w: Mapped[int] = mapped_column(Integer)
     tile_h: Mapped[int] = mapped_column(Integer)
     doc: Mapped[str] = mapped_column(Text)  # the protocol job document (JSON)
-    state: Mapped[str] = mapped_column(String(16))
+    state: Mapped[JobState] = mapped_column(StateColumn(JobState))
     leases: Mapped[int] = mapped_column(Integer, default=0)  # times leased
     failures: Mapped[int] = mapped_column(Integer, default=0)  # failed/expired/rejected attempts
     lease_id: Mapped[str | None] = mapped_column(String(32), nullable=True, unique=True)
@@ -110,8 +135,8 @@ class Attempt(Base):
     worker_id: Mapped[str] = mapped_column(String(32))
     started_at: Mapped[float] = mapped_column(Float)
     ended_at: Mapped[float | None] = mapped_column(Float, nullable=True)
-    # None while running; done | failed | rejected | expired | released | cancelled
-    outcome: Mapped[str | None] = mapped_column(String(16), nullable=True)
+    # None while running (bakefarm.states.AttemptOutcome)
+    outcome: Mapped[AttemptOutcome | None] = mapped_column(StateColumn(AttemptOutcome), nullable=True)
     message: Mapped[str] = mapped_column(Text, default="")
 
 
