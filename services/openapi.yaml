@@ -742,6 +742,18 @@ paths:
               schema: {}
 components:
   schemas:
+    AttemptOutcome:
+      type: string
+      enum:
+      - done
+      - failed
+      - bad_input
+      - rejected
+      - expired
+      - released
+      - cancelled
+      title: AttemptOutcome
+      description: How one lease of a job ended (``attempts.outcome``; NULL while it runs).
     AttemptPublic:
       properties:
         lease_id:
@@ -763,9 +775,8 @@ components:
           title: Ended At
         outcome:
           anyOf:
-          - type: string
+          - $ref: '#/components/schemas/AttemptOutcome'
           - type: 'null'
-          title: Outcome
         message:
           type: string
           title: Message
@@ -895,15 +906,7 @@ components:
           type: integer
           title: Priority
         state:
-          type: string
-          enum:
-          - queued
-          - running
-          - assembling
-          - done
-          - failed
-          - cancelled
-          title: State
+          $ref: '#/components/schemas/BakeState'
         jobs:
           type: integer
           title: Jobs
@@ -1012,15 +1015,7 @@ components:
           type: integer
           title: Priority
         state:
-          type: string
-          enum:
-          - queued
-          - running
-          - assembling
-          - done
-          - failed
-          - cancelled
-          title: State
+          $ref: '#/components/schemas/BakeState'
         jobs:
           type: integer
           title: Jobs
@@ -1070,6 +1065,17 @@ components:
       - finished_at
       - message
       title: BakePublic
+    BakeState:
+      type: string
+      enum:
+      - queued
+      - running
+      - assembling
+      - done
+      - failed
+      - cancelled
+      title: BakeState
+      description: 'One bake: (zone, time of day, product, source), owning its jobs.'
     BlobMissing:
       properties:
         missing:
@@ -1129,14 +1135,7 @@ components:
     FailurePublic:
       properties:
         state:
-          type: string
-          enum:
-          - queued
-          - failed
-          - cancelled
-          - done
-          - leased
-          title: State
+          $ref: '#/components/schemas/JobState'
       type: object
       required:
       - state
@@ -1251,14 +1250,7 @@ components:
           type: integer
           title: Height
         state:
-          type: string
-          enum:
-          - queued
-          - leased
-          - done
-          - failed
-          - cancelled
-          title: State
+          $ref: '#/components/schemas/JobState'
         leases:
           type: integer
           title: Leases
@@ -1306,6 +1298,16 @@ components:
       - seconds
       - message
       title: JobPublic
+    JobState:
+      type: string
+      enum:
+      - queued
+      - leased
+      - done
+      - failed
+      - cancelled
+      title: JobState
+      description: One slice job (a tile of one product at one level).
     LeasePublic:
       properties:
         lease_id:
@@ -1477,13 +1479,7 @@ components:
           type: string
           title: Last Seen
         state:
-          type: string
-          enum:
-          - online
-          - busy
-          - lost
-          - signed_off
-          title: State
+          $ref: '#/components/schemas/WorkerState'
           description: 'lost: not seen for more than lease_seconds (its lease would have expired)'
         online:
           type: boolean
@@ -1531,6 +1527,16 @@ components:
       - heartbeat_interval_s
       - lease_seconds
       title: WorkerSession
+    WorkerState:
+      type: string
+      enum:
+      - online
+      - busy
+      - lost
+      - signed_off
+      title: WorkerState
+      description: What the farm says of a worker (derived from ``signed_off``, ``last_seen`` and its
+        lease).
   securitySchemes:
     HTTPBearer:
       type: http

@@ -7,6 +7,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StrictBool, StringConstraints, field_validator
 
+from bakefarm.states import AttemptOutcome, BakeState, JobState, WorkerState
+
 Sha256 = Annotated[str, StringConstraints(pattern=r"^[0-9a-f]{64}$")]
 Name = Annotated[str, StringConstraints(pattern=r"^[a-z0-9][a-z0-9_-]{0,63}$")]
 Product = Literal["irradiance", "ao", "height"]
@@ -50,7 +52,7 @@ class WorkerPublic(BaseModel):
     threads: int
     registered_at: str
     last_seen: str
-    state: Literal["online", "busy", "lost", "signed_off"] = Field(
+    state: WorkerState = Field(
         description="lost: not seen for more than lease_seconds (its lease would have expired)")
     online: bool = Field(description="state is online or busy")
     signed_off: bool
@@ -80,7 +82,7 @@ class FailureCreate(_In):
 
 
 class FailurePublic(BaseModel):
-    state: Literal["queued", "failed", "cancelled", "done", "leased"]
+    state: JobState
 
 
 class ResultPublic(BaseModel):
@@ -157,7 +159,7 @@ class BakePublic(BaseModel):
     source: Literal["commit", "artist"]
     source_ref: str
     priority: int
-    state: Literal["queued", "running", "assembling", "done", "failed", "cancelled"]
+    state: BakeState
     jobs: int
     progress: Progress
     created_at: str
@@ -174,7 +176,7 @@ class JobPublic(BaseModel):
     level: int
     width: int
     height: int
-    state: Literal["queued", "leased", "done", "failed", "cancelled"]
+    state: JobState
     leases: int
     failures: int
     worker_id: str | None
@@ -191,7 +193,7 @@ class AttemptPublic(BaseModel):
     worker_id: str
     started_at: str
     ended_at: str | None
-    outcome: str | None
+    outcome: AttemptOutcome | None
     message: str
 
 
