@@ -33,11 +33,11 @@ $(STAMPS)/apt: Makefile
 	fi
 	@touch $@
 
-$(STAMPS)/venv: scheduler/pyproject.toml services/pyproject.toml $(STAMPS)/apt
+$(STAMPS)/venv: scheduler/pyproject.toml services/pyproject.toml tools/pyproject.toml $(STAMPS)/apt
 	@mkdir -p $(STAMPS)
 	@test -x $(PYTHON) || python3 -m venv $(VENV)
 	$(PYTHON) -m pip install -q --upgrade pip
-	$(PYTHON) -m pip install -q -e 'scheduler[test,delft]' -e services
+	$(PYTHON) -m pip install -q -e 'scheduler[test,delft]' -e services -e tools
 	@touch $@
 
 # npm packages of the KTX2 exporter (scheduler/bakefarm/ktx2: ktx-parse), from its lock file.
@@ -67,32 +67,32 @@ test: test-cpp test-python fuzz-smoke
 
 # The example asset repo as a bare remote + clone, the farm (SQLite, local store, 2 workers)
 # watching it, an artist's edit pushed, exactly the affected products rebaked and checked in
-# (scheduler/bakefarm/vcs/demo.py).
+# (tools/bakefarm_tools/demo.py).
 demo: build
 	rm -rf $(DEMO_DIR)
-	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm.vcs.demo --dir $(DEMO_DIR)
+	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm_tools.demo --dir $(DEMO_DIR)
 
 bench: build
-	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm.bench
+	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm_tools.bench
 
 # The farm: simulated workers' lease -> heartbeat -> result cycles on SQLite and PostgreSQL, farm overhead.
 bench-farm: build
-	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm.bench farm
+	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm_tools.bench farm
 
 # Chaos: a farm bake under worker and scheduler kills, stops past the lease, a full store and racing human pushes, against the fault-free run.
 bench-chaos: build
-	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm.bench chaos
+	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm_tools.bench chaos
 
 # Speed against accuracy (docs/results/accuracy-*.md): baker vs Mitsuba, estimators, simplifications, stability.
 bench-accuracy: build
-	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm.bench.accuracy
+	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm_tools.bench.accuracy
 
 clean:
 	rm -rf build out
 
 # Level placement study + memory comparison (docs/results.md); about 35 minutes on 2 cores.
 bench-placement: build
-	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm.placement_study --out out/placement-study --samples 512 --threads 2
+	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m bakefarm_tools.placement_study --out out/placement-study --samples 512 --threads 2
 
 # Fuzzing of the parsers that take outside input (docs/fuzzing.md): atheris for the Python ones,
 # libFuzzer (clang, ASan + UBSan) for the worker's glTF loading, in its own build dir.

@@ -4,7 +4,7 @@
    validate`` runs): the GLB/glTF checks of zones.py, then bakefarm.placement's pygltflib reader
    and height field. Property: a Zone or AssetError naming a file of the zone, never another
    exception, a hang or unbounded memory.
-2. ``bakefarm.reference.geometry.load_geometry`` (the Mitsuba reference's own reader), for files
+2. ``bakefarm_tools.reference.geometry.load_geometry`` (the Mitsuba reference's own reader), for files
    load_zone accepted. Property: triangle groups, or ValueError / NotImplementedError naming the
    file.
 
@@ -36,7 +36,7 @@ _zone = None
 def check(data: bytes) -> None:
     global _zone
     from bakefarm import zones
-    from bakefarm.reference import geometry as reference
+    from bakefarm_tools.reference import geometry as reference
 
     if _zone is None:
         _zone = fixture.scratch_zone()
@@ -59,4 +59,4 @@ def check(data: bytes) -> None:
 
 
 if __name__ == "__main__":
-    fixture.main(check, ["bakefarm.zones", "bakefarm.placement", "bakefarm.reference.geometry", "pygltflib"])
+    fixture.main(check, ["bakefarm.zones", "bakefarm.placement", "bakefarm_tools.reference.geometry", "pygltflib"])

@@ -72,7 +72,7 @@ def tiny_png() -> bytes:
 
 def gltf_seeds(examples: Path) -> dict[str, bytes]:
     out: dict[str, bytes] = {}
-    # The real exporter's smallest file (bakefarm.examples: POSITION, NORMAL, uint32 indices).
+    # The real exporter's smallest file (bakefarm_tools.examples: POSITION, NORMAL, uint32 indices).
     smallest = min((examples / "zones").glob("*/geometry/*.glb"), key=lambda p: p.stat().st_size)
     out["example-smallest.glb"] = smallest.read_bytes()
 

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import pytest
 
-from bakefarm.examples import create_examples
-from bakefarm.reference.agreement import CORNELL, cornell_case, run_case, zone_case
-from bakefarm.reference.mitsuba_ref import mitsuba_available
+from bakefarm_tools.examples import create_examples
+from bakefarm_tools.reference.agreement import CORNELL, cornell_case, run_case, zone_case
+from bakefarm_tools.reference.mitsuba_ref import mitsuba_available
 
 
 

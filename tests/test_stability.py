@@ -1,4 +1,4 @@
-"""Stability where methods fail (bakefarm.reference.stability): each case bakes a small generated
+"""Stability where methods fail (bakefarm_tools.reference.stability): each case bakes a small generated
 scene with the real worker and states a measured number and its pass bound; every output is
 checked for NaN and Inf. The same numbers are in docs/results/accuracy.md (make bench-accuracy)."""
 
@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from bakefarm.reference import stability
+from bakefarm_tools.reference import stability
 
 
 @pytest.mark.parametrize("case", stability.CASES, ids=[c.__name__ for c in stability.CASES])

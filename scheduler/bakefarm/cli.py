@@ -3,7 +3,7 @@
     bakefarm bake ZONE_DIR --tod NAME --out DIR [--quality preview|final]
                   [--products irradiance,ao,height] [--samples N] [--threads N] [--worker PATH]
     bakefarm validate ZONE_DIR
-    bakefarm examples create DIR [--delft-source PATH]
+    bakefarm examples create DIR [--delft-source PATH]   (from bakefarm_tools, when installed)
 
 Further command groups live in their own modules: the core's are listed in COMMAND_MODULES,
 other packages add theirs as ``bakefarm.commands`` entry points (``name = "package.module"`` in
@@ -89,13 +89,6 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("validate", help="validate a zone and all its lighting files")
     v.add_argument("zone_dir", metavar="ZONE_DIR", type=Path)
 
-    e = sub.add_parser("examples", help="write the example zones (examples create DIR)")
-    esub = e.add_subparsers(dest="examples_command", metavar="ACTION", parser_class=_Parser)
-    ec = esub.add_parser("create", help="write the example zones into DIR")
-    ec.add_argument("dir", metavar="DIR", type=Path)
-    ec.add_argument("--delft-source", metavar="PATH", default=None,
-                    help="source data for the Delft example (optional)")
-
     for module in command_modules():
         module.register(sub)
     return p
@@ -143,23 +136,6 @@ def _cmd_bake(args) -> int:
     return 0
 
 
-def _cmd_examples(args) -> int:
-    if args.examples_command != "create":
-        raise UsageError("examples: expected an action (create)")
-    try:
-        from .examples import create_examples
-    except ImportError as e:
-        raise RuntimeError(f"examples are not available: {e}") from None
-    delft = Path(args.delft_source) if args.delft_source else None
-    made = create_examples(Path(args.dir), delft_source=delft)
-    if isinstance(made, (list, tuple)):
-        for m in made:
-            print(m)
-    else:
-        print(f"examples written to {args.dir}")
-    return 0
-
-
 def _fail(message: str, code: int) -> int:
     print(f"{PROG}: error: {one_line(message)}", file=sys.stderr)
     return code
@@ -200,8 +176,6 @@ def _run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
         return _cmd_validate(args)
     if args.command == "bake":
         return _cmd_bake(args)
-    if args.command == "examples":
-        return _cmd_examples(args)
     if getattr(args, "run", None) is not None:
         return args.run(args)
     raise UsageError(f"unknown command {args.command!r}")

@@ -32,7 +32,7 @@ The N slice heights are picked from the geometry alone (no bake, numpy only, det
 Because level k has R / 2^k texels a side, the optimum balances vertical spacing against
 horizontal detail: it keeps the fine levels where the buildings are, and lifts the coarse ones
 to where the field is smooth enough for their texels.  Measured against the fixed and uniform
-schedules with real bakes by ``python -m bakefarm.placement_study`` (docs/results.md).
+schedules with real bakes by ``python -m bakefarm_tools.placement_study`` (docs/results.md).
 
 ``auto_resolution`` picks R = 2^round(log2(extent / 1 m)), clamped to 32..1024.
 """

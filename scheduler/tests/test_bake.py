@@ -182,9 +182,9 @@ def test_examples_command_calls_create_examples(monkeypatch, tmp_path, capsys):
     import types
 
     calls = []
-    mod = types.ModuleType("bakefarm.examples")
+    mod = types.ModuleType("bakefarm_tools.examples")
     mod.create_examples = lambda d, delft_source=None: calls.append((d, delft_source)) or [d / "zones" / "x"]
-    monkeypatch.setitem(sys.modules, "bakefarm.examples", mod)
+    monkeypatch.setitem(sys.modules, "bakefarm_tools.examples", mod)
     assert main(["examples", "create", str(tmp_path / "ex")]) == 0
     assert calls == [(tmp_path / "ex", None)]
 

@@ -1,4 +1,4 @@
-"""Tests of the example asset repository (bakefarm.examples)."""
+"""Tests of the example asset repository (bakefarm_tools.examples)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import numpy as np
 import pygltflib
 import pytest
 
-from bakefarm import examples
+from bakefarm_tools import examples
 
 PROCEDURAL = ("harbour", "oldtown", "downtown")
 NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_-]{0,63}$")

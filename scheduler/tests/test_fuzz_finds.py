@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from bakefarm import placement
-from bakefarm.reference import geometry as reference
+from bakefarm_tools.reference import geometry as reference
 from bakefarm.vcs import webhooks
 
 CORPUS = Path(__file__).resolve().parents[2] / "fuzz" / "corpus"

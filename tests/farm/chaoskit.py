@@ -1,7 +1,7 @@
 """The chaos driver: a real farm baking a real asset repository while a seeded script breaks it.
 
 One module for the chaos test (tests/farm/test_chaos.py) and the chaos benchmark
-(``python -m bakefarm.bench chaos``, scheduler/bakefarm/bench/chaos.py).
+(``python -m bakefarm_tools.bench chaos``, tools/bakefarm_tools/bench/chaos.py).
 
 The farm is the real thing: ``bakefarm serve`` (uvicorn) as a child process on a fixed loopback
 port, SQLite or PostgreSQL, a local blob store (on a small tmpfs this driver mounts, so that it
@@ -123,7 +123,7 @@ class ChaosPlan:
 def make_template(dest: Path, plan: ChaosPlan) -> Path:
     """A bare repository with one commit (fixed dates: the same commit id every time) holding the
     plan's example zones at its resolution, levels and tile size, only its times of day."""
-    from bakefarm.examples import PROCEDURAL_ZONES
+    from bakefarm_tools.examples import PROCEDURAL_ZONES
 
     dest = Path(dest)
     work, bare = dest / "template-work", dest / "template.git"

@@ -2,7 +2,7 @@
 workers + a blob store on a tmpfs) bakes 2 zones x 2 times of day while a seeded script kills
 workers (SIGKILL), kills and restarts the scheduler, stops a worker past its lease, fills the
 store during uploads and during an assembly, and humans push to the remote, racing the check-in.
-The driver is tests/farm/chaoskit.py (also behind ``python -m bakefarm.bench chaos``).
+The driver is tests/farm/chaoskit.py (also behind ``python -m bakefarm_tools.bench chaos``).
 
 It proves, on SQLite and on PostgreSQL:
 

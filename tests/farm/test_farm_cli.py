@@ -12,7 +12,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from bakefarm.farm_sim import SimulatedWorker
+from bakefarm_tools.farm_sim import SimulatedWorker
 from farmkit import BAKEFARM, SUBMIT_TOKEN, WORKER_TOKEN, wait_until
 
 

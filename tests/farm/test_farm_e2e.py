@@ -33,7 +33,7 @@ def _worker_is_built(worker):
 
 def small_harbour(dest: Path) -> Path:
     """The example zone "harbour" at 64 texels, 7 levels, 32-texel tiles: 10 irradiance, 10 ao, 4 height jobs."""
-    from bakefarm.examples import PROCEDURAL_ZONES
+    from bakefarm_tools.examples import PROCEDURAL_ZONES
 
     gen, desc = PROCEDURAL_ZONES["harbour"]
     z = dest / "zones" / "harbour"

@@ -12,7 +12,7 @@ from datetime import datetime
 import httpx
 from sqlalchemy import update
 
-from bakefarm.farm_sim import SimulatedWorker, result_exr
+from bakefarm_tools.farm_sim import SimulatedWorker, result_exr
 from bakefarm.queue.models import Job
 from farmkit import (SUBMIT_TOKEN, WORKER_TOKEN, ServeProcess, submit_zone, submitter, wait_bake, wait_until)
 

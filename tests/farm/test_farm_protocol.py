@@ -11,7 +11,7 @@ import httpx
 import pytest
 import yaml
 
-from bakefarm.farm_sim import SimulatedWorker
+from bakefarm_tools.farm_sim import SimulatedWorker
 from farmkit import REPO, WORKER_TOKEN, submit_zone, submitter, wait_bake
 
 

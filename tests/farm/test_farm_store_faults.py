@@ -14,7 +14,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from bakefarm.farm_sim import SimulatedWorker, result_exr
+from bakefarm_tools.farm_sim import SimulatedWorker, result_exr
 from farmkit import WORKER_TOKEN, ServeProcess, submit_zone, submitter, wait_bake, wait_until
 
 

@@ -15,7 +15,7 @@ import numpy as np
 import OpenImageIO as oiio
 import pytest
 
-from bakefarm.farm_sim import SimulatedWorker, result_exr
+from bakefarm_tools.farm_sim import SimulatedWorker, result_exr
 from farmkit import SUBMIT_TOKEN, WORKER_TOKEN, make_zone, submit_zone, submitter, wait_bake, wait_until
 
 

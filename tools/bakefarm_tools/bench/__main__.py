@@ -1,4 +1,4 @@
-"""Run benchmarks: python -m bakefarm.bench [--out FILE] [NAME ...]."""
+"""Run benchmarks: python -m bakefarm_tools.bench [--out FILE] [NAME ...]."""
 
 from __future__ import annotations
 
@@ -12,12 +12,12 @@ from . import BENCHMARKS
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m bakefarm.bench", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m bakefarm_tools.bench", description=__doc__)
     parser.add_argument("names", nargs="*", help="benchmark names (default: all)")
     parser.add_argument("--out", type=Path, help="also write the Markdown reports here")
     args = parser.parse_args(argv)
-    # long benchmarks run only when named (python -m bakefarm.bench chaos)
-    on_request = ("bakefarm.bench.chaos",) if args.names else ()
+    # long benchmarks run only when named (python -m bakefarm_tools.bench chaos)
+    on_request = ("bakefarm_tools.bench.chaos",) if args.names else ()
     modules = [importlib.import_module(m) for m in BENCHMARKS + on_request]
     chosen = [m for m in modules if not args.names or m.NAME in args.names]
     if not chosen:

@@ -14,7 +14,7 @@ integrator, and pi times their mean radiance is the estimate. Conventions matche
   face ends dark, as in the baker.
 - ``max_depth = max_bounces + 1`` (Mitsuba counts segments); Russian roulette in both is unbiased.
 - Materials: mean albedo (clamped to 0.999) and emission per material, from
-  :mod:`bakefarm.reference.geometry`. The sun's angular radius is not modelled (a delta sun):
+  :mod:`bakefarm_tools.reference.geometry`. The sun's angular radius is not modelled (a delta sun):
   compare with ``angular_radius = 0`` for an exact match. Spot lights use Mitsuba's falloff
   (linear in angle between beam width and cutoff) where the baker uses a smoothstep in cosine:
   give them ``cos_inner == cos_outer`` (a hard edge) for an exact match.

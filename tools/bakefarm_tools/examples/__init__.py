@@ -55,7 +55,7 @@ TIMES_OF_DAY = ("dawn", "noon", "night")
 
 #: Where the Delft CityJSON lives when no source is given (override: $BAKEFARM_DELFT_SOURCE):
 #: the shared scenes folder beside the repository (<repo>/../shared).
-DEFAULT_DELFT_SOURCE = Path(__file__).resolve().parents[3] / "shared" / "scenes" / "delft" / "delft.json"
+DEFAULT_DELFT_SOURCE = Path(__file__).resolve().parents[4] / "shared" / "scenes" / "delft" / "delft.json"
 
 _GENERATOR = "bakefarm.examples"
 _Q = 0.125  # layout grid (exactly representable in float32)

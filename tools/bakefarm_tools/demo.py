@@ -1,4 +1,4 @@
-"""``make demo``: commit-triggered rebakes end to end, with the real farm (``python -m bakefarm.vcs.demo``).
+"""``make demo``: commit-triggered rebakes end to end, with the real farm (``python -m bakefarm_tools.demo``).
 
 1. writes the example asset repository (``bakefarm examples create``) as a bare "remote"
    (``DIR/remote.git``) plus a working clone (``DIR/work``), one commit by "Ada Artist";
@@ -207,7 +207,7 @@ class DemoFarm:
 
     # ------------------------------------------------------------------ repository
     def make_repo(self) -> None:
-        from ..examples import create_examples
+        from .examples import create_examples
 
         if self.root.exists():
             shutil.rmtree(self.root)
@@ -328,7 +328,7 @@ def latency(rec: dict, pushed_at: float) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bakefarm.vcs.demo", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m bakefarm_tools.demo", description=__doc__.split("\n\n")[0])
     ap.add_argument("--dir", type=Path, default=Path("out/demo"))
     ap.add_argument("--zones", default="harbour,oldtown,downtown,delft",
                     help="example zones in the repository (comma-separated)")
@@ -361,7 +361,7 @@ def main(argv=None) -> int:
         say("== an artist's edit")
         git(demo.work, "pull", "-q", "--no-rebase", "origin", "main")
         zdir = demo.work / "zones" / args.move_zone
-        from ..zones import load_zone
+        from bakefarm.zones import load_zone
 
         b = load_zone(zdir).bounds
         what1 = move_building(zdir / "geometry" / "buildings.glb", 6.0, (b.x0, b.z0, b.x1, b.z1))

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..slices import fill_invalid, read_exr
+from bakefarm.slices import fill_invalid, read_exr
 from .points import baker_points, job_for_files
 
 __all__ = ["Result", "CASES", "run_all", "ObjWriter"]

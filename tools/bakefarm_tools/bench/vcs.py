@@ -1,7 +1,7 @@
 """Commit-triggered rebakes: commit-to-check-in latency of the demo edit, split into detection,
 planning, baking, assembly and check-in, and the farm's overhead against its baking time.
 
-The demo's setup (bakefarm.vcs.demo) with two example zones: a bare remote and a clone, the
+The demo's setup (bakefarm_tools.demo) with two example zones: a bare remote and a clone, the
 scheduler with the watcher inside (SQLite, local store), two local workers.  After the first
 check-in, the demo edit -- a building moved in one zone (3 times of day + AO + height) and the
 sun of one time of day turned in the other (1 product) -- is pushed and announced by a signed
@@ -25,7 +25,7 @@ PARTS = ("detection", "planning", "baking", "assembly", "check-in", "waiting", "
 
 def _local_baseline(work: Path, products: list[str], samples: int) -> float:
     """Wall time of ``bakefarm bake`` of the same products (one process per product, all cores)."""
-    from ..bake import bake
+    from bakefarm.bake import bake
 
     t0 = time.perf_counter()
     for i, key in enumerate(products):
@@ -38,7 +38,7 @@ def _local_baseline(work: Path, products: list[str], samples: int) -> float:
 
 def run(workdir: Path) -> str:
     from ..vcs.demo import DemoFarm, git, latency, move_building, turn_sun
-    from ..zones import load_zone
+    from bakefarm.zones import load_zone
 
     demo = DemoFarm(workdir / "demo", zones=ZONES, samples=SAMPLES, workers=2, log=lambda s: None)
     demo.make_repo()
@@ -74,7 +74,7 @@ def run(workdir: Path) -> str:
     vcs_only = statistics.median(l["detection"] + l["planning"] + l["check-in"] + l["waiting"] for _, l in rows)
     ratio = statistics.median(l["total"] for _, l in rows) / baseline
     lines = [
-        "## Commit-triggered rebakes (bakefarm.bench.vcs)",
+        "## Commit-triggered rebakes (bakefarm_tools.bench.vcs)",
         "",
         f"{os.cpu_count()} cores; zones {', '.join(ZONES)} of the examples (512 texels, 9 levels) at "
         f"{SAMPLES} samples a texel; the scheduler with the watcher, 2 local workers; "

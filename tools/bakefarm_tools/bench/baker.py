@@ -11,10 +11,10 @@ import subprocess
 import time
 from pathlib import Path
 
-from ..bake import bake, find_worker
+from bakefarm.bake import bake, find_worker
 from ..examples import create_examples
-from ..plan import plan_jobs
-from ..zones import load_lighting, load_zone
+from bakefarm.plan import plan_jobs
+from bakefarm.zones import load_lighting, load_zone
 
 NAME = "baker"
 ZONE = "downtown"
@@ -63,7 +63,7 @@ def run(workdir: Path) -> str:
     lines = [
         "## Baker",
         "",
-        f"Command: `make bench` (python -m bakefarm.bench baker); zone `{ZONE}` at `{TOD}`, "
+        f"Command: `make bench` (python -m bakefarm_tools.bench baker); zone `{ZONE}` at `{TOD}`, "
         f"{embree['triangles']} triangles, {os.cpu_count()} cores ({cpu}).",
         "",
         "Embree against the baker on the same scene (a 128x128 level-0 tile, 64 samples per texel):",

@@ -2,7 +2,7 @@
 while a seeded script kills workers (SIGKILL) and the scheduler, stops workers past their
 lease, fills and frees the store (a tmpfs), and humans push to the remote, racing the check-in.
 
-    python -m bakefarm.bench chaos          (make bench-chaos)
+    python -m bakefarm_tools.bench chaos          (make bench-chaos)
     BAKEFARM_BENCH_CHAOS_DB=postgresql|both  (default sqlite)
     BAKEFARM_BENCH_CHAOS_SEED=N              (default 11)
 

@@ -1,6 +1,6 @@
 """Level placement study and memory comparison (docs/results.md, "Level placement" and "Memory").
 
-    python -m bakefarm.placement_study [--examples DIR] [--out DIR] [--zones a,b] [--samples N]
+    python -m bakefarm_tools.placement_study [--examples DIR] [--out DIR] [--zones a,b] [--samples N]
                                        [--window TEXELS] [--heights N] [--tod noon] [--threads N]
 
 For each example zone (written by ``bakefarm examples create`` into a temporary folder unless
@@ -47,11 +47,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .bake import find_worker, run_worker
-from .placement import PlacementModel, auto_levels, height_field, read_triangles
-from .sampler import ZoneTexture
-from .slices import LevelImage, fill_level, read_exr, resample
-from .zones import load_lighting, load_zone
+from bakefarm.bake import find_worker, run_worker
+from bakefarm.placement import PlacementModel, auto_levels, height_field, read_triangles
+from bakefarm.sampler import ZoneTexture
+from bakefarm.slices import LevelImage, fill_level, read_exr, resample
+from bakefarm.zones import load_lighting, load_zone
 
 FIXED = [1.0, 3.0, 6.0, 10.0, 16.0, 25.0, 40.0, 70.0, 120.0]
 LUMA = np.array([0.2126, 0.7152, 0.0722])
@@ -119,7 +119,7 @@ def texture_levels(zone, lighting, worker, schedule, windows, size, samples, wor
     """The levels of a texture with the given heights (level k at resolution >> k texels over
     the whole zone, as baked for real).  Only the texels the windows' lookups touch, plus a
     margin, are baked; each crop is filled like a real level."""
-    from .slices import fill_invalid
+    from bakefarm.slices import fill_invalid
 
     R = zone.resolution
     cache = work / "levels.npz"
@@ -199,7 +199,7 @@ def _stats(e):
 
 def _box(v, valid, box, mvf):
     """Free-space box means of one slice (s, s, 3) over box x box texels, filled."""
-    from .slices import fill_invalid
+    from bakefarm.slices import fill_invalid
 
     s = v.shape[0] // box
     w = (valid >= mvf).astype(np.float64)
@@ -254,7 +254,7 @@ def grid_error(ref_vals, ref_valid, heights, zone, windows, size, box, stride, u
 def _slice_error(ref_vals, ref_valid, use, box, zone) -> float:
     """Median error of each reference slice in ``use`` rebuilt from box x box free-space means
     (read back bilinearly): the horizontal-resolution error of a surface texel of that size."""
-    from .sampler import bilinear
+    from bakefarm.sampler import bilinear
 
     errs = []
     W, K, s = ref_vals.shape[:3]
@@ -289,8 +289,8 @@ def file_sizes(zone, tod, levels, work: Path, worker, threads) -> dict:
     and export KTX2: the bytes of irradiance.exr and irradiance.ktx2 for one time of day."""
     import shutil
 
-    from .bake import bake
-    from .texture import export_ktx2
+    from bakefarm.bake import bake
+    from bakefarm.texture import export_ktx2
 
     done = work / "sizes.json"
     key = {"levels": list(levels), "geometry": zone.geometry_hash(), "tod": tod}
@@ -322,7 +322,7 @@ def texture_bytes(R: int, channels: int = 4, bytes_per: int = 2) -> int:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bakefarm.placement_study", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m bakefarm_tools.placement_study", description=__doc__.split("\n")[0])
     ap.add_argument("--examples", type=Path, help="example asset repo (default: create one in a temp dir)")
     ap.add_argument("--out", type=Path, default=Path("out/placement-study"))
     ap.add_argument("--zones", default="harbour,oldtown,downtown,delft")

@@ -2,7 +2,7 @@
 tiny jobs against a real ``bakefarm serve`` (uvicorn) on loopback, on SQLite and PostgreSQL;
 then the farm's overhead on a real zone bake (2 real C++ workers vs ``bakefarm bake``).
 
-    python -m bakefarm.bench farm          (make bench-farm)
+    python -m bakefarm_tools.bench farm          (make bench-farm)
 
 Cycles/s counts complete cycles (lease + heartbeat + verified result upload) per second of
 wall time; lease latency is the client-side time of one lease call (no waiting: the queue is
@@ -235,7 +235,7 @@ def bench_cycles(work: Path, db_url: str, label: str, n: int = JOBS, clients: in
 def bench_overhead(work: Path) -> dict | None:
     """Wall time of a zone bake through the farm (2 real workers, 1 thread each) over
     ``bakefarm bake --threads 2`` of the same zone."""
-    from ..bake import find_worker
+    from bakefarm.bake import find_worker
 
     try:
         exe = find_worker()
@@ -296,7 +296,7 @@ def run(work: Path) -> str:
     lines = [
         "## Farm",
         "",
-        "`make bench-farm` (`python -m bakefarm.bench farm`): a real `bakefarm serve` (uvicorn, one process) on",
+        "`make bench-farm` (`python -m bakefarm_tools.bench farm`): a real `bakefarm serve` (uvicorn, one process) on",
         f"loopback; {CLIENTS} simulated workers (asyncio keep-alive HTTP clients in one process, sharing the",
         "machine's 2 cores with the server) each loop lease -> heartbeat -> result upload on "
         f"{JOBS} tiny jobs",

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..plan import JOB_SCHEMA
+from bakefarm.plan import JOB_SCHEMA
 
 __all__ = ["job_for_zone", "job_for_files", "baker_points"]
 
