@@ -1,0 +1,138 @@
+"""The Farm's configuration, its plumbing (one transaction per call, events after commit) and
+the plain values it returns.  :class:`bakefarm.queue.machine.Farm` puts the concepts together."""
+
+from __future__ import annotations
+
+import hashlib
+import secrets
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+from sqlalchemy.engine import Connection, Engine
+from sqlalchemy.exc import IntegrityError
+
+from .errors import FarmError, _Deferred
+
+__all__ = ["FarmConfig", "LeaseGrant", "FarmBase", "token_hash"]
+
+
+@dataclass(frozen=True)
+class FarmConfig:
+    lease_seconds: float = 30.0
+    heartbeat_interval_s: float = 5.0
+    max_attempts: int = 3
+    blocklist_after: int = 3
+    artist_priority: int = 10
+    commit_priority: int = 1
+
+
+@dataclass(frozen=True)
+class LeaseGrant:
+    lease_id: str
+    lease_expiry: float
+    job_id: int
+    bake_id: str
+    job: dict
+
+
+def token_hash(token: str) -> str:
+    return hashlib.sha256(token.encode("utf-8")).hexdigest()
+
+
+def _new_id() -> str:
+    return secrets.token_hex(16)
+
+
+class FarmBase:
+    """The queue over one database (its state and transactions).  ``on_event(kind, fields)``
+    sees every transition (after commit); ``on_queued()`` is called when jobs became leasable."""
+
+    def __init__(self, engine: Engine, config: FarmConfig | None = None, *,
+                 clock: Callable[[], float] = time.time,
+                 on_event: Callable[[str, dict], None] | None = None,
+                 on_queued: Callable[[], None] | None = None):
+        self.engine = engine
+        self.config = config or FarmConfig()
+        self.clock = clock
+        self.on_event = on_event or (lambda kind, fields: None)
+        self.on_queued = on_queued or (lambda: None)
+        self._tokens: dict[str, str] = {}
+        self._seen: dict[str, float] = {}
+        self._lock = threading.Lock()
+        self._local = threading.local()
+        self._keep_connections = engine.url.get_backend_name() == "sqlite"
+        # last_seen is written at most this often per worker (it must stay well inside the lease)
+        self._touch_every = min(2.0, self.config.lease_seconds / 4.0)
+        # Outage detection (the service's sweep): the time of the last sweep, and the gap
+        # between sweeps that means the scheduler itself was away.  None: nobody sweeps
+        # (tests with a controlled clock), so no gap is ever an outage.
+        self._last_sweep: float | None = None
+        self._outage_gap = self.config.lease_seconds
+        # After a start or an outage the workers that were online when the scheduler went
+        # away count as online for a lease (until then they had no chance to be seen again).
+        self._quiet_until = 0.0
+        self._presumed_online: frozenset[str] = frozenset()
+
+    # ------------------------------------------------------------------ plumbing
+    def _emit(self, events: list[tuple[str, dict]]) -> None:
+        queued = False
+        for kind, fields in events:
+            if kind in ("requeued", "bake_created", "released"):
+                queued = True
+            try:
+                self.on_event(kind, fields)
+            except Exception:  # pragma: no cover - observers never break the queue
+                pass
+        if queued:
+            self.on_queued()
+
+    def _connection(self) -> Connection:
+        """SQLite: each thread keeps one connection (no pool checkout per transaction)."""
+        conn = getattr(self._local, "conn", None)
+        if conn is None or conn.closed or conn.invalidated:
+            conn = self._local.conn = self.engine.connect()
+        return conn
+
+    def _tx(self, fn, *args, retries: int = 5, **kw):
+        """Run ``fn(conn, events, *args)`` in one transaction, emit its events after commit."""
+        for attempt in range(retries):
+            events: list[tuple[str, dict]] = []
+            try:
+                if self._keep_connections:
+                    conn = self._connection()
+                    try:
+                        with conn.begin():
+                            out = fn(conn, events, *args, **kw)
+                    except BaseException:
+                        if conn.invalidated:
+                            self._local.conn = None
+                        raise
+                else:
+                    with self.engine.begin() as conn:
+                        out = fn(conn, events, *args, **kw)
+            except IntegrityError:
+                if attempt == retries - 1:
+                    raise
+                continue
+            self._emit(events)
+            return out
+        raise RuntimeError("unreachable")  # pragma: no cover
+
+    def _run_deferred(self, tx):
+        """Run ``tx``; a _Deferred error commits the transaction's changes, then raises."""
+        box: list[FarmError] = []
+
+        def wrapped(conn, events):
+            try:
+                return tx(conn, events)
+            except _Deferred as d:
+                box.append(d.error)
+                return None
+
+        out = self._tx(wrapped)
+        if box:
+            raise box[0]
+        return out
+

@@ -1,0 +1,251 @@
+"""Leases: lease a job, heartbeat, release, record a result (also a late one), report a
+failure, and how an attempt ends (requeue, exclude the worker, or fail the job)."""
+
+from __future__ import annotations
+
+import json
+from typing import Any, Callable
+
+from sqlalchemy import func, insert, select, update
+
+from ..states import (ACTIVE_BAKE_STATES, BAKE_TRANSITIONS, JOB_TRANSITIONS, AttemptOutcome, BakeState,
+                      JobState)
+from .base import FarmBase, LeaseGrant, _new_id
+from .errors import Conflict, Forbidden, NotFound, _Deferred
+from .sql import (A, BB, EXCLUDING_OUTCOMES, FAILURE_OUTCOMES, B, J, X, _all, _exec, _one)
+
+__all__ = ["LeaseOps"]
+
+BS, JS, O = BakeState, JobState, AttemptOutcome
+
+
+class LeaseOps(FarmBase):
+    def lease(self, worker_id: str) -> LeaseGrant | None:
+        """The next job for this worker, or None when there is none it may take.  Expired
+        leases are put back first, in the same transaction."""
+        now = self.clock()
+        self._check_outage(now)
+        expiry = now + self.config.lease_seconds
+
+        def tx(conn, events):
+            if _one(conn, "expired_one", {"now": now}) is not None:
+                for job in _all(conn, "expired_all", {"now": now}):
+                    self._end_attempt(conn, events, job, O.EXPIRED, "lease expired", now)
+            self._touch(conn, worker_id, now)
+            for bake in _all(conn, "candidates", {"w": worker_id}):
+                for _ in range(8):
+                    job = _one(conn, "next_job", {"b": bake.id, "w": worker_id})
+                    if job is None:
+                        break
+                    lease_id = _new_id()
+                    got = _exec(conn, "claim", {"l": lease_id, "w": worker_id, "e": expiry, "now": now,
+                                                "id": job.id})
+                    if got != 1:
+                        continue  # taken by a concurrent lease (PostgreSQL): try the next one
+                    _exec(conn, "attempt", {"l": lease_id, "j": job.id, "b": bake.id, "w": worker_id, "now": now})
+                    if bake.state == BS.QUEUED:
+                        _exec(conn, "start", {"d": 1.0 / bake.priority, "b": bake.id, "now": now})
+                    else:
+                        _exec(conn, "advance", {"d": 1.0 / bake.priority, "b": bake.id})
+                    events.append(("leased", {"job_id": job.name, "job": job.id, "bake_id": bake.id,
+                                              "worker_id": worker_id, "lease_id": lease_id}))
+                    return LeaseGrant(lease_id, expiry, job.id, bake.id, json.loads(job.doc))
+            return None
+
+        return self._tx(tx)
+
+    def _lease_row(self, conn, lease_id: str, worker_id: str | None):
+        job = _one(conn, "lease_row", {"l": lease_id})
+        if job is None:
+            raise NotFound(f"no lease {lease_id}", "lease_id")
+        if worker_id is not None and job.att_worker_id != worker_id:
+            raise Forbidden(f"lease {lease_id} belongs to another worker", "lease_id")
+        return job.att_worker_id, job
+
+    def release(self, worker_id: str, lease_id: str, why: str = "released") -> None:
+        """Put a lease's job back at once, not counted as a failure (e.g. the long poll's
+        client went away before it got its lease)."""
+        now = self.clock()
+
+        def tx(conn, events):
+            _, job = self._lease_row(conn, lease_id, worker_id)
+            if job.lease_id == lease_id and job.state == JS.LEASED:
+                self._end_attempt(conn, events, job, O.RELEASED, why, now)
+
+        self._tx(tx)
+
+    def heartbeat(self, worker_id: str, lease_id: str, done: int, total: int) -> tuple[str, float | None]:
+        """Extend a lease; returns (action, lease_expiry).  Conflict when the lease is lost."""
+        now = self.clock()
+        self._check_outage(now)
+
+        def tx(conn, events):
+            att, job = self._lease_row(conn, lease_id, worker_id)
+            self._touch(conn, worker_id, now)
+            if job.lease_id != lease_id or job.state not in (JS.LEASED, JS.CANCELLED):
+                raise Conflict(f"lease {lease_id} is no longer held (job {job.name} is {job.state})", "lease_id")
+            if job.state == JS.CANCELLED:
+                return "abort", None
+            if job.lease_expiry is not None and job.lease_expiry < now:
+                self._end_attempt(conn, events, job, O.EXPIRED, "lease expired", now)
+                raise _Deferred(Conflict(f"lease {lease_id} expired", "lease_id"))
+            expiry = now + self.config.lease_seconds
+            _exec(conn, "extend", {"e": expiry, "d": max(0, int(done)), "t": max(0, int(total)), "id": job.id})
+            return "continue", expiry
+
+        return self._run_deferred(tx)
+
+    def lease_info(self, lease_id: str, worker_id: str | None = None) -> dict:
+        """A lease and its job, as the result endpoint sees them."""
+        with self.engine.connect() as conn:
+            att, job = self._lease_row(conn, lease_id, worker_id)
+        held = job.lease_id == lease_id and job.state == JS.LEASED
+        return {"lease_id": lease_id, "worker_id": att, "job": job.id, "job_id": job.name,
+                "bake_id": job.bake_id, "state": job.state, "held": held, "product": job.product,
+                "level": job.level, "width": job.tile_w, "height": job.tile_h,
+                "result_sha256": job.result_sha256, "expired": held and (job.lease_expiry or 0) < self.clock()}
+
+    def complete(self, worker_id: str, lease_id: str, sha256: str, size: int,
+                 check: Callable[[Any], None] | None = None) -> tuple[str, str | None]:
+        """Record a result.  Returns ("created" | "identical", bake_id if the bake's last job
+        just finished).  Conflict when the lease is lost and the hash differs.  ``check(job)``
+        runs first while the lease is held (verify and store the upload); whatever it raises
+        leaves everything as it was.
+
+        A late upload on a lease that expired while its job stayed queued (nobody leased it
+        again) is a valid result too: it is recorded (the expiry then counts as no failure)."""
+        now = self.clock()
+        self._check_outage(now)
+
+        def tx(conn, events):
+            att, job = self._lease_row(conn, lease_id, worker_id)
+            self._touch(conn, att, now)
+            held = job.lease_id == lease_id and job.state == JS.LEASED
+            if held and job.lease_expiry is not None and job.lease_expiry < now:
+                self._end_attempt(conn, events, job, O.EXPIRED, "lease expired before the upload", now)
+                held = False
+                att, job = self._lease_row(conn, lease_id, None)
+            if not held and job.state == JS.QUEUED and job.att_outcome == O.EXPIRED:
+                return self._complete_late(conn, events, job, worker_id, lease_id, sha256, size, check, now)
+            if not held:
+                if job.state == JS.DONE and job.result_sha256 == sha256:
+                    events.append(("result_identical", {"job_id": job.name, "bake_id": job.bake_id,
+                                                        "worker_id": worker_id, "lease_id": lease_id}))
+                    return "identical", None
+                raise _Deferred(Conflict(
+                    f"lease {lease_id} is no longer held (job {job.name} is {job.state}"
+                    + (", its recorded result differs" if job.result_sha256 else "") + ")", "lease_id"))
+            if check is not None:
+                check(job)
+            seconds = now - (job.leased_at or now)
+            pd = job.progress_total or job.tile_h
+            _exec(conn, "done", {"sha": sha256, "size": size, "sec": seconds, "pd": pd, "id": job.id})
+            _exec(conn, "attempt_done", {"now": now, "l": lease_id})
+            events.append(("done", {"job_id": job.name, "bake_id": job.bake_id, "worker_id": worker_id,
+                                    "lease_id": lease_id, "sha256": sha256, "seconds": seconds}))
+            return "created", self._finish_if_complete(conn, events, job.bake_id, now)
+
+        return self._run_deferred(tx)
+
+    def _complete_late(self, conn, events, job, worker_id: str, lease_id: str, sha256: str, size: int,
+                       check, now: float) -> tuple[str, str | None]:
+        """Record the result of an expired lease whose job is still queued."""
+        if check is not None:
+            check(job)
+        got = conn.execute(update(J).where(J.c.id == job.id, J.c.state == JS.QUEUED).values(
+            state=JOB_TRANSITIONS.check(JS.QUEUED, JS.DONE), result_sha256=sha256, result_size=size, seconds=None, lease_expiry=None,
+            progress_done=job.tile_h, progress_total=job.tile_h, failures=max(job.failures - 1, 0))).rowcount
+        if got != 1:  # pragma: no cover - the state was read in this transaction
+            raise _Deferred(Conflict(f"lease {lease_id} is no longer held (job {job.name})", "lease_id"))
+        conn.execute(update(A).where(A.c.lease_id == lease_id).values(
+            outcome=O.DONE, ended_at=now, message="late upload after the lease expired; recorded"))
+        events.append(("done", {"job_id": job.name, "bake_id": job.bake_id, "worker_id": worker_id,
+                                "lease_id": lease_id, "sha256": sha256, "seconds": None, "late": True}))
+        return "created", self._finish_if_complete(conn, events, job.bake_id, now)
+
+    def _finish_if_complete(self, conn, events, bake_id: str, now: float) -> str | None:
+        """The bake's last job is done: assembling (or done); returns the bake id to assemble."""
+        lock = "bake_lock_pg" if conn.dialect.name == "postgresql" else "bake_lock"
+        bake = _one(conn, lock, {"b": bake_id})
+        if bake.state in ACTIVE_BAKE_STATES and _one(conn, "unfinished", {"b": bake_id}) is None:
+            state = BAKE_TRANSITIONS.check(bake.state, BS.ASSEMBLING if bake.assemble else BS.DONE)
+            vals: dict[str, Any] = {"state": state}
+            if state == BS.DONE:
+                vals["finished_at"] = now
+            conn.execute(update(B).where(B.c.id == bake_id).values(**vals))
+            events.append(("bake_" + state, {"bake_id": bake_id}))
+            return bake_id if state == BS.ASSEMBLING else None
+        return None
+
+    def fail(self, worker_id: str, lease_id: str, message: str, *, bad_input: bool = False,
+             outcome: AttemptOutcome | str = AttemptOutcome.FAILED) -> JobState:
+        """The worker reports failure (or its upload was rejected: ``outcome="rejected"``).
+        Returns the job's new state.  Conflict when the lease is no longer held."""
+        now = self.clock()
+        outcome = AttemptOutcome(outcome)
+        if outcome not in (O.FAILED, O.REJECTED):
+            raise ValueError(outcome)
+
+        def tx(conn, events):
+            att, job = self._lease_row(conn, lease_id, worker_id)
+            self._touch(conn, att, now)
+            if job.lease_id != lease_id or job.state != JS.LEASED:
+                raise Conflict(f"lease {lease_id} is no longer held (job {job.name} is {job.state})", "lease_id")
+            text = ("bad input: " if bad_input else "") + (message or "(no message)")
+            return self._end_attempt(conn, events, job, O.BAD_INPUT if bad_input else outcome, text, now)
+
+        return self._tx(tx)
+
+    def _end_attempt(self, conn, events, job, outcome: AttemptOutcome, message: str, now: float) -> JobState:
+        """End the job's current lease with ``outcome``; requeue, or fail it (bad input, at
+        max_attempts, or when no online worker may take it any more).  Returns its state."""
+        lease_id, worker_id = job.lease_id, job.worker_id
+        cond = [J.c.id == job.id, J.c.lease_id == lease_id, J.c.state == JS.LEASED]
+        if outcome == O.EXPIRED:  # a concurrent outage grace may have extended it meanwhile
+            cond.append(J.c.lease_expiry < now)
+        got = conn.execute(update(J).where(*cond).values(state=JOB_TRANSITIONS.check(JS.LEASED, JS.QUEUED), lease_id=None, worker_id=None,
+                                                         lease_expiry=None, progress_done=0,
+                                                         progress_total=0)).rowcount
+        if got != 1:
+            return job.state
+        conn.execute(update(A).where(A.c.lease_id == lease_id).values(outcome=outcome, ended_at=now,
+                                                                      message=message))
+        fields = {"job_id": job.name, "bake_id": job.bake_id, "worker_id": worker_id, "lease_id": lease_id,
+                  "outcome": outcome, "message": message}
+        if outcome not in FAILURE_OUTCOMES:
+            events.append(("released", fields))
+            return JS.QUEUED
+        failures = job.failures + 1
+        conn.execute(update(J).where(J.c.id == job.id).values(failures=failures))
+        if outcome == O.BAD_INPUT:
+            # deterministic: the same content-addressed inputs fail on every worker
+            text = (f"{job.name} failed: {message} (worker {worker_id[:8]}; the inputs are content-addressed, "
+                    "so it is not retried)")
+            self._fail_job(conn, events, job.id, job.bake_id, text, now, fields)
+            return JS.FAILED
+        if outcome in EXCLUDING_OUTCOMES:
+            self._exclude(conn, events, job, worker_id, now)
+        if failures >= self.config.max_attempts:
+            msgs = conn.execute(select(A.c.worker_id, A.c.outcome, A.c.message).where(
+                A.c.job_id == job.id, A.c.outcome.in_(FAILURE_OUTCOMES)).order_by(A.c.started_at)).all()
+            text = f"{job.name} failed after {failures} attempts: " + "; ".join(
+                f"worker {m.worker_id[:8]} {m.outcome}: {m.message}" for m in msgs)
+            self._fail_job(conn, events, job.id, job.bake_id, text, now, fields)
+            return JS.FAILED
+        events.append(("requeued", fields | {"failures": failures}))
+        if outcome in EXCLUDING_OUTCOMES and self._fail_stuck(conn, events, now, job.bake_id):
+            return conn.execute(select(J.c.state).where(J.c.id == job.id)).scalar()
+        return JS.QUEUED
+
+    def _exclude(self, conn, events, job, worker_id: str, now: float) -> None:
+        """Keep the worker off the job; off the whole bake after ``blocklist_after`` such jobs."""
+        if conn.execute(select(X.c.job_id).where(X.c.job_id == job.id, X.c.worker_id == worker_id)).first() is None:
+            conn.execute(insert(X).values(job_id=job.id, worker_id=worker_id))
+        n = conn.execute(select(func.count(func.distinct(A.c.job_id))).where(
+            A.c.bake_id == job.bake_id, A.c.worker_id == worker_id, A.c.outcome.in_(EXCLUDING_OUTCOMES))).scalar()
+        if n >= self.config.blocklist_after and conn.execute(select(BB.c.bake_id).where(
+                BB.c.bake_id == job.bake_id, BB.c.worker_id == worker_id)).first() is None:
+            conn.execute(insert(BB).values(bake_id=job.bake_id, worker_id=worker_id, created_at=now))
+            events.append(("worker_blocklisted", {"bake_id": job.bake_id, "worker_id": worker_id,
+                                                  "failed_jobs": n}))
+

@@ -1,0 +1,131 @@
+"""The queue's tables, its state constants and its hot-path statements (lease, heartbeat, result).
+
+States in SQL are always bound parameters (``:job_queued``, ``:bake_running``,
+``:outcome_done``, bound from :mod:`bakefarm.states`), never literals; the transitions the
+prepared statements make are checked against the tables once, here.
+"""
+
+from __future__ import annotations
+
+import re
+from collections import namedtuple
+
+from ..states import (ACTIVE_BAKE_STATES, BAKE_TRANSITIONS, JOB_TRANSITIONS, AttemptOutcome, BakeState,
+                      JobState)
+from .models import Attempt, Bake, BakeBlock, Job, JobExclusion, Worker
+
+__all__ = ["W", "B", "J", "A", "X", "BB", "ACTIVE_BAKE_STATES", "FAILURE_OUTCOMES", "EXCLUDING_OUTCOMES",
+           "WAITING_NO_WORKER"]
+
+W = Worker.__table__
+B = Bake.__table__
+J = Job.__table__
+A = Attempt.__table__
+X = JobExclusion.__table__
+BB = BakeBlock.__table__
+
+O = AttemptOutcome
+# outcomes counted toward max_attempts
+FAILURE_OUTCOMES = (O.FAILED, O.REJECTED, O.EXPIRED, O.BAD_INPUT)
+# outcomes that keep the worker off the job (and count toward the bake's blocklist)
+EXCLUDING_OUTCOMES = (O.FAILED, O.REJECTED)
+WAITING_NO_WORKER = "waiting: no worker online"
+
+# every state as a bind parameter: job_<state>, bake_<state>, outcome_<outcome>
+_STATE_PARAMS: dict[str, str] = {
+    **{f"job_{s.value}": s.value for s in JobState},
+    **{f"bake_{s.value}": s.value for s in BakeState},
+    **{f"outcome_{s.value}": s.value for s in AttemptOutcome},
+}
+
+# Hot paths (lease, heartbeat, result) as prepared text: building and cache-keying Core
+# expressions costs more than the queries themselves.
+_JOB_COLS = ", ".join(f"j.{c.name}" for c in J.c if c.name != "doc")
+_Q = {
+    "expired_one": ("SELECT id FROM jobs WHERE state = :job_leased AND lease_expiry < :now LIMIT 1"),
+    "expired_all": (f"SELECT {_JOB_COLS} FROM jobs j WHERE j.state = :job_leased AND j.lease_expiry < :now"),
+    "candidates": (
+        "SELECT b.id, b.priority, b.state FROM bakes b WHERE b.state IN (:bake_queued, :bake_running) "
+        "AND EXISTS (SELECT 1 FROM jobs j WHERE j.bake_id = b.id AND j.state = :job_queued AND NOT EXISTS "
+        "(SELECT 1 FROM job_exclusions x WHERE x.job_id = j.id AND x.worker_id = :w)) "
+        "AND NOT EXISTS (SELECT 1 FROM bake_blocks bb WHERE bb.bake_id = b.id AND bb.worker_id = :w) "
+        "ORDER BY b.vpass, b.priority DESC, b.seq LIMIT 4"),
+    "next_job": (
+        "SELECT j.id, j.doc, j.name FROM jobs j WHERE j.bake_id = :b AND j.state = :job_queued AND NOT EXISTS "
+        "(SELECT 1 FROM job_exclusions x WHERE x.job_id = j.id AND x.worker_id = :w) ORDER BY j.seq LIMIT 1"),
+    "claim": (
+        "UPDATE jobs SET state = :job_leased, lease_id = :l, worker_id = :w, lease_expiry = :e, leased_at = :now, "
+        "leases = leases + 1, progress_done = 0, progress_total = 0 WHERE id = :id AND state = :job_queued"),
+    "attempt": ("INSERT INTO attempts (lease_id, job_id, bake_id, worker_id, started_at, message) "
+                "VALUES (:l, :j, :b, :w, :now, '')"),
+    "advance": ("UPDATE bakes SET vpass = vpass + :d WHERE id = :b"),
+    "start": ("UPDATE bakes SET vpass = vpass + :d, state = :bake_running, started_at = :now WHERE id = :b"),
+    "touch": ("UPDATE workers SET last_seen = :now WHERE id = :w"),
+    "lease_row": (f"SELECT a.worker_id AS att_worker_id, a.outcome AS att_outcome, {_JOB_COLS} FROM attempts a "
+                  "JOIN jobs j ON j.id = a.job_id WHERE a.lease_id = :l"),
+    "extend": ("UPDATE jobs SET lease_expiry = :e, progress_done = :d, progress_total = :t WHERE id = :id"),
+    "done": ("UPDATE jobs SET state = :job_done, result_sha256 = :sha, result_size = :size, seconds = :sec, "
+             "lease_expiry = NULL, progress_done = :pd, progress_total = :pd WHERE id = :id"),
+    "attempt_done": ("UPDATE attempts SET outcome = :outcome_done, ended_at = :now WHERE lease_id = :l"),
+    "bake_lock": ("SELECT state, assemble FROM bakes WHERE id = :b"),
+    "bake_lock_pg": ("SELECT state, assemble FROM bakes WHERE id = :b FOR UPDATE"),
+    "unfinished": ("SELECT 1 AS one FROM jobs WHERE bake_id = :b AND state != :job_done LIMIT 1"),
+}
+# the transitions the statements above make: claim, done (of a held lease), start
+JOB_TRANSITIONS.check(JobState.QUEUED, JobState.LEASED)
+JOB_TRANSITIONS.check(JobState.LEASED, JobState.DONE)
+BAKE_TRANSITIONS.check(BakeState.QUEUED, BakeState.RUNNING)
+if ACTIVE_BAKE_STATES != (BakeState.QUEUED, BakeState.RUNNING):  # pragma: no cover - the IN list of candidates
+    raise RuntimeError("sql.py: the candidates statement lists the active bake states")
+
+_PG_PARAM = re.compile(r"(?<![:\w]):(\w+)")
+_ROW_TYPES: dict[tuple, type] = {}
+# the state parameters each statement uses
+_BOUND: dict[str, dict[str, str]] = {
+    name: {k: v for k, v in _STATE_PARAMS.items() if re.search(rf":{k}\b", q)} for name, q in _Q.items()}
+_TEXT: dict[tuple[str, bool], str] = {}
+
+
+def _sql(conn, name: str) -> str:
+    pg = conn.dialect.name == "postgresql"
+    text = _TEXT.get((name, pg))
+    if text is None:
+        q = _Q[name]
+        text = _TEXT[(name, pg)] = _PG_PARAM.sub(r"%(\1)s", q) if pg else q
+    return text
+
+
+def _cursor(conn, name: str, params: dict):
+    """Run a hot-path statement on the transaction's DBAPI connection (no SQLAlchemy
+    statement machinery: that costs more than the query itself)."""
+    bound = _BOUND[name]
+    cur = conn.connection.dbapi_connection.cursor()
+    cur.execute(_sql(conn, name), {**bound, **params} if bound else params)
+    return cur
+
+
+def _rows(cur) -> list:
+    if cur.description is None:
+        return []
+    cols = tuple(d[0] for d in cur.description)
+    t = _ROW_TYPES.get(cols)
+    if t is None:
+        t = _ROW_TYPES[cols] = namedtuple("Row", cols, rename=True)
+    return [t(*r) for r in cur.fetchall()]
+
+
+def _one(conn, name: str, params: dict):
+    rows = _rows(_cursor(conn, name, params))
+    return rows[0] if rows else None
+
+
+def _all(conn, name: str, params: dict) -> list:
+    return _rows(_cursor(conn, name, params))
+
+
+def _exec(conn, name: str, params: dict) -> int:
+    cur = _cursor(conn, name, params)
+    n = cur.rowcount
+    cur.close()
+    return n
+
