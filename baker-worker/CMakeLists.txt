@@ -30,60 +30,74 @@ foreach(prop INTERFACE_INCLUDE_DIRECTORIES INTERFACE_SYSTEM_INCLUDE_DIRECTORIES)
   endif()
 endforeach()
 
-add_library(bake STATIC
-  src/job.cpp
-  src/scene.cpp
-  src/lights.cpp
-  src/integrators.cpp
-  src/bake.cpp
-  src/exr_io.cpp
-  src/radiance_cache.cpp
-  src/estimators.cpp
-  src/scene_cache.cpp
+# src/ is laid out by library, as pbrt-v4's src/pbrt is: util/ (CHECK, log, math, sha256, flags),
+# bake/ (the job reader, geometry readers, the Embree scene, lights, samplers, integrators,
+# estimators, the tile loop, EXR output), worker/ (the farm daemon: protocol client, blob cache,
+# spool, heartbeat, signals) and cmd/ (the bakefarm-worker subcommands). Tests sit beside their
+# code (x_test.cpp next to x.cpp). Includes name the folder: #include "bake/scene.h".
+
+add_library(bakefarm_util STATIC
+  src/util/log.cpp
+  src/util/sha256.cpp
 )
-target_include_directories(bake PUBLIC src)
-target_compile_definitions(bake PUBLIC BAKEFARM_VERSION="${PROJECT_VERSION}")
-target_link_libraries(bake PUBLIC embree OpenImageIO::OpenImageIO TBB::tbb TinyGLTF::TinyGLTF
-  tinyobjloader::tinyobjloader nlohmann_json::nlohmann_json glm::glm)
+target_include_directories(bakefarm_util PUBLIC src)
+target_link_libraries(bakefarm_util PUBLIC nlohmann_json::nlohmann_json glm::glm OpenSSL::Crypto)
+
+add_library(bakefarm_bake STATIC
+  src/bake/job.cpp
+  src/bake/gltf_reader.cpp
+  src/bake/obj_reader.cpp
+  src/bake/scene.cpp
+  src/bake/lights.cpp
+  src/bake/integrators.cpp
+  src/bake/estimators.cpp
+  src/bake/radiance_cache.cpp
+  src/bake/bake.cpp
+  src/bake/exr_io.cpp
+)
+target_compile_definitions(bakefarm_bake PUBLIC BAKEFARM_VERSION="${PROJECT_VERSION}")
+target_link_libraries(bakefarm_bake PUBLIC bakefarm_util embree OpenImageIO::OpenImageIO TBB::tbb
+  TinyGLTF::TinyGLTF tinyobjloader::tinyobjloader)
 
 # The farm worker daemon (`bakefarm-worker run`): protocol client, blob cache, spool, lease loop.
-add_library(worker STATIC
-  src/sha256.cpp
-  src/log.cpp
-  src/http_client.cpp
-  src/protocol.cpp
-  src/blob_cache.cpp
-  src/spool.cpp
-  src/daemon.cpp
+add_library(bakefarm_worker STATIC
+  src/worker/http_client.cpp
+  src/worker/protocol.cpp
+  src/worker/blob_cache.cpp
+  src/worker/spool.cpp
+  src/worker/scene_cache.cpp
+  src/worker/signals.cpp
+  src/worker/heartbeat.cpp
+  src/worker/daemon.cpp
 )
-target_link_libraries(worker PUBLIC bake CURL::libcurl OpenSSL::Crypto)
+target_link_libraries(bakefarm_worker PUBLIC bakefarm_bake CURL::libcurl OpenSSL::Crypto)
 
-add_executable(bakefarm-worker src/main.cpp src/bench.cpp src/points.cpp)
-target_link_libraries(bakefarm-worker PRIVATE bake worker)
+add_executable(bakefarm-worker src/cmd/main.cpp src/cmd/bake.cpp src/cmd/bench.cpp src/cmd/points.cpp src/cmd/run.cpp)
+target_link_libraries(bakefarm-worker PRIVATE bakefarm_bake bakefarm_worker)
 
 enable_testing()
+include(GoogleTest)
 add_executable(bake_tests
-  src/samplers_test.cpp
-  src/lights_test.cpp
-  src/job_test.cpp
-  src/scene_test.cpp
-  src/integrators_test.cpp
-  src/bake_test.cpp
-  src/estimators_test.cpp
+  src/bake/samplers_test.cpp
+  src/bake/lights_test.cpp
+  src/bake/job_test.cpp
+  src/bake/scene_test.cpp
+  src/bake/integrators_test.cpp
+  src/bake/bake_test.cpp
+  src/bake/estimators_test.cpp
 )
-target_link_libraries(bake_tests PRIVATE bake GTest::gtest_main)
+target_link_libraries(bake_tests PRIVATE bakefarm_bake GTest::gtest_main)
 # The third-party test scenes live beside the project (../shared/scenes).
 target_compile_definitions(bake_tests PRIVATE BAKEFARM_SHARED_DIR="${CMAKE_CURRENT_SOURCE_DIR}/../../shared")
-include(GoogleTest)
 gtest_discover_tests(bake_tests DISCOVERY_TIMEOUT 60)
 
 add_executable(worker_tests
-  src/http_client_test.cpp
-  src/blob_cache_test.cpp
-  src/spool_test.cpp
-  src/scene_cache_test.cpp
+  src/worker/http_client_test.cpp
+  src/worker/blob_cache_test.cpp
+  src/worker/spool_test.cpp
+  src/worker/scene_cache_test.cpp
 )
-target_link_libraries(worker_tests PRIVATE worker GTest::gtest_main)
+target_link_libraries(worker_tests PRIVATE bakefarm_worker GTest::gtest_main)
 gtest_discover_tests(worker_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)  # bounds a hang
 
 # The runtime sampler engines copy (../engine, header-only): its unit tests and the

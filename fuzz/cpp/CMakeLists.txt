@@ -1,6 +1,6 @@
 # libFuzzer harness for the worker's glTF loading (docs/fuzzing.md).
 # Its own project and build dir (build/fuzz): clang with -fsanitize=fuzzer,address,undefined, and
-# the worker's scene.cpp plus tinygltf compiled from the same Debian header the worker's
+# the worker's scene loading (src/bake: scene, gltf_reader, obj_reader) plus tinygltf compiled from the same Debian header the worker's
 # libtinygltf.so is built from, so the parser itself is instrumented too.
 #   cmake -S fuzz/cpp -B build/fuzz -G Ninja -DCMAKE_CXX_COMPILER=clang++ && cmake --build build/fuzz
 cmake_minimum_required(VERSION 3.20)
@@ -19,7 +19,7 @@ find_package(embree 3.13 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(glm REQUIRED)
 find_package(TBB REQUIRED)
-find_package(tinyobjloader REQUIRED)  # scene.cpp also reads OBJ (not fuzzed here)
+find_package(tinyobjloader REQUIRED)  # Scene::load_file also reads OBJ (not fuzzed here)
 
 set(WORKER_SRC ${CMAKE_CURRENT_SOURCE_DIR}/../../baker-worker/src)
 set(SANITIZE -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
@@ -27,7 +27,9 @@ set(SANITIZE -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined
 add_executable(gltf_fuzzer
   gltf_fuzzer.cpp
   tinygltf_impl.cpp
-  ${WORKER_SRC}/scene.cpp
+  ${WORKER_SRC}/bake/scene.cpp
+  ${WORKER_SRC}/bake/gltf_reader.cpp
+  ${WORKER_SRC}/bake/obj_reader.cpp
 )
 target_include_directories(gltf_fuzzer PRIVATE ${WORKER_SRC} /usr/include/stb)
 target_compile_options(gltf_fuzzer PRIVATE ${SANITIZE} -ffp-contract=off)

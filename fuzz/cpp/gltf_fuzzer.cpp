@@ -5,8 +5,8 @@
 // leak or a hang is a bug. The bytes go through a file because the worker loads by path
 // (Scene::load_file, as scene_cache does): a GLB when they start with the "glTF" magic, else a
 // .gltf (JSON) file.
-#include "check.h"
-#include "scene.h"
+#include "bake/scene.h"
+#include "util/check.h"
 
 #include <cstdint>
 #include <cstdio>

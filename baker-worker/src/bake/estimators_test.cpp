@@ -1,0 +1,169 @@
+// The extended estimators: adaptive sampling, the radiance cache, centre samples, the random
+// sampler; closed forms, and determinism across tiling and threads.
+#include "bake/adaptive.h"
+#include "bake/bake.h"
+#include "bake/estimators.h"
+#include "bake/radiance_cache.h"
+#include "bake/test_scenes.h"
+
+#include <gtest/gtest.h>
+
+#include <cstring>
+
+namespace bakefarm {
+
+using testing::add_box;
+using testing::add_ground;
+using testing::bake_tiled;
+using testing::make_job;
+using testing::tile_mean;
+
+namespace {
+
+// The street with its buildings 1 m into the ground; 64 samples.
+void build_street(Scene& scene) { testing::add_street(scene, -1); }
+Job street_job() { return testing::street_job(Product::kIrradiance, 64); }
+
+bool same_bits(const std::vector<float>& a, const std::vector<float>& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0;
+}
+
+}  // namespace
+
+TEST(Adaptive, ChecksOnlyAtPowersOfTwoTimesTheMinimum) {
+  AdaptiveRule rule(256, 0.05, 16);
+  EXPECT_TRUE(rule.is_check(16));
+  EXPECT_TRUE(rule.is_check(32));
+  EXPECT_TRUE(rule.is_check(128));
+  EXPECT_FALSE(rule.is_check(17));
+  EXPECT_FALSE(rule.is_check(48));
+  EXPECT_FALSE(rule.is_check(256));  // the end, not a check
+  EXPECT_TRUE(rule.stop(256, 0, 0, 0));
+  // Constant samples: zero variance, stops at the first check.
+  EXPECT_TRUE(rule.stop(16, 16, 16.0, 16.0));
+  EXPECT_FALSE(rule.stop(15, 15, 15.0, 15.0));
+  // Noisy samples (mean 1, sd 1): standard error 1/sqrt(n) > 0.05 until n >= 400.
+  EXPECT_FALSE(rule.stop(128, 128, 128.0, 256.0));
+  AdaptiveRule off(256, 0, 0);
+  EXPECT_FALSE(off.stop(16, 16, 16.0, 16.0));
+}
+
+TEST(Estimators, DeterministicAcrossTilesAndThreads) {
+  Scene scene;
+  build_street(scene);
+  scene.commit();
+  for (int variant = 0; variant < 3; ++variant) {
+    Job job = street_job();
+    if (variant == 0) job.settings.target_rel_error = 0.05;
+    if (variant == 1) job.settings.estimator = Estimator::kCache;
+    if (variant == 2) {
+      job.settings.estimator = Estimator::kCache;
+      job.settings.target_rel_error = 0.05;
+      job.settings.sampler = SamplerKind::kRandom;
+    }
+    TileResult one, four, threads1;
+    {
+      ThreadSetup t(2);
+      one = bake_tiled(scene, job, 1);
+      four = bake_tiled(scene, job, 4);
+    }
+    {
+      ThreadSetup t(1);
+      threads1 = bake_tiled(scene, job, 2);
+    }
+    EXPECT_TRUE(same_bits(one.value, four.value)) << variant;
+    EXPECT_TRUE(same_bits(one.value, threads1.value)) << variant;
+    EXPECT_TRUE(same_bits(one.variance, threads1.variance)) << variant;
+    EXPECT_TRUE(same_bits(one.count, four.count)) << variant;
+  }
+}
+
+TEST(Estimators, CacheMatchesTheFurnace) {
+  // Closed room of albedo rho emitting Le: the cached radiance is Le / (1 - rho) everywhere.
+  const float rho = 0.8f, le = 1.0f;
+  Scene scene;
+  Material wall;
+  wall.albedo = vec3(rho);
+  wall.emission = vec3(le);
+  add_box(scene, vec3(-5), vec3(5), wall, /*inward=*/true);
+  scene.commit();
+  Job job = make_job(Product::kIrradiance, 4.0, 16, {-3, 0, 3}, 1, 64);
+  job.settings.estimator = Estimator::kCache;
+  job.settings.cache_samples = 256;
+  const double expected = M_PI * le / (1.0 - rho);
+  TileResult t = bake_tile(scene, job);
+  EXPECT_NEAR(tile_mean(t, 0).mean, expected, 0.01 * expected);
+}
+
+TEST(Estimators, CacheAndAdaptiveMatchThePathTracerOnAStreet) {
+  Scene scene;
+  build_street(scene);
+  scene.commit();
+  Job job = street_job();
+  job.samples = 256;
+  TileResult path = bake_tile(scene, job);
+  Job cached = job;
+  cached.settings.estimator = Estimator::kCache;
+  cached.settings.cache_cell = 0.25;
+  cached.settings.cache_samples = 128;
+  TileResult cache = bake_tile(scene, cached);
+  Job adaptive = job;
+  adaptive.settings.target_rel_error = 0.1;
+  TileResult ad = bake_tile(scene, adaptive);
+  Job centre = job;
+  centre.settings.area_average = false;
+  TileResult c = bake_tile(scene, centre);
+  const double ref = tile_mean(path, 1).mean;
+  EXPECT_NEAR(tile_mean(cache, 1).mean, ref, 0.03 * ref);
+  EXPECT_NEAR(tile_mean(ad, 1).mean, ref, 0.02 * ref);
+  EXPECT_NEAR(tile_mean(c, 1).mean, ref, 0.03 * ref);
+  double samples_adaptive = 0, samples_path = 0;
+  for (size_t i = 0; i < path.count.size(); ++i) {
+    samples_adaptive += ad.count[i];
+    samples_path += path.count[i];
+  }
+  EXPECT_LT(samples_adaptive, 0.9 * samples_path);  // it does stop early somewhere
+}
+
+TEST(Estimators, PointsAgreeWithTexelCentresAndDoNotDependOnThreads) {
+  Scene scene;
+  build_street(scene);
+  scene.commit();
+  Job job = street_job();
+  std::vector<vec3> points = {{0, 1, 0}, {-1, 2, 5}, {12, 1, -12}, {-5, 5, 0} /* inside */};
+  std::vector<PointEstimate> a, b;
+  {
+    ThreadSetup t(1);
+    a = estimate_points(scene, job, points, 512);
+  }
+  {
+    ThreadSetup t(2);
+    b = estimate_points(scene, job, points, 512);
+  }
+  for (size_t i = 0; i < points.size(); ++i) {
+    EXPECT_EQ(a[i].mean.y, b[i].mean.y);
+    EXPECT_EQ(a[i].valid, b[i].valid);
+  }
+  EXPECT_EQ(a[3].valid, 0);
+  EXPECT_EQ(a[0].valid, 512);
+  EXPECT_GT(a[0].mean.y, 0);
+}
+
+TEST(RadianceCache, CellKeysStayInsideTheTriangle) {
+  for (int k : {1, 2, 7, 4096})
+    for (float u : {0.0f, 0.3f, 0.999f, 1.0f})
+      for (float v : {0.0f, 0.5f, 1.0f}) {
+        if (u + v > 1.0001f) continue;
+        uint64_t key = RadianceCache::cell_key(5, 3, k, u, v);
+        EXPECT_EQ(key >> 30, 5u);
+        EXPECT_EQ((key >> 26) & 15, 3u);
+        uint64_t index = key & ((1ull << 26) - 1);
+        int i = static_cast<int>((index >> 1) / k), j = static_cast<int>((index >> 1) % k);
+        EXPECT_LE(i + j, k - 1);
+        if (index & 1) {
+          EXPECT_LE(i + j, k - 2);
+        }
+      }
+}
+
+}  // namespace bakefarm

@@ -1,0 +1,128 @@
+// integrators.cpp: the path tracer, AO and height estimators.
+#include "bake/integrators.h"
+
+#include "util/check.h"
+
+namespace bakefarm {
+
+namespace {
+// The nearest surface along the ray shows its inside: a back face, or a front face with a
+// coplanar back face at the same distance (two solids touching there).
+bool sees_inside(const Scene& scene, const vec3& p, const vec3& w, const SurfaceHit& hit) {
+  if (!hit.hit) return false;
+  if (hit.back_face) return true;
+  return scene.back_face_near(p, w, hit.t, scene.ray_epsilon(hit.position));
+}
+}  // namespace
+
+bool starts_inside(const Scene& scene, const vec3& p, const vec3& w, const SurfaceHit& first) {
+  return sees_inside(scene, p, w, first) || sees_inside(scene, p, -w, scene.intersect(p, -w));
+}
+
+IrradianceIntegrator::IrradianceIntegrator(const Scene& scene, const LightingSpec& lighting,
+                                           const Sky& sky, const BakeSettings& settings)
+    : scene_(scene), sky_(sky), local_(lighting), settings_(settings) {
+  if (lighting.sun && max_component(lighting.sun->irradiance) > 0) sun_.emplace(*lighting.sun);
+}
+
+vec3 IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, SampleStream& stream) const {
+  vec3 radiance(0), throughput(1);
+  SurfaceHit hit = first;
+  vec3 direction = w;
+  for (int vertex = 0;; ++vertex) {
+    if (!hit.hit) {
+      radiance += throughput * sky_.radiance(direction);
+      break;
+    }
+    // A path that reaches the inside of a solid (seen through a single-sided surface) ends dark.
+    if (hit.back_face) break;
+    const Material& m = *hit.material;
+    if (!settings_.skip_emissive) radiance += throughput * m.emission;
+    if (vertex >= settings_.max_bounces || max_component(m.albedo) <= 0) break;
+
+    const vec3 n = hit.normal;
+    const vec3 x = hit.position + n * scene_.ray_epsilon(hit.position);
+    const vec3 brdf = m.albedo * kInvPi;
+    // Next event: sun (a point sun needs no random numbers).
+    if (sun_) {
+      Sample2 sun_u = sun_->sun.angular_radius > 0 ? stream.next_2d() : Sample2{0, 0};
+      vec3 ws = sun_->sample_direction(sun_u.u0, sun_u.u1);
+      float cos_s = glm::dot(n, ws);
+      if (cos_s > 0 && !scene_.occluded(x, ws))
+        radiance += throughput * brdf * sun_->sun.irradiance * cos_s;
+    }
+    // Next event: one local light, chosen by power.
+    Sample2 light_u = stream.next_2d();
+    LightSample ls;
+    float pick_weight = 0;
+    if (!local_.empty() && local_.sample(x, light_u.u0, ls, pick_weight)) {
+      float cos_l = glm::dot(n, ls.direction);
+      if (cos_l > 0 && !scene_.occluded(x, ls.direction, ls.distance * 0.9999f))
+        radiance += throughput * brdf * ls.irradiance * (cos_l * pick_weight);
+    }
+    // Continue along a cosine-weighted direction: BRDF * cos / pdf = albedo.
+    Sample2 bounce_u = stream.next_2d();
+    direction = cosine_hemisphere(n, bounce_u.u0, bounce_u.u1);
+    throughput *= m.albedo;
+    if (vertex >= 2) {
+      float survive = std::fmin(0.95f, max_component(throughput));
+      if (light_u.u1 >= survive) break;
+      throughput /= survive;
+    }
+    hit = scene_.intersect(x, direction);
+  }
+  return radiance;
+}
+
+vec3 IrradianceIntegrator::direct_at_point(const vec3& p, SampleStream& stream) const {
+  // A free-space point has no normal: the sun's share of A is E/4 where it is visible.
+  vec3 direct(0);
+  Sample2 u = stream.next_2d();
+  if (sun_) {
+    vec3 ws = sun_->sample_direction(u.u0, u.u1);
+    if (!scene_.occluded(p, ws)) direct += 0.25f * sun_->sun.irradiance;
+  }
+  for (size_t i = 0; i < local_.size(); ++i) {
+    LightSample ls = local_.evaluate(i, p);
+    if (max_component(ls.irradiance) > 0 && !scene_.occluded(p, ls.direction, ls.distance * 0.9999f))
+      direct += 0.25f * ls.irradiance;
+  }
+  return direct;
+}
+
+SampleValue IrradianceIntegrator::sample(const vec3& p, SampleStream& stream) const {
+  Sample2 u = stream.next_2d();
+  vec3 w = uniform_sphere(u.u0, u.u1);
+  SurfaceHit first = scene_.intersect(p, w);
+  SampleValue out;
+  if (starts_inside(scene_, p, w, first)) return out;
+  out.valid = true;
+  out.value = kPi * incoming(first, w, stream);
+  if (settings_.include_direct) out.value += direct_at_point(p, stream);
+  return out;
+}
+
+SampleValue AoIntegrator::sample(const vec3& p, SampleStream& stream) const {
+  Sample2 u = stream.next_2d();
+  vec3 w = uniform_sphere(u.u0, u.u1);
+  // Traced to infinity so that validity is judged exactly as for irradiance.
+  SurfaceHit first = scene_.intersect(p, w);
+  SampleValue out;
+  if (starts_inside(scene_, p, w, first)) return out;
+  out.valid = true;
+  out.value = vec3(first.hit && first.t < radius_ ? 0.0f : 1.0f);
+  return out;
+}
+
+SampleValue HeightIntegrator::sample(float x, float z) const {
+  SampleValue out;
+  if (scene_.empty()) return out;
+  float top = scene_.bounds_max().y + 1.0f;
+  SurfaceHit hit = scene_.intersect(vec3(x, top, z), vec3(0, -1, 0));
+  if (!hit.hit) return out;
+  out.valid = true;
+  out.value = vec3(top - hit.t);
+  return out;
+}
+
+}  // namespace bakefarm

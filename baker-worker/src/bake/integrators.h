@@ -1,0 +1,75 @@
+// integrators.h: per-sample estimators of the three products.
+//
+// Each estimator takes one sample's stream and returns its value, or invalid when the sample
+// started inside solid geometry.
+
+#pragma once
+
+#include "bake/job.h"
+#include "bake/lights.h"
+#include "bake/samplers.h"
+#include "bake/scene.h"
+
+#include <optional>
+
+namespace bakefarm {
+
+// A point is inside solid geometry when the nearest surface along its sample direction w, or
+// along -w, is a back face: the line through p crosses the solid's boundary from inside on one
+// side. Looking both ways catches terrain that runs through a building's interior (w hits the
+// floor's front face, -w the roof's back face). Where two solids touch, their coplanar faces
+// tie and the back face wins.
+bool starts_inside(const Scene& scene, const vec3& p, const vec3& w, const SurfaceHit& first);
+
+struct SampleValue {
+  bool valid = false;
+  vec3 value{0};
+};
+
+// A(p) = (1/4) * integral over the sphere of L_in(p, w) dw, one uniform direction per sample:
+// the estimate is pi * L_in(p, w). L_in is path traced: emission and sky along the path, next
+// event estimation of the sun and local lights at every vertex, Russian roulette after the
+// third vertex. Direct sun and local light at p itself only with settings.include_direct.
+class IrradianceIntegrator {
+ public:
+  IrradianceIntegrator(const Scene& scene, const LightingSpec& lighting, const Sky& sky,
+                       const BakeSettings& settings);
+  SampleValue sample(const vec3& p, SampleStream& stream) const;
+  // Radiance arriving at p from direction w (first hit given), for tests and the reference.
+  vec3 incoming(const SurfaceHit& first, const vec3& w, SampleStream& stream) const;
+  // Direct sun and local light at a free-space point (the include_direct term).
+  vec3 direct_at_point(const vec3& p, SampleStream& stream) const;
+  const Sky& sky() const { return sky_; }
+
+ private:
+
+  const Scene& scene_;
+  const Sky& sky_;
+  std::optional<SunSampler> sun_;
+  LocalLights local_;
+  BakeSettings settings_;
+};
+
+// Fraction of directions unoccluded within `radius` (value in .x).
+class AoIntegrator {
+ public:
+  AoIntegrator(const Scene& scene, float radius) : scene_(scene), radius_(radius) {}
+  SampleValue sample(const vec3& p, SampleStream& stream) const;
+
+ private:
+  const Scene& scene_;
+  float radius_;
+};
+
+// Highest geometry along a vertical ray down through (x, z); invalid when nothing is below.
+class HeightIntegrator {
+ public:
+  explicit HeightIntegrator(const Scene& scene) : scene_(scene) {}
+  SampleValue sample(float x, float z) const;
+  static constexpr float kNoGeometry = -10000.0f;
+
+ private:
+  const Scene& scene_;
+};
+
+}  // namespace bakefarm

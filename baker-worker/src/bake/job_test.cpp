@@ -1,0 +1,65 @@
+#include "bake/job.h"
+#include "util/check.h"
+
+#include <gtest/gtest.h>
+
+namespace bakefarm {
+namespace {
+
+nlohmann::json valid_job() {
+  return nlohmann::json::parse(R"({
+    "schema": "bakefarm.job/1", "job_id": "j",
+    "zone": {"name": "z", "bounds": {"x0": -8, "z0": -8, "x1": 8, "z1": 8}, "resolution": 16,
+             "levels": [1, 3, 6], "geometry": [{"path": "geometry/a.glb"}]},
+    "lighting": {"sun": {"direction": [0, 1, 1], "irradiance": [100, 100, 100]},
+                 "sky": {"type": "constant", "radiance": [1, 1, 1]}},
+    "product": "irradiance", "level": 1, "tile": {"x": 0, "y": 4, "width": 8, "height": 4},
+    "samples": 8, "seed": 3, "settings": {"max_bounces": 4}
+  })");
+}
+
+// The InputError's field for a document with one edit applied.
+std::string error_field(const std::function<void(nlohmann::json&)>& edit) {
+  nlohmann::json doc = valid_job();
+  edit(doc);
+  try {
+    parse_job(doc, "job.json", "/base");
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("job.json"), std::string::npos) << e.what();
+    return e.field();
+  }
+  return "<accepted>";
+}
+
+}  // namespace
+
+TEST(Job, ParsesAValidJob) {
+  Job job = parse_job(valid_job(), "job.json", "/base");
+  EXPECT_EQ(job.zone.resolution, 16);
+  EXPECT_EQ(job.zone.level_size(1), 8);
+  EXPECT_EQ(job.zone.geometry[0].path, "/base/geometry/a.glb");
+  EXPECT_NEAR(glm::length(job.lighting.sun->direction), 1.0f, 1e-6f);
+  EXPECT_EQ(job.settings.max_bounces, 4);
+  EXPECT_FALSE(job.settings.include_direct);
+}
+
+TEST(Job, ErrorsNameTheField) {
+  EXPECT_EQ(error_field([](auto& d) { d["zone"]["resolution"] = 12; }), "zone.resolution");
+  EXPECT_EQ(error_field([](auto& d) { d["zone"]["levels"] = {1, 2, 3, 4, 5, 6}; }), "zone.levels");
+  EXPECT_EQ(error_field([](auto& d) { d["zone"]["levels"] = {1, 3, 2}; }), "zone.levels");
+  EXPECT_EQ(error_field([](auto& d) { d["zone"]["bounds"]["x1"] = -9; }), "zone.bounds.x1");
+  EXPECT_EQ(error_field([](auto& d) { d["zone"]["colour"] = 1; }), "zone.colour");
+  EXPECT_EQ(error_field([](auto& d) { d["tile"]["width"] = 9; }), "tile.width");
+  EXPECT_EQ(error_field([](auto& d) { d["samples"] = 0; }), "samples");
+  EXPECT_EQ(error_field([](auto& d) { d["product"] = "light"; }), "product");
+  EXPECT_EQ(error_field([](auto& d) { d["lighting"]["sky"]["type"] = "cloudy"; }), "lighting.sky.type");
+  EXPECT_EQ(error_field([](auto& d) { d["lighting"]["sun"]["irradiance"] = {1, -1, 1}; }),
+            "lighting.sun.irradiance");
+  EXPECT_EQ(error_field([](auto& d) { d["lighting"]["sun"]["direction"] = {0, 0, 0}; }),
+            "lighting.sun.direction");
+  EXPECT_EQ(error_field([](auto& d) { d["zone"]["geometry"][0]["pth"] = "x"; }), "zone.geometry[0].pth");
+  EXPECT_EQ(error_field([](auto& d) { d.erase("seed"); }), "seed");
+  EXPECT_EQ(error_field([](auto& d) { d["product"] = "height"; }), "level");
+}
+
+}  // namespace bakefarm
