@@ -18,7 +18,8 @@ class AdaptiveRule {
  public:
   // target <= 0: never stop early (every texel takes max_samples).
   AdaptiveRule(int max_samples, double target, int min_samples)
-      : max_(max_samples), target_(target),
+      : max_(max_samples),
+        target_(target),
         min_(std::clamp(min_samples > 0 ? min_samples : std::max(16, max_samples / 16), 1, max_samples)) {}
 
   int max_samples() const { return max_; }

@@ -57,8 +57,7 @@ ThreadSetup::ThreadSetup(int threads) : impl_(std::make_unique<Impl>()) {
 }
 ThreadSetup::~ThreadSetup() = default;
 
-TileResult bake_tile(const Scene& scene, const Job& job, const RowCallback& on_row,
-                     const std::atomic<bool>* cancel) {
+TileResult bake_tile(const Scene& scene, const Job& job, const RowCallback& on_row, const std::atomic<bool>* cancel) {
   const ZoneSpec& zone = job.zone;
   const int size = zone.level_size(job.level);
   const double texel_w = (zone.x1 - zone.x0) / size, texel_d = (zone.z1 - zone.z0) / size;

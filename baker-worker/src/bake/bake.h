@@ -14,13 +14,13 @@ namespace bakefarm {
 // Per-texel results of one tile, row-major, row 0 at the smallest z.
 struct TileResult {
   int width = 0, height = 0;
-  int channels = 3;             // 3 for irradiance, 1 for ao and height
-  std::vector<float> value;     // channels per texel: mean over valid samples (0 where none)
-  std::vector<float> variance;  // channels per texel: sample variance of valid samples
-  std::vector<float> valid;     // fraction of samples that were valid
-  std::vector<float> count;     // number of valid samples
+  int channels = 3;                                // 3 for irradiance, 1 for ao and height
+  std::vector<float> value;                        // channels per texel: mean over valid samples (0 where none)
+  std::vector<float> variance;                     // channels per texel: sample variance of valid samples
+  std::vector<float> valid;                        // fraction of samples that were valid
+  std::vector<float> count;                        // number of valid samples
   uint64_t intersect_rays = 0, occluded_rays = 0;  // rays traced
-  bool cancelled = false;       // `cancel` was set: rows are missing, do not use the result
+  bool cancelled = false;                          // `cancel` was set: rows are missing, do not use the result
 };
 
 // Rows finished so far, for progress reports from another thread.

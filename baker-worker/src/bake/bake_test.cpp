@@ -67,7 +67,7 @@ TEST(Stability, NoNanOrInfWithBrightTinyLightsAndGrazingSun) {
   scene.commit();
   Job job = testing::street_job(Product::kIrradiance, 16, 0.005f);
   job.lighting.point_lights = {{vec3(0.01f, 1.0f, 0.0f), vec3(1e7f)}};  // tiny and very bright
-  job.lighting.sun->direction = glm::normalize(vec3(1, 0.0175f, 0));  // 1 degree
+  job.lighting.sun->direction = glm::normalize(vec3(1, 0.0175f, 0));    // 1 degree
   TileResult t = bake_tile(scene, job);
   for (float v : t.value) EXPECT_TRUE(std::isfinite(v));
   for (float v : t.variance) EXPECT_TRUE(std::isfinite(v));

@@ -72,8 +72,8 @@ TexelStats TexelEstimator::estimate(uint64_t key, int samples, const std::functi
   return acc;
 }
 
-std::vector<PointEstimate> estimate_points(const Scene& scene, const Job& job,
-                                           const std::vector<vec3>& points, int samples) {
+std::vector<PointEstimate> estimate_points(const Scene& scene, const Job& job, const std::vector<vec3>& points,
+                                           int samples) {
   CHECK(job.product != Product::kHeight);
   set_ftz_daz();
   TexelEstimator estimator(scene, job);

@@ -71,7 +71,7 @@ struct PointEstimate {
 // A (irradiance) or the unoccluded fraction (ao) at each point, with `samples` samples each
 // (the job's settings choose the estimator; adaptive settings apply). Point i's stream is
 // keyed by (seed, product, i), so the result does not depend on threads.
-std::vector<PointEstimate> estimate_points(const Scene& scene, const Job& job,
-                                           const std::vector<vec3>& points, int samples);
+std::vector<PointEstimate> estimate_points(const Scene& scene, const Job& job, const std::vector<vec3>& points,
+                                           int samples);
 
 }  // namespace bakefarm

@@ -21,8 +21,12 @@ using testing::tile_mean;
 namespace {
 
 // The street with its buildings 1 m into the ground; 64 samples.
-void build_street(Scene& scene) { testing::add_street(scene, -1); }
-Job street_job() { return testing::street_job(Product::kIrradiance, 64); }
+void build_street(Scene& scene) {
+  testing::add_street(scene, -1);
+}
+Job street_job() {
+  return testing::street_job(Product::kIrradiance, 64);
+}
 
 bool same_bits(const std::vector<float>& a, const std::vector<float>& b) {
   return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0;

@@ -33,8 +33,7 @@ class GltfReader {
     if (texture_index < 0) return vec3(1);
     if (texture_index >= static_cast<int>(model_.textures.size())) fail(field, "no such texture");
     int source = model_.textures[texture_index].source;
-    if (source < 0 || source >= static_cast<int>(model_.images.size()))
-      fail(field, "texture has no image");
+    if (source < 0 || source >= static_cast<int>(model_.images.size())) fail(field, "texture has no image");
     const tinygltf::Image& img = model_.images[source];
     if (img.image.empty() || img.width <= 0 || img.height <= 0 || img.component < 3) return vec3(1);
     const size_t texels = static_cast<size_t>(img.width) * img.height;
@@ -43,8 +42,7 @@ class GltfReader {
     for (size_t i = 0; i < texels; ++i) {
       for (int c = 0; c < 3; ++c) {
         size_t at = i * img.component + c;
-        float v = sixteen ? reinterpret_cast<const uint16_t*>(img.image.data())[at] / 65535.0f
-                          : img.image[at] / 255.0f;
+        float v = sixteen ? reinterpret_cast<const uint16_t*>(img.image.data())[at] / 65535.0f : img.image[at] / 255.0f;
         sum[c] += srgb_to_linear(v);
       }
     }
@@ -87,10 +85,9 @@ class GltfReader {
   }
 
   // Bytes of accessor `index` with its stride, after bounds checks.
-  const unsigned char* accessor_data(int index, const std::string& field, size_t element_size,
-                                     size_t& count, size_t& stride) const {
-    if (index < 0 || index >= static_cast<int>(model_.accessors.size()))
-      fail(field, "accessor index out of range");
+  const unsigned char* accessor_data(int index, const std::string& field, size_t element_size, size_t& count,
+                                     size_t& stride) const {
+    if (index < 0 || index >= static_cast<int>(model_.accessors.size())) fail(field, "accessor index out of range");
     const tinygltf::Accessor& acc = model_.accessors[index];
     if (acc.sparse.isSparse) fail(field, "sparse accessors are not supported");
     if (acc.bufferView < 0 || acc.bufferView >= static_cast<int>(model_.bufferViews.size()))
@@ -108,11 +105,11 @@ class GltfReader {
     return buffer.data.data() + start;
   }
 
-  void primitive(const tinygltf::Primitive& prim, const glm::mat4& transform,
-                 const std::string& field, Mesh& mesh, std::vector<Material>& materials) {
+  void primitive(const tinygltf::Primitive& prim, const glm::mat4& transform, const std::string& field, Mesh& mesh,
+                 std::vector<Material>& materials) {
     int mode = prim.mode < 0 ? TINYGLTF_MODE_TRIANGLES : prim.mode;
-    if (mode == TINYGLTF_MODE_POINTS || mode == TINYGLTF_MODE_LINE ||
-        mode == TINYGLTF_MODE_LINE_LOOP || mode == TINYGLTF_MODE_LINE_STRIP)
+    if (mode == TINYGLTF_MODE_POINTS || mode == TINYGLTF_MODE_LINE || mode == TINYGLTF_MODE_LINE_LOOP ||
+        mode == TINYGLTF_MODE_LINE_STRIP)
       return;  // points and lines cast no shadow
     auto pos_it = prim.attributes.find("POSITION");
     if (pos_it == prim.attributes.end()) fail(field + ".attributes.POSITION", "missing");
@@ -147,8 +144,8 @@ class GltfReader {
           std::memcpy(&v, p, 4);
         }
         if (v >= vcount)
-          fail(field + ".indices", "index " + std::to_string(v) + " at " + std::to_string(i) +
-                                       " is past the " + std::to_string(vcount) + " vertices");
+          fail(field + ".indices", "index " + std::to_string(v) + " at " + std::to_string(i) + " is past the " +
+                                       std::to_string(vcount) + " vertices");
         idx[i] = v;
       }
     } else {
@@ -176,8 +173,7 @@ class GltfReader {
       float xyz[3];
       std::memcpy(xyz, vdata + i * vstride, 12);
       vec3 p(xyz[0], xyz[1], xyz[2]);
-      if (!all_finite(p))
-        fail(pos_field, "vertex " + std::to_string(i) + " is not finite (NaN or Inf)");
+      if (!all_finite(p)) fail(pos_field, "vertex " + std::to_string(i) + " is not finite (NaN or Inf)");
       vec3 w = vec3(transform * glm::vec4(p, 1.0f));
       if (!all_finite(w)) fail(pos_field, "vertex " + std::to_string(i) + " is not finite after its node transform");
       mesh.positions.push_back(w);
@@ -220,8 +216,7 @@ class GltfReader {
       const tinygltf::Mesh& m = model_.meshes[n.mesh];
       for (size_t p = 0; p < m.primitives.size(); ++p)
         primitive(m.primitives[p], transform,
-                  "meshes[" + std::to_string(n.mesh) + "].primitives[" + std::to_string(p) + "]",
-                  mesh, materials);
+                  "meshes[" + std::to_string(n.mesh) + "].primitives[" + std::to_string(p) + "]", mesh, materials);
     }
     for (int child : n.children) node(child, transform, depth + 1, mesh, materials);
   }
@@ -232,8 +227,7 @@ class GltfReader {
       for (size_t m = 0; m < model_.meshes.size(); ++m)
         for (size_t p = 0; p < model_.meshes[m].primitives.size(); ++p)
           primitive(model_.meshes[m].primitives[p], glm::mat4(1.0f),
-                    "meshes[" + std::to_string(m) + "].primitives[" + std::to_string(p) + "]",
-                    mesh, materials);
+                    "meshes[" + std::to_string(m) + "].primitives[" + std::to_string(p) + "]", mesh, materials);
       return;
     }
     int scene = model_.defaultScene >= 0 ? model_.defaultScene : 0;
@@ -257,7 +251,8 @@ Mesh read_gltf(const std::string& path) {
   if (!ok) {
     std::string why = err.empty() ? "not a valid glTF 2.0 file" : err;
     while (!why.empty() && (why.back() == '\n' || why.back() == '\r')) why.pop_back();
-    for (char& c : why) if (c == '\n') c = ' ';
+    for (char& c : why)
+      if (c == '\n') c = ' ';
     throw InputError(path, "", "malformed glTF: " + why);
   }
   Mesh mesh;

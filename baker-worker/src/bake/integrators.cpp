@@ -19,8 +19,8 @@ bool starts_inside(const Scene& scene, const vec3& p, const vec3& w, const Surfa
   return sees_inside(scene, p, w, first) || sees_inside(scene, p, -w, scene.intersect(p, -w));
 }
 
-IrradianceIntegrator::IrradianceIntegrator(const Scene& scene, const LightingSpec& lighting,
-                                           const Sky& sky, const BakeSettings& settings)
+IrradianceIntegrator::IrradianceIntegrator(const Scene& scene, const LightingSpec& lighting, const Sky& sky,
+                                           const BakeSettings& settings)
     : scene_(scene), sky_(sky), local_(lighting), settings_(settings) {
   if (lighting.sun && max_component(lighting.sun->irradiance) > 0) sun_.emplace(*lighting.sun);
 }
@@ -48,8 +48,7 @@ vec3 IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
       Sample2 sun_u = sun_->sun.angular_radius > 0 ? stream.next_2d() : Sample2{0, 0};
       vec3 ws = sun_->sample_direction(sun_u.u0, sun_u.u1);
       float cos_s = glm::dot(n, ws);
-      if (cos_s > 0 && !scene_.occluded(x, ws))
-        radiance += throughput * brdf * sun_->sun.irradiance * cos_s;
+      if (cos_s > 0 && !scene_.occluded(x, ws)) radiance += throughput * brdf * sun_->sun.irradiance * cos_s;
     }
     // Next event: one local light, chosen by power.
     Sample2 light_u = stream.next_2d();

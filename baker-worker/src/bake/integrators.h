@@ -32,8 +32,7 @@ struct SampleValue {
 // third vertex. Direct sun and local light at p itself only with settings.include_direct.
 class IrradianceIntegrator {
  public:
-  IrradianceIntegrator(const Scene& scene, const LightingSpec& lighting, const Sky& sky,
-                       const BakeSettings& settings);
+  IrradianceIntegrator(const Scene& scene, const LightingSpec& lighting, const Sky& sky, const BakeSettings& settings);
   SampleValue sample(const vec3& p, SampleStream& stream) const;
   // Radiance arriving at p from direction w (first hit given), for tests and the reference.
   vec3 incoming(const SurfaceHit& first, const vec3& w, SampleStream& stream) const;
@@ -42,7 +41,6 @@ class IrradianceIntegrator {
   const Sky& sky() const { return sky_; }
 
  private:
-
   const Scene& scene_;
   const Sky& sky_;
   std::optional<SunSampler> sun_;

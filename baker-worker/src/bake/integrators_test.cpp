@@ -57,8 +57,8 @@ TEST(Irradiance, SunlitPlaneMatchesClosedFormAtEveryLevel) {
     double infinite = rho * irradiance * std::sin(elevation) / 2.0;
     EXPECT_LT(std::abs(expected - infinite) / infinite, 0.01);
     testing::TileMean m = tile_mean(t, 1);
-    std::printf("sunlit plane h=%5.1f m: A=%.4f expected %.4f (rel. error %+.2e, bound 1e-2)\n", h, m.mean,
-                expected, (m.mean - expected) / expected);
+    std::printf("sunlit plane h=%5.1f m: A=%.4f expected %.4f (rel. error %+.2e, bound 1e-2)\n", h, m.mean, expected,
+                (m.mean - expected) / expected);
     EXPECT_NEAR(m.mean, expected, 0.01 * expected) << "level " << level << " h " << h;
     for (float v : t.valid) EXPECT_EQ(v, 1.0f);
   }
@@ -78,8 +78,8 @@ TEST(Irradiance, FurnaceMatchesClosedForm) {
     Job job = make_job(Product::kIrradiance, 4.0, 16, {-3, 0, 3}, level, 256);
     TileResult t = bake_tile(scene, job);
     testing::TileMean m = tile_mean(t, 0);
-    std::printf("furnace level %d: A=%.4f expected %.4f (rel. error %+.2e, %.1f standard errors)\n", level,
-                m.mean, expected, (m.mean - expected) / expected, (m.mean - expected) / m.standard_error);
+    std::printf("furnace level %d: A=%.4f expected %.4f (rel. error %+.2e, %.1f standard errors)\n", level, m.mean,
+                expected, (m.mean - expected) / expected, (m.mean - expected) / m.standard_error);
     EXPECT_NEAR(m.mean, expected, 0.01 * expected) << "level " << level;
     EXPECT_LT(std::abs(m.mean - expected), 4 * m.standard_error + 1e-3 * expected);
   }

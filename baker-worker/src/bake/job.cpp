@@ -51,9 +51,7 @@ class Fields {
     if (!std::isfinite(d)) fail(key, "must be finite");
     return d;
   }
-  double number_or(const std::string& key, double fallback) {
-    return has(key) ? number(key) : fallback;
-  }
+  double number_or(const std::string& key, double fallback) { return has(key) ? number(key) : fallback; }
   long long integer(const std::string& key) {
     const json& v = get(key);
     if (!v.is_number_integer()) fail(key, "must be an integer");
@@ -75,8 +73,7 @@ class Fields {
     if (!v.is_array() || v.size() != 3) fail(key, "must be an array of 3 numbers");
     vec3 out;
     for (int i = 0; i < 3; ++i) {
-      if (!v[i].is_number() || !std::isfinite(v[i].get<double>()))
-        fail(key, "must be an array of 3 finite numbers");
+      if (!v[i].is_number() || !std::isfinite(v[i].get<double>())) fail(key, "must be an array of 3 finite numbers");
       out[i] = v[i].get<float>();
     }
     return out;
@@ -101,7 +98,9 @@ std::string resolve(const std::string& path, const std::string& base_dir) {
   return p.lexically_normal().string();
 }
 
-bool is_power_of_two(long long v) { return v > 0 && (v & (v - 1)) == 0; }
+bool is_power_of_two(long long v) {
+  return v > 0 && (v & (v - 1)) == 0;
+}
 
 ZoneSpec parse_zone(Fields f, const std::string& base_dir) {
   ZoneSpec z;
@@ -156,8 +155,7 @@ LightingSpec parse_lighting(Fields f, const std::string& base_dir) {
     sun.direction = glm::normalize(d);
     sun.irradiance = s.colour("irradiance");
     sun.angular_radius = static_cast<float>(s.number_or("angular_radius", 0.0));
-    if (sun.angular_radius < 0 || sun.angular_radius > 0.5)
-      s.fail("angular_radius", "must be within 0..0.5 radians");
+    if (sun.angular_radius < 0 || sun.angular_radius > 0.5) s.fail("angular_radius", "must be within 0..0.5 radians");
     l.sun = sun;
   }
   Fields sky = f.object("sky");
@@ -201,8 +199,7 @@ LightingSpec parse_lighting(Fields f, const std::string& base_dir) {
       s.cos_outer = static_cast<float>(p.number("cos_outer"));
       s.cos_inner = static_cast<float>(p.number("cos_inner"));
       if (s.cos_outer < -1 || s.cos_outer > 1) p.fail("cos_outer", "must be within -1..1");
-      if (s.cos_inner < s.cos_outer || s.cos_inner > 1)
-        p.fail("cos_inner", "must be within cos_outer..1");
+      if (s.cos_inner < s.cos_outer || s.cos_inner > 1) p.fail("cos_inner", "must be within cos_outer..1");
       l.spot_lights.push_back(s);
     }
   }
@@ -267,10 +264,8 @@ Job parse_job(const json& doc, const std::string& source, const std::string& bas
   else if (product == "ao") job.product = Product::kAo;
   else if (product == "height") job.product = Product::kHeight;
   else f.fail("product", "must be irradiance, ao or height, got '" + product + "'");
-  if (f.has("lighting") && !f.get("lighting").is_null())
-    job.lighting = parse_lighting(f.object("lighting"), base_dir);
-  else if (job.product == Product::kIrradiance)
-    f.fail("lighting", "an irradiance job needs lighting");
+  if (f.has("lighting") && !f.get("lighting").is_null()) job.lighting = parse_lighting(f.object("lighting"), base_dir);
+  else if (job.product == Product::kIrradiance) f.fail("lighting", "an irradiance job needs lighting");
 
   long long level = f.integer("level");
   if (level < 0 || level >= static_cast<long long>(job.zone.levels.size()))

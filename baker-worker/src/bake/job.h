@@ -27,16 +27,16 @@ struct ZoneSpec {
 };
 
 struct Sun {
-  vec3 direction{0, 1, 0};  // unit vector towards the sun
-  vec3 irradiance{0};       // RGB W/m^2 on a surface facing the sun
+  vec3 direction{0, 1, 0};   // unit vector towards the sun
+  vec3 irradiance{0};        // RGB W/m^2 on a surface facing the sun
   float angular_radius = 0;  // radians
 };
 
 struct SkySpec {
   enum class Type { kConstant, kGradient, kEnvmap } type = Type::kConstant;
-  vec3 radiance{0};                     // constant
-  vec3 zenith{0}, horizon{0}, ground{0};  // gradient
-  std::string envmap_path;              // envmap
+  vec3 radiance{0};                             // constant
+  vec3 zenith{0}, horizon{0}, ground{0};        // gradient
+  std::string envmap_path;                      // envmap
   float envmap_scale = 1, envmap_rotation = 0;  // rotation in radians about +y
 };
 
@@ -72,14 +72,14 @@ struct BakeSettings {
   bool include_direct = false;
   double ao_radius = 10.0;
   Estimator estimator = Estimator::kPath;  // "path" (reference) or "cache" (two-pass)
-  double target_rel_error = 0;  // > 0: adaptive: a texel stops at this relative standard error
-  int min_samples = 0;          // adaptive: samples before the first check (0: samples / 16, >= 16)
-  bool area_average = true;     // false: every sample at the texel centre
-  bool skip_emissive = false;   // emissive surfaces contribute nothing (a simplification)
+  double target_rel_error = 0;             // > 0: adaptive: a texel stops at this relative standard error
+  int min_samples = 0;                     // adaptive: samples before the first check (0: samples / 16, >= 16)
+  bool area_average = true;                // false: every sample at the texel centre
+  bool skip_emissive = false;              // emissive surfaces contribute nothing (a simplification)
   SamplerKind sampler = SamplerKind::kSobol;
-  double cache_cell = 0;        // cache: surface cell size, metres (0: the level-0 texel size)
-  int cache_samples = 16;       // cache: path samples per surface cell
-  double cache_angle = 0.1;     // cache: a cell at distance t may be t * cache_angle wide
+  double cache_cell = 0;     // cache: surface cell size, metres (0: the level-0 texel size)
+  int cache_samples = 16;    // cache: path samples per surface cell
+  double cache_angle = 0.1;  // cache: a cell at distance t may be t * cache_angle wide
 };
 
 struct Job {

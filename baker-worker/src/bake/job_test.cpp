@@ -53,10 +53,8 @@ TEST(Job, ErrorsNameTheField) {
   EXPECT_EQ(error_field([](auto& d) { d["samples"] = 0; }), "samples");
   EXPECT_EQ(error_field([](auto& d) { d["product"] = "light"; }), "product");
   EXPECT_EQ(error_field([](auto& d) { d["lighting"]["sky"]["type"] = "cloudy"; }), "lighting.sky.type");
-  EXPECT_EQ(error_field([](auto& d) { d["lighting"]["sun"]["irradiance"] = {1, -1, 1}; }),
-            "lighting.sun.irradiance");
-  EXPECT_EQ(error_field([](auto& d) { d["lighting"]["sun"]["direction"] = {0, 0, 0}; }),
-            "lighting.sun.direction");
+  EXPECT_EQ(error_field([](auto& d) { d["lighting"]["sun"]["irradiance"] = {1, -1, 1}; }), "lighting.sun.irradiance");
+  EXPECT_EQ(error_field([](auto& d) { d["lighting"]["sun"]["direction"] = {0, 0, 0}; }), "lighting.sun.direction");
   EXPECT_EQ(error_field([](auto& d) { d["zone"]["geometry"][0]["pth"] = "x"; }), "zone.geometry[0].pth");
   EXPECT_EQ(error_field([](auto& d) { d.erase("seed"); }), "seed");
   EXPECT_EQ(error_field([](auto& d) { d["product"] = "height"; }), "level");

@@ -12,12 +12,9 @@ namespace bakefarm {
 
 Sky::Sky(const SkySpec& spec) : spec_(spec) {
   switch (spec.type) {
-    case SkySpec::Type::kConstant:
-      black_ = max_component(spec.radiance) <= 0;
-      break;
+    case SkySpec::Type::kConstant: black_ = max_component(spec.radiance) <= 0; break;
     case SkySpec::Type::kGradient:
-      black_ = max_component(spec.zenith) <= 0 && max_component(spec.horizon) <= 0 &&
-               max_component(spec.ground) <= 0;
+      black_ = max_component(spec.zenith) <= 0 && max_component(spec.horizon) <= 0 && max_component(spec.ground) <= 0;
       break;
     case SkySpec::Type::kEnvmap: {
       OIIO::ImageBuf image(spec.envmap_path);
@@ -34,8 +31,7 @@ Sky::Sky(const SkySpec& spec) : spec_(spec) {
       for (size_t i = 0; i < texels_.size(); ++i) {
         vec3 c(pixels[i * s.nchannels], pixels[i * s.nchannels + 1], pixels[i * s.nchannels + 2]);
         if (!all_finite(c) || c.x < 0 || c.y < 0 || c.z < 0)
-          throw InputError(spec.envmap_path, "sky.path", "texel " + std::to_string(i) +
-                                                            " is negative or not finite");
+          throw InputError(spec.envmap_path, "sky.path", "texel " + std::to_string(i) + " is negative or not finite");
         texels_[i] = c * spec.envmap_scale;
       }
       black_ = spec.envmap_scale <= 0;
@@ -46,8 +42,7 @@ Sky::Sky(const SkySpec& spec) : spec_(spec) {
 
 vec3 Sky::radiance(const vec3& d) const {
   switch (spec_.type) {
-    case SkySpec::Type::kConstant:
-      return spec_.radiance;
+    case SkySpec::Type::kConstant: return spec_.radiance;
     case SkySpec::Type::kGradient:
       if (d.y < 0) return spec_.ground;
       return spec_.horizon + (spec_.zenith - spec_.horizon) * d.y;

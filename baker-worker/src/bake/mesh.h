@@ -16,7 +16,7 @@ struct Material {
 // Triangles with their materials. Front faces are counter-clockwise (glTF).
 struct Mesh {
   std::vector<vec3> positions;
-  std::vector<uint32_t> indices;  // 3 per triangle
+  std::vector<uint32_t> indices;               // 3 per triangle
   std::vector<uint32_t> material_of_triangle;  // index into `materials`, one per triangle
   std::vector<Material> materials;
 };

@@ -17,7 +17,8 @@ Mesh read_obj(const std::string& path) {
   tinyobj::ObjReader reader;
   if (!reader.ParseFromFile(path, config)) {
     std::string why = reader.Error();
-    for (char& c : why) if (c == '\n') c = ' ';
+    for (char& c : why)
+      if (c == '\n') c = ' ';
     throw InputError(path, "", "malformed OBJ: " + why);
   }
   const auto& attrib = reader.GetAttrib();
@@ -50,8 +51,8 @@ Mesh read_obj(const std::string& path) {
         mesh.indices.push_back(static_cast<uint32_t>(vi));
       }
       int mid = f < ids.size() ? ids[f] : -1;
-      mesh.material_of_triangle.push_back(mid >= 0 && mid < static_cast<int>(default_material)
-                                              ? static_cast<uint32_t>(mid) : default_material);
+      mesh.material_of_triangle.push_back(
+          mid >= 0 && mid < static_cast<int>(default_material) ? static_cast<uint32_t>(mid) : default_material);
     }
   }
   return mesh;

@@ -26,11 +26,15 @@ int RadianceCache::lod(float t) const {
   return std::min(kMaxLod, static_cast<int>(std::ceil(std::log2(w))));
 }
 
-RadianceCache::RadianceCache(const Scene& scene, const LightingSpec& lighting,
-                             const BakeSettings& settings, double cell, uint64_t seed)
-    : scene_(scene), sky_(lighting.sky), settings_(settings),
-      integrator_(scene, lighting, sky_, settings_), cell_(cell),
-      samples_(settings.cache_samples), seed_(seed) {
+RadianceCache::RadianceCache(const Scene& scene, const LightingSpec& lighting, const BakeSettings& settings,
+                             double cell, uint64_t seed)
+    : scene_(scene),
+      sky_(lighting.sky),
+      settings_(settings),
+      integrator_(scene, lighting, sky_, settings_),
+      cell_(cell),
+      samples_(settings.cache_samples),
+      seed_(seed) {
   CHECK(cell_ > 0);
 }
 
@@ -53,8 +57,8 @@ uint64_t RadianceCache::cell_key(uint32_t primitive, int lod, int k, float u, fl
     upper = false;
   }
   uint64_t index = (static_cast<uint64_t>(i) * k + j) * 2 + (upper ? 1 : 0);
-  return (static_cast<uint64_t>(primitive) << (kIndexBits + kLodBits)) |
-         (static_cast<uint64_t>(lod) << kIndexBits) | index;
+  return (static_cast<uint64_t>(primitive) << (kIndexBits + kLodBits)) | (static_cast<uint64_t>(lod) << kIndexBits) |
+         index;
 }
 
 vec3 RadianceCache::compute(const SurfaceHit& hit, uint64_t key, int k, int level) const {
@@ -67,9 +71,19 @@ vec3 RadianceCache::compute(const SurfaceHit& hit, uint64_t key, int k, int leve
   float u0, v0, du1, dv1, du2, dv2;
   const float s = 1.0f / k;
   if (!upper) {
-    u0 = i * s; v0 = j * s; du1 = s; dv1 = 0; du2 = 0; dv2 = s;
+    u0 = i * s;
+    v0 = j * s;
+    du1 = s;
+    dv1 = 0;
+    du2 = 0;
+    dv2 = s;
   } else {
-    u0 = (i + 1) * s; v0 = (j + 1) * s; du1 = -s; dv1 = 0; du2 = 0; dv2 = -s;
+    u0 = (i + 1) * s;
+    v0 = (j + 1) * s;
+    du1 = -s;
+    dv1 = 0;
+    du2 = 0;
+    dv2 = -s;
   }
   const vec3 n = hit.normal;
   SurfaceHit at;
@@ -129,7 +143,9 @@ std::string hex(float f) {
   std::snprintf(buf, sizeof buf, "%a,", static_cast<double>(f));
   return buf;
 }
-std::string hex(const vec3& v) { return hex(v.x) + hex(v.y) + hex(v.z); }
+std::string hex(const vec3& v) {
+  return hex(v.x) + hex(v.y) + hex(v.z);
+}
 
 // Everything the cache's values depend on, besides the scene.
 std::string fingerprint(const Scene& scene, const Job& job, double cell) {
@@ -137,9 +153,8 @@ std::string fingerprint(const Scene& scene, const Job& job, double cell) {
   const LightingSpec& l = job.lighting;
   s << scene.id() << "|" << job.seed << "|" << cell << "|";
   if (l.sun) s << "sun" << hex(l.sun->direction) << hex(l.sun->irradiance) << hex(l.sun->angular_radius);
-  s << "|sky" << static_cast<int>(l.sky.type) << hex(l.sky.radiance) << hex(l.sky.zenith)
-    << hex(l.sky.horizon) << hex(l.sky.ground) << l.sky.envmap_path << hex(l.sky.envmap_scale)
-    << hex(l.sky.envmap_rotation);
+  s << "|sky" << static_cast<int>(l.sky.type) << hex(l.sky.radiance) << hex(l.sky.zenith) << hex(l.sky.horizon)
+    << hex(l.sky.ground) << l.sky.envmap_path << hex(l.sky.envmap_scale) << hex(l.sky.envmap_rotation);
   for (const auto& p : l.point_lights) s << "|p" << hex(p.position) << hex(p.intensity);
   for (const auto& p : l.spot_lights)
     s << "|s" << hex(p.position) << hex(p.direction) << hex(p.intensity) << hex(p.cos_outer) << hex(p.cos_inner);
@@ -155,9 +170,8 @@ std::shared_ptr<const RadianceCache> shared_radiance_cache(const Scene& scene, c
   static std::mutex mutex;
   static std::string last_key;
   static std::shared_ptr<const RadianceCache> last;
-  double cell = job.settings.cache_cell > 0
-                    ? job.settings.cache_cell
-                    : (job.zone.x1 - job.zone.x0) / job.zone.resolution;
+  double cell =
+      job.settings.cache_cell > 0 ? job.settings.cache_cell : (job.zone.x1 - job.zone.x0) / job.zone.resolution;
   std::string key = fingerprint(scene, job, cell);
   std::lock_guard<std::mutex> lock(mutex);
   if (!last || key != last_key) {

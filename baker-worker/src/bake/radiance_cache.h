@@ -25,8 +25,8 @@ namespace bakefarm {
 
 class RadianceCache {
  public:
-  RadianceCache(const Scene& scene, const LightingSpec& lighting, const BakeSettings& settings,
-                double cell, uint64_t seed);
+  RadianceCache(const Scene& scene, const LightingSpec& lighting, const BakeSettings& settings, double cell,
+                uint64_t seed);
   // Outgoing radiance (towards any direction: Lambertian) at a front-face hit.
   vec3 lookup(const SurfaceHit& hit) const;
   size_t entries() const { return map_.size(); }

@@ -51,7 +51,9 @@ inline uint32_t nested_uniform_scramble(uint32_t x, uint32_t seed) {
 }
 
 // The first two Sobol dimensions: van der Corput, and the (x+1) polynomial dimension.
-inline uint32_t sobol_dim0(uint32_t index) { return reverse_bits(index); }
+inline uint32_t sobol_dim0(uint32_t index) {
+  return reverse_bits(index);
+}
 
 // Dimension 1's generator matrix applied a byte at a time: table[b][v] is the XOR of the
 // direction numbers of the set bits of v, for the bits 8b..8b+7 of the index.
@@ -102,8 +104,7 @@ inline Sample2 sample_2d(uint64_t key, uint32_t pair, uint32_t index) {
 // With `random`, independent hashed uniforms instead (a sampler variant for the benchmarks).
 class SampleStream {
  public:
-  SampleStream(uint64_t key, uint32_t index, bool random = false)
-      : key_(key), index_(index), random_(random) {}
+  SampleStream(uint64_t key, uint32_t index, bool random = false) : key_(key), index_(index), random_(random) {}
   Sample2 next_2d() {
     if (random_) {
       uint64_t h = hash_combine(hash_combine(key_, index_), pair_++);

@@ -54,7 +54,11 @@ TEST(Samplers, PairsAreDecorrelated) {
   double sxy = 0, sx = 0, sy = 0, sxx = 0, syy = 0;
   for (int i = 0; i < n; ++i) {
     double x = sample_2d(42, 0, i).u0, y = sample_2d(42, 1, i).u0;
-    sx += x; sy += y; sxy += x * y; sxx += x * x; syy += y * y;
+    sx += x;
+    sy += y;
+    sxy += x * y;
+    sxx += x * x;
+    syy += y * y;
   }
   double cov = sxy / n - sx / n * sy / n;
   double corr = cov / std::sqrt((sxx / n - sx * sx / n / n) * (syy / n - sy * sy / n / n));

@@ -67,8 +67,8 @@ void Scene::load_file(const std::string& path) {
   else throw InputError(path, "", "unsupported geometry format (use .glb, .gltf or .obj)");
 }
 
-void Scene::add_mesh(const std::vector<vec3>& positions, const std::vector<uint32_t>& indices,
-                     const Material& material, const std::string& source) {
+void Scene::add_mesh(const std::vector<vec3>& positions, const std::vector<uint32_t>& indices, const Material& material,
+                     const std::string& source) {
   Mesh mesh;
   mesh.positions = positions;
   mesh.indices = indices;
@@ -114,11 +114,11 @@ void Scene::commit() {
   if (!normals_.empty()) {
     RTCGeometry geom = rtcNewGeometry(device_, RTC_GEOMETRY_TYPE_TRIANGLE);
     const size_t count = normals_.size();
-    float* vb = static_cast<float*>(rtcSetNewGeometryBuffer(
-        geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, sizeof(vec3), vertices_.size()));
+    float* vb = static_cast<float*>(
+        rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, sizeof(vec3), vertices_.size()));
     std::memcpy(vb, vertices_.data(), vertices_.size() * sizeof(vec3));
-    unsigned* ib = static_cast<unsigned*>(rtcSetNewGeometryBuffer(
-        geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(unsigned), count));
+    unsigned* ib = static_cast<unsigned*>(
+        rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(unsigned), count));
     for (size_t i = 0; i < 3 * count; ++i) ib[i] = static_cast<unsigned>(i);
     rtcCommitGeometry(geom);
     rtcAttachGeometry(scene_, geom);
@@ -144,8 +144,12 @@ SurfaceHit Scene::intersect(const vec3& origin, const vec3& direction, float tma
   RTCIntersectContext context;
   rtcInitIntersectContext(&context);
   RTCRayHit rh;
-  rh.ray.org_x = origin.x; rh.ray.org_y = origin.y; rh.ray.org_z = origin.z;
-  rh.ray.dir_x = direction.x; rh.ray.dir_y = direction.y; rh.ray.dir_z = direction.z;
+  rh.ray.org_x = origin.x;
+  rh.ray.org_y = origin.y;
+  rh.ray.org_z = origin.z;
+  rh.ray.dir_x = direction.x;
+  rh.ray.dir_y = direction.y;
+  rh.ray.dir_z = direction.z;
   rh.ray.tnear = 0.0f;
   rh.ray.tfar = tmax;
   rh.ray.mask = 0xFFFFFFFFu;
@@ -173,8 +177,12 @@ bool Scene::occluded(const vec3& origin, const vec3& direction, float tmax) cons
   RTCIntersectContext context;
   rtcInitIntersectContext(&context);
   RTCRay ray;
-  ray.org_x = origin.x; ray.org_y = origin.y; ray.org_z = origin.z;
-  ray.dir_x = direction.x; ray.dir_y = direction.y; ray.dir_z = direction.z;
+  ray.org_x = origin.x;
+  ray.org_y = origin.y;
+  ray.org_z = origin.z;
+  ray.dir_x = direction.x;
+  ray.dir_y = direction.y;
+  ray.dir_z = direction.z;
   ray.tnear = 0.0f;
   ray.tfar = tmax;
   ray.mask = 0xFFFFFFFFu;
@@ -192,8 +200,12 @@ bool Scene::back_face_near(const vec3& origin, const vec3& direction, float t, f
   context.base.filter = keep_back_faces;
   context.normals = normals_.data();
   RTCRay ray;
-  ray.org_x = origin.x; ray.org_y = origin.y; ray.org_z = origin.z;
-  ray.dir_x = direction.x; ray.dir_y = direction.y; ray.dir_z = direction.z;
+  ray.org_x = origin.x;
+  ray.org_y = origin.y;
+  ray.org_z = origin.z;
+  ray.dir_x = direction.x;
+  ray.dir_y = direction.y;
+  ray.dir_z = direction.z;
   ray.tnear = std::fmax(0.0f, t - tolerance);
   ray.tfar = t + tolerance;
   ray.mask = 0xFFFFFFFFu;
@@ -205,8 +217,8 @@ bool Scene::back_face_near(const vec3& origin, const vec3& direction, float t, f
 
 void Scene::triangle(uint32_t primitive, vec3& a, vec3& b, vec3& c) const {
   CHECK(committed_ && primitive < normals_.size());
-  const auto* v = static_cast<const vec3*>(
-      rtcGetGeometryBufferData(rtcGetGeometry(scene_, 0), RTC_BUFFER_TYPE_VERTEX, 0));
+  const auto* v =
+      static_cast<const vec3*>(rtcGetGeometryBufferData(rtcGetGeometry(scene_, 0), RTC_BUFFER_TYPE_VERTEX, 0));
   a = v[3 * primitive];
   b = v[3 * primitive + 1];
   c = v[3 * primitive + 2];

@@ -38,8 +38,8 @@ class Scene {
   // Append a glTF 2.0 (.glb/.gltf) or OBJ file; throws InputError naming the file and field.
   void load_file(const std::string& path);
   // Append triangles directly (tests, generated scenes); `material` applies to all of them.
-  void add_mesh(const std::vector<vec3>& positions, const std::vector<uint32_t>& indices,
-                const Material& material, const std::string& source = "mesh");
+  void add_mesh(const std::vector<vec3>& positions, const std::vector<uint32_t>& indices, const Material& material,
+                const std::string& source = "mesh");
   // Build the BVH; call once after all geometry is added.
   void commit();
 
@@ -79,7 +79,7 @@ class Scene {
   std::vector<vec3> normals_;           // per triangle
   std::vector<uint32_t> material_ids_;  // per triangle
   std::vector<Material> materials_;
-  std::vector<vec3> vertices_;          // all triangles, 3 per triangle (one Embree geometry)
+  std::vector<vec3> vertices_;  // all triangles, 3 per triangle (one Embree geometry)
   LoadStats stats_;
   vec3 bounds_min_{INFINITY}, bounds_max_{-INFINITY};
   float scene_scale_ = 1;

@@ -31,8 +31,8 @@ inline void add_box(Scene& scene, const vec3& lo, const vec3& hi, const Material
 
 // A square plane at height y facing up.
 inline void add_ground(Scene& scene, float half_size, float y, const Material& m) {
-  std::vector<vec3> p = {{-half_size, y, -half_size}, {half_size, y, -half_size},
-                         {half_size, y, half_size}, {-half_size, y, half_size}};
+  std::vector<vec3> p = {
+      {-half_size, y, -half_size}, {half_size, y, -half_size}, {half_size, y, half_size}, {-half_size, y, half_size}};
   scene.add_mesh(p, {0, 2, 1, 0, 3, 2}, m, "ground");
 }
 
@@ -61,8 +61,8 @@ inline std::string write_ground_obj(const std::string& name) {
   return p.string();
 }
 
-inline Job make_job(Product product, double half_extent, int resolution, std::vector<double> levels,
-                    int level, int samples) {
+inline Job make_job(Product product, double half_extent, int resolution, std::vector<double> levels, int level,
+                    int samples) {
   Job job;
   job.job_id = "test";
   job.zone.name = "test";

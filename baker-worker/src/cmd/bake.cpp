@@ -89,8 +89,12 @@ void run_job(SceneCache& cache, const Job& job, const std::string& out_path) {
   }
   write_tile_exr(out_path, job, tile);
   double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  std::cout << json{{"event", "done"}, {"job_id", job.job_id}, {"out", out_path},
-                    {"seconds", seconds}, {"rays", tile.intersect_rays + tile.occluded_rays}}.dump()
+  std::cout << json{{"event", "done"},
+                    {"job_id", job.job_id},
+                    {"out", out_path},
+                    {"seconds", seconds},
+                    {"rays", tile.intersect_rays + tile.occluded_rays}}
+                   .dump()
             << std::endl;
 }
 

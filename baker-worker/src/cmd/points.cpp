@@ -86,7 +86,8 @@ int points_main(int argc, char** argv) {
   const Scene::RayCounts before = Scene::thread_rays();
   auto start = std::chrono::steady_clock::now();
   const std::clock_t cpu_start = std::clock();
-  std::vector<PointEstimate> est = estimate_points(scene, job, points, samples > 0 ? static_cast<int>(samples) : job.samples);
+  std::vector<PointEstimate> est =
+      estimate_points(scene, job, points, samples > 0 ? static_cast<int>(samples) : job.samples);
   const double seconds = since(start);
   const double cpu_seconds = static_cast<double>(std::clock() - cpu_start) / CLOCKS_PER_SEC;
   (void)before;
@@ -99,12 +100,17 @@ int points_main(int argc, char** argv) {
       var.push_back(e.variance[k]);
       se.push_back(e.valid > 0 ? std::sqrt(e.variance[k] / e.valid) : 0.0);
     }
-    out_points.push_back({{"mean", mean}, {"stderr", se}, {"variance", var}, {"n", e.valid},
-                          {"taken", e.taken}, {"valid", e.taken ? static_cast<double>(e.valid) / e.taken : 0.0}});
+    out_points.push_back({{"mean", mean},
+                          {"stderr", se},
+                          {"variance", var},
+                          {"n", e.valid},
+                          {"taken", e.taken},
+                          {"valid", e.taken ? static_cast<double>(e.valid) / e.taken : 0.0}});
   }
-  nlohmann::json result = {{"schema", "bakefarm.points/1"}, {"job_id", job.job_id},
-                           {"product", product_name(job.product)}, {"load_seconds", load_seconds},
-                           {"seconds", seconds}, {"cpu_seconds", cpu_seconds}, {"points", out_points}};
+  nlohmann::json result = {
+      {"schema", "bakefarm.points/1"}, {"job_id", job.job_id}, {"product", product_name(job.product)},
+      {"load_seconds", load_seconds},  {"seconds", seconds},   {"cpu_seconds", cpu_seconds},
+      {"points", out_points}};
   std::string tmp = out_path + ".tmp";
   {
     std::ofstream f(tmp);

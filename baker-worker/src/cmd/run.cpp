@@ -97,10 +97,12 @@ int run_main(int argc, char** argv) {
   if (c.server.rfind("http://", 0) != 0 && c.server.rfind("https://", 0) != 0)
     throw InputError("command line", "--server", "must start with http:// or https://, got " + c.server);
   if (c.token.empty())
-    throw InputError("command line", "--token-file", "missing (the farm's worker token: --token-file PATH or BAKEFARM_WORKER_TOKEN)");
+    throw InputError("command line", "--token-file",
+                     "missing (the farm's worker token: --token-file PATH or BAKEFARM_WORKER_TOKEN)");
   if (token_on_command_line)
-    Log::warn("--token puts the worker token in the process list, where every user of this machine can read it; "
-              "pass it in BAKEFARM_WORKER_TOKEN or --token-file instead");
+    Log::warn(
+        "--token puts the worker token in the process list, where every user of this machine can read it; "
+        "pass it in BAKEFARM_WORKER_TOKEN or --token-file instead");
   if (c.cache_dir.empty()) {
     const char* home = std::getenv("HOME");
     c.cache_dir = (fs::path(home ? home : "/tmp") / ".cache" / "bakefarm-worker").string();

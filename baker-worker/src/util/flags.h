@@ -49,12 +49,13 @@ class Flags {
     char* end = nullptr;
     long long n = std::strtoll(v.c_str(), &end, 10);
     if (v.empty() || *end || n < lo || n > hi)
-      throw InputError("command line", flag_, "must be a count within " + std::to_string(lo) + ".." +
-                                                  std::to_string(hi) + ", got " + v);
+      throw InputError("command line", flag_,
+                       "must be a count within " + std::to_string(lo) + ".." + std::to_string(hi) + ", got " + v);
     return n;
   }
   [[noreturn]] void unknown() const {
-    throw InputError("command line", flag_, std::string("unknown option (see bakefarm-worker ") + command_ + " --help)");
+    throw InputError("command line", flag_,
+                     std::string("unknown option (see bakefarm-worker ") + command_ + " --help)");
   }
   static void require(const std::string& value, const char* flag, const char* why = "missing") {
     if (value.empty()) throw InputError("command line", flag, why);

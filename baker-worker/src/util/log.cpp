@@ -22,12 +22,13 @@ std::map<std::string, std::string>& context() {
 std::string timestamp() {
   auto now = std::chrono::system_clock::now();
   std::time_t t = std::chrono::system_clock::to_time_t(now);
-  int ms = static_cast<int>(std::chrono::duration_cast<std::chrono::milliseconds>(now.time_since_epoch()).count() % 1000);
+  int ms =
+      static_cast<int>(std::chrono::duration_cast<std::chrono::milliseconds>(now.time_since_epoch()).count() % 1000);
   std::tm tm{};
   gmtime_r(&t, &tm);
   char buf[64];
-  std::snprintf(buf, sizeof buf, "%04d-%02d-%02dT%02d:%02d:%02d.%03dZ", tm.tm_year + 1900, tm.tm_mon + 1,
-                tm.tm_mday, tm.tm_hour, tm.tm_min, tm.tm_sec, ms);
+  std::snprintf(buf, sizeof buf, "%04d-%02d-%02dT%02d:%02d:%02d.%03dZ", tm.tm_year + 1900, tm.tm_mon + 1, tm.tm_mday,
+                tm.tm_hour, tm.tm_min, tm.tm_sec, ms);
   return buf;
 }
 
@@ -43,9 +44,15 @@ void Log::clear_context(const std::string& key) {
   context().erase(key);
 }
 
-void Log::info(const std::string& msg, const nlohmann::json& fields) { write("info", msg, fields); }
-void Log::warn(const std::string& msg, const nlohmann::json& fields) { write("warning", msg, fields); }
-void Log::error(const std::string& msg, const nlohmann::json& fields) { write("error", msg, fields); }
+void Log::info(const std::string& msg, const nlohmann::json& fields) {
+  write("info", msg, fields);
+}
+void Log::warn(const std::string& msg, const nlohmann::json& fields) {
+  write("warning", msg, fields);
+}
+void Log::error(const std::string& msg, const nlohmann::json& fields) {
+  write("error", msg, fields);
+}
 
 void Log::write(const char* level, const std::string& msg, const nlohmann::json& fields) {
   nlohmann::json line = {{"ts", timestamp()}, {"level", level}, {"msg", msg}};

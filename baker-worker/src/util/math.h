@@ -13,11 +13,15 @@ using glm::dvec3;
 constexpr float kPi = 3.14159265358979323846f;
 constexpr float kInvPi = 1.0f / kPi;
 
-inline float max_component(const vec3& v) { return std::fmax(v.x, std::fmax(v.y, v.z)); }
+inline float max_component(const vec3& v) {
+  return std::fmax(v.x, std::fmax(v.y, v.z));
+}
 inline bool all_finite(const vec3& v) {
   return std::isfinite(v.x) && std::isfinite(v.y) && std::isfinite(v.z);
 }
-inline float luminance(const vec3& c) { return 0.2126f * c.x + 0.7152f * c.y + 0.0722f * c.z; }
+inline float luminance(const vec3& c) {
+  return 0.2126f * c.x + 0.7152f * c.y + 0.0722f * c.z;
+}
 
 // Orthonormal basis around unit n (Duff et al. 2017, branchless).
 inline void make_basis(const vec3& n, vec3& t, vec3& b) {

@@ -73,7 +73,9 @@ std::string BlobCache::blob_path(const std::string& sha256) const {
   return (fs::path(root_) / "blobs" / sha256).string();
 }
 
-bool BlobCache::has(const std::string& sha256) const { return fs::is_regular_file(blob_path(sha256)); }
+bool BlobCache::has(const std::string& sha256) const {
+  return fs::is_regular_file(blob_path(sha256));
+}
 
 std::string BlobCache::fetch(const std::string& sha256, const BlobFetcher& fetcher, int attempts) {
   const std::string final_path = blob_path(sha256);
@@ -135,10 +137,13 @@ json BlobCache::materialize(const json& leased_job, const BlobFetcher& fetcher) 
   json job = leased_job;
   if (!job.contains("zone") || !job["zone"].is_object()) throw InputError(kSource, "zone", "missing");
   json& zone = job["zone"];
-  if (!zone.contains("geometry") || !zone["geometry"].is_array()) throw InputError(kSource, "zone.geometry", "must be an array");
+  if (!zone.contains("geometry") || !zone["geometry"].is_array())
+    throw InputError(kSource, "zone.geometry", "must be an array");
 
   // Check everything before downloading anything.
-  struct File { std::string name, sha256; };
+  struct File {
+    std::string name, sha256;
+  };
   std::vector<std::vector<File>> files;  // per geometry entry: the file, then its resources
   std::string layout_key;
   std::set<std::string> names;
@@ -155,7 +160,8 @@ json BlobCache::materialize(const json& leased_job, const BlobFetcher& fetcher) 
     auto add = [&](const json& f, const std::string& where) {
       if (!f.is_object() || !f.contains("name") || !f["name"].is_string())
         throw InputError(kSource, where + ".name", "missing (a string)");
-      if (!f.contains("sha256") || !f["sha256"].is_string()) throw InputError(kSource, where + ".sha256", "missing (a string)");
+      if (!f.contains("sha256") || !f["sha256"].is_string())
+        throw InputError(kSource, where + ".sha256", "missing (a string)");
       File file{f["name"], f["sha256"]};
       check_plain_file_name(file.name, kSource, where + ".name");
       check_sha256(file.sha256, kSource, where + ".sha256");
@@ -178,8 +184,10 @@ json BlobCache::materialize(const json& leased_job, const BlobFetcher& fetcher) 
   if (job.contains("lighting") && job["lighting"].is_object() && job["lighting"].contains("sky") &&
       job["lighting"]["sky"].is_object() && job["lighting"]["sky"].value("type", "") == "envmap") {
     sky = &job["lighting"]["sky"];
-    if (sky->contains("path")) throw InputError(kSource, "lighting.sky.path", "a leased job names the sky map by sha256, not by path");
-    if (!sky->contains("sha256") || !(*sky)["sha256"].is_string()) throw InputError(kSource, "lighting.sky.sha256", "missing (a string)");
+    if (sky->contains("path"))
+      throw InputError(kSource, "lighting.sky.path", "a leased job names the sky map by sha256, not by path");
+    if (!sky->contains("sha256") || !(*sky)["sha256"].is_string())
+      throw InputError(kSource, "lighting.sky.sha256", "missing (a string)");
     envmap_sha = (*sky)["sha256"];
     check_sha256(envmap_sha, kSource, "lighting.sky.sha256");
     if (sky->contains("name")) {

@@ -15,7 +15,8 @@
 namespace bakefarm {
 
 // Writes the bytes of a blob to `sink`; returns false when the server does not have it.
-using BlobFetcher = std::function<bool(const std::string& sha256, const std::function<void(const char*, size_t)>& sink)>;
+using BlobFetcher =
+    std::function<bool(const std::string& sha256, const std::function<void(const char*, size_t)>& sink)>;
 
 // A blob that could not be had: missing on the server, or its bytes did not match the hash.
 class BlobError : public std::runtime_error {

@@ -82,7 +82,7 @@ TEST(BlobCache, DownloadsOnceAndVerifies) {
   EXPECT_EQ(path, (root / "blobs" / sha).string());
   EXPECT_EQ(read(path), "geometry bytes");
   cache.fetch(sha, store.fetcher());
-  EXPECT_EQ(store.downloads[sha], 1);  // cached: no second download
+  EXPECT_EQ(store.downloads[sha], 1);              // cached: no second download
   EXPECT_TRUE(BlobCache(root.string()).has(sha));  // and still there after a restart
 }
 
@@ -151,8 +151,12 @@ TEST(BlobNames, PlainFileNamesOnly) {
 json leased_job(const std::vector<json>& geometry) {
   return {{"schema", "bakefarm.job/1"},
           {"job_id", "z-ao-L0-T0_0"},
-          {"zone", {{"name", "z"}, {"bounds", {{"x0", -8.0}, {"z0", -8.0}, {"x1", 8.0}, {"z1", 8.0}}},
-                    {"resolution", 16}, {"levels", {1.0, 4.0}}, {"geometry", geometry}}},
+          {"zone",
+           {{"name", "z"},
+            {"bounds", {{"x0", -8.0}, {"z0", -8.0}, {"x1", 8.0}, {"z1", 8.0}}},
+            {"resolution", 16},
+            {"levels", {1.0, 4.0}},
+            {"geometry", geometry}}},
           {"product", "ao"},
           {"level", 0},
           {"tile", {{"x", 0}, {"y", 0}, {"width", 16}, {"height", 16}}},
@@ -165,17 +169,18 @@ TEST(BlobCache, MaterializeLaysOutZoneFilesAndRewritesPaths) {
   BlobCache cache(root.string());
   FakeStore store;
   std::string gltf = store.put("{\"asset\":{}}"), bin = store.put("binary"), glb = store.put("glb bytes");
-  json job = leased_job({{{"name", "city.gltf"}, {"sha256", gltf}, {"resources", {{{"name", "city.bin"}, {"sha256", bin}}}}},
-                         {{"name", "props.glb"}, {"sha256", glb}}});
+  json job =
+      leased_job({{{"name", "city.gltf"}, {"sha256", gltf}, {"resources", {{{"name", "city.bin"}, {"sha256", bin}}}}},
+                  {{"name", "props.glb"}, {"sha256", glb}}});
   json out = cache.materialize(job, store.fetcher());
   const json& g = out["zone"]["geometry"];
   ASSERT_EQ(g.size(), 2u);
   fs::path city = g[0]["path"].get<std::string>(), props = g[1]["path"].get<std::string>();
   EXPECT_EQ(city.filename(), "city.gltf");
   EXPECT_EQ(city.parent_path().parent_path(), root / "zones");
-  EXPECT_EQ(city.parent_path(), props.parent_path());            // one folder per geometry
+  EXPECT_EQ(city.parent_path(), props.parent_path());                  // one folder per geometry
   EXPECT_TRUE(is_sha256_hex(city.parent_path().filename().string()));  // named by the geometry hash
-  EXPECT_EQ(read(city.parent_path() / "city.bin"), "binary");   // resources beside their file
+  EXPECT_EQ(read(city.parent_path() / "city.bin"), "binary");          // resources beside their file
   EXPECT_EQ(read(props), "glb bytes");
   EXPECT_EQ(g[0]["sha256"], gltf);
   EXPECT_FALSE(g[0].contains("resources"));
@@ -195,7 +200,10 @@ TEST(BlobCache, MaterializeRejectsBadNamesHashesAndPathsBeforeDownloading) {
   BlobCache cache(root.string());
   FakeStore store;
   std::string sha = store.put("x");
-  struct Case { json geometry; std::string field; };
+  struct Case {
+    json geometry;
+    std::string field;
+  };
   std::vector<Case> cases = {
       {{{"name", "../../etc/passwd"}, {"sha256", sha}}, "zone.geometry[0].name"},
       {{{"name", "a/b.glb"}, {"sha256", sha}}, "zone.geometry[0].name"},

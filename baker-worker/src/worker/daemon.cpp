@@ -55,7 +55,9 @@ class Daemon {
   int run() {
     const int threads = config_.threads > 0 ? config_.threads : tbb::info::default_concurrency();
     ThreadSetup thread_setup(config_.threads);
-    Log::info("starting", {{"server", config_.server}, {"cache", config_.cache_dir}, {"threads", threads},
+    Log::info("starting", {{"server", config_.server},
+                           {"cache", config_.cache_dir},
+                           {"threads", threads},
                            {"version", BAKEFARM_VERSION}});
     try {
       client_.http().set_abort([this] { return shutdown_.requested(); });
@@ -85,7 +87,8 @@ class Daemon {
   std::function<void(const RetryReason&)> retry_log(const std::string& call) {
     return [call](const RetryReason& why) {
       if (why.status == 0) {
-        Log::warn("server unreachable, retrying", {{"call", call}, {"error", why.message}, {"retry_in_s", why.delay_s}});
+        Log::warn("server unreachable, retrying",
+                  {{"call", call}, {"error", why.message}, {"retry_in_s", why.delay_s}});
       } else {  // the server answered: say what it said (a full store, an overloaded proxy, ...)
         Log::warn(why.server_delay ? "server busy, retrying when it asked" : "server error, retrying",
                   {{"call", call}, {"status", why.status}, {"error", why.message}, {"retry_in_s", why.delay_s}});
@@ -98,8 +101,9 @@ class Daemon {
     ::gethostname(host, sizeof host - 1);
     const std::string name = config_.name.empty() ? host : config_.name;
     try {
-      reg_ = retry_protocol([&] { return client_.register_worker(config_.token, name, host, BAKEFARM_VERSION, threads); },
-                            backoff_, on_shutdown(), retry_log("register"), &contact_);
+      reg_ =
+          retry_protocol([&] { return client_.register_worker(config_.token, name, host, BAKEFARM_VERSION, threads); },
+                         backoff_, on_shutdown(), retry_log("register"), &contact_);
     } catch (const ProtocolError& e) {
       if (e.status() == 401 || e.status() == 403)
         throw FatalError(std::string("the server refused the worker token: ") + e.what(), 2);
@@ -107,8 +111,9 @@ class Daemon {
     }
     registered_ = true;
     Log::set_context("worker_id", reg_.worker_id);
-    Log::info("registered", {{"name", name}, {"heartbeat_interval_s", reg_.heartbeat_interval_s},
-                             {"lease_seconds", reg_.lease_seconds}});
+    Log::info(
+        "registered",
+        {{"name", name}, {"heartbeat_interval_s", reg_.heartbeat_interval_s}, {"lease_seconds", reg_.lease_seconds}});
   }
 
   std::optional<Lease> lease_next(int threads) {
@@ -136,8 +141,7 @@ class Daemon {
     JobState state;
     try {
       state.total = lease.job.at("tile").at("height").get<long>();
-    } catch (const std::exception&) {
-    }
+    } catch (const std::exception&) {}
     Heartbeat heartbeat(config_.server, config_.grace_s, client_, reg_.heartbeat_interval_s, lease.lease_id, state,
                         shutdown_, contact_);
     // While this job runs, a transfer stops when the job is cancelled or on a second signal.
@@ -150,10 +154,11 @@ class Daemon {
       const auto start = Clock::now();
       json doc = retry_protocol(
           [&] {
-            return blobs_.materialize(lease.job, [&](const std::string& sha, const std::function<void(const char*, size_t)>& sink) {
-              Log::info("downloading blob", {{"sha256", sha}});
-              return client_.get_blob(sha, sink);
-            });
+            return blobs_.materialize(
+                lease.job, [&](const std::string& sha, const std::function<void(const char*, size_t)>& sink) {
+                  Log::info("downloading blob", {{"sha256", sha}});
+                  return client_.get_blob(sha, sink);
+                });
           },
           backoff_, job_stopped, retry_log("blob"), &contact_);
       Job job = parse_job(doc, "lease " + lease.lease_id, "");
@@ -164,10 +169,13 @@ class Daemon {
                 {{"triangles", scene->triangle_count()}, {"seconds", seconds_since(start)}});
       state.bake_start = Clock::now();
       state.phase = JobState::kBaking;
-      TileResult tile = bake_tile(*scene, job, [&](int rows) {
-        long prev = state.done;
-        while (rows > prev && !state.done.compare_exchange_weak(prev, rows)) {}
-      }, &state.cancel);
+      TileResult tile = bake_tile(
+          *scene, job,
+          [&](int rows) {
+            long prev = state.done;
+            while (rows > prev && !state.done.compare_exchange_weak(prev, rows)) {}
+          },
+          &state.cancel);
       if (tile.cancelled) throw Stopped();
       state.phase = JobState::kFinishing;
       const double bake_s = seconds_since(state.bake_start);
@@ -178,8 +186,10 @@ class Daemon {
       record.worker_id = client_.worker_id();
       record.session_token = client_.session_token();
       SpoolEntry entry = spool_.put(record);
-      Log::info("baked", {{"seconds", bake_s}, {"rays", tile.intersect_rays + tile.occluded_rays},
-                          {"sha256", entry.record().sha256}, {"bytes", entry.record().size}});
+      Log::info("baked", {{"seconds", bake_s},
+                          {"rays", tile.intersect_rays + tile.occluded_rays},
+                          {"sha256", entry.record().sha256},
+                          {"bytes", entry.record().size}});
       // The heartbeat goes on during the upload, so a slow upload keeps its lease, and it ends
       // the upload (and its back-off) the moment the server says the lease is gone.
       client_.http().set_abort([&] { return upload_stop() || state.lease_gone(); });
@@ -224,7 +234,9 @@ class Daemon {
         if (job->why() == StopReason::kLost) outcome = last_try(rec, entry.read_bytes());
         spool_.remove(entry);
         Log::warn("upload dropped: the server no longer holds this lease for us; back to leasing",
-                  {{"lease_id", rec.lease_id}, {"sha256", rec.sha256}, {"reason", reason_name(job->why())},
+                  {{"lease_id", rec.lease_id},
+                   {"sha256", rec.sha256},
+                   {"reason", reason_name(job->why())},
                    {"last_try", outcome}});
         return;
       }
@@ -237,7 +249,9 @@ class Daemon {
       spool_.reject(entry, e.what());
       return;
     }
-    const json fields = {{"lease_id", rec.lease_id}, {"job_id", rec.job_id}, {"sha256", rec.sha256},
+    const json fields = {{"lease_id", rec.lease_id},
+                         {"job_id", rec.job_id},
+                         {"sha256", rec.sha256},
                          {"outcome", upload_outcome_name(result.first)}};
     switch (result.first) {
       case UploadOutcome::kRecorded:
@@ -264,8 +278,11 @@ class Daemon {
       std::string message;
       UploadOutcome o = client_.upload_result(rec.lease_id, bytes, rec.sha256, &message);
       if (o == UploadOutcome::kRecorded || o == UploadOutcome::kAlreadyRecorded)
-        Log::info("uploaded", {{"lease_id", rec.lease_id}, {"job_id", rec.job_id}, {"sha256", rec.sha256},
-                               {"outcome", upload_outcome_name(o)}, {"late", true}});
+        Log::info("uploaded", {{"lease_id", rec.lease_id},
+                               {"job_id", rec.job_id},
+                               {"sha256", rec.sha256},
+                               {"outcome", upload_outcome_name(o)},
+                               {"late", true}});
       return upload_outcome_name(o);
     } catch (const std::exception& e) {
       return e.what();

@@ -6,18 +6,18 @@
 namespace bakefarm {
 
 struct DaemonConfig {
-  std::string server;          // scheduler base URL
-  std::string token;           // the farm's worker token (registration only)
-  std::string name;            // default: host name
-  std::string cache_dir;       // blobs, zone layouts, spool
-  int threads = 0;             // 0 = all cores
-  bool once = false;           // one job, then sign off and exit
-  int wait_s = 30;             // long-poll wait (the server caps it at 60)
-  double grace_s = 25;         // on SIGTERM: finish the job if it ends within this, else sign off
+  std::string server;     // scheduler base URL
+  std::string token;      // the farm's worker token (registration only)
+  std::string name;       // default: host name
+  std::string cache_dir;  // blobs, zone layouts, spool
+  int threads = 0;        // 0 = all cores
+  bool once = false;      // one job, then sign off and exit
+  int wait_s = 30;        // long-poll wait (the server caps it at 60)
+  double grace_s = 25;    // on SIGTERM: finish the job if it ends within this, else sign off
   // Retries when the server is unreachable or busy. The cap is short because an answer to any
   // call (a heartbeat) already ends the wait early, and a refused connection costs nothing.
   double backoff_initial_s = 1, backoff_max_s = 10;
-  size_t scenes = 2;           // Embree scenes kept in memory (last zones)
+  size_t scenes = 2;  // Embree scenes kept in memory (last zones)
 };
 
 // Runs until SIGTERM/SIGINT (or one job with `once`). Returns the process exit code: 0 after a

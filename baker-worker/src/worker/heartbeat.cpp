@@ -18,14 +18,20 @@ const char* reason_name(StopReason r) {
 
 Heartbeat::Heartbeat(const std::string& server, double grace_s, const ProtocolClient& main, double interval_s,
                      std::string lease_id, JobState& state, Shutdown& shutdown, ServerContact& contact)
-    : grace_s_(grace_s), interval_s_(interval_s), lease_id_(std::move(lease_id)), state_(state), shutdown_(shutdown),
+    : grace_s_(grace_s),
+      interval_s_(interval_s),
+      lease_id_(std::move(lease_id)),
+      state_(state),
+      shutdown_(shutdown),
       contact_(contact),
       client_(server, HttpClient::Options{5, std::max(5.0, interval_s * 2), [this] { return stopping(); }}) {
   client_.set_session(main.worker_id(), main.session_token());
   thread_ = std::thread([this] { run(); });
 }
 
-Heartbeat::~Heartbeat() { stop(); }
+Heartbeat::~Heartbeat() {
+  stop();
+}
 
 void Heartbeat::stop() {
   {

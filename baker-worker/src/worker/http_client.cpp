@@ -105,7 +105,9 @@ HttpClient::HttpClient(std::string base_url, Options options)
   if (!curl_) throw std::runtime_error("cannot initialise libcurl");
 }
 
-HttpClient::~HttpClient() { curl_easy_cleanup(static_cast<CURL*>(curl_)); }
+HttpClient::~HttpClient() {
+  curl_easy_cleanup(static_cast<CURL*>(curl_));
+}
 
 HttpResponse HttpClient::request(const std::string& method, const std::string& path, const std::string& body,
                                  const Headers& headers, double timeout_s) {
@@ -209,7 +211,9 @@ bool sleep_unless(double seconds, const std::function<bool()>& stop) {
   }
 }
 
-bool retryable_status(long status) { return status == 429 || (status >= 500 && status <= 599); }
+bool retryable_status(long status) {
+  return status == 429 || (status >= 500 && status <= 599);
+}
 
 HttpResponse with_retries(const std::function<HttpResponse()>& call, Backoff& backoff,
                           const std::function<bool()>& stop, int max_attempts,

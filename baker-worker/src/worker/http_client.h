@@ -42,10 +42,10 @@ class HttpClient {
  public:
   struct Options {
     double connect_timeout_s = 5;
-    double timeout_s = 30;                // whole request, unless a call gives its own
-    std::function<bool()> abort;          // polled during transfers; true stops the request
+    double timeout_s = 30;        // whole request, unless a call gives its own
+    std::function<bool()> abort;  // polled during transfers; true stops the request
     std::string user_agent = "bakefarm-worker";
-    ServerContact* contact = nullptr;     // told of every answer (any status)
+    ServerContact* contact = nullptr;  // told of every answer (any status)
   };
   explicit HttpClient(std::string base_url, Options options);
   explicit HttpClient(std::string base_url) : HttpClient(std::move(base_url), Options{}) {}
@@ -67,8 +67,7 @@ class HttpClient {
 
  private:
   HttpResponse perform(const std::string& method, const std::string& path, const std::string* body,
-                       const Headers& headers, double timeout_s,
-                       const std::function<void(const char*, size_t)>* sink);
+                       const Headers& headers, double timeout_s, const std::function<void(const char*, size_t)>* sink);
   std::string base_url_;
   Options options_;
   void* curl_ = nullptr;

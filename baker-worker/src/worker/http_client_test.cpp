@@ -88,9 +88,7 @@ TEST(HttpClient, PutUploadsTheExactBytes) {
 }
 
 TEST(HttpClient, ErrorStatusesAreAnswersNotExceptions) {
-  TestHttpServer server([](const TestRequest& r) {
-    return TestResponse{r.target == "/missing" ? 404 : 503, "nope"};
-  });
+  TestHttpServer server([](const TestRequest& r) { return TestResponse{r.target == "/missing" ? 404 : 503, "nope"}; });
   HttpClient client(server.url());
   EXPECT_EQ(client.request("GET", "/missing").status, 404);
   EXPECT_EQ(client.request("GET", "/busy").status, 503);
@@ -261,14 +259,24 @@ TEST(Retries, GivesUpAfterMaxAttemptsAndStopsOnRequest) {
   HttpClient client("http://127.0.0.1:" + std::to_string(closed_port()));
   Backoff backoff(0.01, 0.02);
   int tries = 0;
-  EXPECT_THROW(with_retries([&] { ++tries; return client.request("GET", "/"); }, backoff, {}, 3), TransportError);
+  EXPECT_THROW(with_retries(
+                   [&] {
+                     ++tries;
+                     return client.request("GET", "/");
+                   },
+                   backoff, {}, 3),
+               TransportError);
   EXPECT_EQ(tries, 3);
   // Stop turns true while the retry sleeps an hour: only an interrupted sleep lets this end.
   std::atomic<bool> stop{false};
   Backoff slow(3600, 3600);
   int calls = 0;
-  EXPECT_THROW(with_retries([&] { ++calls; return client.request("GET", "/"); }, slow, [&] { return stop.load(); }, 0,
-                            [&](const std::string&, double) { stop = true; }),
+  EXPECT_THROW(with_retries(
+                   [&] {
+                     ++calls;
+                     return client.request("GET", "/");
+                   },
+                   slow, [&] { return stop.load(); }, 0, [&](const std::string&, double) { stop = true; }),
                Stopped);
   EXPECT_EQ(calls, 1);
 }
@@ -307,7 +315,8 @@ TEST(Protocol, CallsMapStatusesPerTheContract) {
     }
     if (t == "/api/v1/leases/L3/failure") return {409, "{}"};
     if (t == "/api/v1/workers/w%2F1/sign-off") return {204, ""};
-    if (t.rfind("/api/v1/blobs/", 0) == 0) return t.size() == 14 + 64 ? TestResponse{404, "{}"} : TestResponse{422, "{}"};
+    if (t.rfind("/api/v1/blobs/", 0) == 0)
+      return t.size() == 14 + 64 ? TestResponse{404, "{}"} : TestResponse{422, "{}"};
     return {404, "unknown " + t};
   });
   ProtocolClient client(server.url());
@@ -407,13 +416,13 @@ TEST(Protocol, AnAnswerToAnotherCallEndsTheBackOffAfterNoAnswer) {
   Backoff backoff(3600, 3600);
   std::thread heartbeat;
   int tries = 0;
-  HeartbeatAction a = retry_protocol(
-      [&] { return ++tries == 1 ? down.heartbeat("L", 0, 1) : up.heartbeat("L", 0, 1); }, backoff, {},
-      [&](const RetryReason& why) {
-        EXPECT_EQ(why.status, 0);
-        heartbeat = std::thread([&] { beat.heartbeat("L", 0, 1); });
-      },
-      &contact);
+  HeartbeatAction a =
+      retry_protocol([&] { return ++tries == 1 ? down.heartbeat("L", 0, 1) : up.heartbeat("L", 0, 1); }, backoff, {},
+                     [&](const RetryReason& why) {
+                       EXPECT_EQ(why.status, 0);
+                       heartbeat = std::thread([&] { beat.heartbeat("L", 0, 1); });
+                     },
+                     &contact);
   heartbeat.join();
   EXPECT_EQ(a, HeartbeatAction::kContinue);
   EXPECT_EQ(tries, 2);

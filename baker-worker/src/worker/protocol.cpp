@@ -34,7 +34,8 @@ json parse_body(const std::string& call, const HttpResponse& r) {
 
 template <class T>
 T field(const std::string& call, const HttpResponse& r, const json& doc, const char* key) {
-  if (!doc.is_object() || !doc.contains(key)) throw ProtocolError(call, r.status, std::string("answer has no '") + key + "'");
+  if (!doc.is_object() || !doc.contains(key))
+    throw ProtocolError(call, r.status, std::string("answer has no '") + key + "'");
   try {
     return doc.at(key).get<T>();
   } catch (const json::exception&) {
@@ -46,16 +47,17 @@ T field(const std::string& call, const HttpResponse& r, const json& doc, const c
 
 ProtocolError::ProtocolError(const std::string& call, long status, const std::string& body)
     : std::runtime_error(call + ": HTTP " + std::to_string(status) + ": " + body.substr(0, 500)),
-      status_(status), detail_(body.substr(0, 500)) {}
+      status_(status),
+      detail_(body.substr(0, 500)) {}
 
 ProtocolError::ProtocolError(const std::string& call, const HttpResponse& answer)
     : ProtocolError(call, answer.status, answer.body) {
   retry_after_s_ = answer.retry_after_s();
   try {
     json doc = json::parse(answer.body);
-    if (doc.is_object() && doc.contains("detail") && doc["detail"].is_string()) detail_ = doc["detail"].get<std::string>().substr(0, 500);
-  } catch (const json::exception&) {
-  }
+    if (doc.is_object() && doc.contains("detail") && doc["detail"].is_string())
+      detail_ = doc["detail"].get<std::string>().substr(0, 500);
+  } catch (const json::exception&) {}
 }
 
 const char* upload_outcome_name(UploadOutcome o) {
@@ -85,7 +87,9 @@ void ProtocolClient::set_session(const std::string& worker_id, const std::string
   session_token_ = session_token;
 }
 
-Headers ProtocolClient::auth() const { return {"Authorization: Bearer " + session_token_}; }
+Headers ProtocolClient::auth() const {
+  return {"Authorization: Bearer " + session_token_};
+}
 
 HttpResponse ProtocolClient::call(const std::string&, const std::string& method, const std::string& path,
                                   const std::string& body, Headers headers, double timeout_s) {
@@ -103,7 +107,8 @@ Registration ProtocolClient::register_worker(const std::string& worker_token, co
   Registration reg;
   reg.worker_id = field<std::string>(what, r, doc, "worker_id");
   reg.session_token = field<std::string>(what, r, doc, "session_token");
-  if (doc.contains("heartbeat_interval_s")) reg.heartbeat_interval_s = field<double>(what, r, doc, "heartbeat_interval_s");
+  if (doc.contains("heartbeat_interval_s"))
+    reg.heartbeat_interval_s = field<double>(what, r, doc, "heartbeat_interval_s");
   if (doc.contains("lease_seconds")) reg.lease_seconds = field<double>(what, r, doc, "lease_seconds");
   if (!(reg.heartbeat_interval_s > 0)) reg.heartbeat_interval_s = 5;
   set_session(reg.worker_id, reg.session_token);
@@ -114,20 +119,22 @@ std::optional<Lease> ProtocolClient::lease(int wait_s) {
   const std::string what = "lease";
   // The server may add up to 20% jitter to the wait: leave room for it before timing out.
   const double timeout = wait_s * 1.25 + 10;
-  HttpResponse r = call(what, "POST", "/workers/" + segment(worker_id_) + "/lease?wait=" + std::to_string(wait_s),
-                        "", auth(), timeout);
+  HttpResponse r = call(what, "POST", "/workers/" + segment(worker_id_) + "/lease?wait=" + std::to_string(wait_s), "",
+                        auth(), timeout);
   if (r.status == 204) return std::nullopt;
   if (r.status != 200) throw ProtocolError(what, r);
   json doc = parse_body(what, r);
   Lease lease;
   lease.lease_id = field<std::string>(what, r, doc, "lease_id");
   if (doc.contains("lease_expiry") && doc["lease_expiry"].is_string()) lease.lease_expiry = doc["lease_expiry"];
-  if (!doc.contains("job") || !doc["job"].is_object()) throw ProtocolError(what, r.status, "answer has no 'job' object");
+  if (!doc.contains("job") || !doc["job"].is_object())
+    throw ProtocolError(what, r.status, "answer has no 'job' object");
   lease.job = doc["job"];
   return lease;
 }
 
-HeartbeatAction ProtocolClient::heartbeat(const std::string& lease_id, long done, long total, std::string* lease_expiry) {
+HeartbeatAction ProtocolClient::heartbeat(const std::string& lease_id, long done, long total,
+                                          std::string* lease_expiry) {
   const std::string what = "heartbeat";
   json body = {{"done", done}, {"total", total}};
   Headers h = auth();
@@ -137,7 +144,8 @@ HeartbeatAction ProtocolClient::heartbeat(const std::string& lease_id, long done
   if (r.status != 200) throw ProtocolError(what, r);
   json doc = parse_body(what, r);
   std::string action = field<std::string>(what, r, doc, "action");
-  if (lease_expiry && doc.contains("lease_expiry") && doc["lease_expiry"].is_string()) *lease_expiry = doc["lease_expiry"];
+  if (lease_expiry && doc.contains("lease_expiry") && doc["lease_expiry"].is_string())
+    *lease_expiry = doc["lease_expiry"];
   if (action == "continue") return HeartbeatAction::kContinue;
   if (action == "abort") return HeartbeatAction::kAbort;
   throw ProtocolError(what, r.status, "unknown action '" + action + "'");

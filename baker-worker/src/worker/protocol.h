@@ -63,8 +63,8 @@ class ProtocolClient {
   const std::string& worker_id() const { return worker_id_; }
   const std::string& session_token() const { return session_token_; }
 
-  Registration register_worker(const std::string& worker_token, const std::string& name,
-                               const std::string& hostname, const std::string& version, int threads);
+  Registration register_worker(const std::string& worker_token, const std::string& name, const std::string& hostname,
+                               const std::string& version, int threads);
   // Long poll: std::nullopt on 204.
   std::optional<Lease> lease(int wait_s);
   HeartbeatAction heartbeat(const std::string& lease_id, long done, long total, std::string* lease_expiry = nullptr);
@@ -134,8 +134,7 @@ auto retry_protocol(F&& f, Backoff& backoff, const std::function<bool()>& stop,
     if (!why.server_delay) why.delay_s = backoff.next();
     if (on_retry) on_retry(why);
     std::function<bool()> wake = stop;
-    if (why.status == 0 && contact)
-      wake = [&] { return (stop && stop()) || contact->answers() != answers_before; };
+    if (why.status == 0 && contact) wake = [&] { return (stop && stop()) || contact->answers() != answers_before; };
     if (!sleep_unless(why.delay_s, wake)) {
       if (stop && stop()) throw Stopped();
       backoff.reset();  // woken by contact

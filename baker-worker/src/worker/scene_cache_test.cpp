@@ -18,13 +18,14 @@ Job job_with(const std::vector<std::string>& files) {
 
 TEST(SceneCache, KeepsTheLastZonesLeastRecentlyUsed) {
   SceneCache cache(2);
-  Job a = job_with({write_ground_obj("a.obj")}), b = job_with({write_ground_obj("b.obj")}), c = job_with({write_ground_obj("c.obj")});
+  Job a = job_with({write_ground_obj("a.obj")}), b = job_with({write_ground_obj("b.obj")}),
+      c = job_with({write_ground_obj("c.obj")});
   auto sa = cache.get(a);
   EXPECT_EQ(cache.get(a), sa);  // same zone: same BVH
   cache.get(b);
   EXPECT_EQ(cache.get(a), sa);  // two zones fit
   EXPECT_EQ(cache.loads(), 2u);
-  cache.get(c);                 // evicts b (least recently used), keeps a
+  cache.get(c);  // evicts b (least recently used), keeps a
   EXPECT_EQ(cache.size(), 2u);
   EXPECT_EQ(cache.get(a), sa);
   cache.get(b);
@@ -51,10 +52,13 @@ TEST(BakeCancel, CancelledBakeStopsAndSaysSo) {
   int rows_seen = 0;
   TileResult full = bake_tile(scene, job, {}, &cancel);
   EXPECT_FALSE(full.cancelled);
-  TileResult stopped = bake_tile(scene, job, [&](int rows) {
-    rows_seen = std::max(rows_seen, rows);
-    if (rows >= 2) cancel = true;
-  }, &cancel);
+  TileResult stopped = bake_tile(
+      scene, job,
+      [&](int rows) {
+        rows_seen = std::max(rows_seen, rows);
+        if (rows >= 2) cancel = true;
+      },
+      &cancel);
   EXPECT_TRUE(stopped.cancelled);
   EXPECT_LT(rows_seen, job.tile.height);
   // Without a flag, or with one never set, the bits are those of a plain bake.

@@ -48,7 +48,9 @@ bool Shutdown::requested() {
   return true;
 }
 
-bool Shutdown::immediate() { return requested() && g_signals.load() > 1; }
+bool Shutdown::immediate() {
+  return requested() && g_signals.load() > 1;
+}
 
 double Shutdown::grace_left(double grace_s) {
   if (!requested()) return INFINITY;

@@ -63,7 +63,7 @@ bool safe_spool_id(const std::string& id) {
 
 json SpoolRecord::to_json() const {
   return {{"lease_id", lease_id}, {"job_id", job_id}, {"worker_id", worker_id}, {"session_token", session_token},
-          {"sha256", sha256}, {"size", size}, {"created", created}};
+          {"sha256", sha256},     {"size", size},     {"created", created}};
 }
 
 SpoolRecord SpoolRecord::from_json(const json& j) {
@@ -82,7 +82,9 @@ SpoolEntry::SpoolEntry(SpoolRecord record, std::string exr_path, std::string jso
     : record_(std::move(record)), exr_path_(std::move(exr_path)), json_path_(std::move(json_path)), lock_fd_(lock_fd) {}
 
 SpoolEntry::SpoolEntry(SpoolEntry&& o) noexcept
-    : record_(std::move(o.record_)), exr_path_(std::move(o.exr_path_)), json_path_(std::move(o.json_path_)),
+    : record_(std::move(o.record_)),
+      exr_path_(std::move(o.exr_path_)),
+      json_path_(std::move(o.json_path_)),
       lock_fd_(o.lock_fd_) {
   o.lock_fd_ = -1;
 }
@@ -111,7 +113,9 @@ std::string SpoolEntry::read_bytes() const {
   return ss.str();
 }
 
-Spool::Spool(std::string dir) : dir_(std::move(dir)) { fs::create_directories(dir_); }
+Spool::Spool(std::string dir) : dir_(std::move(dir)) {
+  fs::create_directories(dir_);
+}
 
 std::string Spool::file_id(const std::string& lease_id) {
   return safe_spool_id(lease_id) ? lease_id : sha256_hex(lease_id);
@@ -202,9 +206,8 @@ std::vector<SpoolEntry> Spool::pending() {
       fs::rename(p, fs::path(dir_) / "rejected" / name, ec);
     }
   }
-  std::sort(out.begin(), out.end(), [](const SpoolEntry& a, const SpoolEntry& b) {
-    return a.record().created < b.record().created;
-  });
+  std::sort(out.begin(), out.end(),
+            [](const SpoolEntry& a, const SpoolEntry& b) { return a.record().created < b.record().created; });
   return out;
 }
 

@@ -78,7 +78,7 @@ TEST(Spool, OldestFirst) {
 TEST(Spool, AResultWithoutItsRecordIsNoEntry) {
   fs::path dir = temp_dir("uncommitted");
   Spool spool(dir.string());
-  write(spool.result_path("L1"), "half");  // killed before put(): no .json
+  write(spool.result_path("L1"), "half");                   // killed before put(): no .json
   write((dir / "L2.json.tmp").string(), "{\"lease_id\":");  // killed while writing the record
   EXPECT_TRUE(spool.pending().empty());
 }
@@ -92,9 +92,9 @@ TEST(Spool, CorruptOrMismatchedEntriesAreSetAsideNotUploaded) {
     write(spool.result_path("L2"), "good");
     spool.put(record("L2"));
   }
-  write((dir / "L1.exr").string(), "bit rot");        // the result changed after its hash was taken
-  fs::remove(dir / "L2.exr");                         // the result vanished
-  write((dir / "L3.json").string(), "not json");      // an unreadable record
+  write((dir / "L1.exr").string(), "bit rot");    // the result changed after its hash was taken
+  fs::remove(dir / "L2.exr");                     // the result vanished
+  write((dir / "L3.json").string(), "not json");  // an unreadable record
   Spool spool(dir.string());
   EXPECT_TRUE(spool.pending().empty());
   for (const char* f : {"L1.json", "L1.exr", "L1.why.txt", "L2.json", "L3.json"})

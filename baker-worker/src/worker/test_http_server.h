@@ -39,8 +39,8 @@ struct TestResponse {
   int status = 200;
   std::string body;
   std::vector<std::string> headers;
-  int delay_ms = 0;         // wait before answering (timeouts)
-  bool hang_up = false;     // close the connection without an answer
+  int delay_ms = 0;      // wait before answering (timeouts)
+  bool hang_up = false;  // close the connection without an answer
 };
 
 class TestHttpServer {
@@ -144,8 +144,8 @@ class TestHttpServer {
       for (int waited = 0; waited < res.delay_ms && !stop_; waited += 10)
         std::this_thread::sleep_for(std::chrono::milliseconds(10));
       if (!res.hang_up && !stop_) {
-        std::string out = "HTTP/1.1 " + std::to_string(res.status) + " X\r\nContent-Length: " +
-                          std::to_string(res.body.size()) + "\r\nConnection: close\r\n";
+        std::string out = "HTTP/1.1 " + std::to_string(res.status) +
+                          " X\r\nContent-Length: " + std::to_string(res.body.size()) + "\r\nConnection: close\r\n";
         for (const auto& h : res.headers) out += h + "\r\n";
         out += "\r\n" + res.body;
         size_t off = 0;
