@@ -10,7 +10,7 @@ paths:
       tags:
       - workers
       summary: Register
-      operationId: register_api_v1_workers_register_post
+      operationId: registerWorker
       requestBody:
         content:
           application/json:
@@ -25,23 +25,24 @@ paths:
               schema:
                 $ref: '#/components/schemas/WorkerSession'
         '401':
-          description: Unauthorized
+          description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
         '403':
-          description: Forbidden
+          description: credentials of the wrong kind, or another worker's lease or session
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
         '422':
-          description: Validation Error
+          description: the request does not match the schema (errors lists every reason; field names the
+            first), or its content is refused (detail says why)
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/HTTPValidationError'
+                $ref: '#/components/schemas/Problem'
       security:
       - HTTPBearer: []
   /api/v1/workers:
@@ -49,7 +50,7 @@ paths:
       tags:
       - workers
       summary: List Workers
-      operationId: list_workers_api_v1_workers_get
+      operationId: listWorkers
       responses:
         '200':
           description: Successful Response
@@ -59,13 +60,13 @@ paths:
                 items:
                   $ref: '#/components/schemas/WorkerPublic'
                 type: array
-                title: Response List Workers Api V1 Workers Get
+                title: Response Listworkers
   /api/v1/workers/{worker_id}/lease:
     post:
       tags:
       - workers
       summary: Lease
-      operationId: lease_api_v1_workers__worker_id__lease_post
+      operationId: leaseJob
       security:
       - HTTPBearer: []
       parameters:
@@ -94,32 +95,33 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/LeasePublic'
-        '401':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-          description: Unauthorized
-        '403':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-          description: Forbidden
         '204':
           description: no job came within the wait
-        '422':
-          description: Validation Error
+        '401':
+          description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/HTTPValidationError'
+                $ref: '#/components/schemas/Problem'
+        '403':
+          description: credentials of the wrong kind, or another worker's lease or session
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: the request does not match the schema (errors lists every reason; field names the
+            first), or its content is refused (detail says why)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
   /api/v1/leases/{lease_id}/heartbeat:
     post:
       tags:
       - workers
       summary: Heartbeat
-      operationId: heartbeat_api_v1_leases__lease_id__heartbeat_post
+      operationId: heartbeat
       security:
       - HTTPBearer: []
       parameters:
@@ -144,41 +146,42 @@ paths:
               schema:
                 $ref: '#/components/schemas/HeartbeatPublic'
         '401':
+          description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Unauthorized
         '403':
+          description: credentials of the wrong kind, or another worker's lease or session
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Forbidden
         '404':
+          description: no such thing
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Not Found
         '409':
+          description: 'the worker no longer holds the lease: drop the job'
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Conflict
         '422':
-          description: Validation Error
+          description: the request does not match the schema (errors lists every reason; field names the
+            first), or its content is refused (detail says why)
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/HTTPValidationError'
+                $ref: '#/components/schemas/Problem'
   /api/v1/leases/{lease_id}/result:
     put:
       tags:
       - workers
       summary: Upload Result
-      operationId: upload_result_api_v1_leases__lease_id__result_put
+      operationId: uploadResult
       security:
       - HTTPBearer: []
       parameters:
@@ -203,42 +206,54 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ResultPublic'
-        '401':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-          description: Unauthorized
-        '403':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-          description: Forbidden
         '200':
           description: this exact result is already recorded
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/ResultPublic'
+        '401':
+          description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '403':
+          description: credentials of the wrong kind, or another worker's lease or session
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '404':
+          description: no such thing
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Not Found
         '409':
+          description: 'the worker no longer holds the lease: the result is refused'
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Conflict
         '422':
+          description: the result is refused (check names the rule; the job is queued again), or the request
+            does not match the schema
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Unprocessable Entity
+        '507':
+          description: 'the store is full or read-only: nothing was stored, retry later (Retry-After)'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          headers:
+            Retry-After:
+              description: seconds to wait before trying again
+              schema:
+                type: integer
       requestBody:
         required: true
         description: the result EXR (docs/job-format.md)
@@ -252,7 +267,7 @@ paths:
       tags:
       - workers
       summary: Report Failure
-      operationId: report_failure_api_v1_leases__lease_id__failure_post
+      operationId: reportFailure
       security:
       - HTTPBearer: []
       parameters:
@@ -277,41 +292,43 @@ paths:
               schema:
                 $ref: '#/components/schemas/FailurePublic'
         '401':
+          description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Unauthorized
         '403':
+          description: credentials of the wrong kind, or another worker's lease or session
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Forbidden
         '404':
+          description: no such thing
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Not Found
         '409':
+          description: 'conflict: the worker no longer holds the lease, or the bake is not in a state
+            for it'
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Conflict
         '422':
-          description: Validation Error
+          description: the request does not match the schema (errors lists every reason; field names the
+            first), or its content is refused (detail says why)
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/HTTPValidationError'
+                $ref: '#/components/schemas/Problem'
   /api/v1/workers/{worker_id}/sign-off:
     post:
       tags:
       - workers
       summary: Sign Off
-      operationId: sign_off_api_v1_workers__worker_id__sign_off_post
+      operationId: signOff
       security:
       - HTTPBearer: []
       parameters:
@@ -326,29 +343,30 @@ paths:
         '204':
           description: Successful Response
         '401':
+          description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Unauthorized
         '403':
+          description: credentials of the wrong kind, or another worker's lease or session
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Forbidden
         '422':
-          description: Validation Error
+          description: the request does not match the schema (errors lists every reason; field names the
+            first), or its content is refused (detail says why)
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/HTTPValidationError'
+                $ref: '#/components/schemas/Problem'
   /api/v1/bakes:
     post:
       tags:
       - bakes
       summary: Create Bake
-      operationId: create_bake_api_v1_bakes_post
+      operationId: createBake
       security:
       - HTTPBearer: []
       requestBody:
@@ -371,35 +389,40 @@ paths:
               schema:
                 $ref: '#/components/schemas/BakePublic'
         '401':
+          description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Unauthorized
         '403':
+          description: credentials of the wrong kind, or another worker's lease or session
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Forbidden
         '422':
           description: bad zone input, or more jobs than max_jobs_per_bake (field names the zone file's
-            bake.tile_size)
+            bake.tile_size), or the request does not match the schema
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
         '507':
-          description: 'the store is full or read-only: retry later'
+          description: 'the store is full or read-only: nothing was stored, retry later (Retry-After)'
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+          headers:
+            Retry-After:
+              description: seconds to wait before trying again
+              schema:
+                type: integer
     get:
       tags:
       - bakes
       summary: List Bakes
-      operationId: list_bakes_api_v1_bakes_get
+      operationId: listBakes
       parameters:
       - name: limit
         in: query
@@ -431,19 +454,20 @@ paths:
                 type: array
                 items:
                   $ref: '#/components/schemas/BakePublic'
-                title: Response List Bakes Api V1 Bakes Get
+                title: Response Listbakes
         '422':
-          description: Validation Error
+          description: the request does not match the schema (errors lists every reason; field names the
+            first), or its content is refused (detail says why)
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/HTTPValidationError'
+                $ref: '#/components/schemas/Problem'
   /api/v1/bakes/{bake_id}:
     get:
       tags:
       - bakes
       summary: Get Bake
-      operationId: get_bake_api_v1_bakes__bake_id__get
+      operationId: getBake
       parameters:
       - name: bake_id
         in: path
@@ -460,23 +484,24 @@ paths:
               schema:
                 $ref: '#/components/schemas/BakeDetail'
         '404':
+          description: no such thing
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Not Found
         '422':
-          description: Validation Error
+          description: the request does not match the schema (errors lists every reason; field names the
+            first), or its content is refused (detail says why)
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/HTTPValidationError'
+                $ref: '#/components/schemas/Problem'
   /api/v1/bakes/{bake_id}/cancel:
     post:
       tags:
       - bakes
       summary: Cancel Bake
-      operationId: cancel_bake_api_v1_bakes__bake_id__cancel_post
+      operationId: cancelBake
       security:
       - HTTPBearer: []
       parameters:
@@ -495,41 +520,42 @@ paths:
               schema:
                 $ref: '#/components/schemas/BakePublic'
         '401':
+          description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Unauthorized
         '403':
+          description: credentials of the wrong kind, or another worker's lease or session
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Forbidden
         '404':
+          description: no such thing
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Not Found
         '409':
+          description: the bake is already done, failed or cancelled
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Conflict
         '422':
-          description: Validation Error
+          description: the request does not match the schema (errors lists every reason; field names the
+            first), or its content is refused (detail says why)
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/HTTPValidationError'
+                $ref: '#/components/schemas/Problem'
   /api/v1/blobs/{sha256}:
     get:
       tags:
       - blobs
       summary: Get Blob
-      operationId: get_blob_api_v1_blobs__sha256__get
+      operationId: getBlob
       security:
       - HTTPBearer: []
       parameters:
@@ -544,27 +570,31 @@ paths:
         description: 64 lower-case hex digits
       responses:
         '200':
-          description: Successful Response
+          description: the blob's bytes (X-Content-SHA256 names them)
           content:
-            application/octet-stream: {}
+            application/octet-stream:
+              schema:
+                type: string
+                format: binary
         '401':
+          description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Unauthorized
         '404':
+          description: no blob of that sha256
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Not Found
         '422':
-          description: Validation Error
+          description: the request does not match the schema (errors lists every reason; field names the
+            first), or its content is refused (detail says why)
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/HTTPValidationError'
+                $ref: '#/components/schemas/Problem'
     put:
       tags:
       - blobs
@@ -572,7 +602,7 @@ paths:
       description: 'The body is streamed to a temporary file in the store while it is hashed, and moved
 
         into place only when its hash is ``sha256``: memory stays flat whatever the size.'
-      operationId: put_blob_api_v1_blobs__sha256__put
+      operationId: putBlob
       security:
       - HTTPBearer: []
       parameters:
@@ -599,35 +629,40 @@ paths:
               schema:
                 $ref: '#/components/schemas/BlobPublic'
         '401':
+          description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Unauthorized
         '403':
+          description: credentials of the wrong kind, or another worker's lease or session
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Forbidden
         '413':
           description: larger than max_blob_bytes
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
         '422':
+          description: the body does not hash to sha256, or the request does not match the schema
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Unprocessable Entity
         '507':
-          description: 'the store is full or read-only: retry later (Retry-After)'
+          description: 'the store is full or read-only: nothing was stored, retry later (Retry-After)'
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+          headers:
+            Retry-After:
+              description: seconds to wait before trying again
+              schema:
+                type: integer
       requestBody:
         required: true
         content:
@@ -640,7 +675,7 @@ paths:
       tags:
       - blobs
       summary: Missing Blobs
-      operationId: missing_blobs_api_v1_blobs_missing_post
+      operationId: missingBlobs
       requestBody:
         content:
           application/json:
@@ -655,23 +690,24 @@ paths:
               schema:
                 $ref: '#/components/schemas/BlobMissing'
         '401':
-          description: Unauthorized
+          description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
         '403':
-          description: Forbidden
+          description: credentials of the wrong kind, or another worker's lease or session
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
         '422':
-          description: Validation Error
+          description: the request does not match the schema (errors lists every reason; field names the
+            first), or its content is refused (detail says why)
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/HTTPValidationError'
+                $ref: '#/components/schemas/Problem'
       security:
       - HTTPBearer: []
   /api/v1/health:
@@ -679,7 +715,7 @@ paths:
       tags:
       - health
       summary: Health
-      operationId: health_api_v1_health_get
+      operationId: health
       responses:
         '200':
           description: Successful Response
@@ -688,9 +724,14 @@ paths:
               schema:
                 $ref: '#/components/schemas/Health'
         '503':
-          description: the database or the store is unavailable (field names which)
+          description: the database or the store is unavailable (field names which; Retry-After)
+          headers:
+            Retry-After:
+              description: seconds to wait before trying again
+              schema:
+                type: integer
           content:
-            application/json:
+            application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
   /metrics:
@@ -698,7 +739,7 @@ paths:
       tags:
       - metrics
       summary: Metrics
-      operationId: metrics_metrics_get
+      operationId: metrics
       responses:
         '200':
           description: Prometheus text format
@@ -711,21 +752,38 @@ paths:
       tags:
       - vcs
       summary: Webhook
-      operationId: webhook_api_v1_vcs_webhook_post
+      operationId: vcsWebhook
       responses:
         '200':
           description: Successful Response
           content:
             application/json:
-              schema: {}
+              schema:
+                $ref: '#/components/schemas/WebhookPublic'
         '401':
           description: missing or wrong signature / token
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '404':
           description: no repository is watched
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '413':
           description: payload too large
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '422':
           description: verified, but not the provider's JSON
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
   /api/v1/vcs/status:
     get:
       tags:
@@ -733,15 +791,81 @@ paths:
       summary: Status
       description: 'The watcher''s state: last processed commit, bakes in flight, recent check-ins and
         failures.'
-      operationId: status_api_v1_vcs_status_get
+      operationId: vcsStatus
       responses:
         '200':
           description: Successful Response
           content:
             application/json:
-              schema: {}
+              schema:
+                $ref: '#/components/schemas/VcsStatus'
+        '404':
+          description: no repository is watched
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
 components:
   schemas:
+    AoJob:
+      properties:
+        schema:
+          type: string
+          const: bakefarm.job/1
+          title: Schema
+        job_id:
+          type: string
+          maxLength: 300
+          minLength: 1
+          title: Job Id
+          examples:
+          - plaza-noon-irradiance-L0-T0_0
+        zone:
+          $ref: '#/components/schemas/JobZone'
+        lighting:
+          $ref: '#/components/schemas/JobLighting'
+          description: the irradiance product's only
+        product:
+          type: string
+          const: ao
+          title: Product
+        level:
+          type: integer
+          minimum: 0.0
+          title: Level
+          examples:
+          - 0
+        tile:
+          $ref: '#/components/schemas/JobTile'
+          description: a rectangle of the level, whose size is resolution >> level
+        samples:
+          type: integer
+          maximum: 1048576.0
+          minimum: 1.0
+          title: Samples
+          examples:
+          - 4
+        seed:
+          type: integer
+          minimum: 0.0
+          title: Seed
+          examples:
+          - 1
+        settings:
+          $ref: '#/components/schemas/JobSettings'
+      additionalProperties: false
+      type: object
+      required:
+      - schema
+      - job_id
+      - zone
+      - product
+      - level
+      - tile
+      - samples
+      - seed
+      - settings
+      title: AoJob
     AttemptOutcome:
       type: string
       enum:
@@ -1140,15 +1264,81 @@ components:
       required:
       - state
       title: FailurePublic
-    HTTPValidationError:
+    FieldError:
+      description: One reason a request did not match the schema (pydantic's error, location first).
       properties:
-        detail:
+        loc:
+          description: 'where: body, query, path or header, then the field path'
           items:
-            $ref: '#/components/schemas/ValidationError'
+            anyOf:
+            - type: string
+            - type: integer
+          title: Loc
           type: array
-          title: Detail
+        msg:
+          title: Msg
+          type: string
+        type:
+          description: pydantic's error type, e.g. missing, string_too_long
+          title: Type
+          type: string
+      required:
+      - loc
+      - msg
+      - type
+      title: FieldError
       type: object
-      title: HTTPValidationError
+    FileRef:
+      properties:
+        name:
+          type: string
+          maxLength: 255
+          minLength: 1
+          title: Name
+          description: a plain file name, unique among the zone's files (laid out in one folder)
+          examples:
+          - city.bin
+        sha256:
+          type: string
+          pattern: ^[0-9a-f]{64}$
+          title: Sha256
+          examples:
+          - '0000000000000000000000000000000000000000000000000000000000000000'
+      additionalProperties: false
+      type: object
+      required:
+      - name
+      - sha256
+      title: FileRef
+    GeometryRef:
+      properties:
+        name:
+          type: string
+          maxLength: 255
+          minLength: 1
+          title: Name
+          description: a plain file name, unique among the zone's files (laid out in one folder)
+          examples:
+          - city.gltf
+        sha256:
+          type: string
+          pattern: ^[0-9a-f]{64}$
+          title: Sha256
+          examples:
+          - '2222222222222222222222222222222222222222222222222222222222222222'
+        resources:
+          items:
+            $ref: '#/components/schemas/FileRef'
+          type: array
+          title: Resources
+          description: files the geometry references (glTF buffers and images, OBJ material libraries),
+            relative to it
+      additionalProperties: false
+      type: object
+      required:
+      - name
+      - sha256
+      title: GeometryRef
     Health:
       properties:
         status:
@@ -1210,6 +1400,64 @@ components:
       required:
       - action
       title: HeartbeatPublic
+    HeightJob:
+      properties:
+        schema:
+          type: string
+          const: bakefarm.job/1
+          title: Schema
+        job_id:
+          type: string
+          maxLength: 300
+          minLength: 1
+          title: Job Id
+          examples:
+          - plaza-noon-irradiance-L0-T0_0
+        zone:
+          $ref: '#/components/schemas/JobZone'
+        lighting:
+          $ref: '#/components/schemas/JobLighting'
+          description: the irradiance product's only
+        product:
+          type: string
+          const: height
+          title: Product
+        level:
+          type: integer
+          const: 0
+          title: Level
+          description: height jobs are level 0
+        tile:
+          $ref: '#/components/schemas/JobTile'
+          description: a rectangle of the level, whose size is resolution >> level
+        samples:
+          type: integer
+          maximum: 1048576.0
+          minimum: 1.0
+          title: Samples
+          examples:
+          - 4
+        seed:
+          type: integer
+          minimum: 0.0
+          title: Seed
+          examples:
+          - 1
+        settings:
+          $ref: '#/components/schemas/JobSettings'
+      additionalProperties: false
+      type: object
+      required:
+      - schema
+      - job_id
+      - zone
+      - product
+      - level
+      - tile
+      - samples
+      - seed
+      - settings
+      title: HeightJob
     InputFile:
       properties:
         path:
@@ -1228,6 +1476,99 @@ components:
       - path
       - sha256
       title: InputFile
+    IrradianceJob:
+      properties:
+        schema:
+          type: string
+          const: bakefarm.job/1
+          title: Schema
+        job_id:
+          type: string
+          maxLength: 300
+          minLength: 1
+          title: Job Id
+          examples:
+          - plaza-noon-irradiance-L0-T0_0
+        zone:
+          $ref: '#/components/schemas/JobZone'
+        lighting:
+          $ref: '#/components/schemas/JobLighting'
+        product:
+          type: string
+          const: irradiance
+          title: Product
+        level:
+          type: integer
+          minimum: 0.0
+          title: Level
+          examples:
+          - 0
+        tile:
+          $ref: '#/components/schemas/JobTile'
+          description: a rectangle of the level, whose size is resolution >> level
+        samples:
+          type: integer
+          maximum: 1048576.0
+          minimum: 1.0
+          title: Samples
+          examples:
+          - 4
+        seed:
+          type: integer
+          minimum: 0.0
+          title: Seed
+          examples:
+          - 1
+        settings:
+          $ref: '#/components/schemas/JobSettings'
+      additionalProperties: false
+      type: object
+      required:
+      - schema
+      - job_id
+      - zone
+      - lighting
+      - product
+      - level
+      - tile
+      - samples
+      - seed
+      - settings
+      title: IrradianceJob
+      description: 'An irradiance job: it needs the lighting.'
+    JobLighting:
+      properties:
+        sun:
+          $ref: '#/components/schemas/Sun'
+        sky:
+          oneOf:
+          - $ref: '#/components/schemas/SkyConstant'
+          - $ref: '#/components/schemas/SkyGradient'
+          - $ref: '#/components/schemas/SkyEnvmap'
+          title: Sky
+          discriminator:
+            propertyName: type
+            mapping:
+              constant: '#/components/schemas/SkyConstant'
+              envmap: '#/components/schemas/SkyEnvmap'
+              gradient: '#/components/schemas/SkyGradient'
+        point_lights:
+          items:
+            $ref: '#/components/schemas/PointLight'
+          type: array
+          title: Point Lights
+        spot_lights:
+          items:
+            $ref: '#/components/schemas/SpotLight'
+          type: array
+          title: Spot Lights
+      additionalProperties: false
+      type: object
+      required:
+      - sky
+      - point_lights
+      - spot_lights
+      title: JobLighting
     JobPublic:
       properties:
         job_id:
@@ -1298,6 +1639,101 @@ components:
       - seconds
       - message
       title: JobPublic
+    JobSettings:
+      properties:
+        max_bounces:
+          type: integer
+          maximum: 1024.0
+          minimum: 1.0
+          title: Max Bounces
+          examples:
+          - 4
+        include_direct:
+          type: boolean
+          title: Include Direct
+          examples:
+          - false
+        ao_radius:
+          type: number
+          exclusiveMinimum: 0.0
+          title: Ao Radius
+          examples:
+          - 5.0
+        estimator:
+          type: string
+          enum:
+          - path
+          - cache
+          title: Estimator
+          description: default path
+        target_rel_error:
+          type: number
+          maximum: 1.0
+          minimum: 0.0
+          title: Target Rel Error
+          description: 'default 0: no adaptive sampling'
+          examples:
+          - 0.05
+        min_samples:
+          type: integer
+          maximum: 1048576.0
+          minimum: 1.0
+          title: Min Samples
+          description: 'adaptive: the first check'
+          examples:
+          - 2
+        area_average:
+          type: boolean
+          title: Area Average
+          description: default true
+          examples:
+          - true
+        skip_emissive:
+          type: boolean
+          title: Skip Emissive
+          description: default false
+          examples:
+          - false
+        sampler:
+          type: string
+          enum:
+          - sobol
+          - random
+          title: Sampler
+          description: default sobol
+        cache_cell:
+          type: number
+          minimum: 0.0
+          title: Cache Cell
+          description: metres; default the level-0 texel size
+          examples:
+          - 0.5
+        cache_angle:
+          type: number
+          maximum: 1.0
+          minimum: 0.0
+          title: Cache Angle
+          description: default 0.1
+          examples:
+          - 0.1
+        cache_samples:
+          type: integer
+          maximum: 65536.0
+          minimum: 1.0
+          title: Cache Samples
+          description: default 16
+          examples:
+          - 4
+      additionalProperties: false
+      type: object
+      required:
+      - max_bounces
+      - include_direct
+      - ao_radius
+      title: JobSettings
+      description: 'The bake settings; the keys after ``ao_radius`` are the estimator''s (docs/job-format.md):
+
+        absent, the job bakes with the plain path tracer.'
     JobState:
       type: string
       enum:
@@ -1308,6 +1744,83 @@ components:
       - cancelled
       title: JobState
       description: One slice job (a tile of one product at one level).
+    JobTile:
+      properties:
+        x:
+          type: integer
+          minimum: 0.0
+          title: X
+          examples:
+          - 0
+        y:
+          type: integer
+          minimum: 0.0
+          title: Y
+          examples:
+          - 0
+        width:
+          type: integer
+          minimum: 1.0
+          title: Width
+          examples:
+          - 8
+        height:
+          type: integer
+          minimum: 1.0
+          title: Height
+          examples:
+          - 8
+      additionalProperties: false
+      type: object
+      required:
+      - x
+      - y
+      - width
+      - height
+      title: JobTile
+    JobZone:
+      properties:
+        name:
+          type: string
+          minLength: 1
+          title: Name
+          examples:
+          - plaza
+        bounds:
+          $ref: '#/components/schemas/ZoneBounds'
+          description: metres, world x/z (y up)
+        resolution:
+          type: integer
+          maximum: 16384.0
+          minimum: 1.0
+          title: Resolution
+          description: texels a side at level 0 (a power of two)
+          examples:
+          - 16
+        levels:
+          items:
+            type: number
+          type: array
+          minItems: 1
+          title: Levels
+          description: heights of the levels, strictly increasing; at most log2(resolution) + 1 of them
+          examples:
+          - - 1.0
+            - 3.0
+        geometry:
+          items:
+            $ref: '#/components/schemas/GeometryRef'
+          type: array
+          title: Geometry
+      additionalProperties: false
+      type: object
+      required:
+      - name
+      - bounds
+      - resolution
+      - levels
+      - geometry
+      title: JobZone
     LeasePublic:
       properties:
         lease_id:
@@ -1318,10 +1831,17 @@ components:
           title: Lease Expiry
           description: ISO 8601 UTC
         job:
-          additionalProperties: true
-          type: object
+          oneOf:
+          - $ref: '#/components/schemas/IrradianceJob'
+          - $ref: '#/components/schemas/AoJob'
+          - $ref: '#/components/schemas/HeightJob'
           title: Job
-          description: the job document (docs/job-format.md, inputs by sha256)
+          discriminator:
+            propertyName: product
+            mapping:
+              ao: '#/components/schemas/AoJob'
+              height: '#/components/schemas/HeightJob'
+              irradiance: '#/components/schemas/IrradianceJob'
       type: object
       required:
       - lease_id
@@ -1346,21 +1866,91 @@ components:
       - sha256
       - size
       title: Output
-    Problem:
+    PointLight:
       properties:
-        detail:
+        position:
+          items:
+            type: number
+          type: array
+          maxItems: 3
+          minItems: 3
+          title: Position
+          examples:
+          - - 0.0
+            - 2.0
+            - 0.0
+        intensity:
+          items:
+            type: number
+          type: array
+          maxItems: 3
+          minItems: 3
+          title: Intensity
+          description: RGB W/sr
+          examples:
+          - - 10.0
+            - 10.0
+            - 10.0
+      additionalProperties: false
+      type: object
+      required:
+      - position
+      - intensity
+      title: PointLight
+    Problem:
+      description: 'Every error answer of the farm: an RFC 9457 problem (content type
+
+        ``application/problem+json``).  ``detail`` is always one human-readable string; ``field``
+
+        names the input at fault when there is one.'
+      properties:
+        type:
+          default: about:blank
+          description: 'RFC 9457: about:blank, the status code says it all'
+          title: Type
           type: string
+        title:
+          description: the status code's phrase, e.g. Conflict
+          title: Title
+          type: string
+        status:
+          maximum: 599
+          minimum: 400
+          title: Status
+          type: integer
+        detail:
+          description: what went wrong, for a person
           title: Detail
+          type: string
         field:
           anyOf:
           - type: string
           - type: 'null'
+          default: null
+          description: the request field (or file) at fault, dotted
           title: Field
-      type: object
+        check:
+          anyOf:
+          - type: string
+          - type: 'null'
+          default: null
+          description: 'uploadResult 422: the rule the result failed (docs/job-format.md)'
+          title: Check
+        errors:
+          anyOf:
+          - items:
+              $ref: '#/components/schemas/FieldError'
+            type: array
+          - type: 'null'
+          default: null
+          description: '422 for a request the schema refuses: every reason'
+          title: Errors
       required:
+      - title
+      - status
       - detail
       title: Problem
-      description: 'Every error the farm raises itself: what went wrong and which field.'
+      type: object
     Progress:
       properties:
         queued:
@@ -1399,32 +1989,301 @@ components:
       required:
       - sha256
       title: ResultPublic
-    ValidationError:
+    SkyConstant:
       properties:
-        loc:
-          items:
-            anyOf:
-            - type: string
-            - type: integer
-          type: array
-          title: Location
-        msg:
-          type: string
-          title: Message
         type:
           type: string
-          title: Error Type
-        input:
-          title: Input
-        ctx:
-          type: object
-          title: Context
+          const: constant
+          title: Type
+        radiance:
+          items:
+            type: number
+          type: array
+          maxItems: 3
+          minItems: 3
+          title: Radiance
+          examples:
+          - - 0.4
+            - 0.5
+            - 0.6
+      additionalProperties: false
       type: object
       required:
-      - loc
-      - msg
       - type
-      title: ValidationError
+      - radiance
+      title: SkyConstant
+    SkyEnvmap:
+      properties:
+        type:
+          type: string
+          const: envmap
+          title: Type
+        name:
+          type: string
+          maxLength: 255
+          minLength: 1
+          title: Name
+          description: the sky map's file name
+          examples:
+          - sky.exr
+        sha256:
+          type: string
+          pattern: ^[0-9a-f]{64}$
+          title: Sha256
+          examples:
+          - '1111111111111111111111111111111111111111111111111111111111111111'
+        scale:
+          type: number
+          minimum: 0.0
+          title: Scale
+          examples:
+          - 1.0
+        rotation:
+          type: number
+          title: Rotation
+          description: radians about +y
+          examples:
+          - 0.0
+      additionalProperties: false
+      type: object
+      required:
+      - type
+      - name
+      - sha256
+      - scale
+      - rotation
+      title: SkyEnvmap
+    SkyGradient:
+      properties:
+        type:
+          type: string
+          const: gradient
+          title: Type
+        zenith:
+          items:
+            type: number
+          type: array
+          maxItems: 3
+          minItems: 3
+          title: Zenith
+          examples:
+          - - 0.2
+            - 0.3
+            - 0.6
+        horizon:
+          items:
+            type: number
+          type: array
+          maxItems: 3
+          minItems: 3
+          title: Horizon
+          examples:
+          - - 0.6
+            - 0.7
+            - 0.8
+        ground:
+          items:
+            type: number
+          type: array
+          maxItems: 3
+          minItems: 3
+          title: Ground
+          examples:
+          - - 0.1
+            - 0.1
+            - 0.1
+      additionalProperties: false
+      type: object
+      required:
+      - type
+      - zenith
+      - horizon
+      - ground
+      title: SkyGradient
+    SpotLight:
+      properties:
+        position:
+          items:
+            type: number
+          type: array
+          maxItems: 3
+          minItems: 3
+          title: Position
+          examples:
+          - - 0.0
+            - 4.0
+            - 0.0
+        direction:
+          items:
+            type: number
+          type: array
+          maxItems: 3
+          minItems: 3
+          title: Direction
+          description: not zero
+          examples:
+          - - 0.0
+            - -1.0
+            - 0.0
+        intensity:
+          items:
+            type: number
+          type: array
+          maxItems: 3
+          minItems: 3
+          title: Intensity
+          description: RGB W/sr
+          examples:
+          - - 50.0
+            - 50.0
+            - 50.0
+        cos_outer:
+          type: number
+          maximum: 1.0
+          minimum: -1.0
+          title: Cos Outer
+          examples:
+          - 0.76
+        cos_inner:
+          type: number
+          maximum: 1.0
+          minimum: -1.0
+          title: Cos Inner
+          description: cos_outer..1
+          examples:
+          - 0.86
+      additionalProperties: false
+      type: object
+      required:
+      - position
+      - direction
+      - intensity
+      - cos_outer
+      - cos_inner
+      title: SpotLight
+    Sun:
+      properties:
+        direction:
+          items:
+            type: number
+          type: array
+          maxItems: 3
+          minItems: 3
+          title: Direction
+          description: unit vector towards the sun
+          examples:
+          - - 0.0
+            - 0.8
+            - -0.6
+        irradiance:
+          items:
+            type: number
+          type: array
+          maxItems: 3
+          minItems: 3
+          title: Irradiance
+          description: RGB W/m^2
+          examples:
+          - - 800.0
+            - 780.0
+            - 750.0
+        angular_radius:
+          type: number
+          maximum: 0.5
+          minimum: 0.0
+          title: Angular Radius
+          description: radians
+          examples:
+          - 0.0047
+      additionalProperties: false
+      type: object
+      required:
+      - direction
+      - irradiance
+      - angular_radius
+      title: Sun
+    VcsStatus:
+      properties:
+        repo:
+          type: string
+          title: Repo
+        branch:
+          type: string
+          title: Branch
+        last_commit:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Last Commit
+        fetches:
+          type: integer
+          title: Fetches
+        products:
+          additionalProperties: true
+          type: object
+          title: Products
+        groups:
+          additionalProperties: true
+          type: object
+          title: Groups
+        checkins:
+          items:
+            additionalProperties: true
+            type: object
+          type: array
+          title: Checkins
+          description: the last 20
+        failures:
+          items:
+            additionalProperties: true
+            type: object
+          type: array
+          title: Failures
+          description: the last 20
+        events:
+          items:
+            additionalProperties: true
+            type: object
+          type: array
+          title: Events
+          description: the last 50
+      type: object
+      required:
+      - repo
+      - branch
+      - last_commit
+      - fetches
+      - products
+      - groups
+      - checkins
+      - failures
+      - events
+      title: VcsStatus
+      description: 'The watcher''s state (docs/vcs.md): its own records, passed through.'
+    WebhookPublic:
+      properties:
+        triggered:
+          type: boolean
+          title: Triggered
+          description: a fetch of the watched repository was started
+        provider:
+          type: string
+          title: Provider
+          description: github, gitea or gitlab
+        ignored:
+          type: string
+          title: Ignored
+          description: why a verified delivery triggered nothing
+        after:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: After
+          description: the pushed commit (triggered deliveries)
+      type: object
+      required:
+      - triggered
+      title: WebhookPublic
     WorkerCreate:
       properties:
         name:
@@ -1537,6 +2396,38 @@ components:
       title: WorkerState
       description: What the farm says of a worker (derived from ``signed_off``, ``last_seen`` and its
         lease).
+    ZoneBounds:
+      properties:
+        x0:
+          type: number
+          title: X0
+          examples:
+          - -8.0
+        z0:
+          type: number
+          title: Z0
+          examples:
+          - -8.0
+        x1:
+          type: number
+          title: X1
+          description: more than x0
+          examples:
+          - 8.0
+        z1:
+          type: number
+          title: Z1
+          description: more than z0
+          examples:
+          - 8.0
+      additionalProperties: false
+      type: object
+      required:
+      - x0
+      - z0
+      - x1
+      - z1
+      title: ZoneBounds
   securitySchemes:
     HTTPBearer:
       type: http

@@ -7,22 +7,22 @@ import asyncio
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import asynccontextmanager
 
-from fastapi import FastAPI, HTTPException, Request
-from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi import FastAPI
 
 from bakefarm import __version__
+from bakefarm.farm.assemble import Assembler
 from bakefarm.queue.db import make_engine, migrate
 from bakefarm.queue.machine import Farm, FarmConfig
 from bakefarm.store import StoreUnavailable, open_store
 
 from .logs import log, setup_logging
 from .metrics import FarmMetrics
+from .problems import document_problems, install_handlers
 from .routers import bakes, blobs, health, metrics, workers
 from .routers import vcs as vcs_router
 from .routers.common import store_unavailable_handler
 from .settings import Settings
-from .state import Assembler, FarmState, Notifier
+from .state import FarmState, Notifier
 
 __all__ = ["create_app", "TITLE"]
 
@@ -71,7 +71,8 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
                        notifier=notifier, revision=revision, inline=workers_n == 1)
         app.state.farm = st
         if start_background:
-            st.assembler = Assembler(st)
+            st.assembler = Assembler(farm, store, s.zones_path, s.results_path, retry_s=s.assembly_retry_s,
+                                     retry_max_s=s.assembly_retry_max_s)
             st.assembler.start()
 
             async def expiry_loop():
@@ -106,25 +107,15 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
     app.state.vcs_config = vcs
     app.state.vcs = None
 
-    @app.exception_handler(HTTPException)
-    async def _http_error(request: Request, exc: HTTPException):
-        field = (exc.headers or {}).get("X-Error-Field")
-        headers = {k: v for k, v in (exc.headers or {}).items() if k != "X-Error-Field"} or None
-        return JSONResponse(status_code=exc.status_code, content={"detail": exc.detail, "field": field},
-                            headers=headers)
-
-    @app.exception_handler(RequestValidationError)
-    async def _invalid(request: Request, exc: RequestValidationError):
-        errs = exc.errors()
-        first = errs[0] if errs else {}
-        loc = [str(p) for p in first.get("loc", ()) if p not in ("body",)]
-        field = ".".join(loc) if loc else None
-        detail = f"{field}: {first.get('msg')}" if field else str(first.get("msg", "invalid request"))
-        return JSONResponse(status_code=422, content={
-            "detail": detail, "field": field,
-            "errors": [{"loc": list(e.get("loc", ())), "msg": e.get("msg"), "type": e.get("type")} for e in errs]})
-
+    install_handlers(app)  # every error is an RFC 9457 problem (problems.py)
     app.add_exception_handler(StoreUnavailable, store_unavailable_handler)  # 507: full / read-only store
     for r in (workers.router, bakes.router, blobs.router, health.router, metrics.router, vcs_router.router):
         app.include_router(r)
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            app.openapi_schema = document_problems(FastAPI.openapi(app))
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
     return app

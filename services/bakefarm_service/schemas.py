@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StrictBool, StringConstraints, field_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, StringConstraints, TypeAdapter, field_validator
 
 from bakefarm.states import AttemptOutcome, BakeState, JobState, WorkerState
 
@@ -22,11 +22,26 @@ class _In(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
-class Problem(BaseModel):
-    """Every error the farm raises itself: what went wrong and which field."""
+class FieldError(BaseModel):
+    """One reason a request did not match the schema (pydantic's error, location first)."""
 
-    detail: str
-    field: str | None = None
+    loc: list[str | int] = Field(description="where: body, query, path or header, then the field path")
+    msg: str
+    type: str = Field(description="pydantic's error type, e.g. missing, string_too_long")
+
+
+class Problem(BaseModel):
+    """Every error answer of the farm: an RFC 9457 problem (content type
+    ``application/problem+json``).  ``detail`` is always one human-readable string; ``field``
+    names the input at fault when there is one."""
+
+    type: str = Field("about:blank", description="RFC 9457: about:blank, the status code says it all")
+    title: str = Field(description="the status code's phrase, e.g. Conflict")
+    status: int = Field(ge=400, le=599)
+    detail: str = Field(description="what went wrong, for a person")
+    field: str | None = Field(None, description="the request field (or file) at fault, dotted")
+    check: str | None = Field(None, description="uploadResult 422: the rule the result failed (docs/job-format.md)")
+    errors: list[FieldError] | None = Field(None, description="422 for a request the schema refuses: every reason")
 
 
 # --------------------------------------------------------------------------- workers
@@ -60,10 +75,177 @@ class WorkerPublic(BaseModel):
 
 
 # --------------------------------------------------------------------------- leases
+# --------------------------------------------------------------------------- the job document
+# What a worker leases: docs/job-format.md, with the zone's inputs named by content hash (the
+# worker fetches them from /blobs).  baker-worker/src/bake/job.cpp and worker/blob_cache.cpp read
+# it; baker-worker/tests/fixtures/jobs/ holds documents generated from this schema in
+# services/openapi.yaml (tests/farm/job_fixtures.py) that the worker's reader is tested on.
+def _never_null(schema: dict[str, Any]) -> None:
+    """An optional key that, when present, has its type (the worker reads absent and null
+    differently): drop the ``null`` branch and the ``default: null`` pydantic writes."""
+    schema.pop("default", None)
+    branches = schema.pop("anyOf", None)
+    if branches:
+        (kept,) = [b for b in branches if b.get("type") != "null"]
+        schema.update(kept)
+
+
+def _optional(description: str = "", **kw: Any) -> Any:
+    return Field(None, description=description or None, json_schema_extra=_never_null, **kw)
+
+
+class _Doc(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+JobProduct = Literal["irradiance", "ao", "height"]
+
+
+class FileRef(_Doc):
+    name: str = Field(min_length=1, max_length=255, examples=["city.bin"],
+                      description="a plain file name, unique among the zone's files (laid out in one folder)")
+    sha256: Sha256 = Field(examples=["0" * 64])
+
+
+class GeometryRef(FileRef):
+    name: str = Field(min_length=1, max_length=255, examples=["city.gltf"],
+                      description="a plain file name, unique among the zone's files (laid out in one folder)")
+    sha256: Sha256 = Field(examples=["2" * 64])
+    resources: list[FileRef] | None = _optional("files the geometry references (glTF buffers and images, "
+                                                "OBJ material libraries), relative to it")
+
+
+class ZoneBounds(_Doc):
+    x0: float = Field(examples=[-8.0])
+    z0: float = Field(examples=[-8.0])
+    x1: float = Field(examples=[8.0], description="more than x0")
+    z1: float = Field(examples=[8.0], description="more than z0")
+
+
+class JobZone(_Doc):
+    name: str = Field(min_length=1, examples=["plaza"])
+    bounds: ZoneBounds = Field(description="metres, world x/z (y up)")
+    resolution: int = Field(ge=1, le=16384, description="texels a side at level 0 (a power of two)", examples=[16])
+    levels: list[float] = Field(min_length=1, description="heights of the levels, strictly increasing; at most "
+                                "log2(resolution) + 1 of them", examples=[[1.0, 3.0]])
+    geometry: list[GeometryRef]
+
+
+class Sun(_Doc):
+    direction: Vec3 = Field(description="unit vector towards the sun", examples=[[0.0, 0.8, -0.6]])
+    irradiance: Vec3 = Field(description="RGB W/m^2", examples=[[800.0, 780.0, 750.0]])
+    angular_radius: float = Field(ge=0, le=0.5, description="radians", examples=[0.0047])
+
+
+class SkyConstant(_Doc):
+    type: Literal["constant"]
+    radiance: Vec3 = Field(examples=[[0.4, 0.5, 0.6]])
+
+
+class SkyGradient(_Doc):
+    type: Literal["gradient"]
+    zenith: Vec3 = Field(examples=[[0.2, 0.3, 0.6]])
+    horizon: Vec3 = Field(examples=[[0.6, 0.7, 0.8]])
+    ground: Vec3 = Field(examples=[[0.1, 0.1, 0.1]])
+
+
+class SkyEnvmap(_Doc):
+    type: Literal["envmap"]
+    name: str = Field(min_length=1, max_length=255, description="the sky map's file name", examples=["sky.exr"])
+    sha256: Sha256 = Field(examples=["1" * 64])
+    scale: float = Field(ge=0, examples=[1.0])
+    rotation: float = Field(description="radians about +y", examples=[0.0])
+
+
+Sky = Annotated[SkyConstant | SkyGradient | SkyEnvmap, Field(discriminator="type")]
+
+
+class PointLight(_Doc):
+    position: Vec3 = Field(examples=[[0.0, 2.0, 0.0]])
+    intensity: Vec3 = Field(description="RGB W/sr", examples=[[10.0, 10.0, 10.0]])
+
+
+class SpotLight(_Doc):
+    position: Vec3 = Field(examples=[[0.0, 4.0, 0.0]])
+    direction: Vec3 = Field(description="not zero", examples=[[0.0, -1.0, 0.0]])
+    intensity: Vec3 = Field(description="RGB W/sr", examples=[[50.0, 50.0, 50.0]])
+    cos_outer: float = Field(ge=-1, le=1, examples=[0.76])
+    cos_inner: float = Field(ge=-1, le=1, description="cos_outer..1", examples=[0.86])
+
+
+class JobLighting(_Doc):
+    sun: Sun | None = _optional()
+    sky: Sky
+    point_lights: list[PointLight]
+    spot_lights: list[SpotLight]
+
+
+class JobTile(_Doc):
+    x: int = Field(ge=0, examples=[0])
+    y: int = Field(ge=0, examples=[0])
+    width: int = Field(ge=1, examples=[8])
+    height: int = Field(ge=1, examples=[8])
+
+
+class JobSettings(_Doc):
+    """The bake settings; the keys after ``ao_radius`` are the estimator's (docs/job-format.md):
+    absent, the job bakes with the plain path tracer."""
+
+    max_bounces: int = Field(ge=1, le=1024, examples=[4])
+    include_direct: bool = Field(examples=[False])
+    ao_radius: float = Field(gt=0, examples=[5.0])
+    estimator: Literal["path", "cache"] | None = _optional("default path")
+    target_rel_error: float | None = _optional("default 0: no adaptive sampling", ge=0, le=1, examples=[0.05])
+    min_samples: int | None = _optional("adaptive: the first check", ge=1, le=1 << 20, examples=[2])
+    area_average: bool | None = _optional("default true", examples=[True])
+    skip_emissive: bool | None = _optional("default false", examples=[False])
+    sampler: Literal["sobol", "random"] | None = _optional("default sobol")
+    cache_cell: float | None = _optional("metres; default the level-0 texel size", ge=0, examples=[0.5])
+    cache_angle: float | None = _optional("default 0.1", ge=0, le=1, examples=[0.1])
+    cache_samples: int | None = _optional("default 16", ge=1, le=1 << 16, examples=[4])
+
+
+class _Job(_Doc):
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+
+    schema_: Literal["bakefarm.job/1"] = Field(alias="schema")
+    job_id: str = Field(min_length=1, max_length=300, examples=["plaza-noon-irradiance-L0-T0_0"])
+    zone: JobZone
+    lighting: JobLighting | None = _optional("the irradiance product's only")
+    product: JobProduct
+    level: int = Field(ge=0, examples=[0])
+    tile: JobTile = Field(description="a rectangle of the level, whose size is resolution >> level")
+    samples: int = Field(ge=1, le=1 << 20, examples=[4])
+    seed: int = Field(ge=0, examples=[1])
+    settings: JobSettings
+
+
+class IrradianceJob(_Job):
+    """An irradiance job: it needs the lighting."""
+
+    lighting: JobLighting
+    product: Literal["irradiance"]
+
+
+class AoJob(_Job):
+    product: Literal["ao"]
+
+
+class HeightJob(_Job):
+    product: Literal["height"]
+    level: Literal[0] = Field(description="height jobs are level 0")
+
+
+JobDocument = Annotated[IrradianceJob | AoJob | HeightJob, Field(discriminator="product")]
+"""One job: everything the baker needs, inputs by content hash (docs/job-format.md)."""
+JOB_DOCUMENT: TypeAdapter[IrradianceJob | AoJob | HeightJob] = TypeAdapter(JobDocument)
+
+
 class LeasePublic(BaseModel):
     lease_id: str
     lease_expiry: str = Field(description="ISO 8601 UTC")
-    job: dict[str, Any] = Field(description="the job document (docs/job-format.md, inputs by sha256)")
+    job: JobDocument
 
 
 class HeartbeatCreate(_In):
@@ -209,3 +391,25 @@ class Health(BaseModel):
     database: str
     store: str
     schema_revision: str
+
+
+# --------------------------------------------------------------------------- the repository watcher
+class WebhookPublic(BaseModel):
+    triggered: bool = Field(description="a fetch of the watched repository was started")
+    provider: str | None = _optional("github, gitea or gitlab")
+    ignored: str | None = _optional("why a verified delivery triggered nothing")
+    after: str | None = Field(None, description="the pushed commit (triggered deliveries)")
+
+
+class VcsStatus(BaseModel):
+    """The watcher's state (docs/vcs.md): its own records, passed through."""
+
+    repo: str
+    branch: str
+    last_commit: str | None
+    fetches: int
+    products: dict[str, Any]
+    groups: dict[str, Any]
+    checkins: list[dict[str, Any]] = Field(description="the last 20")
+    failures: list[dict[str, Any]] = Field(description="the last 20")
+    events: list[dict[str, Any]] = Field(description="the last 50")

@@ -106,7 +106,8 @@ def db_url(request, tmp_path) -> str:
 class ThreadServer:
     """The real app under uvicorn in a thread, on 127.0.0.1:<ephemeral port>."""
 
-    def __init__(self, settings, vcs=None):
+    def __init__(self, settings, vcs=None, wrap=None):
+        """``wrap(app)`` -> the ASGI app uvicorn serves (tests/farm/contractkit.py records the wire)."""
         import uvicorn
 
         from bakefarm_service import create_app
@@ -117,7 +118,8 @@ class ThreadServer:
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.sock.bind(("127.0.0.1", 0))
         self.url = f"http://127.0.0.1:{self.sock.getsockname()[1]}"
-        self.server = uvicorn.Server(uvicorn.Config(self.app, log_level="warning", access_log=False,
+        served = self.app if wrap is None else wrap(self.app)
+        self.server = uvicorn.Server(uvicorn.Config(served, log_level="warning", access_log=False,
                                                     timeout_graceful_shutdown=1, lifespan="on"))
         self.thread = threading.Thread(target=self.server.run, kwargs={"sockets": [self.sock]}, daemon=True)
         self.thread.start()

@@ -5,19 +5,18 @@ from __future__ import annotations
 import json
 from typing import Annotated
 
-from fastapi import APIRouter, Path, Query
+from fastapi import APIRouter, Path, Query, Response
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import JSONResponse
 
+from bakefarm.farm.submit import BakeSpec, ZoneInputError, enqueue, prepare
 from bakefarm.queue.machine import FarmError
 from bakefarm.zones import AssetError
 
 from ..deps import State, SubmitAuth
 from ..logs import log
-from ..schemas import AttemptPublic, BakeCreate, BakeDetail, BakePublic, JobPublic, Output, Problem, Progress
+from ..schemas import AttemptPublic, BakeCreate, BakeDetail, BakePublic, JobPublic, Output, Progress
 from ..state import iso
-from ..zonework import ZoneInputError, bake_key, materialise, plan_bake, to_protocol
-from .common import API, http_error, off_loop
+from .common import API, errors, http_error, off_loop, problem
 
 router = APIRouter(prefix=API, tags=["bakes"])
 BakeId = Annotated[str, Path(pattern=r"^[0-9a-f]{32}$")]
@@ -40,76 +39,54 @@ def bake_public(r: dict, *, deduplicated: bool = False) -> BakePublic:
         message=r["message"], deduplicated=deduplicated, result_dir=result["dir"] if result else None)
 
 
-def _unprocessable(detail: str, field: str | None) -> JSONResponse:
-    return JSONResponse(status_code=422, content={"detail": detail, "field": field})
+def _unprocessable(detail: str, field: str | None) -> Response:
+    return problem(422, detail, field)
 
 
-@router.post("/bakes", status_code=201, response_model=BakePublic,
+@router.post("/bakes", status_code=201, response_model=BakePublic, operation_id="createBake",
              responses={200: {"model": BakePublic, "description": "identical inputs were baked or are baking: "
                                                                   "that bake"},
-                        401: {"model": Problem}, 403: {"model": Problem},
-                        422: {"model": Problem, "description": "bad zone input, or more jobs than max_jobs_per_bake "
-                                                               "(field names the zone file's bake.tile_size)"},
-                        507: {"model": Problem, "description": "the store is full or read-only: retry later"}})
-async def create_bake(body: BakeCreate, st: State, caller: SubmitAuth):
-    files = [f.model_dump() for f in body.files]
-    tod = body.tod if body.product == "irradiance" else None
-
-    def prepare():
-        zone_dir = materialise(st.store, st.settings.zones_path, body.zone, files)
-        # bounded: the job count is checked by arithmetic before planning builds the list
-        zone, lighting, jobs = plan_bake(zone_dir, tod, body.product, body.quality, body.samples,
-                                         max_jobs=st.settings.max_jobs_per_bake)
-        docs = [to_protocol(j, zone, lighting) for j in jobs]
-        return docs, bake_key(zone, lighting, body.product, body.quality, body.samples, jobs)
-
+                        **errors(401, 403, 422, 507,
+                                 e422="bad zone input, or more jobs than max_jobs_per_bake (field names the zone "
+                                      "file's bake.tile_size), or the request does not match the schema")})
+async def create_bake(body: BakeCreate, st: State, caller: SubmitAuth, response: Response) -> BakePublic | Response:
+    spec = BakeSpec(zone=body.zone, product=body.product, files=[f.model_dump() for f in body.files], tod=body.tod,
+                    quality=body.quality, samples=body.samples, source=body.source, source_ref=body.source_ref,
+                    priority=body.priority, force=body.force)
     try:
-        docs, key = await run_in_threadpool(prepare)
+        # bounded: the job count is checked by arithmetic before planning builds the list
+        prepared = await run_in_threadpool(prepare, st.store, st.settings.zones_path, spec,
+                                           st.settings.max_jobs_per_bake)
     except ZoneInputError as e:
         return _unprocessable(str(e), e.field)
     except AssetError as e:
         return _unprocessable(str(e), f"files[{e.path}]" + (f".{e.field}" if e.field else ""))
     except ValueError as e:
         return _unprocessable(str(e), None)
-    if not body.force:
-        existing = await off_loop(st, st.farm.find_bake, key)
-        if existing is not None:
-            row = await off_loop(st, st.farm.bake, existing["id"])
-            return JSONResponse(status_code=200, content=bake_public(row, deduplicated=True).model_dump())
-
-    def create():
-        bake_id = st.farm.create_bake(zone=body.zone, tod=tod, product=body.product, quality=body.quality,
-                                      source=body.source, source_ref=body.source_ref, priority=body.priority,
-                                      samples=body.samples, jobs=docs, key=key, inputs=files)
-        # a resubmit of a bake whose jobs were done (it failed, or was cancelled, later): the
-        # same key means the same job documents, so their results are the same bytes
-        # (``force`` asks for a bake from scratch)
-        if body.force:
-            return bake_id, 0
-        earlier = {name: r for name, r in st.farm.done_results(key).items() if st.store.has(r[0])}
-        reused = st.farm.adopt_results(bake_id, earlier) if earlier else 0
-        return bake_id, reused
-
-    try:
-        bake_id, reused = await off_loop(st, create)
+    try:  # dedupe by the inputs key, create, adopt earlier results (bakefarm.farm.submit)
+        sub = await off_loop(st, enqueue, st.farm, st.store, prepared)
     except FarmError as e:
         raise http_error(e) from None
-    log.info("bake queued", extra={"event": "bake_queued", "bake_id": bake_id, "zone": body.zone, "tod": tod,
-                                   "product": body.product, "source": body.source, "jobs": len(docs),
-                                   "reused": reused})
-    if reused and st.assembler is not None:
+    row = await off_loop(st, st.farm.bake, sub.bake_id)
+    if sub.deduplicated:
+        response.status_code = 200
+        return bake_public(row, deduplicated=True)
+    log.info("bake queued", extra={"event": "bake_queued", "bake_id": sub.bake_id, "zone": body.zone,
+                                   "tod": spec.time_of_day, "product": body.product, "source": body.source,
+                                   "jobs": sub.jobs, "reused": sub.reused})
+    if sub.reused and st.assembler is not None:
         st.assembler.kick()
-    return bake_public(await off_loop(st, st.farm.bake, bake_id))
+    return bake_public(row)
 
 
-@router.get("/bakes", response_model=list[BakePublic])
+@router.get("/bakes", response_model=list[BakePublic], operation_id="listBakes", responses=errors(422))
 async def list_bakes(st: State, limit: Annotated[int, Query(ge=1, le=1000)] = 200,
                      state: Annotated[list[str] | None, Query(description="only bakes in these states")] = None):
     rows = await off_loop(st, st.farm.list_bakes, limit, state)
     return [bake_public(r) for r in rows]
 
 
-@router.get("/bakes/{bake_id}", response_model=BakeDetail, responses={404: {"model": Problem}})
+@router.get("/bakes/{bake_id}", response_model=BakeDetail, operation_id="getBake", responses=errors(404, 422))
 async def get_bake(bake_id: BakeId, st: State):
     def read():
         return st.farm.bake(bake_id), st.farm.jobs(bake_id), st.farm.attempts(bake_id)
@@ -134,9 +111,8 @@ async def get_bake(bake_id: BakeId, st: State):
         outputs=[Output(**o) for o in result.get("outputs", [])])
 
 
-@router.post("/bakes/{bake_id}/cancel", response_model=BakePublic,
-             responses={401: {"model": Problem}, 403: {"model": Problem}, 404: {"model": Problem},
-                        409: {"model": Problem}})
+@router.post("/bakes/{bake_id}/cancel", response_model=BakePublic, operation_id="cancelBake",
+             responses=errors(401, 403, 404, 409, 422, e409="the bake is already done, failed or cancelled"))
 async def cancel_bake(bake_id: BakeId, st: State, caller: SubmitAuth):
     try:
         row = await off_loop(st, st.farm.cancel_bake, bake_id)

@@ -5,10 +5,13 @@ import functools
 from typing import Any, Callable
 
 from fastapi import HTTPException, Request
-from fastapi.responses import JSONResponse
 
 from bakefarm.queue.machine import FarmError
 from bakefarm.store import BlobWriter, StoreUnavailable
+
+from ..problems import ProblemResponse, errors, problem
+
+__all__ = ["API", "errors", "problem", "http_error", "store_unavailable", "off_loop", "stream_body_into"]
 
 API = "/api/v1"
 LEASE_ID = r"^[0-9a-f]{32}$"
@@ -18,27 +21,17 @@ SHA256 = r"^[0-9a-f]{64}$"
 STORE_RETRY_AFTER_S = 30
 _FLUSH_BYTES = 1 << 20  # request-body bytes gathered before one write to the spool file
 
-PROBLEMS = {code: {"model": None, "description": d} for code, d in (
-    (401, "missing or unknown credentials"),
-    (403, "credentials of the wrong kind"),
-)}
-
-
 def http_error(e: FarmError) -> HTTPException:
     return HTTPException(e.status, detail=str(e), headers={"X-Error-Field": e.field} if e.field else None)
 
 
-def problem(status: int, detail: str, field: str | None = None, headers: dict | None = None) -> JSONResponse:
-    return JSONResponse(status_code=status, content={"detail": detail, "field": field}, headers=headers)
-
-
-def store_unavailable(e: StoreUnavailable) -> JSONResponse:
+def store_unavailable(e: StoreUnavailable) -> ProblemResponse:
     """507: the store is full or read-only -- nothing was stored, try again later (workers
     retry every 5xx with back-off)."""
     return problem(507, f"{e}: retry later", "store", {"Retry-After": str(STORE_RETRY_AFTER_S)})
 
 
-async def store_unavailable_handler(request: Request, exc: StoreUnavailable) -> JSONResponse:
+async def store_unavailable_handler(request: Request, exc: StoreUnavailable) -> ProblemResponse:
     return store_unavailable(exc)
 
 

@@ -10,15 +10,14 @@ import time
 
 from fastapi import APIRouter
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import JSONResponse
 from sqlalchemy import text
 
 from bakefarm import __version__
 from bakefarm.store import StoreUnavailable
 
 from ..deps import State
-from ..schemas import Health, Problem
-from .common import API, STORE_RETRY_AFTER_S, problem
+from ..schemas import Health
+from .common import API, STORE_RETRY_AFTER_S, errors, problem
 
 router = APIRouter(prefix=API, tags=["health"])
 _probe_lock = threading.Lock()
@@ -51,9 +50,7 @@ def _check_store(st) -> str | None:
         return verdict
 
 
-@router.get("/health", response_model=Health,
-            responses={503: {"model": Problem, "description": "the database or the store is unavailable "
-                                                              "(field names which)"}})
+@router.get("/health", response_model=Health, operation_id="health", responses=errors(503))
 async def health(st: State):
     why = await run_in_threadpool(_check_database, st)
     if why is not None:

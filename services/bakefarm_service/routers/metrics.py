@@ -10,7 +10,7 @@ from ..deps import State
 router = APIRouter(tags=["metrics"])
 
 
-@router.get("/metrics", response_class=PlainTextResponse,
+@router.get("/metrics", response_class=PlainTextResponse, operation_id="metrics",
             responses={200: {"content": {"text/plain": {}}, "description": "Prometheus text format"}})
 async def metrics(st: State) -> PlainTextResponse:
     body = await run_in_threadpool(generate_latest, st.metrics.registry)

@@ -15,14 +15,14 @@ answered 200 ``{"triggered": false, "ignored": "duplicate delivery <id>"}`` and 
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException, Request
+from fastapi import APIRouter, HTTPException, Request, Response
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import JSONResponse
 
 from bakefarm.vcs.webhooks import WebhookRefused, delivery_id, matches, parse_push, precheck, verify
 
 from ..logs import log
-from .common import API
+from ..schemas import VcsStatus, WebhookPublic
+from .common import API, errors, problem
 
 router = APIRouter(prefix=API + "/vcs", tags=["vcs"])
 MAX_HOOK_BYTES = 25 << 20  # GitHub caps payloads at 25 MB
@@ -35,11 +35,11 @@ def _watcher(request: Request):
     return w
 
 
-@router.post("/webhook", responses={401: {"description": "missing or wrong signature / token"},
-                                    404: {"description": "no repository is watched"},
-                                    413: {"description": "payload too large"},
-                                    422: {"description": "verified, but not the provider's JSON"}})
-async def webhook(request: Request):
+@router.post("/webhook", response_model=WebhookPublic, response_model_exclude_unset=True, operation_id="vcsWebhook",
+             responses=errors(401, 404, 413, 422, e401="missing or wrong signature / token",
+                              e404="no repository is watched", e413="payload too large",
+                              e422="verified, but not the provider's JSON"))
+async def webhook(request: Request) -> WebhookPublic | Response:
     w = _watcher(request)
     declared = request.headers.get("content-length")
     if declared is not None and (not declared.strip().isdigit() or int(declared) > MAX_HOOK_BYTES):
@@ -59,30 +59,29 @@ async def webhook(request: Request):
     if delivery is not None and not w.first_delivery(provider, delivery):
         why = f"duplicate delivery {delivery}"
         log.info(f"{provider} webhook ignored: {why}", extra={"event": "vcs_webhook_duplicate", "detail": why})
-        return {"triggered": False, "provider": provider, "ignored": why}
+        return WebhookPublic(triggered=False, provider=provider, ignored=why)
     try:
         ev = parse_push(provider, request.headers, body)
     except ValueError as e:
-        return JSONResponse(status_code=422, content={"detail": f"{provider} webhook: {e}", "field": "body"})
+        return problem(422, f"{provider} webhook: {e}", "body")
     ok, why = matches(ev, w.config)
     if not ok:
         log.info(f"{provider} webhook ignored: {why}", extra={"event": "vcs_webhook_ignored", "detail": why})
-        return {"triggered": False, "provider": provider, "ignored": why}
+        return WebhookPublic(triggered=False, provider=provider, ignored=why)
     w.trigger(f"{provider} push to {ev.branch} ({(ev.after or '')[:12]})")
-    return {"triggered": True, "provider": provider, "after": ev.after}
+    return WebhookPublic(triggered=True, provider=provider, after=ev.after)
 
 
-def _refused(request: Request, e: WebhookRefused) -> JSONResponse:
+def _refused(request: Request, e: WebhookRefused) -> Response:
     log.warning(f"webhook refused: {e}", extra={"event": "vcs_webhook_refused", "detail": str(e),
                                                 "url": request.client.host if request.client else None})
-    return JSONResponse(status_code=401, content={"detail": str(e), "field": None})
+    return problem(401, str(e))
 
 
-def _too_large(what: str) -> JSONResponse:
+def _too_large(what: str) -> Response:
     # the connection is closed: the rest of the body is never read
-    return JSONResponse(status_code=413, headers={"Connection": "close"},
-                        content={"detail": f"webhook payload too large: {what} is over {MAX_HOOK_BYTES} bytes",
-                                 "field": "body"})
+    return problem(413, f"webhook payload too large: {what} is over {MAX_HOOK_BYTES} bytes", "body",
+                   {"Connection": "close"})
 
 
 async def _bounded_body(request: Request) -> bytes | None:
@@ -95,14 +94,15 @@ async def _bounded_body(request: Request) -> bytes | None:
     return bytes(body)
 
 
-@router.get("/status")
-async def status(request: Request):
+@router.get("/status", response_model=VcsStatus, operation_id="vcsStatus",
+            responses=errors(404, e404="no repository is watched"))
+async def status(request: Request) -> VcsStatus:
     """The watcher's state: last processed commit, bakes in flight, recent check-ins and failures."""
     w = _watcher(request)
     snap = await run_in_threadpool(w.snapshot)
     c = w.config
-    return {"repo": c.display_repo, "branch": c.branch,
-            "last_commit": snap.get("last_commit"), "fetches": snap.get("fetches", 0),
-            "products": snap.get("products", {}), "groups": snap.get("groups", {}),
-            "checkins": snap.get("checkins", [])[-20:], "failures": snap.get("failures", [])[-20:],
-            "events": snap.get("events", [])[-50:]}
+    return VcsStatus(repo=c.display_repo, branch=c.branch,
+                     last_commit=snap.get("last_commit"), fetches=snap.get("fetches", 0),
+                     products=snap.get("products", {}), groups=snap.get("groups", {}),
+                     checkins=snap.get("checkins", [])[-20:], failures=snap.get("failures", [])[-20:],
+                     events=snap.get("events", [])[-50:])

@@ -8,20 +8,18 @@ import random
 from typing import Annotated
 
 from fastapi import APIRouter, Header, HTTPException, Path, Query, Request, Response
-from fastapi.responses import JSONResponse
 
+from bakefarm.farm.verify import ResultInvalid, verify_result
 from bakefarm.queue.machine import FarmError
 
 from ..deps import RegisterAuth, State, WorkerSessionAuth
 from ..logs import log
-from ..schemas import (FailureCreate, FailurePublic, HeartbeatCreate, HeartbeatPublic, LeasePublic, Problem,
+from ..schemas import (JOB_DOCUMENT, FailureCreate, FailurePublic, HeartbeatCreate, HeartbeatPublic, LeasePublic,
                        ResultPublic, WorkerCreate, WorkerPublic, WorkerSession)
 from ..state import iso
-from ..verify import ResultInvalid, verify_result
-from .common import API, LEASE_ID, SHA256, WORKER_ID, http_error
+from .common import API, LEASE_ID, SHA256, WORKER_ID, errors, http_error, problem
 
 router = APIRouter(prefix=API, tags=["workers"])
-_errors = {401: {"model": Problem}, 403: {"model": Problem}}
 JITTER = 0.2
 WorkerId = Annotated[str, Path(pattern=WORKER_ID)]
 LeaseId = Annotated[str, Path(pattern=LEASE_ID)]
@@ -32,7 +30,8 @@ def _own(caller, worker_id: str) -> None:
         raise HTTPException(403, detail="this session belongs to another worker")
 
 
-@router.post("/workers/register", status_code=201, response_model=WorkerSession, responses=_errors)
+@router.post("/workers/register", status_code=201, response_model=WorkerSession, operation_id="registerWorker",
+             responses=errors(401, 403, 422))
 async def register(body: WorkerCreate, st: State, _: RegisterAuth) -> WorkerSession:
     wid, token = await st.run(st.farm.register_worker, body.name, body.hostname, body.version, body.threads)
     log.info("worker registered", extra={"event": "worker_registered", "worker_id": wid, "worker_name": body.name,
@@ -41,7 +40,7 @@ async def register(body: WorkerCreate, st: State, _: RegisterAuth) -> WorkerSess
                          lease_seconds=st.settings.lease_seconds)
 
 
-@router.get("/workers", response_model=list[WorkerPublic])
+@router.get("/workers", response_model=list[WorkerPublic], operation_id="listWorkers")
 async def list_workers(st: State) -> list[WorkerPublic]:
     rows = await st.run(st.farm.list_workers)
     return [WorkerPublic(worker_id=r["id"], name=r["name"], hostname=r["hostname"], version=r["version"],
@@ -50,8 +49,9 @@ async def list_workers(st: State) -> list[WorkerPublic]:
             for r in rows]
 
 
-@router.post("/workers/{worker_id}/lease", response_model=LeasePublic,
-             responses={**_errors, 204: {"description": "no job came within the wait"}})
+@router.post("/workers/{worker_id}/lease", response_model=LeasePublic, operation_id="leaseJob",
+             response_model_exclude_unset=True,  # the job document's optional keys stay absent, never null
+             responses={204: {"description": "no job came within the wait"}, **errors(401, 403, 422)})
 async def lease(worker_id: WorkerId, request: Request, caller: WorkerSessionAuth,
                 wait: Annotated[float, Query(ge=0, le=60, description="long poll, seconds")] = 0.0):
     _own(caller, worker_id)
@@ -64,7 +64,8 @@ async def lease(worker_id: WorkerId, request: Request, caller: WorkerSessionAuth
         return await _lease_or_wait(st, request, worker_id, loop, start, deadline)
 
 
-async def _lease_or_wait(st, request: Request, worker_id: str, loop, start: float, deadline: float) -> Response:
+async def _lease_or_wait(st, request: Request, worker_id: str, loop, start: float,
+                         deadline: float) -> LeasePublic | Response:
     waited = False
     while True:
         ev = st.notifier.current()
@@ -76,8 +77,8 @@ async def _lease_or_wait(st, request: Request, worker_id: str, loop, start: floa
             return Response(status_code=204)
         if grant is not None:
             st.metrics.lease_wait.observe(loop.time() - start)
-            return JSONResponse({"lease_id": grant.lease_id, "lease_expiry": iso(grant.lease_expiry),
-                                 "job": grant.job})
+            return LeasePublic(lease_id=grant.lease_id, lease_expiry=iso(grant.lease_expiry),
+                               job=JOB_DOCUMENT.validate_python(grant.job))
         remaining = deadline - loop.time()
         if remaining <= 0:
             st.metrics.lease_wait.observe(loop.time() - start)
@@ -89,15 +90,16 @@ async def _lease_or_wait(st, request: Request, worker_id: str, loop, start: floa
         waited = True
 
 
-@router.post("/leases/{lease_id}/heartbeat", response_model=HeartbeatPublic,
-             responses={**_errors, 404: {"model": Problem}, 409: {"model": Problem}})
-async def heartbeat(lease_id: LeaseId, body: HeartbeatCreate, request: Request, caller: WorkerSessionAuth):
+@router.post("/leases/{lease_id}/heartbeat", response_model=HeartbeatPublic, operation_id="heartbeat",
+             responses=errors(401, 403, 404, 409, 422, e409="the worker no longer holds the lease: drop the job"))
+async def heartbeat(lease_id: LeaseId, body: HeartbeatCreate, request: Request,
+                    caller: WorkerSessionAuth) -> HeartbeatPublic:
     st = request.app.state.farm
     try:
         action, expiry = await st.run(st.farm.heartbeat, caller.worker_id, lease_id, body.done, body.total)
     except FarmError as e:
         raise http_error(e) from None
-    return JSONResponse({"action": action, "lease_expiry": iso(expiry)})
+    return HeartbeatPublic(action=action, lease_expiry=iso(expiry))
 
 
 async def _read_body(request: Request, limit: int) -> bytes:
@@ -119,10 +121,14 @@ _RESULT_BODY = {"requestBody": {"required": True, "description": "the result EXR
 
 
 @router.put("/leases/{lease_id}/result", status_code=201, response_model=ResultPublic, openapi_extra=_RESULT_BODY,
-            responses={**_errors, 200: {"model": ResultPublic, "description": "this exact result is already recorded"},
-                       404: {"model": Problem}, 409: {"model": Problem}, 422: {"model": Problem}})
-async def upload_result(lease_id: LeaseId, request: Request, caller: WorkerSessionAuth,
-                        x_content_sha256: Annotated[str, Header(pattern=SHA256)]):
+            operation_id="uploadResult",
+            responses={200: {"model": ResultPublic, "description": "this exact result is already recorded"},
+                       **errors(401, 403, 404, 409, 422, 507,
+                                e409="the worker no longer holds the lease: the result is refused",
+                                e422="the result is refused (check names the rule; the job is queued again), "
+                                     "or the request does not match the schema")})
+async def upload_result(lease_id: LeaseId, request: Request, response: Response, caller: WorkerSessionAuth,
+                        x_content_sha256: Annotated[str, Header(pattern=SHA256)]) -> ResultPublic | Response:
     st = request.app.state.farm
     try:
         data = await _read_body(request, st.settings.max_result_bytes)
@@ -135,25 +141,28 @@ async def upload_result(lease_id: LeaseId, request: Request, caller: WorkerSessi
         status, body = await st.run(_record_upload, st, caller.worker_id, lease_id, data, too_big, x_content_sha256)
     except FarmError as e:
         raise http_error(e) from None
-    if status == 201 and body.pop("assemble", None) and st.assembler is not None:
+    if isinstance(body, Response):  # refused: a problem
+        return body
+    sha, assemble = body
+    if status == 201 and assemble and st.assembler is not None:
         st.assembler.kick()
-    body.pop("assemble", None)
-    return JSONResponse(status_code=status, content=body)
+    response.status_code = status
+    return ResultPublic(sha256=sha)
 
 
 def _record_upload(st, worker_id: str, lease_id: str, data: bytes | None, too_big: ResultInvalid | None,
-                   claimed: str) -> tuple[int, dict]:
+                   claimed: str) -> tuple[int, tuple[str, bool] | Response]:
     farm = st.farm
     extra = {"lease_id": lease_id, "worker_id": worker_id}
 
-    def reject(bad: ResultInvalid) -> tuple[int, dict]:
+    def reject(bad: ResultInvalid) -> tuple[int, Response]:
         try:  # the job goes back to the queue (if the lease was still held)
             farm.fail(worker_id, lease_id, f"invalid result: {bad}", outcome="rejected")
         except FarmError as e:
             if e.status in (403, 404):
                 raise
         log.warning("result rejected", extra={**extra, "event": "result_rejected", "detail": str(bad)})
-        return 422, {"detail": f"invalid result: {bad}", "field": bad.field, "check": getattr(bad, "check", None)}
+        return 422, problem(422, f"invalid result: {bad}", bad.field, check=getattr(bad, "check", None))
 
     if too_big is not None:
         return reject(too_big)
@@ -173,12 +182,12 @@ def _record_upload(st, worker_id: str, lease_id: str, data: bytes | None, too_bi
         if e.status == 409:
             log.info("late result refused", extra={**extra, "event": "result_conflict", "sha256": sha})
         raise
-    return (200 if outcome == "identical" else 201), {"sha256": sha, "assemble": bool(assemble)}
+    return (200 if outcome == "identical" else 201), (sha, bool(assemble))
 
 
-@router.post("/leases/{lease_id}/failure", response_model=FailurePublic,
-             responses={**_errors, 404: {"model": Problem}, 409: {"model": Problem}})
-async def report_failure(lease_id: LeaseId, body: FailureCreate, st: State, caller: WorkerSessionAuth):
+@router.post("/leases/{lease_id}/failure", response_model=FailurePublic, operation_id="reportFailure",
+             responses=errors(401, 403, 404, 409, 422))
+async def report_failure(lease_id: LeaseId, body: FailureCreate, st: State, caller: WorkerSessionAuth) -> FailurePublic:
     try:
         state = await st.run(st.farm.fail, caller.worker_id, lease_id, body.message, bad_input=body.bad_input)
     except FarmError as e:
@@ -186,7 +195,8 @@ async def report_failure(lease_id: LeaseId, body: FailureCreate, st: State, call
     return FailurePublic(state=state)
 
 
-@router.post("/workers/{worker_id}/sign-off", status_code=204, responses=_errors)
+@router.post("/workers/{worker_id}/sign-off", status_code=204, operation_id="signOff",
+             responses=errors(401, 403, 422))
 async def sign_off(worker_id: WorkerId, st: State, caller: WorkerSessionAuth) -> Response:
     _own(caller, worker_id)
     await st.run(st.farm.sign_off, worker_id)
