@@ -13,7 +13,7 @@ DEMO_DIR  := out/demo
 APT_PACKAGES := glslang-tools build-essential cmake ninja-build pkg-config git python3 python3-venv python3-dev \
   libembree-dev libopenimageio-dev openimageio-tools libopenexr-dev libglm-dev libtbb-dev \
   libtinygltf-dev libtinyobjloader-dev nlohmann-json3-dev libcurl4-openssl-dev libssl-dev libgtest-dev \
-  libbenchmark-dev postgresql libllvm19 clang libclang-rt-14-dev libstb-dev
+  libbenchmark-dev postgresql libllvm19 clang libclang-rt-14-dev libstb-dev clang-format
 
 .PHONY: help setup build test test-cpp test-python demo bench bench-accuracy clean bench-placement
 
@@ -56,6 +56,14 @@ build: setup
 
 test-cpp: build
 	cd $(BUILD_DIR) && ctest --output-on-failure -j2
+
+# The worker's C++ against baker-worker/.clang-format (whitespace only: the config never sorts
+# includes, rewraps comments or splits strings). Skipped with a note where clang-format is missing.
+.PHONY: format-check-cpp
+format-check-cpp:
+	@if command -v clang-format >/dev/null; then \
+	  find baker-worker/src -name '*.cpp' -o -name '*.h' | sort | xargs clang-format --dry-run -Werror && echo "clang-format: baker-worker/src is formatted"; \
+	else echo "format-check-cpp: clang-format is not installed (make setup installs it); skipped"; fi
 
 # One pytest process per core (pytest-xdist): the farm tests wait on leases and servers as much
 # as they compute, and each process starts its own PostgreSQL cluster on its own port.
