@@ -71,7 +71,12 @@ TEST_PROCESSES ?= $(shell nproc)
 test-python: build
 	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m pytest -q -n $(TEST_PROCESSES) --durations=25 scheduler/tests tests
 
-test: test-cpp test-python fuzz-smoke
+# The import contracts of .importlinter: the core package (bakefarm) never imports the service.
+.PHONY: lint-imports
+lint-imports: setup
+	$(VENV)/bin/lint-imports --no-cache
+
+test: lint-imports test-cpp test-python fuzz-smoke
 
 # The example asset repo as a bare remote + clone, the farm (SQLite, local store, 2 workers)
 # watching it, an artist's edit pushed, exactly the affected products rebaked and checked in

@@ -1,4 +1,4 @@
-"""atheris harness: tile uploads through ``bakefarm_service.verify.verify_result``.
+"""atheris harness: tile uploads through ``bakefarm.farm.verify.verify_result``.
 
 The seeds are 8x8 tiles of each product baked by the real worker (fuzz/make_corpus.py), plus a
 truncated one and one whose second half is zeros (issue 9 row 4). Each input is verified as an
@@ -21,7 +21,7 @@ PRODUCTS = ("irradiance", "ao", "height")
 
 
 def check(data: bytes) -> None:
-    from bakefarm_service.verify import ResultInvalid, verify_result
+    from bakefarm.farm.verify import ResultInvalid, verify_result
 
     for product in PRODUCTS:
         try:
@@ -31,4 +31,4 @@ def check(data: bytes) -> None:
 
 
 if __name__ == "__main__":
-    fixture.main(check, ["bakefarm_service.verify"])
+    fixture.main(check, ["bakefarm.farm.verify"])

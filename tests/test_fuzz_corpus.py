@@ -77,7 +77,7 @@ def test_upload_whose_product_attribute_is_an_array_is_refused_not_a_500():
     """bakefarm:product read back as a uint8 array ("ao" as two bytes); ``got != product``
     compared elementwise and raised ValueError, a 500 from the upload route (the verify_exr
     harness, in its first fuzz-smoke run)."""
-    from bakefarm_service.verify import ResultInvalid, verify_result
+    from bakefarm.farm.verify import ResultInvalid, verify_result
 
     data = (FUZZ / "corpus" / "verify_exr" / "crash-product-attribute-is-an-array.exr").read_bytes()
     with pytest.raises(ResultInvalid, match="header bakefarm:product = array"):

@@ -23,7 +23,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scheduler" / "tests"))
 
 import vcskit  # noqa: E402
-from farmkit import SUBMIT_TOKEN, WORKER_TOKEN, ThreadServer, make_settings, wait_until  # noqa: E402
+from farmkit import SUBMIT_TOKEN, WORKER_TOKEN, ThreadServer, make_settings, submitter, wait_until  # noqa: E402
 from vcskit import commit_all, git, pull  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
@@ -244,6 +244,26 @@ def test_geometry_commit_bakes_every_time_of_day_and_ao_and_height(vf):
             "baked/oldtown/dusk/irradiance.exr", "baked/oldtown/noon/irradiance.exr"} <= set(files)
     assert not [f for f in files if not f.startswith("baked/oldtown/")]
     assert ("Bakefarm-Source-Commit", src) in trailers(vf.remote, c)
+
+
+def test_cli_submit_of_what_the_watcher_baked_is_a_cache_hit(vf):
+    """One inputs key (bakefarm.farm.inputs): ``bakefarm submit`` of the zone the watcher has just
+    baked for a commit, with the watcher's quality and samples, finds the watcher's bakes
+    (deduplicated, the same bake ids) and queues nothing."""
+    from bakefarm.farm_cli import submit
+
+    pull(vf.work)
+    baked = {(b["tod"], b["product"]): b["bake_id"] for b in reversed(vf.bakes())  # newest wins
+             if b["zone"] == "oldtown" and b["source"] == "commit" and b["state"] == "done"}
+    n = len(vf.bakes())
+    with submitter(vf.server.url) as client:
+        got = submit(client, vf.work / "zones" / "oldtown", "noon", ("irradiance", "ao", "height"),
+                     quality=vf.vcs.quality, samples=vf.vcs.samples, ref="artist: same inputs")
+    assert [(b["tod"], b["product"], b["deduplicated"]) for b in got] == [
+        ("noon", "irradiance", True), (None, "ao", True), (None, "height", True)]
+    assert {(b["tod"], b["product"]): b["bake_id"] for b in got} == {
+        k: baked[k] for k in (("noon", "irradiance"), (None, "ao"), (None, "height"))}
+    assert len(vf.bakes()) == n  # nothing was queued
 
 
 def test_commit_touching_nothing_relevant_bakes_nothing(vf):

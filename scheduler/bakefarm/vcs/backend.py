@@ -5,9 +5,12 @@ inputs hash) and end with a result folder in the layout of :func:`bakefarm.bake.
 (``<product>.exr``, ``previews/<product>_contact.png``, ``slices/``, ``manifest.json``), from
 which :func:`package_result` takes the files that are checked in.
 
-* :class:`FarmBackend` -- bakes are farm bakes (``source = "commit"``, ``key = inputs hash``,
-  ``source_ref = commit``), inputs go to the blob store, workers bake, the scheduler's assembler
-  assembles.  A bake whose key already has a finished, non-cancelled bake is not baked again;
+* :class:`FarmBackend` -- bakes are farm bakes (``source = "commit"``, ``source_ref = commit``),
+  inputs go to the blob store, and :func:`bakefarm.farm.submit.submit` queues them exactly as the
+  API does: the key is the one inputs key, equal to the watcher's inputs hash (checked), so a
+  bake submitted by hand with the same inputs is found and not baked again, and the other way
+  round.  Workers bake, the scheduler's assembler assembles.  A bake whose key already has a
+  bake that is not failed or cancelled is not baked again;
   superseding a bake cancels its queued jobs (:meth:`bakefarm.queue.machine.Farm.supersede_bake`)
   while leased jobs finish and their results stay in the store.
 * :class:`LocalBackend` -- ``bakefarm bake`` in a thread, results cached by inputs hash in a
@@ -47,6 +50,7 @@ class BakeRequest:
     zone_dir: Path
     quality: str
     samples: int | None = None
+    baker: str | None = None  # the baker version in the inputs hash (default: the package version)
 
 
 @dataclass
@@ -225,22 +229,23 @@ class FarmBackend:
         b = self.farm.find_bake(req.inputs_hash)
         if b is not None and b["state"] not in ("failed", "cancelled"):
             return b["id"]  # baking (or baked) already
-        from bakefarm_service.zonework import materialise, plan_bake, to_protocol
+        from ..farm.submit import BakeSpec, enqueue, prepare
 
         files = self._files(req)
         for f in files:
             if not self.store.has(f["sha256"]):
                 self.store.put_file(f["abs"], f["sha256"])
-        plain = [{k: v for k, v in f.items() if k != "abs"} for f in files]
-        zone_dir = materialise(self.store, self.zones_root, req.key.zone, plain)
-        tod = req.key.tod if req.key.product == "irradiance" else None
-        zone, lighting, jobs = plan_bake(zone_dir, tod, req.key.product, req.quality, req.samples)
-        docs = [to_protocol(j, zone, lighting) for j in jobs]
-        bake_id = self.farm.create_bake(zone=req.key.zone, tod=tod, product=req.key.product, quality=req.quality,
-                                        source="commit", source_ref=req.source_commit, samples=req.samples,
-                                        jobs=docs, key=req.inputs_hash, inputs=plain)
-        self.submitted.append(str(req.key))
-        return bake_id
+        spec = BakeSpec(zone=req.key.zone, product=req.key.product, tod=req.key.tod,
+                        files=[{"path": f["path"], "sha256": f["sha256"]} for f in files], quality=req.quality,
+                        samples=req.samples, source="commit", source_ref=req.source_commit, baker=req.baker)
+        prepared = prepare(self.store, self.zones_root, spec)
+        if prepared.key != req.inputs_hash:  # one key for the farm and the watcher (bakefarm.farm.inputs)
+            raise RuntimeError(f"{req.key}: the farm's inputs key {prepared.key[:12]} differs from the watcher's "
+                               f"inputs hash {req.inputs_hash[:12]} (a bug: report it)")
+        sub = enqueue(self.farm, self.store, prepared)
+        if not sub.deduplicated:
+            self.submitted.append(str(req.key))
+        return sub.bake_id
 
     def status(self, handle: str) -> BakeStatus:
         from bakefarm.queue.machine import NotFound

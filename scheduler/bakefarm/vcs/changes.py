@@ -1,29 +1,12 @@
 """Planning: which products a commit affects, and each product's inputs hash (docs/vcs.md).
 
 A **product** is one baked file set: ``(zone, tod, "irradiance")`` for every time of day of a
-zone, plus ``(zone, None, "ao")`` and ``(zone, None, "height")``.  Its **inputs hash** is a
-sha256 over a canonical JSON document of everything its baked bytes depend on and nothing
-else (:func:`product_inputs`):
-
-=====================================================================  ==========  ===  ======
-input                                                                  irradiance  ao   height
-=====================================================================  ==========  ===  ======
-geometry files and what they reference (content), the ``geometry`` list  yes       yes  yes
-``resolution``, ``bounds``, ``bake.seed``, ``bake.min_valid_fraction``,  yes       yes  yes
-``datum``, samples of the commit quality, baker version
-``levels``                                                               yes       yes  --
-``bake.max_bounces``, ``bake.include_direct``                            yes       --   --
-``bake.ao_radius``                                                       --        yes  --
-the lighting file and its sky map (content)                              yes       --   --
-``bake.tile_size``, other qualities' samples, comments, formatting       --        --   --
-any other ``[bake]`` setting (until it is classified here)               yes       yes  yes
-the planned jobs' ``settings`` (estimators by quality and lighting)      yes       yes  yes
-=====================================================================  ==========  ===  ======
-
-Values are the validated, defaulted ones, so writing out a default changes nothing; tiling
-never changes a bit, so ``tile_size`` affects nothing.  So a geometry change affects every time
-of day of its zone and its AO and height map, one lighting file that time of day only, and a
-zone.toml edit exactly the products whose rows above it touches.
+zone, plus ``(zone, None, "ao")`` and ``(zone, None, "height")``.  Its **inputs hash** is the
+farm's one inputs key, :func:`bakefarm.farm.inputs.inputs_key` (its module lists what it
+covers), so a bake the watcher submits and one submitted with ``bakefarm submit`` dedupe against
+each other.  A geometry change affects every time of day of its zone and its AO and height map,
+one lighting file that time of day only, and a zone.toml edit exactly the products whose
+settings it touches.
 
 :class:`Planner` turns the changed paths between two commits into affected products: only
 zones with a changed path under ``zones/<zone>/`` are looked at, and in those the products
@@ -35,8 +18,6 @@ whose hash differs from the one in its checked-in manifest.
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
 import json
 import logging
 import os
@@ -45,10 +26,9 @@ import tempfile
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
-from ..zones import (AssetError, Lighting, NAME_RE, Zone, content_hash, load_lighting, load_zone,
-                     validate_name)
+from ..farm.inputs import INPUTS_SCHEMA, default_baker_version, inputs_hash, product_inputs
+from ..zones import AssetError, NAME_RE, load_lighting, load_zone, validate_name
 from .config import TRAILER_SOURCE, VcsConfig
 from .repo import AssetRepo, parse_trailers
 
@@ -57,12 +37,6 @@ __all__ = ["ProductKey", "ProductState", "CommitPlan", "Planner", "product_input
 
 log = logging.getLogger("bakefarm.vcs")
 
-INPUTS_SCHEMA = "bakefarm.inputs/1"
-#: [bake] settings that only some products depend on (all others: every product)
-BAKE_ONLY_FOR: dict[str, set[str]] = {"ao_radius": {"ao"}, "max_bounces": {"irradiance"},
-                                      "include_direct": {"irradiance"}}
-#: [bake] settings that change no bit of any product (tiling is invisible in the results)
-BAKE_AFFECTS_NOTHING = {"tile_size"}
 PRODUCT_ORDER = {"irradiance": 0, "ao": 1, "height": 2}
 
 
@@ -71,9 +45,7 @@ def baker_version(config: VcsConfig | None = None) -> str:
     package version (the C++ baker and the scheduler are released together)."""
     if config is not None and config.baker_version:
         return config.baker_version
-    from .. import __version__
-
-    return __version__
+    return default_baker_version()
 
 
 def texture_name(product: str) -> str:
@@ -144,62 +116,6 @@ class CommitPlan:
     @property
     def empty(self) -> bool:
         return not self.products and not self.removed
-
-
-def product_inputs(zone: Zone, lighting: Lighting | None, product: str, *, quality: str,
-                   samples: int | None, baker: str) -> dict[str, Any]:
-    """The canonical document the inputs hash is taken over (see the module table)."""
-    b = zone.bake
-    n = int(samples) if samples is not None else zone.samples(quality)
-    geo_files = []
-    for g in zone.geometry:
-        geo_files.append(g.path)
-        geo_files.extend(g.deps)
-    settings: dict[str, Any] = {
-        "resolution": zone.resolution,
-        "bounds": zone.bounds.to_job(),
-        "datum": None if zone.datum is None else {"crs": zone.datum.crs, "origin": list(zone.datum.origin)},
-        "samples": n,
-    }
-    if product != "height":
-        settings["levels"] = [float(h) for h in zone.levels]
-    # [bake]: every setting counts for every product unless classified here, so a setting added
-    # to BakeSettings later re-bakes too much rather than too little
-    for f in dataclasses.fields(b):
-        if f.name in BAKE_AFFECTS_NOTHING:
-            continue
-        only = BAKE_ONLY_FOR.get(f.name)
-        if only is None or product in only:
-            v = getattr(b, f.name)
-            settings[f.name] = list(v) if isinstance(v, tuple) else v
-    # what the planned jobs tell the baker beyond the zone (estimators chosen by quality and
-    # lighting, bakefarm.estimators), minus what this product does not read
-    from ..plan import plan_jobs
-
-    job = plan_jobs(zone, lighting if product == "irradiance" else None, (product,), quality, samples=n)[0]
-    job_settings = {k: v for k, v in sorted(job.get("settings", {}).items())
-                    if k not in BAKE_AFFECTS_NOTHING and (k not in BAKE_ONLY_FOR or product in BAKE_ONLY_FOR[k])}
-    doc: dict[str, Any] = {
-        "schema": INPUTS_SCHEMA,
-        "zone": zone.name,
-        "product": product,
-        "tod": lighting.name if product == "irradiance" and lighting is not None else None,
-        "quality": quality,
-        "baker_version": baker,
-        "settings": settings,
-        "geometry": content_hash(geo_files, root=zone.root) if geo_files else None,
-        "geometry_files": [g.rel for g in zone.geometry],
-        "job_settings": job_settings,
-    }
-    if product == "irradiance":
-        if lighting is None:
-            raise ValueError("irradiance needs a lighting file")
-        doc["lighting"] = content_hash(lighting.input_files(), root=zone.root)
-    return doc
-
-
-def inputs_hash(doc: dict) -> str:
-    return hashlib.sha256(json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
 def is_farm_commit(commit, config: VcsConfig) -> bool:

@@ -19,7 +19,9 @@ One :meth:`Watcher.step`:
 
 State (the last processed commit, bakes in flight, recent check-ins and failures) is a JSON
 file written atomically after every change; all of it can be rebuilt by planning from the
-tree, which compares inputs hashes with the checked-in manifests.
+tree, which compares inputs hashes with the checked-in manifests.  A product in flight is
+:class:`bakefarm.states.ProductStage` ``baking`` or ``ready``; every change of it is checked
+against ``PRODUCT_TRANSITIONS`` (it leaves the file checked in, superseded or failed).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ..states import PRODUCT_TRANSITIONS, ProductStage
 from .backend import Backend, BakeRequest, ResultError, package_result
 from .changes import CommitPlan, Planner, ProductKey, ProductState, is_farm_commit
 from .checkin import Checkin, CheckinOutcome, ProductResult
@@ -43,6 +46,8 @@ from .repo import AssetRepo, RepoError
 __all__ = ["Watcher", "STATE_SCHEMA"]
 
 log = logging.getLogger("bakefarm.vcs")
+P = ProductStage
+_move = PRODUCT_TRANSITIONS.check
 
 STATE_SCHEMA = "bakefarm.vcs-state/1"
 _KEEP = 50  # recent check-ins / failures / events kept in the state
@@ -92,12 +97,28 @@ class Watcher:
                     base = self._empty()
                     base.update(doc)
                     base["repo"] = self.config.display_repo  # never the credentials of the URL
+                    base["products"] = self._stages(p, base.get("products") or {})
                     return base
                 log.warning(f"{p}: state of another repository or branch: starting afresh",
                             extra={"event": "vcs_state_reset"})
             except (OSError, ValueError) as e:
                 log.warning(f"{p}: unreadable state ({e}): starting afresh", extra={"event": "vcs_state_reset"})
         return self._empty()
+
+    @staticmethod
+    def _stages(path: Path, products: dict) -> dict:
+        """The products in flight of a loaded state, their ``state`` as ProductStage; an entry
+        in no stored stage (a hand-edited file) is dropped with a warning (planning from the
+        tree finds what it missed)."""
+        out = {}
+        for k, e in products.items():
+            stage = e.get("state") if isinstance(e, dict) else None
+            if stage in (P.BAKING, P.READY):
+                out[k] = dict(e, state=P(stage))
+            else:
+                log.warning(f"{path}: product {k} in unknown state {stage!r}: dropped",
+                            extra={"event": "vcs_state_reset"})
+        return out
 
     def _save(self) -> None:
         with self._deliveries_lock:
@@ -252,7 +273,7 @@ class Watcher:
             k = str(key)
             prev = products.get(k)
             if prev is not None:
-                if st.ok and prev.get("inputs_hash") == st.inputs_hash and prev["state"] in ("baking", "ready"):
+                if st.ok and prev.get("inputs_hash") == st.inputs_hash and prev["state"] in (P.BAKING, P.READY):
                     continue  # the same inputs are already on their way
                 self._supersede(k, sha, "a newer commit changed its inputs")
             if not st.ok:
@@ -264,13 +285,13 @@ class Watcher:
                             product=k, commit=sha)
                 continue
             req = self._request(sha, key, st)
-            entry = {"inputs_hash": st.inputs_hash, "source_commit": sha, "state": "baking", "handle": None,
+            entry = {"inputs_hash": st.inputs_hash, "source_commit": sha, "state": _move(None, P.BAKING), "handle": None,
                      "message": "", "cached": False, "submitted_at": self.clock(), "inputs": st.doc,
                      "zone_tree": st.zone_tree}
             try:
                 handle = self.backend.cached(req)
                 if handle is not None:
-                    entry.update(state="ready", handle=handle, cached=True, ready_at=self.clock())
+                    entry.update(state=_move(None, P.READY), handle=handle, cached=True, ready_at=self.clock())
                     cache_n += 1
                     self._event("info", f"{key}: inputs {st.inputs_hash[:12]} were baked before: "
                                         "checking in the cached result", "vcs_cached", product=k, commit=sha)
@@ -300,16 +321,18 @@ class Watcher:
     def _request(self, sha: str, key: ProductKey, st: ProductState) -> BakeRequest:
         zone_dir = self.planner.materialise_tree(st.zone_tree, key.zone) if st.zone_tree else \
             self.planner.materialise(sha, key.zone)
-        return BakeRequest(key, st.inputs_hash, sha, zone_dir, self.config.quality, self.config.samples)
+        return BakeRequest(key, st.inputs_hash, sha, zone_dir, self.config.quality, self.config.samples,
+                           baker=self.planner.baker)
 
     def _supersede(self, k: str, by: str, why: str) -> None:
         prev = self.state["products"].pop(k, None)
         if prev is None:
             return
+        _move(prev["state"], P.SUPERSEDED)
         g = self.state["groups"].get(prev["source_commit"])
         if g is not None and k in g["keys"]:
             g["keys"].remove(k)
-        if prev["state"] == "baking" and prev.get("handle"):
+        if prev["state"] == P.BAKING and prev.get("handle"):
             try:
                 self.backend.supersede(prev["handle"], by)
             except Exception as e:  # pragma: no cover - best effort
@@ -332,24 +355,25 @@ class Watcher:
     def _poll(self) -> None:
         products = self.state["products"]
         for k, e in list(products.items()):
-            if e["state"] != "baking":
+            if e["state"] != P.BAKING:
                 continue
             st = self.backend.status(e["handle"])
             if st.state == "running":
                 continue
             if st.state == "done":
-                e.update(state="ready", ready_at=self.clock(), timings=st.timings)
+                e.update(state=_move(e["state"], P.READY), ready_at=self.clock(), timings=st.timings)
                 self._event("info", f"{k}: baked ({e['handle']})", "vcs_baked", product=k, bake_id=e["handle"])
             elif st.state == "lost":
                 key = ProductKey.parse(k)
                 cur = self.planner.zone_products(e["source_commit"], key.zone).get(key)
-                if cur is None or not cur.ok:
-                    products.pop(k)
+                if cur is None or not cur.ok:  # gone or invalid at its commit: nothing to bake
+                    _move(products.pop(k)["state"], P.SUPERSEDED)
                     continue
+                e["state"] = _move(e["state"], P.BAKING)
                 e["handle"] = self.backend.submit(self._request(e["source_commit"], key, cur))
                 self._event("warning", f"{k}: bake lost ({st.message}): submitted again", "vcs_resubmit", product=k)
             else:
-                products.pop(k)
+                _move(products.pop(k)["state"], P.FAILED)
                 g = self.state["groups"].get(e["source_commit"])
                 if g is not None and k in g["keys"]:
                     g["keys"].remove(k)
@@ -361,7 +385,7 @@ class Watcher:
         products = self.state["products"]
         for sha, g in sorted(self.state["groups"].items(), key=lambda kv: kv[1]["created_at"]):
             states = [products[k]["state"] for k in g["keys"] if k in products]
-            ready = [k for k in g["keys"] if k in products and products[k]["state"] == "ready"]
+            ready = [k for k in g["keys"] if k in products and products[k]["state"] == P.READY]
             waiting = len(states) - len(ready)
             if waiting:
                 oldest = min((products[k].get("ready_at", now) for k in ready), default=now)
@@ -372,7 +396,8 @@ class Watcher:
                 continue
             done.append(rec)
             for k in ready:
-                products.pop(k, None)
+                if k in products:
+                    _move(products.pop(k)["state"], P.CHECKED_IN)
             g["keys"] = [k for k in g["keys"] if k not in ready]
             g["removals"] = []
             if not g["keys"]:
@@ -391,7 +416,7 @@ class Watcher:
                     folder = self.backend.fetch_result(e["handle"], Path(td) / key.product / (key.tod or "_"))
                     files = package_result(key, folder)
                 except (ResultError, OSError, KeyError, ValueError) as ex:
-                    products.pop(k, None)
+                    _move(products.pop(k)["state"], P.FAILED)
                     self._fail(key, sha, f"result unusable: {ex}", None)
                     continue
                 results.append(ProductResult(key, e["inputs_hash"], sha, files, e.get("inputs") or {},

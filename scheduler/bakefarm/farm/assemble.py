@@ -1,0 +1,286 @@
+"""Assemble: a bake's done slice jobs -> stitched, filled slices and textures -> its outputs.
+
+:func:`assemble_bake` re-plans the bake from its stored inputs, checks every stored tile
+(:mod:`bakefarm.farm.verify`), stitches and fills with :func:`bakefarm.bake.write_outputs`
+exactly as ``bakefarm bake`` does, and puts every output into the blob store.
+:class:`Assembler` is the scheduler's one assembly thread over a :class:`bakefarm.queue.machine.Farm`.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Sequence
+
+from ..store import BlobStore
+from .submit import materialise, plan_bake
+
+if TYPE_CHECKING:
+    from ..queue.machine import Farm
+
+__all__ = ["TileInvalid", "assembly_dir", "clean_stale_assemblies", "disk_trouble", "assemble_bake",
+           "Assembler"]
+
+log = logging.getLogger("bakefarm.farm")
+
+
+class TileInvalid(Exception):
+    """A done job's stored result cannot be assembled (corrupt in the store, or refused by the
+    verifier): that job must be baked again."""
+
+    def __init__(self, job_name: str, message: str, *, corrupt_blob: str | None = None):
+        super().__init__(f"{job_name}: {message}")
+        self.job_name = job_name
+        self.corrupt_blob = corrupt_blob
+
+
+ASSEMBLING_PREFIX = ".assembling-"
+
+
+def assembly_dir(results_root: Path, bake_id: str) -> Path:
+    """The work folder of one assembly run: ``.assembling-<bake>-<pid>`` beside the outputs,
+    on their file system (so the final move is a rename)."""
+    return results_root / f"{ASSEMBLING_PREFIX}{bake_id}-{os.getpid()}"
+
+
+def clean_stale_assemblies(results_root: Path) -> list[Path]:
+    """Remove the work folders of assemblies whose process is gone (killed mid-assembly);
+    returns what was removed."""
+    removed = []
+    if not results_root.is_dir():
+        return removed
+    for p in results_root.iterdir():
+        if not p.name.startswith(ASSEMBLING_PREFIX) or not p.is_dir():
+            if p.name.startswith(".") and p.name.endswith(".tmp") and p.is_dir():  # the old layout
+                shutil.rmtree(p, ignore_errors=True)
+                removed.append(p)
+            continue
+        pid = p.name.rsplit("-", 1)[-1]
+        if pid.isdigit() and int(pid) != os.getpid() and not _alive(int(pid)):
+            shutil.rmtree(p, ignore_errors=True)
+            removed.append(p)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def disk_trouble(results_root: Path, store: BlobStore, need_bytes: int) -> str | None:
+    """Why assembly cannot write now, or None: the results folder read-only or with less
+    than ``need_bytes`` free, or the store refusing a write."""
+    from ..store import StoreUnavailable
+
+    try:
+        results_root.mkdir(parents=True, exist_ok=True)
+        vfs = os.statvfs(results_root)
+        if vfs.f_flag & os.ST_RDONLY:
+            return f"results folder read-only: {results_root}"
+        free = vfs.f_bavail * vfs.f_frsize
+        if free < need_bytes:
+            return f"results folder full: {results_root} ({free} bytes free, about {need_bytes} needed)"
+        fd, probe = tempfile.mkstemp(dir=results_root, prefix=".probe-")
+        try:
+            os.write(fd, b"probe")
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+            os.unlink(probe)
+    except OSError as e:
+        return f"results folder not writable: {results_root} ({e.strerror or e})"
+    try:
+        store.probe()
+    except StoreUnavailable as e:
+        return str(e)
+    return None
+
+
+def assemble_bake(bake: dict, job_rows: Sequence[dict], store: BlobStore, zones_root: Path,
+                  results_root: Path) -> dict:
+    """Stitch, fill and (when bakefarm.texture exists) assemble a finished bake into
+    ``results_root/<bake_id>``; every output also goes into the blob store.
+
+    Everything is written in :func:`assembly_dir` and renamed into place at the end, so the
+    outputs appear whole or not at all, and a killed run leaves only a folder that
+    :func:`clean_stale_assemblies` recognises.  A stored tile that cannot be used raises
+    :class:`TileInvalid` naming its job; a full or read-only disk raises OSError /
+    :class:`bakefarm.store.StoreUnavailable`."""
+    from ..bake import write_outputs
+    from ..store import BlobHashMismatch, BlobNotFound
+    from .verify import ResultInvalid, verify_result_file
+
+    files = json.loads(bake["inputs"])
+    zone_dir = materialise(store, zones_root, bake["zone"], files)
+    zone, lighting, jobs = plan_bake(zone_dir, bake["tod"], bake["product"], bake["quality"], bake["samples"],
+                                     max_jobs=None)
+    by_name = {r["name"]: r for r in job_rows}
+    if sorted(by_name) != sorted(j["job_id"] for j in jobs):
+        raise RuntimeError("the planned jobs differ from the bake's jobs in the database")
+    out = results_root / bake["id"]
+    work = assembly_dir(results_root, bake["id"])
+    shutil.rmtree(work, ignore_errors=True)
+    try:
+        tiles = work / "tiles"
+        tiles.mkdir(parents=True)
+        for j in jobs:
+            row = by_name[j["job_id"]]
+            sha = row["result_sha256"]
+            if not sha:
+                raise TileInvalid(j["job_id"], "has no result")
+            tile = tiles / f"{j['job_id']}.exr"
+            try:
+                store.get_file(sha, tile)
+            except BlobHashMismatch as e:
+                raise TileInvalid(j["job_id"], str(e), corrupt_blob=sha) from None
+            except BlobNotFound:
+                raise TileInvalid(j["job_id"], f"result {sha} is not in the store") from None
+            try:
+                verify_result_file(tile, product=row["product"], width=row["tile_w"], height=row["tile_h"],
+                                   job_id=j["job_id"])
+            except ResultInvalid as e:
+                raise TileInvalid(j["job_id"], f"result {sha}: {e}") from None
+        staged = work / "out"
+        res = write_outputs(zone, lighting, (bake["product"],), bake["quality"], jobs, tiles, staged)
+        texture_note = None
+        try:
+            from .. import texture  # mip-packed textures (docs/texture-format.md)
+        except ImportError:
+            texture = None
+            texture_note = "bakefarm.texture not available: slices only"
+        if texture is not None and not getattr(res, "textures", None):  # write_outputs did not assemble
+            try:
+                texture.assemble(staged, staged, products=[bake["product"]], previews=False)
+            except TypeError:
+                texture.assemble(staged, staged)
+        outputs = []
+        for p in sorted(q for q in staged.rglob("*") if q.is_file()):
+            sha = store.put_file(p)
+            outputs.append({"path": p.relative_to(staged).as_posix(), "sha256": sha, "size": p.stat().st_size})
+        if out.exists():  # an earlier assembly of this bake: moved aside, then replaced by a rename
+            os.replace(out, work / "previous")
+        os.replace(staged, out)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return {"dir": str(out), "outputs": outputs, "note": texture_note}
+
+
+class Assembler:
+    """One thread that assembles finished bakes (and, after a restart, the ones left half done).
+
+    A full or read-only disk (results folder or store) does not fail the bake: it stays
+    ``assembling`` with a message saying why and when the next try is, and is retried with a
+    doubling wait (``retry_s`` .. ``retry_max_s``).  A stored tile that cannot be assembled
+    sends its job back to the queue.  At start, the work folders of assemblies killed by an
+    earlier run are removed."""
+
+    def __init__(self, farm: "Farm", store: BlobStore, zones_root: Path, results_root: Path, *,
+                 retry_s: float = 5.0, retry_max_s: float = 300.0):
+        self.farm = farm
+        self.store = store
+        self.zones_root = Path(zones_root)
+        self.results_root = Path(results_root)
+        self.retry_s = retry_s
+        self.retry_max_s = retry_max_s
+        self._kick = threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="bakefarm-assembler", daemon=True)
+        self._retry: dict[str, tuple[float, float]] = {}  # bake id -> (monotonic time of next try, wait)
+
+    def start(self) -> None:
+        for p in clean_stale_assemblies(self.results_root):
+            log.warning("removed the work folder of an interrupted assembly",
+                        extra={"event": "assembly_cleaned", "path": str(p)})
+        self._thread.start()
+        self.kick()
+
+    def kick(self) -> None:
+        self._kick.set()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._kick.set()
+        self._thread.join(timeout=30)
+
+    def _timeout(self) -> float:
+        if not self._retry:
+            return 5.0
+        return max(0.05, min(5.0, min(t for t, _ in self._retry.values()) - time.monotonic()))
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            self._kick.wait(timeout=self._timeout())
+            self._kick.clear()
+            try:
+                ids = self.farm.bakes_to_assemble()
+            except Exception:  # pragma: no cover - database away: try later
+                log.exception("cannot list bakes to assemble", extra={"event": "assembly_error"})
+                continue
+            self._retry = {k: v for k, v in self._retry.items() if k in ids}
+            for bake_id in ids:
+                if self._stop.is_set():
+                    return
+                due = self._retry.get(bake_id)
+                if due is not None and due[0] > time.monotonic():
+                    continue
+                self._assemble(bake_id)
+
+    def _assemble(self, bake_id: str) -> None:
+        from ..store import storage_failure
+
+        farm = self.farm
+        jobs: list[dict] = []
+        try:
+            bake = farm.bake_row(bake_id)
+            jobs = farm.jobs(bake_id)
+            result = assemble_bake(bake, jobs, self.store, self.zones_root, self.results_root)
+            farm.finish_assembly(bake_id, result)
+            self._retry.pop(bake_id, None)
+            log.info("bake assembled", extra={"event": "bake_assembled", "bake_id": bake_id, "path": result["dir"]})
+            return
+        except TileInvalid as e:
+            self._retry.pop(bake_id, None)
+            try:
+                if e.corrupt_blob:  # a re-upload of the same bytes must not meet the corrupt copy
+                    self.store.delete(e.corrupt_blob)
+                state = farm.reopen_job(bake_id, e.job_name, str(e))
+                log.warning("assembly refused a stored result: the job is baked again",
+                            extra={"event": "assembly_requeued", "bake_id": bake_id, "job_id": e.job_name,
+                                   "detail": str(e), "state": state})
+            except Exception:  # pragma: no cover - database away: the next round retries
+                log.exception("cannot requeue", extra={"event": "assembly_error", "bake_id": bake_id})
+            return
+        except Exception as e:
+            error = e
+        # room to copy the tiles and write slices and textures of about their size, with a margin
+        need = sum(int(j.get("result_size") or 0) for j in jobs) * 4 + (16 << 20)
+        failure = storage_failure(error)
+        why = str(failure) if failure is not None else disk_trouble(self.results_root, self.store, need)
+        if why is None:
+            log.error("assembly failed", exc_info=error, extra={"event": "assembly_failed", "bake_id": bake_id})
+            self._retry.pop(bake_id, None)
+            try:
+                farm.finish_assembly(bake_id, None, error=f"{type(error).__name__}: {error}")
+            except Exception:  # pragma: no cover
+                pass
+            return
+        _, wait = self._retry.get(bake_id, (0.0, 0.0))
+        wait = min(self.retry_max_s, wait * 2 if wait else self.retry_s)
+        self._retry[bake_id] = (time.monotonic() + wait, wait)
+        message = f"assembly waiting: {why}; retrying in {wait:g} s (the done jobs are kept)"
+        log.warning("assembly deferred", extra={"event": "assembly_deferred", "bake_id": bake_id, "detail": message})
+        try:
+            farm.defer_assembly(bake_id, message)
+        except Exception:  # pragma: no cover - database away too
+            pass
