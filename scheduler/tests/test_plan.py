@@ -9,63 +9,22 @@ from pathlib import Path
 import jsonschema
 import numpy as np
 import pytest
+import yaml
 
+from bakefarm.farm.submit import to_protocol
 from bakefarm.plan import group_jobs, job_id, parse_products, plan_jobs, read_jobs, tiles_for, write_jobs
 from bakefarm.zones import load_lighting, load_zone
 
 import zonekit
 
-VEC3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
-JOB_SCHEMA = {
-    "type": "object",
-    "required": ["schema", "job_id", "zone", "product", "level", "tile", "samples", "seed", "settings"],
-    "additionalProperties": False,
-    "properties": {
-        "schema": {"const": "bakefarm.job/1"},
-        "job_id": {"type": "string", "pattern": "^[a-z0-9][a-z0-9_-]*-[a-z0-9_-]+-(irradiance|ao|height)-L[0-9]+-T[0-9]+_[0-9]+$"},
-        "zone": {
-            "type": "object", "additionalProperties": False,
-            "required": ["name", "bounds", "resolution", "levels", "geometry"],
-            "properties": {
-                "name": {"type": "string"},
-                "bounds": {"type": "object", "required": ["x0", "z0", "x1", "z1"], "additionalProperties": False,
-                           "properties": {k: {"type": "number"} for k in ("x0", "z0", "x1", "z1")}},
-                "resolution": {"type": "integer"},
-                "levels": {"type": "array", "items": {"type": "number"}, "minItems": 1},
-                "geometry": {"type": "array", "items": {
-                    "type": "object", "required": ["path", "sha256"], "additionalProperties": False,
-                    "properties": {"path": {"type": "string"}, "sha256": {"type": "string", "pattern": "^[0-9a-f]{64}$"}}}},
-            },
-        },
-        "lighting": {
-            "type": "object", "additionalProperties": False, "required": ["sky"],
-            "properties": {
-                "sun": {"type": "object", "additionalProperties": False,
-                        "required": ["direction", "irradiance", "angular_radius"],
-                        "properties": {"direction": VEC3, "irradiance": VEC3, "angular_radius": {"type": "number"}}},
-                "sky": {"type": "object", "required": ["type"]},
-                "point_lights": {"type": "array", "items": {
-                    "type": "object", "additionalProperties": False, "required": ["position", "intensity"],
-                    "properties": {"position": VEC3, "intensity": VEC3}}},
-                "spot_lights": {"type": "array", "items": {
-                    "type": "object", "additionalProperties": False,
-                    "required": ["position", "direction", "intensity", "cos_outer", "cos_inner"],
-                    "properties": {"position": VEC3, "direction": VEC3, "intensity": VEC3,
-                                   "cos_outer": {"type": "number"}, "cos_inner": {"type": "number"}}}},
-            },
-        },
-        "product": {"enum": ["irradiance", "ao", "height"]},
-        "level": {"type": "integer", "minimum": 0},
-        "tile": {"type": "object", "additionalProperties": False, "required": ["x", "y", "width", "height"],
-                 "properties": {k: {"type": "integer", "minimum": 0} for k in ("x", "y", "width", "height")}},
-        "samples": {"type": "integer", "minimum": 1},
-        "seed": {"type": "integer", "minimum": 0},
-        "settings": {"type": "object", "additionalProperties": False,
-                     "required": ["max_bounces", "include_direct", "ao_radius"],
-                     "properties": {"max_bounces": {"type": "integer"}, "include_direct": {"type": "boolean"},
-                                    "ao_radius": {"type": "number"}}},
-    },
-}
+REPO = Path(__file__).resolve().parents[2]
+
+
+def leased_job_validator() -> jsonschema.Draft202012Validator:
+    """The job document's schema, as the protocol defines it once: services/openapi.yaml."""
+    spec = yaml.safe_load((REPO / "services" / "openapi.yaml").read_text(encoding="utf-8"))
+    root = {**spec["components"]["schemas"]["LeasePublic"]["properties"]["job"], "components": spec["components"]}
+    return jsonschema.Draft202012Validator(root)
 
 
 @pytest.fixture
@@ -108,8 +67,9 @@ def test_plan_products_levels_tiles(zone_and_light):
     assert ids[:4] == ["harbour-noon-irradiance-L0-T0_0", "harbour-noon-irradiance-L0-T1_0",
                        "harbour-noon-irradiance-L0-T0_1", "harbour-noon-irradiance-L0-T1_1"]
     assert "harbour-geom-ao-L2-T0_0" in ids and "harbour-geom-height-L0-T1_1" in ids
+    leased = leased_job_validator()
     for j in jobs:
-        jsonschema.validate(j, JOB_SCHEMA)
+        leased.validate(to_protocol(j, z, L))  # what a worker leases
         assert ("lighting" in j) == (j["product"] == "irradiance")
         assert j["samples"] == 4 and j["seed"] == 7
         assert j["settings"] == {"max_bounces": 16, "include_direct": False, "ao_radius": 5.0}

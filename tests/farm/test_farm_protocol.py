@@ -77,6 +77,66 @@ def test_openapi_yaml_matches_the_running_app(farm):
     assert committed == served, "services/openapi.yaml is stale: run .venv/bin/python -m bakefarm_service.openapi"
 
 
+OPERATION_IDS = {
+    ("post", "/api/v1/workers/register"): "registerWorker", ("get", "/api/v1/workers"): "listWorkers",
+    ("post", "/api/v1/workers/{worker_id}/lease"): "leaseJob", ("post", "/api/v1/leases/{lease_id}/heartbeat"): "heartbeat",
+    ("put", "/api/v1/leases/{lease_id}/result"): "uploadResult", ("post", "/api/v1/leases/{lease_id}/failure"): "reportFailure",
+    ("post", "/api/v1/workers/{worker_id}/sign-off"): "signOff", ("post", "/api/v1/bakes"): "createBake",
+    ("get", "/api/v1/bakes"): "listBakes", ("get", "/api/v1/bakes/{bake_id}"): "getBake",
+    ("post", "/api/v1/bakes/{bake_id}/cancel"): "cancelBake", ("get", "/api/v1/blobs/{sha256}"): "getBlob",
+    ("put", "/api/v1/blobs/{sha256}"): "putBlob", ("post", "/api/v1/blobs/missing"): "missingBlobs",
+    ("get", "/api/v1/health"): "health", ("get", "/metrics"): "metrics", ("post", "/api/v1/vcs/webhook"): "vcsWebhook",
+    ("get", "/api/v1/vcs/status"): "vcsStatus",
+}
+
+
+def _spec() -> dict:
+    return yaml.safe_load((REPO / "services" / "openapi.yaml").read_text())
+
+
+def test_every_operation_has_its_hand_chosen_camel_case_id():
+    import re
+
+    ops = {(m, p): op.get("operationId") for p, item in _spec()["paths"].items() for m, op in item.items()}
+    assert ops == OPERATION_IDS
+    for (m, p), op_id in ops.items():
+        assert re.fullmatch(r"[a-z][a-z0-9]*(?:[A-Z][a-z0-9]+)*", op_id), f"{m} {p}: {op_id} is not camelCase"
+
+
+def test_every_error_response_is_a_problem_and_the_job_document_is_closed():
+    spec = _spec()
+    for p, item in spec["paths"].items():
+        for m, op in item.items():
+            errors = {code: r for code, r in op["responses"].items() if int(code) >= 400}
+            # only the two calls without parameters or credentials cannot be refused
+            assert errors or op["operationId"] in ("listWorkers", "metrics"), f"{m} {p} documents no error response"
+            for code, r in errors.items():
+                assert r["content"] == {"application/problem+json": {"schema": {"$ref": "#/components/schemas/Problem"}}}, (m, p, code)
+    schemas = spec["components"]["schemas"]
+    assert {"title", "status", "detail"} <= set(schemas["Problem"]["required"])  # RFC 9457: type defaults to about:blank
+    assert "type" in schemas["Problem"]["properties"]
+    assert schemas["Problem"]["properties"]["detail"]["type"] == "string"
+    assert "HTTPValidationError" not in schemas
+
+    def closed(schema, where, seen=()):
+        if "$ref" in schema:
+            name = schema["$ref"].rsplit("/", 1)[1]
+            if name not in seen:
+                closed(schemas[name], name, seen + (name,))
+            return
+        if schema.get("type") == "object" or "properties" in schema:
+            assert schema.get("additionalProperties") is False, f"{where} is open"
+        for key in ("oneOf", "anyOf", "allOf"):
+            for sub in schema.get(key, []):
+                closed(sub, where, seen)
+        for k, sub in schema.get("properties", {}).items():
+            closed(sub, f"{where}.{k}", seen)
+        if "items" in schema:
+            closed(schema["items"], f"{where}[]", seen)
+
+    closed(schemas["LeasePublic"]["properties"]["job"], "job")
+
+
 def test_farm_on_an_s3_store_against_moto_mock_server(start_farm, zone, monkeypatch):
     """The whole farm with its blobs in an S3-compatible store: moto's S3 server (a *mock*
     of S3) on loopback."""
