@@ -66,10 +66,12 @@ format-check-cpp:
 	else echo "format-check-cpp: clang-format is not installed (make setup installs it); skipped"; fi
 
 # One pytest process per core (pytest-xdist): the farm tests wait on leases and servers as much
-# as they compute, and each process starts its own PostgreSQL cluster on its own port.
+# as they compute, and each process starts its own PostgreSQL cluster on its own port. The temp
+# folder is the checkout's own: pytest prunes /tmp/pytest-of-USER, which other sessions share.
 TEST_PROCESSES ?= $(shell nproc)
 test-python: build
-	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m pytest -q -n $(TEST_PROCESSES) --durations=25 scheduler/tests tests
+	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m pytest -q -n $(TEST_PROCESSES) --durations=25 \
+	  --basetemp=$(abspath build/pytest) scheduler/tests tests
 
 # The import contracts of .importlinter: the core package (bakefarm) never imports the service.
 .PHONY: lint-imports
