@@ -14,7 +14,7 @@ from __future__ import annotations
 from enum import StrEnum
 from typing import Generic, Iterable, TypeVar
 
-__all__ = ["JobState", "BakeState", "WorkerState", "AttemptOutcome", "ProductStage",
+__all__ = ["JobState", "BakeState", "WorkerState", "AttemptOutcome", "ProductStage", "BackendState",
            "Transitions", "IllegalTransition", "JOB_TRANSITIONS", "BAKE_TRANSITIONS",
            "WORKER_TRANSITIONS", "PRODUCT_TRANSITIONS", "ACTIVE_BAKE_STATES", "FINAL_BAKE_STATES"]
 
@@ -71,6 +71,16 @@ class ProductStage(StrEnum):
     CHECKED_IN = "checked_in"
     SUPERSEDED = "superseded"  # a newer commit changed its inputs, or its zone was deleted
     FAILED = "failed"  # invalid inputs, the bake failed, or its result was unusable
+
+
+class BackendState(StrEnum):
+    """What a watcher backend (bakefarm.vcs.backend) says of one of its bakes."""
+
+    RUNNING = "running"  # queued, running or assembling
+    DONE = "done"
+    FAILED = "failed"
+    CANCELLED = "cancelled"
+    LOST = "lost"  # the backend does not know it (a local backend restarted): submit again
 
 
 S = TypeVar("S", bound=StrEnum)

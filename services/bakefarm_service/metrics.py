@@ -6,6 +6,8 @@ from __future__ import annotations
 from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram
 from prometheus_client.core import GaugeMetricFamily
 
+from bakefarm.states import BakeState, JobState
+
 __all__ = ["FarmMetrics"]
 
 
@@ -16,14 +18,14 @@ class _QueueCollector:
     def collect(self):
         s = self.farm.stats()
         q = GaugeMetricFamily("bakefarm_jobs", "jobs by state", labels=["state"])
-        for state in ("queued", "leased", "done", "failed", "cancelled"):
-            q.add_metric([state], s["jobs"].get(state, 0))
+        for state in JobState:
+            q.add_metric([state.value], s["jobs"].get(state, 0))
         yield q
-        yield GaugeMetricFamily("bakefarm_queue_depth", "jobs waiting for a worker", value=s["jobs"].get("queued", 0))
-        yield GaugeMetricFamily("bakefarm_leases_active", "jobs leased right now", value=s["jobs"].get("leased", 0))
+        yield GaugeMetricFamily("bakefarm_queue_depth", "jobs waiting for a worker", value=s["jobs"].get(JobState.QUEUED, 0))
+        yield GaugeMetricFamily("bakefarm_leases_active", "jobs leased right now", value=s["jobs"].get(JobState.LEASED, 0))
         b = GaugeMetricFamily("bakefarm_bakes", "bakes by state", labels=["state"])
-        for state in ("queued", "running", "assembling", "done", "failed", "cancelled"):
-            b.add_metric([state], s["bakes"].get(state, 0))
+        for state in BakeState:
+            b.add_metric([state.value], s["bakes"].get(state, 0))
         yield b
         yield GaugeMetricFamily("bakefarm_workers", "workers online (not signed off, seen within a lease)",
                                 value=s["workers_online"])

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
+from ..states import FINAL_BAKE_STATES, AttemptOutcome, BackendState, BakeState
 from .changes import ProductKey, texture_name
 
 __all__ = ["BakeRequest", "BakeStatus", "Backend", "LocalBackend", "FarmBackend", "package_result",
@@ -55,7 +56,7 @@ class BakeRequest:
 
 @dataclass
 class BakeStatus:
-    state: str  # "running" | "done" | "failed" | "cancelled" | "lost"
+    state: BackendState
     message: str = ""
     timings: dict = field(default_factory=dict)  # created/started/jobs_done/finished (UNIX s), when known
 
@@ -150,18 +151,18 @@ class LocalBackend:
             times = dict(self._times.get(handle, {}))
         if f is None:
             if (self._dir(handle) / ".complete").is_file():
-                return BakeStatus("done", timings=times)
-            return BakeStatus("lost", "not known to this process (restarted?)")
+                return BakeStatus(BackendState.DONE, timings=times)
+            return BakeStatus(BackendState.LOST, "not known to this process (restarted?)")
         if not f.done():
-            return BakeStatus("running", timings=times)
+            return BakeStatus(BackendState.RUNNING, timings=times)
         if f.cancelled():
-            return BakeStatus("cancelled", "superseded before it started", times)
+            return BakeStatus(BackendState.CANCELLED, "superseded before it started", times)
         e = f.exception()
         if e is not None:
-            return BakeStatus("failed", str(e) or type(e).__name__, times)
+            return BakeStatus(BackendState.FAILED, str(e) or type(e).__name__, times)
         if handle in self._superseded:
-            return BakeStatus("cancelled", "superseded (its result is kept as cache)", times)
-        return BakeStatus("done", timings=times)
+            return BakeStatus(BackendState.CANCELLED, "superseded (its result is kept as cache)", times)
+        return BakeStatus(BackendState.DONE, timings=times)
 
     def supersede(self, handle: str, by: str) -> None:
         with self._lock:
@@ -194,7 +195,7 @@ class FarmBackend:
     where the service materialises submitted zones (its ``Settings.zones_path``).
     """
 
-    TERMINAL = ("done", "failed", "cancelled")
+    TERMINAL = FINAL_BAKE_STATES
 
     def __init__(self, farm, store, zones_root: Path, *, on_queued=None):
         self.farm = farm
@@ -221,13 +222,13 @@ class FarmBackend:
 
     def cached(self, req: BakeRequest) -> str | None:
         b = self.farm.find_bake(req.inputs_hash)
-        if b is not None and b["state"] == "done" and b.get("result"):
+        if b is not None and b["state"] == BakeState.DONE and b.get("result"):
             return b["id"]
         return None
 
     def submit(self, req: BakeRequest) -> str:
         b = self.farm.find_bake(req.inputs_hash)
-        if b is not None and b["state"] not in ("failed", "cancelled"):
+        if b is not None and b["state"] not in (BakeState.FAILED, BakeState.CANCELLED):
             return b["id"]  # baking (or baked) already
         from ..farm.submit import BakeSpec, enqueue, prepare
 
@@ -253,22 +254,23 @@ class FarmBackend:
         try:
             b = self.farm.bake_row(handle)
         except NotFound:
-            return BakeStatus("lost", f"no bake {handle}")
+            return BakeStatus(BackendState.LOST, f"no bake {handle}")
         times = {"created": b["created_at"], "started": b["started_at"], "finished": b["finished_at"]}
         state = b["state"]
-        if state == "done":
+        if state == BakeState.DONE:
             if b.get("assemble", True) and not b.get("result"):
-                return BakeStatus("failed", "the bake has no assembled result", times)
+                return BakeStatus(BackendState.FAILED, "the bake has no assembled result", times)
             try:
-                ends = [a["ended_at"] for a in self.farm.attempts(handle) if a["outcome"] == "done" and a["ended_at"]]
+                ends = [a["ended_at"] for a in self.farm.attempts(handle) if a["outcome"] == AttemptOutcome.DONE
+                        and a["ended_at"]]
                 if ends:
                     times["jobs_done"] = max(ends)
             except Exception:  # pragma: no cover - timings are informative only
                 pass
-            return BakeStatus("done", timings=times)
-        if state in ("failed", "cancelled"):
-            return BakeStatus(state, b.get("message") or state, times)
-        return BakeStatus("running", timings=times)
+            return BakeStatus(BackendState.DONE, timings=times)
+        if state in (BakeState.FAILED, BakeState.CANCELLED):
+            return BakeStatus(BackendState(state), b.get("message") or state, times)
+        return BakeStatus(BackendState.RUNNING, timings=times)
 
     def supersede(self, handle: str, by: str) -> None:
         from bakefarm.queue.machine import FarmError

@@ -36,7 +36,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ..states import PRODUCT_TRANSITIONS, ProductStage
+from ..states import PRODUCT_TRANSITIONS, BackendState, ProductStage
 from .backend import Backend, BakeRequest, ResultError, package_result
 from .changes import CommitPlan, Planner, ProductKey, ProductState, is_farm_commit
 from .checkin import Checkin, CheckinOutcome, ProductResult
@@ -358,12 +358,12 @@ class Watcher:
             if e["state"] != P.BAKING:
                 continue
             st = self.backend.status(e["handle"])
-            if st.state == "running":
+            if st.state == BackendState.RUNNING:
                 continue
-            if st.state == "done":
+            if st.state == BackendState.DONE:
                 e.update(state=_move(e["state"], P.READY), ready_at=self.clock(), timings=st.timings)
                 self._event("info", f"{k}: baked ({e['handle']})", "vcs_baked", product=k, bake_id=e["handle"])
-            elif st.state == "lost":
+            elif st.state == BackendState.LOST:
                 key = ProductKey.parse(k)
                 cur = self.planner.zone_products(e["source_commit"], key.zone).get(key)
                 if cur is None or not cur.ok:  # gone or invalid at its commit: nothing to bake

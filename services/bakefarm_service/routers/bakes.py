@@ -10,6 +10,7 @@ from fastapi.concurrency import run_in_threadpool
 
 from bakefarm.farm.submit import BakeSpec, ZoneInputError, enqueue, prepare
 from bakefarm.queue.machine import FarmError
+from bakefarm.states import BakeState, JobState
 from bakefarm.zones import AssetError
 
 from ..deps import State, SubmitAuth
@@ -26,14 +27,14 @@ def bake_public(r: dict, *, deduplicated: bool = False) -> BakePublic:
     p = r.get("progress") or {}
     total = p.get("rows_total") or 0
     frac = (p.get("rows_done", 0.0) / total) if total else 0.0
-    if r["state"] in ("assembling", "done"):
+    if r["state"] in (BakeState.ASSEMBLING, BakeState.DONE):
         frac = 1.0
     result = json.loads(r["result"]) if r.get("result") else None
     return BakePublic(
         bake_id=r["id"], zone=r["zone"], tod=r["tod"], product=r["product"], quality=r["quality"],
         samples=r["samples"], source=r["source"], source_ref=r["source_ref"], priority=r["priority"],
         state=r["state"], jobs=r["job_count"],
-        progress=Progress(**{k: p.get(k, 0) for k in ("queued", "leased", "done", "failed", "cancelled")},
+        progress=Progress(**{k.value: p.get(k, 0) for k in JobState},
                           fraction=round(min(1.0, frac), 6)),
         created_at=iso(r["created_at"]), started_at=iso(r["started_at"]), finished_at=iso(r["finished_at"]),
         message=r["message"], deduplicated=deduplicated, result_dir=result["dir"] if result else None)
