@@ -8,11 +8,12 @@ import secrets
 import threading
 import time
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 from sqlalchemy.engine import Connection, Engine
 from sqlalchemy.exc import IntegrityError
 
+from ..states import AttemptOutcome, JobState
 from .errors import FarmError, _Deferred
 
 __all__ = ["FarmConfig", "LeaseGrant", "FarmBase", "token_hash"]
@@ -135,4 +136,27 @@ class FarmBase:
         if box:
             raise box[0]
         return out
+
+    # ------------------------------------------------------------------ across concepts
+    # What one concept module uses of another (Farm puts them together; these only name the
+    # dependencies: the concept's own method comes first in Farm's MRO).
+    def _touch(self, conn: Connection, worker_id: str, now: float) -> None:  # workers
+        raise NotImplementedError
+
+    def _end_attempt(self, conn: Connection, events: list, job: Any, outcome: AttemptOutcome, message: str,
+                     now: float) -> JobState:  # leases
+        raise NotImplementedError
+
+    def _fail_job(self, conn: Connection, events: list, job_id: int, bake_id: str, text: str, now: float,
+                  fields: dict) -> bool:  # bakes
+        raise NotImplementedError
+
+    def _check_outage(self, now: float) -> None:  # sweeps
+        raise NotImplementedError
+
+    def _fail_stuck(self, conn: Connection, events: list, now: float, bake_id: str | None = None) -> int:  # sweeps
+        raise NotImplementedError
+
+    def bake(self, bake_id: str) -> dict:  # reads
+        raise NotImplementedError
 
