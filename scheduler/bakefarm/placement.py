@@ -40,7 +40,6 @@ schedules with real bakes by ``python -m bakefarm_tools.placement_study`` (docs/
 from __future__ import annotations
 
 import math
-import struct
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -85,141 +84,21 @@ class Geometry:
     triangles: np.ndarray  # (T, 3, 3) float64 world positions
 
 
-def _node_matrix(node) -> np.ndarray:
-    if node.matrix:
-        return np.asarray(node.matrix, np.float64).reshape(4, 4).T  # glTF is column-major
-    m = np.eye(4)
-    if node.scale:
-        m = m @ np.diag([*node.scale, 1.0])
-    if node.rotation:
-        x, y, z, w = node.rotation
-        r = np.array([
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ])
-        rm = np.eye(4)
-        rm[:3, :3] = r
-        m = rm @ m
-    if node.translation:
-        t = np.eye(4)
-        t[:3, 3] = node.translation
-        m = t @ m
-    return m
-
-
-_COMPONENTS = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
-_NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
-
-
-def _accessor(gltf, data_of, index: int) -> np.ndarray:
-    acc = gltf.accessors[index]
-    n = _NCOMP[acc.type]
-    dt = np.dtype(_COMPONENTS[acc.componentType])
-    if acc.bufferView is None:
-        return np.zeros((acc.count, n), dt)
-    bv = gltf.bufferViews[acc.bufferView]
-    buf = data_of(bv.buffer)
-    start = (bv.byteOffset or 0) + (acc.byteOffset or 0)
-    stride = bv.byteStride or n * dt.itemsize
-    if stride == n * dt.itemsize:
-        return np.frombuffer(buf, dt, acc.count * n, start).reshape(acc.count, n)
-    rows = np.lib.stride_tricks.as_strided(
-        np.frombuffer(buf, np.uint8, len(buf) - start, start), (acc.count, n * dt.itemsize), (stride, 1))
-    return np.ascontiguousarray(rows).view(dt).reshape(acc.count, n)
-
-
-def _gltf_triangles(path: Path) -> list[np.ndarray]:
-    import pygltflib
-
-    gltf = pygltflib.GLTF2().load(str(path))
-    blob = gltf.binary_blob() if path.suffix.lower() == ".glb" else None
-    cache: dict[int, bytes] = {}
-
-    def data_of(i: int) -> bytes:
-        if i not in cache:
-            b = gltf.buffers[i]
-            if b.uri is None:
-                cache[i] = blob or b""
-            elif b.uri.startswith("data:"):
-                import base64
-
-                cache[i] = base64.b64decode(b.uri.split(",", 1)[1])
-            else:
-                import urllib.parse
-
-                cache[i] = (path.parent / urllib.parse.unquote(b.uri)).read_bytes()
-        return cache[i]
-
-    out: list[np.ndarray] = []
-    scene = gltf.scenes[gltf.scene or 0] if gltf.scenes else None
-    roots = list(scene.nodes) if scene else list(range(len(gltf.nodes)))
-    stack = [(i, np.eye(4), 0) for i in roots]
-    while stack:
-        i, parent, depth = stack.pop()
-        if depth > 64:  # as the worker: a cycle would never end
-            raise ValueError(f"nodes[{i}]: node hierarchy deeper than 64 (a cycle?)")
-        node = gltf.nodes[i]
-        m = parent @ _node_matrix(node)
-        for c in node.children or []:
-            stack.append((c, m, depth + 1))
-        if node.mesh is None:
-            continue
-        for prim in gltf.meshes[node.mesh].primitives:
-            if prim.mode not in (None, 4) or prim.attributes.POSITION is None:
-                continue
-            pos_acc = gltf.accessors[prim.attributes.POSITION]
-            if pos_acc.type != "VEC3" or pos_acc.componentType != 5126:
-                raise ValueError(f"meshes[{node.mesh}]: POSITION must be a float VEC3 accessor")
-            pos = _accessor(gltf, data_of, prim.attributes.POSITION).astype(np.float64)
-            idx = (_accessor(gltf, data_of, prim.indices).astype(np.int64).ravel()
-                   if prim.indices is not None else np.arange(len(pos)))
-            idx = idx[: len(idx) // 3 * 3]
-            if not len(idx) or idx.max() >= len(pos):
-                continue
-            world = pos @ m[:3, :3].T + m[:3, 3]
-            out.append(world[idx].reshape(-1, 3, 3))
-    return out
-
-
-def _obj_triangles(path: Path) -> list[np.ndarray]:
-    verts: list[list[float]] = []
-    tris: list[tuple[int, int, int]] = []
-    for line in path.read_text(encoding="utf-8", errors="replace").splitlines():
-        parts = line.split()
-        if not parts:
-            continue
-        if parts[0] == "v" and len(parts) >= 4:
-            verts.append([float(parts[1]), float(parts[2]), float(parts[3])])
-        elif parts[0] == "f" and len(parts) >= 4:
-            ids = []
-            for p in parts[1:]:
-                i = int(p.split("/")[0])
-                ids.append(i - 1 if i > 0 else len(verts) + i)
-            for a in range(1, len(ids) - 1):
-                tris.append((ids[0], ids[a], ids[a + 1]))
-    if not tris:
-        return []
-    v = np.asarray(verts, np.float64)
-    return [v[np.asarray(tris)]]
-
-
 def read_triangles(paths: Iterable[Path | str]) -> Geometry:
-    """Every triangle of the files (glTF 2.0 / GLB with node transforms, OBJ), finite only.
-
-    A file that cannot be read raises AssetError naming it (field "geometry").
-    """
+    """Every triangle of the files (:mod:`bakefarm.mesh_reader`: glTF 2.0 / GLB with node
+    transforms, OBJ), finite only.  A file that cannot be read raises AssetError naming it
+    (field "geometry")."""
+    from .mesh_reader import read_geometry
     from .zones import AssetError
 
     parts: list[np.ndarray] = []
     for p in paths:
         p = Path(p)
         try:
-            parts += _obj_triangles(p) if p.suffix.lower() == ".obj" else _gltf_triangles(p)
-        except (ValueError, KeyError, IndexError, TypeError, AttributeError, OverflowError, MemoryError,
-                struct.error, OSError) as e:  # what malformed content raises in pygltflib and numpy
-            raise AssetError(p, "geometry", f"cannot be read for levels = \"auto\" "
-                                            f"({type(e).__name__}: {e})") from None
+            parts += [g.triangles for g in read_geometry([p])]
+        except (ValueError, MemoryError, OSError) as e:  # MeshReadError names the element or line
+            why = getattr(e, "detail", None) or f"{type(e).__name__}: {e}"
+            raise AssetError(p, "geometry", f'cannot be read for levels = "auto" ({why})') from None
     tris = np.concatenate(parts) if parts else np.zeros((0, 3, 3))
     tris = tris[np.isfinite(tris).all(axis=(1, 2))]
     return Geometry(tris)
