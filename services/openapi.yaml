@@ -24,6 +24,12 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/WorkerSession'
+        '400':
+          description: the body cannot be parsed as its content type says (not JSON)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '401':
           description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
           content:
@@ -145,6 +151,12 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/HeartbeatPublic'
+        '400':
+          description: the body cannot be parsed as its content type says (not JSON)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '401':
           description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
           content:
@@ -291,6 +303,12 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/FailurePublic'
+        '400':
+          description: the body cannot be parsed as its content type says (not JSON)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '401':
           description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
           content:
@@ -388,6 +406,12 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/BakePublic'
+        '400':
+          description: the body cannot be parsed as its content type says (not JSON)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '401':
           description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
           content:
@@ -689,6 +713,12 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/BlobMissing'
+        '400':
+          description: the body cannot be parsed as its content type says (not JSON)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '401':
           description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
           content:

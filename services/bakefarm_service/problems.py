@@ -27,6 +27,7 @@ _RETRY_AFTER = {"Retry-After": {"description": "seconds to wait before trying ag
                                 "schema": {"type": "integer"}}}
 # What each error status means on this API (docs/protocol.md); a route may say more.
 MEANING = {
+    400: "the body cannot be parsed as its content type says (not JSON)",
     401: "missing or unknown credentials (WWW-Authenticate: Bearer)",
     403: "credentials of the wrong kind, or another worker's lease or session",
     404: "no such thing",

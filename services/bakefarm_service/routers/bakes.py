@@ -47,7 +47,7 @@ def _unprocessable(detail: str, field: str | None) -> Response:
 @router.post("/bakes", status_code=201, response_model=BakePublic, operation_id="createBake",
              responses={200: {"model": BakePublic, "description": "identical inputs were baked or are baking: "
                                                                   "that bake"},
-                        **errors(401, 403, 422, 507,
+                        **errors(400, 401, 403, 422, 507,
                                  e422="bad zone input, or more jobs than max_jobs_per_bake (field names the zone "
                                       "file's bake.tile_size), or the request does not match the schema")})
 async def create_bake(body: BakeCreate, st: State, caller: SubmitAuth, response: Response) -> BakePublic | Response:

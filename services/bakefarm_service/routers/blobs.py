@@ -82,6 +82,6 @@ async def put_blob(sha256: Sha, request: Request, response: Response, st: State,
 
 
 @router.post("/blobs/missing", response_model=BlobMissing, operation_id="missingBlobs",
-             responses=errors(401, 403, 422))
+             responses=errors(400, 401, 403, 422))
 async def missing_blobs(body: BlobQuery, st: State, _: SubmitAuth) -> BlobMissing:
     return BlobMissing(missing=await run_in_threadpool(st.store.missing, body.sha256))

@@ -31,7 +31,7 @@ def _own(caller, worker_id: str) -> None:
 
 
 @router.post("/workers/register", status_code=201, response_model=WorkerSession, operation_id="registerWorker",
-             responses=errors(401, 403, 422))
+             responses=errors(400, 401, 403, 422))
 async def register(body: WorkerCreate, st: State, _: RegisterAuth) -> WorkerSession:
     wid, token = await st.run(st.farm.register_worker, body.name, body.hostname, body.version, body.threads)
     log.info("worker registered", extra={"event": "worker_registered", "worker_id": wid, "worker_name": body.name,
@@ -91,7 +91,7 @@ async def _lease_or_wait(st, request: Request, worker_id: str, loop, start: floa
 
 
 @router.post("/leases/{lease_id}/heartbeat", response_model=HeartbeatPublic, operation_id="heartbeat",
-             responses=errors(401, 403, 404, 409, 422, e409="the worker no longer holds the lease: drop the job"))
+             responses=errors(400, 401, 403, 404, 409, 422, e409="the worker no longer holds the lease: drop the job"))
 async def heartbeat(lease_id: LeaseId, body: HeartbeatCreate, request: Request,
                     caller: WorkerSessionAuth) -> HeartbeatPublic:
     st = request.app.state.farm
@@ -186,7 +186,7 @@ def _record_upload(st, worker_id: str, lease_id: str, data: bytes | None, too_bi
 
 
 @router.post("/leases/{lease_id}/failure", response_model=FailurePublic, operation_id="reportFailure",
-             responses=errors(401, 403, 404, 409, 422))
+             responses=errors(400, 401, 403, 404, 409, 422))
 async def report_failure(lease_id: LeaseId, body: FailureCreate, st: State, caller: WorkerSessionAuth) -> FailurePublic:
     try:
         state = await st.run(st.farm.fail, caller.worker_id, lease_id, body.message, bad_input=body.bad_input)
