@@ -79,8 +79,10 @@ def test_openapi_yaml_matches_the_running_app(farm):
 
 OPERATION_IDS = {
     ("post", "/api/v1/workers/register"): "registerWorker", ("get", "/api/v1/workers"): "listWorkers",
-    ("post", "/api/v1/workers/{worker_id}/lease"): "leaseJob", ("post", "/api/v1/leases/{lease_id}/heartbeat"): "heartbeat",
-    ("put", "/api/v1/leases/{lease_id}/result"): "uploadResult", ("post", "/api/v1/leases/{lease_id}/failure"): "reportFailure",
+    ("post", "/api/v1/workers/{worker_id}/lease"): "leaseJob",
+    ("post", "/api/v1/leases/{lease_id}/heartbeat"): "heartbeat",
+    ("put", "/api/v1/leases/{lease_id}/result"): "uploadResult",
+    ("post", "/api/v1/leases/{lease_id}/failure"): "reportFailure",
     ("post", "/api/v1/workers/{worker_id}/sign-off"): "signOff", ("post", "/api/v1/bakes"): "createBake",
     ("get", "/api/v1/bakes"): "listBakes", ("get", "/api/v1/bakes/{bake_id}"): "getBake",
     ("post", "/api/v1/bakes/{bake_id}/cancel"): "cancelBake", ("get", "/api/v1/blobs/{sha256}"): "getBlob",
@@ -111,9 +113,11 @@ def test_every_error_response_is_a_problem_and_the_job_document_is_closed():
             # only the two calls without parameters or credentials cannot be refused
             assert errors or op["operationId"] in ("listWorkers", "metrics"), f"{m} {p} documents no error response"
             for code, r in errors.items():
-                assert r["content"] == {"application/problem+json": {"schema": {"$ref": "#/components/schemas/Problem"}}}, (m, p, code)
+                problem = {"schema": {"$ref": "#/components/schemas/Problem"}}
+                assert r["content"] == {"application/problem+json": problem}, (m, p, code)
     schemas = spec["components"]["schemas"]
-    assert {"title", "status", "detail"} <= set(schemas["Problem"]["required"])  # RFC 9457: type defaults to about:blank
+    # RFC 9457: type may be left out (it means about:blank)
+    assert {"title", "status", "detail"} <= set(schemas["Problem"]["required"])
     assert "type" in schemas["Problem"]["properties"]
     assert schemas["Problem"]["properties"]["detail"]["type"] == "string"
     assert "HTTPValidationError" not in schemas

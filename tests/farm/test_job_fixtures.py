@@ -34,7 +34,8 @@ def test_fixtures_are_generated_from_the_checked_in_spec():
 
 def test_fixtures_cover_each_product_each_sky_and_each_enum_value():
     names = set(_fixtures())
-    assert {f"{p}-{kind}.json" for p in ("irradiance", "ao", "height") for kind in ("required", "all-optional")} <= names
+    products = ("irradiance", "ao", "height")
+    assert {f"{p}-{kind}.json" for p in products for kind in ("required", "all-optional")} <= names
     assert {"sky-constant.json", "sky-gradient.json", "sky-envmap.json", "estimator-path.json", "estimator-cache.json",
             "sampler-sobol.json", "sampler-random.json"} <= names
     required = _fixtures()["ao-required.json"]
@@ -112,8 +113,8 @@ def test_the_real_worker_leases_reads_and_bakes_every_fixture(start_farm, tmp_pa
             zone=job["zone"]["name"], tod="noon" if job["product"] == "irradiance" else None, product=job["product"],
             quality="preview", source="artist", jobs=[job], key=f"{i:064x}", assemble=False)
     log = open(tmp_path / "worker.log", "wb")
-    proc = subprocess.Popen([str(worker_exe), "run", "--server", farm.url, "--token", WORKER_TOKEN, "--name", "fixtures",
-                             "--cache", str(tmp_path / "cache"), "--threads", "1", "--wait", "2"],
+    proc = subprocess.Popen([str(worker_exe), "run", "--server", farm.url, "--token", WORKER_TOKEN,
+                             "--name", "fixtures", "--cache", str(tmp_path / "cache"), "--threads", "1", "--wait", "2"],
                             stdout=log, stderr=subprocess.STDOUT)
     try:
         def finished():
@@ -132,4 +133,5 @@ def test_the_real_worker_leases_reads_and_bakes_every_fixture(start_farm, tmp_pa
             proc.kill()
             proc.wait()
     failed = {k: v for k, v in final.items() if v[0] != "done"}
-    assert not failed, f"the worker refused fixtures the spec allows: {failed}\n{(tmp_path / 'worker.log').read_text()[-3000:]}"
+    log_tail = (tmp_path / "worker.log").read_text()[-3000:]
+    assert not failed, f"the worker refused fixtures the spec allows: {failed}\n{log_tail}"

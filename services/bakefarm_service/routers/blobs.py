@@ -20,7 +20,8 @@ Sha = Annotated[str, Path(pattern=SHA256, description="64 lower-case hex digits"
 
 
 @router.get("/blobs/{sha256}", response_class=StreamingResponse, operation_id="getBlob",
-            responses={200: {"content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}},
+            responses={200: {"content": {"application/octet-stream": {"schema": {"type": "string",
+                                                                                 "format": "binary"}}},
                              "description": "the blob's bytes (X-Content-SHA256 names them)"},
                        **errors(401, 404, 422, e404="no blob of that sha256")})
 async def get_blob(sha256: Sha, st: State, _: ReadAuth):
