@@ -71,6 +71,19 @@ def test_lease_job_document_names_inputs_by_hash(farm, zone):
         assert lease.lease_expiry.endswith("Z")
 
 
+def test_a_stored_job_the_schema_refuses_fails_its_bake_naming_the_field(farm):
+    """Never sent, never a 500 loop: the lease fails the job at once and leases on."""
+    doc = json.loads((REPO / "baker-worker/tests/fixtures/jobs/ao-required.json").read_text())
+    doc["settings"]["estimator"] = "magic"
+    bake_id = farm.state.farm.create_bake(zone="plaza", tod=None, product="ao", quality="preview", source="artist",
+                                          jobs=[doc], key="e" * 64, assemble=False)
+    with sim(farm) as w:
+        assert w.lease(0) is None  # 204: the only job was refused
+    d = wait_bake(farm.url, bake_id)
+    assert d["state"] == "failed"
+    assert "does not match the protocol's schema" in d["message"] and "settings.estimator" in d["message"], d
+
+
 def test_openapi_yaml_matches_the_running_app(farm):
     served = httpx.get(farm.url + "/openapi.json").json()
     committed = yaml.safe_load((REPO / "services" / "openapi.yaml").read_text())

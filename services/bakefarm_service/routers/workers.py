@@ -8,6 +8,7 @@ import random
 from typing import Annotated
 
 from fastapi import APIRouter, Header, HTTPException, Path, Query, Request, Response
+from pydantic import ValidationError
 
 from bakefarm.farm.verify import ResultInvalid, verify_result
 from bakefarm.queue.machine import FarmError
@@ -76,9 +77,13 @@ async def _lease_or_wait(st, request: Request, worker_id: str, loop, start: floa
             await st.run(st.farm.release, worker_id, grant.lease_id, "the lease's client went away")
             return Response(status_code=204)
         if grant is not None:
+            try:
+                job = JOB_DOCUMENT.validate_python(grant.job)
+            except ValidationError as e:
+                await _refuse_job(st, worker_id, grant.lease_id, e)
+                continue  # lease the next one
             st.metrics.lease_wait.observe(loop.time() - start)
-            return LeasePublic(lease_id=grant.lease_id, lease_expiry=iso(grant.lease_expiry),
-                               job=JOB_DOCUMENT.validate_python(grant.job))
+            return LeasePublic(lease_id=grant.lease_id, lease_expiry=iso(grant.lease_expiry), job=job)
         remaining = deadline - loop.time()
         if remaining <= 0:
             st.metrics.lease_wait.observe(loop.time() - start)
@@ -88,6 +93,21 @@ async def _lease_or_wait(st, request: Request, worker_id: str, loop, start: floa
         except asyncio.TimeoutError:
             pass
         waited = True
+
+
+async def _refuse_job(st, worker_id: str, lease_id: str, e: ValidationError) -> None:
+    """A stored job document the protocol's schema refuses (a scheduler bug, or a job queued by
+    an older scheduler) is never sent: the job fails at once, saying which field, instead of
+    every lease of it answering 500 for ever."""
+    first = e.errors()[0]
+    where = ".".join(str(p) for p in first["loc"])
+    why = f"the job document does not match the protocol's schema (services/openapi.yaml): {where}: {first['msg']}"
+    log.error("job document refused", extra={"event": "job_document_invalid", "lease_id": lease_id,
+                                             "worker_id": worker_id, "detail": why})
+    try:
+        await st.run(st.farm.fail, worker_id, lease_id, why, bad_input=True)
+    except FarmError:  # the lease ended meanwhile: the next lease finds the job again
+        pass
 
 
 @router.post("/leases/{lease_id}/heartbeat", response_model=HeartbeatPublic, operation_id="heartbeat",
