@@ -2,9 +2,7 @@
 #include "bake/estimators.h"
 
 #include "bake/adaptive.h"
-#include "bake/integrators.h"
-#include "bake/lights.h"
-#include "bake/radiance_cache.h"
+#include "bake/estimator_registry.h"
 #include "util/check.h"
 
 #include <tbb/blocked_range.h>
@@ -27,31 +25,9 @@ void set_ftz_daz() {
 }  // namespace
 
 TexelEstimator::TexelEstimator(const Scene& scene, const Job& job)
-    : scene_(scene), job_(job), ao_(std::make_unique<AoIntegrator>(scene, static_cast<float>(job.settings.ao_radius))) {
-  if (job.product == Product::kIrradiance) {
-    sky_ = std::make_unique<Sky>(job.lighting.sky);
-    path_ = std::make_unique<IrradianceIntegrator>(scene, job.lighting, *sky_, job.settings);
-    if (job.settings.estimator == Estimator::kCache) cache_ = shared_radiance_cache(scene, job);
-  }
-}
+    : job_(job), estimator_(make_estimator(scene, job)) {}
 
 TexelEstimator::~TexelEstimator() = default;
-
-SampleValue TexelEstimator::sample(const vec3& p, SampleStream& stream) const {
-  if (!path_) return ao_->sample(p, stream);
-  if (!cache_) return path_->sample(p, stream);
-  // Two-pass: one ray, then the cached outgoing radiance of what it hits.
-  Sample2 u = stream.next_2d();
-  vec3 w = uniform_sphere(u.u0, u.u1);
-  SurfaceHit first = scene_.intersect(p, w);
-  SampleValue out;
-  if (starts_inside(scene_, p, w, first)) return out;
-  out.valid = true;
-  vec3 L = !first.hit ? sky_->radiance(w) : first.back_face ? vec3(0) : cache_->lookup(first);
-  out.value = kPi * L;
-  if (job_.settings.include_direct) out.value += path_->direct_at_point(p, stream);
-  return out;
-}
 
 TexelStats TexelEstimator::estimate(uint64_t key, int samples, const std::function<vec3(Sample2)>& position) const {
   const BakeSettings& s = job_.settings;
@@ -61,11 +37,11 @@ TexelStats TexelEstimator::estimate(uint64_t key, int samples, const std::functi
   for (int i = 0; i < samples; ++i) {
     SampleStream stream(key, static_cast<uint32_t>(i), random);
     vec3 p = position(stream.next_2d());
-    SampleValue v = sample(p, stream);
+    SampleValue v = estimator_->sample(p, stream);
     acc.taken = i + 1;
     if (v.valid) {
       CHECK(all_finite(v.value));
-      acc.add(v.value, path_ ? luminance(v.value) : v.value.x);
+      acc.add(v.value, estimator_->watched(v.value));
     }
     if (rule.stop(acc.taken, acc.valid, acc.lum, acc.lum_sq)) break;
   }

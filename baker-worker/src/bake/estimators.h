@@ -1,7 +1,7 @@
 // estimators.h: the texel estimators selected by a job's settings (docs/job-format.md,
 // "Estimators"): the plain path tracer (the unbiased reference), the two-pass radiance-cache
-// estimator, adaptive sampling to a target relative error, centre-only samples and the
-// independent-random sampler variant. `bake_tile` runs every irradiance and AO texel through
+// estimator (both registered by name in estimator_registry.h), adaptive sampling to a target
+// relative error, centre-only samples and the independent-random sampler variant. `bake_tile` runs every irradiance and AO texel through
 // `TexelEstimator`; the `points` command estimates A at arbitrary points with the same code.
 #pragma once
 
@@ -15,12 +15,7 @@
 
 namespace bakefarm {
 
-class AoIntegrator;
-class IrradianceIntegrator;
-class RadianceCache;
-class Sky;
-struct SampleValue;
-class SampleStream;
+class SampleEstimator;
 
 // Running sums of one texel's (or point's) valid samples, in double so the order-fixed sum is
 // exact enough; `lum` tracks the channel the adaptive rule watches.
@@ -44,8 +39,9 @@ struct TexelStats {
   }
 };
 
-// One irradiance or AO job's estimator: the integrator, the sky and (for "cache") the shared
-// radiance cache, chosen by the job's settings.
+// One irradiance or AO job's estimator, the one its settings choose from the registry
+// (estimator_registry.h), with the sample loop every estimator shares: sampler streams,
+// adaptive stopping, order-fixed sums.
 class TexelEstimator {
  public:
   TexelEstimator(const Scene& scene, const Job& job);
@@ -54,13 +50,8 @@ class TexelEstimator {
   TexelStats estimate(uint64_t key, int samples, const std::function<vec3(Sample2)>& position) const;
 
  private:
-  SampleValue sample(const vec3& p, SampleStream& stream) const;
-  const Scene& scene_;
   const Job& job_;
-  std::unique_ptr<AoIntegrator> ao_;
-  std::unique_ptr<Sky> sky_;
-  std::unique_ptr<IrradianceIntegrator> path_;
-  std::shared_ptr<const RadianceCache> cache_;
+  std::unique_ptr<SampleEstimator> estimator_;
 };
 
 struct PointEstimate {

@@ -59,9 +59,9 @@ TEST(Estimators, DeterministicAcrossTilesAndThreads) {
   for (int variant = 0; variant < 3; ++variant) {
     Job job = street_job();
     if (variant == 0) job.settings.target_rel_error = 0.05;
-    if (variant == 1) job.settings.estimator = Estimator::kCache;
+    if (variant == 1) job.settings.estimator = "cache";
     if (variant == 2) {
-      job.settings.estimator = Estimator::kCache;
+      job.settings.estimator = "cache";
       job.settings.target_rel_error = 0.05;
       job.settings.sampler = SamplerKind::kRandom;
     }
@@ -92,7 +92,7 @@ TEST(Estimators, CacheMatchesTheFurnace) {
   add_box(scene, vec3(-5), vec3(5), wall, /*inward=*/true);
   scene.commit();
   Job job = make_job(Product::kIrradiance, 4.0, 16, {-3, 0, 3}, 1, 64);
-  job.settings.estimator = Estimator::kCache;
+  job.settings.estimator = "cache";
   job.settings.cache_samples = 256;
   const double expected = M_PI * le / (1.0 - rho);
   TileResult t = bake_tile(scene, job);
@@ -107,7 +107,7 @@ TEST(Estimators, CacheAndAdaptiveMatchThePathTracerOnAStreet) {
   job.samples = 256;
   TileResult path = bake_tile(scene, job);
   Job cached = job;
-  cached.settings.estimator = Estimator::kCache;
+  cached.settings.estimator = "cache";
   cached.settings.cache_cell = 0.25;
   cached.settings.cache_samples = 128;
   TileResult cache = bake_tile(scene, cached);

@@ -1,8 +1,10 @@
 // job.cpp: strict reading of the job document; every error names the field.
 #include "bake/job.h"
 
+#include "bake/estimator_registry.h"
 #include "util/check.h"
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -206,13 +208,21 @@ LightingSpec parse_lighting(Fields f, const std::string& base_dir) {
   return l;
 }
 
+// "a, b or c".
+std::string one_of(const std::vector<std::string>& names) {
+  std::string out;
+  for (size_t i = 0; i < names.size(); ++i) out += (i == 0 ? "" : i + 1 == names.size() ? " or " : ", ") + names[i];
+  return out;
+}
+
 // The optional estimator settings (docs/job-format.md, "Estimators").
 void parse_estimator_settings(Fields& s, BakeSettings& out) {
   if (s.has("estimator")) {
     std::string e = s.string("estimator");
-    if (e == "path") out.estimator = Estimator::kPath;
-    else if (e == "cache") out.estimator = Estimator::kCache;
-    else s.fail("estimator", "must be path or cache, got '" + e + "'");
+    const std::vector<std::string>& names = estimator_names();
+    if (std::find(names.begin(), names.end(), e) == names.end())
+      s.fail("estimator", "must be " + one_of(names) + ", got '" + e + "'");
+    out.estimator = e;
   }
   out.target_rel_error = s.number_or("target_rel_error", 0.0);
   if (out.target_rel_error < 0 || out.target_rel_error > 1)

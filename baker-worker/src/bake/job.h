@@ -64,18 +64,17 @@ struct Tile {
 
 // Which estimator fills a texel (docs/job-format.md, "Estimators"); every field is optional in
 // the job and its default is the plain path tracer, so older job documents bake as before.
-enum class Estimator { kPath, kCache };
 enum class SamplerKind { kSobol, kRandom };
 
 struct BakeSettings {
   int max_bounces = 64;
   bool include_direct = false;
   double ao_radius = 10.0;
-  Estimator estimator = Estimator::kPath;  // "path" (reference) or "cache" (two-pass)
-  double target_rel_error = 0;             // > 0: adaptive: a texel stops at this relative standard error
-  int min_samples = 0;                     // adaptive: samples before the first check (0: samples / 16, >= 16)
-  bool area_average = true;                // false: every sample at the texel centre
-  bool skip_emissive = false;              // emissive surfaces contribute nothing (a simplification)
+  std::string estimator = "path";  // a name of estimator_registry.h: "path" (reference), "cache" (two-pass)
+  double target_rel_error = 0;     // > 0: adaptive: a texel stops at this relative standard error
+  int min_samples = 0;             // adaptive: samples before the first check (0: samples / 16, >= 16)
+  bool area_average = true;        // false: every sample at the texel centre
+  bool skip_emissive = false;      // emissive surfaces contribute nothing (a simplification)
   SamplerKind sampler = SamplerKind::kSobol;
   double cache_cell = 0;     // cache: surface cell size, metres (0: the level-0 texel size)
   int cache_samples = 16;    // cache: path samples per surface cell

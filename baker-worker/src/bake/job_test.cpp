@@ -1,4 +1,6 @@
 #include "bake/job.h"
+
+#include "bake/estimator_registry.h"
 #include "util/check.h"
 
 #include <gtest/gtest.h>
@@ -58,6 +60,24 @@ TEST(Job, ErrorsNameTheField) {
   EXPECT_EQ(error_field([](auto& d) { d["zone"]["geometry"][0]["pth"] = "x"; }), "zone.geometry[0].pth");
   EXPECT_EQ(error_field([](auto& d) { d.erase("seed"); }), "seed");
   EXPECT_EQ(error_field([](auto& d) { d["product"] = "height"; }), "level");
+}
+
+// settings.estimator takes exactly the names of the estimator registry, and a wrong one is
+// refused with the list.
+TEST(Job, EstimatorNamesComeFromTheRegistry) {
+  EXPECT_EQ(estimator_names(), (std::vector<std::string>{"path", "cache"}));
+  nlohmann::json doc = valid_job();
+  EXPECT_EQ(parse_job(doc, "job.json", "/base").settings.estimator, "path");  // the default
+  doc["settings"]["estimator"] = "cache";
+  EXPECT_EQ(parse_job(doc, "job.json", "/base").settings.estimator, "cache");
+  doc["settings"]["estimator"] = "photons";
+  try {
+    parse_job(doc, "job.json", "/base");
+    FAIL() << "accepted an estimator that is not registered";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.field(), "settings.estimator");
+    EXPECT_NE(std::string(e.what()).find("must be path or cache, got 'photons'"), std::string::npos) << e.what();
+  }
 }
 
 }  // namespace bakefarm

@@ -1,0 +1,37 @@
+// estimator_registry.h: the sample estimators a job can choose, by name (Mitsuba 3's plugin
+// registry, in small): each is a SampleEstimator registered with one line in
+// estimator_registry.cpp under its product and the name a job's settings.estimator gives it.
+// The job reader accepts exactly the registered names; TexelEstimator (estimators.h) runs the
+// one a job chooses.
+#pragma once
+
+#include "bake/integrators.h"
+#include "bake/job.h"
+#include "bake/samplers.h"
+#include "bake/scene.h"
+
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace bakefarm {
+
+// One sample of an irradiance or AO estimator at point p, from the sample's stream.
+class SampleEstimator {
+ public:
+  virtual ~SampleEstimator() = default;
+  virtual SampleValue sample(const vec3& p, SampleStream& stream) const = 0;
+  // The value of a sample the adaptive rule watches (adaptive.h): luminance for irradiance,
+  // the unoccluded fraction for AO.
+  virtual double watched(const vec3& value) const = 0;
+};
+
+// The names settings.estimator may take, in registration order ("path", "cache").
+const std::vector<std::string>& estimator_names();
+
+// The estimator registered for the job's product under its settings.estimator (or the
+// product's only one, for a product whose estimator is not chosen by name). CHECKs that there
+// is one: parse_job refuses names that are not registered, and height has no sample estimator.
+std::unique_ptr<SampleEstimator> make_estimator(const Scene& scene, const Job& job);
+
+}  // namespace bakefarm
