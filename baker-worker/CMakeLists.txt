@@ -97,8 +97,12 @@ add_executable(worker_tests
   src/worker/blob_cache_test.cpp
   src/worker/spool_test.cpp
   src/worker/scene_cache_test.cpp
+  src/worker/job_fixtures_test.cpp
 )
 target_link_libraries(worker_tests PRIVATE bakefarm_worker GTest::gtest_main)
+# The job documents generated from services/openapi.yaml's job schema, read at run time.
+target_compile_definitions(worker_tests PRIVATE
+  BAKEFARM_JOB_FIXTURES_DIR="${CMAKE_CURRENT_SOURCE_DIR}/tests/fixtures/jobs")
 gtest_discover_tests(worker_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)  # bounds a hang
 
 # The runtime sampler engines copy (../engine, header-only): its unit tests and the
