@@ -1912,6 +1912,7 @@ components:
         intensity:
           items:
             type: number
+            minimum: 0.0
           type: array
           maxItems: 3
           minItems: 3
@@ -2028,10 +2029,12 @@ components:
         radiance:
           items:
             type: number
+            minimum: 0.0
           type: array
           maxItems: 3
           minItems: 3
           title: Radiance
+          description: RGB, not negative
           examples:
           - - 0.4
             - 0.5
@@ -2092,10 +2095,12 @@ components:
         zenith:
           items:
             type: number
+            minimum: 0.0
           type: array
           maxItems: 3
           minItems: 3
           title: Zenith
+          description: RGB, not negative
           examples:
           - - 0.2
             - 0.3
@@ -2103,10 +2108,12 @@ components:
         horizon:
           items:
             type: number
+            minimum: 0.0
           type: array
           maxItems: 3
           minItems: 3
           title: Horizon
+          description: RGB, not negative
           examples:
           - - 0.6
             - 0.7
@@ -2114,10 +2121,12 @@ components:
         ground:
           items:
             type: number
+            minimum: 0.0
           type: array
           maxItems: 3
           minItems: 3
           title: Ground
+          description: RGB, not negative
           examples:
           - - 0.1
             - 0.1
@@ -2158,6 +2167,7 @@ components:
         intensity:
           items:
             type: number
+            minimum: 0.0
           type: array
           maxItems: 3
           minItems: 3
@@ -2208,6 +2218,7 @@ components:
         irradiance:
           items:
             type: number
+            minimum: 0.0
           type: array
           maxItems: 3
           minItems: 3

@@ -99,6 +99,8 @@ class _Doc(BaseModel):
 
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Colour = Annotated[list[Annotated[float, Field(ge=0)]], Field(min_length=3, max_length=3,
+                                                              description="RGB, not negative")]
 JobProduct = Literal["irradiance", "ao", "height"]
 
 
@@ -134,20 +136,20 @@ class JobZone(_Doc):
 
 class Sun(_Doc):
     direction: Vec3 = Field(description="unit vector towards the sun", examples=[[0.0, 0.8, -0.6]])
-    irradiance: Vec3 = Field(description="RGB W/m^2", examples=[[800.0, 780.0, 750.0]])
+    irradiance: Colour = Field(description="RGB W/m^2", examples=[[800.0, 780.0, 750.0]])
     angular_radius: float = Field(ge=0, le=0.5, description="radians", examples=[0.0047])
 
 
 class SkyConstant(_Doc):
     type: Literal["constant"]
-    radiance: Vec3 = Field(examples=[[0.4, 0.5, 0.6]])
+    radiance: Colour = Field(examples=[[0.4, 0.5, 0.6]])
 
 
 class SkyGradient(_Doc):
     type: Literal["gradient"]
-    zenith: Vec3 = Field(examples=[[0.2, 0.3, 0.6]])
-    horizon: Vec3 = Field(examples=[[0.6, 0.7, 0.8]])
-    ground: Vec3 = Field(examples=[[0.1, 0.1, 0.1]])
+    zenith: Colour = Field(examples=[[0.2, 0.3, 0.6]])
+    horizon: Colour = Field(examples=[[0.6, 0.7, 0.8]])
+    ground: Colour = Field(examples=[[0.1, 0.1, 0.1]])
 
 
 class SkyEnvmap(_Doc):
@@ -163,13 +165,13 @@ Sky = Annotated[SkyConstant | SkyGradient | SkyEnvmap, Field(discriminator="type
 
 class PointLight(_Doc):
     position: Vec3 = Field(examples=[[0.0, 2.0, 0.0]])
-    intensity: Vec3 = Field(description="RGB W/sr", examples=[[10.0, 10.0, 10.0]])
+    intensity: Colour = Field(description="RGB W/sr", examples=[[10.0, 10.0, 10.0]])
 
 
 class SpotLight(_Doc):
     position: Vec3 = Field(examples=[[0.0, 4.0, 0.0]])
     direction: Vec3 = Field(description="not zero", examples=[[0.0, -1.0, 0.0]])
-    intensity: Vec3 = Field(description="RGB W/sr", examples=[[50.0, 50.0, 50.0]])
+    intensity: Colour = Field(description="RGB W/sr", examples=[[50.0, 50.0, 50.0]])
     cos_outer: float = Field(ge=-1, le=1, examples=[0.76])
     cos_inner: float = Field(ge=-1, le=1, description="cos_outer..1", examples=[0.86])
 

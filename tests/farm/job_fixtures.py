@@ -12,7 +12,11 @@ The documents are built from the schema alone: a key's value is its ``examples[0
 - ``<key>-<value>.json``: ``all-optional`` with one enum value (or one branch of a ``oneOf``,
   e.g. ``type-envmap.json`` for the sky) chosen, for every enum and every branch in the schema.
 
-``expected.json`` says what each document must parse to (the worker's defaults applied to the
+- ``invalid_<field>-<what>.json``: a valid document with one constraint of the schema broken
+  (an enum value outside it, a number past a bound, a bad hash, an array of the wrong length):
+  the worker's reader must refuse each, naming the field.
+
+``expected.json`` says what each valid document must parse to (the worker's defaults applied to the
 keys left out: docs/job-format.md), for the worker's own test of its reader.
 """
 
@@ -104,6 +108,69 @@ class _Builder:
         return out
 
 
+Path_ = tuple[str | int, ...]
+
+
+def _breakages(b: _Builder, schema: dict[str, Any], doc: Any, at: Path_ = ()) -> list[tuple[Path_, str, Any]]:
+    """Every (place, what, value) that breaks one constraint the schema puts on ``doc``'s
+    values: an enum or const value outside it, a number just past a bound, a hash that is not
+    one, an array of the wrong length.  (Missing and unknown keys are left out: the reader
+    defaults some keys the spec requires, and ignores keys it does not know.)"""
+    schema = b.resolve(schema)
+    if "oneOf" in schema:  # the branch ``doc`` is
+        prop = schema["discriminator"]["propertyName"]
+        out = [(at + (prop,), "unknown", "not-" + str(doc[prop]))]
+        branch = dict(b.branches(schema))[str(doc[prop])]
+        return out + [x for x in _breakages(b, branch, doc, at) if x[0] != at + (prop,)]
+    out: list[tuple[Path_, str, Any]] = []
+    if "const" in schema:
+        out.append((at, "not-const", f"not-{schema['const']}" if isinstance(schema["const"], str) else schema["const"] + 1))
+    if "enum" in schema:
+        out.append((at, "unknown", "not-" + "-".join(map(str, schema["enum"]))))
+    kind = schema.get("type")
+    if kind in ("integer", "number"):
+        step = 1 if kind == "integer" else 0.5
+        if "minimum" in schema:
+            out.append((at, "below-minimum", schema["minimum"] - step))
+        if "exclusiveMinimum" in schema:
+            out.append((at, "at-exclusive-minimum", schema["exclusiveMinimum"]))
+        if "maximum" in schema:
+            out.append((at, "above-maximum", schema["maximum"] + step))
+    if kind == "string" and schema.get("pattern") == "^[0-9a-f]{64}$":
+        out.append((at, "not-a-sha256", "not-a-sha256"))
+    if kind == "array":
+        if schema.get("minItems", 0) >= 1:
+            out.append((at, "too-few", doc[: schema["minItems"] - 1]))
+        if "maxItems" in schema:
+            out.append((at, "too-many", doc + doc[:1]))
+        if doc:
+            out += _breakages(b, schema["items"], doc[0], at + (0,))
+    if kind == "object":
+        for k, sub in schema.get("properties", {}).items():
+            if k in doc:
+                out += _breakages(b, sub, doc[k], at + (k,))
+    return out
+
+
+def _set(doc: Any, at: Path_, value: Any) -> Any:
+    doc = copy.deepcopy(doc)
+    node = doc
+    for k in at[:-1]:
+        node = node[k]
+    node[at[-1]] = value
+    return doc
+
+
+def invalid(b: _Builder, job: dict[str, Any], valid: dict[str, Any]) -> dict[str, Any]:
+    """``invalid_<field>-<what>.json``: a valid fixture with one constraint of the schema broken."""
+    out: dict[str, Any] = {}
+    for base in ("irradiance-all-optional.json", "sky-envmap.json", "sky-gradient.json", "height-all-optional.json"):
+        for at, what, value in _breakages(b, job, valid[base]):
+            name = ".".join(str(k) for k in at if not isinstance(k, int)) or "job"
+            out.setdefault(f"invalid_{name}-{what}.json", _set(valid[base], at, value))
+    return out
+
+
 def _key(path: str) -> str:
     return path.rsplit(".", 1)[-1].replace("[]", "") or "product"
 
@@ -139,7 +206,8 @@ def generate(spec: dict[str, Any]) -> dict[str, str]:
     for product, branch in b.branches(job):  # the first product whose schema has the choice
         for path, name, value in b.choices(branch):
             docs.setdefault(f"{_key(path)}-{name}.json", b.build(job, True, {"": product, path: value}))
-    files = {name: json.dumps(doc, indent=2) + "\n" for name, doc in sorted(docs.items())}
+    refused = invalid(b, job, docs)
+    files = {name: json.dumps(doc, indent=2) + "\n" for name, doc in sorted({**docs, **refused}.items())}
     files["expected.json"] = json.dumps({n: expected(d) for n, d in sorted(docs.items())}, indent=2) + "\n"
     return files
 

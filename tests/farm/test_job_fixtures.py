@@ -14,14 +14,16 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pygltflib
+import pytest
 import yaml
 
 from farmkit import REPO, SUBMIT_TOKEN, WORKER_TOKEN, _glb, wait_until
 from job_fixtures import OUT, SPEC, generate
 
 
-def _fixtures() -> dict[str, dict]:
-    return {p.name: json.loads(p.read_text()) for p in sorted(OUT.glob("*.json")) if p.name != "expected.json"}
+def _fixtures(valid: bool = True) -> dict[str, dict]:
+    return {p.name: json.loads(p.read_text()) for p in sorted(OUT.glob("*.json"))
+            if p.name != "expected.json" and p.name.startswith("invalid_") != valid}
 
 
 def test_fixtures_are_generated_from_the_checked_in_spec():
@@ -51,6 +53,18 @@ def test_the_server_model_accepts_every_fixture_and_writes_it_back_unchanged():
     for name, doc in _fixtures().items():
         parsed = JOB_DOCUMENT.validate_python(doc)
         assert JOB_DOCUMENT.dump_python(parsed, mode="json", by_alias=True, exclude_unset=True) == doc, name
+
+
+def test_the_server_model_refuses_every_invalid_fixture():
+    from pydantic import ValidationError
+
+    from bakefarm_service.schemas import JOB_DOCUMENT
+
+    refused = _fixtures(valid=False)
+    assert len(refused) > 50
+    for name, doc in refused.items():
+        with pytest.raises(ValidationError):
+            JOB_DOCUMENT.validate_python(doc)
 
 
 # --------------------------------------------------------------------------- the real worker
@@ -135,3 +149,42 @@ def test_the_real_worker_leases_reads_and_bakes_every_fixture(start_farm, tmp_pa
     failed = {k: v for k, v in final.items() if v[0] != "done"}
     log_tail = (tmp_path / "worker.log").read_text()[-3000:]
     assert not failed, f"the worker refused fixtures the spec allows: {failed}\n{log_tail}"
+
+
+def _local_form(doc: dict, files: dict[str, Path]) -> dict:
+    """The job as ``bakefarm-worker bake --job`` reads it: inputs by path (docs/job-format.md)."""
+    doc = json.loads(json.dumps(doc))
+    doc["zone"]["geometry"] = [{"path": str(files["city.glb"])}]
+    sky = (doc.get("lighting") or {}).get("sky", {})
+    if sky.get("type") == "envmap":
+        sky.pop("name", None)
+        sky.pop("sha256", None)
+        sky["path"] = str(files["sky.exr"])
+    return doc
+
+
+def test_the_real_worker_refuses_every_invalid_fixture_naming_the_field(tmp_path):
+    """The other direction: what the spec refuses, the worker's reader refuses too (exit 2, one
+    line naming the field), for one fixture of each kind of breakage (a worker process each is
+    slow on a loaded machine; the worker's own JobFixtures ctest reads every one of them, the
+    broken hashes included, in one process).  Here the document goes in by path."""
+    worker_exe = Path(os.environ.get("BAKEFARM_WORKER", REPO / "build/baker-worker/bakefarm-worker"))
+    files = _inputs(tmp_path / "inputs")
+    accepted = {}
+    checked = 0
+    kinds: dict[str, tuple[str, dict]] = {}
+    for name, doc in _fixtures(valid=False).items():
+        kinds.setdefault(name.split("-", 1)[1], (name, doc))  # the first of each kind
+    for name, doc in kinds.values():
+        if "sha256" in name:
+            continue
+        job = tmp_path / name
+        job.write_text(json.dumps(_local_form(doc, files)))
+        r = subprocess.run([str(worker_exe), "bake", "--job", str(job), "--out", str(tmp_path / "tile.exr"),
+                            "--threads", "1"], capture_output=True, text=True, timeout=300)
+        field = name.removeprefix("invalid_").split("-")[0].rsplit(".", 1)[-1]  # the key it breaks
+        if r.returncode != 2 or field not in r.stderr:
+            accepted[name] = (r.returncode, r.stderr.strip()[-300:])
+        checked += 1
+    assert checked >= 6
+    assert not accepted, f"the worker took documents the spec refuses: {accepted}"
