@@ -39,6 +39,13 @@ def test_simulated_workers_bake_a_zone(farm, zone):
             if not done:
                 break
     assert n == 14
+    # read at once: a worker idle for lease_seconds is "lost", and the assembly below may take
+    # that long on a loaded machine
+    m = httpx.get(farm.url + "/metrics").text
+    assert "bakefarm_leases_total 14.0" in m
+    assert 'bakefarm_jobs{state="done"} 14.0' in m
+    assert "bakefarm_workers 2.0" in m
+    assert "bakefarm_job_seconds_count 14.0" in m
     for bk in bakes:
         d = wait_bake(farm.url, bk["bake_id"])
         assert d["state"] == "done", d["message"]
@@ -51,11 +58,6 @@ def test_simulated_workers_bake_a_zone(farm, zone):
         with submitter(farm.url) as c:  # outputs are blobs too
             o = next(o for o in d["outputs"] if o["path"] == "manifest.json")
             assert hashlib.sha256(c.get(f"/blobs/{o['sha256']}").content).hexdigest() == o["sha256"]
-    m = httpx.get(farm.url + "/metrics").text
-    assert "bakefarm_leases_total 14.0" in m
-    assert 'bakefarm_jobs{state="done"} 14.0' in m
-    assert "bakefarm_workers 2.0" in m
-    assert "bakefarm_job_seconds_count 14.0" in m
 
 
 def test_lease_job_document_names_inputs_by_hash(farm, zone):
