@@ -74,6 +74,24 @@ Job read_fixture(const fs::path& path, const fs::path& cache) {
   return parse_job(local, path.string(), "");
 }
 
+// "lighting.point_lights[0].intensity" -> "lighting.point_lights.intensity".
+std::string without_indices(const std::string& field) {
+  std::string out;
+  bool in_index = false;
+  for (char c : field) {
+    if (c == '[') in_index = true;
+    if (!in_index) out += c;
+    if (c == ']') in_index = false;
+  }
+  return out;
+}
+
+// invalid_<field>-<what>.json -> <field> (field names have no '-').
+std::string field_in_name(const fs::path& file) {
+  const std::string stem = file.stem().string().substr(std::string("invalid_").size());
+  return stem.substr(0, stem.find('-'));
+}
+
 const char* product_of(const Job& job) {
   return product_name(job.product);
 }
@@ -150,8 +168,11 @@ TEST(JobFixtures, EveryFixtureOfTheSchemaIsReadAsExpectedJsonSays) {
       ++valid;
     } catch (const InputError& e) {
       EXPECT_TRUE(expect_invalid) << "the worker refused a valid fixture: " << e.what();
-      // A clear error: it says which document and which field, so the farm's log points at it.
-      EXPECT_FALSE(std::string(e.what()).empty());
+      // A clear error: it names the field the fixture breaks (invalid_<field>-<what>.json,
+      // array indices left out of the name), so the farm's log points at it.
+      if (expect_invalid) {
+        EXPECT_EQ(without_indices(e.field()), field_in_name(file)) << e.what();
+      }
       if (expect_invalid) std::printf("%s: refused as expected: %s\n", file.filename().c_str(), e.what());
       ++invalid;
     }
