@@ -60,10 +60,9 @@ test-cpp: build
 # The worker's C++ against baker-worker/.clang-format (whitespace only: the config never sorts
 # includes, rewraps comments or splits strings). Skipped with a note where clang-format is missing.
 .PHONY: format-check-cpp
-format-check-cpp:
-	@if command -v clang-format >/dev/null; then \
-	  find baker-worker/src -name '*.cpp' -o -name '*.h' | sort | xargs clang-format --dry-run -Werror && echo "clang-format: baker-worker/src is formatted"; \
-	else echo "format-check-cpp: clang-format is not installed (make setup installs it); skipped"; fi
+format-check-cpp: $(STAMPS)/apt
+	@command -v clang-format >/dev/null || { echo "format-check-cpp: clang-format is not installed (make setup installs it)"; exit 1; }
+	@find baker-worker/src -name '*.cpp' -o -name '*.h' | sort | xargs clang-format --dry-run -Werror && echo "clang-format: baker-worker/src is formatted"
 
 # One pytest process per core (pytest-xdist): the farm tests wait on leases and servers as much
 # as they compute, and each process starts its own PostgreSQL cluster on its own port. The temp
@@ -78,7 +77,7 @@ test-python: build
 lint-imports: setup
 	$(VENV)/bin/lint-imports --no-cache
 
-test: lint-imports test-cpp test-python fuzz-smoke
+test: lint-imports format-check-cpp test-cpp test-python fuzz-smoke
 
 # The example asset repo as a bare remote + clone, the farm (SQLite, local store, 2 workers)
 # watching it, an artist's edit pushed, exactly the affected products rebaked and checked in
