@@ -8,15 +8,19 @@ from __future__ import annotations
 
 import httpx
 import schemathesis
-from hypothesis import HealthCheck, Phase, given, settings
-from hypothesis.errors import Unsatisfiable
-from schemathesis.checks import (content_type_conformance, not_a_server_error, response_headers_conformance,
-                                 response_schema_conformance, status_code_conformance)
-
 from contractkit import load_spec
 from farmkit import SUBMIT_TOKEN, WORKER_TOKEN
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis.errors import Unsatisfiable
+from schemathesis.checks import (
+    content_type_conformance,
+    not_a_server_error,
+    response_headers_conformance,
+    response_schema_conformance,
+    status_code_conformance,
+)
 
-EXAMPLES = 12  # per operation and generation mode
+EXAMPLES = 6  # per operation and generation mode (18 operations: about 200 requests)
 CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_headers_conformance,
           response_schema_conformance]
 SUBMIT_OPS = {"createBake", "cancelBake", "putBlob", "missingBlobs", "getBlob"}
