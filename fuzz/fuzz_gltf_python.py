@@ -2,8 +2,8 @@
 
 1. ``bakefarm.zones.load_zone`` of a zone listing it with ``levels = "auto"`` (what ``bakefarm
    validate`` runs): the GLB/glTF checks of bakefarm.zones, then bakefarm.placement's height
-   field over the one Python reader, bakefarm.mesh_reader (pygltflib). Property: a Zone or AssetError naming a file of the zone, never another
-   exception, a hang or unbounded memory.
+   field over the one Python reader, bakefarm.mesh_reader (pygltflib). Property: a Zone or AssetError
+   naming a file of the zone, never another exception, a hang or unbounded memory.
 2. ``bakefarm_tools.reference.geometry.load_geometry`` (the Mitsuba reference, the same reader), for files
    load_zone accepted. Property: triangle groups, or ValueError / NotImplementedError naming the
    file.
@@ -59,5 +59,5 @@ def check(data: bytes) -> None:
 
 
 if __name__ == "__main__":
-    fixture.main(check, ["bakefarm.zones", "bakefarm.placement", "bakefarm.mesh_reader", "bakefarm_tools.reference.geometry",
-                         "pygltflib"])
+    fixture.main(check, ["bakefarm.zones", "bakefarm.placement", "bakefarm.mesh_reader",
+                         "bakefarm_tools.reference.geometry", "pygltflib"])

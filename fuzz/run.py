@@ -61,7 +61,8 @@ def run_one(name: str, *, runs: int | None, seconds: int | None, work: Path, tim
         args += [f"{run_flag}={runs}", "-seed=1"]
     if seconds is not None:
         args.append(f"-max_total_time={seconds}")
-    scratch = tempfile.mkdtemp(prefix=f"bakefarm-fuzz-{name}-", dir="/dev/shm" if os.access("/dev/shm", os.W_OK) else None)
+    scratch = tempfile.mkdtemp(prefix=f"bakefarm-fuzz-{name}-",
+                               dir="/dev/shm" if os.access("/dev/shm", os.W_OK) else None)
     t0 = time.monotonic()
     try:
         proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, errors="replace",

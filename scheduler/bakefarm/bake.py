@@ -16,9 +16,10 @@ import os
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from . import __version__
 from .estimators import quality_settings
@@ -227,7 +228,14 @@ def bake(
 
     if progress:
         from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
 
         total = sum(int(j["tile"]["height"]) for j in jobs)
         bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
@@ -334,7 +342,8 @@ def write_outputs(zone, lighting: Lighting | None, products: Sequence[str], qual
             "ao_radius": zone.bake.ao_radius,
             "min_valid_fraction": mvf,
             # the estimator of the quality (bakefarm.estimators), irradiance only
-            **quality_settings(quality, lighting.to_job() if lighting is not None and "irradiance" in products else None),
+            **quality_settings(quality,
+                               lighting.to_job() if lighting is not None and "irradiance" in products else None),
         },
         "baker_version": (sorted(baker_versions)[0] if len(baker_versions) == 1
                           else sorted(baker_versions) or None),

@@ -22,8 +22,8 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from . import __version__
 from .cli_errors import CliError, UsageError, describe, one_line

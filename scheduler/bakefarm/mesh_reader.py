@@ -19,9 +19,9 @@ from __future__ import annotations
 import base64
 import struct
 import urllib.parse
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 

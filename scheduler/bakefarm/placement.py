@@ -40,9 +40,9 @@ schedules with real bakes by ``python -m bakefarm_tools.placement_study`` (docs/
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -325,7 +325,9 @@ class PlacementModel:
             s = Gd // f
             Hc = Hd.reshape(s, f, s, f).max(axis=(1, 3))
             Rc = ground_rad.reshape(S, s, f, s, f).mean(axis=(2, 4))
-            pad = lambda a: np.pad(a, [(0, 0)] * (a.ndim - 2) + [(r, r), (r, r)], mode="edge")
+            def pad(a):
+                return np.pad(a, [(0, 0)] * (a.ndim - 2) + [(r, r), (r, r)], mode="edge")
+
             Rp, dp, bp = pad(Rc), pad(np.maximum(y - Hc, 0.5)), pad((y > Hc).astype(float))
             acc = np.zeros((S, s, s))
             wsum = np.zeros((s, s))
@@ -355,7 +357,7 @@ class PlacementModel:
         return _upsample(_fill_nan(vals), G).reshape(M, -1)
 
     def solve(self, n: int) -> list[float]:
-        M, G = len(self.c), self.G
+        M = len(self.c)
         n = max(1, min(n, M))
         free = np.broadcast_to(self.free, self.P.shape)
         W = (free / self.P ** 2).reshape(M, -1)  # squared relative error, free space only
@@ -367,7 +369,6 @@ class PlacementModel:
         # E_k(m, i): error at height m if level k at c_i is used alone (clamped lookups)
         E = Q[None, :, None] - 2 * X + Y
         c, om = self.c, self.omega
-        m_idx = np.arange(M)
         below = np.array([[om[:i + 1] @ E[0, :i + 1, i] for i in range(M)]])[0]
         npre = min(self.fixed_prefix, n)
         if npre:

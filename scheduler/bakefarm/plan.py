@@ -13,8 +13,8 @@ Job ids: ``<zone>-<tod|geom>-<product>-L<k>-T<tx>_<ty>`` (tile column, row).
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Iterable, Sequence
 
 from .estimators import quality_settings
 from .zones import Lighting, Zone

@@ -14,9 +14,10 @@ Vectorised numpy in float64.  A texture without the ``bakefarm:description`` met
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -73,7 +74,7 @@ class ZoneTexture:
     path: Path | None = None
 
     @classmethod
-    def open(cls, path: Path | str) -> "ZoneTexture":
+    def open(cls, path: Path | str) -> ZoneTexture:
         path = Path(path)
         d = None
         try:

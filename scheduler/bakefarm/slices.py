@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 import numpy as np
 import OpenImageIO as oiio
@@ -326,7 +327,8 @@ def _set_attr(spec: oiio.ImageSpec, name: str, value: Any) -> None:
         spec.attribute(name, value)
     elif isinstance(value, str):
         spec.attribute(name, value)
-    elif isinstance(value, (list, tuple)) and value and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value):
+    elif isinstance(value, (list, tuple)) and value and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in value):
         if all(isinstance(x, int) for x in value):
             spec.attribute(name, oiio.TypeDesc(f"int[{len(value)}]"), tuple(int(x) for x in value))
         else:

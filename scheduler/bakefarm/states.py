@@ -11,8 +11,9 @@ expects.  docs/farm.md draws the tables.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from enum import StrEnum
-from typing import Generic, Iterable, TypeVar
+from typing import Generic, TypeVar
 
 __all__ = ["JobState", "BakeState", "WorkerState", "AttemptOutcome", "ProductStage", "BackendState",
            "Transitions", "IllegalTransition", "JOB_TRANSITIONS", "BAKE_TRANSITIONS",

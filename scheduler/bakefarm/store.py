@@ -33,8 +33,9 @@ import io
 import os
 import re
 import tempfile
+from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import BinaryIO, Iterable, Iterator
+from typing import BinaryIO
 from urllib.parse import parse_qs, urlparse
 
 __all__ = [
@@ -173,7 +174,7 @@ class BlobStore:
             w.commit()
         return w.size
 
-    def writer(self, sha: str, limit: int | None = None) -> "BlobWriter":
+    def writer(self, sha: str, limit: int | None = None) -> BlobWriter:
         """A :class:`BlobWriter` for a blob that must hash to ``sha`` (a context manager:
         leaving it without ``commit()`` stores nothing)."""
         return BlobWriter(self, check_sha256(sha), limit)
@@ -192,8 +193,7 @@ class BlobStore:
 
     def iter_chunks(self, sha: str, chunk: int = _CHUNK) -> Iterator[bytes]:
         with self.open(sha) as f:
-            for block in iter(lambda: f.read(chunk), b""):
-                yield block
+            yield from iter(lambda: f.read(chunk), b"")
 
     def get_file(self, sha: str, dest: Path | str) -> Path:
         """Copy a blob to ``dest`` atomically, verifying its hash on the way."""
@@ -237,7 +237,7 @@ class BlobStore:
     def _put_file(self, sha: str, path: Path) -> None:  # pragma: no cover
         raise NotImplementedError
 
-    def _spool(self) -> "_Spool":
+    def _spool(self) -> _Spool:
         """A temporary file that :meth:`_Spool.commit` moves into the store (the default:
         in the system's temporary folder, then ``_put_file``)."""
         return _Spool(self, None)
@@ -294,7 +294,7 @@ class LocalStore(BlobStore):
                 Path(tmp).unlink(missing_ok=True)
                 raise
 
-    def _spool(self) -> "_Spool":
+    def _spool(self) -> _Spool:
         return _Spool(self, self._tmp, self.root)  # same file system: commit is a rename
 
     def _commit_spool(self, sha: str, path: Path) -> None:
@@ -379,8 +379,8 @@ class S3Store(BlobStore):
         return None if h is None else int(h["ContentLength"])
 
     def _s3_write(self, key: str, call) -> None:
-        from botocore.exceptions import BotoCoreError, ClientError
         from boto3.exceptions import S3UploadFailedError
+        from botocore.exceptions import BotoCoreError, ClientError
 
         try:
             call()
@@ -463,7 +463,7 @@ class BlobWriter:
     def close(self) -> None:
         self._spool.close()
 
-    def __enter__(self) -> "BlobWriter":
+    def __enter__(self) -> BlobWriter:
         return self
 
     def __exit__(self, kind, exc, tb) -> bool:

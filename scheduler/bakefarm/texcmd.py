@@ -8,7 +8,6 @@
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 from pathlib import Path
@@ -97,12 +96,12 @@ def _cmd_sample(args) -> int:
     names = tex.channels
     if args.points is None:
         v = vals[0]
-        parts = " ".join(f"{n}={_fmt(float(x))}" for n, x in zip(names, v))
+        parts = " ".join(f"{n}={_fmt(float(x))}" for n, x in zip(names, v, strict=False))
         print(f"{parts} lod={float(lods[0]):.6g}")
         return 0
     out = [f"# x y z {' '.join(names)} lod"]
-    for p, v, l in zip(pts, vals, lods):
-        out.append(" ".join(_fmt(float(x)) for x in (*p, *v, l)))
+    for p, v, lod in zip(pts, vals, lods, strict=True):
+        out.append(" ".join(_fmt(float(x)) for x in (*p, *v, lod)))
     sys.stdout.write("\n".join(out) + "\n")
     return 0
 

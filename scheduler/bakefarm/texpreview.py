@@ -18,14 +18,16 @@ matplotlib (Agg) with no time stamps in the PNGs, so the same texture gives the 
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
 __all__ = ["contact_sheet", "cross_section", "write_texture_previews"]
 
-INVALID_RGBA = {"irradiance": (0.0, 0.85, 1.0, 1.0), "ao": (1.0, 0.0, 1.0, 1.0)}  # inside geometry (filled): a colour the colour map lacks
+# inside geometry (filled): a colour the colour map lacks
+INVALID_RGBA = {"irradiance": (0.0, 0.85, 1.0, 1.0), "ao": (1.0, 0.0, 1.0, 1.0)}
 _METADATA = {"Software": None}
 
 
@@ -86,7 +88,7 @@ def contact_sheet(product: str, levels: Sequence[np.ndarray], valid: Sequence[np
     if product == "irradiance":
         shown = [_luminance(lv[..., :3]) for lv in levels]
         norm = _log_norm([s[v >= min_valid_fraction] if valid is not None else s
-                          for s, v in zip(shown, valid or [None] * n)])
+                          for s, v in zip(shown, valid or [None] * n, strict=False)])
         cmap, label = "inferno", "luminance of A (W/m^2, log scale)"
     elif product == "ao":
         shown = [lv[..., 0] for lv in levels]

@@ -21,7 +21,7 @@ __all__ = ["GitHttpServer"]
 
 class _Handler(BaseHTTPRequestHandler):
     protocol_version = "HTTP/1.1"
-    server: "_Server"
+    server: _Server
 
     def log_message(self, fmt, *args):  # quiet: the test prints what matters
         pass
@@ -142,7 +142,7 @@ class GitHttpServer:
     def refused(self) -> int:
         return self.httpd.refused
 
-    def start(self) -> "GitHttpServer":
+    def start(self) -> GitHttpServer:
         self._thread.start()
         return self
 

@@ -12,12 +12,11 @@ import sys
 
 import numpy as np
 import pytest
+import zonekit
 
 from bakefarm.bake import BakeError, find_worker, repo_root
 from bakefarm.cli import main
 from bakefarm.slices import read_slice_exr, resample
-
-import zonekit
 
 
 @pytest.fixture
@@ -38,7 +37,7 @@ def _bake(zone_dir, out, worker, *extra):
 def test_bake_writes_everything_with_fake_worker(zone_dir, fake_worker, tmp_path, capsys):
     out = tmp_path / "out"
     assert _bake(zone_dir, out, fake_worker) == 0, capsys.readouterr().err
-    jobs = [json.loads(l) for l in (out / "jobs" / "jobs.jsonl").read_text().splitlines()]
+    jobs = [json.loads(line) for line in (out / "jobs" / "jobs.jsonl").read_text().splitlines()]
     assert len(jobs) == 16
     for j in jobs:
         assert (out / "tiles" / f"{j['job_id']}.exr").is_file()
@@ -116,7 +115,8 @@ def test_irradiance_needs_tod(zone_dir, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("code,want_rc", [("1", 1), ("2", 2)])
-def test_worker_failure_reports_stderr_with_fake_worker(zone_dir, fake_worker, tmp_path, capsys, monkeypatch, code, want_rc):
+def test_worker_failure_reports_stderr_with_fake_worker(zone_dir, fake_worker, tmp_path, capsys, monkeypatch, code,
+                                                        want_rc):
     monkeypatch.setenv("FAKE_WORKER_FAIL", code)
     rc = _bake(zone_dir, tmp_path / "out", fake_worker)
     err = capsys.readouterr().err

@@ -115,7 +115,7 @@ def ray_parity_inside(points: np.ndarray, P: np.ndarray) -> np.ndarray:
 
 def lights(zone_dir: Path) -> np.ndarray:
     night = tomllib.loads((zone_dir / "lighting" / "night.toml").read_text())
-    pts = [l["position"] for l in night.get("point_lights", []) + night.get("spot_lights", [])]
+    pts = [light["position"] for light in night.get("point_lights", []) + night.get("spot_lights", [])]
     return np.asarray(pts, dtype=np.float64).reshape(-1, 3)
 
 
@@ -224,7 +224,7 @@ def test_procedural_solids_closed(repo, zone):
     root, _ = repo
     for name in ("buildings.glb", "signs.glb"):
         prims, _ = read_glb(root / "zones" / zone / "geometry" / name)
-        for mat, pos, nrm, tri in prims:
+        for mat, pos, _nrm, tri in prims:
             w = weld(pos, tri)
             directed = np.concatenate([w[:, [0, 1]], w[:, [1, 2]], w[:, [2, 0]]])
             und, counts = np.unique(np.sort(directed, axis=1), axis=0, return_counts=True)
@@ -246,7 +246,8 @@ def test_procedural_ground_and_content(repo, zone):
     b = zone_toml["bounds"]
     prims, _ = read_glb(zd / "geometry" / "ground.glb")
     pos = np.concatenate([p[1] for p in prims])
-    tri = np.concatenate([p[3] + off for p, off in zip(prims, np.cumsum([0] + [len(p[1]) for p in prims[:-1]]))])
+    offsets = np.cumsum([0] + [len(p[1]) for p in prims[:-1]])
+    tri = np.concatenate([p[3] + off for p, off in zip(prims, offsets, strict=True)])
     gn, P = geometric_normals(pos, tri)
     assert (gn[:, 1] > 0.999).all()  # single-sided, facing up
     assert np.all(pos[:, 1] == 0.0)
@@ -282,7 +283,7 @@ def test_procedural_ground_and_content(repo, zone):
     # every local light is outside every solid
     L = lights(zd)
     allP = []
-    for mat, pos_, nrm_, tri_ in bprims + sprims:
+    for _mat, pos_, _nrm, tri_ in bprims + sprims:
         allP.append(pos_.astype(np.float64)[tri_])
     inside = ray_parity_inside(L, np.concatenate(allP))
     assert not inside.any(), L[inside]
@@ -316,15 +317,15 @@ def test_delft(repo):
     directed = np.concatenate([w[:, [0, 1]], w[:, [1, 2]], w[:, [2, 0]]])
     key = directed[:, 0] * (w.max() + 1) + directed[:, 1]
     rkey = directed[:, 1] * (w.max() + 1) + directed[:, 0]
-    fwd = dict(zip(*np.unique(key, return_counts=True)))
-    bwd = dict(zip(*np.unique(rkey, return_counts=True)))
+    fwd = dict(zip(*np.unique(key, return_counts=True), strict=True))
+    bwd = dict(zip(*np.unique(rkey, return_counts=True), strict=True))
     assert fwd == bwd
     vol = np.einsum("ij,ij->i", P[:, 0], np.cross(P[:, 1], P[:, 2])).sum() / 6.0
     assert vol > 1e4  # m^3, outward overall
 
     # terrain: a 2.5D sheet, nothing faces down; ground plane below it
     tprims, _ = read_glb(zd / "geometry" / "terrain.glb")
-    for mat, tpos, tnrm, ttri in tprims:
+    for mat, tpos, _tnrm, ttri in tprims:
         tgn, _ = geometric_normals(tpos, ttri)
         assert (tgn[:, 1] > -0.1).all(), mat.name
     (g,), _ = read_glb(zd / "geometry" / "ground.glb")
@@ -334,7 +335,8 @@ def test_delft(repo):
     # terrain + skirt: open edges only on the ground plane, along building walls or vertical;
     # winding consistent (an edge shared by two triangles is traversed both ways)
     tpos = np.concatenate([p[1] for p in tprims])
-    ttri = np.concatenate([p[3] + o for p, o in zip(tprims, np.cumsum([0] + [len(p[1]) for p in tprims[:-1]]))])
+    toffsets = np.cumsum([0] + [len(p[1]) for p in tprims[:-1]])
+    ttri = np.concatenate([p[3] + o for p, o in zip(tprims, toffsets, strict=True)])
     allv = np.concatenate([tpos, pos])
     uv, inv = np.unique(allv, axis=0, return_inverse=True)
     inv = inv.reshape(-1)

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from bakefarm import placement
-from bakefarm_tools.reference import geometry as reference
 from bakefarm.vcs import webhooks
+from bakefarm_tools.reference import geometry as reference
 
 CORPUS = Path(__file__).resolve().parents[2] / "fuzz" / "corpus"
 

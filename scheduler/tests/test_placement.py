@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import zonekit
 
 from bakefarm import placement
 from bakefarm.placement import auto_resolution, height_field, read_triangles
 from bakefarm.zones import AssetError, load_zone
-
-import zonekit
 
 
 def _box(x0, x1, y0, y1, z0, z1):
@@ -51,7 +50,7 @@ def test_auto_levels_fit_the_scene(tmp_path):
     assert zone.levels_auto and not zone.resolution_auto
     hs = zone.levels
     assert len(hs) == 7  # min(9, log2(64) + 1)
-    assert all(b > a for a, b in zip(hs, hs[1:]))
+    assert all(b > a for a, b in zip(hs, hs[1:], strict=False))
     assert hs[:3] == (1.0, 3.0, 6.0)  # the ground layer, 1, 3, 6 m above the ground
     assert hs[-1] <= 120.0 + 1e-9 and hs[-1] > 24.0  # the volume reaches above the tallest block
     assert all(round(h, 1) == h for h in hs)

@@ -10,12 +10,11 @@ import jsonschema
 import numpy as np
 import pytest
 import yaml
+import zonekit
 
 from bakefarm.farm.submit import to_protocol
 from bakefarm.plan import group_jobs, job_id, parse_products, plan_jobs, read_jobs, tiles_for, write_jobs
 from bakefarm.zones import load_lighting, load_zone
-
-import zonekit
 
 REPO = Path(__file__).resolve().parents[2]
 

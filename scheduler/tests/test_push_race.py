@@ -22,7 +22,6 @@ from pathlib import Path
 
 import pygit2
 import pytest
-
 import vcskit
 from gitserver import GitHttpServer
 from vcskit import FARM_EMAIL, FARM_NAME, git

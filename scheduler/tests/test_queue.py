@@ -11,7 +11,7 @@ from sqlalchemy import inspect, select
 
 from bakefarm.queue.db import make_engine, migrate
 from bakefarm.queue.machine import WAITING_NO_WORKER, Conflict, Farm, FarmConfig, Forbidden, Invalid, NotFound
-from bakefarm.queue.models import Base, BakeBlock, JobExclusion
+from bakefarm.queue.models import BakeBlock, Base, JobExclusion
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tests" / "farm"))
 from farmkit import postgres  # noqa: E402,F401  (the PostgreSQL cluster fixture)

@@ -7,6 +7,7 @@ import hashlib
 import numpy as np
 import OpenImageIO as oiio
 import pytest
+import zonekit
 
 from bakefarm.plan import tiles_for
 from bakefarm.slices import (
@@ -24,8 +25,6 @@ from bakefarm.slices import (
     write_preview_png,
     write_slice_exr,
 )
-
-import zonekit
 
 _NB = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 
@@ -261,7 +260,7 @@ def test_slice_exr_channels_and_header(tmp_path):
         p = write_slice_exr(tmp_path / f"{product}.exr", img, attrs)
         inp = oiio.ImageInput.open(str(p))
         spec = inp.spec()
-        types = dict(zip(spec.channelnames, [str(f) for f in spec.channelformats]))
+        types = dict(zip(spec.channelnames, [str(f) for f in spec.channelformats], strict=False))
         assert spec.tile_width == 0  # scanline
         inp.close()
         if product == "irradiance":

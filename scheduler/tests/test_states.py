@@ -13,9 +13,19 @@ from sqlalchemy import insert, select
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bakefarm.states import (ACTIVE_BAKE_STATES, BAKE_TRANSITIONS, FINAL_BAKE_STATES, JOB_TRANSITIONS,
-                             PRODUCT_TRANSITIONS, WORKER_TRANSITIONS, BakeState, IllegalTransition, JobState,
-                             ProductStage, WorkerState)
+from bakefarm.states import (
+    ACTIVE_BAKE_STATES,
+    BAKE_TRANSITIONS,
+    FINAL_BAKE_STATES,
+    JOB_TRANSITIONS,
+    PRODUCT_TRANSITIONS,
+    WORKER_TRANSITIONS,
+    BakeState,
+    IllegalTransition,
+    JobState,
+    ProductStage,
+    WorkerState,
+)
 
 
 def test_every_state_is_reachable_and_the_final_states_are_the_ends():

@@ -7,7 +7,7 @@ import socket
 
 import pytest
 
-from bakefarm.store import (BlobHashMismatch, BlobNotFound, LocalStore, S3Store, check_sha256, open_store)
+from bakefarm.store import BlobHashMismatch, BlobNotFound, LocalStore, S3Store, check_sha256, open_store
 
 DATA = b"zone geometry bytes"
 SHA = hashlib.sha256(DATA).hexdigest()

@@ -11,6 +11,7 @@ import subprocess
 import numpy as np
 import OpenImageIO as oiio
 import pytest
+import texkit
 
 from bakefarm.cli import main
 from bakefarm.sampler import ZoneTexture, bilinear, lod_from_height
@@ -23,8 +24,6 @@ from bakefarm.texture import (
     read_description,
     read_texture_levels,
 )
-
-import texkit
 
 
 @pytest.fixture(scope="module")
@@ -286,7 +285,7 @@ def test_cli_sample_point_and_points_file(baked, tmp_path, capsys):
     pts = tmp_path / "pts.txt"
     pts.write_text("# x y z\n0 1 0\n1.5, 2.0, -3.25\n\n-40 500 40\n")
     assert main(["sample", str(res.textures["irradiance"]), "--points", str(pts)]) == 0
-    rows = [l for l in capsys.readouterr().out.splitlines() if not l.startswith("#")]
+    rows = [line for line in capsys.readouterr().out.splitlines() if not line.startswith("#")]
     assert len(rows) == 3
     assert rows[2].split()[-1] == "2"  # above the top level: lod N-1
     bad = tmp_path / "bad.txt"

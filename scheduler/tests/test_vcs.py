@@ -14,17 +14,16 @@ import sys
 from pathlib import Path
 
 import pytest
-
 import vcskit
 from vcskit import FARM_EMAIL, FARM_NAME, commit_all, git, pull
 
+from bakefarm.vcs import webhooks as wh
 from bakefarm.vcs.backend import BakeStatus
 from bakefarm.vcs.changes import Planner, ProductKey, is_farm_commit
 from bakefarm.vcs.checkin import ProductResult
 from bakefarm.vcs.config import ConfigError, VcsConfig
 from bakefarm.vcs.repo import AssetRepo, PushRejected, RepoError, parse_trailers
 from bakefarm.vcs.watcher import Watcher
-from bakefarm.vcs import webhooks as wh
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -254,7 +253,8 @@ def test_farm_commits_need_identity_and_trailer(tmp_path, remote):
 
 
 def test_parse_trailers():
-    m = "subject\n\nbody text\n\nBakefarm-Source-Commit: abc\nBakefarm-Inputs-Hash: h1 a/b\nBakefarm-Inputs-Hash: h2 c/d\n"
+    m = ("subject\n\nbody text\n\n"
+         "Bakefarm-Source-Commit: abc\nBakefarm-Inputs-Hash: h1 a/b\nBakefarm-Inputs-Hash: h2 c/d\n")
     assert parse_trailers(m) == [("Bakefarm-Source-Commit", "abc"), ("Bakefarm-Inputs-Hash", "h1 a/b"),
                                  ("Bakefarm-Inputs-Hash", "h2 c/d")]
     assert parse_trailers("just a subject") == []

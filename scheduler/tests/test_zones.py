@@ -9,6 +9,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+import zonekit
 
 from bakefarm.cli import main
 from bakefarm.zones import (
@@ -20,8 +21,6 @@ from bakefarm.zones import (
     sha256_file,
     sun_direction,
 )
-
-import zonekit
 
 
 @pytest.fixture
@@ -231,27 +230,37 @@ BAD = [
     ("unknown-top", prepend("zone.toml", "resolutoin = 64"), Z, "resolutoin", "unknown field"),
     ("unknown-bounds", sub("zone.toml", "x0 = -16.0", "x0 = -16.0\ny0 = 1.0"), Z, "bounds.y0", "unknown field"),
     ("unknown-bake", sub("zone.toml", "seed = 7", "seed = 7\nsed = 3"), Z, "bake.sed", "unknown field"),
-    ("unknown-datum", sub("zone.toml", 'crs = "EPSG:7415"', 'crs = "EPSG:7415"\nepsg = 1'), Z, "datum.epsg", "unknown field"),
+    ("unknown-datum", sub("zone.toml", 'crs = "EPSG:7415"', 'crs = "EPSG:7415"\nepsg = 1'),
+     Z, "datum.epsg", "unknown field"),
     ("unknown-quality-field", sub("zone.toml", "samples = 4", "samples = 4\nsample = 3"), Z,
      "quality.preview.sample", "unknown field"),
     ("unknown-quality-name", append("zone.toml", "[quality.draft]\nsamples = 2"), Z, "quality.draft", "unknown field"),
     # resolution
-    ("resolution-string", sub("zone.toml", "resolution = 32", 'resolution = "32"'), Z, "resolution", "expected an integer"),
-    ("resolution-float", sub("zone.toml", "resolution = 32", "resolution = 32.0"), Z, "resolution", "expected an integer"),
-    ("resolution-bool", sub("zone.toml", "resolution = 32", "resolution = true"), Z, "resolution", "expected an integer"),
-    ("resolution-npot", sub("zone.toml", "resolution = 32", "resolution = 48"), Z, "resolution", "48 is not a power of two"),
-    ("resolution-negative", sub("zone.toml", "resolution = 32", "resolution = -32"), Z, "resolution", "not a power of two"),
+    ("resolution-string", sub("zone.toml", "resolution = 32", 'resolution = "32"'),
+     Z, "resolution", "expected an integer"),
+    ("resolution-float", sub("zone.toml", "resolution = 32", "resolution = 32.0"),
+     Z, "resolution", "expected an integer"),
+    ("resolution-bool", sub("zone.toml", "resolution = 32", "resolution = true"),
+     Z, "resolution", "expected an integer"),
+    ("resolution-npot", sub("zone.toml", "resolution = 32", "resolution = 48"),
+     Z, "resolution", "48 is not a power of two"),
+    ("resolution-negative", sub("zone.toml", "resolution = 32", "resolution = -32"),
+     Z, "resolution", "not a power of two"),
     ("resolution-small", sub("zone.toml", "resolution = 32", "resolution = 4"), Z, "resolution", "outside 8..8192"),
     ("resolution-huge", sub("zone.toml", "resolution = 32", "resolution = 16384"), Z, "resolution", "outside 8..8192"),
     ("resolution-missing", sub("zone.toml", "resolution = 32", ""), Z, "resolution", "required"),
     # levels
     ("levels-empty", sub("zone.toml", "levels = [1.0, 3.0, 6.0]", "levels = []"), Z, "levels", "empty"),
-    ("levels-equal", sub("zone.toml", "levels = [1.0, 3.0, 6.0]", "levels = [1.0, 1.0, 6.0]"), Z, "levels", "strictly increase"),
-    ("levels-decreasing", sub("zone.toml", "levels = [1.0, 3.0, 6.0]", "levels = [6.0, 3.0]"), Z, "levels", "strictly increase"),
+    ("levels-equal", sub("zone.toml", "levels = [1.0, 3.0, 6.0]", "levels = [1.0, 1.0, 6.0]"),
+     Z, "levels", "strictly increase"),
+    ("levels-decreasing", sub("zone.toml", "levels = [1.0, 3.0, 6.0]", "levels = [6.0, 3.0]"),
+     Z, "levels", "strictly increase"),
     ("levels-too-many", sub("zone.toml", "levels = [1.0, 3.0, 6.0]", "levels = [1, 2, 3, 4, 5, 6, 7]"), Z,
      "levels", "at most 6 levels"),
-    ("levels-string", sub("zone.toml", "levels = [1.0, 3.0, 6.0]", 'levels = [1.0, "3"]'), Z, "levels[1]", "expected a number"),
-    ("levels-not-array", sub("zone.toml", "levels = [1.0, 3.0, 6.0]", "levels = 3.0"), Z, "levels", "expected an array"),
+    ("levels-string", sub("zone.toml", "levels = [1.0, 3.0, 6.0]", 'levels = [1.0, "3"]'),
+     Z, "levels[1]", "expected a number"),
+    ("levels-not-array", sub("zone.toml", "levels = [1.0, 3.0, 6.0]", "levels = 3.0"),
+     Z, "levels", "expected an array"),
     ("levels-nan", sub("zone.toml", "levels = [1.0, 3.0, 6.0]", "levels = [1.0, nan]"), Z, "levels[1]", "finite"),
     ("levels-absurd", sub("zone.toml", "levels = [1.0, 3.0, 6.0]", "levels = [1.0, 1e9]"), Z, "levels[1]", "at most"),
     ("levels-missing", sub("zone.toml", "levels = [1.0, 3.0, 6.0]", ""), Z, "levels", "required"),
@@ -283,11 +292,13 @@ BAD = [
     ("tile-size-zero", sub("zone.toml", "tile_size = 16", "tile_size = 0"), Z, "bake.tile_size", "less than 1"),
     ("bake-table-typo", sub("zone.toml", "[bake]\n", "[bakex]\n"), Z, "bakex", "unknown field"),
     ("samples-zero", sub("zone.toml", "samples = 4", "samples = 0"), Z, "quality.preview.samples", "less than 1"),
-    ("samples-huge", sub("zone.toml", "samples = 64", "samples = 100000000"), Z, "quality.final.samples", "greater than"),
+    ("samples-huge", sub("zone.toml", "samples = 64", "samples = 100000000"),
+     Z, "quality.final.samples", "greater than"),
     # geometry list
     ("geometry-missing-file", geom('["geometry/missing.glb"]'), Z, "geometry[0]", "file not found"),
     ("geometry-traversal", geom('["../other/city.glb"]'), Z, "geometry[0]", "outside the zone folder"),
-    ("geometry-traversal-deep", geom('["geometry/../../../etc/passwd.glb"]'), Z, "geometry[0]", "outside the zone folder"),
+    ("geometry-traversal-deep", geom('["geometry/../../../etc/passwd.glb"]'),
+     Z, "geometry[0]", "outside the zone folder"),
     ("geometry-absolute", geom('["/etc/city.glb"]'), Z, "geometry[0]", "absolute path"),
     ("geometry-symlink-escape", symlink_outside, Z, "geometry[0]", "outside the zone folder"),
     ("geometry-extension", both(write("geometry/city.fbx", b"x"), geom('["geometry/city.fbx"]')), Z,
@@ -328,7 +339,8 @@ BAD = [
      "at most 90"),
     ("sun-elevation-low", sub("lighting/noon.toml", "elevation = 35.0", "elevation = -91.0"), NOON, "sun.elevation",
      "at least -90"),
-    ("sun-irradiance-missing", sub("lighting/noon.toml", "irradiance = 900.0\n", ""), NOON, "sun.irradiance", "required"),
+    ("sun-irradiance-missing", sub("lighting/noon.toml", "irradiance = 900.0\n", ""),
+     NOON, "sun.irradiance", "required"),
     ("sun-irradiance-negative", sub("lighting/noon.toml", "irradiance = 900.0", "irradiance = -1.0"), NOON,
      "sun.irradiance", "at least 0"),
     ("sun-angular-radius", sub("lighting/noon.toml", "angular_radius = 0.27", "angular_radius = -0.1"), NOON,
@@ -350,8 +362,10 @@ BAD = [
     ("sky-missing", sub("lighting/noon.toml", '[sky]\ntype = "gradient"\nzenith = [0.25, 0.45, 0.9]\n'
                         'horizon = [0.7, 0.8, 0.95]\nground = [0.1, 0.1, 0.1]\n', ""), NOON, "sky", "required"),
     ("sky-type", sub("lighting/noon.toml", 'type = "gradient"', 'type = "hdri"'), NOON, "sky.type", "not one of"),
-    ("sky-field-missing", sub("lighting/noon.toml", "horizon = [0.7, 0.8, 0.95]\n", ""), NOON, "sky.horizon", "required"),
-    ("sky-field-of-other-type", sub("lighting/noon.toml", 'type = "gradient"', 'type = "constant"\nradiance = [1, 1, 1]'),
+    ("sky-field-missing", sub("lighting/noon.toml", "horizon = [0.7, 0.8, 0.95]\n", ""),
+     NOON, "sky.horizon", "required"),
+    ("sky-field-of-other-type",
+     sub("lighting/noon.toml", 'type = "gradient"', 'type = "constant"\nradiance = [1, 1, 1]'),
      NOON, "sky.zenith", "unknown field"),
     ("envmap-traversal", sub("lighting/dusk.toml", 'path = "sky/dusk.exr"', 'path = "../../sky.exr"'), DUSK,
      "sky.path", "outside the zone folder"),
@@ -371,7 +385,8 @@ BAD = [
      "point_lights[0].intensity", "unknown field"),
     ("point-not-tables", prepend("lighting/dusk.toml", "point_lights = 3"),
      DUSK, "point_lights", "expected an array of tables"),
-    ("spot-zero-direction", sub("lighting/noon.toml", "direction = [0.0, -2.0, 0.0]", "direction = [0.0, 0.0, 0.0]"), NOON,
+    ("spot-zero-direction",
+     sub("lighting/noon.toml", "direction = [0.0, -2.0, 0.0]", "direction = [0.0, 0.0, 0.0]"), NOON,
      "spot_lights[0].direction", "zero vector"),
     ("spot-outer-zero", sub("lighting/noon.toml", "outer_angle = 40.0", "outer_angle = 0.0"), NOON,
      "spot_lights[0].outer_angle", "greater than 0"),

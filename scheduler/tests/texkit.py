@@ -6,11 +6,10 @@ import json
 from pathlib import Path
 
 import numpy as np
+import zonekit
 
 from bakefarm.slices import LevelImage, slice_attributes, write_slice_exr
 from bakefarm.zones import load_zone, sha256_file
-
-import zonekit
 
 
 def level_values(product: str, k: int, size: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -15,8 +15,9 @@ import shutil
 import tempfile
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING
 
 from ..store import BlobStore
 from .submit import materialise, plan_bake
@@ -185,7 +186,7 @@ class Assembler:
     sends its job back to the queue.  At start, the work folders of assemblies killed by an
     earlier run are removed."""
 
-    def __init__(self, farm: "Farm", store: BlobStore, zones_root: Path, results_root: Path, *,
+    def __init__(self, farm: Farm, store: BlobStore, zones_root: Path, results_root: Path, *,
                  retry_s: float = 5.0, retry_max_s: float = 300.0):
         self.farm = farm
         self.store = store

@@ -18,9 +18,10 @@ import json
 import os
 import shutil
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import TYPE_CHECKING, Any
 
 from ..plan import plan_jobs
 from ..store import BlobStore
@@ -188,7 +189,7 @@ def prepare(store: BlobStore, zones_root: Path, spec: BakeSpec,
     return PreparedBake(spec, key, docs)
 
 
-def enqueue(farm: "Farm", store: BlobStore, prepared: PreparedBake) -> Submitted:
+def enqueue(farm: Farm, store: BlobStore, prepared: PreparedBake) -> Submitted:
     """The database half of a submit: dedupe by key, create the bake, adopt earlier results."""
     spec = prepared.spec
     if not spec.force:
@@ -208,7 +209,7 @@ def enqueue(farm: "Farm", store: BlobStore, prepared: PreparedBake) -> Submitted
     return Submitted(bake_id, prepared.key, False, reused, len(prepared.jobs))
 
 
-def submit(farm: "Farm", store: BlobStore, zones_root: Path, spec: BakeSpec,
+def submit(farm: Farm, store: BlobStore, zones_root: Path, spec: BakeSpec,
            max_jobs: int | None = MAX_JOBS_PER_BAKE) -> Submitted:
     """:func:`prepare` then :func:`enqueue` (the API runs the two on different threads)."""
     return enqueue(farm, store, prepare(store, zones_root, spec, max_jobs))

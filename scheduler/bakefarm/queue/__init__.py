@@ -4,6 +4,6 @@
 states (docs/farm.md).
 """
 
-from .machine import Farm, FarmConfig, FarmError, Conflict, Forbidden, NotFound, Invalid
+from .machine import Conflict, Farm, FarmConfig, FarmError, Forbidden, Invalid, NotFound
 
 __all__ = ["Farm", "FarmConfig", "FarmError", "Conflict", "Forbidden", "NotFound", "Invalid"]

@@ -5,12 +5,19 @@ from __future__ import annotations
 
 import hashlib
 import json
-from typing import Iterable, Sequence
+from collections.abc import Iterable, Sequence
 
 from sqlalchemy import func, insert, select, update
 
-from ..states import (ACTIVE_BAKE_STATES, BAKE_TRANSITIONS, FINAL_BAKE_STATES, JOB_TRANSITIONS,
-                      AttemptOutcome, BakeState, JobState)
+from ..states import (
+    ACTIVE_BAKE_STATES,
+    BAKE_TRANSITIONS,
+    FINAL_BAKE_STATES,
+    JOB_TRANSITIONS,
+    AttemptOutcome,
+    BakeState,
+    JobState,
+)
 from .base import FarmBase, _new_id
 from .errors import Conflict, Invalid, NotFound
 from .sql import A, B, J, _one
@@ -61,7 +68,8 @@ class BakeOps(FarmBase):
             conn.execute(insert(B).values(
                 id=bake_id, seq=seq, key=key, zone=zone, tod=tod, product=product, quality=quality,
                 samples=samples, source=source, source_ref=source_ref, priority=priority,
-                vpass=float(vmin or 0.0), state=BAKE_TRANSITIONS.check(None, BS.QUEUED), inputs=inputs_json, job_count=len(jobs),
+                vpass=float(vmin or 0.0), state=BAKE_TRANSITIONS.check(None, BS.QUEUED), inputs=inputs_json,
+                job_count=len(jobs),
                 created_at=now, message="", assemble=assemble))
             conn.execute(insert(J), [{
                 "bake_id": bake_id, "seq": i, "name": str(doc["job_id"]), "product": str(doc["product"]),
@@ -132,7 +140,8 @@ class BakeOps(FarmBase):
             seq = (conn.execute(select(func.max(B.c.seq))).scalar() or 0) + 1
             conn.execute(insert(B).values(
                 id=bake_id, seq=seq, key=key, zone=zone, tod=tod, product=product, quality=quality,
-                samples=None, source=source, source_ref=source_ref, priority=1, vpass=0.0, state=BAKE_TRANSITIONS.check(None, BS.FAILED),
+                samples=None, source=source, source_ref=source_ref, priority=1, vpass=0.0,
+                state=BAKE_TRANSITIONS.check(None, BS.FAILED),
                 inputs="[]", job_count=0, created_at=now, finished_at=now, message=message, assemble=False))
             events.append(("bake_failed", {"bake_id": bake_id, "zone": zone, "tod": tod, "product": product,
                                            "source": source, "message": message}))
@@ -228,7 +237,8 @@ class BakeOps(FarmBase):
                 events.append(("bake_failed", {"bake_id": bake_id, "message": text}))
                 return JS.FAILED
             conn.execute(update(J).where(J.c.id == job.id).values(
-                state=JOB_TRANSITIONS.check(job.state, JS.QUEUED), failures=failures, message=text, result_sha256=None, result_size=None,
+                state=JOB_TRANSITIONS.check(job.state, JS.QUEUED), failures=failures, message=text, result_sha256=None,
+                result_size=None,
                 lease_id=None, worker_id=None, lease_expiry=None, progress_done=0, progress_total=0))
             conn.execute(update(B).where(B.c.id == bake_id).values(
                 state=BAKE_TRANSITIONS.check(bake.state, BS.RUNNING), message=text))

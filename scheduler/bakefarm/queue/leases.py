@@ -4,19 +4,19 @@ failure, and how an attempt ends (requeue, exclude the worker, or fail the job).
 from __future__ import annotations
 
 import json
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from sqlalchemy import func, insert, select, update
 
-from ..states import (ACTIVE_BAKE_STATES, BAKE_TRANSITIONS, JOB_TRANSITIONS, AttemptOutcome, BakeState,
-                      JobState)
+from ..states import ACTIVE_BAKE_STATES, BAKE_TRANSITIONS, JOB_TRANSITIONS, AttemptOutcome, BakeState, JobState
 from .base import FarmBase, LeaseGrant, _new_id
 from .errors import Conflict, Forbidden, NotFound, _Deferred
-from .sql import (A, BB, EXCLUDING_OUTCOMES, FAILURE_OUTCOMES, B, J, X, _all, _exec, _one)
+from .sql import BB, EXCLUDING_OUTCOMES, FAILURE_OUTCOMES, A, B, J, X, _all, _exec, _one
 
 __all__ = ["LeaseOps"]
 
-BS, JS, O = BakeState, JobState, AttemptOutcome
+BS, JS, Outcome = BakeState, JobState, AttemptOutcome
 
 
 class LeaseOps(FarmBase):
@@ -30,7 +30,7 @@ class LeaseOps(FarmBase):
         def tx(conn, events):
             if _one(conn, "expired_one", {"now": now}) is not None:
                 for job in _all(conn, "expired_all", {"now": now}):
-                    self._end_attempt(conn, events, job, O.EXPIRED, "lease expired", now)
+                    self._end_attempt(conn, events, job, Outcome.EXPIRED, "lease expired", now)
             self._touch(conn, worker_id, now)
             for bake in _all(conn, "candidates", {"w": worker_id}):
                 for _ in range(8):
@@ -70,7 +70,7 @@ class LeaseOps(FarmBase):
         def tx(conn, events):
             _, job = self._lease_row(conn, lease_id, worker_id)
             if job.lease_id == lease_id and job.state == JS.LEASED:
-                self._end_attempt(conn, events, job, O.RELEASED, why, now)
+                self._end_attempt(conn, events, job, Outcome.RELEASED, why, now)
 
         self._tx(tx)
 
@@ -87,7 +87,7 @@ class LeaseOps(FarmBase):
             if job.state == JS.CANCELLED:
                 return "abort", None
             if job.lease_expiry is not None and job.lease_expiry < now:
-                self._end_attempt(conn, events, job, O.EXPIRED, "lease expired", now)
+                self._end_attempt(conn, events, job, Outcome.EXPIRED, "lease expired", now)
                 raise _Deferred(Conflict(f"lease {lease_id} expired", "lease_id"))
             expiry = now + self.config.lease_seconds
             _exec(conn, "extend", {"e": expiry, "d": max(0, int(done)), "t": max(0, int(total)), "id": job.id})
@@ -122,10 +122,10 @@ class LeaseOps(FarmBase):
             self._touch(conn, att, now)
             held = job.lease_id == lease_id and job.state == JS.LEASED
             if held and job.lease_expiry is not None and job.lease_expiry < now:
-                self._end_attempt(conn, events, job, O.EXPIRED, "lease expired before the upload", now)
+                self._end_attempt(conn, events, job, Outcome.EXPIRED, "lease expired before the upload", now)
                 held = False
                 att, job = self._lease_row(conn, lease_id, None)
-            if not held and job.state == JS.QUEUED and job.att_outcome == O.EXPIRED:
+            if not held and job.state == JS.QUEUED and job.att_outcome == Outcome.EXPIRED:
                 return self._complete_late(conn, events, job, worker_id, lease_id, sha256, size, check, now)
             if not held:
                 if job.state == JS.DONE and job.result_sha256 == sha256:
@@ -153,12 +153,13 @@ class LeaseOps(FarmBase):
         if check is not None:
             check(job)
         got = conn.execute(update(J).where(J.c.id == job.id, J.c.state == JS.QUEUED).values(
-            state=JOB_TRANSITIONS.check(JS.QUEUED, JS.DONE), result_sha256=sha256, result_size=size, seconds=None, lease_expiry=None,
+            state=JOB_TRANSITIONS.check(JS.QUEUED, JS.DONE), result_sha256=sha256, result_size=size, seconds=None,
+            lease_expiry=None,
             progress_done=job.tile_h, progress_total=job.tile_h, failures=max(job.failures - 1, 0))).rowcount
         if got != 1:  # pragma: no cover - the state was read in this transaction
             raise _Deferred(Conflict(f"lease {lease_id} is no longer held (job {job.name})", "lease_id"))
         conn.execute(update(A).where(A.c.lease_id == lease_id).values(
-            outcome=O.DONE, ended_at=now, message="late upload after the lease expired; recorded"))
+            outcome=Outcome.DONE, ended_at=now, message="late upload after the lease expired; recorded"))
         events.append(("done", {"job_id": job.name, "bake_id": job.bake_id, "worker_id": worker_id,
                                 "lease_id": lease_id, "sha256": sha256, "seconds": None, "late": True}))
         return "created", self._finish_if_complete(conn, events, job.bake_id, now)
@@ -183,7 +184,7 @@ class LeaseOps(FarmBase):
         Returns the job's new state.  Conflict when the lease is no longer held."""
         now = self.clock()
         outcome = AttemptOutcome(outcome)
-        if outcome not in (O.FAILED, O.REJECTED):
+        if outcome not in (Outcome.FAILED, Outcome.REJECTED):
             raise ValueError(outcome)
 
         def tx(conn, events):
@@ -192,7 +193,7 @@ class LeaseOps(FarmBase):
             if job.lease_id != lease_id or job.state != JS.LEASED:
                 raise Conflict(f"lease {lease_id} is no longer held (job {job.name} is {job.state})", "lease_id")
             text = ("bad input: " if bad_input else "") + (message or "(no message)")
-            return self._end_attempt(conn, events, job, O.BAD_INPUT if bad_input else outcome, text, now)
+            return self._end_attempt(conn, events, job, Outcome.BAD_INPUT if bad_input else outcome, text, now)
 
         return self._tx(tx)
 
@@ -201,9 +202,10 @@ class LeaseOps(FarmBase):
         max_attempts, or when no online worker may take it any more).  Returns its state."""
         lease_id, worker_id = job.lease_id, job.worker_id
         cond = [J.c.id == job.id, J.c.lease_id == lease_id, J.c.state == JS.LEASED]
-        if outcome == O.EXPIRED:  # a concurrent outage grace may have extended it meanwhile
+        if outcome == Outcome.EXPIRED:  # a concurrent outage grace may have extended it meanwhile
             cond.append(J.c.lease_expiry < now)
-        got = conn.execute(update(J).where(*cond).values(state=JOB_TRANSITIONS.check(JS.LEASED, JS.QUEUED), lease_id=None, worker_id=None,
+        got = conn.execute(update(J).where(*cond).values(state=JOB_TRANSITIONS.check(JS.LEASED, JS.QUEUED),
+                                                         lease_id=None, worker_id=None,
                                                          lease_expiry=None, progress_done=0,
                                                          progress_total=0)).rowcount
         if got != 1:
@@ -217,7 +219,7 @@ class LeaseOps(FarmBase):
             return JS.QUEUED
         failures = job.failures + 1
         conn.execute(update(J).where(J.c.id == job.id).values(failures=failures))
-        if outcome == O.BAD_INPUT:
+        if outcome == Outcome.BAD_INPUT:
             # deterministic: the same content-addressed inputs fail on every worker
             text = (f"{job.name} failed: {message} (worker {worker_id[:8]}; the inputs are content-addressed, "
                     "so it is not retried)")

@@ -10,8 +10,7 @@ from __future__ import annotations
 import re
 from collections import namedtuple
 
-from ..states import (ACTIVE_BAKE_STATES, BAKE_TRANSITIONS, JOB_TRANSITIONS, AttemptOutcome, BakeState,
-                      JobState)
+from ..states import ACTIVE_BAKE_STATES, BAKE_TRANSITIONS, JOB_TRANSITIONS, AttemptOutcome, BakeState, JobState
 from .models import Attempt, Bake, BakeBlock, Job, JobExclusion, Worker
 
 __all__ = ["W", "B", "J", "A", "X", "BB", "ACTIVE_BAKE_STATES", "FAILURE_OUTCOMES", "EXCLUDING_OUTCOMES",
@@ -24,11 +23,10 @@ A = Attempt.__table__
 X = JobExclusion.__table__
 BB = BakeBlock.__table__
 
-O = AttemptOutcome
 # outcomes counted toward max_attempts
-FAILURE_OUTCOMES = (O.FAILED, O.REJECTED, O.EXPIRED, O.BAD_INPUT)
+FAILURE_OUTCOMES = (AttemptOutcome.FAILED, AttemptOutcome.REJECTED, AttemptOutcome.EXPIRED, AttemptOutcome.BAD_INPUT)
 # outcomes that keep the worker off the job (and count toward the bake's blocklist)
-EXCLUDING_OUTCOMES = (O.FAILED, O.REJECTED)
+EXCLUDING_OUTCOMES = (AttemptOutcome.FAILED, AttemptOutcome.REJECTED)
 WAITING_NO_WORKER = "waiting: no worker online"
 
 # every state as a bind parameter: job_<state>, bake_<state>, outcome_<outcome>

@@ -6,7 +6,7 @@ from sqlalchemy import func, or_, select, update
 
 from ..states import ACTIVE_BAKE_STATES, AttemptOutcome, JobState
 from .base import FarmBase
-from .sql import A, B, BB, EXCLUDING_OUTCOMES, J, W, WAITING_NO_WORKER, X, _all, _one
+from .sql import BB, EXCLUDING_OUTCOMES, WAITING_NO_WORKER, A, B, J, W, X, _all, _one
 
 __all__ = ["SweepOps"]
 

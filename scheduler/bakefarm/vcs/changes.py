@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..farm.inputs import INPUTS_SCHEMA, default_baker_version, inputs_hash, product_inputs
-from ..zones import AssetError, NAME_RE, load_lighting, load_zone, validate_name
+from ..zones import NAME_RE, AssetError, load_lighting, load_zone, validate_name
 from .config import TRAILER_SOURCE, VcsConfig
 from .repo import AssetRepo, parse_trailers
 
@@ -62,7 +62,7 @@ class ProductKey:
         return f"{self.zone}/{self.tod}/{self.product}" if self.tod else f"{self.zone}/{self.product}"
 
     @classmethod
-    def parse(cls, text: str) -> "ProductKey":
+    def parse(cls, text: str) -> ProductKey:
         parts = text.split("/")
         if len(parts) == 3:
             return cls(parts[0], parts[1], parts[2])
@@ -98,7 +98,7 @@ class ProductState:
     def ok(self) -> bool:
         return self.error is None and self.inputs_hash is not None
 
-    def same(self, other: "ProductState | None") -> bool:
+    def same(self, other: ProductState | None) -> bool:
         return other is not None and self.inputs_hash == other.inputs_hash and self.error == other.error
 
 
@@ -176,7 +176,7 @@ class Planner:
         tmp = Path(tempfile.mkdtemp(dir=self.zones_root, prefix=f".{tree_oid[:12]}."))
         try:
             tree = self.repo.repo.get(tree_oid)
-            for rel, blob, mode in self.repo.walk_files(tree):
+            for rel, blob, _mode in self.repo.walk_files(tree):
                 dest = tmp / "zones" / zone / rel
                 dest.parent.mkdir(parents=True, exist_ok=True)
                 dest.write_bytes(self.repo.blob_bytes(blob))
@@ -212,7 +212,8 @@ class Planner:
         if commit is None:
             return {}
         oid = self.zone_tree(commit, zone)
-        if oid is None or self.repo.entry_id(self.repo.tree_of(commit), f"{self.config.zones_dir}/{zone}/zone.toml") is None:
+        zone_toml = f"{self.config.zones_dir}/{zone}/zone.toml"
+        if oid is None or self.repo.entry_id(self.repo.tree_of(commit), zone_toml) is None:
             return {}
         with self._lock:
             hit = self._cache.get((zone, oid))

@@ -8,8 +8,9 @@ baked from is stale and dropped (a newer bake supersedes it); a product whose fi
 byte-identical to what the tree holds is left out; with nothing left, no commit is made.
 
 Then the branch is moved -- pushed with a lease on the head it was made on in mirror mode (the
-remote compares and swaps), compare-and-swapped in local mode.  A rejection (someone pushed meanwhile) means: fetch, check again, commit again on the
-new head, push again, up to ``push_attempts`` times with a growing pause.  History is never
+remote compares and swaps), compare-and-swapped in local mode.  A rejection (someone pushed meanwhile) means:
+fetch, check again, commit again on the new head, push again, up to ``push_attempts`` times with a growing pause.
+History is never
 rewritten: the new commit always has the head it was checked against as its only parent.
 
 When there is nothing left to commit because the branch already holds the farm's own check-in
@@ -29,8 +30,8 @@ import hashlib
 import json
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 from .changes import Planner, ProductKey, is_farm_commit
 from .config import TRAILER_INPUTS, TRAILER_REMOVED, TRAILER_SOURCE, VcsConfig

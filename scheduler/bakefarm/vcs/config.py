@@ -164,11 +164,11 @@ class VcsConfig:
         """Where the mirror keeps the watched branch."""
         return f"refs/remotes/{self.remote_name}/{self.branch}" if self.is_url else self.branch_ref
 
-    def with_(self, **kw) -> "VcsConfig":
+    def with_(self, **kw) -> VcsConfig:
         return replace(self, **kw)
 
     @classmethod
-    def for_data_dir(cls, data_dir: Path | str, repo: str, **kw) -> "VcsConfig":
+    def for_data_dir(cls, data_dir: Path | str, repo: str, **kw) -> VcsConfig:
         """Mirror, state and scratch space under ``<data_dir>/vcs``."""
         d = Path(data_dir).absolute() / "vcs"
         kw.setdefault("mirror_dir", d / "mirror.git")
@@ -177,7 +177,7 @@ class VcsConfig:
         return cls(repo=repo, **kw)
 
     @classmethod
-    def from_env(cls, data_dir: Path | str, env: dict | None = None, **overrides) -> "VcsConfig | None":
+    def from_env(cls, data_dir: Path | str, env: dict | None = None, **overrides) -> VcsConfig | None:
         """``BAKEFARM_VCS_REPO`` (required, else None) and friends; ``overrides`` win."""
         env = os.environ if env is None else env
         repo = overrides.pop("repo", None) or env.get("BAKEFARM_VCS_REPO")

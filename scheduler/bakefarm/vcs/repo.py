@@ -28,9 +28,9 @@ import logging
 import os
 import subprocess
 import threading
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import pygit2
 from pygit2.enums import FileMode, ObjectType, SortMode

@@ -285,8 +285,8 @@ class Watcher:
                             product=k, commit=sha)
                 continue
             req = self._request(sha, key, st)
-            entry = {"inputs_hash": st.inputs_hash, "source_commit": sha, "state": _move(None, P.BAKING), "handle": None,
-                     "message": "", "cached": False, "submitted_at": self.clock(), "inputs": st.doc,
+            entry = {"inputs_hash": st.inputs_hash, "source_commit": sha, "state": _move(None, P.BAKING),
+                     "handle": None, "message": "", "cached": False, "submitted_at": self.clock(), "inputs": st.doc,
                      "zone_tree": st.zone_tree}
             try:
                 handle = self.backend.cached(req)
@@ -449,7 +449,8 @@ class Watcher:
                              "timings": products[k].get("timings", {})} for k in ready if k in products}}
         self.state["checkins"] = (self.state["checkins"] + [rec])[-_KEEP:]
         if out.commit and out.found_on_branch:
-            self._event("info", f"checked in {out.commit[:12]} for {sha[:12]}: {', '.join(rec['products']) or 'no products'}"
+            self._event("info", f"checked in {out.commit[:12]} for {sha[:12]}: "
+                                f"{', '.join(rec['products']) or 'no products'}"
                                 + (f"; removed {', '.join(out.removed)}" if out.removed else "")
                                 + f" (found on {self.config.branch}: its push had landed before it was recorded)",
                         "vcs_checked_in", commit=out.commit)

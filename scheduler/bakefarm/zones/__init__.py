@@ -25,10 +25,36 @@ from __future__ import annotations
 from .fields import AssetError, validate_name
 from .hashing import content_hash, sha256_file
 from .lighting import list_times_of_day, load_lighting
-from .limits import (GEOMETRY_EXTENSIONS, MAX_BOUNCES, MAX_COORD, MAX_EXTENT, MAX_JOBS_PER_BAKE, MAX_POWER,
-                     MAX_RADIANCE, MAX_RESOLUTION, MAX_SAMPLES, MAX_SUN_RADIUS, MIN_RESOLUTION, MIN_TILE_SIZE,
-                     NAME_RE, QUALITIES, SKY_EXTENSIONS)
-from .model import BakeSettings, Bounds, Datum, GeometryFile, Lighting, PointLight, Sky, SpotLight, Sun, Zone, sun_direction
+from .limits import (
+                     GEOMETRY_EXTENSIONS,
+                     MAX_BOUNCES,
+                     MAX_COORD,
+                     MAX_EXTENT,
+                     MAX_JOBS_PER_BAKE,
+                     MAX_POWER,
+                     MAX_RADIANCE,
+                     MAX_RESOLUTION,
+                     MAX_SAMPLES,
+                     MAX_SUN_RADIUS,
+                     MIN_RESOLUTION,
+                     MIN_TILE_SIZE,
+                     NAME_RE,
+                     QUALITIES,
+                     SKY_EXTENSIONS,
+)
+from .model import (
+                     BakeSettings,
+                     Bounds,
+                     Datum,
+                     GeometryFile,
+                     Lighting,
+                     PointLight,
+                     Sky,
+                     SpotLight,
+                     Sun,
+                     Zone,
+                     sun_direction,
+)
 from .zone import jobs_per_product, load_zone
 
 __all__ = [

@@ -7,8 +7,9 @@ import json
 import math
 import re
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from .limits import MAX_COORD, MAX_RADIANCE, NAME_RE
 
@@ -110,7 +111,7 @@ class _Fields:
             return default
         raise self.error(key, "is required")
 
-    def expect(self, *keys: str) -> "_Fields":
+    def expect(self, *keys: str) -> _Fields:
         """Reject unknown keys right away (before 'is required' errors hide a typo)."""
         for key in self.table:
             if key not in keys:
@@ -123,7 +124,7 @@ class _Fields:
             if key not in self.used:
                 raise self.error(key, "unknown field")
 
-    def sub(self, key: str, required: bool = True) -> "_Fields | None":
+    def sub(self, key: str, required: bool = True) -> _Fields | None:
         if key not in self.table:
             self.used.add(key)
             if required:
@@ -189,7 +190,7 @@ class _Fields:
             raise self.error(key, "must not be the zero vector")
         return (out[0], out[1], out[2])
 
-    def array_of_tables(self, key: str) -> list["_Fields"]:
+    def array_of_tables(self, key: str) -> list[_Fields]:
         v = self.raw(key, [])
         if not isinstance(v, list):
             raise self.error(key, f"expected an array of tables ([[{self.name(key)}]]), got {_describe(v)}")

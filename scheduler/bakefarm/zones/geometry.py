@@ -10,9 +10,9 @@ import urllib.parse
 from pathlib import Path
 from typing import Any
 
-from .limits import GEOMETRY_EXTENSIONS, _GLB_CHUNK_JSON, _GLB_MAGIC
 from .fields import AssetError, _describe, _display, _Fields, _resolve_inside
 from .hashing import sha256_file
+from .limits import _GLB_CHUNK_JSON, _GLB_MAGIC, GEOMETRY_EXTENSIONS
 from .model import GeometryFile
 
 # --------------------------------------------------------------------------- geometry

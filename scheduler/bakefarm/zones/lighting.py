@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .fields import AssetError, _fmt, _Fields, _read_toml, _resolve_inside, validate_name
+from .fields import AssetError, _Fields, _fmt, _read_toml, _resolve_inside, validate_name
 from .hashing import sha256_file
 from .limits import MAX_POWER, MAX_RADIANCE, MAX_SUN_RADIUS, SKY_EXTENSIONS
 from .model import Lighting, PointLight, Sky, SpotLight, Sun, Zone

@@ -5,11 +5,30 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from .fields import AssetError, _check_number, _describe, _display, _display_base, _Fields, _fmt, _read_toml, validate_name
+from .fields import (
+    AssetError,
+    _check_number,
+    _describe,
+    _display,
+    _display_base,
+    _Fields,
+    _fmt,
+    _read_toml,
+    validate_name,
+)
 from .geometry import _zone_geometry
 from .hashing import sha256_file
-from .limits import (MAX_BOUNCES, MAX_COORD, MAX_EXTENT, MAX_JOBS_PER_BAKE, MAX_RESOLUTION, MAX_SAMPLES, MIN_RESOLUTION,
-                     MIN_TILE_SIZE, QUALITIES)
+from .limits import (
+    MAX_BOUNCES,
+    MAX_COORD,
+    MAX_EXTENT,
+    MAX_JOBS_PER_BAKE,
+    MAX_RESOLUTION,
+    MAX_SAMPLES,
+    MIN_RESOLUTION,
+    MIN_TILE_SIZE,
+    QUALITIES,
+)
 from .model import BakeSettings, Bounds, Datum, Zone
 
 # --------------------------------------------------------------------------- zone
@@ -41,7 +60,8 @@ def load_zone(zone_dir: Path | str, *, max_jobs: int = MAX_JOBS_PER_BAKE) -> Zon
         resolution = MAX_RESOLUTION  # checked against the real value once the bounds are known
     else:
         if isinstance(t.table.get("resolution"), str):
-            raise t.error("resolution", f"expected an integer (a power of two) or \"auto\", got {_describe(t.table['resolution'])}")
+            raise t.error("resolution",
+                          f"expected an integer (a power of two) or \"auto\", got {_describe(t.table['resolution'])}")
         resolution = t.integer("resolution")
         if resolution <= 0 or resolution & (resolution - 1):
             raise t.error("resolution", f"{resolution} is not a power of two")
@@ -149,7 +169,8 @@ def load_zone(zone_dir: Path | str, *, max_jobs: int = MAX_JOBS_PER_BAKE) -> Zon
         except AssetError as e:  # placement names the absolute path: show it as every other error
             raise AssetError(_display(Path(e.path), base), e.field, e.why) from None
         # the same bounds as written heights: absurd geometry heights (1e38 m) gave equal levels
-        if not all(abs(h) <= MAX_EXTENT for h in levels) or any(b <= a for a, b in zip(levels, levels[1:])):
+        if not all(abs(h) <= MAX_EXTENT for h in levels) or any(
+                b <= a for a, b in zip(levels, levels[1:], strict=False)):
             raise t.error("levels", f'"auto" placed {", ".join(_fmt(h) for h in levels)} from the geometry: '
                                     f"levels must increase and lie within +-{_fmt(MAX_EXTENT)} m "
                                     "(are the geometry's heights in metres?)")
