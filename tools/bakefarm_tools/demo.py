@@ -111,11 +111,11 @@ def move_building(glb: Path, shift: float = 6.0, bounds: tuple[float, float, flo
     build = np.array([bfind(c) for c in range(n)])
     groups = {b: np.nonzero(build == b)[0] for b in np.unique(build)}
     boxes = {b: (lo[ids].min(axis=0), hi[ids].max(axis=0)) for b, ids in groups.items()}
-    ground_like = [b for b, (l, h) in boxes.items() if h[1] - l[1] < 1.0]
+    ground_like = [b for b, (low, high) in boxes.items() if high[1] - low[1] < 1.0]
 
     def free(b, d):
-        l, h = boxes[b]
-        l2, h2 = l + d, h + d
+        low, high = boxes[b]
+        l2, h2 = low + d, high + d
         if bounds is not None:
             x0, z0, x1, z1 = bounds
             if l2[0] < x0 + 8 or h2[0] > x1 - 8 or l2[2] < z0 + 8 or h2[2] > z1 - 8:
@@ -129,8 +129,8 @@ def move_building(glb: Path, shift: float = 6.0, bounds: tuple[float, float, flo
 
     cands = sorted(boxes, key=lambda b: -(boxes[b][1][1]))
     for b in cands:
-        l, h = boxes[b]
-        if h[1] - max(l[1], 0.0) < 6.0 or (h[0] - l[0]) * (h[2] - l[2]) > 2500:
+        low, high = boxes[b]
+        if high[1] - max(low[1], 0.0) < 6.0 or (high[0] - low[0]) * (high[2] - low[2]) > 2500:
             continue
         for d in ([shift, 0, 0], [-shift, 0, 0], [0, 0, shift], [0, 0, -shift]):
             d = np.array(d, dtype=np.float64)
@@ -144,7 +144,7 @@ def move_building(glb: Path, shift: float = 6.0, bounds: tuple[float, float, flo
     moved = set(groups[b])
     # translate the vertices of the building's triangles, primitive by primitive
     t0 = 0
-    for p, pa, pv, pos, idx in prims:
+    for _p, pa, pv, pos, idx in prims:
         sel = np.isin(comp[t0:t0 + len(idx)], list(moved))
         t0 += len(idx)
         if not sel.any():
@@ -157,9 +157,9 @@ def move_building(glb: Path, shift: float = 6.0, bounds: tuple[float, float, flo
         pa.max = [float(x) for x in pos.max(axis=0)]
     g.set_binary_blob(bytes(blob))
     glb.write_bytes(b"".join(g.save_to_bytes()))
-    l, h = boxes[b]
-    centre = (l + h) / 2
-    return (f"the {h[1]:.0f} m building at x={centre[0]:.0f}, z={centre[2]:.0f} moved "
+    low, high = boxes[b]
+    centre = (low + high) / 2
+    return (f"the {high[1]:.0f} m building at x={centre[0]:.0f}, z={centre[2]:.0f} moved "
             f"{abs(d).max():.0f} m {'east' if d[0] > 0 else 'west' if d[0] < 0 else 'south' if d[2] > 0 else 'north'}")
 
 

@@ -38,7 +38,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import tempfile
 import time
@@ -50,7 +49,7 @@ import numpy as np
 from bakefarm.bake import find_worker, run_worker
 from bakefarm.placement import PlacementModel, auto_levels, height_field, read_triangles
 from bakefarm.sampler import ZoneTexture
-from bakefarm.slices import LevelImage, fill_level, read_exr, resample
+from bakefarm.slices import read_exr, resample
 from bakefarm.zones import load_lighting, load_zone
 
 FIXED = [1.0, 3.0, 6.0, 10.0, 16.0, 25.0, 40.0, 70.0, 120.0]
@@ -130,7 +129,7 @@ def texture_levels(zone, lighting, worker, schedule, windows, size, samples, wor
         if str(d["key"]) == key:
             return [d[f"L{k}"] for k in range(len(schedule))]
     jobs, crops = [], []
-    for k, h in enumerate(schedule):
+    for k in range(len(schedule)):
         s = max(1, R >> k)
         f = R / s
         boxes = []
@@ -149,7 +148,7 @@ def texture_levels(zone, lighting, worker, schedule, windows, size, samples, wor
     res = _bake(worker, jobs, work, threads)
     levels = [np.zeros((max(1, R >> k),) * 2 + (3,), np.float32) for k in range(len(schedule))]
     has = [False] * len(schedule)
-    for j, (k, s, (x0, y0, w, h)) in zip(jobs, crops):
+    for j, (k, _s, (x0, y0, w, h)) in zip(jobs, crops, strict=True):
         c = res[j["job_id"]]
         fr = fill_invalid(np.stack([c["R"], c["G"], c["B"]], axis=2), c["valid"], zone.bake.min_valid_fraction)
         levels[k][y0:y0 + h, x0:x0 + w] = fr.values
@@ -451,7 +450,8 @@ def _mib(n) -> str:
 
 
 def render(results) -> str:
-    lines = ["| zone | schedule | level heights (m) | median rel. error | p95 rel. error | median below the tallest roof | points |",
+    lines = ["| zone | schedule | level heights (m) | median rel. error | p95 rel. error "
+             "| median below the tallest roof | points |",
              "|---|---|---|---|---|---|---|"]
     for name, z in results["zones"].items():
         for sname, s in z["schedules"].items():
@@ -467,26 +467,33 @@ def render(results) -> str:
             lines.append(f"| {name} | {sname} | " + " | ".join(
                 f"{s['bands'][n]:.4f}" if n in s.get("bands", {}) else "" for n in names) + " |")
     lines.append("")
-    lines.append("| zone | ground (m) | tallest (m) | volume top (m) | noise floor (median rel. difference of two reference bakes) |")
+    lines.append("| zone | ground (m) | tallest (m) | volume top (m) "
+                 "| noise floor (median rel. difference of two reference bakes) |")
     lines.append("|---|---|---|---|---|")
     for name, z in results["zones"].items():
         lines.append(f"| {name} | {z['ground']:.2f} | {z['tallest']:.1f} | {z['top']:.1f} | {z['noise_floor']:.4f} |")
     if any("memory" in z for z in results["zones"].values()):
         lines.append("")
-        lines.append("| zone | auto texture: median error (0-3 m) | mip-packed RGBA16F in memory | irradiance.exr file (half, ZIP) | irradiance.ktx2 file | uniform 3D grid RGBA16F at equal error in every height band (texel, layer spacing) | per-surface lightmap RGBA16F at equal error within 3 m of the ground (texel, surface area, median) |")
+        lines.append("| zone | auto texture: median error (0-3 m) | mip-packed RGBA16F in memory "
+                     "| irradiance.exr file (half, ZIP) | irradiance.ktx2 file "
+                     "| uniform 3D grid RGBA16F at equal error in every height band (texel, layer spacing) "
+                     "| per-surface lightmap RGBA16F at equal error within 3 m of the ground "
+                     "(texel, surface area, median) |")
         lines.append("|---|---|---|---|---|---|---|")
         for name, z in results["zones"].items():
             m = z.get("memory")
             if not m:
                 continue
-            g, l = m["uniform_grid"], m["lightmap"]
+            g, lightmap = m["uniform_grid"], m["lightmap"]
             lines.append(
-                f"| {name} | {m['target_median']:.4f} ({m['target_bands']['0-3']:.4f}) | {m['gpu_rgba16f'] / 2**20:.2f} MiB | "
+                f"| {name} | {m['target_median']:.4f} ({m['target_bands']['0-3']:.4f}) | "
+                f"{m['gpu_rgba16f'] / 2**20:.2f} MiB | "
                 f"{_mib(m.get('files', {}).get('exr_bytes'))} | {_mib(m.get('files', {}).get('ktx2_bytes'))} | "
                 f"{g['bytes'] / 2**20:.1f} MiB ({g['texel_m']:.2f} m, {g['layer_m']:.1f} m"
                 f"{'' if g['meets_target'] else ', the best reachable'}) | "
-                f"{l['bytes'] / 2**20:.1f} MiB ({l['texel_m']:.2f} m, {l['surface_m2'] / 1e3:.0f}k m^2, "
-                f"{l['median']:.4f}{'' if l['meets_target'] else ', the best reachable'}) |")
+                f"{lightmap['bytes'] / 2**20:.1f} MiB ({lightmap['texel_m']:.2f} m, "
+                f"{lightmap['surface_m2'] / 1e3:.0f}k m^2, "
+                f"{lightmap['median']:.4f}{'' if lightmap['meets_target'] else ', the best reachable'}) |")
     return "\n".join(lines) + "\n"
 
 

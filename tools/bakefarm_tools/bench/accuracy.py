@@ -36,10 +36,11 @@ from pathlib import Path
 import numpy as np
 
 from bakefarm.bake import find_worker, repo_root
-from ..examples import create_examples
 from bakefarm.plan import JOB_SCHEMA
 from bakefarm.slices import fill_invalid, read_exr
 from bakefarm.zones import load_lighting, load_zone
+
+from ..examples import create_examples
 
 NAME = "accuracy"
 LUMA = np.array([0.2126, 0.7152, 0.0722])

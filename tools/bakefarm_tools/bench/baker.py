@@ -12,9 +12,10 @@ import time
 from pathlib import Path
 
 from bakefarm.bake import bake, find_worker
-from ..examples import create_examples
 from bakefarm.plan import plan_jobs
 from bakefarm.zones import load_lighting, load_zone
+
+from ..examples import create_examples
 
 NAME = "baker"
 ZONE = "downtown"

@@ -72,7 +72,8 @@ def _one(work: Path, db: str, seed: int, say) -> list[str]:
     identical = not differ and bool(free.baked_tree)
     rows = [
         f"| {db} | {chaos.kills} | {chaos.restarts} | {chaos.stops} | {chaos.store_full} ({chaos.store_full_hit}) "
-        f"| {chaos.human_pushes} ({chaos.checkin_rejections}) | {chaos.extra_attempts} ({chaos.unexplained_extra}) | {chaos.max_job_attempts} "
+        f"| {chaos.human_pushes} ({chaos.checkin_rejections}) | {chaos.extra_attempts} ({chaos.unexplained_extra}) "
+        f"| {chaos.max_job_attempts} "
         f"| {free.wall_s:.1f} | {chaos.wall_s:.1f} | {chaos.wall_s / free.wall_s:.2f} "
         f"| {len(chaos.lost)} | {len(chaos.duplicated)} | {len(chaos.hung)} | {len(chaos.lost_commits)} "
         f"| {len(chaos.failed)} | {'yes' if identical else 'NO'} ({len(chaos.baked_tree)} files) |"]

@@ -37,8 +37,9 @@ def _local_baseline(work: Path, products: list[str], samples: int) -> float:
 
 
 def run(workdir: Path) -> str:
-    from ..vcs.demo import DemoFarm, git, latency, move_building, turn_sun
     from bakefarm.zones import load_zone
+
+    from ..vcs.demo import DemoFarm, git, latency, move_building, turn_sun
 
     demo = DemoFarm(workdir / "demo", zones=ZONES, samples=SAMPLES, workers=2, log=lambda s: None)
     demo.make_repo()
@@ -69,10 +70,11 @@ def run(workdir: Path) -> str:
     git(demo.work, "pull", "-q", "--no-rebase", "origin", "main")
     baseline = _local_baseline(demo.work, products, SAMPLES)
 
-    med = {p: statistics.median(l[p] for _, l in rows) for p in PARTS}
-    overhead = statistics.median(l["total"] - l["baking"] for _, l in rows)
-    vcs_only = statistics.median(l["detection"] + l["planning"] + l["check-in"] + l["waiting"] for _, l in rows)
-    ratio = statistics.median(l["total"] for _, l in rows) / baseline
+    med = {p: statistics.median(timing[p] for _, timing in rows) for p in PARTS}
+    overhead = statistics.median(timing["total"] - timing["baking"] for _, timing in rows)
+    vcs_only = statistics.median(timing["detection"] + timing["planning"] + timing["check-in"] + timing["waiting"]
+                                 for _, timing in rows)
+    ratio = statistics.median(timing["total"] for _, timing in rows) / baseline
     lines = [
         "## Commit-triggered rebakes (bakefarm_tools.bench.vcs)",
         "",
@@ -86,8 +88,8 @@ def run(workdir: Path) -> str:
         "| round | " + " | ".join(PARTS) + " |",
         "|---|" + "---:|" * len(PARTS),
     ]
-    for i, (_, l) in enumerate(rows):
-        lines.append(f"| {i + 1} | " + " | ".join(f"{l[p]:.2f}" for p in PARTS) + " |")
+    for i, (_, timing) in enumerate(rows):
+        lines.append(f"| {i + 1} | " + " | ".join(f"{timing[p]:.2f}" for p in PARTS) + " |")
     lines.append("| median | " + " | ".join(f"{med[p]:.2f}" for p in PARTS) + " |")
     lines += [
         "",

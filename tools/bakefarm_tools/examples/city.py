@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 
-from .common import SIGN_MATERIALS, _BURY, _GROUND_MARGIN, _q
+from .common import _BURY, _GROUND_MARGIN, SIGN_MATERIALS, _q
 from .meshes import MeshBuilder, _write_bytes, _write_glb
 from .tomlfiles import _write_lighting, _zone_toml
 
@@ -313,7 +313,7 @@ class City:
         self.box("roof_metal", cx - hw, cx + hw, roof_y, roof_y + 0.5, cz - hd, cz + hd)
         self.spots.append({"position": [cx, _q(roof_y - 0.3), cz], "direction": [0.0, -1.0, 0.0],
                            "color": [1.0, 0.92, 0.8], "power": 300.0, "outer_angle": 60.0, "inner_angle": 45.0})
-        for k, (kx, kz) in enumerate(((bx0 + 4, bz0 + 4), (bx1 - 7, bz1 - 6))):
+        for kx, kz in ((bx0 + 4, bz0 + 4), (bx1 - 7, bz1 - 6)):
             host = self.box("plaster", kx, kx + 3, _BURY, 3.0, kz, kz + 2.5)
             self.facade_faces(host, _q(kx), _q(kx + 3), _q(kz), _q(kz + 2.5), 3.0, sides="z")
         self._count("plaza")

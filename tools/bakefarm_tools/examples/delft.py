@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import MATERIALS, _GENERATOR, _GROUND_MARGIN
+from .common import _GENERATOR, _GROUND_MARGIN, MATERIALS
 from .meshes import MeshBuilder, _glb_bytes, _pristine_json, _write_bytes, _write_glb
 from .tomlfiles import _write_lighting, _zone_toml
 
@@ -30,7 +30,7 @@ def _load_cityjson(path: Path):
     with _pristine_json():  # undo cjio's global json patch on exit
         from cjio import cityjson
 
-        with open(path, "r", encoding="utf-8") as f:
+        with open(path, encoding="utf-8") as f:
             cm = cityjson.reader(f)
         if not cm.is_triangulated():
             cm.triangulate(sloppy=True)  # mapbox_earcut; the shipped district is triangulated
@@ -109,7 +109,7 @@ def _make_delft(dest: Path, src: Path) -> dict:
     stats = {"buildings": 0, "buildings_closed": 0, "buildings_flipped": 0, "terrain_flipped": 0,
              "dropped_degenerate": 0, "dropped_duplicate": 0}
     seen: set[tuple[int, int, int]] = set()
-    for oid, ty, T in per_obj:
+    for _oid, ty, T in per_obj:
         P = V[T]
         cr = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
         area = 0.5 * np.linalg.norm(cr, axis=1)
@@ -309,11 +309,13 @@ def _write_delft_notes(zdir: Path, src: Path, j: dict, crs: str, origin, extent,
         "  P0028 = Provincie Zuid-Holland, W0372 = Hoogheemraadschap van Delfland).",
         f"- Reference system: `{meta.get('referenceSystem', 'unknown')}` ({crs}, RD New + NAP height).",
         f"- Geographical extent (metadata): {extent}.",
-        f"- Licence in the file's metadata: {lic_meta if lic_meta else 'none given (the metadata holds only the extent and the reference system)'}.",
+        "- Licence in the file's metadata: "
+        f"{lic_meta if lic_meta else 'none given (the metadata holds only the extent and the reference system)'}.",
         "- The BGT is Dutch open government data published through PDOK; the national catalogue",
         "  (data.overheid.nl) lists the BGT under CC BY 4.0 (earlier PDOK releases: CC0). Treat",
         "  this zone's geometry as CC BY 4.0 and credit: \"Bron: Basisregistratie Grootschalige",
-        "  Topografie (BGT), Gemeente Delft / Provincie Zuid-Holland / Hoogheemraadschap van Delfland, via cjio (TU Delft)\".",
+        "  Topografie (BGT), Gemeente Delft / Provincie Zuid-Holland / Hoogheemraadschap van Delfland, "
+        "via cjio (TU Delft)\".",
         "- cjio itself (the code that loaded and triangulated the file) is MIT licensed, copyright",
         "  (c) 2022 3D geoinformation group at TU Delft; its licence is copied here as",
         "  `LICENSE_cjio_code`.",

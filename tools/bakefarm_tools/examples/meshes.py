@@ -6,12 +6,12 @@ import contextlib
 import json
 import json.encoder
 import os
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
-from .common import MATERIALS, Material, _GENERATOR
+from .common import _GENERATOR, MATERIALS, Material
 
 # =========================================================================== JSON guard
 

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
-
-from .common import SIGN_MATERIALS, _BURY, _q
 from .city import City
+from .common import _BURY, SIGN_MATERIALS, _q
 
 # ---------------------------------------------------------------------------- zones
 
@@ -66,7 +65,7 @@ def _gen_oldtown() -> City:
             c.fill_plaza(blk)
         elif kind == "church":
             bx0, bx1, bz0, bz1 = blk
-            cx, cz = _q((bx0 + bx1) / 2), _q((bz0 + bz1) / 2)
+            cz = _q((bz0 + bz1) / 2)
             nave = c.box("stone", bx0 + 3, bx1 - 3, _BURY, 18.0, cz - 7, cz + 7)
             c.facade_faces(nave, _q(bx0 + 3), _q(bx1 - 3), cz - 7, cz + 7, 18.0, sides="z")
             # bell tower on the nave's west end, tall slender spire on top

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import FINAL_SAMPLES, LEVELS, PREVIEW_SAMPLES, RESOLUTION, TIMES_OF_DAY, _GENERATOR
+from .common import _GENERATOR, FINAL_SAMPLES, LEVELS, PREVIEW_SAMPLES, RESOLUTION, TIMES_OF_DAY
 from .meshes import _write_bytes
 
 # =========================================================================== TOML output

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from bakefarm.zones import load_lighting, load_zone
+
 from .compare import agreement
 from .mitsuba_ref import MitsubaReference
 from .points import baker_points, job_for_files, job_for_zone

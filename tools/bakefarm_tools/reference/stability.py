@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from bakefarm.slices import fill_invalid, read_exr
+
 from .points import baker_points, job_for_files
 
 __all__ = ["Result", "CASES", "run_all", "ObjWriter"]
@@ -127,7 +128,7 @@ def walls_and_floors(worker, work: Path) -> Result:
     worst, invalid, darkest = 0.0, 0, np.inf
     finite = True
     groups = {}
-    for level, h in enumerate([1.5, 3.0]):
+    for level in range(2):
         job = _tile_job(obj, 8.0, 64, [1.5, 3.0], level, 256, {"sky": {"type": "constant", "radiance": [1, 1, 1]}})
         t = _bake(worker, job, work, f"walls{level}")
         finite &= t["finite"]
@@ -288,7 +289,8 @@ def zone_4km(worker, work: Path) -> Result:
                         "angular_radius": 0.0},
                 "sky": {"type": "gradient", "zenith": [20, 30, 50], "horizon": [40, 40, 40], "ground": [10, 10, 10]}}
     rng = np.random.default_rng(3)
-    offs = rng.uniform(-1.5, 1.5, (200, 3)) * [1, 0, 1] + np.column_stack([np.zeros(200), rng.uniform(0.05, 2.0, 200), np.zeros(200)])
+    offs = (rng.uniform(-1.5, 1.5, (200, 3)) * [1, 0, 1]
+            + np.column_stack([np.zeros(200), rng.uniform(0.05, 2.0, 200), np.zeros(200)]))
     job = job_for_files([obj], (-2000, -2000, 2000, 2000), lighting, resolution=4096, levels=[0.5])
     a = baker_points(worker, job, offs, 256, work, tag="centre")
     b = baker_points(worker, job, offs + [far, 0, far], 256, work, tag="corner")
