@@ -11,8 +11,10 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import test_worker_daemon as t
+
 
 def run(worker, mode):
     tmp = Path(tempfile.mkdtemp())
@@ -24,8 +26,11 @@ def run(worker, mode):
     env = {**os.environ, "BAKEFARM_WORKER_TOKEN": t.WORKER_TOKEN}
     p = subprocess.Popen([worker, "run", "--server", stub.url, "--cache", str(tmp / "c"), "--wait", "1"],
                          stderr=open(log, "ab"), stdout=subprocess.DEVNULL, env=env)
-    lines = lambda: [json.loads(l) for l in log.read_text().splitlines() if l.startswith("{")]
-    t.wait_for(lambda: len([l for l in lines() if l.get("call") == "upload"]) >= 5, timeout=300, what="5 retries")
+    def lines():
+        return [json.loads(line) for line in log.read_text().splitlines() if line.startswith("{")]
+
+    t.wait_for(lambda: len([entry for entry in lines() if entry.get("call") == "upload"]) >= 5, timeout=300,
+               what="5 retries")
     if mode == "lost":
         stub.lost_leases.add("L1")
     n_leases = len(stub.calls_to("/lease"))
@@ -36,7 +41,9 @@ def run(worker, mode):
     else:
         stub.wait(lambda: len([c for c in stub.calls if c[1].endswith("/lease")]) > n_leases, timeout=300)
     idle = time.monotonic() - t0
-    p.kill(); p.wait(); stub.stop()
+    p.kill()
+    p.wait()
+    stub.stop()
     return idle
 
 worker, mode, n = sys.argv[1], sys.argv[2], int(sys.argv[3])

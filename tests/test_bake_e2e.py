@@ -7,11 +7,10 @@ import sys
 
 import numpy as np
 import pytest
+from testkit import box, ground, merge, write_zone
 
 from bakefarm.cli import main
 from bakefarm.slices import read_slice_exr
-
-from testkit import box, ground, merge, write_zone
 
 PRODUCTS = ("irradiance", "ao", "height")
 
@@ -42,7 +41,7 @@ def test_tiles_and_threads_give_identical_slices(street, tmp_path, worker):
     for tile_size, threads in ((32, 1), (16, 2), (8, 2), (8, 1)):
         text = (street / "zone.toml").read_text()
         (street / "zone.toml").write_text(text.replace(
-            next(l for l in text.splitlines() if l.startswith("tile_size")), f"tile_size = {tile_size}"))
+            next(line for line in text.splitlines() if line.startswith("tile_size")), f"tile_size = {tile_size}"))
         out = tmp_path / f"out-{tile_size}-{threads}"
         bake(street, out, worker, "--threads", str(threads))
         got = slice_bytes(out)
@@ -79,10 +78,14 @@ def chebyshev_layers(known: np.ndarray) -> np.ndarray:
 def _wrap_mask(shape, dy, dx):
     """Texels that np.roll filled from the opposite border (no wrap-around in a slice)."""
     m = np.zeros(shape, bool)
-    if dy > 0: m[:dy, :] = True
-    if dy < 0: m[dy:, :] = True
-    if dx > 0: m[:, :dx] = True
-    if dx < 0: m[:, dx:] = True
+    if dy > 0:
+        m[:dy, :] = True
+    if dy < 0:
+        m[dy:, :] = True
+    if dx > 0:
+        m[:, :dx] = True
+    if dx < 0:
+        m[:, dx:] = True
     return m
 
 
@@ -99,7 +102,7 @@ def test_fill_never_darker_than_its_valid_neighbourhood(street, tmp_path, worker
             if valid.all() or not valid.any():
                 continue
             dist = chebyshev_layers(valid)
-            for y, x in zip(*np.nonzero(~valid)):
+            for y, x in zip(*np.nonzero(~valid), strict=True):
                 k = dist[y, x]
                 window = (slice(max(0, y - k), y + k + 1), slice(max(0, x - k), x + k + 1))
                 sources = values[window][valid[window]]

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import hashlib
 
-from bakefarm.cli import main
-
 from testkit import box, ground, merge, write_zone
+
+from bakefarm.cli import main
 
 PINNED_SHA256 = {
     "irradiance.exr": "fc36149124ebd7b5d3c77f3f494bcdce3425382d0496144ec3dba3dcbf860e98",

@@ -18,8 +18,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "farm"))
 
-from farmkit import (BAKEFARM, SUBMIT_TOKEN, WORKER_TOKEN, db_url, make_zone, postgres,  # noqa: E402,F401
-                     start_farm, submit_zone)
+from farmkit import BAKEFARM, SUBMIT_TOKEN, WORKER_TOKEN, db_url, make_zone, postgres, start_farm, submit_zone  # noqa: E402,F401
 
 from bakefarm.cli import build_parser  # noqa: E402
 
@@ -102,7 +101,8 @@ def test_every_command_with_a_server_option_is_checked_against_a_down_server(tmp
     with_server = {name for name, p in subcommands().items()
                    if any("--server" in a.option_strings for a in p._actions)}
     checked = {argv[0] for argv in _server_commands(tmp_path, worker).values()}
-    assert with_server == checked, f"commands with --server not covered by the down-server test: {with_server - checked}"
+    assert with_server == checked, \
+        f"commands with --server not covered by the down-server test: {with_server - checked}"
 
 
 @pytest.mark.parametrize("how", ["flag", "env"])

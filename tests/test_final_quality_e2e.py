@@ -8,11 +8,10 @@ from __future__ import annotations
 import json
 
 import numpy as np
+from testkit import box, ground, merge, write_zone
 
 from bakefarm.cli import main
 from bakefarm.slices import read_slice_exr
-
-from testkit import box, ground, merge, write_zone
 
 
 def _street(tmp_path):
@@ -33,7 +32,7 @@ def test_final_quality_is_deterministic_across_tiles_and_threads(tmp_path, worke
     for tile_size, threads in ((32, 2), (8, 1)):
         text = (zone / "zone.toml").read_text()
         (zone / "zone.toml").write_text(text.replace(
-            next(l for l in text.splitlines() if l.startswith("tile_size")), f"tile_size = {tile_size}"))
+            next(line for line in text.splitlines() if line.startswith("tile_size")), f"tile_size = {tile_size}"))
         out = tmp_path / f"out-{tile_size}-{threads}"
         _bake(zone, out, worker, "--quality", "final", "--threads", str(threads))
         got = {p.name: p.read_bytes() for p in sorted((out / "slices").glob("*.exr"))}
@@ -50,10 +49,11 @@ def test_cache_estimator_is_deterministic_across_tiles_and_threads(tmp_path, wor
     ref = None
     for tile_size, threads in ((32, 2), (8, 1)):
         (zone / "zone.toml").write_text(text.replace(
-            next(l for l in text.splitlines() if l.startswith("tile_size")), f"tile_size = {tile_size}"))
+            next(line for line in text.splitlines() if line.startswith("tile_size")), f"tile_size = {tile_size}"))
+        import subprocess
+
         from bakefarm.plan import plan_jobs, write_jobs
         from bakefarm.zones import load_lighting, load_zone
-        import subprocess
 
         z = load_zone(zone)
         jobs = plan_jobs(z, load_lighting(z, "noon"), ("irradiance",), "preview", samples=32)

@@ -37,7 +37,8 @@ def test_no_runtime_module_is_over_600_lines():
 
 
 def _documented() -> str:
-    return "\n".join(p.read_text(encoding="utf-8") for p in [REPO / "README.md", *sorted((REPO / "docs").rglob("*.md"))])
+    docs = [REPO / "README.md", *sorted((REPO / "docs").rglob("*.md"))]
+    return "\n".join(p.read_text(encoding="utf-8") for p in docs)
 
 
 def _runnable_tools() -> list[str]:

@@ -19,7 +19,6 @@ from bakefarm_tools.reference.agreement import CORNELL, cornell_case, run_case, 
 from bakefarm_tools.reference.mitsuba_ref import mitsuba_available
 
 
-
 @pytest.fixture(scope="module", autouse=True)
 def _mitsuba_installed():
     if not mitsuba_available():

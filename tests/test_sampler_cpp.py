@@ -54,7 +54,7 @@ def texture(tmp_path_factory) -> Path:
                         dict(common, **{"bakefarm:product": "irradiance", "bakefarm:level": k,
                                         "bakefarm:height": heights[k]}))
     manifest = {"zone": "synthetic", "tod": "noon", "levels": heights,
-                "bounds": dict(zip(("x0", "z0", "x1", "z1"), bounds)),
+                "bounds": dict(zip(("x0", "z0", "x1", "z1"), bounds, strict=True)),
                 "settings": {"include_direct": False}, "inputs": {}, "input_hash": {}}
     (tmp / "manifest.json").write_text(json.dumps(manifest))
     return assemble(tmp, tmp / "tex", previews=False).textures["irradiance"]

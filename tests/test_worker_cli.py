@@ -8,7 +8,6 @@ import subprocess
 
 import numpy as np
 import OpenImageIO as oiio
-
 from testkit import box, ground, job_document, run_worker, write_glb
 
 

@@ -27,8 +27,6 @@ from pathlib import Path
 from urllib.parse import parse_qs, urlparse
 
 import pytest
-
-
 from testkit import box, ground, job_document, write_glb
 
 WORKER_TOKEN = "farm-token"
@@ -603,7 +601,8 @@ def test_spooled_result_is_uploaded_first_after_a_restart(worker, stub, daemons,
     else:  # gives up the upload when the grace period ends, keeps the result and its session
         d1.proc.send_signal(signal.SIGTERM)
         assert d1.wait() == 0
-        assert stub.sign_offs == [] and d1.logged("not signing off: a finished result is still spooled for the next start")
+        assert stub.sign_offs == []
+        assert d1.logged("not signing off: a finished result is still spooled for the next start")
     cache = tmp_path / "cache"
     assert "L1.exr" in spool_files(cache) and "L1.json" in spool_files(cache)
     assert (cache / "spool" / "L1.json").stat().st_mode & 0o077 == 0  # it holds the session token

@@ -45,7 +45,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import httpx
-
 from farmkit import BAKEFARM, WORKER_TOKEN, ServeProcess, _free_port
 
 REPO = Path(__file__).resolve().parents[2]
@@ -107,7 +106,7 @@ class ChaosPlan:
         return bool(self.worker_kills + self.scheduler_restarts + self.worker_stops + self.store_fulls
                     + self.pushes_while_baking + self.push_burst)
 
-    def fault_free(self) -> "ChaosPlan":
+    def fault_free(self) -> ChaosPlan:
         from dataclasses import replace
 
         return replace(self, worker_kills=0, scheduler_restarts=0, worker_stops=0, store_fulls=0,
@@ -257,7 +256,8 @@ class ChaosReport:
     def summary(self) -> str:
         return (f"{self.db}: {self.kills} worker kills, {self.restarts} scheduler restarts, {self.stops} stops past "
                 f"the lease, {self.store_full} store-full episodes ({self.store_full_hit} hit), "
-                f"{self.human_pushes} human pushes ({self.checkin_rejections} check-in pushes refused); {self.jobs} jobs, {self.attempts} attempts "
+                f"{self.human_pushes} human pushes ({self.checkin_rejections} check-in pushes refused); "
+                f"{self.jobs} jobs, {self.attempts} attempts "
                 f"({self.extra_attempts} extra, at most {self.max_job_attempts} for one job); "
                 f"lost {len(self.lost)}, duplicated {len(self.duplicated)}, hung {len(self.hung)}, "
                 f"failed bakes {len(self.failed)}, lost human commits {len(self.lost_commits)}; {self.wall_s:.1f} s")
@@ -459,8 +459,8 @@ class ChaosFarm:
 
         def expired():
             got = self.db("SELECT lease_id, outcome FROM attempts WHERE worker_id = :w", w=wid)
-            ended = {l: o for l, o in got if l in lease_ids}
-            return all(ended.get(l) is not None for l in lease_ids)
+            ended = {lease: outcome for lease, outcome in got if lease in lease_ids}
+            return all(ended.get(lease) is not None for lease in lease_ids)
 
         try:
             self._wait(expired, f"the lease of stopped worker {name} to expire")

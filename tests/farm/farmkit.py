@@ -1,5 +1,5 @@
-"""Helpers for the farm tests (fixtures are re-exported by conftest.py): a real database (SQLite file, or PostgreSQL started here on
-loopback), a real uvicorn server on an ephemeral loopback port, tiny zones, simulated workers.
+"""Helpers for the farm tests (fixtures are re-exported by conftest.py): a real database (SQLite file, or PostgreSQL
+started here on loopback), a real uvicorn server on an ephemeral loopback port, tiny zones, simulated workers.
 
 Every test that takes ``db_url`` runs twice: on SQLite and on PostgreSQL.  The PostgreSQL
 cluster is Debian's postgresql (initdb/pg_ctl), started once per session in a temporary folder
@@ -223,7 +223,8 @@ def _glb(path: Path, positions, indices, albedo=(0.5, 0.5, 0.5)) -> None:
         materials=[pygltflib.Material(pbrMetallicRoughness=pygltflib.PbrMetallicRoughness(
             baseColorFactor=[*albedo, 1.0]))],
         accessors=[pygltflib.Accessor(bufferView=0, componentType=pygltflib.FLOAT, count=len(positions),
-                                      type=pygltflib.VEC3, min=positions.min(0).tolist(), max=positions.max(0).tolist()),
+                                      type=pygltflib.VEC3, min=positions.min(0).tolist(),
+                                      max=positions.max(0).tolist()),
                    pygltflib.Accessor(bufferView=1, componentType=pygltflib.UNSIGNED_INT, count=len(indices),
                                       type=pygltflib.SCALAR)],
         bufferViews=[pygltflib.BufferView(buffer=0, byteOffset=0, byteLength=positions.nbytes),

@@ -124,7 +124,8 @@ def _breakages(b: _Builder, schema: dict[str, Any], doc: Any, at: Path_ = ()) ->
         return out + [x for x in _breakages(b, branch, doc, at) if x[0] != at + (prop,)]
     out: list[tuple[Path_, str, Any]] = []
     if "const" in schema:
-        out.append((at, "not-const", f"not-{schema['const']}" if isinstance(schema["const"], str) else schema["const"] + 1))
+        other = f"not-{schema['const']}" if isinstance(schema["const"], str) else schema["const"] + 1
+        out.append((at, "not-const", other))
     if "enum" in schema:
         out.append((at, "unknown", "not-" + "-".join(map(str, schema["enum"]))))
     kind = schema.get("type")

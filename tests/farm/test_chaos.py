@@ -21,7 +21,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-
 from chaoskit import ChaosFarm, ChaosPlan, git_blob_id, make_template, reference_bake, worker_exe
 
 PLAN = ChaosPlan(zones=("harbour", "oldtown"), tods=("dawn", "noon"), resolution=64, levels="[1, 4, 16]", tile=32,

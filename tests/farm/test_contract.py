@@ -16,7 +16,6 @@ import subprocess
 from pathlib import Path
 
 import httpx
-
 from contractkit import INVALID_ON_PURPOSE, WireRecorder, check
 from farmkit import REPO, SUBMIT_TOKEN, WORKER_TOKEN, ThreadServer, make_settings, submit_zone, wait_bake, wait_until
 

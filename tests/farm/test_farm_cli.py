@@ -11,9 +11,9 @@ from pathlib import Path
 
 import httpx
 import pytest
+from farmkit import BAKEFARM, SUBMIT_TOKEN, WORKER_TOKEN, wait_until
 
 from bakefarm_tools.farm_sim import SimulatedWorker
-from farmkit import BAKEFARM, SUBMIT_TOKEN, WORKER_TOKEN, wait_until
 
 
 def bakefarm(*args, env=None, timeout=120):
@@ -114,7 +114,8 @@ def test_worker_command_keeps_the_token_out_of_the_children_s_command_lines(farm
         assert b"bakefarm-worker" in _cmdline(child)
         assert WORKER_TOKEN.encode() not in _cmdline(child)
         assert b"--token" not in _cmdline(child).split(b"\0")
-        assert f"BAKEFARM_WORKER_TOKEN={WORKER_TOKEN}".encode() in Path(f"/proc/{child}/environ").read_bytes().split(b"\0")
+        child_env = Path(f"/proc/{child}/environ").read_bytes().split(b"\0")
+        assert f"BAKEFARM_WORKER_TOKEN={WORKER_TOKEN}".encode() in child_env
         if how != "flag":  # with --token the parent's own argv has it: the warning says so
             assert WORKER_TOKEN.encode() not in _cmdline(parent.pid)
         parent.send_signal(signal.SIGTERM)

@@ -8,12 +8,10 @@ import os
 import signal
 import subprocess
 import time
-from datetime import datetime
 from pathlib import Path
 
 import httpx
 import pytest
-
 from farmkit import BAKEFARM, WORKER_TOKEN, ServeProcess, submit_zone, submitter, wait_bake, wait_until
 
 REPO = Path(__file__).resolve().parents[2]
@@ -175,7 +173,7 @@ def test_a_real_worker_stopped_past_its_lease_finishes_the_bake_alone(start_farm
             leased = wait_until(lambda: _leased_job(farm.url, bake["bake_id"]), 120, "the worker to lease a job")
             solo.send_signal(signal.SIGSTOP)
 
-            def ended():
+            def ended(leased=leased):
                 att = [a for a in submitter_detail(farm.url, bake["bake_id"])["attempts"]
                        if a["job_id"] == leased["job_id"]]
                 return att[-1]["outcome"] if att and att[-1]["outcome"] else None
@@ -217,7 +215,7 @@ def test_three_scheduler_outages_past_the_lease_with_a_real_worker(tmp_path, db_
                 srv.proc = None
             else:
                 srv.proc.send_signal(signal.SIGSTOP)
-            wait_until(lambda: time.time() > past_lease, 30, "the outage to pass the lease")
+            wait_until(lambda past_lease=past_lease: time.time() > past_lease, 30, "the outage to pass the lease")
             if outage == "kill":
                 srv.start()
             else:

@@ -10,11 +10,11 @@ import time
 from datetime import datetime
 
 import httpx
+from farmkit import SUBMIT_TOKEN, WORKER_TOKEN, ServeProcess, submit_zone, submitter, wait_bake, wait_until
 from sqlalchemy import update
 
-from bakefarm_tools.farm_sim import SimulatedWorker, result_exr
 from bakefarm.queue.models import Job
-from farmkit import (SUBMIT_TOKEN, WORKER_TOKEN, ServeProcess, submit_zone, submitter, wait_bake, wait_until)
+from bakefarm_tools.farm_sim import SimulatedWorker, result_exr
 
 
 def sim(url, name="sim") -> SimulatedWorker:
@@ -235,7 +235,7 @@ def test_simulated_bad_uploads_rejected_and_retried(start_farm, zone):
         ("bad-hash", "X-Content-SHA256", "hashes to"),
     ]
     target = None
-    for i, (w, (body, field, why)) in enumerate(zip(ws, cases)):
+    for i, (w, (body, field, why)) in enumerate(zip(ws, cases, strict=False)):
         lease = w.lease(0)
         target = target or lease.job["job_id"]
         assert lease.job["job_id"] == target  # each worker that failed it is kept off it
@@ -290,7 +290,7 @@ def test_auth_401_403(farm, zone):
             "submit": [WORKER_TOKEN, a.session_token],
         }
         kinds = ["register", "worker", "worker", "worker", "worker", "worker", "submit", "submit", "submit", "submit"]
-        for (method, path, kw), kind in zip(calls, kinds):
+        for (method, path, kw), kind in zip(calls, kinds, strict=False):
             for tok in wrong[kind]:
                 hdrs = {**kw.get("headers", {}), "Authorization": f"Bearer {tok}"}
                 r = httpx.request(method, url + path, headers=hdrs, **{k: v for k, v in kw.items() if k != "headers"})
@@ -495,7 +495,7 @@ def test_simulated_three_outages_longer_than_the_lease_charge_nothing(tmp_path, 
             else:
                 srv.proc.send_signal(signal.SIGSTOP)
             # the worker bakes on; the outage lasts past the lease's expiry
-            wait_until(lambda: time.time() > lease_expiry(held) + 0.5, 30, "the outage to pass the lease")
+            wait_until(lambda held=held: time.time() > lease_expiry(held) + 0.5, 30, "the outage to pass the lease")
             if outage == "kill":
                 srv.start()  # same data folder and database, maybe another port
                 w.http.base_url = srv.url + "/api/v1"

@@ -8,11 +8,10 @@ import json
 from pathlib import Path
 
 import httpx
-import pytest
 import yaml
+from farmkit import REPO, WORKER_TOKEN, submit_zone, submitter, wait_bake
 
 from bakefarm_tools.farm_sim import SimulatedWorker
-from farmkit import REPO, WORKER_TOKEN, submit_zone, submitter, wait_bake
 
 
 def sim(farm, name="sim") -> SimulatedWorker:
@@ -52,7 +51,8 @@ def test_simulated_workers_bake_a_zone(farm, zone):
         assert d["progress"]["fraction"] == 1.0
         out = Path(d["result_dir"])
         levels = 1 if bk["product"] == "height" else 2
-        assert sorted(p.name for p in (out / "slices").iterdir()) == [f"{bk['product']}_L{k}.exr" for k in range(levels)]
+        assert sorted(p.name for p in (out / "slices").iterdir()) == [f"{bk['product']}_L{k}.exr"
+                                                                      for k in range(levels)]
         paths = {o["path"] for o in d["outputs"]}
         assert "manifest.json" in paths and f"slices/{bk['product']}_L0.exr" in paths
         with submitter(farm.url) as c:  # outputs are blobs too
@@ -66,7 +66,8 @@ def test_lease_job_document_names_inputs_by_hash(farm, zone):
         lease = w.lease(0)
         job = lease.job
         g = job["zone"]["geometry"]
-        assert g == [{"name": "city.glb", "sha256": hashlib.sha256((zone / "geometry/city.glb").read_bytes()).hexdigest()}]
+        city_sha = hashlib.sha256((zone / "geometry/city.glb").read_bytes()).hexdigest()
+        assert g == [{"name": "city.glb", "sha256": city_sha}]
         r = w.get_blob(g[0]["sha256"])
         assert r.status_code == 200 and r.content == (zone / "geometry/city.glb").read_bytes()
         assert job["schema"] == "bakefarm.job/1" and job["product"] == "irradiance"

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import httpx
 import pytest
+from farmkit import WORKER_TOKEN, ServeProcess, submit_zone, submitter, wait_bake, wait_until
 
 from bakefarm_tools.farm_sim import SimulatedWorker, result_exr
-from farmkit import WORKER_TOKEN, ServeProcess, submit_zone, submitter, wait_bake, wait_until
 
 
 class Tmpfs:

@@ -13,10 +13,9 @@ from pathlib import Path
 import httpx
 import numpy as np
 import OpenImageIO as oiio
-import pytest
+from farmkit import WORKER_TOKEN, make_zone, submit_zone, submitter, wait_bake, wait_until
 
 from bakefarm_tools.farm_sim import SimulatedWorker, result_exr
-from farmkit import SUBMIT_TOKEN, WORKER_TOKEN, make_zone, submit_zone, submitter, wait_bake, wait_until
 
 
 def sim(url, name="sim") -> SimulatedWorker:
@@ -86,7 +85,8 @@ def test_corrupt_uploads_are_refused_and_the_bake_completes_identical(start_farm
     for name, corrupt, check in CORRUPT:
         with sim(farm.url, f"bad-{name}") as w:  # a fresh worker: the one refused is kept off that job
             lease = w.lease(0)
-            assert lease is not None, (name, {k: v for k, v in _bake(farm.url, bake["bake_id"]).items() if k in ("state", "message", "progress")})
+            assert lease is not None, (name, {k: v for k, v in _bake(farm.url, bake["bake_id"]).items()
+                                              if k in ("state", "message", "progress")})
             r = w.upload(lease, corrupt(lease.job))
             assert r.status_code == 422, (name, r.status_code, r.text)
             assert r.json()["check"] in (check if isinstance(check, tuple) else (check,)), (name, r.json())
@@ -236,7 +236,7 @@ def test_a_large_blob_streams_to_disk_not_memory(start_farm):
     farm = start_farm(max_blob_bytes=1 << 30)
     pattern = np.random.default_rng(3).bytes(block)
     h = hashlib.sha256()
-    for i in range(size // block):
+    for _ in range(size // block):
         h.update(pattern)
     sha = h.hexdigest()
     peak = {"rss": 0}

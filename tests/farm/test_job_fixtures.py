@@ -16,7 +16,6 @@ import numpy as np
 import pygltflib
 import pytest
 import yaml
-
 from farmkit import REPO, SUBMIT_TOKEN, WORKER_TOKEN, _glb, wait_until
 from job_fixtures import OUT, SPEC, generate
 
@@ -62,7 +61,7 @@ def test_the_server_model_refuses_every_invalid_fixture():
 
     refused = _fixtures(valid=False)
     assert len(refused) > 50
-    for name, doc in refused.items():
+    for doc in refused.values():
         with pytest.raises(ValidationError):
             JOB_DOCUMENT.validate_python(doc)
 

@@ -77,7 +77,8 @@ class Farm:
     # ---------------------------------------------------------------- webhooks
     def payload(self, repo_url=None, ref="refs/heads/main", after=None) -> bytes:
         return json.dumps({"ref": ref, "after": after or git(self.work, "rev-parse", "HEAD"),
-                           "repository": {"full_name": "studio/assets", "clone_url": repo_url or self.url_repo}}).encode()
+                           "repository": {"full_name": "studio/assets",
+                                          "clone_url": repo_url or self.url_repo}}).encode()
 
     def github(self, body: bytes, signature: str | None = "valid") -> httpx.Response:
         from bakefarm.vcs.webhooks import sign_github
@@ -207,7 +208,8 @@ def test_lighting_only_commit_bakes_only_that_time_of_day(vf):
     src = commit_all(vf.work, "harbour: morning-ish sun at noon")
     vf.push_and_wait()
     bakes = vf.commit_bakes_since(n)
-    assert [(b["zone"], b["tod"], b["product"], b["source_ref"]) for b in bakes] == [("harbour", "noon", "irradiance", src)]
+    assert ([(b["zone"], b["tod"], b["product"], b["source_ref"]) for b in bakes]
+            == [("harbour", "noon", "irradiance", src)])
     (c,) = vf.farm_commits(start)
     assert vcskit.changed_files(vf.remote, c) == ["baked/harbour/noon/irradiance.exr",
                                                   "baked/harbour/noon/irradiance_contact.png",
@@ -483,7 +485,7 @@ def test_webhooks_of_the_three_providers_trigger_a_fetch(vf):
         before = vf.status()["fetches"]
         r = send()
         assert r.status_code == 200 and r.json()["triggered"], r.text
-        wait_until(lambda: vf.status()["fetches"] > before, 120, "a fetch")
+        wait_until(lambda before=before: vf.status()["fetches"] > before, 120, "a fetch")
 
 
 def test_wrong_or_missing_signatures_get_401_and_trigger_nothing(vf):
