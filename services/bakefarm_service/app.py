@@ -87,7 +87,8 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
             from .vcswatch import start_watcher
 
             app.state.vcs = start_watcher(app, st, app.state.vcs_config)
-        log.info("scheduler started", extra={"event": "started", "url": str(engine.url.render_as_string(hide_password=True)),
+        log.info("scheduler started", extra={"event": "started",
+                                             "url": str(engine.url.render_as_string(hide_password=True)),
                                              "path": str(s.results_path)})
         try:
             yield

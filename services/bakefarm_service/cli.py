@@ -21,7 +21,8 @@ def register(sub) -> None:
     s.add_argument("--host", default="127.0.0.1")
     s.add_argument("--port", type=int, default=8600, help="0 picks a free port (see --ready-file)")
     s.add_argument("--data", metavar="DIR", type=Path, help="state folder (default ./farm or $BAKEFARM_DATA_DIR)")
-    s.add_argument("--db", metavar="URL", help="database: SQLite file or URL, postgresql://... (default DATA/bakefarm.db)")
+    s.add_argument("--db", metavar="URL",
+                   help="database: SQLite file or URL, postgresql://... (default DATA/bakefarm.db)")
     s.add_argument("--store", metavar="DIR|URL", help="blob store: folder or s3://bucket/prefix (default DATA/blobs)")
     s.add_argument("--results", metavar="DIR", type=Path, help="assembled bakes (default DATA/results)")
     s.add_argument("--worker-token", metavar="T", help="workers' registration secret ($BAKEFARM_WORKER_TOKEN)")

@@ -21,8 +21,10 @@ class _QueueCollector:
         for state in JobState:
             q.add_metric([state.value], s["jobs"].get(state, 0))
         yield q
-        yield GaugeMetricFamily("bakefarm_queue_depth", "jobs waiting for a worker", value=s["jobs"].get(JobState.QUEUED, 0))
-        yield GaugeMetricFamily("bakefarm_leases_active", "jobs leased right now", value=s["jobs"].get(JobState.LEASED, 0))
+        yield GaugeMetricFamily("bakefarm_queue_depth", "jobs waiting for a worker",
+                                value=s["jobs"].get(JobState.QUEUED, 0))
+        yield GaugeMetricFamily("bakefarm_leases_active", "jobs leased right now",
+                                value=s["jobs"].get(JobState.LEASED, 0))
         b = GaugeMetricFamily("bakefarm_bakes", "bakes by state", labels=["state"])
         for state in BakeState:
             b.add_metric([state.value], s["bakes"].get(state, 0))

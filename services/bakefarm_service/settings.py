@@ -62,7 +62,7 @@ class Settings(BaseSettings):
         return v
 
     @model_validator(mode="after")
-    def _distinct(self) -> "Settings":
+    def _distinct(self) -> Settings:
         if self.worker_token.get_secret_value() == self.submit_token.get_secret_value():
             raise ValueError("worker_token and submit_token must differ")
         if self.heartbeat_interval_s >= self.lease_seconds:

@@ -35,8 +35,7 @@ async def get_blob(sha256: Sha, st: State, _: ReadAuth):
 
     def chunks():
         with f:
-            for block in iter(lambda: f.read(1 << 20), b""):
-                yield block
+            yield from iter(lambda: f.read(1 << 20), b"")
 
     return StreamingResponse(chunks(), media_type="application/octet-stream",
                              headers={"Content-Length": str(size), "X-Content-SHA256": sha256})

@@ -15,8 +15,18 @@ from bakefarm.queue.machine import FarmError
 
 from ..deps import RegisterAuth, State, WorkerSessionAuth
 from ..logs import log
-from ..schemas import (JOB_DOCUMENT, FailureCreate, FailurePublic, HeartbeatCreate, HeartbeatPublic, LeasePublic,
-                       ResultPublic, WorkerCreate, WorkerPublic, WorkerSession)
+from ..schemas import (
+    JOB_DOCUMENT,
+    FailureCreate,
+    FailurePublic,
+    HeartbeatCreate,
+    HeartbeatPublic,
+    LeasePublic,
+    ResultPublic,
+    WorkerCreate,
+    WorkerPublic,
+    WorkerSession,
+)
 from ..state import iso
 from .common import API, LEASE_ID, SHA256, WORKER_ID, errors, http_error, problem
 
@@ -90,7 +100,7 @@ async def _lease_or_wait(st, request: Request, worker_id: str, loop, start: floa
             return Response(status_code=204)
         try:
             await asyncio.wait_for(ev.wait(), timeout=min(remaining, 2.0))
-        except asyncio.TimeoutError:
+        except TimeoutError:
             pass
         waited = True
 
