@@ -77,7 +77,12 @@ test-python: build
 lint-imports: setup
 	$(VENV)/bin/lint-imports --no-cache
 
-test: lint-imports format-check-cpp test-cpp test-python fuzz-smoke
+# ruff (config: ruff.toml) over every Python folder: zero findings.
+.PHONY: lint-python
+lint-python: setup
+	$(VENV)/bin/ruff check scheduler services tools tests fuzz
+
+test: lint-imports lint-python format-check-cpp test-cpp test-python fuzz-smoke
 
 # The example asset repo as a bare remote + clone, the farm (SQLite, local store, 2 workers)
 # watching it, an artist's edit pushed, exactly the affected products rebaked and checked in
