@@ -67,10 +67,15 @@ format-check-cpp: $(STAMPS)/apt
 # One pytest process per core (pytest-xdist): the farm tests wait on leases and servers as much
 # as they compute, and each process starts its own PostgreSQL cluster on its own port. The temp
 # folder is the checkout's own: pytest prunes /tmp/pytest-of-USER, which other sessions share.
+# --dist loadscope keeps a module on one process: its module fixtures (a farm, a repository)
+# are made once, and tests that build on the state an earlier test left see it.
 TEST_PROCESSES ?= $(shell nproc)
+# outside the checkout (a test's "not a repository" folder must not sit inside this git tree),
+# one per checkout
+PYTEST_TMP := /tmp/bakefarm-pytest-$(shell echo $(CURDIR) | sha1sum | cut -c1-12)
 test-python: build
-	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m pytest -q -n $(TEST_PROCESSES) --durations=25 \
-	  --basetemp=$(abspath build/pytest) scheduler/tests tests
+	BAKEFARM_WORKER=$(abspath $(WORKER)) $(PYTHON) -m pytest -q -n $(TEST_PROCESSES) --dist loadscope --durations=25 \
+	  --basetemp=$(PYTEST_TMP) scheduler/tests tests
 
 # The import contracts of .importlinter: the core package (bakefarm) never imports the service.
 .PHONY: lint-imports

@@ -209,7 +209,8 @@ def test_simulated_with_no_worker_online_a_bake_waits_and_says_so(start_farm, zo
 
 def test_simulated_worker_states_lost_after_a_lease(start_farm, zone):
     """Row 9: a killed worker stayed ``online`` for a lease + 60 s."""
-    farm = start_farm(lease_seconds=1.0, heartbeat_interval_s=0.2)
+    # a lease long enough that the first look comes within it on a loaded machine (1 s was not)
+    farm = start_farm(lease_seconds=5.0, heartbeat_interval_s=0.2)
     url = farm.url + "/api/v1/workers"
     with sim(farm.url, "here") as w:
         assert [(x["state"], x["online"]) for x in httpx.get(url).json()] == [("online", True)]
