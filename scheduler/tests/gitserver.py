@@ -116,6 +116,12 @@ class _Server(ThreadingHTTPServer):
     users: dict[str, str]
     requests = 0
     refused = 0
+    handler_errors = 0
+
+    def handle_error(self, request, client_address):
+        # a git client killed mid-request (the race ends its pushers) lands here; the default
+        # prints a trace to sys.stderr from this thread, into whichever test captures it then
+        self.handler_errors += 1
 
 
 class GitHttpServer:
