@@ -33,6 +33,16 @@ WORKER_TOKEN = "farm-token"
 EXR_MAGIC = b"\x76\x2f\x31\x01"
 
 
+
+class _QuietServer(ThreadingHTTPServer):
+    daemon_threads = True
+    handler_errors = 0
+
+    def handle_error(self, request, client_address):
+        # a worker killed mid-request lands here; the default prints a trace to sys.stderr from
+        # this thread, into whichever test (of any module on this xdist process) captures it then
+        self.handler_errors += 1
+
 class ProtocolStub:
     """A protocol stub server: in-memory state, one thread per request, HTTP/1.0 (one request
     per connection, so stopping it really makes the port refuse connections)."""
@@ -82,8 +92,7 @@ class ProtocolStub:
             pass
 
         Handler.stub = stub
-        self.httpd = ThreadingHTTPServer(("127.0.0.1", self.port), Handler)
-        self.httpd.daemon_threads = True
+        self.httpd = _QuietServer(("127.0.0.1", self.port), Handler)
         self.port = self.httpd.server_address[1]
         threading.Thread(target=self.httpd.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True).start()
         with self.lock:
