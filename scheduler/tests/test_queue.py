@@ -63,8 +63,8 @@ def test_migrations_match_the_models(tmp_path):
     from alembic.migration import MigrationContext
 
     engine = make_engine(tmp_path / "m.db")
-    assert migrate(engine) == "0001"
-    assert migrate(engine) == "0001"  # idempotent
+    assert migrate(engine) == "0002"
+    assert migrate(engine) == "0002"  # idempotent
     with engine.connect() as conn:
         diff = compare_metadata(MigrationContext.configure(conn), Base.metadata)
     assert diff == []

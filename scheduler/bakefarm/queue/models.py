@@ -90,6 +90,10 @@ class Bake(Base):
     message: Mapped[str] = mapped_column(Text, default="")
     result: Mapped[str | None] = mapped_column(Text, nullable=True)  # JSON: outputs and hashes
     assemble: Mapped[bool] = mapped_column(Boolean, default=True)  # False: synthetic (bench)
+    # the artist token's name; None for commit bakes and the shared submit token
+    submitted_by: Mapped[str | None] = mapped_column(String(64), nullable=True, index=True)
+    region: Mapped[str | None] = mapped_column(Text, nullable=True)  # JSON [x0, z0, x1, z1] (m); None: whole zone
+    base_commit: Mapped[str | None] = mapped_column(String(64), nullable=True)  # a region bake composites onto it
 
 
 class Job(Base):
@@ -138,6 +142,17 @@ class Attempt(Base):
     # None while running (bakefarm.states.AttemptOutcome)
     outcome: Mapped[AttemptOutcome | None] = mapped_column(StateColumn(AttemptOutcome), nullable=True)
     message: Mapped[str] = mapped_column(Text, default="")
+
+
+class ArtistToken(Base):
+    """A named artist's credential: submit and cancel their own bakes, read the farm."""
+
+    __tablename__ = "artist_tokens"
+
+    name: Mapped[str] = mapped_column(String(64), primary_key=True)
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)  # sha256 hex of the token
+    created_at: Mapped[float] = mapped_column(Float)
+    revoked_at: Mapped[float | None] = mapped_column(Float, nullable=True)
 
 
 class JobExclusion(Base):
