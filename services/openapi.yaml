@@ -1012,6 +1012,26 @@ components:
           title: Force
           description: bake again even if identical inputs were baked
           default: false
+        region:
+          anyOf:
+          - items:
+              type: number
+            type: array
+            maxItems: 4
+            minItems: 4
+          - type: 'null'
+          title: Region
+          description: 'x0, z0, x1, z1 in world metres (x0 < x1, z0 < z1): bake only the tiles a lookup
+            in this rectangle can touch and composite them onto base_commit''s checked-in texture; null:
+            the whole zone'
+        base_commit:
+          anyOf:
+          - type: string
+            pattern: ^[0-9a-f]{40}$
+          - type: 'null'
+          title: Base Commit
+          description: the commit whose checked-in bake a region bake composites onto (40 lowercase hex;
+            required with region)
       additionalProperties: false
       type: object
       required:
@@ -1091,6 +1111,26 @@ components:
           - type: string
           - type: 'null'
           title: Result Dir
+        submitted_by:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Submitted By
+          description: the artist token's name; null for commit bakes and bakes of the shared submit token
+        region:
+          anyOf:
+          - items:
+              type: number
+            type: array
+          - type: 'null'
+          title: Region
+          description: 'x0, z0, x1, z1 (m) of a region bake; null: whole zone'
+        base_commit:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Base Commit
+          description: the commit a region bake composites onto
         jobs_detail:
           items:
             $ref: '#/components/schemas/JobPublic'
@@ -1200,6 +1240,26 @@ components:
           - type: string
           - type: 'null'
           title: Result Dir
+        submitted_by:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Submitted By
+          description: the artist token's name; null for commit bakes and bakes of the shared submit token
+        region:
+          anyOf:
+          - items:
+              type: number
+            type: array
+          - type: 'null'
+          title: Region
+          description: 'x0, z0, x1, z1 (m) of a region bake; null: whole zone'
+        base_commit:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Base Commit
+          description: the commit a region bake composites onto
       type: object
       required:
       - bake_id

@@ -23,8 +23,9 @@ _bearer = HTTPBearer(auto_error=False, description="worker token, worker session
 
 @dataclass(frozen=True)
 class Caller:
-    kind: str  # "register" | "submit" | "worker"
+    kind: str  # "register" | "submit" | "worker" | "artist"
     worker_id: str | None = None
+    artist: str | None = None  # an artist token's name (kind "artist")
 
 
 async def get_state(request: Request) -> FarmState:

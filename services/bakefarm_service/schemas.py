@@ -2,14 +2,25 @@
 
 from __future__ import annotations
 
+import math
 import re
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StrictBool, StringConstraints, TypeAdapter, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictBool,
+    StringConstraints,
+    TypeAdapter,
+    ValidationInfo,
+    field_validator,
+)
 
 from bakefarm.states import AttemptOutcome, BakeState, JobState, WorkerState
 
 Sha256 = Annotated[str, StringConstraints(pattern=r"^[0-9a-f]{64}$")]
+Commit = Annotated[str, StringConstraints(pattern=r"^[0-9a-f]{40}$")]  # a git commit id (SHA-1, lowercase)
 Name = Annotated[str, StringConstraints(pattern=r"^[a-z0-9][a-z0-9_-]{0,63}$")]
 Product = Literal["irradiance", "ao", "height"]
 Quality = Literal["preview", "final"]
@@ -316,6 +327,36 @@ class BakeCreate(_In):
                                  description="fair-share weight (default: artist 10, commit 1)")
     files: list[InputFile] = Field(min_length=1, max_length=10000)
     force: StrictBool = Field(False, description="bake again even if identical inputs were baked")
+    region: list[float] | None = Field(
+        None, min_length=4, max_length=4,
+        description="x0, z0, x1, z1 in world metres (x0 < x1, z0 < z1): bake only the tiles a lookup in this "
+                    "rectangle can touch and composite them onto base_commit's checked-in texture; "
+                    "null: the whole zone")
+    # validate_default: the check that region needs it runs when base_commit is absent too, so the
+    # 422 names base_commit (region is declared first: it is in info.data when valid)
+    base_commit: Commit | None = Field(None, validate_default=True,
+                                       description="the commit whose checked-in bake a region bake composites "
+                                                   "onto (40 lowercase hex; required with region)")
+
+    @field_validator("region")
+    @classmethod
+    def _region(cls, v: list[float] | None) -> list[float] | None:
+        if v is None:
+            return v
+        if not all(math.isfinite(c) for c in v):
+            raise ValueError("x0, z0, x1, z1 must be finite numbers")
+        x0, z0, x1, z1 = v
+        if not (x0 < x1 and z0 < z1):
+            raise ValueError(f"needs x0 < x1 and z0 < z1, got {x0:g}, {z0:g}, {x1:g}, {z1:g}")
+        return v
+
+    @field_validator("base_commit")
+    @classmethod
+    def _base_for_region(cls, v: str | None, info: ValidationInfo) -> str | None:
+        if v is None and info.data.get("region") is not None:
+            raise ValueError("required when region is given (the commit whose checked-in bake the region "
+                             "is composited onto)")
+        return v
 
 
 class Progress(BaseModel):
@@ -352,6 +393,10 @@ class BakePublic(BaseModel):
     message: str
     deduplicated: bool = False
     result_dir: str | None = None
+    submitted_by: str | None = Field(None, description="the artist token's name; null for commit bakes "
+                                                       "and bakes of the shared submit token")
+    region: list[float] | None = Field(None, description="x0, z0, x1, z1 (m) of a region bake; null: whole zone")
+    base_commit: str | None = Field(None, description="the commit a region bake composites onto")
 
 
 class JobPublic(BaseModel):

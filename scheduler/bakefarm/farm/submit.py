@@ -154,6 +154,9 @@ class BakeSpec:
     priority: int | None = None
     force: bool = False  # a new bake from scratch even if the inputs key has one
     baker: str | None = None  # the baker version in the key (default: the package version)
+    region: tuple[float, float, float, float] | None = None  # x0, z0, x1, z1 (m); None: the whole zone
+    base_commit: str | None = None  # the commit whose checked-in bake a region bake composites onto
+    submitted_by: str | None = None  # the artist token's name; None: a commit or the shared submit token
 
     @property
     def time_of_day(self) -> str | None:
@@ -199,7 +202,8 @@ def enqueue(farm: Farm, store: BlobStore, prepared: PreparedBake) -> Submitted:
     bake_id = farm.create_bake(zone=spec.zone, tod=spec.time_of_day, product=spec.product, quality=spec.quality,
                                source=spec.source, source_ref=spec.source_ref, priority=spec.priority,
                                samples=spec.samples, jobs=prepared.jobs, key=prepared.key,
-                               inputs=[{"path": f["path"], "sha256": f["sha256"]} for f in spec.files])
+                               inputs=[{"path": f["path"], "sha256": f["sha256"]} for f in spec.files],
+                               submitted_by=spec.submitted_by, region=spec.region, base_commit=spec.base_commit)
     reused = 0
     if not spec.force:
         # a resubmit of a bake whose jobs were done (it failed, or was cancelled, later): equal

@@ -47,8 +47,11 @@ class BakeOps(FarmBase):
     def create_bake(self, *, zone: str, tod: str | None, product: str, quality: str,
                     source: str, jobs: Sequence[dict], key: str, source_ref: str = "",
                     priority: int | None = None, samples: int | None = None,
-                    inputs: Iterable[dict] = (), assemble: bool = True) -> str:
-        """Queue a bake and its jobs (protocol job documents, in order); returns its id."""
+                    inputs: Iterable[dict] = (), assemble: bool = True, submitted_by: str | None = None,
+                    region: Sequence[float] | None = None, base_commit: str | None = None) -> str:
+        """Queue a bake and its jobs (protocol job documents, in order); returns its id.
+        ``submitted_by``: the artist token's name (None: a commit or the shared submit token);
+        ``region`` (x0, z0, x1, z1 metres, stored as JSON) and ``base_commit``: a region bake."""
         if source not in ("commit", "artist"):
             raise Invalid(f"source must be commit or artist, got {source!r}", "source")
         if priority is None:
@@ -60,6 +63,7 @@ class BakeOps(FarmBase):
         bake_id = _new_id()
         now = self.clock()
         inputs_json = json.dumps(list(inputs), sort_keys=True)
+        region_json = None if region is None else json.dumps([float(c) for c in region])
         job_state = JOB_TRANSITIONS.check(None, JS.QUEUED)
 
         def tx(conn, events):
@@ -70,7 +74,8 @@ class BakeOps(FarmBase):
                 samples=samples, source=source, source_ref=source_ref, priority=priority,
                 vpass=float(vmin or 0.0), state=BAKE_TRANSITIONS.check(None, BS.QUEUED), inputs=inputs_json,
                 job_count=len(jobs),
-                created_at=now, message="", assemble=assemble))
+                created_at=now, message="", assemble=assemble, submitted_by=submitted_by,
+                region=region_json, base_commit=base_commit))
             conn.execute(insert(J), [{
                 "bake_id": bake_id, "seq": i, "name": str(doc["job_id"]), "product": str(doc["product"]),
                 "level": int(doc["level"]), "tile_w": int(doc["tile"]["width"]),

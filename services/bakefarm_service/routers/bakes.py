@@ -37,7 +37,9 @@ def bake_public(r: dict, *, deduplicated: bool = False) -> BakePublic:
         progress=Progress(**{k.value: p.get(k, 0) for k in JobState},
                           fraction=round(min(1.0, frac), 6)),
         created_at=iso(r["created_at"]), started_at=iso(r["started_at"]), finished_at=iso(r["finished_at"]),
-        message=r["message"], deduplicated=deduplicated, result_dir=result["dir"] if result else None)
+        message=r["message"], deduplicated=deduplicated, result_dir=result["dir"] if result else None,
+        submitted_by=r.get("submitted_by"), region=json.loads(r["region"]) if r.get("region") else None,
+        base_commit=r.get("base_commit"))
 
 
 def _unprocessable(detail: str, field: str | None) -> Response:
@@ -53,7 +55,9 @@ def _unprocessable(detail: str, field: str | None) -> Response:
 async def create_bake(body: BakeCreate, st: State, caller: SubmitAuth, response: Response) -> BakePublic | Response:
     spec = BakeSpec(zone=body.zone, product=body.product, files=[f.model_dump() for f in body.files], tod=body.tod,
                     quality=body.quality, samples=body.samples, source=body.source, source_ref=body.source_ref,
-                    priority=body.priority, force=body.force)
+                    priority=body.priority, force=body.force,
+                    region=tuple(body.region) if body.region is not None else None, base_commit=body.base_commit,
+                    submitted_by=caller.artist)
     try:
         # bounded: the job count is checked by arithmetic before planning builds the list
         prepared = await run_in_threadpool(prepare, st.store, st.settings.zones_path, spec,
