@@ -31,7 +31,8 @@ from .cli_errors import CliError, UsageError, describe, one_line
 PROG = "bakefarm"
 
 # Modules that add command groups; each has register(subparsers). Order sets --help order.
-COMMAND_MODULES: tuple[str, ...] = ("bakefarm.texcmd", "bakefarm.farm_cli", "bakefarm.vcs.cli")
+COMMAND_MODULES: tuple[str, ...] = ("bakefarm.texcmd", "bakefarm.farm_cli", "bakefarm.vcs.cli",
+                                     "bakefarm.preview.command")
 
 
 class _Parser(argparse.ArgumentParser):

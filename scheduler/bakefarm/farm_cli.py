@@ -25,6 +25,8 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
 DEFAULT_SERVER = "http://127.0.0.1:8600"
@@ -241,18 +243,45 @@ def zone_files(zone, lighting) -> list[dict]:
     return out
 
 
-def upload_inputs(client, files: list[dict]) -> int:
-    """Upload the blobs the server lacks; returns how many were sent."""
-    r = _check(client.post("/blobs/missing", json={"sha256": sorted({f["sha256"] for f in files})}), "blobs")
+@dataclass(frozen=True)
+class Uploaded:
+    """What :func:`upload_missing` did: blobs sent and their bytes, blobs the farm already had."""
+
+    files: int
+    bytes: int
+    already: int
+
+
+def upload_missing(client, files: list[dict]) -> Uploaded:
+    """Upload the blobs the server lacks (``POST /blobs/missing``, then a ``PUT`` each), once per content."""
+    wanted = sorted({f["sha256"] for f in files})
+    r = _check(client.post("/blobs/missing", json={"sha256": wanted}), "blobs")
     missing = set(r.json()["missing"])
-    sent = 0
+    already = len(set(wanted) - missing)
+    sent = size = 0
     for f in files:
         if f["sha256"] in missing:
-            _check(client.put(f"/blobs/{f['sha256']}", content=f["file"].read_bytes(),
+            data = f["file"].read_bytes()
+            _check(client.put(f"/blobs/{f['sha256']}", content=data,
                               headers={"Content-Type": "application/octet-stream"}), f"upload {f['path']}")
             missing.discard(f["sha256"])
             sent += 1
-    return sent
+            size += len(data)
+    return Uploaded(sent, size, already)
+
+
+def upload_inputs(client, files: list[dict]) -> int:
+    """Upload the blobs the server lacks; returns how many were sent."""
+    return upload_missing(client, files).files
+
+
+def bake_request(zone: str, tod: str | None, product: str, files: list[dict], *, quality="preview", samples=None,
+                 source="artist", ref="", priority=None, force=False, **extra) -> dict:
+    """The body of ``POST /bakes`` for one product (``extra``: more fields, e.g. region, base_commit)."""
+    return {"zone": zone, "tod": tod if product == "irradiance" else None, "product": product,
+            "quality": quality, "samples": samples, "source": source, "source_ref": ref,
+            "priority": priority, "force": force,
+            "files": [{"path": f["path"], "sha256": f["sha256"]} for f in files], **extra}
 
 
 def submit(client, zone_dir: Path, tod: str | None, products, *, quality="preview", samples=None,
@@ -273,10 +302,8 @@ def submit(client, zone_dir: Path, tod: str | None, products, *, quality="previe
     bakes = []
     for product in products:
         use = files if product == "irradiance" else zone_files(zone, None)
-        body = {"zone": zone.name, "tod": tod if product == "irradiance" else None, "product": product,
-                "quality": quality, "samples": samples, "source": source, "source_ref": ref,
-                "priority": priority, "force": force,
-                "files": [{"path": f["path"], "sha256": f["sha256"]} for f in use]}
+        body = bake_request(zone.name, tod, product, use, quality=quality, samples=samples, source=source,
+                            ref=ref, priority=priority, force=force)
         bakes.append(_check(client.post("/bakes", json=body), f"submit {product}").json())
     return bakes
 
@@ -311,10 +338,15 @@ def wait_for(client, bake_ids: list[str], *, progress: bool = False, timeout: fl
             bar.stop()
 
 
-def download_outputs(client, bake: dict, dest: Path) -> list[Path]:
+def download_outputs(client, bake: dict, dest: Path, *, only: Mapping[str, str] | None = None) -> list[Path]:
+    """The bake's outputs under ``dest``, each written to a temporary file beside it and renamed
+    into place.  ``only``: {output path: file name under dest} of the outputs to fetch (others
+    are skipped)."""
     out = []
     for o in bake.get("outputs", []):
-        p = dest / o["path"]
+        if only is not None and o["path"] not in only:
+            continue
+        p = dest / (only[o["path"]] if only is not None else o["path"])
         p.parent.mkdir(parents=True, exist_ok=True)
         r = _check(client.get(f"/blobs/{o['sha256']}"), f"download {o['path']}")
         tmp = p.with_name(p.name + ".part")
