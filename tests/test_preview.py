@@ -397,3 +397,31 @@ def test_watch_resubmits_on_every_save_debounced_and_cancels_the_previous_run(pf
     entry = json.loads((clone / NOON_MANIFEST).read_text())["products"]["irradiance"]
     assert entry["local_preview"]["bake_id"].startswith(ids[1])
     assert "azimuth = 130.0" in (clone / "zones" / ZONE / "lighting" / "noon.toml").read_text()
+
+
+def test_progress_is_one_line_rewritten_with_an_eta_on_a_terminal_and_plain_lines_otherwise():
+    import io
+
+    from bakefarm.preview.progress import Progress
+
+    now = [100.0]
+    rows = [{"bake_id": "a" * 32, "state": "running", "jobs": 3, "progress": {"fraction": 0.25}},
+            {"bake_id": "b" * 32, "state": "queued", "jobs": 1, "progress": {"fraction": 0.0}}]
+    term = io.StringIO()
+    p = Progress(term, tty=True, clock=lambda: now[0])
+    p.update("harbour", rows, 0)  # 0.1875 done: the clock starts
+    now[0] += 3.0
+    rows[0]["progress"]["fraction"] = 0.5
+    rows[1]["progress"]["fraction"] = 0.5
+    p.update("harbour", rows, 0)  # 0.5 done, 0.3125 in 3 s: 0.5 left takes 4.8 s
+    assert term.getvalue().split("\r")[1:] == ["preview harbour: 0/2 bakes landed, 19 %, ETA --",
+                                               "preview harbour: 0/2 bakes landed, 50 %, ETA 5 s"]
+    assert "\n" not in term.getvalue()
+    plain = io.StringIO()
+    p = Progress(plain, tty=False, clock=lambda: now[0])
+    p.update("harbour", rows, 0)
+    p.update("harbour", rows, 0)  # nothing changed state: no line
+    rows[1]["state"] = "done"
+    p.update("harbour", rows, 1)
+    assert plain.getvalue().splitlines() == ["preview harbour: 0/2 bakes landed, 50 %, ETA --",
+                                             "preview harbour: 1/2 bakes landed, 50 %, ETA --"]

@@ -12,6 +12,7 @@ before anything is uploaded, an unreachable farm one line (exit 1), outside a cl
 
 from __future__ import annotations
 
+import re
 import sys
 from pathlib import Path
 
@@ -44,6 +45,10 @@ def register(sub) -> None:
     p.add_argument("--server", metavar="URL")
     p.add_argument("--token", metavar="T", help="artist token ($BAKEFARM_ARTIST_TOKEN, else $BAKEFARM_SUBMIT_TOKEN)")
     p.set_defaults(run=cmd_preview)
+    # `--region -40,-40,24,24`: argparse takes an argument starting with "-" for an option unless
+    # it looks like a negative number; a comma list of numbers is one too (argparse has no public
+    # switch for this, so its matcher is widened)
+    p._negative_number_matcher = re.compile(r"^-\d+$|^-\d*\.\d+$|^-?[\d.]+(,\s*-?[\d.]+)+$")
 
 
 def _say(line: str) -> None:
