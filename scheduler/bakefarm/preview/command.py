@@ -107,9 +107,9 @@ def cmd_preview(args) -> int:
     for line in _describe_plan(plan):
         _say(line)
     from .run import PreviewRun
-    from .upload import farm_client
+    from .upload import farm_client, refused_token
 
-    with farm_client(args) as client:
+    with farm_client(args) as client, refused_token(args):
         run = PreviewRun(wc, client, plan, last=args.quality, region=region)
         try:
             run.start()
@@ -125,7 +125,7 @@ def cmd_preview(args) -> int:
 
 def _watch(wc, args, region, first_plan) -> int:
     from .run import PreviewRun
-    from .upload import farm_client
+    from .upload import farm_client, refused_token
     from .watch import Watch
 
     plans = [first_plan]
@@ -133,7 +133,7 @@ def _watch(wc, args, region, first_plan) -> int:
     def make_plan():
         return plans.pop() if plans else _plan(wc, args)
 
-    with farm_client(args) as client:
+    with farm_client(args) as client, refused_token(args):
         w = Watch(wc.root / wc.zones_dir, make_plan,
                   lambda plan: PreviewRun(wc, client, plan, last=args.quality, region=region), _say)
         try:

@@ -21,6 +21,7 @@ back as they were; otherwise they stay discarded and the message says so.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, field
 
 from ..cli_errors import CliError, one_line
@@ -71,7 +72,8 @@ def pull(wc: WorkCopy, git_args: list[str] | tuple[str, ...] = ()) -> PullReport
     saved_products = json.loads(json.dumps(state.products))
     rep = PullReport(before, before)
     rep.discarded = discard(wc, state).products
-    r = wc.git("pull", *git_args, check=False)
+    # the artist's own pull: their configuration, and their terminal for a password prompt
+    r = wc.git("pull", *git_args, check=False, env={"GIT_TERMINAL_PROMPT": os.environ.get("GIT_TERMINAL_PROMPT", "1")})
     rep.git_output = (r.stdout + r.stderr).strip()
     after = wc.head()
     rep.after = after

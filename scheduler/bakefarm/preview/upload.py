@@ -13,33 +13,56 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 
-from ..cli_errors import ApiError, UsageError
+from ..cli_errors import ApiError, CliError, UsageError
 from ..farm_cli import Uploaded, _check, _client, bake_request, upload_missing, zone_files
 from .changes import ZoneChanges
 
-__all__ = ["TOKEN_ENVS", "resolve_token", "farm_client", "upload_zones", "submit_bake", "cancel_bakes",
+__all__ = ["TOKEN_ENVS", "resolve_token", "farm_client", "refused_token", "upload_zones", "submit_bake", "cancel_bakes",
            "bake_status", "Uploaded"]
 
 TOKEN_ENVS = ("BAKEFARM_ARTIST_TOKEN", "BAKEFARM_SUBMIT_TOKEN")
 
 
-def resolve_token(args) -> str:
-    """The token's source for messages; sets ``args.token`` (--token, then the environment)."""
+def resolve_token(args) -> tuple[str, str]:
+    """(token, where it came from: ``--token`` or the variable)."""
     if getattr(args, "token", None):
-        return TOKEN_ENVS[0]
+        return args.token, "--token"
     for env in TOKEN_ENVS:
         if os.environ.get(env):
-            args.token = os.environ[env]
-            return env
+            return os.environ[env], env
     raise UsageError("preview: no token: pass --token or set BAKEFARM_ARTIST_TOKEN (your artist token; "
                      "BAKEFARM_SUBMIT_TOKEN, the farm's submit token, is used when it is not set)")
 
 
 def farm_client(args):
-    """An httpx client for the farm's API with the preview's token."""
-    return _client(args, resolve_token(args))
+    """An httpx client for the farm's API with the preview's token.  The header is set here, not
+    by ``_client``'s token lookup (which knows one variable): a refused token is reworded by
+    :func:`refused_token` to name where this one came from."""
+    token, where = resolve_token(args)
+    args.token_source = where
+    client = _client(args, None)
+    client.headers["Authorization"] = f"Bearer {token}"
+    return client
+
+
+@contextmanager
+def refused_token(args):
+    """A 401 from the farm as one line naming the token's source and what to do."""
+    try:
+        yield
+    except ApiError as e:
+        if e.status != 401:
+            raise
+        where = getattr(args, "token_source", "--token")
+        fix = ("ask the farm's admin for a new one (`bakefarm artist add NAME` on the scheduler host)"
+               if where == "BAKEFARM_ARTIST_TOKEN" else
+               "pass --token or set BAKEFARM_ARTIST_TOKEN (your artist token) or BAKEFARM_SUBMIT_TOKEN (the one "
+               "`bakefarm serve` was given with --submit-token)")
+        raise CliError(f"preview: the scheduler at {e.server} refused the token from {where} "
+                       f"(HTTP 401: {e.detail}): {fix}") from None
 
 
 def upload_zones(client, zones: Sequence[ZoneChanges]) -> Uploaded:
@@ -99,8 +122,9 @@ def bake_status(client, bake_id: str) -> dict:
 
 
 def cancel_bakes(client, bake_ids: Sequence[str]) -> list[str]:
-    """Cancel bakes of an earlier run; those already finished (409) are left as they are.
-    Returns the ids cancelled."""
+    """Cancel bakes of an earlier run; returns the ids that end cancelled.  One that already
+    ended (409) is left as it is: done, or cancelled already -- the farm supersedes an artist's
+    older bake of other inputs when the same artist submits a newer one."""
     done = []
     for b in bake_ids:
         try:
@@ -109,4 +133,6 @@ def cancel_bakes(client, bake_ids: Sequence[str]) -> list[str]:
         except ApiError as e:
             if e.status not in (404, 409):
                 raise
+            if e.status == 409 and bake_status(client, b)["state"] == "cancelled":
+                done.append(b)
     return done

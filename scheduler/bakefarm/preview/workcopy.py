@@ -202,6 +202,8 @@ def _escape(path: str) -> str:
 
 def _env(extra: dict[str, str] | None = None) -> dict[str, str]:
     env = dict(os.environ)
+    # git's messages in English (they are shown and matched); no password prompt from commands
+    # that read the clone (``git pull`` passes its own GIT_TERMINAL_PROMPT: it may ask for one)
     env.update(GIT_TERMINAL_PROMPT="0", LC_ALL="C", LANGUAGE="C")
     env.pop("GIT_DIR", None)
     env.pop("GIT_WORK_TREE", None)
