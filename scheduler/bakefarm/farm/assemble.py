@@ -19,14 +19,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from ..states import ACTIVE_BAKE_STATES, BakeState
 from ..store import BlobStore
 from .submit import materialise, plan_bake
 
 if TYPE_CHECKING:
     from ..queue.machine import Farm
 
-__all__ = ["TileInvalid", "assembly_dir", "clean_stale_assemblies", "disk_trouble", "assemble_bake",
-           "Assembler"]
+__all__ = ["TileInvalid", "assembly_dir", "clean_stale_assemblies", "disk_trouble", "fetch_tile", "publish",
+           "assemble_bake", "Assembler"]
 
 log = logging.getLogger("bakefarm.farm")
 
@@ -108,6 +109,41 @@ def disk_trouble(results_root: Path, store: BlobStore, need_bytes: int) -> str |
     return None
 
 
+def fetch_tile(store: BlobStore, job_id: str, sha: str | None, product: str, width: int, height: int,
+               dest: Path) -> Path:
+    """One done job's stored result into ``dest``, checked again (:mod:`bakefarm.farm.verify`);
+    :class:`TileInvalid` naming the job when it cannot be used."""
+    from ..store import BlobHashMismatch, BlobNotFound
+    from .verify import ResultInvalid, verify_result_file
+
+    if not sha:
+        raise TileInvalid(job_id, "has no result")
+    try:
+        store.get_file(sha, dest)
+    except BlobHashMismatch as e:
+        raise TileInvalid(job_id, str(e), corrupt_blob=sha) from None
+    except BlobNotFound:
+        raise TileInvalid(job_id, f"result {sha} is not in the store") from None
+    try:
+        verify_result_file(dest, product=product, width=width, height=height, job_id=job_id)
+    except ResultInvalid as e:
+        raise TileInvalid(job_id, f"result {sha}: {e}") from None
+    return dest
+
+
+def publish(staged: Path, out: Path, work: Path, store: BlobStore) -> list[dict]:
+    """Every file of ``staged`` into the store, then ``staged`` renamed to ``out`` (an earlier
+    assembly's folder moved aside into ``work`` first): the outputs appear whole or not at all."""
+    outputs = []
+    for p in sorted(q for q in staged.rglob("*") if q.is_file()):
+        sha = store.put_file(p)
+        outputs.append({"path": p.relative_to(staged).as_posix(), "sha256": sha, "size": p.stat().st_size})
+    if out.exists():  # an earlier assembly of this bake: moved aside, then replaced by a rename
+        os.replace(out, work / "previous")
+    os.replace(staged, out)
+    return outputs
+
+
 def assemble_bake(bake: dict, job_rows: Sequence[dict], store: BlobStore, zones_root: Path,
                   results_root: Path) -> dict:
     """Stitch, fill and (when bakefarm.texture exists) assemble a finished bake into
@@ -117,10 +153,8 @@ def assemble_bake(bake: dict, job_rows: Sequence[dict], store: BlobStore, zones_
     outputs appear whole or not at all, and a killed run leaves only a folder that
     :func:`clean_stale_assemblies` recognises.  A stored tile that cannot be used raises
     :class:`TileInvalid` naming its job; a full or read-only disk raises OSError /
-    :class:`bakefarm.store.StoreUnavailable`."""
+    :class:`bakefarm.store.StoreUnavailable`.  (A region bake: :mod:`.region_assemble`.)"""
     from ..bake import write_outputs
-    from ..store import BlobHashMismatch, BlobNotFound
-    from .verify import ResultInvalid, verify_result_file
 
     files = json.loads(bake["inputs"])
     zone_dir = materialise(store, zones_root, bake["zone"], files)
@@ -137,21 +171,8 @@ def assemble_bake(bake: dict, job_rows: Sequence[dict], store: BlobStore, zones_
         tiles.mkdir(parents=True)
         for j in jobs:
             row = by_name[j["job_id"]]
-            sha = row["result_sha256"]
-            if not sha:
-                raise TileInvalid(j["job_id"], "has no result")
-            tile = tiles / f"{j['job_id']}.exr"
-            try:
-                store.get_file(sha, tile)
-            except BlobHashMismatch as e:
-                raise TileInvalid(j["job_id"], str(e), corrupt_blob=sha) from None
-            except BlobNotFound:
-                raise TileInvalid(j["job_id"], f"result {sha} is not in the store") from None
-            try:
-                verify_result_file(tile, product=row["product"], width=row["tile_w"], height=row["tile_h"],
-                                   job_id=j["job_id"])
-            except ResultInvalid as e:
-                raise TileInvalid(j["job_id"], f"result {sha}: {e}") from None
+            fetch_tile(store, j["job_id"], row["result_sha256"], row["product"], row["tile_w"], row["tile_h"],
+                       tiles / f"{j['job_id']}.exr")
         staged = work / "out"
         res = write_outputs(zone, lighting, (bake["product"],), bake["quality"], jobs, tiles, staged)
         texture_note = None
@@ -165,13 +186,7 @@ def assemble_bake(bake: dict, job_rows: Sequence[dict], store: BlobStore, zones_
                 texture.assemble(staged, staged, products=[bake["product"]], previews=False)
             except TypeError:
                 texture.assemble(staged, staged)
-        outputs = []
-        for p in sorted(q for q in staged.rglob("*") if q.is_file()):
-            sha = store.put_file(p)
-            outputs.append({"path": p.relative_to(staged).as_posix(), "sha256": sha, "size": p.stat().st_size})
-        if out.exists():  # an earlier assembly of this bake: moved aside, then replaced by a rename
-            os.replace(out, work / "previous")
-        os.replace(staged, out)
+        outputs = publish(staged, out, work, store)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return {"dir": str(out), "outputs": outputs, "note": texture_note}
@@ -198,11 +213,20 @@ class Assembler:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="bakefarm-assembler", daemon=True)
         self._retry: dict[str, tuple[float, float]] = {}  # bake id -> (monotonic time of next try, wait)
+        self._growth: dict[str, str] = {}  # region bake id -> the growth bake it waits for
 
     def start(self) -> None:
         for p in clean_stale_assemblies(self.results_root):
             log.warning("removed the work folder of an interrupted assembly",
                         extra={"event": "assembly_cleaned", "path": str(p)})
+        inner = self.farm.on_event
+
+        def on_event(kind, fields):  # a growth bake ending (bakes the farm does not assemble end done)
+            inner(kind, fields)
+            if kind in ("bake_done", "bake_failed", "bake_cancelled") and self._growth:
+                self.kick()
+
+        self.farm.on_event = on_event
         self._thread.start()
         self.kick()
 
@@ -229,13 +253,80 @@ class Assembler:
                 log.exception("cannot list bakes to assemble", extra={"event": "assembly_error"})
                 continue
             self._retry = {k: v for k, v in self._retry.items() if k in ids}
+            self._drop_growth(ids)
             for bake_id in ids:
                 if self._stop.is_set():
                     return
                 due = self._retry.get(bake_id)
                 if due is not None and due[0] > time.monotonic():
                     continue
+                if self._waiting(bake_id):
+                    continue
                 self._assemble(bake_id)
+
+    # ------------------------------------------------------------------ region bakes' growth
+    def _waiting(self, bake_id: str) -> bool:
+        """A region bake whose growth bake still runs (nothing to do yet), or whose growth bake
+        failed or was cancelled (the region bake fails: its tiles cannot all be baked)."""
+        gid = self._growth.get(bake_id)
+        if gid is None:
+            return False
+        try:
+            g = self.farm.bake_row(gid)
+        except Exception:  # pragma: no cover - gone or database away: assemble, which asks again
+            self._growth.pop(bake_id, None)
+            return False
+        if g["state"] in ACTIVE_BAKE_STATES:
+            return True
+        self._growth.pop(bake_id, None)
+        if g["state"] == BakeState.DONE:
+            return False
+        try:
+            self.farm.finish_assembly(bake_id, None, error=f"its growth bake {gid} (the tiles its region's fill "
+                                                           f"needs) {g['state']}: {g['message']}")
+        except Exception:  # pragma: no cover
+            log.exception("cannot fail a region bake", extra={"event": "assembly_error", "bake_id": bake_id})
+        return True
+
+    def _grow(self, bake: dict, growth) -> None:
+        """Queue the tiles a region bake's grown supports lack as its growth bake (a bake the
+        farm does not assemble, key ``growth_key``, adopting a whole-zone bake's equal jobs) and
+        wait for it.  It has no submitter, so it supersedes no artist's bake (bakefarm.queue)."""
+        from .region_assemble import GROWTH_REF, growth_key
+
+        farm, bake_id = self.farm, bake["id"]
+        key = growth_key(bake_id)
+        existing = farm.find_bake(key)
+        if existing is not None and existing["state"] in ACTIVE_BAKE_STATES:
+            gid = existing["id"]  # queued before a restart
+        else:
+            gid = farm.create_bake(zone=bake["zone"], tod=bake["tod"], product=bake["product"],
+                                   quality=bake["quality"], source=bake["source"], source_ref=GROWTH_REF + bake_id,
+                                   priority=bake["priority"], samples=bake["samples"], jobs=growth.jobs, key=key,
+                                   inputs=json.loads(bake["inputs"]), assemble=False,
+                                   region=json.loads(bake["region"]), base_commit=bake["base_commit"])
+            earlier = {h: r for h, r in farm.done_results(growth.full_key).items() if self.store.has(r[0])}
+            if earlier:
+                farm.adopt_results(gid, earlier)
+        self._growth[bake_id] = gid
+        message = f"{growth.message}: growth bake {gid}"
+        farm.defer_assembly(bake_id, message)
+        log.info("region bake grows its supports", extra={"event": "region_growth", "bake_id": bake_id,
+                                                          "detail": message, "jobs": len(growth.jobs)})
+        self.kick()  # its jobs may all have been adopted: done already
+
+    def _drop_growth(self, assembling: Sequence[str]) -> None:
+        """Growth bakes of region bakes that are no longer assembling (cancelled, superseded,
+        failed) are cancelled."""
+        for bake_id, gid in list(self._growth.items()):
+            if bake_id in assembling:
+                continue
+            self._growth.pop(bake_id, None)
+            try:
+                if self.farm.bake_row(gid)["state"] in ACTIVE_BAKE_STATES:
+                    self.farm.cancel_bake(gid)
+            except Exception:  # pragma: no cover - finished meanwhile, or database away
+                log.warning("cannot cancel a growth bake", extra={"event": "assembly_error", "bake_id": gid})
 
     def _assemble(self, bake_id: str) -> None:
         from ..store import storage_failure
@@ -245,7 +336,16 @@ class Assembler:
         try:
             bake = farm.bake_row(bake_id)
             jobs = farm.jobs(bake_id)
-            result = assemble_bake(bake, jobs, self.store, self.zones_root, self.results_root)
+            if bake.get("region"):
+                from .region_assemble import Growth, assemble_region_bake
+
+                result = assemble_region_bake(bake, jobs, self.store, self.zones_root, self.results_root,
+                                              farm.done_results)
+                if isinstance(result, Growth):
+                    self._grow(bake, result)
+                    return
+            else:
+                result = assemble_bake(bake, jobs, self.store, self.zones_root, self.results_root)
             farm.finish_assembly(bake_id, result)
             self._retry.pop(bake_id, None)
             log.info("bake assembled", extra={"event": "bake_assembled", "bake_id": bake_id, "path": result["dir"]})

@@ -9,6 +9,8 @@ hash, :func:`to_protocol`).  The bake's key is the one inputs key
 (:func:`bakefarm.farm.inputs.inputs_key`): a bake whose key has a bake that is not failed or
 cancelled is that bake (deduplicated); a new bake takes over the results of done jobs of
 earlier bakes with that key whose job documents are the same (a resubmit after a failure).
+A spec with a ``region`` is a region bake: only the tiles the region needs, composited onto
+the checked-in texture of ``base_commit`` (:mod:`bakefarm.farm.region_plan`, docs/farm.md).
 """
 
 from __future__ import annotations
@@ -30,6 +32,8 @@ from .inputs import inputs_key
 
 if TYPE_CHECKING:
     from ..queue.machine import Farm
+    from ..vcs.repo import AssetRepo
+    from .region_plan import RegionPlan
 
 __all__ = ["ZoneInputError", "files_hash", "materialise", "plan_bake", "to_protocol", "BakeSpec",
            "PreparedBake", "Submitted", "prepare", "enqueue", "submit"]
@@ -166,8 +170,9 @@ class BakeSpec:
 @dataclass(frozen=True)
 class PreparedBake:
     spec: BakeSpec
-    key: str  # the inputs key
+    key: str  # the inputs key (a region bake: bakefarm.farm.region_plan.region_key)
     jobs: list[dict]  # protocol job documents, in order
+    region: RegionPlan | None = None  # a region bake: its base texture, footprints and first supports
 
 
 @dataclass(frozen=True)
@@ -180,41 +185,55 @@ class Submitted:
 
 
 def prepare(store: BlobStore, zones_root: Path, spec: BakeSpec,
-            max_jobs: int | None = MAX_JOBS_PER_BAKE) -> PreparedBake:
+            max_jobs: int | None = MAX_JOBS_PER_BAKE, *, repo: AssetRepo | None = None) -> PreparedBake:
     """Materialise, validate, plan and key (ZoneInputError / AssetError / ValueError on bad
-    input; ``max_jobs`` bounds the job count before the list is built).  No database access."""
+    input; ``max_jobs`` bounds the job count before the list is built).  No database access.
+
+    A spec with a ``region`` is a region bake (bakefarm.farm.region_plan): ``repo`` is the
+    asset repository the farm watches, where ``base_commit``'s checked-in texture is read."""
     files = [{"path": f["path"], "sha256": f["sha256"]} for f in spec.files]
     zone_dir = materialise(store, zones_root, spec.zone, files)
     zone, lighting, jobs = plan_bake(zone_dir, spec.time_of_day, spec.product, spec.quality, spec.samples,
                                      max_jobs=max_jobs)
     docs = [to_protocol(j, zone, lighting) for j in jobs]
     key = inputs_key(zone, lighting, spec.product, quality=spec.quality, samples=spec.samples, baker=spec.baker)
-    return PreparedBake(spec, key, docs)
+    if spec.region is None:
+        return PreparedBake(spec, key, docs)
+    from .region_plan import plan_region  # it uses this module's ZoneInputError
+
+    plan, chosen, region_key = plan_region(store, repo, spec, zone, lighting, docs, key)
+    return PreparedBake(spec, region_key, chosen, plan)
 
 
 def enqueue(farm: Farm, store: BlobStore, prepared: PreparedBake) -> Submitted:
-    """The database half of a submit: dedupe by key, create the bake, adopt earlier results."""
+    """The database half of a submit: dedupe by key, create the bake, adopt earlier results
+    (a region bake also those of a whole-zone bake of the same inputs: the same job documents)."""
     spec = prepared.spec
     if not spec.force:
         existing = farm.find_bake(prepared.key)
         if existing is not None:
             return Submitted(existing["id"], prepared.key, True, 0, int(existing["job_count"]))
+    inputs = [{"path": f["path"], "sha256": f["sha256"]} for f in spec.files]
+    if prepared.region is not None:  # the checked-in texture it composites onto is an input too
+        inputs.append(dict(prepared.region.base_texture))
     bake_id = farm.create_bake(zone=spec.zone, tod=spec.time_of_day, product=spec.product, quality=spec.quality,
                                source=spec.source, source_ref=spec.source_ref, priority=spec.priority,
-                               samples=spec.samples, jobs=prepared.jobs, key=prepared.key,
-                               inputs=[{"path": f["path"], "sha256": f["sha256"]} for f in spec.files],
+                               samples=spec.samples, jobs=prepared.jobs, key=prepared.key, inputs=inputs,
                                submitted_by=spec.submitted_by, region=spec.region, base_commit=spec.base_commit)
     reused = 0
     if not spec.force:
         # a resubmit of a bake whose jobs were done (it failed, or was cancelled, later): equal
         # job documents bake equal bytes, so their stored results are this bake's results
-        earlier = {doc: r for doc, r in farm.done_results(prepared.key).items() if store.has(r[0])}
+        earlier = farm.done_results(prepared.key)
+        if prepared.region is not None:
+            earlier = {**farm.done_results(prepared.region.full_key), **earlier}
+        earlier = {doc: r for doc, r in earlier.items() if store.has(r[0])}
         reused = farm.adopt_results(bake_id, earlier) if earlier else 0
     return Submitted(bake_id, prepared.key, False, reused, len(prepared.jobs))
 
 
 def submit(farm: Farm, store: BlobStore, zones_root: Path, spec: BakeSpec,
-           max_jobs: int | None = MAX_JOBS_PER_BAKE) -> Submitted:
+           max_jobs: int | None = MAX_JOBS_PER_BAKE, *, repo: AssetRepo | None = None) -> Submitted:
     """:func:`prepare` then :func:`enqueue` (the API runs the two on different threads)."""
-    return enqueue(farm, store, prepare(store, zones_root, spec, max_jobs))
+    return enqueue(farm, store, prepare(store, zones_root, spec, max_jobs, repo=repo))
 
