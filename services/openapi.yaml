@@ -419,7 +419,8 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '403':
-          description: credentials of the wrong kind, or another worker's lease or session
+          description: not a submit or artist token, or an artist token asking for source commit or a
+            priority above the farm's artist priority (field names it)
           content:
             application/problem+json:
               schema:
@@ -550,7 +551,8 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '403':
-          description: credentials of the wrong kind, or another worker's lease or session
+          description: not a submit or artist token, or an artist token and a bake its artist did not
+            submit
           content:
             application/problem+json:
               schema:
@@ -2532,5 +2534,5 @@ components:
   securitySchemes:
     HTTPBearer:
       type: http
-      description: worker token, worker session token or submit token
+      description: worker token, worker session token, submit token or an artist token
       scheme: bearer

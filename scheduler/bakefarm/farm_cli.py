@@ -9,7 +9,8 @@ point): the core never imports the service.
     bakefarm cancel  BAKE_ID
 
 Server and tokens come from flags or the environment: ``BAKEFARM_SERVER`` (default
-http://127.0.0.1:8600), ``BAKEFARM_WORKER_TOKEN``, ``BAKEFARM_SUBMIT_TOKEN``.
+http://127.0.0.1:8600), ``BAKEFARM_WORKER_TOKEN``, ``BAKEFARM_SUBMIT_TOKEN``; ``submit`` and
+``cancel`` take an artist's own token from ``BAKEFARM_ARTIST_TOKEN`` first.
 
 Errors are raised as :mod:`bakefarm.cli_errors` exceptions (HTTP errors as ``ApiError``, an
 unreachable server as httpx's own errors) and become one line in ``cli.main``.  A bake id may
@@ -74,7 +75,8 @@ def register(sub) -> None:
     b.add_argument("--wait", action="store_true", help="wait until the bakes end")
     b.add_argument("--out", type=Path, metavar="DIR", help="download the results here (implies --wait)")
     b.add_argument("--server", metavar="URL")
-    b.add_argument("--token", metavar="T", help="submit token ($BAKEFARM_SUBMIT_TOKEN)")
+    b.add_argument("--token", metavar="T", help="an artist token ($BAKEFARM_ARTIST_TOKEN) or the submit token "
+                                                "($BAKEFARM_SUBMIT_TOKEN)")
     b.add_argument("--json", action="store_true", help="print the bakes as JSON")
     b.set_defaults(run=cmd_submit)
 
@@ -89,7 +91,9 @@ def register(sub) -> None:
     c = sub.add_parser("cancel", help="cancel a bake and its jobs")
     c.add_argument("bake_id", metavar="BAKE_ID", help="the bake's id, or any unique prefix of it")
     c.add_argument("--server", metavar="URL")
-    c.add_argument("--token", metavar="T", help="submit token ($BAKEFARM_SUBMIT_TOKEN)")
+    c.add_argument("--token", metavar="T",
+                   help="an artist token ($BAKEFARM_ARTIST_TOKEN: only your own bakes) or the submit token "
+                        "($BAKEFARM_SUBMIT_TOKEN)")
     c.set_defaults(run=cmd_cancel)
 
 
@@ -357,7 +361,7 @@ def download_outputs(client, bake: dict, dest: Path, *, only: Mapping[str, str] 
 
 
 def cmd_submit(args) -> int:
-    with _client(args, "BAKEFARM_SUBMIT_TOKEN") as client:
+    with _client(args, submitter_token_env(args)) as client:
         bakes = submit(client, args.zone_dir, args.tod, args.products, quality=args.quality,
                        samples=args.samples, source=args.source, ref=args.ref, priority=args.priority,
                        force=args.force)
@@ -387,10 +391,37 @@ def cmd_submit(args) -> int:
         return 0 if ok else 1
 
 
+def submitter_token_env(args) -> str:
+    """Where ``submit`` and ``cancel`` take their token from: ``--token``, else
+    ``$BAKEFARM_ARTIST_TOKEN`` (a named artist's, from ``bakefarm artist add``), else
+    ``$BAKEFARM_SUBMIT_TOKEN`` (the farm's shared one).  Returns the variable to name in errors."""
+    if not getattr(args, "token", None) and os.environ.get("BAKEFARM_ARTIST_TOKEN"):
+        return "BAKEFARM_ARTIST_TOKEN"
+    return "BAKEFARM_SUBMIT_TOKEN"
+
+
 def cmd_cancel(args) -> int:
-    with _client(args, "BAKEFARM_SUBMIT_TOKEN") as client:
-        bake_id = resolve_bake_id(client, args.bake_id)
-        r = _check(client.post(f"/bakes/{bake_id}/cancel"), "cancel").json()
+    from .cli_errors import ApiError, CliError
+
+    env = submitter_token_env(args)
+    token = _token(args, env)
+    # the token is set here, not by _client: a 403 is then the scheduler's own reason (an artist
+    # token and another artist's bake), not a wrong token; a 401 still says where the token came from
+    with _client(args, None) as client:
+        client.headers["Authorization"] = f"Bearer {token}"
+        try:
+            bake_id = resolve_bake_id(client, args.bake_id)
+            r = _check(client.post(f"/bakes/{bake_id}/cancel"), "cancel").json()
+        except ApiError as e:
+            if e.status != 401:
+                raise
+            where = "--token" if getattr(args, "token", None) else env
+            fix = ("ask the farm's admin for a new one (`bakefarm artist add NAME` on the scheduler host)"
+                   if where == "BAKEFARM_ARTIST_TOKEN" else
+                   "pass --token or set BAKEFARM_ARTIST_TOKEN (an artist's) or BAKEFARM_SUBMIT_TOKEN (the one "
+                   "`bakefarm serve` was given with --submit-token)")
+            raise CliError(f"cancel: the scheduler at {e.server} refused the token from {where} "
+                           f"(HTTP 401: {e.detail}): {fix}") from None
         print(f"bake {r['bake_id']}: {r['state']}")
     return 0
 
@@ -422,12 +453,14 @@ def _table(snap: dict):
                       f"{j['seconds']:.2f}" if j["seconds"] is not None else "")
         return t
     t = Table(title="bakes")
-    for c in ("bake", "zone", "tod", "product", "source", "prio", "state", "progress", "", "jobs", "leased"):
+    for c in ("bake", "zone", "tod", "product", "source", "by", "prio", "state", "progress", "", "jobs", "leased"):
         t.add_column(c)
     for b in snap["bakes"]:
         p = b["progress"]
-        t.add_row(b["bake_id"][:8], b["zone"], b["tod"] or "-", b["product"], b["source"], str(b["priority"]),
-                  b["state"], ProgressBar(total=1.0, completed=p["fraction"], width=24), f"{100 * p['fraction']:.0f}%",
+        # by: the artist whose token submitted it; "-" for commits and the shared submit token
+        t.add_row(b["bake_id"][:8], b["zone"], b["tod"] or "-", b["product"], b["source"],
+                  b.get("submitted_by") or "-", str(b["priority"]), b["state"],
+                  ProgressBar(total=1.0, completed=p["fraction"], width=24), f"{100 * p['fraction']:.0f}%",
                   f"{p['done']}/{b['jobs']}", str(p["leased"]))
     failed = [b for b in snap["bakes"] if b["state"] == "failed" and b.get("message")][:5]
     if failed:  # why (bad input in the asset repo, a job that no worker could finish, ...)

@@ -9,17 +9,30 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from bakefarm.zones import MAX_JOBS_PER_BAKE
 
-__all__ = ["Settings"]
+__all__ = ["Settings", "DatabaseSettings"]
 
 
-class Settings(BaseSettings):
+class DatabaseSettings(BaseSettings):
+    """Where the scheduler's database is: the same fields, flags and environment as
+    :class:`Settings` without the secrets, for the admin commands run on the scheduler host
+    (``bakefarm artist``) against the database ``bakefarm serve`` uses."""
+
+    model_config = SettingsConfigDict(env_prefix="BAKEFARM_", extra="ignore", frozen=True)
+
+    data_dir: Path = Field(Path("farm"), description="scheduler state: database, blobs, results, zones")
+    db_url: str | None = Field(None, description="SQLAlchemy URL or SQLite file (default: DATA_DIR/bakefarm.db)")
+
+    @property
+    def database_url(self) -> str:
+        return self.db_url or str((self.data_dir / "bakefarm.db").absolute())
+
+
+class Settings(DatabaseSettings):
     """Everything the scheduler needs.  ``bakefarm serve`` fills these from its flags and the
     environment; a bad value stops the server before it listens, naming the setting."""
 
     model_config = SettingsConfigDict(env_prefix="BAKEFARM_", extra="forbid", frozen=True)
 
-    data_dir: Path = Field(Path("farm"), description="scheduler state: database, blobs, results, zones")
-    db_url: str | None = Field(None, description="SQLAlchemy URL or SQLite file (default: DATA_DIR/bakefarm.db)")
     store: str | None = Field(None, description="blob store: a folder, file:///folder or s3://bucket/prefix "
                                                 "(default: DATA_DIR/blobs)")
     results_dir: Path | None = Field(None, description="assembled bakes (default: DATA_DIR/results)")
@@ -69,11 +82,7 @@ class Settings(BaseSettings):
             raise ValueError("heartbeat_interval_s must be shorter than lease_seconds")
         return self
 
-    # resolved paths ---------------------------------------------------------------
-    @property
-    def database_url(self) -> str:
-        return self.db_url or str((self.data_dir / "bakefarm.db").absolute())
-
+    # resolved paths (database_url: DatabaseSettings) ------------------------------
     @property
     def store_spec(self) -> str:
         return self.store or str((self.data_dir / "blobs").absolute())

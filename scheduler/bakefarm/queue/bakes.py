@@ -1,5 +1,6 @@
-"""Bakes: create (with dedupe by key and reuse of earlier results), cancel, supersede, fail,
-and the assembly steps (assembling -> done | failed, a refused result reopens its job)."""
+"""Bakes: create (with dedupe by key and reuse of earlier results; an artist's new bake
+supersedes their own stale one), cancel (an artist only their own), supersede, fail, and the
+assembly steps (assembling -> done | failed, a refused result reopens its job)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import hashlib
 import json
 from collections.abc import Iterable, Sequence
 
-from sqlalchemy import func, insert, select, update
+from sqlalchemy import case, func, insert, select, update
 
 from ..states import (
     ACTIVE_BAKE_STATES,
@@ -19,7 +20,7 @@ from ..states import (
     JobState,
 )
 from .base import FarmBase, _new_id
-from .errors import Conflict, Invalid, NotFound
+from .errors import Conflict, Forbidden, Invalid, NotFound
 from .sql import A, B, J, _one
 
 __all__ = ["BakeOps", "job_doc_hash"]
@@ -34,6 +35,14 @@ def job_doc_hash(doc_json: str) -> str:
 
 
 _CANCELLABLE_JOBS = JOB_TRANSITIONS.sources(JS.CANCELLED)  # queued, leased
+
+
+def _same_files(a_json: str, b_json: str) -> bool:
+    """Two bakes' stored input lists name the same files (in any order)."""
+    def key(text: str) -> list[tuple[str, str]]:
+        return sorted((f["path"], f["sha256"]) for f in json.loads(text or "[]"))
+
+    return key(a_json) == key(b_json)
 
 
 class BakeOps(FarmBase):
@@ -68,11 +77,11 @@ class BakeOps(FarmBase):
 
         def tx(conn, events):
             seq = (conn.execute(select(func.max(B.c.seq))).scalar() or 0) + 1
-            vmin = conn.execute(select(func.min(B.c.vpass)).where(B.c.state.in_(ACTIVE_BAKE_STATES))).scalar()
+            vstart = self._start_vpass(conn, submitted_by)
             conn.execute(insert(B).values(
                 id=bake_id, seq=seq, key=key, zone=zone, tod=tod, product=product, quality=quality,
                 samples=samples, source=source, source_ref=source_ref, priority=priority,
-                vpass=float(vmin or 0.0), state=BAKE_TRANSITIONS.check(None, BS.QUEUED), inputs=inputs_json,
+                vpass=vstart, state=BAKE_TRANSITIONS.check(None, BS.QUEUED), inputs=inputs_json,
                 job_count=len(jobs),
                 created_at=now, message="", assemble=assemble, submitted_by=submitted_by,
                 region=region_json, base_commit=base_commit))
@@ -85,18 +94,60 @@ class BakeOps(FarmBase):
             } for i, doc in enumerate(jobs)])
             events.append(("bake_created", {"bake_id": bake_id, "zone": zone, "tod": tod,
                                             "product": product, "source": source, "priority": priority,
-                                            "jobs": len(jobs)}))
+                                            "jobs": len(jobs), "submitted_by": submitted_by}))
+            if submitted_by is not None:
+                self._supersede_own(conn, events, bake_id, submitted_by, now)
 
         self._tx(tx)
         return bake_id
 
-    def cancel_bake(self, bake_id: str) -> dict:
+    def _start_vpass(self, conn, submitted_by: str | None) -> float:
+        """Where a new bake starts in virtual time.  An artist's bakes share one virtual time
+        (the artist is the fair-share entity: leases.py advances all of them together), so a
+        new bake of an artist with active bakes joins them there; any other bake starts at the
+        smallest vpass of the active bakes (no old credit, no waiting for a backlog)."""
+        if submitted_by is not None:
+            own = conn.execute(select(func.max(B.c.vpass)).where(
+                B.c.submitted_by == submitted_by, B.c.state.in_(ACTIVE_BAKE_STATES))).scalar()
+            if own is not None:
+                return float(own)
+        vmin = conn.execute(select(func.min(B.c.vpass)).where(B.c.state.in_(ACTIVE_BAKE_STATES))).scalar()
+        return float(vmin or 0.0)
+
+    def _supersede_own(self, conn, events, bake_id: str, artist: str, now: float) -> None:
+        """An artist's new bake of a (zone, time of day, product) supersedes their own older
+        unfinished bakes of it whose inputs, region or base commit differ (a re-submit after an
+        edit: the old result is stale).  The same inputs at another quality or sample count are
+        kept: a preview-quality bake and its final-quality successor run side by side.  Other
+        artists' bakes are never touched."""
+        new = conn.execute(select(B).where(B.c.id == bake_id)).first()
+        older = conn.execute(select(B).where(
+            B.c.submitted_by == artist, B.c.zone == new.zone, B.c.product == new.product, B.c.id != bake_id,
+            B.c.state.in_(ACTIVE_BAKE_STATES)).order_by(B.c.seq)).all()
+        for old in older:
+            if old.tod != new.tod:
+                continue
+            if (_same_files(old.inputs, new.inputs) and old.region == new.region
+                    and old.base_commit == new.base_commit):
+                continue
+            self._supersede(conn, events, old.id, f"superseded by {artist}'s newer bake {bake_id[:8]} "
+                                                  "(other inputs or region)", now)
+
+    def cancel_bake(self, bake_id: str, *, artist: str | None = None) -> dict:
+        """Cancel a bake and its queued and leased jobs.  ``artist``: the caller is that
+        artist's token, which may cancel only the bakes it submitted (Forbidden otherwise)."""
         now = self.clock()
 
         def tx(conn, events):
             bake = conn.execute(select(B).where(B.c.id == bake_id)).first()
             if bake is None:
                 raise NotFound(f"no bake {bake_id}", "bake_id")
+            if artist is not None and bake.submitted_by != artist:
+                by = (f"artist {bake.submitted_by}" if bake.submitted_by is not None
+                      else f"a commit ({bake.source_ref[:12] or 'the repository watcher'})" if bake.source == "commit"
+                      else "the shared submit token")
+                raise Forbidden(f"bake {bake_id} was submitted by {by}: artist {artist}'s token may cancel only "
+                                "the bakes it submitted", "bake_id")
             if bake.state in FINAL_BAKE_STATES:
                 raise Conflict(f"bake {bake_id} is already {bake.state}", "bake_id")
             state = BAKE_TRANSITIONS.check(bake.state, BS.CANCELLED)
@@ -115,23 +166,26 @@ class BakeOps(FarmBase):
         now = self.clock()
 
         def tx(conn, events):
-            bake = conn.execute(select(B).where(B.c.id == bake_id).with_for_update()).first()
-            if bake is None:
-                raise NotFound(f"no bake {bake_id}", "bake_id")
-            if bake.state not in ACTIVE_BAKE_STATES:
-                return
-            n = conn.execute(update(J).where(J.c.bake_id == bake_id, J.c.state == JS.QUEUED)
-                             .values(state=JOB_TRANSITIONS.check(JS.QUEUED, JS.CANCELLED))).rowcount
-            if n == 0:
-                conn.execute(update(B).where(B.c.id == bake_id).values(
-                    message=f"{message} (finishing: kept as cache)"))
-                return
-            conn.execute(update(B).where(B.c.id == bake_id).values(
-                state=BAKE_TRANSITIONS.check(bake.state, BS.CANCELLED), finished_at=now, message=message))
-            events.append(("bake_cancelled", {"bake_id": bake_id, "detail": message}))
+            self._supersede(conn, events, bake_id, message, now)
 
         self._tx(tx)
         return self.bake(bake_id)
+
+    def _supersede(self, conn, events, bake_id: str, message: str, now: float) -> None:
+        bake = conn.execute(select(B).where(B.c.id == bake_id).with_for_update()).first()
+        if bake is None:
+            raise NotFound(f"no bake {bake_id}", "bake_id")
+        if bake.state not in ACTIVE_BAKE_STATES:
+            return
+        n = conn.execute(update(J).where(J.c.bake_id == bake_id, J.c.state == JS.QUEUED)
+                         .values(state=JOB_TRANSITIONS.check(JS.QUEUED, JS.CANCELLED))).rowcount
+        if n == 0:
+            conn.execute(update(B).where(B.c.id == bake_id).values(
+                message=f"{message} (finishing: kept as cache)"))
+            return
+        conn.execute(update(B).where(B.c.id == bake_id).values(
+            state=BAKE_TRANSITIONS.check(bake.state, BS.CANCELLED), finished_at=now, message=message))
+        events.append(("bake_cancelled", {"bake_id": bake_id, "detail": message}))
 
     def record_failed_bake(self, *, zone: str, tod: str | None, product: str, quality: str, source: str,
                            source_ref: str, message: str) -> str:
@@ -181,8 +235,12 @@ class BakeOps(FarmBase):
 
     # ------------------------------------------------------------------ assembly
     def bakes_to_assemble(self) -> list[str]:
+        """The bakes whose jobs are all done, artist bakes first (they go ahead of commit bakes
+        in assembly as in the queue; they are small), then in creation order."""
+        commit_last = case((B.c.source == "commit", 1), else_=0)
         with self.engine.connect() as conn:
-            return [r.id for r in conn.execute(select(B.c.id).where(B.c.state == BS.ASSEMBLING).order_by(B.c.seq))]
+            return [r.id for r in conn.execute(select(B.c.id).where(B.c.state == BS.ASSEMBLING)
+                                               .order_by(commit_last, B.c.seq))]
 
     def finish_assembly(self, bake_id: str, result: dict | None, error: str | None = None) -> None:
         now = self.clock()

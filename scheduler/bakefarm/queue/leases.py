@@ -43,16 +43,28 @@ class LeaseOps(FarmBase):
                     if got != 1:
                         continue  # taken by a concurrent lease (PostgreSQL): try the next one
                     _exec(conn, "attempt", {"l": lease_id, "j": job.id, "b": bake.id, "w": worker_id, "now": now})
-                    if bake.state == BS.QUEUED:
-                        _exec(conn, "start", {"d": 1.0 / bake.priority, "b": bake.id, "now": now})
-                    else:
-                        _exec(conn, "advance", {"d": 1.0 / bake.priority, "b": bake.id})
+                    self._advance(conn, bake, now)
                     events.append(("leased", {"job_id": job.name, "job": job.id, "bake_id": bake.id,
                                               "worker_id": worker_id, "lease_id": lease_id}))
                     return LeaseGrant(lease_id, expiry, job.id, bake.id, json.loads(job.doc))
             return None
 
         return self._tx(tx)
+
+    @staticmethod
+    def _advance(conn, bake, now: float) -> None:
+        """Stride scheduling: the leased bake's fair-share entity moves on by 1 / priority in
+        virtual time -- the bake itself, or for an artist's bake all of that artist's active
+        bakes (two artists so interleave lease by lease, however many bakes each has queued)."""
+        d = 1.0 / bake.priority
+        if bake.submitted_by is not None:
+            _exec(conn, "advance_artist", {"d": d, "a": bake.submitted_by})
+            if bake.state == BS.QUEUED:
+                _exec(conn, "start_only", {"b": bake.id, "now": now})
+        elif bake.state == BS.QUEUED:
+            _exec(conn, "start", {"d": d, "b": bake.id, "now": now})
+        else:
+            _exec(conn, "advance", {"d": d, "b": bake.id})
 
     def _lease_row(self, conn, lease_id: str, worker_id: str | None):
         job = _one(conn, "lease_row", {"l": lease_id})

@@ -37,24 +37,36 @@ Rules (docs/protocol.md, docs/farm.md):
   ``lease_seconds``) is excluded from or blocked on fails at once, naming the workers
   and their failures (Flamenco's rule).  With no worker online a bake waits, with the
   message ``waiting: no worker online``.
-* Fair share between bakes by stride scheduling: each lease advances its bake's
-  virtual time ``vpass`` by ``1 / priority``, and the next lease goes to the bake with
-  work and the smallest ``vpass``.  Artist bakes (default priority 10) so get ten
-  leases for every one a commit bake (priority 1) gets, and commit bakes never
-  starve.  A new bake starts at the smallest ``vpass`` of the active bakes, so it
-  neither jumps ahead on old credit nor waits for a backlog.
+* Fair share by stride scheduling between entities: an artist (every bake submitted
+  with that artist's token, ``submitted_by``) or else a single bake (commit bakes, bakes
+  of the shared submit token).  Each lease advances its entity's virtual time ``vpass``
+  by ``1 / priority`` -- for an artist, every active bake of theirs moves together -- and
+  the next lease goes to the bake with work and the smallest ``vpass`` (ties: higher
+  priority, then older).  Artist bakes (default priority 10) so get ten leases for every
+  one a commit bake (priority 1) gets: they go ahead, and commit bakes never starve (a
+  weight, not a strict order: with n artists busy a commit bake still gets 1 lease in
+  10 n + 1).  Two artists interleave lease by lease however many bakes each queued;
+  inside one artist their bakes go oldest first.  A new bake starts at its artist's
+  ``vpass`` when the artist has active bakes, else at the smallest ``vpass`` of the
+  active bakes, so it neither jumps ahead on old credit nor waits for a backlog.
+* An artist's new bake of a (zone, time of day, product) with other inputs, region or base
+  commit supersedes their own older unfinished one (its queued jobs are cancelled, as
+  :meth:`Farm.supersede_bake` does for commits); another artist's bakes are never touched.
+  An artist token cancels only the bakes it submitted (:class:`Forbidden`).
 * Every method is one database transaction; each returns plain values.  Concurrent
   callers are safe on PostgreSQL (conditional updates, row locks on the bake in
   job-then-bake order) and serialised by ``BEGIN IMMEDIATE`` on SQLite.
 
 The states and their transition tables are :mod:`bakefarm.states`; ``Farm`` is one class put
 together from one module per concept: :mod:`.workers`, :mod:`.bakes` (and assembly),
-:mod:`.leases`, :mod:`.sweeps` (outages, expiry, no eligible worker) and :mod:`.reads`, over
+:mod:`.leases`, :mod:`.sweeps` (outages, expiry, no eligible worker), :mod:`.artists` (named
+artist tokens) and :mod:`.reads`, over
 :mod:`.base` (transactions, events) and :mod:`.sql` (tables, hot-path statements).
 """
 
 from __future__ import annotations
 
+from .artists import ArtistOps
 from .bakes import BakeOps, job_doc_hash
 from .base import FarmConfig, LeaseGrant, token_hash
 from .errors import Conflict, FarmError, Forbidden, Invalid, NotFound
@@ -69,7 +81,7 @@ __all__ = ["Farm", "FarmConfig", "FarmError", "Conflict", "Forbidden", "NotFound
            "FAILURE_OUTCOMES", "EXCLUDING_OUTCOMES"]
 
 
-class Farm(WorkerOps, BakeOps, LeaseOps, SweepOps, ReadOps):
+class Farm(WorkerOps, ArtistOps, BakeOps, LeaseOps, SweepOps, ReadOps):
     """The queue over one database.  ``on_event(kind, fields)`` sees every transition
     (after commit); ``on_queued()`` is called when jobs became leasable.  Every public method
     is one transaction and returns plain values (see the module's rules)."""

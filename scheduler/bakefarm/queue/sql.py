@@ -43,7 +43,7 @@ _Q = {
     "expired_one": ("SELECT id FROM jobs WHERE state = :job_leased AND lease_expiry < :now LIMIT 1"),
     "expired_all": (f"SELECT {_JOB_COLS} FROM jobs j WHERE j.state = :job_leased AND j.lease_expiry < :now"),
     "candidates": (
-        "SELECT b.id, b.priority, b.state FROM bakes b WHERE b.state IN (:bake_queued, :bake_running) "
+        "SELECT b.id, b.priority, b.state, b.submitted_by FROM bakes b WHERE b.state IN (:bake_queued, :bake_running) "
         "AND EXISTS (SELECT 1 FROM jobs j WHERE j.bake_id = b.id AND j.state = :job_queued AND NOT EXISTS "
         "(SELECT 1 FROM job_exclusions x WHERE x.job_id = j.id AND x.worker_id = :w)) "
         "AND NOT EXISTS (SELECT 1 FROM bake_blocks bb WHERE bb.bake_id = b.id AND bb.worker_id = :w) "
@@ -58,6 +58,11 @@ _Q = {
                 "VALUES (:l, :j, :b, :w, :now, '')"),
     "advance": ("UPDATE bakes SET vpass = vpass + :d WHERE id = :b"),
     "start": ("UPDATE bakes SET vpass = vpass + :d, state = :bake_running, started_at = :now WHERE id = :b"),
+    # an artist is one fair-share entity: a lease of any of their bakes advances all their active
+    # bakes (created at the artist's vpass: bakes.py), so they sort together against other artists
+    "advance_artist": ("UPDATE bakes SET vpass = vpass + :d WHERE submitted_by = :a "
+                       "AND state IN (:bake_queued, :bake_running)"),
+    "start_only": ("UPDATE bakes SET state = :bake_running, started_at = :now WHERE id = :b"),
     "touch": ("UPDATE workers SET last_seen = :now WHERE id = :w"),
     "lease_row": (f"SELECT a.worker_id AS att_worker_id, a.outcome AS att_outcome, {_JOB_COLS} FROM attempts a "
                   "JOIN jobs j ON j.id = a.job_id WHERE a.lease_id = :l"),
@@ -73,8 +78,8 @@ _Q = {
 JOB_TRANSITIONS.check(JobState.QUEUED, JobState.LEASED)
 JOB_TRANSITIONS.check(JobState.LEASED, JobState.DONE)
 BAKE_TRANSITIONS.check(BakeState.QUEUED, BakeState.RUNNING)
-if ACTIVE_BAKE_STATES != (BakeState.QUEUED, BakeState.RUNNING):  # pragma: no cover - the IN list of candidates
-    raise RuntimeError("sql.py: the candidates statement lists the active bake states")
+if ACTIVE_BAKE_STATES != (BakeState.QUEUED, BakeState.RUNNING):  # pragma: no cover - the IN lists
+    raise RuntimeError("sql.py: the candidates and advance_artist statements list the active bake states")
 
 _PG_PARAM = re.compile(r"(?<![:\w]):(\w+)")
 _ROW_TYPES: dict[tuple, type] = {}

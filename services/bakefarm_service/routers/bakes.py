@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from typing import Annotated
 
-from fastapi import APIRouter, Path, Query, Response
+from fastapi import APIRouter, Path, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 
 from bakefarm.farm.submit import BakeSpec, ZoneInputError, enqueue, prepare
@@ -13,7 +13,7 @@ from bakefarm.queue.machine import FarmError
 from bakefarm.states import BakeState, JobState
 from bakefarm.zones import AssetError
 
-from ..deps import State, SubmitAuth
+from ..deps import ARTIST_SCOPE, Caller, State, SubmitAuth
 from ..logs import log
 from ..schemas import AttemptPublic, BakeCreate, BakeDetail, BakePublic, JobPublic, Output, Progress
 from ..state import iso
@@ -46,22 +46,46 @@ def _unprocessable(detail: str, field: str | None) -> Response:
     return problem(422, detail, field)
 
 
+def _outside_artist_scope(body: BakeCreate, caller: Caller, st) -> Response | None:
+    """An artist token submits artist bakes at no more than the farm's artist priority: the
+    farm shares its workers between artists equally (bakefarm.queue.leases), which a commit
+    source or a higher weight would get around.  403 naming the field; None when allowed."""
+    if caller.kind != "artist":
+        return None
+    if body.source != "artist":
+        return problem(403, f"{ARTIST_SCOPE}: its bakes are artist bakes (source artist); commit bakes come "
+                            "from the repository watcher or the shared submit token", "source")
+    top = st.settings.artist_priority
+    if body.priority is not None and body.priority > top:
+        return problem(403, f"{ARTIST_SCOPE}, at a priority of at most {top} (the farm shares its workers "
+                            f"equally between artists), not {body.priority}", "priority")
+    return None
+
+
 @router.post("/bakes", status_code=201, response_model=BakePublic, operation_id="createBake",
              responses={200: {"model": BakePublic, "description": "identical inputs were baked or are baking: "
                                                                   "that bake"},
                         **errors(400, 401, 403, 422, 507,
+                                 e403="not a submit or artist token, or an artist token asking for source commit "
+                                      "or a priority above the farm's artist priority (field names it)",
                                  e422="bad zone input, or more jobs than max_jobs_per_bake (field names the zone "
                                       "file's bake.tile_size), or the request does not match the schema")})
-async def create_bake(body: BakeCreate, st: State, caller: SubmitAuth, response: Response) -> BakePublic | Response:
+async def create_bake(body: BakeCreate, st: State, caller: SubmitAuth, response: Response,
+                      request: Request) -> BakePublic | Response:
+    if (refused := _outside_artist_scope(body, caller, st)) is not None:
+        return refused
     spec = BakeSpec(zone=body.zone, product=body.product, files=[f.model_dump() for f in body.files], tod=body.tod,
                     quality=body.quality, samples=body.samples, source=body.source, source_ref=body.source_ref,
                     priority=body.priority, force=body.force,
                     region=tuple(body.region) if body.region is not None else None, base_commit=body.base_commit,
                     submitted_by=caller.artist)
+    # a region bake composites onto a commit of the repository the farm watches (None: none)
+    watcher = getattr(request.app.state, "vcs", None)
     try:
         # bounded: the job count is checked by arithmetic before planning builds the list
         prepared = await run_in_threadpool(prepare, st.store, st.settings.zones_path, spec,
-                                           st.settings.max_jobs_per_bake)
+                                           st.settings.max_jobs_per_bake,
+                                           repo=watcher.repo if watcher is not None else None)
     except ZoneInputError as e:
         return _unprocessable(str(e), e.field)
     except AssetError as e:
@@ -117,10 +141,13 @@ async def get_bake(bake_id: BakeId, st: State):
 
 
 @router.post("/bakes/{bake_id}/cancel", response_model=BakePublic, operation_id="cancelBake",
-             responses=errors(401, 403, 404, 409, 422, e409="the bake is already done, failed or cancelled"))
+             responses=errors(401, 403, 404, 409, 422, e409="the bake is already done, failed or cancelled",
+                              e403="not a submit or artist token, or an artist token and a bake its artist did "
+                                   "not submit"))
 async def cancel_bake(bake_id: BakeId, st: State, caller: SubmitAuth):
     try:
-        row = await off_loop(st, st.farm.cancel_bake, bake_id)
+        # an artist token may cancel only its own bakes: the queue checks it in the same transaction
+        row = await off_loop(st, st.farm.cancel_bake, bake_id, artist=caller.artist)  # None but for artist tokens
     except FarmError as e:
         raise http_error(e) from None
     log.info("bake cancelled", extra={"event": "bake_cancelled", "bake_id": bake_id})
