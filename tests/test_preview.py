@@ -425,3 +425,53 @@ def test_progress_is_one_line_rewritten_with_an_eta_on_a_terminal_and_plain_line
     p.update("harbour", rows, 1)
     assert plain.getvalue().splitlines() == ["preview harbour: 0/2 bakes landed, 50 %, ETA --",
                                              "preview harbour: 1/2 bakes landed, 50 %, ETA --"]
+
+
+def test_region_preview_of_a_moved_building_writes_preview_then_final_and_keeps_the_check_in_outside(pf):
+    """Texels outside the region's lookup footprint are the checked-in texture's (the farm's region
+    tests check the inside against a full bake, exactly); the request names the base commit."""
+    from bakefarm.farm.region import footprint
+    from bakefarm.sampler import ZoneTexture
+
+    clone = pf.artist("rhea")
+    head = git(clone, "rev-parse", "HEAD")
+    checked_in = head_bytes(clone, NOON_TEX)
+    move_building(clone, 16.0, -12.0)
+    region = [8.0, -20.0, 24.0, -4.0]
+    r = preview(clone, "--region", ",".join(f"{v:g}" for v in region), "--tod", "noon", "--products",
+                "irradiance", "--quality", "final", url=pf.url)
+    assert r.returncode == 0, r.stderr
+    wrote = [ln for ln in r.stdout.splitlines() if ln.startswith(f"wrote {NOON_TEX}")]
+    assert [re.search(r"\((\w+) quality", ln)[1] for ln in wrote] == ["preview", "final"]
+    entry = json.loads((clone / NOON_MANIFEST).read_text())["products"]["irradiance"]
+    assert entry["local_preview"]["region"] == region and entry["local_preview"]["base_commit"] == head
+    assert entry["local_preview"]["quality"] == "final"
+    import httpx
+
+    bake = httpx.get(f"{pf.url}/api/v1/bakes/{entry['local_preview']['bake_id']}").json()
+    assert bake["region"] == region and bake["base_commit"] == head and bake["quality"] == "final"
+
+    old_path = clone / ".git" / "checked-in.exr"
+    old_path.write_bytes(checked_in)
+    old, new = ZoneTexture.open(old_path), ZoneTexture.open(clone / NOON_TEX)
+    changed_inside = 0
+    for k, (a, b) in enumerate(zip(old.levels, new.levels, strict=True)):
+        fp = footprint(old.bounds, a.shape[0], region)
+        outside = np.ones(a.shape[:2], bool)
+        outside[fp.y0:fp.y1, fp.x0:fp.x1] = False
+        assert outside.any() and not outside.all()
+        assert np.array_equal(a[outside], b[outside]), f"level {k}: a texel outside the footprint changed"
+        changed_inside += int((a[~outside] != b[~outside]).any(axis=-1).sum())
+    assert changed_inside > 0
+
+    # a region outside the zone, and a base commit the farm has never seen: the farm's detail, one line
+    r = preview(clone, "--region", "100,100,120,120", "--tod", "noon", "--products", "irradiance", url=pf.url)
+    assert r.returncode == 1
+    line = _one_line(r)
+    assert "region" in line and "-32,-32,32,32" in line and "HTTP 422" in line
+    git(clone, "commit", "-q", "-am", "moved the building, not pushed")
+    r = preview(clone, "--region", ",".join(f"{v:g}" for v in region), "--tod", "noon", "--products",
+                "irradiance", url=pf.url)
+    assert r.returncode == 1
+    line = _one_line(r)
+    assert "base_commit" in line and "HTTP 422" in line
