@@ -428,8 +428,8 @@ def test_progress_is_one_line_rewritten_with_an_eta_on_a_terminal_and_plain_line
 
 
 def test_region_preview_of_a_moved_building_writes_preview_then_final_and_keeps_the_check_in_outside(pf):
-    """Texels outside the region's lookup footprint are the checked-in texture's (the farm's region
-    tests check the inside against a full bake, exactly); the request names the base commit."""
+    """Texels outside the region's lookup footprint are the checked-in texture's, texels inside it
+    a full local `bakefarm bake` of the edited zone's, bit for bit; the request names the base commit."""
     from bakefarm.farm.region import footprint
     from bakefarm.sampler import ZoneTexture
 
@@ -453,14 +453,22 @@ def test_region_preview_of_a_moved_building_writes_preview_then_final_and_keeps_
 
     old_path = clone / ".git" / "checked-in.exr"
     old_path.write_bytes(checked_in)
+    # the reference: a full local `bakefarm bake` of the edited zone at the same quality
+    full = clone / ".git" / "full-bake"
+    r = subprocess.run([BAKEFARM, "bake", str(clone / "zones" / ZONE), "--tod", "noon", "--quality", "final",
+                        "--products", "irradiance", "--out", str(full), "--threads", "2", "--no-progress",
+                        "--worker", str(worker_exe())], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
     old, new = ZoneTexture.open(old_path), ZoneTexture.open(clone / NOON_TEX)
+    ref = ZoneTexture.open(full / "irradiance.exr")
     changed_inside = 0
-    for k, (a, b) in enumerate(zip(old.levels, new.levels, strict=True)):
+    for k, (a, b, c) in enumerate(zip(old.levels, new.levels, ref.levels, strict=True)):
         fp = footprint(old.bounds, a.shape[0], region)
         outside = np.ones(a.shape[:2], bool)
         outside[fp.y0:fp.y1, fp.x0:fp.x1] = False
         assert outside.any() and not outside.all()
         assert np.array_equal(a[outside], b[outside]), f"level {k}: a texel outside the footprint changed"
+        assert np.array_equal(b[~outside], c[~outside]), f"level {k}: a footprint texel differs from a full bake"
         changed_inside += int((a[~outside] != b[~outside]).any(axis=-1).sum())
     assert changed_inside > 0
 
