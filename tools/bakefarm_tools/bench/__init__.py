@@ -6,4 +6,5 @@ A benchmark module has ``NAME`` and ``run(workdir: Path) -> str`` (Markdown for 
 it takes many minutes and writes its own reports (docs/results/accuracy*.md).
 """
 
-BENCHMARKS = ("bakefarm_tools.bench.baker", "bakefarm_tools.bench.vcs", "bakefarm_tools.bench.farm")
+BENCHMARKS = ("bakefarm_tools.bench.baker", "bakefarm_tools.bench.vcs", "bakefarm_tools.bench.farm",
+              "bakefarm_tools.bench.preview")

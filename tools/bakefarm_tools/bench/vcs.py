@@ -39,7 +39,7 @@ def _local_baseline(work: Path, products: list[str], samples: int) -> float:
 def run(workdir: Path) -> str:
     from bakefarm.zones import load_zone
 
-    from ..vcs.demo import DemoFarm, git, latency, move_building, turn_sun
+    from ..demo import DemoFarm, git, latency, move_building, turn_sun
 
     demo = DemoFarm(workdir / "demo", zones=ZONES, samples=SAMPLES, workers=2, log=lambda s: None)
     demo.make_repo()
