@@ -87,6 +87,7 @@ def test_bare_bakefarm_and_help_list_every_command_with_its_description():
 # every command that talks to the scheduler, and what else it needs to get that far
 def _server_commands(zone: Path, worker: Path) -> dict[str, list[str]]:
     return {
+        "preview": ["preview", "--repo", str(_clone_with_a_new_zone(zone)), "--token", SUBMIT_TOKEN],
         "status": ["status"],
         "status --json": ["status", "--json"],
         "status --bake": ["status", "--bake", "abc123"],
@@ -95,6 +96,18 @@ def _server_commands(zone: Path, worker: Path) -> dict[str, list[str]]:
         "cancel": ["cancel", "abc123", "--token", SUBMIT_TOKEN],
         "worker": ["worker", "--count", "2", "--worker", str(worker)],  # token: BAKEFARM_WORKER_TOKEN
     }
+
+
+def _clone_with_a_new_zone(zone: Path) -> Path:
+    """A git repository whose zones/ folder holds ``zone`` uncommitted (a new zone: changed against
+    a HEAD with nothing baked), so ``bakefarm preview`` gets as far as the scheduler."""
+    root = zone.parent.parent
+    if not (root / ".git").exists():
+        env = {**os.environ, "GIT_AUTHOR_NAME": "a", "GIT_AUTHOR_EMAIL": "a@b.invalid", "GIT_COMMITTER_NAME": "a",
+               "GIT_COMMITTER_EMAIL": "a@b.invalid", "GIT_CONFIG_NOSYSTEM": "1"}
+        for argv in (["init", "-q", "-b", "main"], ["commit", "-q", "--allow-empty", "-m", "start"]):
+            subprocess.run(["git", *argv], cwd=root, env=env, check=True, capture_output=True)
+    return root
 
 
 def test_every_command_with_a_server_option_is_checked_against_a_down_server(tmp_path, worker):
@@ -118,7 +131,7 @@ def test_down_server_is_one_line_naming_the_server_setting(tmp_path, worker, how
         else:
             continue
         line = one_error_line(r, 1, url, "connection refused", "--server", "BAKEFARM_SERVER", "bakefarm serve")
-        assert what.split()[0] in ("status", "submit", "cancel", "worker"), line
+        assert what.split()[0] in ("status", "submit", "cancel", "worker", "preview"), line
 
 
 def test_server_url_without_scheme_is_a_usage_error():

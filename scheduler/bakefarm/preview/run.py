@@ -3,8 +3,9 @@
 Stages: ``preview`` quality first; with ``--quality final`` also ``final``, submitted once no
 job of the preview stage is still queued (the farm's workers then go from the preview's last
 jobs straight to the final's, and the preview never waits behind the final).  Each bake that
-ends ``done`` is written at once (:func:`bakefarm.preview.previews.write_result`), followed by
-its difference pictures and summary line; a result of a lower stage never replaces a higher one
+ends ``done`` is written at once (:func:`bakefarm.preview.previews.write_result`); its difference
+pictures and summary line follow from one background thread, so drawing them (about a second
+each) never holds back the next result landing; a result of a lower stage never replaces a higher one
 (a final bake the farm already had can land before the preview).  A failed or cancelled bake is
 reported at the end (exit code 1) after everything else has landed.
 """
@@ -13,7 +14,9 @@ from __future__ import annotations
 
 import sys
 import tempfile
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -56,10 +59,14 @@ class PreviewRun:
         self.failures: list[str] = []
         self.state = PreviewState(wc)
         self.label = ", ".join(dict.fromkeys(z.name for z, _ in plan.selected))
+        # one thread draws the difference pictures in landing order (matplotlib in one thread only)
+        self._pictures = ThreadPoolExecutor(max_workers=1, thread_name_prefix="preview-pictures")
+        self._say_lock = threading.Lock()
 
     def say(self, line: str) -> None:
-        self.progress.clear()
-        print(line, file=self.out, flush=True)
+        with self._say_lock:
+            self.progress.clear()
+            print(line, file=self.out, flush=True)
 
     # ------------------------------------------------------------------ submitting
     def start(self) -> None:
@@ -110,9 +117,17 @@ class PreviewRun:
         rel = files[0].relative_to(self.wc.root).as_posix()
         self.say(f"wrote {rel} ({quality} quality, bake {bake['bake_id'][:8]}) and {len(files) - 1} more "
                  f"file{'s' if len(files) != 2 else ''} beside it")
-        self.say(self._difference(t.key))
+        # the bytes just written: a later stage may replace the file before the pictures are drawn
+        after = files[0].read_bytes()
+        self._pictures.submit(self._draw, t.key, after)
 
-    def _difference(self, key: ProductKey) -> str:
+    def _draw(self, key: ProductKey, after: bytes) -> None:
+        try:
+            self.say(self._difference(key, after))
+        except Exception as e:  # the result is in place; only its pictures are missing
+            self.say(f"{key}: no difference pictures ({type(e).__name__}: {e})")
+
+    def _difference(self, key: ProductKey, after: bytes) -> str:
         label = f"{key.zone} {key.tod or 'geom'} {key.product}"
         tex = key.texture_path(self.wc.baked_dir)
         before = self.wc.read(self.plan.head, [tex])[tex]
@@ -123,7 +138,9 @@ class PreviewRun:
         with tempfile.TemporaryDirectory(dir=out, prefix=".before-") as tmp:
             path = Path(tmp) / texture_name(key.product)
             path.write_bytes(before)
-            line, pics = difference_pictures(key.product, path, self.wc.root / tex, out, label)
+            after_path = Path(tmp) / f"after-{texture_name(key.product)}"
+            after_path.write_bytes(after)
+            line, pics = difference_pictures(key.product, path, after_path, out, label)
         where = f"; pictures in {out.relative_to(self.wc.root) if out.is_relative_to(self.wc.root) else out}"
         return line + (where if pics else "")
 
@@ -161,12 +178,14 @@ class PreviewRun:
         """Step until the run is over (or ``stop()`` is true); failures raise CliError at the end."""
         while not self.step():
             if stop is not None and stop():
+                self._pictures.shutdown(wait=False, cancel_futures=True)
                 return
             time.sleep(self.interval)
         self.progress.clear()
         self.finish()
 
     def finish(self) -> None:
+        self._pictures.shutdown(wait=True)  # every landed result's pictures and summary line first
         if self.failures:
             raise CliError(f"preview: {len(self.failures)} bake{'s' if len(self.failures) > 1 else ''} did not "
                            f"finish: {'; '.join(self.failures)}")
