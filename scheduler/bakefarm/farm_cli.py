@@ -58,6 +58,9 @@ def register(sub) -> None:
     w.add_argument("--token", metavar="T",
                    help="the token itself: visible to every user in the process list; prefer the above")
     w.add_argument("--worker", metavar="PATH", help="bakefarm-worker binary")
+    w.add_argument("--nice", type=_nice, default=10, metavar="N",
+                   help="run the workers N steps nicer (default 10; 0: this process's priority): a worker "
+                        "on a desktop or beside the scheduler yields the cores to them")
     w.add_argument("extra", nargs=argparse.REMAINDER, help="after --: more arguments for bakefarm-worker run")
     w.set_defaults(run=cmd_worker)
 
@@ -139,6 +142,18 @@ def _worker_token(args) -> str:
     return _token(args, "BAKEFARM_WORKER_TOKEN")
 
 
+def _nice(text: str) -> int:
+    from .cli import UsageError
+
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if not 0 <= n <= 19:
+        raise UsageError(f"--nice {text}: expected 0 to 19 (how many steps nicer than this process)")
+    return n
+
+
 def cmd_worker(args) -> int:
     from .bake import find_worker
     from .cli import UsageError
@@ -154,7 +169,10 @@ def cmd_worker(args) -> int:
     # in argv: /proc/PID/cmdline is world-readable.
     cmd = [str(exe), "run", "--server", _server(args)] + extra
     env = {**os.environ, "BAKEFARM_WORKER_TOKEN": token}
-    procs = [subprocess.Popen(cmd, env=env) for _ in range(args.count)]
+    # nicer, not slower: with idle cores a nice worker bakes as fast; beside the scheduler (a
+    # bake's assembly, the API) or an artist's tools it takes only what they leave
+    nicer = (lambda: os.nice(args.nice)) if args.nice else None
+    procs = [subprocess.Popen(cmd, env=env, preexec_fn=nicer) for _ in range(args.count)]
     print(f"started {args.count} worker{'s' if args.count > 1 else ''}: "
           f"{' '.join(str(p.pid) for p in procs)} -> {_server(args)}", file=sys.stderr, flush=True)
 

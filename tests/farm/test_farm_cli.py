@@ -118,6 +118,8 @@ def test_worker_command_keeps_the_token_out_of_the_children_s_command_lines(farm
         assert f"BAKEFARM_WORKER_TOKEN={WORKER_TOKEN}".encode() in child_env
         if how != "flag":  # with --token the parent's own argv has it: the warning says so
             assert WORKER_TOKEN.encode() not in _cmdline(parent.pid)
+        # the children run 10 steps nicer than the command (the default --nice)
+        assert os.getpriority(os.PRIO_PROCESS, child) == min(19, os.getpriority(os.PRIO_PROCESS, parent.pid) + 10)
         parent.send_signal(signal.SIGTERM)
         assert parent.wait(60) == 0
     finally:
