@@ -837,6 +837,44 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+  /api/v1/events:
+    get:
+      tags:
+      - events
+      summary: The farm's event stream (Server-Sent Events)
+      description: 'The farm''s transitions as Server-Sent Events, live: one message per committed transition
+        (`id: <seq>`, `event: <kind>`, `data: <one JSON object>` with `seq`, `kind`, `ts` and the transition''s
+        fields). Kinds: `hello` (first message: the current `seq`), `bake_created`, `leased`, `done`,
+        `result_identical`, `requeued`, `released`, `failed`, `bake_assembling`, `bake_done`, `bake_failed`,
+        `bake_cancelled`, `bake_waiting`, `assembly_deferred`, `worker_registered`, `worker_signed_off`,
+        `worker_blocklisted`, `leases_extended`, `artist_added`, `artist_revoked`. A `: keep-alive` comment
+        every 15 s. A client that falls 1000 messages behind is disconnected; reconnect with `Last-Event-ID`
+        to get the missed events that are still in the scheduler''s ring of the last 1000. Needs the viewer
+        token, the submit token, an artist token or a worker session (not the registration token: 403).
+        Browsers read it with fetch and the Authorization header (EventSource cannot set headers), never
+        with a token in the URL.'
+      operationId: streamEvents
+      responses:
+        '200':
+          description: an endless text/event-stream
+          content:
+            text/event-stream:
+              schema:
+                type: string
+        '401':
+          description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '403':
+          description: the workers' registration token (it only registers)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+      security:
+      - HTTPBearer: []
 components:
   schemas:
     AoJob:

@@ -15,6 +15,8 @@ from bakefarm.queue.db import make_engine, migrate
 from bakefarm.queue.machine import Farm, FarmConfig
 from bakefarm.store import StoreUnavailable, open_store
 
+from .events import EventHub
+from .events import router as events_router
 from .logs import log, setup_logging
 from .metrics import FarmMetrics
 from .problems import document_problems, install_handlers
@@ -56,10 +58,12 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
                          artist_priority=s.artist_priority, commit_priority=s.commit_priority)
         farm = Farm(engine, cfg, on_queued=notifier.notify)
         m = FarmMetrics(farm)
+        hub = app.state.events = EventHub(loop)  # GET /api/v1/events (events.py)
 
         def on_event(kind, fields):
             m.on_event(kind, fields)
             _log_event(kind, fields)
+            hub.publish(kind, fields)
 
         farm.on_event = on_event
         # the leases workers held while no scheduler ran are not their fault (docs/farm.md)
@@ -93,6 +97,7 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
         try:
             yield
         finally:
+            hub.close()
             for t in st.tasks:
                 t.cancel()
             if getattr(app.state, "vcs", None) is not None:
@@ -110,7 +115,8 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
 
     install_handlers(app)  # every error is an RFC 9457 problem (problems.py)
     app.add_exception_handler(StoreUnavailable, store_unavailable_handler)  # 507: full / read-only store
-    for r in (workers.router, bakes.router, blobs.router, health.router, metrics.router, vcs_router.router):
+    for r in (workers.router, bakes.router, blobs.router, health.router, metrics.router, vcs_router.router,
+              events_router):
         app.include_router(r)
 
     def openapi() -> dict:

@@ -38,6 +38,8 @@ class Settings(DatabaseSettings):
     results_dir: Path | None = Field(None, description="assembled bakes (default: DATA_DIR/results)")
     worker_token: SecretStr = Field(..., description="shared secret workers register with")
     submit_token: SecretStr = Field(..., description="secret of submitters (CLI, artists, webhooks)")
+    viewer_token: SecretStr | None = Field(None, description="read-only secret of the dashboard and other viewers: "
+                                                             "reads only, the event stream included")
     lease_seconds: float = Field(30.0, gt=0, le=3600)
     heartbeat_interval_s: float = Field(5.0, gt=0, le=600)
     max_attempts: int = Field(3, ge=1, le=100)
@@ -59,10 +61,10 @@ class Settings(DatabaseSettings):
     log_level: str = Field("INFO")
     public_url: str | None = Field(None, description="URL shown to users (default: from the request)")
 
-    @field_validator("worker_token", "submit_token")
+    @field_validator("worker_token", "submit_token", "viewer_token")
     @classmethod
-    def _long_enough(cls, v: SecretStr) -> SecretStr:
-        if len(v.get_secret_value()) < 8:
+    def _long_enough(cls, v: SecretStr | None) -> SecretStr | None:
+        if v is not None and len(v.get_secret_value()) < 8:
             raise ValueError("must be at least 8 characters")
         return v
 
@@ -78,6 +80,9 @@ class Settings(DatabaseSettings):
     def _distinct(self) -> Settings:
         if self.worker_token.get_secret_value() == self.submit_token.get_secret_value():
             raise ValueError("worker_token and submit_token must differ")
+        if self.viewer_token is not None and self.viewer_token.get_secret_value() in (
+                self.worker_token.get_secret_value(), self.submit_token.get_secret_value()):
+            raise ValueError("viewer_token must differ from worker_token and submit_token")
         if self.heartbeat_interval_s >= self.lease_seconds:
             raise ValueError("heartbeat_interval_s must be shorter than lease_seconds")
         return self

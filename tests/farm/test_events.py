@@ -1,0 +1,196 @@
+"""The event stream (``GET /api/v1/events``, Server-Sent Events; services/bakefarm_service/events.py):
+a real uvicorn farm with a real C++ worker, a client reading the stream as the dashboard does
+(Authorization header, no token in the URL); who may read it; and the hub's promises (a slow
+client is dropped, never waited for; heartbeat comments; Last-Event-ID replay).  Every wait is
+generous and nothing is timed: the 2 s figure of docs/dashboard.md is a measurement."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import queue
+import subprocess
+import threading
+from pathlib import Path
+
+import httpx
+import pytest
+from farmkit import SUBMIT_TOKEN, WORKER_TOKEN, submit_zone, wait_bake
+
+VIEWER_TOKEN = "viewer-secret-89ab"
+REPO = Path(__file__).resolve().parents[2]
+
+
+class StreamReader:
+    """Reads the stream in a thread: every message as (event, data) in ``messages``."""
+
+    def __init__(self, url: str, token: str):
+        self.messages: queue.Queue = queue.Queue()
+        self.stop = threading.Event()
+        self.status: int | None = None
+        self.opened = threading.Event()
+        self.thread = threading.Thread(target=self._run, args=(url, token), daemon=True)
+        self.thread.start()
+        assert self.opened.wait(60), "the stream did not open"
+
+    def _run(self, url, token):
+        timeout = httpx.Timeout(60.0, read=120.0)
+        try:
+            with httpx.stream("GET", url + "/api/v1/events", headers={"Authorization": f"Bearer {token}"},
+                              timeout=timeout) as r:
+                self.status = r.status_code
+                self.content_type = r.headers.get("content-type", "")
+                self.opened.set()
+                event, data = None, []
+                for line in r.iter_lines():
+                    if self.stop.is_set():
+                        return
+                    if line == "":
+                        if data:
+                            self.messages.put((event, json.loads("\n".join(data))))
+                        event, data = None, []
+                    elif line.startswith(":"):
+                        self.messages.put((":", line))
+                    elif line.startswith("event: "):
+                        event = line[len("event: "):]
+                    elif line.startswith("data: "):
+                        data.append(line[len("data: "):])
+        except httpx.HTTPError:
+            pass
+        finally:
+            self.opened.set()
+            self.messages.put((None, None))  # the stream ended
+
+    def until(self, pred, timeout: float = 120.0, what: str = "an event"):
+        seen = []
+        while True:
+            try:
+                event, data = self.messages.get(timeout=timeout)
+            except queue.Empty:
+                raise AssertionError(f"no {what} within {timeout} s; seen: {seen[-20:]}") from None
+            if event is None:
+                raise AssertionError(f"the stream ended before {what}; seen: {seen[-20:]}")
+            seen.append(event)
+            if event != ":" and pred(event, data):
+                return data
+
+
+def test_a_job_finishing_by_a_real_worker_appears_on_the_stream(start_farm, zone, worker, tmp_path):
+    farm = start_farm(viewer_token=VIEWER_TOKEN)
+    farm.app.state.events.heartbeat_s = 0.5
+    reader = StreamReader(farm.url, VIEWER_TOKEN)
+    try:
+        assert reader.status == 200 and reader.content_type.startswith("text/event-stream")
+        hello = reader.until(lambda e, d: e == "hello", what="hello")
+        assert hello["kind"] == "hello" and isinstance(hello["seq"], int)
+        (bake,) = submit_zone(farm.url, zone, None, ("height",))
+        bid = bake["bake_id"]
+        created = reader.until(lambda e, d: e == "bake_created" and d["bake_id"] == bid, what="bake_created")
+        assert created["jobs"] == 4 and created["zone"] == "plaza"
+        env = {**os.environ, "BAKEFARM_WORKER_TOKEN": WORKER_TOKEN}
+        log = open(tmp_path / "worker.log", "ab")
+        proc = subprocess.Popen([str(worker), "run", "--server", farm.url, "--name", "w-events", "--cache",
+                                 str(tmp_path / "cache"), "--threads", "1", "--wait", "2", "--backoff-max", "2"],
+                                env=env, stdout=log, stderr=subprocess.STDOUT)
+        try:
+            done = reader.until(lambda e, d: e == "done" and d["bake_id"] == bid, what="a job done")
+            assert done["job_id"].startswith("plaza-") and "-height-L0" in done["job_id"] and done["worker_id"]
+            assert "lease_id" not in done and "job" not in done  # internal ids stay inside
+            reader.until(lambda e, d: e == "bake_done" and d["bake_id"] == bid, what="bake_done")
+            assert wait_bake(farm.url, bid, timeout=120)["state"] == "done"
+        finally:
+            proc.terminate()
+            proc.wait(timeout=60)
+            log.close()
+        reader.until(lambda e, d: e == "worker_signed_off", what="the worker's sign-off")
+        # the keep-alive comment arrives while nothing happens
+        while True:
+            event, _ = reader.messages.get(timeout=60)
+            assert event is not None, "the stream ended"
+            if event == ":":
+                break
+    finally:
+        reader.stop.set()
+    text = (tmp_path / "worker.log").read_text(errors="replace")
+    assert VIEWER_TOKEN not in text
+
+
+def test_the_stream_needs_a_read_credential_and_never_the_registration_secret(start_farm):
+    farm = start_farm(viewer_token=VIEWER_TOKEN)
+    url = farm.url + "/api/v1/events"
+    assert httpx.get(url, timeout=60).status_code == 401
+    r = httpx.get(url, headers={"Authorization": "Bearer not-a-token-at-all"}, timeout=60)
+    assert r.status_code == 401 and r.headers["content-type"] == "application/problem+json"
+    r = httpx.get(url, headers={"Authorization": f"Bearer {WORKER_TOKEN}"}, timeout=60)
+    assert r.status_code == 403 and "registration" in r.json()["detail"]
+    for token in (VIEWER_TOKEN, SUBMIT_TOKEN):
+        reader = StreamReader(farm.url, token)
+        try:
+            assert reader.status == 200
+            reader.until(lambda e, d: e == "hello", what="hello")
+        finally:
+            reader.stop.set()
+
+
+def test_the_viewer_token_is_checked_like_the_others(tmp_path):
+    from farmkit import make_settings
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError, match="at least 8"):
+        make_settings(tmp_path, "sqlite://", viewer_token="short")
+    with pytest.raises(ValidationError, match="viewer_token must differ"):
+        make_settings(tmp_path, "sqlite://", viewer_token=SUBMIT_TOKEN)
+    assert make_settings(tmp_path, "sqlite://").viewer_token is None
+
+
+# ---------------------------------------------------------------------- the hub, without a server
+
+
+def _run(coro):
+    return asyncio.run(asyncio.wait_for(coro, 120))
+
+
+def test_a_slow_client_is_dropped_and_the_publisher_never_waits():
+    from bakefarm_service.events import EventHub
+
+    async def main():
+        hub = EventHub(asyncio.get_running_loop(), queue_max=10)
+        slow, fast = hub.subscribe(), hub.subscribe()
+        fast_stream = hub.stream(fast)
+        assert b"event: hello" in await anext(fast_stream)
+        for i in range(25):
+            hub.publish("done", {"job_id": f"j{i}", "job": 7, "lease_id": "x"})
+            await asyncio.sleep(0)  # the hand-off runs on the loop
+            if i % 5 == 4:  # the fast client keeps up
+                chunk = await anext(fast_stream)
+                assert chunk.count(b"event: done") == 5 and b"lease_id" not in chunk
+        assert slow.dropped and hub.dropped_total == 1 and hub.clients == 1
+        assert not fast.dropped and hub.seq == 25
+        # the dropped client's stream ends at once (after its hello)
+        chunks = [c async for c in hub.stream(slow)]
+        assert len(chunks) == 1 and b"hello" in chunks[0]
+        await fast_stream.aclose()
+        assert hub.clients == 0
+
+    _run(main())
+
+
+def test_keep_alive_comments_replay_after_last_event_id_and_close():
+    from bakefarm_service.events import EventHub
+
+    async def main():
+        hub = EventHub(asyncio.get_running_loop(), heartbeat_s=0.05)
+        for i in range(5):
+            hub.publish("leased", {"job_id": f"j{i}"})
+        await asyncio.sleep(0)
+        c = hub.subscribe(last_event_id=3)
+        s = hub.stream(c)
+        assert b"retry:" in await anext(s)
+        replay = await anext(s)
+        assert replay.count(b"event: leased") == 2 and b"id: 4\n" in replay and b"id: 5\n" in replay
+        assert await anext(s) == b": keep-alive\n\n"
+        hub.close()
+        assert [x async for x in s] == []
+
+    _run(main())
