@@ -99,10 +99,15 @@ def _server_commands(zone: Path, worker: Path) -> dict[str, list[str]]:
 
 
 def _clone_with_a_new_zone(zone: Path) -> Path:
-    """A git repository whose zones/ folder holds ``zone`` uncommitted (a new zone: changed against
-    a HEAD with nothing baked), so ``bakefarm preview`` gets as far as the scheduler."""
-    root = zone.parent.parent
-    if not (root / ".git").exists():
+    """A git repository beside the zone's folder (``<tmp>/clone``) holding a copy of ``zone`` in
+    zones/, uncommitted (a new zone: changed against a HEAD with nothing baked), so
+    ``bakefarm preview`` gets as far as the scheduler.  Made only for a real zone: the coverage
+    test passes its tmp_path and reads the command names alone."""
+    import shutil
+
+    root = zone.parent.parent / "clone"
+    if (zone / "zone.toml").is_file() and not (root / ".git").exists():
+        shutil.copytree(zone, root / "zones" / zone.name)
         env = {**os.environ, "GIT_AUTHOR_NAME": "a", "GIT_AUTHOR_EMAIL": "a@b.invalid", "GIT_COMMITTER_NAME": "a",
                "GIT_COMMITTER_EMAIL": "a@b.invalid", "GIT_CONFIG_NOSYSTEM": "1"}
         for argv in (["init", "-q", "-b", "main"], ["commit", "-q", "--allow-empty", "-m", "start"]):

@@ -367,8 +367,10 @@ def test_watch_resubmits_on_every_save_debounced_and_cancels_the_previous_run(pf
     import httpx
 
     clone = pf.artist("wes")
-    proc = subprocess.Popen([BAKEFARM, "preview", "--watch", "--products", "irradiance"], cwd=clone,
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=cli_env(pf.url))
+    err = clone.parent / "wes-watch.stderr"
+    with open(err, "wb") as err_file:
+        proc = subprocess.Popen([BAKEFARM, "preview", "--watch", "--products", "irradiance"], cwd=clone,
+                                stdout=subprocess.PIPE, stderr=err_file, text=True, env=cli_env(pf.url))
     seen: list[str] = []
     try:
         q = _reader(proc)
@@ -386,7 +388,12 @@ def test_watch_resubmits_on_every_save_debounced_and_cancels_the_previous_run(pf
         wrote = _until(q, seen, lambda ln: ln.startswith(f"wrote {NOON_TEX}"))
     finally:
         proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=60)
+        try:
+            proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            raise AssertionError(f"the watch did not end on SIGINT; its output: {seen}; "
+                                 f"stderr: {err.read_text()[-2000:]}") from None
     queued = [ln for ln in seen if ln.startswith("queued")]
     assert len(queued) == 2, seen
     assert "cancelled 1 bake of the previous run" in seen
