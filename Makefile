@@ -48,7 +48,17 @@ $(STAMPS)/npm: $(KTX2_DIR)/package-lock.json $(STAMPS)/apt
 	npm ci --prefix $(KTX2_DIR) --no-audit --no-fund --loglevel=error
 	@touch $@
 
-setup: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/npm
+# The dashboard (web/: Vite + TypeScript, its API client generated from services/openapi.yaml)
+# built into web/dist, which the scheduler serves at /; Debian's chromium for its browser tests.
+WEB_SOURCES := $(shell find web/src web/index.html web/vite.config.ts web/tsconfig.json -type f -not -name schema.d.ts 2>/dev/null)
+$(STAMPS)/web: web/package-lock.json services/openapi.yaml $(WEB_SOURCES) $(STAMPS)/npm
+	@mkdir -p $(STAMPS)
+	@command -v chromium >/dev/null || { export DEBIAN_FRONTEND=noninteractive; apt-get update -q && apt-get install -y -q --no-install-recommends chromium; }
+	npm ci --prefix web --no-audit --no-fund --loglevel=error
+	npm run --prefix web build --silent
+	@touch $@
+
+setup: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/npm $(STAMPS)/web
 
 build: setup
 	@test -f $(BUILD_DIR)/build.ninja || cmake -S baker-worker -B $(BUILD_DIR) -G Ninja -DCMAKE_BUILD_TYPE=Release

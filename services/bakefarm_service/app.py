@@ -25,6 +25,7 @@ from .routers import vcs as vcs_router
 from .routers.common import store_unavailable_handler
 from .settings import Settings
 from .state import FarmState, Notifier
+from .web import install_web
 
 __all__ = ["create_app", "TITLE"]
 
@@ -118,6 +119,8 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
     for r in (workers.router, bakes.router, blobs.router, health.router, metrics.router, vcs_router.router,
               events_router):
         app.include_router(r)
+
+    install_web(app)  # the dashboard at / (web.py)
 
     def openapi() -> dict:
         if app.openapi_schema is None:

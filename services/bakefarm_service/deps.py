@@ -34,7 +34,7 @@ ARTIST_SCOPE = ("an artist token may submit bakes, upload blobs, cancel the bake
 
 @dataclass(frozen=True)
 class Caller:
-    kind: str  # "register" | "submit" | "worker" | "artist"
+    kind: str  # "register" | "submit" | "worker" | "artist" | "viewer" (read-only)
     worker_id: str | None = None
     artist: str | None = None  # an artist token's name (kind "artist")
 
@@ -59,6 +59,8 @@ def identify(st: FarmState, creds: HTTPAuthorizationCredentials | None) -> Calle
         return Caller("submit")
     if hmac.compare_digest(token.encode(), s.worker_token.get_secret_value().encode()):
         return Caller("register")
+    if s.viewer_token is not None and hmac.compare_digest(token.encode(), s.viewer_token.get_secret_value().encode()):
+        return Caller("viewer")  # reads only (the dashboard): every write answers 403
     wid = st.farm.worker_for_token(token)
     if wid is not None:
         return Caller("worker", wid)

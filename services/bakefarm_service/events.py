@@ -25,7 +25,6 @@ with ``fetch`` and the header (EventSource cannot send one): no token ever goes 
 from __future__ import annotations
 
 import asyncio
-import hmac
 import json
 import time
 from collections import deque
@@ -154,12 +153,7 @@ class EventHub:
 
 
 async def _viewer(request: Request, creds: Creds) -> Caller:
-    st = request.app.state.farm
-    viewer = st.settings.viewer_token
-    if creds is not None and creds.credentials and viewer is not None and hmac.compare_digest(
-            creds.credentials.encode(), viewer.get_secret_value().encode()):
-        return Caller("viewer")
-    caller = identify(st, creds)
+    caller = identify(request.app.state.farm, creds)
     if caller.kind == "register":
         raise HTTPException(403, detail="the workers' registration token only registers workers: read the farm "
                                         "with the viewer token (BAKEFARM_VIEWER_TOKEN), the submit token, an "

@@ -30,6 +30,7 @@ class StreamReader:
         self.stop = threading.Event()
         self.status: int | None = None
         self.opened = threading.Event()
+        self.response: httpx.Response | None = None
         self.thread = threading.Thread(target=self._run, args=(url, token), daemon=True)
         self.thread.start()
         assert self.opened.wait(60), "the stream did not open"
@@ -39,6 +40,7 @@ class StreamReader:
         try:
             with httpx.stream("GET", url + "/api/v1/events", headers={"Authorization": f"Bearer {token}"},
                               timeout=timeout) as r:
+                self.response = r
                 self.status = r.status_code
                 self.content_type = r.headers.get("content-type", "")
                 self.opened.set()
@@ -56,11 +58,20 @@ class StreamReader:
                         event = line[len("event: "):]
                     elif line.startswith("data: "):
                         data.append(line[len("data: "):])
-        except httpx.HTTPError:
+        except Exception:  # noqa: BLE001 - closed from the test thread, or the server went away
             pass
         finally:
             self.opened.set()
             self.messages.put((None, None))  # the stream ended
+
+    def close(self):
+        self.stop.set()
+        if self.response is not None:
+            try:
+                self.response.close()
+            except Exception:  # noqa: BLE001 - the reader thread may be closing it too
+                pass
+        self.thread.join(timeout=60)
 
     def until(self, pred, timeout: float = 120.0, what: str = "an event"):
         seen = []
@@ -111,26 +122,31 @@ def test_a_job_finishing_by_a_real_worker_appears_on_the_stream(start_farm, zone
             if event == ":":
                 break
     finally:
-        reader.stop.set()
+        reader.close()
     text = (tmp_path / "worker.log").read_text(errors="replace")
     assert VIEWER_TOKEN not in text
 
 
 def test_the_stream_needs_a_read_credential_and_never_the_registration_secret(start_farm):
     farm = start_farm(viewer_token=VIEWER_TOKEN)
+    farm.app.state.events.heartbeat_s = 0.5  # the readers notice their close at the next keep-alive
     url = farm.url + "/api/v1/events"
     assert httpx.get(url, timeout=60).status_code == 401
     r = httpx.get(url, headers={"Authorization": "Bearer not-a-token-at-all"}, timeout=60)
     assert r.status_code == 401 and r.headers["content-type"] == "application/problem+json"
     r = httpx.get(url, headers={"Authorization": f"Bearer {WORKER_TOKEN}"}, timeout=60)
     assert r.status_code == 403 and "registration" in r.json()["detail"]
+    # the viewer token only reads: a write is refused as the wrong kind of credential
+    r = httpx.post(farm.url + "/api/v1/bakes/" + "a" * 32 + "/cancel",
+                   headers={"Authorization": f"Bearer {VIEWER_TOKEN}"}, timeout=60)
+    assert r.status_code == 403 and "viewer" in r.json()["detail"], r.text
     for token in (VIEWER_TOKEN, SUBMIT_TOKEN):
         reader = StreamReader(farm.url, token)
         try:
             assert reader.status == 200
             reader.until(lambda e, d: e == "hello", what="hello")
         finally:
-            reader.stop.set()
+            reader.close()
 
 
 def test_the_viewer_token_is_checked_like_the_others(tmp_path):

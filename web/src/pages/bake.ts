@@ -1,0 +1,135 @@
+// Bakes: the list, and one bake: the grid of its slice jobs per level (state, attempts, worker,
+// duration), live from the event stream (no reload, no polling), its log, cancel.
+import { api, type Bake, type BakeDetail, type Job, why } from "../api/client";
+import { type FarmEvent, onFarmEvent } from "../api/events";
+import { debounce, errorBox, h, short, table, when } from "../dom";
+
+export function bakeRow(b: Bake) {
+  return [h("a", { href: `#/bakes/${b.bake_id}` }, short(b.bake_id)), b.zone, b.tod ?? "", b.product, b.quality,
+    h("span", { class: `state-${b.state}` }, b.state), `${Math.round(b.progress.fraction * 100)} %`, b.jobs,
+    b.submitted_by ?? (b.source === "commit" ? `commit ${short(b.source_ref, 10)}` : "submit token"), when(b.created_at)];
+}
+export const BAKE_HEAD = ["bake", "zone", "time of day", "product", "quality", "state", "progress", "jobs", "by", "created"];
+
+export function bakesPage(main: HTMLElement): () => void {
+  document.title = "Bakes · bakefarm";
+  const body = h("div", { class: "scroll" }, h("p", { class: "muted" }, "loading"));
+  main.append(h("h1", {}, "Bakes"), body);
+  let stopped = false;
+  async function refresh() {
+    const { data, error, response } = await api.GET("/api/v1/bakes", { params: { query: { limit: 200 } } });
+    if (stopped) return;
+    if (!data) return body.replaceChildren(errorBox(why(error, response.status)));
+    body.replaceChildren(data.length ? table(`${data.length} most recent bakes`, BAKE_HEAD, data.map(bakeRow))
+      : h("p", {}, "No bakes yet."));
+  }
+  const later = debounce(() => void refresh(), 300);
+  const off = onFarmEvent((e) => { if (e.kind.startsWith("bake_") || e.kind === "done") later(); });
+  void refresh();
+  return () => { stopped = true; off(); };
+}
+
+const EVENT_STATE: Record<string, string> = { leased: "leased", done: "done", result_identical: "done",
+  requeued: "queued", released: "queued", failed: "failed" };
+
+function cellText(li: HTMLElement, j: { state: string; leases: number; worker: string; seconds: number | null }) {
+  li.dataset.state = j.state;
+  li.replaceChildren(h("b", {}, j.state), `${j.leases} att.`, h("br"), j.worker ? short(j.worker, 6) : "-",
+    j.seconds !== null ? ` ${j.seconds.toFixed(1)} s` : "");
+}
+
+export function bakePage(main: HTMLElement, bakeId: string): () => void {
+  document.title = `Bake ${short(bakeId)} · bakefarm`;
+  const head = h("div"), msg = h("div", { "aria-live": "polite" }), grids = h("div"), attempts = h("div", { class: "scroll" });
+  const log = h("ol", { class: "log", "aria-label": "live log of this bake" });
+  const cancel = h("button", { type: "button", id: "cancel" }, "Cancel this bake");
+  main.append(h("h1", {}, `Bake ${short(bakeId)}`), head, msg, h("h2", {}, "Jobs by level"), grids,
+    h("h2", {}, "Live log"), log, h("h2", {}, "Attempts"), attempts);
+  const cells = new Map<string, HTMLLIElement>();
+  const names = new Map<string, string>();  // worker id -> name
+  let stopped = false;
+  let bake: BakeDetail | null = null;
+
+  function job(j: Job) {
+    const li = cells.get(j.job_id);
+    if (!li) return;
+    li.title = `${j.job_id}: ${j.state}, ${j.leases} attempts, ${j.failures} failures${j.worker_id ? `, worker ${names.get(j.worker_id) ?? j.worker_id}` : ""}${j.message ? `: ${j.message}` : ""}`;
+    cellText(li, { state: j.state, leases: j.leases, worker: j.worker_id ? names.get(j.worker_id) ?? j.worker_id : "", seconds: j.seconds });
+  }
+
+  function drawGrids(d: BakeDetail) {
+    const levels = new Map<number, Job[]>();
+    for (const j of d.jobs_detail) (levels.get(j.level) ?? levels.set(j.level, []).get(j.level)!).push(j);
+    const parts: HTMLElement[] = [];
+    for (const [level, jobs] of [...levels.entries()].sort((a, b) => a[0] - b[0])) {
+      const cols = Math.max(1, Math.round(Math.sqrt(jobs.length)));
+      const ol = h("ol", { class: "grid", "aria-label": `level ${level}: ${jobs.length} jobs` });
+      ol.style.gridTemplateColumns = `repeat(${cols}, minmax(5.5em, 1fr))`;
+      for (const j of jobs) {
+        const li = h("li", { "data-job": j.job_id });
+        cells.set(j.job_id, li);
+        ol.append(li);
+      }
+      const doneN = jobs.filter((j) => j.state === "done").length;
+      parts.push(h("section", { "aria-label": `level ${level}` }, h("h3", {}, `Level ${level} `,
+        h("span", { class: "muted", "data-level-done": level }, `(${doneN}/${jobs.length} done)`)), ol));
+    }
+    grids.replaceChildren(...parts);
+    for (const j of d.jobs_detail) job(j);
+  }
+
+  async function refresh() {
+    const [{ data, error, response }, w] = await Promise.all([
+      api.GET("/api/v1/bakes/{bake_id}", { params: { path: { bake_id: bakeId } } }), api.GET("/api/v1/workers")]);
+    if (stopped) return;
+    for (const x of w.data ?? []) names.set(x.worker_id, x.name);
+    if (!data) return msg.replaceChildren(errorBox(why(error, response.status)));
+    const first = bake === null || bake.jobs_detail.length !== data.jobs_detail.length;
+    bake = data;
+    head.replaceChildren(h("div", { class: "scroll" }, table("Bake", BAKE_HEAD, [bakeRow(data)])),
+      data.message ? h("p", {}, data.message) : "",
+      data.region ? h("p", {}, `region x0 z0 x1 z1: ${data.region.join(", ")} m`) : "",
+      data.result_dir ? h("p", {}, `result: ${data.result_dir}`) : "",
+      ["queued", "running"].includes(data.state) ? cancel : "");
+    if (first) drawGrids(data);
+    else {
+      for (const j of data.jobs_detail) job(j);
+      for (const el of grids.querySelectorAll<HTMLElement>("[data-level-done]")) {
+        const lv = Number(el.dataset.levelDone);
+        const js = data.jobs_detail.filter((j) => j.level === lv);
+        el.textContent = `(${js.filter((j) => j.state === "done").length}/${js.length} done)`;
+      }
+    }
+    attempts.replaceChildren(table(`${data.attempts.length} attempts`, ["job", "worker", "started", "ended", "outcome", "message"],
+      data.attempts.map((a) => [a.job_id, names.get(a.worker_id) ?? short(a.worker_id), when(a.started_at), when(a.ended_at),
+        a.outcome ?? "running", a.message])));
+  }
+
+  cancel.addEventListener("click", async () => {
+    const { data, error, response } = await api.POST("/api/v1/bakes/{bake_id}/cancel", { params: { path: { bake_id: bakeId } } });
+    msg.replaceChildren(data ? h("p", { role: "status" }, `cancelled: ${data.state}`)
+      : errorBox(`cancel refused (${response.status}): ${why(error, response.status)}`));
+    void refresh();
+  });
+
+  const later = debounce(() => void refresh(), 300);
+  const latencies: number[] = ((window as unknown as { __bakefarmLatencies: number[] }).__bakefarmLatencies ??= []);
+  const off = onFarmEvent((e: FarmEvent) => {
+    if (e.bake_id !== bakeId) return;
+    const li = e.job_id ? cells.get(e.job_id) : undefined;
+    const st = EVENT_STATE[e.kind];
+    if (li && st) {  // at once, from the event; the refetch below fills in attempts and duration
+      const worker = e.worker_id ? names.get(e.worker_id) ?? e.worker_id : "";
+      const seconds = typeof e.seconds === "number" ? e.seconds : null;
+      const leases = Number(li.textContent?.match(/(\d+) att\./)?.[1] ?? 0) + (e.kind === "leased" ? 1 : 0);
+      cellText(li, { state: st, leases, worker, seconds });
+      if (e.kind === "done") latencies.push(Date.now() - Date.parse(e.ts));
+    }
+    log.append(h("li", {}, `${e.ts.slice(11, 23)} ${e.kind}${e.job_id ? ` ${e.job_id}` : ""}${e.worker_id ? ` by ${names.get(e.worker_id) ?? short(e.worker_id)}` : ""}${e.message ? `: ${e.message}` : ""}`));
+    while (log.childElementCount > 500) log.firstElementChild?.remove();
+    log.scrollTop = log.scrollHeight;
+    later();
+  });
+  void refresh();
+  return () => { stopped = true; off(); };
+}
