@@ -875,6 +875,55 @@ paths:
                 $ref: '#/components/schemas/Problem'
       security:
       - HTTPBearer: []
+  /api/v1/bakes/{bake_id}/texture:
+    get:
+      tags:
+      - viewer
+      summary: Bake Texture
+      description: 'A done bake''s texture, every level (the zone viewer: docs/dashboard.md).'
+      operationId: getBakeTexture
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: bake_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-f]{32}$
+          title: Bake Id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/TextureData'
+        '401':
+          description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '403':
+          description: the workers' registration token (it only registers)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '404':
+          description: no such bake, or it has no assembled texture (not done)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: the request does not match the schema (errors lists every reason; field names the
+            first), or its content is refused (detail says why)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
 components:
   schemas:
     AoJob:
@@ -1370,6 +1419,28 @@ components:
       required:
       - sha256
       title: BlobQuery
+    Bounds:
+      properties:
+        x0:
+          type: number
+          title: X0
+        z0:
+          type: number
+          title: Z0
+        x1:
+          type: number
+          title: X1
+        z1:
+          type: number
+          title: Z1
+      additionalProperties: false
+      type: object
+      required:
+      - x0
+      - z0
+      - x1
+      - z1
+      title: Bounds
     FailureCreate:
       properties:
         message:
@@ -2343,6 +2414,73 @@ components:
       - irradiance
       - angular_radius
       title: Sun
+    TextureData:
+      properties:
+        bake_id:
+          type: string
+          title: Bake Id
+        zone:
+          type: string
+          title: Zone
+        product:
+          type: string
+          title: Product
+        tod:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Tod
+        channels:
+          items:
+            type: string
+          type: array
+          title: Channels
+        bounds:
+          $ref: '#/components/schemas/Bounds'
+        heights:
+          items:
+            type: number
+          type: array
+          title: Heights
+          description: h_k of level k (m); lod is piecewise linear in y between them
+        levels:
+          items:
+            $ref: '#/components/schemas/TextureLevel'
+          type: array
+          title: Levels
+      additionalProperties: false
+      type: object
+      required:
+      - bake_id
+      - zone
+      - product
+      - tod
+      - channels
+      - bounds
+      - heights
+      - levels
+      title: TextureData
+    TextureLevel:
+      properties:
+        level:
+          type: integer
+          title: Level
+        size:
+          type: integer
+          title: Size
+          description: texels a side
+        data:
+          type: string
+          title: Data
+          description: base64 of size * size * len(channels) float32, little-endian, row-major (row 0
+            at z0, column 0 at x0), channels interleaved
+      additionalProperties: false
+      type: object
+      required:
+      - level
+      - size
+      - data
+      title: TextureLevel
     VcsStatus:
       properties:
         repo:

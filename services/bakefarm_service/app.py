@@ -25,6 +25,7 @@ from .routers import vcs as vcs_router
 from .routers.common import store_unavailable_handler
 from .settings import Settings
 from .state import FarmState, Notifier
+from .viewer import router as viewer_router
 from .web import install_web
 
 __all__ = ["create_app", "TITLE"]
@@ -117,7 +118,7 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
     install_handlers(app)  # every error is an RFC 9457 problem (problems.py)
     app.add_exception_handler(StoreUnavailable, store_unavailable_handler)  # 507: full / read-only store
     for r in (workers.router, bakes.router, blobs.router, health.router, metrics.router, vcs_router.router,
-              events_router):
+              events_router, viewer_router):
         app.include_router(r)
 
     install_web(app)  # the dashboard at / (web.py)

@@ -220,6 +220,8 @@ def test_every_page_renders_the_live_farm(dash):
     assert "ana" in text and "harbour" in text
     b("goto", url=f"{dash.url}/#/bakes/{commit_bake}")
     _check_page(b, dash, "bake", "li[data-job][data-state=done]")
+    b("click", selector="#view")  # the bake links to its viewer
+    b("waitFor", selector="#probe-value[data-values]", timeout=WAIT * 1000)
     b("goto", url=dash.url + "/#/commits")
     b("waitFor", selector="ol.timeline li", timeout=WAIT * 1000)
     text = b("evaluate", expr="document.body.innerText")
@@ -231,6 +233,45 @@ def test_every_page_renders_the_live_farm(dash):
     for secret in (VIEWER_TOKEN, dash.artist_token):
         assert secret not in logs
     assert not [u for u in b("requests") if VIEWER_TOKEN in u]
+
+
+def test_the_viewer_s_probe_equals_bakefarm_sample_at_random_positions(dash):
+    import numpy as np
+
+    b = dash.browser
+    bake_id = dash.checkin["bakes"]["harbour/noon/irradiance"]["handle"]
+    with submitter(dash.url) as c:
+        d = c.get(f"/bakes/{bake_id}").json()
+    texture = Path(d["result_dir"]) / "irradiance.exr"
+    b("goto", url=f"{dash.url}/#/viewer/{bake_id}")
+    _check_page(b, dash, "viewer", "#probe-value[data-values]")
+    from bakefarm.sampler import ZoneTexture
+
+    t = ZoneTexture.open(texture)
+    x0, z0, x1, z1 = t.bounds
+    hs = t.heights
+    rng = np.random.default_rng(20261224)
+    pts = np.column_stack([rng.uniform(x0, x1, 20), rng.uniform(hs[0] - 1.0, hs[-1] + 1.0, 20),
+                           rng.uniform(z0, z1, 20)])
+    pts = np.round(pts, 4)  # the same decimal text on both sides
+    (dash.tmp / "points.txt").write_text("".join(f"{x} {y} {z}\n" for x, y, z in pts))
+    out = subprocess.run([str(Path(sys.executable).parent / "bakefarm"), "sample", "--points",
+                          str(dash.tmp / "points.txt"), str(texture)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    rows = [line.split() for line in out.stdout.splitlines() if line and not line.startswith("#")]
+    assert len(rows) == 20
+    worst = 0.0
+    for (x, y, z), row in zip(pts, rows, strict=True):
+        want = [float(v) for v in row[3:-1]]
+        for sel, v in (("#probe-x", x), ("#probe-y", y), ("#probe-z", z)):
+            b("fill", selector=sel, value=str(v))
+        got = json.loads(b("evaluate", expr="document.getElementById('probe-value').dataset.values"))
+        assert len(got) == len(want)
+        for g, w in zip(got, want, strict=True):
+            rel = abs(g - w) / max(abs(w), 1e-6)
+            worst = max(worst, rel)
+            assert rel <= 1e-3, f"at {(x, y, z)}: the viewer says {got}, bakefarm sample {want}"
+    print(f"\nviewer probe vs bakefarm sample, 20 positions: worst relative difference {worst:.2e}")
 
 
 def test_a_job_that_finishes_shows_on_the_bake_page_without_a_reload(dash):

@@ -6,6 +6,7 @@ import { artistsPage } from "./pages/artists";
 import { bakePage, bakesPage } from "./pages/bake";
 import { commitsPage } from "./pages/commits";
 import { farmPage } from "./pages/farm";
+import { viewerPage } from "./pages/viewer";
 
 type Page = (main: HTMLElement, arg: string) => (() => void) | void;
 const ROUTES: [RegExp, Page, string][] = [
@@ -14,6 +15,7 @@ const ROUTES: [RegExp, Page, string][] = [
   [/^#\/bakes\/([0-9a-f]{32})$/, bakePage, "Bakes"],
   [/^#\/commits$/, commitsPage, "Commits"],
   [/^#\/artists$/, artistsPage, "Artists"],
+  [/^#\/viewer\/([0-9a-f]{32})$/, viewerPage, "Bakes"],
 ];
 
 const main = document.getElementById("main") as HTMLElement;

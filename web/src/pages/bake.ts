@@ -89,7 +89,7 @@ export function bakePage(main: HTMLElement, bakeId: string): () => void {
     head.replaceChildren(h("div", { class: "scroll" }, table("Bake", BAKE_HEAD, [bakeRow(data)])),
       data.message ? h("p", {}, data.message) : "",
       data.region ? h("p", {}, `region x0 z0 x1 z1: ${data.region.join(", ")} m`) : "",
-      data.result_dir ? h("p", {}, `result: ${data.result_dir}`) : "",
+      data.result_dir ? h("p", {}, `result: ${data.result_dir} `, h("a", { href: `#/viewer/${bakeId}`, id: "view" }, "View the light")) : "",
       ["queued", "running"].includes(data.state) ? cancel : "");
     if (first) drawGrids(data);
     else {
