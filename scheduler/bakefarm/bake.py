@@ -252,6 +252,48 @@ def bake(
     return write_outputs(zone, lighting, products, quality, jobs, tiles_dir, out)
 
 
+def manifest_fields(zone, lighting: Lighting | None, products: Sequence[str], quality: str, samples: int,
+                    baker_version, min_valid_fraction: float) -> dict[str, Any]:
+    """What a bake's manifest.json says of its inputs and settings (before its fill and outputs):
+    written by :func:`write_outputs` and, for a region bake's description to equal a whole-zone
+    bake's, by :func:`bakefarm.farm.region_output.bake_manifest`."""
+    lit = lighting if lighting is not None and "irradiance" in products else None
+    inputs: dict[str, str] = {}
+    for f in zone.input_files():
+        inputs[Path(f).resolve().relative_to(zone.root.resolve()).as_posix()] = sha256_file(f)
+    input_hash: dict[str, str] = {"geometry": zone.geometry_hash()}
+    if lit is not None:
+        for f in lit.input_files():
+            inputs[Path(f).resolve().relative_to(zone.root.resolve()).as_posix()] = sha256_file(f)
+        input_hash["lighting"] = content_hash(lit.input_files(), root=zone.root)
+    input_hash["all"] = content_hash([zone.root / k for k in inputs], root=zone.root)
+    return {
+        "schema": MANIFEST_SCHEMA,
+        "zone": zone.name,
+        "tod": lit.name if lit is not None else None,
+        "products": list(products),
+        "quality": quality,
+        "resolution": zone.resolution,
+        "bounds": zone.bounds.to_job(),
+        "datum": ({"crs": zone.datum.crs, "origin": list(zone.datum.origin)} if zone.datum else None),
+        "levels": [float(h) for h in zone.levels],
+        "samples": samples,
+        "seed": zone.bake.seed,
+        "settings": {
+            "max_bounces": zone.bake.max_bounces,
+            "include_direct": zone.bake.include_direct,
+            "ao_radius": zone.bake.ao_radius,
+            "min_valid_fraction": min_valid_fraction,
+            # the estimator of the quality (bakefarm.estimators), irradiance only
+            **quality_settings(quality, lit.to_job() if lit is not None else None),
+        },
+        "baker_version": baker_version,
+        "scheduler_version": __version__,
+        "inputs": dict(sorted(inputs.items())),
+        "input_hash": input_hash,
+    }
+
+
 def write_outputs(zone, lighting: Lighting | None, products: Sequence[str], quality: str,
                   jobs: list[dict], tiles_dir: Path, out: Path) -> BakeResult:
     """Stitch and fill the tiles ``tiles_dir/<job_id>.exr`` of ``jobs`` into ``out``: slices,
@@ -313,43 +355,9 @@ def write_outputs(zone, lighting: Lighting | None, products: Sequence[str], qual
                 "from_level": img.source_level,
             })
 
-    inputs: dict[str, str] = {}
-    for f in zone.input_files():
-        inputs[Path(f).resolve().relative_to(zone.root.resolve()).as_posix()] = sha256_file(f)
-    input_hash: dict[str, str] = {"geometry": zone.geometry_hash()}
-    if lighting is not None and "irradiance" in products:
-        for f in lighting.input_files():
-            inputs[Path(f).resolve().relative_to(zone.root.resolve()).as_posix()] = sha256_file(f)
-        input_hash["lighting"] = content_hash(lighting.input_files(), root=zone.root)
-    input_hash["all"] = content_hash(
-        [zone.root / k for k in inputs], root=zone.root)
-
+    baker_version = sorted(baker_versions)[0] if len(baker_versions) == 1 else sorted(baker_versions) or None
     manifest: dict[str, Any] = {
-        "schema": MANIFEST_SCHEMA,
-        "zone": zone.name,
-        "tod": lighting.name if lighting is not None and "irradiance" in products else None,
-        "products": list(products),
-        "quality": quality,
-        "resolution": zone.resolution,
-        "bounds": zone.bounds.to_job(),
-        "datum": ({"crs": zone.datum.crs, "origin": list(zone.datum.origin)} if zone.datum else None),
-        "levels": [float(h) for h in zone.levels],
-        "samples": n_samples,
-        "seed": zone.bake.seed,
-        "settings": {
-            "max_bounces": zone.bake.max_bounces,
-            "include_direct": zone.bake.include_direct,
-            "ao_radius": zone.bake.ao_radius,
-            "min_valid_fraction": mvf,
-            # the estimator of the quality (bakefarm.estimators), irradiance only
-            **quality_settings(quality,
-                               lighting.to_job() if lighting is not None and "irradiance" in products else None),
-        },
-        "baker_version": (sorted(baker_versions)[0] if len(baker_versions) == 1
-                          else sorted(baker_versions) or None),
-        "scheduler_version": __version__,
-        "inputs": dict(sorted(inputs.items())),
-        "input_hash": input_hash,
+        **manifest_fields(zone, lighting, products, quality, n_samples, baker_version, mvf),
         "fill": fill_info,
         "outputs": [
             {"path": p.relative_to(out).as_posix(), "sha256": sha256_file(p)}

@@ -22,12 +22,10 @@ from typing import Any
 import numpy as np
 import OpenImageIO as oiio
 
-from .. import __version__
-from ..bake import MANIFEST_SCHEMA
-from ..estimators import quality_settings
+from ..bake import manifest_fields
 from ..texture import TEXTURE_CHANNELS, TEXTURE_NAMES, SliceSet, texture_description, write_texture_exr
 from ..texture import _attrs_from_description as texture_attributes
-from ..zones import Lighting, Zone, content_hash, sha256_file
+from ..zones import Lighting, Zone, sha256_file
 
 __all__ = ["bake_manifest", "write_region_outputs"]
 
@@ -36,40 +34,8 @@ def bake_manifest(zone: Zone, lighting: Lighting | None, product: str, quality: 
                   baker_version: str | None) -> dict[str, Any]:
     """The manifest fields a whole-zone bake of one product writes (bakefarm.bake.write_outputs;
     a region bake's description must equal that bake's, so these are the same fields)."""
-    lit = lighting if lighting is not None and product == "irradiance" else None
-    inputs: dict[str, str] = {}
-    for f in zone.input_files():
-        inputs[Path(f).resolve().relative_to(zone.root.resolve()).as_posix()] = sha256_file(f)
-    input_hash: dict[str, str] = {"geometry": zone.geometry_hash()}
-    if lit is not None:
-        for f in lit.input_files():
-            inputs[Path(f).resolve().relative_to(zone.root.resolve()).as_posix()] = sha256_file(f)
-        input_hash["lighting"] = content_hash(lit.input_files(), root=zone.root)
-    input_hash["all"] = content_hash([zone.root / k for k in inputs], root=zone.root)
-    return {
-        "schema": MANIFEST_SCHEMA,
-        "zone": zone.name,
-        "tod": lit.name if lit is not None else None,
-        "products": [product],
-        "quality": quality,
-        "resolution": zone.resolution,
-        "bounds": zone.bounds.to_job(),
-        "datum": ({"crs": zone.datum.crs, "origin": list(zone.datum.origin)} if zone.datum else None),
-        "levels": [float(h) for h in zone.levels],
-        "samples": samples,
-        "seed": zone.bake.seed,
-        "settings": {
-            "max_bounces": zone.bake.max_bounces,
-            "include_direct": zone.bake.include_direct,
-            "ao_radius": zone.bake.ao_radius,
-            "min_valid_fraction": zone.bake.min_valid_fraction,
-            **quality_settings(quality, lit.to_job() if lit is not None else None),
-        },
-        "baker_version": baker_version,
-        "scheduler_version": __version__,
-        "inputs": dict(sorted(inputs.items())),
-        "input_hash": input_hash,
-    }
+    return manifest_fields(zone, lighting, (product,), quality, samples, baker_version,
+                           zone.bake.min_valid_fraction)
 
 
 def _slice_attrs(zone: Zone, product: str, samples: int, baker_version: str | None, tod: str | None) -> dict:
