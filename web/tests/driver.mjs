@@ -23,6 +23,7 @@ page.on("pageerror", (e) => consoleLines.push(`pageerror: ${e.message}`));
 const requests = [];
 page.on("request", (r) => requests.push(r.url()));
 
+let cdp = null;
 const commands = {
   async goto({ url }) { await page.goto(url, { waitUntil: "load" }); return page.url(); },
   async viewport({ width, height }) { await page.setViewportSize({ width, height }); return true; },
@@ -39,6 +40,14 @@ const commands = {
       const r = await window.axe.run(document, { resultTypes: ["violations"] });
       return r.violations.map((v) => ({ id: v.id, impact: v.impact, help: v.help, nodes: v.nodes.slice(0, 5).map((n) => n.target.join(" ")) }));
     });
+  },
+  async cdpMetrics() {  // the renderer's own counters (ScriptDuration, TaskDuration: seconds)
+    if (!cdp) {
+      cdp = await context.newCDPSession(page);
+      await cdp.send("Performance.enable");
+    }
+    const { metrics } = await cdp.send("Performance.getMetrics");
+    return Object.fromEntries(metrics.map((m) => [m.name, m.value]));
   },
   async console() { return consoleLines.splice(0); },
   async requests() { return requests.splice(0); },

@@ -31,51 +31,70 @@ export function bakesPage(main: HTMLElement): () => void {
 
 const EVENT_STATE: Record<string, string> = { leased: "leased", done: "done", result_identical: "done",
   requeued: "queued", released: "queued", failed: "failed" };
+const ESC: Record<string, string> = { "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" };
+const esc = (t: string) => t.replace(/[&<>"']/g, (c) => ESC[c]);
+const SHOWN_ATTEMPTS = 200;
 
-function cellText(li: HTMLElement, j: { state: string; leases: number; worker: string; seconds: number | null }) {
-  li.dataset.state = j.state;
-  li.replaceChildren(h("b", {}, j.state), `${j.leases} att.`, h("br"), j.worker ? short(j.worker, 6) : "-",
-    j.seconds !== null ? ` ${j.seconds.toFixed(1)} s` : "");
+interface Cell { state: string; leases: number; worker: string; seconds: number | null }
+// a cell's inner HTML, escaped: a 10,000-job grid is one innerHTML per level
+function cellHTML(j: Cell): string {
+  return `<b>${esc(j.state)}</b>${j.leases} att.<br>${j.worker ? esc(j.worker.slice(0, 6)) : "-"}` +
+    (j.seconds !== null ? ` ${j.seconds.toFixed(1)} s` : "");
+}
+
+// Script time of the renders (read by web/bench/bench_dashboard.py).
+interface Perf { first: number | null; refetch: number[]; event: number[] }
+function perf(): Perf {
+  const w = window as unknown as { __bakefarmPerf?: Perf };
+  return (w.__bakefarmPerf ??= { first: null, refetch: [], event: [] });
 }
 
 export function bakePage(main: HTMLElement, bakeId: string): () => void {
   document.title = `Bake ${short(bakeId)} · bakefarm`;
   const head = h("div"), msg = h("div", { "aria-live": "polite" }), grids = h("div"), attempts = h("div", { class: "scroll" });
-  const log = h("ol", { class: "log", "aria-label": "live log of this bake" });
+  const log = h("ol", { class: "log", "aria-label": "live log of this bake, newest first" });
   const cancel = h("button", { type: "button", id: "cancel" }, "Cancel this bake");
   main.append(h("h1", {}, `Bake ${short(bakeId)}`), head, msg, h("h2", {}, "Jobs by level"), grids,
     h("h2", {}, "Live log"), log, h("h2", {}, "Attempts"), attempts);
-  const cells = new Map<string, HTMLLIElement>();
+  const cells = new Map<string, HTMLElement>();
   const names = new Map<string, string>();  // worker id -> name
   let stopped = false;
   let bake: BakeDetail | null = null;
 
+  const workerName = (id: string | null | undefined) => (id ? names.get(id) ?? id : "");
+  const cellOf = (j: Job): Cell => ({ state: j.state, leases: j.leases, worker: workerName(j.worker_id), seconds: j.seconds });
+  const keyOf = (j: Job) => `${j.state}|${j.leases}|${j.failures}|${j.worker_id}|${j.seconds}|${j.message}`;
+  const titleOf = (j: Job) => `${j.job_id}: ${j.state}, ${j.leases} attempts, ${j.failures} failures` +
+    (j.worker_id ? `, worker ${workerName(j.worker_id)}` : "") + (j.message ? `: ${j.message}` : "");
+
   function job(j: Job) {
     const li = cells.get(j.job_id);
     if (!li) return;
-    li.title = `${j.job_id}: ${j.state}, ${j.leases} attempts, ${j.failures} failures${j.worker_id ? `, worker ${names.get(j.worker_id) ?? j.worker_id}` : ""}${j.message ? `: ${j.message}` : ""}`;
-    cellText(li, { state: j.state, leases: j.leases, worker: j.worker_id ? names.get(j.worker_id) ?? j.worker_id : "", seconds: j.seconds });
+    const key = keyOf(j);
+    if (li.dataset.key === key) return;  // unchanged: no DOM work
+    li.dataset.key = key;
+    li.dataset.state = j.state;
+    li.title = titleOf(j);
+    li.innerHTML = cellHTML(cellOf(j));
   }
 
   function drawGrids(d: BakeDetail) {
     const levels = new Map<number, Job[]>();
     for (const j of d.jobs_detail) (levels.get(j.level) ?? levels.set(j.level, []).get(j.level)!).push(j);
     const parts: HTMLElement[] = [];
+    cells.clear();
     for (const [level, jobs] of [...levels.entries()].sort((a, b) => a[0] - b[0])) {
       const cols = Math.max(1, Math.round(Math.sqrt(jobs.length)));
       const ol = h("ol", { class: "grid", "aria-label": `level ${level}: ${jobs.length} jobs` });
       ol.style.gridTemplateColumns = `repeat(${cols}, minmax(5.5em, 1fr))`;
-      for (const j of jobs) {
-        const li = h("li", { "data-job": j.job_id });
-        cells.set(j.job_id, li);
-        ol.append(li);
-      }
+      ol.innerHTML = jobs.map((j) => `<li data-job="${esc(j.job_id)}" data-state="${esc(j.state)}" ` +
+        `data-key="${esc(keyOf(j))}" title="${esc(titleOf(j))}">${cellHTML(cellOf(j))}</li>`).join("");
+      for (const li of ol.children) cells.set((li as HTMLElement).dataset.job!, li as HTMLElement);
       const doneN = jobs.filter((j) => j.state === "done").length;
       parts.push(h("section", { "aria-label": `level ${level}` }, h("h3", {}, `Level ${level} `,
         h("span", { class: "muted", "data-level-done": level }, `(${doneN}/${jobs.length} done)`)), ol));
     }
     grids.replaceChildren(...parts);
-    for (const j of d.jobs_detail) job(j);
   }
 
   async function refresh() {
@@ -84,6 +103,7 @@ export function bakePage(main: HTMLElement, bakeId: string): () => void {
     if (stopped) return;
     for (const x of w.data ?? []) names.set(x.worker_id, x.name);
     if (!data) return msg.replaceChildren(errorBox(why(error, response.status)));
+    const t0 = performance.now();
     const first = bake === null || bake.jobs_detail.length !== data.jobs_detail.length;
     bake = data;
     head.replaceChildren(h("div", { class: "scroll" }, table("Bake", BAKE_HEAD, [bakeRow(data)])),
@@ -94,15 +114,30 @@ export function bakePage(main: HTMLElement, bakeId: string): () => void {
     if (first) drawGrids(data);
     else {
       for (const j of data.jobs_detail) job(j);
+      const byLevel = new Map<number, [number, number]>();
+      for (const j of data.jobs_detail) {
+        const c = byLevel.get(j.level) ?? byLevel.set(j.level, [0, 0]).get(j.level)!;
+        c[1]++;
+        if (j.state === "done") c[0]++;
+      }
       for (const el of grids.querySelectorAll<HTMLElement>("[data-level-done]")) {
-        const lv = Number(el.dataset.levelDone);
-        const js = data.jobs_detail.filter((j) => j.level === lv);
-        el.textContent = `(${js.filter((j) => j.state === "done").length}/${js.length} done)`;
+        const [d, n] = byLevel.get(Number(el.dataset.levelDone)) ?? [0, 0];
+        el.textContent = `(${d}/${n} done)`;
       }
     }
-    attempts.replaceChildren(table(`${data.attempts.length} attempts`, ["job", "worker", "started", "ended", "outcome", "message"],
-      data.attempts.map((a) => [a.job_id, names.get(a.worker_id) ?? short(a.worker_id), when(a.started_at), when(a.ended_at),
-        a.outcome ?? "running", a.message])));
+    const shown = data.attempts.slice(-SHOWN_ATTEMPTS).reverse();
+    attempts.replaceChildren(table(shown.length < data.attempts.length
+      ? `the ${shown.length} most recent of ${data.attempts.length} attempts` : `${data.attempts.length} attempts, newest first`,
+    ["job", "worker", "started", "ended", "outcome", "message"],
+    shown.map((a) => [a.job_id, names.get(a.worker_id) ?? short(a.worker_id), when(a.started_at), when(a.ended_at),
+      a.outcome ?? "running", a.message])));
+    const ms = performance.now() - t0;
+    if (first) {
+      perf().first = ms;
+      // the refetch after events: every 0.3 s at most, every 1.3 s for 10,000 jobs (an event
+      // updates its own cell at once)
+      later = debounce(() => void refresh(), Math.min(5000, 300 + data.jobs_detail.length / 10));
+    } else perf().refetch.push(ms);
   }
 
   cancel.addEventListener("click", async () => {
@@ -112,22 +147,25 @@ export function bakePage(main: HTMLElement, bakeId: string): () => void {
     void refresh();
   });
 
-  const later = debounce(() => void refresh(), 300);
+  let later = debounce(() => void refresh(), 300);
   const latencies: number[] = ((window as unknown as { __bakefarmLatencies: number[] }).__bakefarmLatencies ??= []);
   const off = onFarmEvent((e: FarmEvent) => {
     if (e.bake_id !== bakeId) return;
+    const t0 = performance.now();
     const li = e.job_id ? cells.get(e.job_id) : undefined;
     const st = EVENT_STATE[e.kind];
-    if (li && st) {  // at once, from the event; the refetch below fills in attempts and duration
-      const worker = e.worker_id ? names.get(e.worker_id) ?? e.worker_id : "";
-      const seconds = typeof e.seconds === "number" ? e.seconds : null;
-      const leases = Number(li.textContent?.match(/(\d+) att\./)?.[1] ?? 0) + (e.kind === "leased" ? 1 : 0);
-      cellText(li, { state: st, leases, worker, seconds });
+    if (li && st) {  // at once, from the event; the refetch fills in attempts and duration
+      const leases = Number(/(\d+) att\./.exec(li.textContent ?? "")?.[1] ?? 0) + (e.kind === "leased" ? 1 : 0);
+      li.dataset.state = st;
+      li.dataset.key = "";
+      li.innerHTML = cellHTML({ state: st, leases, worker: workerName(e.worker_id),
+        seconds: typeof e.seconds === "number" ? e.seconds : null });
       if (e.kind === "done") latencies.push(Date.now() - Date.parse(e.ts));
     }
-    log.append(h("li", {}, `${e.ts.slice(11, 23)} ${e.kind}${e.job_id ? ` ${e.job_id}` : ""}${e.worker_id ? ` by ${names.get(e.worker_id) ?? short(e.worker_id)}` : ""}${e.message ? `: ${e.message}` : ""}`));
-    while (log.childElementCount > 500) log.firstElementChild?.remove();
-    log.scrollTop = log.scrollHeight;
+    log.prepend(h("li", {}, `${e.ts.slice(11, 23)} ${e.kind}${e.job_id ? ` ${e.job_id}` : ""}` +
+      (e.worker_id ? ` by ${names.get(e.worker_id) ?? short(e.worker_id)}` : "") + (e.message ? `: ${e.message}` : "")));
+    if (log.childElementCount > 500) log.lastElementChild?.remove();
+    perf().event.push(performance.now() - t0);
     later();
   });
   void refresh();

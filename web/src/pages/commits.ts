@@ -45,7 +45,7 @@ export function commitsPage(main: HTMLElement): () => void {
         return h("li", {}, h("p", {}, h("b", {}, `commit ${short(str(c.source_commit), 12)}`), " -> ",
           c.commit ? `check-in ${short(str(c.commit), 12)}` : "no check-in", ` at ${at(c.at)}`,
           c.rejections ? ` (${str(c.rejections)} push rejections)` : ""),
-        rows.length ? table(`products of ${short(str(c.source_commit), 12)}`, ["product", "state", "bake", ""], rows) : "");
+        rows.length ? table(`products of ${short(str(c.source_commit), 12)}`, ["product", "state", "bake", "cache"], rows) : "");
       })) : h("p", {}, "No check-ins yet."));
     const failures = data.failures as Rec[];
     parts.push(h("h2", {}, "Failures"), failures.length ? table(`${failures.length} failures`, ["product", "commit", "message"],

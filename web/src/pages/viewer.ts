@@ -31,7 +31,7 @@ export function viewerPage(main: HTMLElement, bakeId: string): () => void {
     for (let i = 0; i < l0.size * l0.size; i++) for (const c of colour) top = Math.max(top, l0.texels[i * nc + c]);
     top = top || 1;
 
-    const canvas = h("canvas", { width: PX, height: PX, class: "map", role: "img",
+    const canvas = h("canvas", { width: PX, height: PX, class: "map tex", role: "img",
       "aria-label": `the ${data.product} of ${data.zone} at the chosen height, north up; click to probe` });
     const y = h("input", { id: "height", type: "range", min: yMin, max: yMax, step: "any", value: yMin });
     const yNum = h("input", { id: "height-number", type: "number", min: yMin, max: yMax, step: "any", value: yMin });

@@ -1,0 +1,202 @@
+"""Dashboard benchmarks (docs/dashboard.md, "Measured"); not tests.
+
+    .venv/bin/python web/bench/bench_dashboard.py page     # a bake of 10,000 jobs in Chromium
+    .venv/bin/python web/bench/bench_dashboard.py sse      # 100 event-stream clients vs dispatch rate
+
+page: a real ``bakefarm serve`` (SQLite) holding one bake of 10,000 1x1 AO jobs on 5 levels;
+the bake page in Debian's Chromium (web/tests/driver.mjs); the script time of its first render
+(the page's own performance.now() around the render, and Chromium's ScriptDuration for the whole
+load), then 16 simulated workers (bakefarm_tools.bench.farm's client) bake for 20 s while the page
+is open: the script time of each live update (an event's cell update; the refetch that follows).
+
+sse: the farm benchmark's 16 simulated workers (lease -> heartbeat -> verified result, tiny jobs)
+for 30 s against ``bakefarm serve`` with 0, then 100, then 0 dashboard clients reading the event
+stream (one separate process at nice 19 holding 100 connections, reading every byte); the
+dispatch rate (cycles/s) of each run.  Clients, workers and server share this machine's cores.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from bakefarm_tools.bench.farm import SUBMIT_TOKEN, _cpu_seconds, _drive, _serve, _stop
+
+WEB = Path(__file__).resolve().parents[1]
+#: a valid job document generated from the spec (tests/farm/job_fixtures.py), cut to a 1x1 tile
+TEMPLATE = WEB.parent / "baker-worker" / "tests" / "fixtures" / "jobs" / "ao-required.json"
+LEVELS = [80, 50, 30, 14, 2]  # tiles a side per level: 6400 + 2500 + 900 + 196 + 4 = 10,000 jobs
+
+
+def _bake(db_url: str, levels: list[int], per_bake: int | None = None) -> tuple[dict, list[str]]:
+    """Bakes of 1x1 AO jobs straight into the database (the farm benchmark's way); their results."""
+    from bakefarm_tools.farm_sim import result_exr
+
+    from bakefarm.queue.db import make_engine, migrate
+    from bakefarm.queue.machine import Farm
+
+    engine = make_engine(db_url)
+    migrate(engine)
+    farm = Farm(engine)
+    results, jobs = {}, []
+    template = json.loads(TEMPLATE.read_text())
+    template["zone"]["levels"] = [float(2 ** k) for k in range(max(2, len(levels)))]
+    template["zone"]["resolution"] = 1024
+    for k, n in enumerate(levels):
+        for ty in range(n):
+            for tx in range(n):
+                job = {**template, "job_id": f"bench-L{k}-T{tx}_{ty}", "level": k, "samples": 1,
+                       "tile": {"x": tx, "y": ty, "width": 1, "height": 1}}
+                data = result_exr(job)
+                results[job["job_id"]] = (data, hashlib.sha256(data).hexdigest())
+                jobs.append(job)
+    per = per_bake or len(jobs)
+    ids = [farm.create_bake(zone="bench", tod=None, product="ao", quality="preview", source="commit",
+                            jobs=jobs[i:i + per], key=f"bench-{i}", assemble=False) for i in range(0, len(jobs), per)]
+    engine.dispose()
+    return results, ids
+
+
+class Browser:
+    def __init__(self, log: Path):
+        self.proc = subprocess.Popen(["node", str(WEB / "tests" / "driver.mjs")], cwd=WEB, stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, stderr=open(log, "ab"), text=True)
+        self.lock = threading.Lock()
+
+    def __call__(self, op: str, **kw):
+        with self.lock:
+            self.proc.stdin.write(json.dumps({"op": op, **kw}) + "\n")
+            self.proc.stdin.flush()
+            out = json.loads(self.proc.stdout.readline())
+        if not out["ok"]:
+            raise RuntimeError(out["error"])
+        return out["value"]
+
+    def close(self):
+        self("close")
+        self.proc.wait(timeout=60)
+
+
+def _q(xs: list[float], p: float) -> float:
+    xs = sorted(xs)
+    return xs[min(len(xs) - 1, int(p * len(xs)))] if xs else float("nan")
+
+
+def bench_page(work: Path) -> dict:
+    db = f"sqlite:///{work / 'farm.db'}"
+    results, (bake_id,) = _bake(db, LEVELS)
+    proc, url = _serve(work, db)
+    b = Browser(work / "browser.log")
+    try:
+        b("goto", url=url + "/")
+        b("fill", selector="#token", value=SUBMIT_TOKEN)
+        b("click", selector="#token-form button[type=submit]")
+        b("waitForFunction", expr="document.getElementById('live').dataset.state === 'on'")
+        before = b("cdpMetrics")
+        t0 = time.perf_counter()
+        b("goto", url=f"{url}/#/bakes/{bake_id}")
+        b("waitForFunction", expr="window.__bakefarmPerf && window.__bakefarmPerf.first !== null")
+        wall = time.perf_counter() - t0
+        after = b("cdpMetrics")
+        cells = b("evaluate", expr="document.querySelectorAll('li[data-job]').length")
+        first = b("evaluate", expr="window.__bakefarmPerf.first")
+        drive = {}
+        th = threading.Thread(target=lambda: drive.update(_drive(url, results, 20.0, 16)))
+        th.start()
+        th.join()
+        time.sleep(3.0)  # the last refetch
+        perf = b("evaluate", expr="window.__bakefarmPerf")
+        done = b("evaluate", expr="document.querySelectorAll('li[data-job][data-state=done]').length")
+    finally:
+        b.close()
+        _stop(proc)
+    ev, rf = perf["event"], perf["refetch"]
+    return {"jobs": cells, "first_render_ms": first,
+            "load_script_ms": 1000 * (after["ScriptDuration"] - before["ScriptDuration"]),
+            "load_wall_s": wall, "cycles": drive.get("cycles"), "cells_done": done,
+            "events": len(ev), "event_p50_ms": _q(ev, 0.5), "event_p99_ms": _q(ev, 0.99), "event_max_ms": max(ev or [0]),
+            "refetches": len(rf), "refetch_p50_ms": _q(rf, 0.5), "refetch_max_ms": max(rf or [0])}
+
+
+SSE_CLIENT = """
+import asyncio, sys
+host, port, n, token = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
+total = [0]
+async def one(ready):
+    r, w = await asyncio.open_connection(host, port)
+    w.write(f"GET /api/v1/events HTTP/1.1\\r\\nHost: {host}\\r\\nAuthorization: Bearer {token}\\r\\n\\r\\n".encode())
+    line = await r.readline()
+    assert b" 200 " in line, line
+    ready.append(1)
+    if len(ready) == n:
+        print("ready", flush=True)
+    while True:
+        b = await r.read(65536)
+        if not b:
+            return
+        total[0] += len(b)
+async def main():
+    ready = []
+    await asyncio.gather(*[one(ready) for _ in range(n)])
+asyncio.run(main())
+"""
+
+
+def bench_sse(work_root: Path, clients=(0, 100, 0), seconds: float = 30.0, jobs: int = 6000) -> list[dict]:
+    out = []
+    for i, n in enumerate(clients):
+        work = work_root / f"run{i}"
+        work.mkdir()
+        db = f"sqlite:///{work / 'farm.db'}"
+        results, _ = _bake(db, [int(jobs ** 0.5)], per_bake=500)
+        proc, url = _serve(work, db)
+        cl = None
+        try:
+            host, port = url.split("//", 1)[1].rsplit(":", 1)
+            if n:
+                cl = subprocess.Popen(["nice", "-n", "19", sys.executable, "-c", SSE_CLIENT, host, port, str(n),
+                                       SUBMIT_TOKEN], stdout=subprocess.PIPE, text=True)
+                assert cl.stdout.readline().strip() == "ready"
+            c0 = _cpu_seconds(proc.pid)
+            r = _drive(url, results, seconds, 16)
+            r["server_cpu_ms"] = 1000.0 * (_cpu_seconds(proc.pid) - c0) / max(1, r["cycles"])
+            r["clients"] = n
+            out.append(r)
+        finally:
+            if cl is not None:
+                cl.kill()
+                cl.wait()
+            _stop(proc)
+    return out
+
+
+def main(argv: list[str]) -> int:
+    what = argv[0] if argv else "page"
+    with tempfile.TemporaryDirectory(prefix="bakefarm-bench-dash-") as d:
+        work = Path(d)
+        if what == "page":
+            r = bench_page(work)
+        elif what == "sse":
+            r = bench_sse(work)
+            base = statistics.mean(x["cycles_per_s"] for x in r if x["clients"] == 0)
+            with_clients = [x["cycles_per_s"] for x in r if x["clients"]]
+            r = {"runs": r, "drop_percent": 100.0 * (1 - statistics.mean(with_clients) / base)}
+        else:
+            print(__doc__)
+            return 2
+    print(json.dumps(r, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    sys.exit(main(sys.argv[1:]))
