@@ -369,8 +369,10 @@ def test_watch_resubmits_on_every_save_debounced_and_cancels_the_previous_run(pf
     clone = pf.artist("wes")
     err = clone.parent / "wes-watch.stderr"
     with open(err, "wb") as err_file:
+        # PYTHONFAULTHANDLER: a SIGABRT (below, if SIGINT does not end it) prints every thread's stack
         proc = subprocess.Popen([BAKEFARM, "preview", "--watch", "--products", "irradiance"], cwd=clone,
-                                stdout=subprocess.PIPE, stderr=err_file, text=True, env=cli_env(pf.url))
+                                stdout=subprocess.PIPE, stderr=err_file, text=True,
+                                env={**cli_env(pf.url), "PYTHONFAULTHANDLER": "1"})
     seen: list[str] = []
     try:
         q = _reader(proc)
@@ -391,9 +393,13 @@ def test_watch_resubmits_on_every_save_debounced_and_cancels_the_previous_run(pf
         try:
             proc.wait(timeout=60)
         except subprocess.TimeoutExpired:
-            proc.kill()
+            proc.send_signal(signal.SIGABRT)
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
             raise AssertionError(f"the watch did not end on SIGINT; its output: {seen}; "
-                                 f"stderr: {err.read_text()[-2000:]}") from None
+                                 f"stderr: {err.read_text()[-6000:]}") from None
     queued = [ln for ln in seen if ln.startswith("queued")]
     assert len(queued) == 2, seen
     assert "cancelled 1 bake of the previous run" in seen
