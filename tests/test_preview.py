@@ -369,7 +369,7 @@ def test_watch_resubmits_on_every_save_debounced_and_cancels_the_previous_run(pf
     clone = pf.artist("wes")
     err = clone.parent / "wes-watch.stderr"
     with open(err, "wb") as err_file:
-        # PYTHONFAULTHANDLER: a SIGABRT (below, if SIGINT does not end it) prints every thread's stack
+        # PYTHONFAULTHANDLER: a SIGABRT (below, if SIGTERM does not end it) prints every thread's stack
         proc = subprocess.Popen([BAKEFARM, "preview", "--watch", "--products", "irradiance"], cwd=clone,
                                 stdout=subprocess.PIPE, stderr=err_file, text=True,
                                 env={**cli_env(pf.url), "PYTHONFAULTHANDLER": "1"})
@@ -389,7 +389,9 @@ def test_watch_resubmits_on_every_save_debounced_and_cancels_the_previous_run(pf
             pf.thaw()
         wrote = _until(q, seen, lambda ln: ln.startswith(f"wrote {NOON_TEX}"))
     finally:
-        proc.send_signal(signal.SIGINT)
+        # SIGTERM, which the watch takes as Ctrl-C: a test run started in the background (a CI
+        # loop, `make test &`) passes SIGINT ignored to its children, and Python then keeps it so
+        proc.send_signal(signal.SIGTERM)
         try:
             proc.wait(timeout=60)
         except subprocess.TimeoutExpired:
@@ -398,7 +400,7 @@ def test_watch_resubmits_on_every_save_debounced_and_cancels_the_previous_run(pf
                 proc.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 proc.kill()
-            raise AssertionError(f"the watch did not end on SIGINT; its output: {seen}; "
+            raise AssertionError(f"the watch did not end on SIGTERM; its output: {seen}; "
                                  f"stderr: {err.read_text()[-6000:]}") from None
     queued = [ln for ln in seen if ln.startswith("queued")]
     assert len(queued) == 2, seen

@@ -13,7 +13,10 @@ before anything is uploaded, an unreachable farm one line (exit 1), outside a cl
 from __future__ import annotations
 
 import re
+import signal
 import sys
+import threading
+from contextlib import contextmanager
 from pathlib import Path
 
 __all__ = ["register", "cmd_preview"]
@@ -81,6 +84,25 @@ def _nothing(wc, plan) -> str:
     return line
 
 
+@contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM ends a preview as Ctrl-C does, its running bakes cancelled: a preview started in
+    the background by a script or a service manager has SIGINT ignored (POSIX), and is stopped
+    with SIGTERM.  The handler before is put back (``preview`` may run inside another program)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(_signum, _frame):
+        raise KeyboardInterrupt
+
+    before = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, before)
+
+
 def cmd_preview(args) -> int:
     from ..cli_errors import UsageError
     from .workcopy import WorkCopy
@@ -100,7 +122,8 @@ def cmd_preview(args) -> int:
     region = parse_region(args.region) if args.region else None
     plan = _plan(wc, args)  # validates every zone looked at: nothing is uploaded before this
     if args.watch:
-        return _watch(wc, args, region, plan)
+        with _sigterm_as_interrupt():
+            return _watch(wc, args, region, plan)
     if not plan.selected:
         _say(_nothing(wc, plan))
         return 0
@@ -112,8 +135,9 @@ def cmd_preview(args) -> int:
     with farm_client(args) as client, refused_token(args):
         run = PreviewRun(wc, client, plan, last=args.quality, region=region)
         try:
-            run.start()
-            run.wait()
+            with _sigterm_as_interrupt():
+                run.start()
+                run.wait()
         except KeyboardInterrupt:
             run.progress.clear()
             gone = run.cancel()

@@ -12,7 +12,7 @@ planned again (:func:`bakefarm.preview.changes.find_changes`):
 - otherwise a new run is submitted, then the bakes of the previous run that the new one does not
   share (the farm dedupes equal inputs onto the same bake) are cancelled.
 
-Ctrl-C ends the watch and cancels the bakes still running.
+Ctrl-C (or SIGTERM, see command.py) ends the watch and cancels the bakes still running.
 """
 
 from __future__ import annotations
