@@ -848,11 +848,11 @@ paths:
         `result_identical`, `requeued`, `released`, `failed`, `bake_assembling`, `bake_done`, `bake_failed`,
         `bake_cancelled`, `bake_waiting`, `assembly_deferred`, `worker_registered`, `worker_signed_off`,
         `worker_blocklisted`, `leases_extended`, `artist_added`, `artist_revoked`. A `: keep-alive` comment
-        every 15 s. A client that falls 1000 messages behind is disconnected; reconnect with `Last-Event-ID`
-        to get the missed events that are still in the scheduler''s ring of the last 1000. Needs the viewer
-        token, the submit token, an artist token or a worker session (not the registration token: 403).
-        Browsers read it with fetch and the Authorization header (EventSource cannot set headers), never
-        with a token in the URL.'
+        every 15 s. Messages go out in batches, at most every 0.1 s. A client that falls 1000 messages
+        behind is disconnected; reconnect with `Last-Event-ID` to get the missed events that are still
+        in the scheduler''s ring of the last 1000. Needs the viewer token, the submit token, an artist
+        token or a worker session (not the registration token: 403). Browsers read it with fetch and the
+        Authorization header (EventSource cannot set headers), never with a token in the URL.'
       operationId: streamEvents
       responses:
         '200':

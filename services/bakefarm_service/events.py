@@ -9,10 +9,11 @@ off or blocklisted ...) goes to every connected client as one SSE message::
     data: {"seq": 42, "kind": "done", "ts": "2026-12-24T11:00:00.125Z", "bake_id": "...", "job_id": "...", ...}
 
 The farm never waits for a client: ``publish`` is called after the transaction committed, on
-whichever thread committed it, and only schedules a hand-off to the event loop; each client has
-a bounded queue (``EventHub.queue_max`` messages) and a client whose queue is full is dropped
-(its stream ends; an EventSource-style client reconnects with ``Last-Event-ID`` and gets the
-recent events it missed from a small ring, else it reloads its view).  A comment line
+whichever thread committed it, and only schedules a hand-off to the event loop, which appends
+the message once to a ring of the last 1000; each client keeps a cursor into the ring (its
+backlog is bounded by the ring) and is dropped when it falls out of it (its stream ends; a
+client reconnects with ``Last-Event-ID`` and gets the missed events still in the ring, else it
+reloads its view).  Clients write in batches, at most every ``coalesce_s`` (0.1 s).  A comment line
 (``: keep-alive``) goes out every ``heartbeat_s`` seconds so proxies and clients see a live
 connection.
 
@@ -25,6 +26,7 @@ with ``fetch`` and the header (EventSource cannot send one): no token ever goes 
 from __future__ import annotations
 
 import asyncio
+import itertools
 import json
 import time
 from collections import deque
@@ -45,25 +47,34 @@ _PRIVATE = frozenset({"job", "lease_id"})
 
 
 class _Client:
-    __slots__ = ("queue", "wake", "dropped")
+    __slots__ = ("cursor", "dropped", "sent_at")
 
-    def __init__(self):
-        self.queue: deque[bytes] = deque()
-        self.wake = asyncio.Event()
+    def __init__(self, cursor: int):
+        self.cursor = cursor  # the seq of the last message it was sent
         self.dropped = False
+        self.sent_at = time.monotonic()
 
 
 class EventHub:
-    """Fan-out of the farm's events to the connected stream clients (thread-safe ``publish``)."""
+    """The farm's events for the stream clients: one shared ring of the last ``ring`` messages
+    and a cursor per client.  ``publish`` (any thread) costs the same for 0 or 1000 clients: it
+    appends once.  While clients are connected one ticker wakes them all together at most every
+    ``coalesce_s`` when there is news (or every ``heartbeat_s`` for a keep-alive comment), and
+    each sends what it has not sent yet in one write: 100 clients of a busy farm cost the event
+    loop a thousand writes a second, not one per event and client.  A client that fell more than
+    ``ring`` messages behind (it did not read) is dropped: its stream ends; the farm never waited
+    for it."""
 
-    def __init__(self, loop: asyncio.AbstractEventLoop, *, queue_max: int = 1000, ring: int = 1000,
-                 heartbeat_s: float = 15.0):
+    def __init__(self, loop: asyncio.AbstractEventLoop, *, ring: int = 1000, heartbeat_s: float = 15.0,
+                 coalesce_s: float = 0.1):
         self.loop = loop
-        self.queue_max = queue_max
         self.heartbeat_s = heartbeat_s
-        self._clients: set[_Client] = set()
+        self.coalesce_s = coalesce_s
         self._ring: deque[tuple[int, bytes]] = deque(maxlen=ring)
+        self._clients: set[_Client] = set()
         self._seq = 0
+        self._tick = asyncio.Event()
+        self._ticker: asyncio.Task | None = None
         self.dropped_total = 0
         self.closed = False
 
@@ -80,71 +91,88 @@ class EventHub:
         """Called by the queue after a commit, on any thread: hand the event to the loop."""
         ts = time.time()
         try:
-            self.loop.call_soon_threadsafe(self._fanout, kind, fields, ts)
+            self.loop.call_soon_threadsafe(self._append, kind, fields, ts)
         except RuntimeError:  # loop closed
             pass
 
-    def _fanout(self, kind: str, fields: dict, ts: float) -> None:
+    def _append(self, kind: str, fields: dict, ts: float) -> None:
         self._seq += 1
         seq = self._seq
         data = {"seq": seq, "kind": kind, "ts": iso(ts)}
         data.update((k, v) for k, v in fields.items() if k not in _PRIVATE)
         text = json.dumps(data, separators=(",", ":"), default=str)
-        msg = f"id: {seq}\nevent: {kind}\ndata: {text}\n\n".encode()
-        self._ring.append((seq, msg))
-        for c in tuple(self._clients):
-            self._push(c, msg)
+        self._ring.append((seq, f"id: {seq}\nevent: {kind}\ndata: {text}\n\n".encode()))
 
-    def _push(self, c: _Client, msg: bytes) -> None:
-        if c.dropped:
-            return
-        if len(c.queue) >= self.queue_max:  # a slow client: drop it, never wait for it
-            c.dropped = True
-            c.queue.clear()
-            self.dropped_total += 1
-            self._clients.discard(c)
-        else:
-            c.queue.append(msg)
-        c.wake.set()
+    def _wake(self) -> None:
+        tick, self._tick = self._tick, asyncio.Event()
+        tick.set()
+
+    async def _run_ticker(self) -> None:
+        seen, beat = self._seq, time.monotonic()
+        while self._clients and not self.closed:
+            await asyncio.sleep(self.coalesce_s)
+            now = time.monotonic()
+            if self._seq != seen or now - beat >= self.heartbeat_s:
+                seen = self._seq
+                if now - beat >= self.heartbeat_s:
+                    beat = now
+                self._wake()
+        self._ticker = None
 
     def close(self) -> None:
         """End every stream (the scheduler stops)."""
         self.closed = True
-        for c in tuple(self._clients):
+        for c in self._clients:
             c.dropped = True
-            c.wake.set()
-        self._clients.clear()
+        self._wake()
 
     # ------------------------------------------------------------------ consumer side
     def subscribe(self, last_event_id: int | None = None) -> _Client:
-        c = _Client()
-        if last_event_id is not None and self._ring and last_event_id < self._seq:
-            for seq, msg in self._ring:
-                if seq > last_event_id:
-                    self._push(c, msg)
+        """A new client; with ``last_event_id`` it first gets the later messages still in the ring."""
+        cursor = self._seq
+        if last_event_id is not None and last_event_id < self._seq:
+            oldest = self._ring[0][0] if self._ring else self._seq + 1
+            cursor = max(last_event_id, oldest - 1)
+        c = _Client(cursor)
         self._clients.add(c)
+        if self._ticker is None and not self.closed:
+            self._ticker = asyncio.get_running_loop().create_task(self._run_ticker())
         return c
 
     def unsubscribe(self, c: _Client) -> None:
         self._clients.discard(c)
 
+    def _since(self, c: _Client) -> bytes | None:
+        """The messages after the client's cursor (and moves it), None when it fell out of the ring."""
+        if c.cursor >= self._seq:
+            return b""
+        oldest = self._ring[0][0]
+        if c.cursor + 1 < oldest:
+            return None
+        out = b"".join(m for _, m in itertools.islice(self._ring, c.cursor + 1 - oldest, None))
+        c.cursor = self._seq
+        return out
+
     async def stream(self, c: _Client):
         hello = json.dumps({"seq": self._seq, "kind": "hello", "ts": iso(time.time())}, separators=(",", ":"))
         yield f"retry: 2000\nevent: hello\ndata: {hello}\n\n".encode()
         try:
-            while not c.dropped:
-                if not c.queue:
-                    c.wake.clear()
-                    try:
-                        await asyncio.wait_for(c.wake.wait(), self.heartbeat_s)
-                    except TimeoutError:
-                        yield b": keep-alive\n\n"
-                        continue
-                if c.dropped:
+            while not c.dropped and not self.closed:
+                batch = self._since(c)
+                if batch is None:  # it fell behind the ring: it did not read
+                    c.dropped = True
+                    self.dropped_total += 1
                     break
-                batch = b"".join(c.queue)
-                c.queue.clear()
-                yield batch
+                now = time.monotonic()
+                if batch:
+                    c.sent_at = now
+                    yield batch
+                elif now - c.sent_at >= self.heartbeat_s:
+                    c.sent_at = now
+                    yield b": keep-alive\n\n"
+                if c.dropped or self.closed:  # closed while it was writing
+                    break
+                await self._tick.wait()
         finally:
             self.unsubscribe(c)
 
@@ -172,12 +200,12 @@ transition's fields). Kinds: `hello` (first message: the current `seq`), `bake_c
 `leased`, `done`, `result_identical`, `requeued`, `released`, `failed`, `bake_assembling`,
 `bake_done`, `bake_failed`, `bake_cancelled`, `bake_waiting`, `assembly_deferred`,
 `worker_registered`, `worker_signed_off`, `worker_blocklisted`, `leases_extended`,
-`artist_added`, `artist_revoked`. A `: keep-alive` comment every 15 s. A client that falls
-1000 messages behind is disconnected; reconnect with `Last-Event-ID` to get the missed events
-that are still in the scheduler's ring of the last 1000. Needs the viewer token, the submit
-token, an artist token or a worker session (not the registration token: 403). Browsers read it
-with fetch and the Authorization header (EventSource cannot set headers), never with a token
-in the URL."""
+`artist_added`, `artist_revoked`. A `: keep-alive` comment every 15 s. Messages go out in
+batches, at most every 0.1 s. A client that falls 1000 messages behind is disconnected;
+reconnect with `Last-Event-ID` to get the missed events that are still in the scheduler's
+ring of the last 1000. Needs the viewer token, the submit token, an artist token or a worker
+session (not the registration token: 403). Browsers read it with fetch and the Authorization
+header (EventSource cannot set headers), never with a token in the URL."""
 
 
 @router.get("/events", operation_id="streamEvents", summary="The farm's event stream (Server-Sent Events)",

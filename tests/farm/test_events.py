@@ -171,42 +171,48 @@ def test_a_slow_client_is_dropped_and_the_publisher_never_waits():
     from bakefarm_service.events import EventHub
 
     async def main():
-        hub = EventHub(asyncio.get_running_loop(), queue_max=10)
+        hub = EventHub(asyncio.get_running_loop(), ring=10, coalesce_s=0.001)
         slow, fast = hub.subscribe(), hub.subscribe()
-        fast_stream = hub.stream(fast)
+        slow_stream, fast_stream = hub.stream(slow), hub.stream(fast)
         assert b"event: hello" in await anext(fast_stream)
+        assert b"event: hello" in await anext(slow_stream)
         for i in range(25):
             hub.publish("done", {"job_id": f"j{i}", "job": 7, "lease_id": "x"})
             await asyncio.sleep(0)  # the hand-off runs on the loop
-            if i % 5 == 4:  # the fast client keeps up
+            if i % 5 == 4:  # the fast client keeps up (the ticker wakes it)
                 chunk = await anext(fast_stream)
-                assert chunk.count(b"event: done") == 5 and b"lease_id" not in chunk
-        assert slow.dropped and hub.dropped_total == 1 and hub.clients == 1
-        assert not fast.dropped and hub.seq == 25
-        # the dropped client's stream ends at once (after its hello)
-        chunks = [c async for c in hub.stream(slow)]
-        assert len(chunks) == 1 and b"hello" in chunks[0]
+                assert chunk.count(b"event: done") == 5 and b"lease_id" not in chunk and b'"job"' not in chunk
+        assert hub.seq == 25 and hub.clients == 2
+        # the slow one fell 25 messages behind a ring of 10: its stream ends at its next read
+        assert [c async for c in slow_stream] == []
+        assert slow.dropped and hub.dropped_total == 1 and hub.clients == 1 and not fast.dropped
         await fast_stream.aclose()
         assert hub.clients == 0
 
     _run(main())
 
 
-def test_keep_alive_comments_replay_after_last_event_id_and_close():
+def test_batches_keep_alive_comments_replay_after_last_event_id_and_close():
     from bakefarm_service.events import EventHub
 
     async def main():
-        hub = EventHub(asyncio.get_running_loop(), heartbeat_s=0.05)
+        hub = EventHub(asyncio.get_running_loop(), heartbeat_s=0.05, coalesce_s=0.01)
         for i in range(5):
             hub.publish("leased", {"job_id": f"j{i}"})
         await asyncio.sleep(0)
         c = hub.subscribe(last_event_id=3)
         s = hub.stream(c)
         assert b"retry:" in await anext(s)
-        replay = await anext(s)
+        replay = await anext(s)  # one write for both
         assert replay.count(b"event: leased") == 2 and b"id: 4\n" in replay and b"id: 5\n" in replay
         assert await anext(s) == b": keep-alive\n\n"
+        for i in range(3):
+            hub.publish("done", {"job_id": f"j{i}"})
+        await asyncio.sleep(0)
+        assert (await anext(s)).count(b"event: done") == 3
         hub.close()
         assert [x async for x in s] == []
+        late = hub.subscribe(last_event_id=0)  # older than the ring holds: from what it still has
+        assert late.cursor == 0
 
     _run(main())

@@ -10,7 +10,7 @@ load), then 16 simulated workers (bakefarm_tools.bench.farm's client) bake for 2
 is open: the script time of each live update (an event's cell update; the refetch that follows).
 
 sse: the farm benchmark's 16 simulated workers (lease -> heartbeat -> verified result, tiny jobs)
-for 30 s against ``bakefarm serve`` with 0, then 100, then 0 dashboard clients reading the event
+for 20 s against ``bakefarm serve`` with 0, 100, 0, 100, 0 dashboard clients reading the event
 stream (one separate process at nice 19 holding 100 connections, reading every byte); the
 dispatch rate (cycles/s) of each run.  Clients, workers and server share this machine's cores.
 """
@@ -151,7 +151,7 @@ asyncio.run(main())
 """
 
 
-def bench_sse(work_root: Path, clients=(0, 100, 0), seconds: float = 30.0, jobs: int = 6000) -> list[dict]:
+def bench_sse(work_root: Path, clients=(0, 100, 0, 100, 0), seconds: float = 20.0, jobs: int = 12000) -> list[dict]:
     out = []
     for i, n in enumerate(clients):
         work = work_root / f"run{i}"
