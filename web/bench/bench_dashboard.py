@@ -122,6 +122,9 @@ def bench_page(work: Path) -> dict:
     ev, rf = perf["event"], perf["refetch"]
     return {"jobs": cells, "first_render_ms": first,
             "load_script_ms": 1000 * (after["ScriptDuration"] - before["ScriptDuration"]),
+            "load_task_ms": 1000 * (after["TaskDuration"] - before["TaskDuration"]),
+            "load_layout_ms": 1000 * (after["LayoutDuration"] - before["LayoutDuration"]),
+            "load_average": os.getloadavg()[0],
             "load_wall_s": wall, "cycles": drive.get("cycles"), "cells_done": done,
             "events": len(ev), "event_p50_ms": _q(ev, 0.5), "event_p99_ms": _q(ev, 0.99), "event_max_ms": max(ev or [0]),
             "refetches": len(rf), "refetch_p50_ms": _q(rf, 0.5), "refetch_max_ms": max(rf or [0])}

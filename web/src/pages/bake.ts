@@ -36,8 +36,13 @@ const esc = (t: string) => t.replace(/[&<>"']/g, (c) => ESC[c]);
 const SHOWN_ATTEMPTS = 200;
 
 interface Cell { state: string; leases: number; worker: string; seconds: number | null }
+const LETTER: Record<string, string> = { queued: "q", leased: "L", done: "D", failed: "F", cancelled: "c" };
+// above this many jobs a cell is one letter (its details in its title): 10,000 cells lay out fast
+const COMPACT_ABOVE = 1500;
+let compact = false;
 // a cell's inner HTML, escaped: a 10,000-job grid is one innerHTML per level
 function cellHTML(j: Cell): string {
+  if (compact) return LETTER[j.state] ?? "?";
   return `<b>${esc(j.state)}</b>${j.leases} att.<br>${j.worker ? esc(j.worker.slice(0, 6)) : "-"}` +
     (j.seconds !== null ? ` ${j.seconds.toFixed(1)} s` : "");
 }
@@ -83,10 +88,11 @@ export function bakePage(main: HTMLElement, bakeId: string): () => void {
     for (const j of d.jobs_detail) (levels.get(j.level) ?? levels.set(j.level, []).get(j.level)!).push(j);
     const parts: HTMLElement[] = [];
     cells.clear();
+    compact = d.jobs_detail.length > COMPACT_ABOVE;
     for (const [level, jobs] of [...levels.entries()].sort((a, b) => a[0] - b[0])) {
       const cols = Math.max(1, Math.round(Math.sqrt(jobs.length)));
-      const ol = h("ol", { class: "grid", "aria-label": `level ${level}: ${jobs.length} jobs` });
-      ol.style.gridTemplateColumns = `repeat(${cols}, minmax(5.5em, 1fr))`;
+      const ol = h("ol", { class: compact ? "grid compact" : "grid", "aria-label": `level ${level}: ${jobs.length} jobs` });
+      ol.style.gridTemplateColumns = compact ? `repeat(${cols}, 12px)` : `repeat(${cols}, minmax(5.5em, 1fr))`;
       ol.innerHTML = jobs.map((j) => `<li data-job="${esc(j.job_id)}" data-state="${esc(j.state)}" ` +
         `data-key="${esc(keyOf(j))}" title="${esc(titleOf(j))}">${cellHTML(cellOf(j))}</li>`).join("");
       for (const li of ol.children) cells.set((li as HTMLElement).dataset.job!, li as HTMLElement);
@@ -156,6 +162,7 @@ export function bakePage(main: HTMLElement, bakeId: string): () => void {
     const st = EVENT_STATE[e.kind];
     if (li && st) {  // at once, from the event; the refetch fills in attempts and duration
       const leases = Number(/(\d+) att\./.exec(li.textContent ?? "")?.[1] ?? 0) + (e.kind === "leased" ? 1 : 0);
+      if (compact) li.title = `${e.job_id}: ${st}${e.worker_id ? `, worker ${workerName(e.worker_id)}` : ""}`;
       li.dataset.state = st;
       li.dataset.key = "";
       li.innerHTML = cellHTML({ state: st, leases, worker: workerName(e.worker_id),
