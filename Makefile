@@ -51,7 +51,7 @@ $(STAMPS)/npm: $(KTX2_DIR)/package-lock.json $(STAMPS)/apt
 # The dashboard (web/: Vite + TypeScript, its API client generated from services/openapi.yaml)
 # built into web/dist, which the scheduler serves at /; Debian's chromium for its browser tests.
 WEB_SOURCES := $(shell find web/src web/index.html web/vite.config.ts web/tsconfig.json -type f -not -name schema.d.ts 2>/dev/null)
-$(STAMPS)/web: web/package-lock.json services/openapi.yaml $(WEB_SOURCES) $(STAMPS)/npm
+$(STAMPS)/web: web/package-lock.json services/openapi.yaml $(WEB_SOURCES) $(wildcard docs/results.md docs/results/*) $(STAMPS)/npm
 	@mkdir -p $(STAMPS)
 	@command -v chromium >/dev/null || { export DEBIAN_FRONTEND=noninteractive; apt-get update -q && apt-get install -y -q --no-install-recommends chromium; }
 	npm ci --prefix web --no-audit --no-fund --loglevel=error

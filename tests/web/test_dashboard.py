@@ -46,7 +46,8 @@ WEB = REPO / "web"
 CHROMIUM = os.environ.get("CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 LEASE_S = 10.0
 WAIT = 180.0  # seconds: generous, the machine runs the whole test suite beside us
-PAGES = {"farm": "#/farm", "bakes": "#/bakes", "commits": "#/commits", "artists": "#/artists"}
+PAGES = {"farm": "#/farm", "bakes": "#/bakes", "commits": "#/commits", "artists": "#/artists", "results": "#/results",
+         "results-harbour": "#/results/accuracy-harbour-noon"}
 
 
 def _worker_exe() -> Path:
@@ -212,11 +213,17 @@ def test_every_page_renders_the_live_farm(dash):
         "bakes": f"a[href='#/bakes/{dash.artist_bake}']",
         "commits": "ol.timeline li",
         "artists": "svg.map rect",
+        "results": ".doc table",
+        "results-harbour": ".doc img",
     }
     for name, ready in checks.items():
         b("goto", url=dash.url + "/" + PAGES[name])
         _check_page(b, dash, name, ready)
-    text = b("evaluate", expr="document.body.innerText")  # the artists page
+    # the charts of docs/results/ are in the build and load
+    assert b("evaluate", expr="[...document.querySelectorAll('.doc img')].every(i => i.complete && i.naturalWidth > 0)")
+    b("goto", url=dash.url + "/#/artists")
+    b("waitFor", selector="svg.map rect", timeout=WAIT * 1000)
+    text = b("evaluate", expr="document.body.innerText")
     assert "ana" in text and "harbour" in text
     b("goto", url=f"{dash.url}/#/bakes/{commit_bake}")
     _check_page(b, dash, "bake", "li[data-job][data-state=done]")

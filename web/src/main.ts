@@ -6,6 +6,7 @@ import { artistsPage } from "./pages/artists";
 import { bakePage, bakesPage } from "./pages/bake";
 import { commitsPage } from "./pages/commits";
 import { farmPage } from "./pages/farm";
+import { resultsPage } from "./pages/results";
 import { viewerPage } from "./pages/viewer";
 
 type Page = (main: HTMLElement, arg: string) => (() => void) | void;
@@ -16,6 +17,8 @@ const ROUTES: [RegExp, Page, string][] = [
   [/^#\/commits$/, commitsPage, "Commits"],
   [/^#\/artists$/, artistsPage, "Artists"],
   [/^#\/viewer\/([0-9a-f]{32})$/, viewerPage, "Bakes"],
+  [/^#\/results$/, resultsPage, "Results"],
+  [/^#\/results\/([\w-]+)$/, resultsPage, "Results"],
 ];
 
 const main = document.getElementById("main") as HTMLElement;
