@@ -281,6 +281,24 @@ def test_the_viewer_s_probe_equals_bakefarm_sample_at_random_positions(dash):
     print(f"\nviewer probe vs bakefarm sample, 20 positions: worst relative difference {worst:.2e}")
 
 
+def test_the_viewer_s_layers_section_and_compare(dash):
+    b = dash.browser
+    ao = dash.checkin["bakes"]["harbour/ao"]["handle"]
+    b("goto", url=f"{dash.url}/#/viewer/{ao}")
+    b("waitFor", selector="#probe-value[data-values]", timeout=WAIT * 1000)
+    layers = b("evaluate", expr="[...document.querySelectorAll('nav[aria-label=\"Layers of this zone\"] li')]"
+                                ".map(li => li.textContent)")
+    assert {"ao", "height", "irradiance noon", "irradiance dusk"} <= set(layers), layers
+    # the artist's region bake of the same product is there to compare with
+    b("evaluate", expr=f"(() => {{ const s = document.getElementById('compare'); s.value = '{dash.artist_bake}'; "
+                       "s.dispatchEvent(new Event('change')); return 1; })()")
+    b("waitForFunction", expr="document.getElementById('probe-other').textContent.startsWith('compared bake')",
+      timeout=WAIT * 1000)
+    b("fill", selector="#line-bx", value="0")
+    b("press", selector="#line-bx", key="Enter")
+    _check_page(b, dash, "viewer-compare", "#probe-other")
+
+
 def test_a_job_that_finishes_shows_on_the_bake_page_without_a_reload(dash):
     b = dash.browser
     dash.stop_worker("w1")  # nothing bakes until the page watches
