@@ -19,13 +19,37 @@ function spark(label: string, values: number[]): SVGElement {
     s("title", {}, label), s("polyline", { points: pts || `0,${hgt} ${w},${hgt}`, fill: "none", stroke: "#0b57a4", "stroke-width": 2 }));
 }
 
+/** Jobs done per minute over the last hour, from the attempts of the recent bakes. */
+function hourChart(ends: number[]): SVGElement {
+  const now = Date.now(), bins = new Array<number>(60).fill(0);
+  for (const t of ends) {
+    const m = Math.floor((now - t) / 60000);
+    if (m >= 0 && m < 60) bins[59 - m]++;
+  }
+  const w = 480, hgt = 120, pad = 24, max = Math.max(1, ...bins), bw = (w - pad) / 60;
+  const total = bins.reduce((a, b) => a + b, 0);
+  const label = `jobs done per minute over the last hour: ${total} in all, at most ${Math.max(...bins)} in a minute`;
+  const svg = s("svg", { class: "spark", width: w, height: hgt + 16, viewBox: `0 0 ${w} ${hgt + 16}`, role: "img", "aria-label": label },
+    s("title", {}, label),
+    s("text", { x: 0, y: 10, "font-size": 10, fill: "#1b1b1b" }, String(max)),
+    s("text", { x: pad, y: hgt + 14, "font-size": 10, fill: "#1b1b1b" }, "-60 min"),
+    s("text", { x: w - 28, y: hgt + 14, "font-size": 10, fill: "#1b1b1b" }, "now"),
+    s("line", { x1: pad, y1: hgt, x2: w, y2: hgt, stroke: "#4a4a4a" }));
+  bins.forEach((v, i) => {
+    if (v) svg.append(s("rect", { x: pad + i * bw, y: hgt - (v / max) * (hgt - 12), width: Math.max(1, bw - 1),
+      height: (v / max) * (hgt - 12), fill: "#0b57a4" }));
+  });
+  return svg;
+}
+
 export function farmPage(main: HTMLElement): () => void {
   document.title = "Farm · bakefarm";
   const status = h("div", { "aria-live": "polite" });
   const health = h("div");
   const charts = h("div");
+  const hour = h("div");
   const workers = h("div", { class: "scroll" });
-  main.append(h("h1", {}, "Farm"), status, health, h("h2", {}, "Queue"), charts, h("h2", {}, "Workers"), workers);
+  main.append(h("h1", {}, "Farm"), status, health, h("h2", {}, "Queue"), charts, hour, h("h2", {}, "Workers"), workers);
   const depth: number[] = [], rate: number[] = [];
   let doneSinceTick = 0, lastTick = Date.now();
   let stopped = false;
@@ -53,15 +77,21 @@ export function farmPage(main: HTMLElement): () => void {
         spark("jobs done per minute since this page opened", rate))));
     // jobs done and failures per worker: the attempts of the most recent bakes
     const counts = new Map<string, { done: number; failed: number }>();
+    const ends: number[] = [];
     const details = await Promise.all((b.data ?? []).map((x) =>
       api.GET("/api/v1/bakes/{bake_id}", { params: { path: { bake_id: x.bake_id } } })));
     for (const d of details) for (const a of d.data?.attempts ?? []) {
       const c = counts.get(a.worker_id) ?? { done: 0, failed: 0 };
-      if (a.outcome === "done") c.done++;
+      if (a.outcome === "done") {
+        c.done++;
+        if (a.ended_at) ends.push(Date.parse(a.ended_at));
+      }
       else if (a.outcome && FAILURES.has(a.outcome)) c.failed++;
       counts.set(a.worker_id, c);
     }
     if (stopped) return;
+    hour.replaceChildren(h("figure", {}, hourChart(ends),
+      h("figcaption", {}, `jobs done per minute, last hour (the ${RECENT_BAKES} most recent bakes)`)));
     if (!w.data) {
       workers.replaceChildren(errorBox(`workers: ${why(w.error, w.response.status)}`));
       return;
