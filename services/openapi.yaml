@@ -924,6 +924,55 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+  /api/v1/vcs/commits/{sha}:
+    get:
+      tags:
+      - vcs
+      summary: Vcs Commit
+      description: A commit of the watched repository with its trailers (the dashboard's Commits page).
+      operationId: vcsCommit
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: sha
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-f]{40}$
+          title: Sha
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/CommitInfo'
+        '401':
+          description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '403':
+          description: the workers' registration token (it only registers)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '404':
+          description: no repository is watched, or it has no such commit
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: the request does not match the schema (errors lists every reason; field names the
+            first), or its content is refused (detail says why)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
 components:
   schemas:
     AoJob:
@@ -1441,6 +1490,42 @@ components:
       - x1
       - z1
       title: Bounds
+    CommitInfo:
+      properties:
+        commit:
+          type: string
+          title: Commit
+        summary:
+          type: string
+          title: Summary
+          description: the first line of the message
+        author:
+          type: string
+          title: Author
+        committed_at:
+          type: string
+          title: Committed At
+        parents:
+          items:
+            type: string
+          type: array
+          title: Parents
+        trailers:
+          items:
+            $ref: '#/components/schemas/Trailer'
+          type: array
+          title: Trailers
+          description: the message's trailer block, in order
+      additionalProperties: false
+      type: object
+      required:
+      - commit
+      - summary
+      - author
+      - committed_at
+      - parents
+      - trailers
+      title: CommitInfo
     FailureCreate:
       properties:
         message:
@@ -2481,6 +2566,20 @@ components:
       - size
       - data
       title: TextureLevel
+    Trailer:
+      properties:
+        key:
+          type: string
+          title: Key
+        value:
+          type: string
+          title: Value
+      additionalProperties: false
+      type: object
+      required:
+      - key
+      - value
+      title: Trailer
     VcsStatus:
       properties:
         repo:

@@ -15,6 +15,7 @@ from bakefarm.queue.db import make_engine, migrate
 from bakefarm.queue.machine import Farm, FarmConfig
 from bakefarm.store import StoreUnavailable, open_store
 
+from .commits import router as commits_router
 from .events import EventHub
 from .events import router as events_router
 from .logs import log, setup_logging
@@ -118,7 +119,7 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
     install_handlers(app)  # every error is an RFC 9457 problem (problems.py)
     app.add_exception_handler(StoreUnavailable, store_unavailable_handler)  # 507: full / read-only store
     for r in (workers.router, bakes.router, blobs.router, health.router, metrics.router, vcs_router.router,
-              events_router, viewer_router):
+              events_router, viewer_router, commits_router):
         app.include_router(r)
 
     install_web(app)  # the dashboard at / (web.py)

@@ -105,7 +105,7 @@ OPERATION_IDS = {
     ("put", "/api/v1/blobs/{sha256}"): "putBlob", ("post", "/api/v1/blobs/missing"): "missingBlobs",
     ("get", "/api/v1/health"): "health", ("get", "/metrics"): "metrics", ("post", "/api/v1/vcs/webhook"): "vcsWebhook",
     ("get", "/api/v1/vcs/status"): "vcsStatus", ("get", "/api/v1/events"): "streamEvents",
-    ("get", "/api/v1/bakes/{bake_id}/texture"): "getBakeTexture",
+    ("get", "/api/v1/bakes/{bake_id}/texture"): "getBakeTexture", ("get", "/api/v1/vcs/commits/{sha}"): "vcsCommit",
 }
 
 

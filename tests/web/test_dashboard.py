@@ -211,7 +211,7 @@ def test_every_page_renders_the_live_farm(dash):
     checks = {
         "farm": "[data-worker-state]",
         "bakes": f"a[href='#/bakes/{dash.artist_bake}']",
-        "commits": "ol.timeline li",
+        "commits": "ol.timeline li .trailers table",
         "artists": "svg.map rect",
         "results": ".doc table",
         "results-harbour": ".doc img",
@@ -230,9 +230,10 @@ def test_every_page_renders_the_live_farm(dash):
     b("click", selector="#view")  # the bake links to its viewer
     b("waitFor", selector="#probe-value[data-values]", timeout=WAIT * 1000)
     b("goto", url=dash.url + "/#/commits")
-    b("waitFor", selector="ol.timeline li", timeout=WAIT * 1000)
+    b("waitFor", selector="ol.timeline li .trailers table", timeout=WAIT * 1000)
     text = b("evaluate", expr="document.body.innerText")
     assert dash.checkin["commit"][:12] in text and dash.checkin["source_commit"][:12] in text
+    assert f"Bakefarm-Source-Commit\t{dash.checkin['source_commit']}" in text, text
     b("goto", url=dash.url + "/#/farm")
     b("waitFor", selector="[data-worker-state=online], [data-worker-state=busy]", timeout=WAIT * 1000)
     assert "w1" in b("evaluate", expr="document.body.innerText")

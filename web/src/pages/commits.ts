@@ -11,6 +11,33 @@ const at = (v: unknown) => (typeof v === "number" ? new Date(v * 1000).toISOStri
 const bakeLink = (id: unknown) => (typeof id === "string" && /^[0-9a-f]{32}$/.test(id)
   ? h("a", { href: `#/bakes/${id}` }, short(id)) : str(id));
 
+type CommitInfo = Awaited<ReturnType<typeof fetchCommit>>;
+const commitCache = new Map<string, Promise<CommitInfo>>();  // commits never change
+async function fetchCommit(sha: string) {
+  const { data } = await api.GET("/api/v1/vcs/commits/{sha}", { params: { path: { sha } } });
+  return data ?? null;
+}
+function commitInfo(sha: string): Promise<CommitInfo> {
+  let p = commitCache.get(sha);
+  if (!p) {
+    commitCache.set(sha, (p = fetchCommit(sha)));
+    void p.then((c) => { if (!c) commitCache.delete(sha); });  // try again later (a token, a fetch)
+  }
+  return p;
+}
+
+/** The check-in commit's summary, author and trailers, filled in when they arrive. */
+function trailers(sha: string): HTMLElement {
+  const box = h("div", { class: "trailers", "data-commit": sha }, h("span", { class: "muted" }, "trailers: loading"));
+  void commitInfo(sha).then((c) => {
+    if (!c) return box.replaceChildren(h("span", { class: "muted" }, "trailers: not readable (a token?)"));
+    box.replaceChildren(h("p", {}, `${short(c.commit, 12)} "${c.summary}" by ${c.author}`),
+      c.trailers.length ? table(`trailers of ${short(c.commit, 12)}`, ["trailer", "value"],
+        c.trailers.map((t) => [t.key, t.value])) : h("p", { class: "muted" }, "no trailers"));
+  });
+  return box;
+}
+
 export function commitsPage(main: HTMLElement): () => void {
   document.title = "Commits · bakefarm";
   const body = h("div", { class: "scroll" }, h("p", { class: "muted" }, "loading"));
@@ -45,7 +72,8 @@ export function commitsPage(main: HTMLElement): () => void {
         return h("li", {}, h("p", {}, h("b", {}, `commit ${short(str(c.source_commit), 12)}`), " -> ",
           c.commit ? `check-in ${short(str(c.commit), 12)}` : "no check-in", ` at ${at(c.at)}`,
           c.rejections ? ` (${str(c.rejections)} push rejections)` : ""),
-        rows.length ? table(`products of ${short(str(c.source_commit), 12)}`, ["product", "state", "bake", "cache"], rows) : "");
+        rows.length ? table(`products of ${short(str(c.source_commit), 12)}`, ["product", "state", "bake", "cache"], rows) : "",
+        typeof c.commit === "string" && /^[0-9a-f]{40}$/.test(c.commit) ? trailers(c.commit) : "");
       })) : h("p", {}, "No check-ins yet."));
     const failures = data.failures as Rec[];
     parts.push(h("h2", {}, "Failures"), failures.length ? table(`${failures.length} failures`, ["product", "commit", "message"],
