@@ -280,6 +280,25 @@ def test_the_viewer_s_probe_equals_bakefarm_sample_at_random_positions(dash):
             worst = max(worst, rel)
             assert rel <= 1e-3, f"at {(x, y, z)}: the viewer says {got}, bakefarm sample {want}"
     print(f"\nviewer probe vs bakefarm sample, 20 positions: worst relative difference {worst:.2e}")
+    # the 3D view (three.js, WebGL): a click on the ground moves the probe there; its value is the lookup's
+    b("fill", selector="#probe-y", value="2.5")
+    b("click", selector="#show3d")
+    b("waitFor", selector="#view3d[data-ready] canvas", timeout=WAIT * 1000)
+    before = b("evaluate", expr="document.getElementById('view3d').dataset.probe")
+    b("click", selector="#view3d canvas")
+    b("waitForFunction", expr=f"document.getElementById('view3d').dataset.probe !== {json.dumps(before)}",
+      timeout=WAIT * 1000)
+    x, y, z = (float(b("evaluate", expr=f"document.getElementById('{i}').value"))
+               for i in ("probe-x", "probe-y", "probe-z"))
+    assert x0 <= x <= x1 and z0 <= z <= z1 and y == 2.5
+    got = json.loads(b("evaluate", expr="document.getElementById('probe-value').dataset.values"))
+    out = subprocess.run([str(Path(sys.executable).parent / "bakefarm"), "sample", str(texture), str(x), str(y),
+                          str(z)], capture_output=True, text=True, timeout=300)
+    want = [float(kv.split("=")[1]) for kv in out.stdout.split() if not kv.startswith("lod=")]
+    assert all(abs(g - w) <= 1e-3 * max(abs(w), 1e-6) for g, w in zip(got, want, strict=True)), (got, want)
+    png = dash.shots / "viewer-3d.png"
+    b("screenshot", path=str(png))
+    _not_blank(png)
 
 
 def test_the_viewer_s_layers_section_and_compare(dash):

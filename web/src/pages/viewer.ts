@@ -27,6 +27,7 @@ export function viewerPage(main: HTMLElement, bakeId: string): () => void {
   const status = h("div", { "aria-live": "polite" }, h("p", { class: "muted" }, "loading the texture"));
   main.append(h("h1", {}, `Zone viewer: bake ${short(bakeId)}`), status);
   let stopped = false;
+  let disposeView = () => {};
 
   void (async () => {
     const [loaded, list] = await Promise.all([loadTexture(bakeId), api.GET("/api/v1/bakes", { params: { query: { limit: 1000 } } })]);
@@ -120,8 +121,10 @@ export function viewerPage(main: HTMLElement, bakeId: string): () => void {
         return rgb(sample(t, ax + s * (bx - ax), yy, az + s * (bz - az)).value);
       });
     }
+    let view3d: { setProbe(x: number, y: number, z: number): void; dispose(): void } | null = null;
     function probe() {
       const p = [Number(px.value), Number(py.value), Number(pz.value)] as const;
+      view3d?.setProbe(...p);
       const r = sample(t, ...p);
       probeOut.textContent = t.channels.map((c, i) => `${c}=${fmt(r.value[i])}`).join(" ") + ` lod=${fmt(r.lod)}`;
       probeOut.dataset.values = JSON.stringify(r.value);
@@ -167,6 +170,31 @@ export function viewerPage(main: HTMLElement, bakeId: string): () => void {
       probe();
     });
 
+    const box3d = h("div", { id: "view3d" });
+    const show3d = h("button", { type: "button", id: "show3d" }, "Show the 3D view");
+    show3d.addEventListener("click", async () => {
+      show3d.disabled = true;
+      box3d.replaceChildren(h("p", { class: "muted" }, "loading three.js and the height map"));
+      const hb = byKey.get("height|null");
+      const hm = hb ? (hb.bake_id === bakeId ? { t } : await loadTexture(hb.bake_id)) : null;
+      const { mount3d } = await import("./view3d");
+      if (stopped) return;
+      try {
+        view3d = mount3d(box3d, t, hm?.t ?? null, (x, yy, z) => rgb(sample(t, x, yy, z).value), (x, z) => {
+          px.value = x.toFixed(3);
+          pz.value = z.toFixed(3);
+          probe();
+        });
+      } catch (e) {
+        box3d.replaceChildren(errorBox(`no 3D view here: ${String(e)}`));
+        return;
+      }
+      const v = view3d;
+      disposeView = () => v.dispose();
+      show3d.remove();
+      if (!hm?.t) box3d.append(h("p", { class: "muted" }, "no height map of this zone is baked: the ground is drawn flat"));
+      probe();
+    });
     const label = (id: string, text: string) => h("label", { for: id }, text);
     status.replaceChildren(
       h("p", {}, `${data.zone} ${data.product}${data.tod ? ` (${data.tod})` : ""}: x ${x0}..${x1} m, z ${z0}..${z1} m, `,
@@ -183,6 +211,7 @@ export function viewerPage(main: HTMLElement, bakeId: string): () => void {
           label("probe-x", "x "), px, " ", label("probe-y", "y "), py, " ", label("probe-z", "z "), pz, " ",
           h("button", { type: "submit", id: "probe" }, "Probe")),
         h("p", {}, "value: ", probeOut), h("p", {}, otherOut)),
+      h("h2", {}, "3D view"), show3d, box3d,
       h("h2", {}, "Vertical section"),
       h("form", { class: "probe", onsubmit: (e: Event) => { e.preventDefault(); draw(); } },
         h("fieldset", {}, h("legend", {}, "Along the line from (x, z) to (x, z), m"),
@@ -193,5 +222,5 @@ export function viewerPage(main: HTMLElement, bakeId: string): () => void {
     draw();
     probe();
   })();
-  return () => { stopped = true; };
+  return () => { stopped = true; disposeView(); };
 }
