@@ -11,7 +11,7 @@ const AXE = readFileSync(require.resolve("axe-core/axe.min.js"), "utf8");
 const browser = await chromium.launch({
   executablePath: process.env.CHROMIUM || "/usr/bin/chromium",
   args: ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--no-first-run",
-    "--disable-dev-shm-usage"],
+    "--disable-dev-shm-usage", "--enable-unsafe-swiftshader"],  // WebGL (the 3D view) on the CPU
   timeout: 120000,
 });
 const context = await browser.newContext({ viewport: { width: 1280, height: 800 } });
