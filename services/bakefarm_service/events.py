@@ -153,6 +153,12 @@ class EventHub:
         c.cursor = self._seq
         return out
 
+    async def open_stream(self, last_event_id: int | None = None):
+        """The stream of a new client, subscribed when the response starts (a request that ends
+        before that leaves nothing behind)."""
+        async for chunk in self.stream(self.subscribe(last_event_id)):
+            yield chunk
+
     async def stream(self, c: _Client):
         hello = json.dumps({"seq": self._seq, "kind": "hello", "ts": iso(time.time())}, separators=(",", ":"))
         yield f"retry: 2000\nevent: hello\ndata: {hello}\n\n".encode()
@@ -216,6 +222,5 @@ header (EventSource cannot set headers), never with a token in the URL."""
 async def stream_events(request: Request, _: ViewAuth) -> StreamingResponse:
     hub: EventHub = request.app.state.events
     last = request.headers.get("last-event-id", "")
-    client = hub.subscribe(int(last) if last.isdigit() else None)
-    return StreamingResponse(hub.stream(client), media_type="text/event-stream",
+    return StreamingResponse(hub.open_stream(int(last) if last.isdigit() else None), media_type="text/event-stream",
                              headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})

@@ -188,6 +188,12 @@ def test_a_slow_client_is_dropped_and_the_publisher_never_waits():
         assert slow.dropped and hub.dropped_total == 1 and hub.clients == 1 and not fast.dropped
         await fast_stream.aclose()
         assert hub.clients == 0
+        # a request that ends before its response starts leaves no client behind
+        never = hub.open_stream()
+        assert hub.clients == 0
+        assert b"hello" in await anext(never) and hub.clients == 1
+        await never.aclose()
+        assert hub.clients == 0
 
     _run(main())
 
