@@ -156,8 +156,14 @@ class EventHub:
     async def open_stream(self, last_event_id: int | None = None):
         """The stream of a new client, subscribed when the response starts (a request that ends
         before that leaves nothing behind)."""
-        async for chunk in self.stream(self.subscribe(last_event_id)):
-            yield chunk
+        c = self.subscribe(last_event_id)
+        inner = self.stream(c)
+        try:
+            async for chunk in inner:
+                yield chunk
+        finally:
+            self.unsubscribe(c)
+            await inner.aclose()
 
     async def stream(self, c: _Client):
         hello = json.dumps({"seq": self._seq, "kind": "hello", "ts": iso(time.time())}, separators=(",", ":"))
