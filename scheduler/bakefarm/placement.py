@@ -120,10 +120,11 @@ def height_field(geom: Geometry, bounds: Sequence[float], grid: int = GRID) -> n
     t = meeting_bounds(geom.triangles)
 
     def deposit(pts: np.ndarray) -> None:
-        ix = np.floor((pts[:, 0] - x0) / cx).astype(np.int64)
-        iz = np.floor((pts[:, 2] - z0) / cz).astype(np.int64)
-        ok = (ix >= 0) & (ix < grid) & (iz >= 0) & (iz < grid)
-        np.maximum.at(H, iz[ok] * grid + ix[ok], pts[ok, 1])
+        # cells in floating point, cast only inside the grid: a vertex at 1e38 or NaN lands nowhere
+        fx = np.floor((pts[:, 0] - x0) / cx)
+        fz = np.floor((pts[:, 2] - z0) / cz)
+        ok = (fx >= 0) & (fx < grid) & (fz >= 0) & (fz < grid) & np.isfinite(pts[:, 1])
+        np.maximum.at(H, fz[ok].astype(np.int64) * grid + fx[ok].astype(np.int64), pts[ok, 1])
 
     for _ in range(40):  # split the longest edge (in xz) until every edge is short
         if not len(t):
@@ -393,11 +394,14 @@ class PlacementModel:
                     if not sel.any():
                         break
                     j = js[sel]
-                    t = (c[m] - c[i]) / (c[j] - c[i])
+                    with np.errstate(divide="ignore", invalid="ignore"):  # undefined t: see below
+                        t = (c[m] - c[i]) / (c[j] - c[i])
                     e = (Q[m] - 2 * (1 - t) * X[k - 1, m, i] - 2 * t * X[k, m, j]
                          + (1 - t) ** 2 * Y[k - 1, m, i] + t * t * Y[k, m, j] + 2 * t * (1 - t) * Z[m, i, j])
                     tot[sel] += om[m] * e
-                seg[i, js] = tot
+                # a segment whose cost is undefined (heights too close or too far apart for
+                # float64: a vertex at 1e38) is never chosen; a NaN would win every argmin below
+                seg[i, js] = np.where(np.isfinite(tot), tot, np.inf)
             cand = best[:, None] + seg
             back.append(cand.argmin(axis=0))
             best = cand.min(axis=0)
