@@ -30,6 +30,7 @@ SUBMIT_TOKEN = "bench-submit-token"
 CLIENTS = 16
 JOBS = 4000
 PG_BIN = Path(os.environ.get("BAKEFARM_PG_BIN", "/usr/lib/postgresql/15/bin"))
+_JOB_FIXTURES = Path(__file__).resolve().parents[3] / "baker-worker" / "tests" / "fixtures" / "jobs"
 
 
 # --------------------------------------------------------------------------- a minimal HTTP/1.1 client
@@ -184,19 +185,22 @@ def _stop(proc: subprocess.Popen) -> None:
 
 def _queue_jobs(db_url: str, n: int) -> dict:
     """Synthetic bakes of 1x1 height jobs straight into the database; their result EXRs."""
+    from bakefarm.queue.db import make_engine, migrate
+    from bakefarm.queue.machine import Farm
+
     from ..farm_sim import result_exr
-    from ..queue.db import make_engine, migrate
-    from ..queue.machine import Farm
 
     engine = make_engine(db_url)
     migrate(engine)
     farm = Farm(engine)
     results = {}
     per = 500
+    # a job document the protocol's schema accepts (the spec's own fixture), made a 1x1 tile
+    template = json.loads((_JOB_FIXTURES / "height-required.json").read_text())
     for b in range((n + per - 1) // per):
         jobs = []
         for i in range(b * per, min(n, (b + 1) * per)):
-            job = {"job_id": f"bench-{i}", "product": "height", "level": 0, "samples": 1, "seed": 1,
+            job = {**template, "job_id": f"bench-{i}", "samples": 1,
                    "tile": {"x": 0, "y": 0, "width": 1, "height": 1}}
             data = result_exr(job)
             results[job["job_id"]] = (data, hashlib.sha256(data).hexdigest())
