@@ -64,3 +64,38 @@ def test_every_tool_has_a_documented_command():
     assert "examples" in commands, commands  # tools/pyproject.toml registers `bakefarm examples`
     undocumented = [c for c in commands if f"bakefarm {c}" not in docs]
     assert not undocumented, f"bakefarm commands from bakefarm_tools not in README.md or docs/: {undocumented}"
+
+
+def _package_of(path: Path) -> tuple[Path, str]:
+    """(the folder on sys.path, the dotted package of ``path``'s module)."""
+    parts = [path.parent.name]
+    root = path.parent.parent
+    while (root / "__init__.py").is_file():
+        parts.insert(0, root.name)
+        root = root.parent
+    return root, ".".join(parts)
+
+
+def test_every_relative_import_names_a_module_that_exists():
+    """Relative imports inside functions (the lazy ones of the tools and commands) fail only when
+    their function runs: ``bench vcs`` and ``bench farm`` imported ``..vcs.demo`` and ``..queue``
+    long after the tools had moved out of the core.  Every ``from .x import`` and ``from ..x
+    import`` of the three packages must resolve to a module or package file."""
+    import ast
+
+    missing = []
+    for root in (*RUNTIME, TOOLS):
+        for path in sorted(root.rglob("*.py")):
+            base, package = _package_of(path)
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                if not isinstance(node, ast.ImportFrom) or node.level == 0:
+                    continue
+                pkg = package.split(".")
+                if node.level > 1:
+                    pkg = pkg[:-(node.level - 1)]
+                target = base.joinpath(*pkg, *(node.module.split(".") if node.module else []))
+                found = target.with_suffix(".py").is_file() or (target / "__init__.py").is_file()
+                if not found:
+                    missing.append(f"{path.relative_to(REPO)}:{node.lineno}: from {'.' * node.level}"
+                                   f"{node.module or ''} import ...")
+    assert not missing, "relative imports of modules that do not exist:\n" + "\n".join(missing)
