@@ -182,15 +182,8 @@ class PreviewFarm:
             p.send_signal(signal.SIGCONT)
 
     def close(self) -> None:
-        self.thaw()
         for p in self.workers:
-            p.send_signal(signal.SIGTERM)
-        for p in self.workers:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+            farmkit.stop_process(p, 20)
         self.server.stop()
 
 

@@ -321,6 +321,19 @@ def wait_bake(url: str, bake_id: str, states=("done", "failed", "cancelled"), ti
             time.sleep(0.05)
 
 
+def stop_process(proc: subprocess.Popen, timeout: float = 30.0) -> None:
+    """End a worker (or server) process: SIGCONT (a test may have stopped it), SIGTERM, and
+    SIGKILL if it has not exited within ``timeout`` seconds."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGCONT)
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
 def wait_until(pred, timeout: float = 30.0, what: str = "condition"):
     deadline = time.monotonic() + timeout
     while True:

@@ -20,6 +20,7 @@ from farmkit import (
     ThreadServer,
     make_settings,
     make_zone,
+    stop_process,
     submitter,
     wait_bake,
     wait_until,
@@ -231,17 +232,6 @@ def _start_worker(worker: Path, url: str, name: str, tmp_path: Path) -> subproce
                             env=env, stdout=log, stderr=subprocess.STDOUT)
 
 
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGCONT)
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-
-
 def _longest_run(letters: str) -> int:
     best = run = 0
     for i, ch in enumerate(letters):
@@ -292,7 +282,7 @@ def test_two_artists_interleave_ahead_of_a_running_commit_bake(start_farm, tmp_p
             assert s.post(f"/bakes/{commit['bake_id']}/cancel").json()["state"] == "cancelled"
     finally:
         for p in workers:
-            _stop(p)
+            stop_process(p)
     names = {mine["bake_id"]: "A", theirs["bake_id"]: "B", commit["bake_id"]: "c"}
     start = events.index(("bake_created", theirs["bake_id"]))
     order = "".join(names[b] for kind, b in events[start:] if kind == "leased")

@@ -11,13 +11,22 @@ from __future__ import annotations
 
 import hashlib
 import os
-import signal
 import subprocess
 from pathlib import Path
 
 import httpx
 from contractkit import INVALID_ON_PURPOSE, WireRecorder, check
-from farmkit import REPO, SUBMIT_TOKEN, WORKER_TOKEN, ThreadServer, make_settings, submit_zone, wait_bake, wait_until
+from farmkit import (
+    REPO,
+    SUBMIT_TOKEN,
+    WORKER_TOKEN,
+    ThreadServer,
+    make_settings,
+    stop_process,
+    submit_zone,
+    wait_bake,
+    wait_until,
+)
 
 ON_PURPOSE = {INVALID_ON_PURPOSE: "1"}
 
@@ -31,16 +40,6 @@ def _start_worker(url: str, name: str, tmp_path: Path) -> subprocess.Popen:
     return subprocess.Popen([str(_worker_exe()), "run", "--server", url, "--token", WORKER_TOKEN, "--name", name,
                              "--cache", str(tmp_path / f"cache-{name}"), "--threads", "1", "--wait", "2",
                              "--backoff-max", "2"], stdout=log, stderr=subprocess.STDOUT)
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 def _errors_on_purpose(url: str, zone: Path, done_bake: str) -> None:
@@ -108,13 +107,13 @@ def test_a_real_farm_bake_matches_the_spec_on_the_wire(tmp_path, db_url, zone):
         again = submit_zone(server.url, zone, "noon", ("irradiance",))  # the same inputs: that bake (200)
         assert again[0]["deduplicated"] and again[0]["bake_id"] == bakes[0]["bake_id"]
         for w in workers:
-            _stop(w)
+            stop_process(w, 60)
         wait_until(lambda: all(w["signed_off"] for w in httpx.get(server.url + "/api/v1/workers").json()
                                if w["name"] in ("w1", "w2")), 60, "the workers' sign-off")
         _errors_on_purpose(server.url, zone, bakes[0]["bake_id"])
     finally:
         for w in workers:
-            _stop(w)
+            stop_process(w, 60)
         server.stop()
     verdict = check(recorders[0].snapshot())
     assert verdict.violations == [], "\n".join(verdict.violations)

@@ -13,6 +13,7 @@ from pathlib import Path
 import httpx
 import pytest
 from farmkit import BAKEFARM, WORKER_TOKEN, ServeProcess, submit_zone, submitter, wait_bake, wait_until
+from farmkit import stop_process as stop
 
 REPO = Path(__file__).resolve().parents[2]
 PRODUCT_FILES = {"irradiance": "irradiance.exr", "ao": "ao.exr", "height": "height.exr"}
@@ -76,16 +77,6 @@ def start_worker(url: str, name: str, cache: Path, *extra: str) -> subprocess.Po
     return subprocess.Popen([str(_worker_exe()), "run", "--server", url, "--token", WORKER_TOKEN, "--name", name,
                              "--cache", str(cache), "--threads", "1", "--wait", "2", "--backoff-max", "2", *extra],
                             stdout=log, stderr=subprocess.STDOUT)
-
-
-def stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 def test_two_real_workers_bake_byte_identical_to_local(start_farm, harbour, tmp_path):

@@ -22,7 +22,17 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scheduler" / "tests"))
 
 import vcskit  # noqa: E402
-from farmkit import NOON, WORKER_TOKEN, ThreadServer, _glb, make_settings, submitter, wait_bake, wait_until  # noqa: E402
+from farmkit import (  # noqa: E402
+    NOON,
+    WORKER_TOKEN,
+    ThreadServer,
+    _glb,
+    make_settings,
+    stop_process,
+    submitter,
+    wait_bake,
+    wait_until,
+)
 from vcskit import git  # noqa: E402
 
 from bakefarm.farm import region_plan  # noqa: E402
@@ -133,12 +143,7 @@ class RegionFarm:
     def close(self):
         self.client.close()
         for p in self.workers:
-            p.terminate()
-        for p in self.workers:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
+            stop_process(p, 20)
         self.server.stop()
 
 
