@@ -13,7 +13,8 @@ DEMO_DIR  := out/demo
 APT_PACKAGES := glslang-tools build-essential cmake ninja-build pkg-config git python3 python3-venv python3-dev \
   libembree-dev libopenimageio-dev openimageio-tools libopenexr-dev libglm-dev libtbb-dev \
   libtinygltf-dev libtinyobjloader-dev nlohmann-json3-dev libcurl4-openssl-dev libssl-dev libgtest-dev \
-  libbenchmark-dev postgresql libllvm19 clang libclang-rt-14-dev libstb-dev clang-format
+  libbenchmark-dev postgresql libllvm19 clang libclang-rt-14-dev libstb-dev clang-format \
+  git-lfs docker-compose
 
 .PHONY: help setup build test test-cpp test-python demo bench bench-accuracy clean bench-placement
 
