@@ -1,0 +1,75 @@
+"""The bytes of an assembly, pinned: the same tiles give the same slices and textures on every
+assembly path (issue 14: faster, streaming, parallel assembly; byte-identical results).
+
+The fixture (tests/fixtures/assembly) is a 64-texel zone of three levels cut into 16-texel tiles
+(16 + 4 + 1 tiles a product), baked once by the C++ worker and kept as files, so these digests
+depend on the assembly code only, not on the baker.  The digests were taken at 5ba8248, before
+issue 14's assembly work, with the Debian 12 OpenImageIO / OpenEXR of this tree.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import pytest
+
+from bakefarm.bake import write_outputs
+from bakefarm.plan import plan_jobs
+from bakefarm.zones import load_lighting, load_zone
+
+FIXTURE = Path(__file__).resolve().parent / "fixtures" / "assembly"
+
+#: the textures, slices and slice previews at 5ba8248 (the old assembly path)
+PINNED_SHA256 = {
+    "irradiance": {
+        "irradiance.exr": "2b82bb4476b7e82375492c2b0d34088a11631678f54629add226d61e2d2a68fa",
+        "previews/irradiance_L0.png": "6c03ec39e8c1c505fda679a26b18d897f478786ac2d1b71866defc464a35a077",
+        "previews/irradiance_L1.png": "5e06febb6b8b67dc8d2fc7d9228bc62b41bb804972677518397981eb1474df3c",
+        "previews/irradiance_L2.png": "3142aa34e7c93c69b80ee37b6cd13a626733b866d08a12505f1ad7b0eaf3a867",
+        "slices/irradiance_L0.exr": "297a526b11ddac040aed9291aa66156b8bb561b62904f672b32e2f05971b19c5",
+        "slices/irradiance_L1.exr": "d84ebd983c73ccbc3682e5f4da55ba1c0711eef78d3ace3151ceb500b8d47a67",
+        "slices/irradiance_L2.exr": "81dde9ca161cc31699dc72a49a6e270d4f1b93a8c6cda9e97d5590561a4787ae",
+    },
+    "ao": {
+        "ao.exr": "169d9c73222bcd26156064ae7c47def23cc338da34c5cf1808b7c454cf23cb4e",
+        "previews/ao_L0.png": "168c91fdca1d114b64a2dd77c71df54f05fe8a699e1e47f1645064055f3c7f05",
+        "previews/ao_L1.png": "298f5b1ad46e13ea42562b11d507115ed590723e676ba9f08e533095f9d8d8bd",
+        "previews/ao_L2.png": "f43d50672f60fae049d4b2ca0b11fb23dec3de8bb9294b8909b4a974f893a1c0",
+        "slices/ao_L0.exr": "22b7220cc378a1898b2da2fae697b3f013cfeef3de912cb52897ad833fd016ab",
+        "slices/ao_L1.exr": "513bc622af18100104bbd24fb12891ca2d00cdf75a09a5bad2621f6df5ec8fe5",
+        "slices/ao_L2.exr": "6a55022e4430a6ca7478c919f28996b8be8541131f6d4711b3ff376f86d3902a",
+    },
+    "height": {
+        "height.exr": "08e125f954c2e7b38a20570b94665802f232fca27820feeefd664a25b381ed9d",
+        "previews/height_L0.png": "d9057761e61b2c7b86a3e231692f08e89ad68826f1c7952d45afc6a480d90b9a",
+        "slices/height_L0.exr": "07b1c428ad731da98dec218f2391981d30c32b8001680936fb2163a60c70b931",
+    },
+}
+
+
+def _digests(folder: Path) -> dict[str, str]:
+    return {p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def fixture_zone():
+    zone = load_zone(FIXTURE / "street")
+    return zone, load_lighting(zone, "noon")
+
+
+def fixture_jobs(product: str) -> list[dict]:
+    zone, lighting = fixture_zone()
+    jobs = plan_jobs(zone, lighting if product == "irradiance" else None, (product,), "preview")
+    listed = {json.loads(line)["job_id"] for line in (FIXTURE / "jobs.jsonl").read_text().splitlines()}
+    assert {j["job_id"] for j in jobs} <= listed  # the fixture's tiles are this plan's
+    return jobs
+
+
+@pytest.mark.parametrize("product", ["irradiance", "ao", "height"])
+def test_write_outputs_gives_the_pinned_textures_and_slices(tmp_path, product):
+    zone, lighting = fixture_zone()
+    write_outputs(zone, lighting, (product,), "preview", fixture_jobs(product), FIXTURE / "tiles", tmp_path)
+    got = _digests(tmp_path)
+    assert {k: got.get(k) for k in PINNED_SHA256[product]} == PINNED_SHA256[product]
