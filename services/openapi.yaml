@@ -924,6 +924,56 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+  /api/v1/bakes/{bake_id}/geometry:
+    get:
+      tags:
+      - viewer
+      summary: Bake Geometry
+      description: 'The zone geometry a bake baked: its mesh files in the blob store (the zone viewer''s
+        3D view).'
+      operationId: getBakeGeometry
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: bake_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-f]{32}$
+          title: Bake Id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ZoneGeometry'
+        '401':
+          description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '403':
+          description: the workers' registration token (it only registers)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '404':
+          description: no such bake
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: the request does not match the schema (errors lists every reason; field names the
+            first), or its content is refused (detail says why)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
   /api/v1/vcs/commits/{sha}:
     get:
       tags:
@@ -962,6 +1012,112 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '404':
           description: no repository is watched, or it has no such commit
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: the request does not match the schema (errors lists every reason; field names the
+            first), or its content is refused (detail says why)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+  /api/v1/farm/history:
+    get:
+      tags:
+      - farm
+      summary: Farm History
+      description: 'The farm''s last hour, one sample every 10 s: queue depth, jobs leased, workers online,
+
+        jobs done and failed attempts per interval (docs/dashboard.md).'
+      operationId: farmHistory
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: since
+        in: query
+        required: false
+        schema:
+          type: number
+          description: only samples after this Unix time
+          default: 0.0
+          title: Since
+        description: only samples after this Unix time
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/FarmHistoryPublic'
+        '401':
+          description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '403':
+          description: the workers' registration token (it only registers)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: the request does not match the schema (errors lists every reason; field names the
+            first), or its content is refused (detail says why)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+  /api/v1/bakes/{bake_id}/levels/{level}/preview:
+    get:
+      tags:
+      - viewer
+      summary: Level Preview
+      description: 'A picture of one level of a bake from its landed tiles (the bake page: docs/dashboard.md).'
+      operationId: getLevelPreview
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: bake_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-f]{32}$
+          title: Bake Id
+      - name: level
+        in: path
+        required: true
+        schema:
+          type: integer
+          maximum: 30
+          minimum: 0
+          title: Level
+      responses:
+        '200':
+          description: 'the level as far as its jobs have landed (PNG, RGBA: not landed transparent);
+            X-Bakefarm-Jobs-Landed: landed/jobs of the level'
+          content:
+            image/png:
+              schema:
+                type: string
+                format: binary
+        '401':
+          description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '403':
+          description: the workers' registration token (it only registers)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '404':
+          description: no such bake, or no jobs at that level
           content:
             application/problem+json:
               schema:
@@ -1550,6 +1706,73 @@ components:
       required:
       - state
       title: FailurePublic
+    FarmHistoryPublic:
+      properties:
+        interval_s:
+          type: number
+          title: Interval S
+          description: seconds between samples
+        started_at:
+          type: number
+          title: Started At
+          description: 'when this scheduler started (Unix seconds): queue depth, workers and failures
+            before it are null (the jobs done are read from the attempts)'
+        t:
+          items:
+            type: number
+          type: array
+          title: T
+          description: each sample's time (Unix seconds), oldest first, the last hour
+        queued:
+          items:
+            anyOf:
+            - type: integer
+            - type: 'null'
+          type: array
+          title: Queued
+          description: jobs waiting for a worker
+        leased:
+          items:
+            anyOf:
+            - type: integer
+            - type: 'null'
+          type: array
+          title: Leased
+          description: jobs leased to a worker
+        workers_online:
+          items:
+            anyOf:
+            - type: integer
+            - type: 'null'
+          type: array
+          title: Workers Online
+          description: workers seen within a lease
+        done:
+          items:
+            type: integer
+          type: array
+          title: Done
+          description: jobs that finished in the interval ending at t
+        failed:
+          items:
+            anyOf:
+            - type: integer
+            - type: 'null'
+          type: array
+          title: Failed
+          description: attempts that failed in the interval ending at t (retried or failed for good)
+      additionalProperties: false
+      type: object
+      required:
+      - interval_s
+      - started_at
+      - t
+      - queued
+      - leased
+      - workers_online
+      - done
+      - failed
+      title: FarmHistoryPublic
     FieldError:
       description: One reason a request did not match the schema (pydantic's error, location first).
       properties:
@@ -1596,6 +1819,22 @@ components:
       - name
       - sha256
       title: FileRef
+    GeometryFile:
+      properties:
+        path:
+          type: string
+          title: Path
+          description: relative to the zone's folder, as the bake's inputs name it
+        sha256:
+          type: string
+          title: Sha256
+          description: 'the file in the blob store: GET /api/v1/blobs/{sha256}'
+      additionalProperties: false
+      type: object
+      required:
+      - path
+      - sha256
+      title: GeometryFile
     GeometryRef:
       properties:
         name:
@@ -2730,6 +2969,20 @@ components:
           - type: string
           - type: 'null'
           title: Job Id
+        blocklisted_bakes:
+          items:
+            type: string
+          type: array
+          title: Blocklisted Bakes
+          description: 'bakes this worker is kept off: it failed blocklist_after of their jobs (bake ids,
+            oldest first)'
+        excluded_jobs:
+          items:
+            type: string
+          type: array
+          title: Excluded Jobs
+          description: jobs still queued or leased that this worker failed or let expire, so never gets
+            again (job ids, at most 50)
       type: object
       required:
       - worker_id
@@ -2806,6 +3059,34 @@ components:
       - x1
       - z1
       title: ZoneBounds
+    ZoneGeometry:
+      properties:
+        bake_id:
+          type: string
+          title: Bake Id
+        zone:
+          type: string
+          title: Zone
+        meshes:
+          items:
+            $ref: '#/components/schemas/GeometryFile'
+          type: array
+          title: Meshes
+          description: the zone's geometry (glTF, GLB or OBJ), as the bake baked it
+        files:
+          items:
+            $ref: '#/components/schemas/GeometryFile'
+          type: array
+          title: Files
+          description: every input of the bake (a glTF's buffers and images resolve against these paths)
+      additionalProperties: false
+      type: object
+      required:
+      - bake_id
+      - zone
+      - meshes
+      - files
+      title: ZoneGeometry
   securitySchemes:
     HTTPBearer:
       type: http

@@ -118,7 +118,7 @@ def exclusions(farm):
 def test_failures_exclude_and_blocklist(farm):
     w1, _ = farm.register_worker("w1", "h", "1", 1)
     w2, _ = farm.register_worker("w2", "h", "1", 1)
-    bake(farm, 3)
+    b = bake(farm, 3)
     g = farm.lease(w1)
     assert farm.fail(w1, g.lease_id, "crash 1") == "queued"  # w2 may still take it
     g2 = farm.lease(w1)
@@ -127,6 +127,10 @@ def test_failures_exclude_and_blocklist(farm):
     # two failed jobs of the bake: w1 is kept off the whole bake
     assert farm.lease(w1) is None
     assert any(k == "worker_blocklisted" for k, _ in farm.events)
+    # the workers list says so (the dashboard's blocklist column): the bake, and the jobs still to bake
+    shown = {w["name"]: w for w in farm.list_workers()}
+    assert shown["w1"]["blocklisted_bakes"] == [b] and shown["w1"]["excluded_jobs"] == ["j0", "j1"]
+    assert shown["w2"]["blocklisted_bakes"] == [] and shown["w2"]["excluded_jobs"] == []
     assert farm.lease(w2).job["job_id"] == "j0"
 
 

@@ -18,6 +18,9 @@ from bakefarm.store import StoreUnavailable, open_store
 from .commits import router as commits_router
 from .events import EventHub
 from .events import router as events_router
+from .history import router as history_router
+from .history import start_history
+from .levelpreview import router as level_preview_router
 from .logs import log, setup_logging
 from .metrics import FarmMetrics
 from .problems import document_problems, install_handlers
@@ -78,9 +81,11 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
                        notifier=notifier, revision=revision, inline=workers_n == 1)
         app.state.farm = st
         if start_background:
-            st.assembler = Assembler(farm, store, s.zones_path, s.results_path, retry_s=s.assembly_retry_s,
-                                     retry_max_s=s.assembly_retry_max_s)
-            st.assembler.start()
+            def start_assembler() -> Assembler:
+                a = Assembler(farm, store, s.zones_path, s.results_path, retry_s=s.assembly_retry_s,
+                              retry_max_s=s.assembly_retry_max_s)
+                a.start()
+                return a
 
             async def expiry_loop():
                 while True:
@@ -91,9 +96,13 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
                         log.exception("lease expiry check failed", extra={"event": "expiry_error"})
 
             st.tasks.append(asyncio.create_task(expiry_loop()))
+            start_history(app, st)  # the Farm page's last hour (history.py)
+            from .leader import start_leadership
             from .vcswatch import start_watcher
 
-            app.state.vcs = start_watcher(app, st, app.state.vcs_config)
+            # the assembler and the watcher run in one scheduler per database at a time (leader.py)
+            app.state.leader = start_leadership(app, st, start_assembler,
+                                                lambda: start_watcher(app, st, app.state.vcs_config))
         log.info("scheduler started", extra={"event": "started",
                                              "url": str(engine.url.render_as_string(hide_password=True)),
                                              "path": str(s.results_path)})
@@ -103,6 +112,8 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
             hub.close()
             for t in st.tasks:
                 t.cancel()
+            if getattr(app.state, "leader", None) is not None:  # stops the assembler and the watcher
+                await asyncio.get_running_loop().run_in_executor(None, app.state.leader.stop)
             if getattr(app.state, "vcs", None) is not None:
                 await asyncio.get_running_loop().run_in_executor(None, app.state.vcs.stop)
             if st.assembler is not None:
@@ -119,7 +130,8 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
     install_handlers(app)  # every error is an RFC 9457 problem (problems.py)
     app.add_exception_handler(StoreUnavailable, store_unavailable_handler)  # 507: full / read-only store
     for r in (workers.router, bakes.router, blobs.router, health.router, metrics.router, vcs_router.router,
-              events_router, viewer_router, commits_router):
+              events_router, viewer_router, commits_router, history_router,
+              level_preview_router):
         app.include_router(r)
 
     install_web(app)  # the dashboard at / (web.py)

@@ -77,6 +77,8 @@ class EventHub:
         self._ticker: asyncio.Task | None = None
         self.dropped_total = 0
         self.closed = False
+        #: events published per kind since the start (the farm's history reads them: history.py)
+        self.counts: dict[str, int] = {}
 
     @property
     def clients(self) -> int:
@@ -96,6 +98,7 @@ class EventHub:
             pass
 
     def _append(self, kind: str, fields: dict, ts: float) -> None:
+        self.counts[kind] = self.counts.get(kind, 0) + 1
         self._seq += 1
         seq = self._seq
         data = {"seq": seq, "kind": kind, "ts": iso(ts)}

@@ -83,6 +83,11 @@ class WorkerPublic(BaseModel):
     online: bool = Field(description="state is online or busy")
     signed_off: bool
     job_id: str | None = None
+    blocklisted_bakes: list[str] = Field(default_factory=list, description=(
+        "bakes this worker is kept off: it failed blocklist_after of their jobs (bake ids, oldest first)"))
+    excluded_jobs: list[str] = Field(default_factory=list, description=(
+        "jobs still queued or leased that this worker failed or let expire, so never gets again "
+        "(job ids, at most 50)"))
 
 
 # --------------------------------------------------------------------------- leases

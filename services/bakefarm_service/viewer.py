@@ -19,6 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from bakefarm.queue.machine import FarmError
 from bakefarm.states import BakeState
+from bakefarm.zones.limits import GEOMETRY_EXTENSIONS
 
 from .deps import State
 from .events import ViewAuth
@@ -88,3 +89,35 @@ async def bake_texture(bake_id: Annotated[str, PathParam(pattern=r"^[0-9a-f]{32}
                        levels=[TextureLevel(level=k, size=int(lv.shape[0]),
                                             data=base64.b64encode(np.ascontiguousarray(lv, "<f4").tobytes()).decode())
                                for k, lv in enumerate(levels)])
+
+
+class GeometryFile(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    path: str = Field(description="relative to the zone's folder, as the bake's inputs name it")
+    sha256: str = Field(description="the file in the blob store: GET /api/v1/blobs/{sha256}")
+
+
+class ZoneGeometry(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    bake_id: str
+    zone: str
+    meshes: list[GeometryFile] = Field(description="the zone's geometry (glTF, GLB or OBJ), as the bake baked it")
+    files: list[GeometryFile] = Field(description="every input of the bake (a glTF's buffers and images resolve "
+                                                  "against these paths)")
+
+
+@router.get("/bakes/{bake_id}/geometry", response_model=ZoneGeometry, operation_id="getBakeGeometry",
+            responses=errors(401, 403, 404, 422, e404="no such bake",
+                             e403="the workers' registration token (it only registers)"))
+async def bake_geometry(bake_id: Annotated[str, PathParam(pattern=r"^[0-9a-f]{32}$")], st: State,
+                        _: ViewAuth) -> ZoneGeometry:
+    """The zone geometry a bake baked: its mesh files in the blob store (the zone viewer's 3D view)."""
+    try:
+        row = await off_loop(st, st.farm.bake_row, bake_id)
+    except FarmError as e:
+        raise http_error(e) from None
+    files = [GeometryFile(path=f["path"], sha256=f["sha256"]) for f in json.loads(row.get("inputs") or "[]")
+             if isinstance(f, dict) and "path" in f and "sha256" in f]
+    ext = GEOMETRY_EXTENSIONS
+    return ZoneGeometry(bake_id=bake_id, zone=row["zone"], meshes=[f for f in files if f.path.lower().endswith(ext)],
+                        files=files)

@@ -7,6 +7,7 @@ generous and nothing is timed: the 2 s figure of docs/dashboard.md is a measurem
 from __future__ import annotations
 
 import asyncio
+import io
 import json
 import os
 import queue
@@ -87,7 +88,8 @@ class StreamReader:
                 return data
 
 
-def test_a_job_finishing_by_a_real_worker_appears_on_the_stream(start_farm, zone, worker, tmp_path):
+def test_a_job_finishing_by_a_real_worker_appears_on_the_stream(start_farm, zone, worker, tmp_path, monkeypatch):
+    monkeypatch.setenv("BAKEFARM_HISTORY_INTERVAL_S", "0.5")  # the farm's history: a sample every 0.5 s
     farm = start_farm(viewer_token=VIEWER_TOKEN)
     farm.app.state.events.heartbeat_s = 0.5
     reader = StreamReader(farm.url, VIEWER_TOKEN)
@@ -110,6 +112,7 @@ def test_a_job_finishing_by_a_real_worker_appears_on_the_stream(start_farm, zone
             assert "lease_id" not in done and "job" not in done  # internal ids stay inside
             reader.until(lambda e, d: e == "bake_done" and d["bake_id"] == bid, what="bake_done")
             assert wait_bake(farm.url, bid, timeout=120)["state"] == "done"
+            _check_history_preview_and_geometry(farm.url, bid, zone)
         finally:
             proc.terminate()
             proc.wait(timeout=60)
@@ -125,6 +128,38 @@ def test_a_job_finishing_by_a_real_worker_appears_on_the_stream(start_farm, zone
         reader.close()
     text = (tmp_path / "worker.log").read_text(errors="replace")
     assert VIEWER_TOKEN not in text
+
+
+def _check_history_preview_and_geometry(url: str, bid: str, zone: Path) -> None:
+    """The dashboard's other reads, on the bake the real worker just did."""
+    import hashlib
+
+    import numpy as np
+    from farmkit import wait_until
+    from PIL import Image
+
+    auth = {"Authorization": f"Bearer {VIEWER_TOKEN}"}
+    # the farm's last hour: the sampler counted the 4 jobs done (from the event hub's counters)
+    assert httpx.get(url + "/api/v1/farm/history", timeout=60).status_code == 401
+    hist = wait_until(lambda: (h := httpx.get(url + "/api/v1/farm/history", headers=auth, timeout=60).json())
+                      and sum(h["done"]) >= 4 and h, timeout=120, what="the 4 jobs in the history")
+    n = len(hist["t"])
+    assert n >= 2 and all(len(hist[k]) == n for k in ("queued", "leased", "workers_online", "done", "failed"))
+    assert hist["interval_s"] == 0.5 and hist["t"] == sorted(hist["t"]) and sum(hist["done"]) == 4
+    assert hist["queued"][-1] == 0 and hist["leased"][-1] == 0 and max(w or 0 for w in hist["workers_online"]) == 1
+    # each level's picture from the landed tiles: the 4 height tiles of level 0, all landed
+    r = httpx.get(f"{url}/api/v1/bakes/{bid}/levels/0/preview", headers=auth, timeout=60)
+    assert r.status_code == 200 and r.headers["content-type"] == "image/png", r.text
+    assert r.headers["x-bakefarm-jobs-landed"] == "4/4"
+    a = np.asarray(Image.open(io.BytesIO(r.content)).convert("RGBA"))
+    assert a.shape[0] == a.shape[1] >= 2 and (a[:, :, 3] == 255).all() and a[:, :, :3].std() > 0
+    assert httpx.get(f"{url}/api/v1/bakes/{bid}/levels/9/preview", headers=auth, timeout=60).status_code == 404
+    # the zone's geometry as the bake baked it, each file in the blob store
+    g = httpx.get(f"{url}/api/v1/bakes/{bid}/geometry", headers=auth, timeout=60).json()
+    assert g["zone"] == "plaza" and [m["path"] for m in g["meshes"]] == ["geometry/city.glb"], g
+    blob = httpx.get(f"{url}/api/v1/blobs/{g['meshes'][0]['sha256']}", headers=auth, timeout=60)
+    assert blob.status_code == 200 and hashlib.sha256(blob.content).hexdigest() == g["meshes"][0]["sha256"]
+    assert blob.content == (zone / "geometry" / "city.glb").read_bytes()
 
 
 def test_the_stream_needs_a_read_credential_and_never_the_registration_secret(start_farm):

@@ -9,7 +9,7 @@ from sqlalchemy.engine import Connection
 
 from ..states import AttemptOutcome, JobState, WorkerState
 from .base import FarmBase, _new_id, token_hash
-from .sql import J, W, _exec
+from .sql import BB, J, W, X, _exec
 
 __all__ = ["WorkerOps"]
 
@@ -86,10 +86,31 @@ class WorkerOps(FarmBase):
         with self.engine.connect() as conn:
             rows = [dict(r._mapping) for r in conn.execute(select(W).order_by(W.c.registered_at))]
             busy = dict(conn.execute(select(J.c.worker_id, J.c.name).where(J.c.state == JobState.LEASED)).all())
+            blocked, excluded = self._blocklists(conn)
         for r in rows:
+            r["blocklisted_bakes"] = blocked.get(r["id"], [])
+            r["excluded_jobs"] = excluded.get(r["id"], [])
             r.pop("token_hash", None)
             r["job_id"] = busy.get(r["id"])
             r["state"] = self.worker_state(r["signed_off"], r["last_seen"], r["job_id"] is not None, now)
             r["online"] = r["state"] in (WorkerState.ONLINE, WorkerState.BUSY)
         return rows
+
+    #: excluded jobs listed per worker (the ones still to bake; a long-lived farm has many more)
+    EXCLUDED_SHOWN = 50
+
+    def _blocklists(self, conn: Connection) -> tuple[dict[str, list[str]], dict[str, list[str]]]:
+        """What keeps each worker off work: the bakes it is blocklisted on (``bake_blocks``) and
+        the jobs still queued or leased that it may never get again (``job_exclusions``)."""
+        blocked: dict[str, list[str]] = {}
+        for wid, bid in conn.execute(select(BB.c.worker_id, BB.c.bake_id).order_by(BB.c.created_at)):
+            blocked.setdefault(wid, []).append(bid)
+        excluded: dict[str, list[str]] = {}
+        q = (select(X.c.worker_id, J.c.name).join(J, J.c.id == X.c.job_id)
+             .where(J.c.state.in_((JobState.QUEUED, JobState.LEASED))).order_by(J.c.id))
+        for wid, name in conn.execute(q):
+            lst = excluded.setdefault(wid, [])
+            if len(lst) < self.EXCLUDED_SHOWN:
+                lst.append(name)
+        return blocked, excluded
 

@@ -56,7 +56,8 @@ async def list_workers(st: State) -> list[WorkerPublic]:
     rows = await st.run(st.farm.list_workers)
     return [WorkerPublic(worker_id=r["id"], name=r["name"], hostname=r["hostname"], version=r["version"],
                          threads=r["threads"], registered_at=iso(r["registered_at"]), last_seen=iso(r["last_seen"]),
-                         state=r["state"], online=r["online"], signed_off=r["signed_off"], job_id=r["job_id"])
+                         state=r["state"], online=r["online"], signed_off=r["signed_off"], job_id=r["job_id"],
+                         blocklisted_bakes=r["blocklisted_bakes"], excluded_jobs=r["excluded_jobs"])
             for r in rows]
 
 
