@@ -73,3 +73,28 @@ def test_write_outputs_gives_the_pinned_textures_and_slices(tmp_path, product):
     write_outputs(zone, lighting, (product,), "preview", fixture_jobs(product), FIXTURE / "tiles", tmp_path)
     got = _digests(tmp_path)
     assert {k: got.get(k) for k in PINNED_SHA256[product]} == PINNED_SHA256[product]
+
+#: the matplotlib previews at 5ba8248: BAKEFARM_PREVIEWS=matplotlib (the benchmarks' baseline) keeps them
+PINNED_MATPLOTLIB_PREVIEWS = {
+    "irradiance": {
+        "previews/irradiance_contact.png": "f53dc3e2758d78a535a2767aaeeaea0c4d690ac05e35f2ed6b362e80ab100773",
+        "previews/irradiance_section.png": "40c2475e2f743a9b4d259426be113d41964d01a15f2708c20548df9f653b8b86",
+    },
+    "ao": {
+        "previews/ao_contact.png": "ea59cab61b87211188f0c94574b762d59705e517b10c4066c88501a283d630f2",
+        "previews/ao_section.png": "0a615138af8f5b382418059f0bd3c9a4a86571368bf4776b57cdf9e1b820648c",
+    },
+    "height": {
+        "previews/height_contact.png": "2e81f0b2368dd6f904afc71bc84a39bab973a2f200176f7a0f842484ecc1115f",
+    },
+}
+
+
+@pytest.mark.parametrize("product", ["irradiance", "ao", "height"])
+def test_the_matplotlib_renderer_still_draws_the_pinned_previews(tmp_path, monkeypatch, product):
+    monkeypatch.setenv("BAKEFARM_PREVIEWS", "matplotlib")
+    zone, lighting = fixture_zone()
+    write_outputs(zone, lighting, (product,), "preview", fixture_jobs(product), FIXTURE / "tiles", tmp_path)
+    got = _digests(tmp_path)
+    want = PINNED_MATPLOTLIB_PREVIEWS[product]
+    assert {k: got.get(k) for k in want} == want

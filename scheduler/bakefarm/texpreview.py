@@ -12,7 +12,10 @@
   fraction (A) is below 0.5 the point is inside geometry and shown grey.  It shows the
   continuity in height.
 
-matplotlib (Agg) with no time stamps in the PNGs, so the same texture gives the same bytes.
+Two renderers draw them: ``raster`` (the default: numpy and OpenImageIO through
+:mod:`bakefarm.raster`, tens of milliseconds for a 512 zone) and ``matplotlib`` (Agg, the first
+renderer: about a second a picture, kept as the benchmarks' baseline; ``BAKEFARM_PREVIEWS=matplotlib``).
+Either writes no time stamps, so the same texture gives the same bytes.
 """
 
 from __future__ import annotations
@@ -24,7 +27,17 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["contact_sheet", "cross_section", "write_texture_previews"]
+__all__ = ["RENDERERS", "renderer", "contact_sheet", "cross_section", "write_texture_previews"]
+
+RENDERERS = ("raster", "matplotlib")
+
+
+def renderer(name: str | None = None) -> str:
+    """The preview renderer: ``name``, else ``$BAKEFARM_PREVIEWS``, else ``raster``."""
+    name = name or os.environ.get("BAKEFARM_PREVIEWS") or "raster"
+    if name not in RENDERERS:
+        raise ValueError(f"BAKEFARM_PREVIEWS={name!r}: expected one of {', '.join(RENDERERS)}")
+    return name
 
 # inside geometry (filled): a colour the colour map lacks
 INVALID_RGBA = {"irradiance": (0.0, 0.85, 1.0, 1.0), "ao": (1.0, 0.0, 1.0, 1.0)}
@@ -66,8 +79,13 @@ def _log_norm(values: Sequence[np.ndarray]):
 
 
 def contact_sheet(product: str, levels: Sequence[np.ndarray], valid: Sequence[np.ndarray] | None,
-                  desc: Mapping[str, Any], out_path: Path | str, min_valid_fraction: float = 0.05) -> Path:
+                  desc: Mapping[str, Any], out_path: Path | str, min_valid_fraction: float = 0.05, *,
+                  render: str | None = None) -> Path:
     """One panel per level (values ``(s, s, C)``), common false-colour scale, invalid texels cyan."""
+    if renderer(render) == "raster":
+        from .texpreview_raster import raster_contact_sheet
+
+        return raster_contact_sheet(product, levels, valid, desc, Path(out_path), min_valid_fraction)
     plt = _plt()
     from matplotlib.colors import Normalize
     from matplotlib.patches import Patch
@@ -150,19 +168,27 @@ def _section_line(desc: Mapping[str, Any], height_map: np.ndarray | None):
     return (b["x0"], z), (b["x1"], z)
 
 
-def cross_section(texture_path: Path | str, out_path: Path | str, height_path: Path | str | None = None,
+def cross_section(texture_path, out_path: Path | str, height_path=None,
                   line: tuple[tuple[float, float], tuple[float, float]] | None = None,
-                  n_along: int = 640, n_up: int = 320) -> Path:
-    """Vertical section of the sampled texture along ``line`` ((x, z) to (x, z))."""
+                  n_along: int = 640, n_up: int = 320, *, render: str | None = None) -> Path:
+    """Vertical section of the sampled texture along ``line`` ((x, z) to (x, z)).  The texture
+    and the height map are paths or :class:`bakefarm.sampler.ZoneTexture` s already read."""
     from .sampler import ZoneTexture
 
-    plt = _plt()
-    tex = ZoneTexture.open(texture_path)
+    tex = texture_path if isinstance(texture_path, ZoneTexture) else ZoneTexture.open(texture_path)
     desc = tex.description
     hmap = None
-    if height_path is not None and Path(height_path).is_file():
+    if isinstance(height_path, ZoneTexture):
+        hmap = height_path.levels[0][..., 0]
+    elif height_path is not None and Path(height_path).is_file():
         hmap = ZoneTexture.open(height_path).levels[0][..., 0]
-    (xa, za), (xb, zb) = line or _section_line(desc, hmap)
+    line = line or _section_line(desc, hmap)
+    if renderer(render) == "raster":
+        from .texpreview_raster import raster_section
+
+        return raster_section(tex, hmap, line, Path(out_path))
+    plt = _plt()
+    (xa, za), (xb, zb) = line
     heights = tex.heights
     top = heights[-1] * 1.15 if heights[-1] > 0 else 10.0
     bottom = min(0.0, heights[0] - 1.0)
