@@ -3,6 +3,7 @@
 import { api, type Bake, type BakeDetail, type Job, why } from "../api/client";
 import { type FarmEvent, onFarmEvent } from "../api/events";
 import { debounce, errorBox, h, short, table, when } from "../dom";
+import { type Cell, COMPACT_ABOVE, canvasGrid, esc, type LevelGrid, listGrid } from "./jobgrid";
 
 export function bakeRow(b: Bake) {
   return [h("a", { href: `#/bakes/${b.bake_id}` }, short(b.bake_id)), b.zone, b.tod ?? "", b.product, b.quality,
@@ -31,27 +32,51 @@ export function bakesPage(main: HTMLElement): () => void {
 
 const EVENT_STATE: Record<string, string> = { leased: "leased", done: "done", result_identical: "done",
   requeued: "queued", released: "queued", failed: "failed" };
-const ESC: Record<string, string> = { "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" };
-const esc = (t: string) => t.replace(/[&<>"']/g, (c) => ESC[c]);
 const SHOWN_ATTEMPTS = 200;
-
-interface Cell { state: string; leases: number; worker: string; seconds: number | null }
-const LETTER: Record<string, string> = { queued: "q", leased: "L", done: "D", failed: "F", cancelled: "c" };
-// above this many jobs a cell is one letter (its details in its title): 10,000 cells lay out fast
-const COMPACT_ABOVE = 1500;
-let compact = false;
-// a cell's inner HTML, escaped: a 10,000-job grid is one innerHTML per level
-function cellHTML(j: Cell): string {
-  if (compact) return LETTER[j.state] ?? "?";
-  return `<b>${esc(j.state)}</b>${j.leases} att.<br>${j.worker ? esc(j.worker.slice(0, 6)) : "-"}` +
-    (j.seconds !== null ? ` ${j.seconds.toFixed(1)} s` : "");
-}
+const PREVIEW_EVERY_MS = 1000;  // a level's picture is fetched again at most once a second
 
 // Script time of the renders (read by web/bench/bench_dashboard.py).
 interface Perf { first: number | null; refetch: number[]; event: number[] }
 function perf(): Perf {
   const w = window as unknown as { __bakefarmPerf?: Perf };
   return (w.__bakefarmPerf ??= { first: null, refetch: [], event: [] });
+}
+/** "canvas" or "list" forces the grid kind (the benchmark's baseline, the browser test) */
+const forced = () => (window as unknown as { __bakefarmGrid?: string }).__bakefarmGrid;
+
+/** A level's picture as far as its jobs have landed (GET .../levels/{level}/preview), drawn on a canvas. */
+function levelPreview(bakeId: string, level: number) {
+  const canvas = h("canvas", { class: "level-preview", width: 1, height: 1, role: "img", "data-level-preview": level,
+    "aria-label": `level ${level} as far as its jobs have landed (not landed: transparent)` });
+  let shown = -1, want = 0, busy = false, timer = 0, last = 0;
+  async function kick(): Promise<void> {
+    if (want === shown || want === 0 || busy || timer) return;
+    const wait = last + PREVIEW_EVERY_MS - Date.now();
+    if (wait > 0) {
+      timer = window.setTimeout(() => { timer = 0; void kick(); }, wait);
+      return;
+    }
+    busy = true;
+    last = Date.now();
+    const done = want;
+    try {
+      const r = await api.GET("/api/v1/bakes/{bake_id}/levels/{level}/preview",
+        { params: { path: { bake_id: bakeId, level } }, parseAs: "blob" });
+      if (r.data) {
+        const bmp = await createImageBitmap(r.data as Blob);
+        canvas.width = bmp.width;
+        canvas.height = bmp.height;
+        canvas.getContext("2d")?.drawImage(bmp, 0, 0);
+        shown = done;
+        canvas.dataset.landed = r.response.headers.get("X-Bakefarm-Jobs-Landed") ?? "";
+      }
+    } finally {
+      busy = false;
+    }
+    void kick();
+  }
+  const load = (done: number) => { want = done; void kick(); };
+  return { el: canvas, load };
 }
 
 export function bakePage(main: HTMLElement, bakeId: string): () => void {
@@ -61,46 +86,53 @@ export function bakePage(main: HTMLElement, bakeId: string): () => void {
   const cancel = h("button", { type: "button", id: "cancel" }, "Cancel this bake");
   main.append(h("h1", {}, `Bake ${short(bakeId)}`), head, msg, h("h2", {}, "Jobs by level"), grids,
     h("h2", {}, "Live log"), log, h("h2", {}, "Attempts"), attempts);
-  const cells = new Map<string, HTMLElement>();
   const names = new Map<string, string>();  // worker id -> name
   let stopped = false;
   let bake: BakeDetail | null = null;
+  let levels: { level: number; grid: LevelGrid; preview: ReturnType<typeof levelPreview>; counter: HTMLElement }[] = [];
+  const cellState = new Map<string, Cell>();  // the last known cell of every job (the events patch it)
 
   const workerName = (id: string | null | undefined) => (id ? names.get(id) ?? id : "");
-  const cellOf = (j: Job): Cell => ({ state: j.state, leases: j.leases, worker: workerName(j.worker_id), seconds: j.seconds });
-  const keyOf = (j: Job) => `${j.state}|${j.leases}|${j.failures}|${j.worker_id}|${j.seconds}|${j.message}`;
   const titleOf = (j: Job) => `${j.job_id}: ${j.state}, ${j.leases} attempts, ${j.failures} failures` +
     (j.worker_id ? `, worker ${workerName(j.worker_id)}` : "") + (j.message ? `: ${j.message}` : "");
+  const cellOf = (j: Job): Cell => ({ job_id: j.job_id, state: j.state, leases: j.leases, worker: workerName(j.worker_id),
+    seconds: j.seconds, title: titleOf(j) });
+  const keyOf = (c: Cell) => `${c.state}|${c.leases}|${c.worker}|${c.seconds}|${c.title}`;
 
-  function job(j: Job) {
-    const li = cells.get(j.job_id);
-    if (!li) return;
-    const key = keyOf(j);
-    if (li.dataset.key === key) return;  // unchanged: no DOM work
-    li.dataset.key = key;
-    li.dataset.state = j.state;
-    li.title = titleOf(j);
-    li.innerHTML = cellHTML(cellOf(j));
+  function set(c: Cell) {
+    cellState.set(c.job_id, c);
+    for (const l of levels) if (l.grid.set(c)) return;
+  }
+
+  function counters() {
+    for (const l of levels) {
+      const n = l.grid.counts(), total = Object.values(n).reduce((a, b) => a + b, 0);
+      l.counter.textContent = `(${n.done ?? 0}/${total} done)`;
+      l.preview.load(n.done ?? 0);
+    }
   }
 
   function drawGrids(d: BakeDetail) {
-    const levels = new Map<number, Job[]>();
-    for (const j of d.jobs_detail) (levels.get(j.level) ?? levels.set(j.level, []).get(j.level)!).push(j);
+    const byLevel = new Map<number, Cell[]>();
+    for (const j of d.jobs_detail) {
+      const c = cellOf(j);
+      cellState.set(j.job_id, c);
+      (byLevel.get(j.level) ?? byLevel.set(j.level, []).get(j.level)!).push(c);
+    }
+    const kind = forced() ?? (d.jobs_detail.length > COMPACT_ABOVE ? "canvas" : "list");
     const parts: HTMLElement[] = [];
-    cells.clear();
-    compact = d.jobs_detail.length > COMPACT_ABOVE;
-    for (const [level, jobs] of [...levels.entries()].sort((a, b) => a[0] - b[0])) {
-      const cols = Math.max(1, Math.round(Math.sqrt(jobs.length)));
-      const ol = h("ol", { class: compact ? "grid compact" : "grid", "aria-label": `level ${level}: ${jobs.length} jobs` });
-      ol.style.gridTemplateColumns = compact ? `repeat(${cols}, 12px)` : `repeat(${cols}, minmax(5.5em, 1fr))`;
-      ol.innerHTML = jobs.map((j) => `<li data-job="${esc(j.job_id)}" data-state="${esc(j.state)}" ` +
-        `data-key="${esc(keyOf(j))}" title="${esc(titleOf(j))}">${cellHTML(cellOf(j))}</li>`).join("");
-      for (const li of ol.children) cells.set((li as HTMLElement).dataset.job!, li as HTMLElement);
-      const doneN = jobs.filter((j) => j.state === "done").length;
-      parts.push(h("section", { "aria-label": `level ${level}` }, h("h3", {}, `Level ${level} `,
-        h("span", { class: "muted", "data-level-done": level }, `(${doneN}/${jobs.length} done)`)), ol));
+    levels = [];
+    for (const [level, cells] of [...byLevel.entries()].sort((a, b) => a[0] - b[0])) {
+      const grid = kind === "canvas" ? canvasGrid(level, cells) : listGrid(level, cells, keyOf);
+      const preview = levelPreview(bakeId, level);
+      const counter = h("span", { class: "muted", "data-level-done": level });
+      levels.push({ level, grid, preview, counter });
+      parts.push(h("section", { "aria-label": `level ${level}`, class: "level" }, h("h3", {}, `Level ${level} `, counter),
+        h("div", { class: "level-row" }, grid.el,
+          h("figure", { class: "level-figure" }, preview.el, h("figcaption", {}, `level ${level} as its jobs land`)))));
     }
     grids.replaceChildren(...parts);
+    counters();
   }
 
   async function refresh() {
@@ -119,24 +151,19 @@ export function bakePage(main: HTMLElement, bakeId: string): () => void {
       ["queued", "running"].includes(data.state) ? cancel : "");
     if (first) drawGrids(data);
     else {
-      for (const j of data.jobs_detail) job(j);
-      const byLevel = new Map<number, [number, number]>();
-      for (const j of data.jobs_detail) {
-        const c = byLevel.get(j.level) ?? byLevel.set(j.level, [0, 0]).get(j.level)!;
-        c[1]++;
-        if (j.state === "done") c[0]++;
-      }
-      for (const el of grids.querySelectorAll<HTMLElement>("[data-level-done]")) {
-        const [d, n] = byLevel.get(Number(el.dataset.levelDone)) ?? [0, 0];
-        el.textContent = `(${d}/${n} done)`;
-      }
+      for (const j of data.jobs_detail) set(cellOf(j));
+      counters();
     }
     const shown = data.attempts.slice(-SHOWN_ATTEMPTS).reverse();
-    attempts.replaceChildren(table(shown.length < data.attempts.length
-      ? `the ${shown.length} most recent of ${data.attempts.length} attempts` : `${data.attempts.length} attempts, newest first`,
-    ["job", "worker", "started", "ended", "outcome", "message"],
-    shown.map((a) => [a.job_id, names.get(a.worker_id) ?? short(a.worker_id), when(a.started_at), when(a.ended_at),
-      a.outcome ?? "running", a.message])));
+    // one innerHTML for the attempts too (200 rows)
+    const tbl = h("table");
+    tbl.innerHTML = `<caption>${esc(shown.length < data.attempts.length
+      ? `the ${shown.length} most recent of ${data.attempts.length} attempts` : `${data.attempts.length} attempts, newest first`)}</caption>` +
+      "<thead><tr>" + ["job", "worker", "started", "ended", "outcome", "message"].map((c) => `<th scope="col">${c}</th>`).join("") +
+      "</tr></thead><tbody>" + shown.map((a) => "<tr>" + [a.job_id, names.get(a.worker_id) ?? short(a.worker_id), when(a.started_at),
+      when(a.ended_at), a.outcome ?? "running", a.message].map((c) => `<td>${esc(String(c))}</td>`).join("") + "</tr>").join("") +
+      "</tbody>";
+    attempts.replaceChildren(tbl);
     const ms = performance.now() - t0;
     if (first) {
       perf().first = ms;
@@ -154,20 +181,20 @@ export function bakePage(main: HTMLElement, bakeId: string): () => void {
   });
 
   let later = debounce(() => void refresh(), 300);
+  let countLater = 0;
   const latencies: number[] = ((window as unknown as { __bakefarmLatencies: number[] }).__bakefarmLatencies ??= []);
   const off = onFarmEvent((e: FarmEvent) => {
     if (e.bake_id !== bakeId) return;
     const t0 = performance.now();
-    const li = e.job_id ? cells.get(e.job_id) : undefined;
+    const was = e.job_id ? cellState.get(e.job_id) : undefined;
     const st = EVENT_STATE[e.kind];
-    if (li && st) {  // at once, from the event; the refetch fills in attempts and duration
-      const leases = Number(/(\d+) att\./.exec(li.textContent ?? "")?.[1] ?? 0) + (e.kind === "leased" ? 1 : 0);
-      if (compact) li.title = `${e.job_id}: ${st}${e.worker_id ? `, worker ${workerName(e.worker_id)}` : ""}`;
-      li.dataset.state = st;
-      li.dataset.key = "";
-      li.innerHTML = cellHTML({ state: st, leases, worker: workerName(e.worker_id),
-        seconds: typeof e.seconds === "number" ? e.seconds : null });
+    if (was && st) {  // at once, from the event; the refetch fills in attempts and duration
+      const worker = workerName(e.worker_id);
+      set({ job_id: was.job_id, state: st, leases: was.leases + (e.kind === "leased" ? 1 : 0), worker,
+        seconds: typeof e.seconds === "number" ? e.seconds : null,
+        title: `${was.job_id}: ${st}${worker ? `, worker ${worker}` : ""}` });
       if (e.kind === "done") latencies.push(Date.now() - Date.parse(e.ts));
+      if (!countLater) countLater = window.setTimeout(() => { countLater = 0; counters(); }, 250);
     }
     log.prepend(h("li", {}, `${e.ts.slice(11, 23)} ${e.kind}${e.job_id ? ` ${e.job_id}` : ""}` +
       (e.worker_id ? ` by ${names.get(e.worker_id) ?? short(e.worker_id)}` : "") + (e.message ? `: ${e.message}` : "")));
