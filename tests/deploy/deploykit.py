@@ -32,7 +32,9 @@ def tool(name: str) -> str:
     return found
 
 
-def run(args: list[str], cwd: Path = REPO, timeout: float = 120, env: dict | None = None) -> subprocess.CompletedProcess:
+def run(
+    args: list[str], cwd: Path = REPO, timeout: float = 120, env: dict | None = None
+) -> subprocess.CompletedProcess:
     return subprocess.run(args, cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env)
 
 
@@ -44,8 +46,12 @@ def settings_read_by_code() -> set[str]:
     from bakefarm_service.settings import Settings
 
     names = {f"BAKEFARM_{field.upper()}" for field in Settings.model_fields}
-    sources = [*(REPO / "scheduler/bakefarm").rglob("*.py"), *(REPO / "services/bakefarm_service").rglob("*.py"),
-               *(REPO / "baker-worker/src").rglob("*.cpp"), *DEPLOY.rglob("*.sh")]
+    sources = [
+        *(REPO / "scheduler/bakefarm").rglob("*.py"),
+        *(REPO / "services/bakefarm_service").rglob("*.py"),
+        *(REPO / "baker-worker/src").rglob("*.cpp"),
+        *DEPLOY.rglob("*.sh"),
+    ]
     spelled = re.compile(r"BAKEFARM_[A-Z0-9_]+")
     for path in sources:
         names.update(spelled.findall(path.read_text(errors="replace")))

@@ -69,8 +69,10 @@ def test_services_and_their_health_checks(resolved):
     assert services["worker"]["deploy"]["replicas"] == 2  # BAKEFARM_WORKERS of the example env
     # the scheduler's real readiness endpoint; workers wait for it, it waits for its database and store
     assert "/api/v1/health" in " ".join(services["scheduler"]["healthcheck"]["test"])
-    assert services["scheduler"]["depends_on"] == {"postgres": {"condition": "service_healthy"},
-                                                  "s3": {"condition": "service_healthy"}}
+    assert services["scheduler"]["depends_on"] == {
+        "postgres": {"condition": "service_healthy"},
+        "s3": {"condition": "service_healthy"},
+    }
     assert services["worker"]["depends_on"] == {"scheduler": {"condition": "service_healthy"}}
     assert "/api/v1/health" in " ".join(services["worker"]["healthcheck"]["test"])
     for name in ("scheduler", "worker"):

@@ -41,7 +41,7 @@ def rule_violations(text: str) -> list[str]:
         name, _, tag = image.rpartition(":") if ":" in image else (image, "", "")
         if "@sha256:" not in image and (not tag or tag == "latest" or not re.search(r"\d", tag)):
             problems.append(f"FROM {image}: not pinned to a version tag")
-    final = ins[stages[-1]:] if stages else ins
+    final = ins[stages[-1] :] if stages else ins
     users = [args for op, args in final if op == "USER"]
     if not users or users[-1].split(":")[0] in ("root", "0"):
         problems.append("the runtime stage does not switch to a non-root USER")
