@@ -1,17 +1,65 @@
-// The zone viewer's 3D view (three.js, loaded only when asked for): the zone's highest geometry
-// (its height map product) as a terrain coloured by the baked light just above it, and the probe
-// as a sphere that can be dragged over it (or clicked to): the probe fields and value follow.
+// The zone viewer's 3D view (three.js, loaded only when asked for): the zone's own meshes (the
+// glTF / GLB / OBJ files the bake baked, from the blob store: GET /api/v1/bakes/{id}/geometry),
+// each vertex coloured by the baked light just above it, a horizontal plane at the probe's
+// height showing the map as drawn (the light and its overlays), and the probe as a sphere to
+// drag over the meshes (or click onto them): the probe fields and value follow.
 import * as THREE from "three";
 import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
-import { type Texture, sampleUVL } from "../sampler";
+import { GLTFLoader } from "three/examples/jsm/loaders/GLTFLoader.js";
+import { OBJLoader } from "three/examples/jsm/loaders/OBJLoader.js";
+import { api, token } from "../api/client";
+import type { Texture } from "../sampler";
 
 export interface View3D {
   setProbe(x: number, y: number, z: number): void;
+  /** the map as drawn (light and overlays) on the plane at height y */
+  setPlane(map: HTMLCanvasElement, y: number, opacity: number): void;
   dispose(): void;
 }
 
-export function mount3d(el: HTMLElement, t: Texture, height: Texture | null, colourAt: (x: number, y: number, z: number) => number[],
-  onPick: (x: number, z: number) => void): View3D {
+export interface ZoneFile { path: string; sha256: string }
+
+const dirOf = (p: string) => (p.includes("/") ? p.slice(0, p.lastIndexOf("/") + 1) : "");
+
+function normalise(path: string): string {
+  const out: string[] = [];
+  for (const part of path.split("/")) {
+    if (part === "..") out.pop();
+    else if (part && part !== ".") out.push(part);
+  }
+  return out.join("/");
+}
+
+/** The zone's meshes: each file from the blob store with the generated client; a glTF's
+ *  buffers and images resolve against the bake's other inputs (their blobs, same header). */
+export async function loadMeshes(meshes: ZoneFile[], files: ZoneFile[]): Promise<THREE.Object3D[]> {
+  const byPath = new Map(files.map((f) => [f.path, f.sha256]));
+  const out: THREE.Object3D[] = [];
+  for (const m of meshes) {
+    const r = await api.GET("/api/v1/blobs/{sha256}", { params: { path: { sha256: m.sha256 } }, parseAs: "arrayBuffer" });
+    if (!r.data) throw new Error(`${m.path}: HTTP ${r.response.status}`);
+    const buf = r.data as ArrayBuffer;
+    if (m.path.toLowerCase().endsWith(".obj")) {
+      out.push(new OBJLoader().parse(new TextDecoder().decode(buf)));
+      continue;
+    }
+    const manager = new THREE.LoadingManager();
+    const base = `${window.location.origin}/zone/`;
+    manager.setURLModifier((url) => {  // a relative resource of the glTF -> its blob
+      if (!url.startsWith(base)) return url;
+      const sha = byPath.get(normalise(decodeURIComponent(url.slice(base.length))));
+      return sha ? `${window.location.origin}/api/v1/blobs/${sha}` : url;
+    });
+    const loader = new GLTFLoader(manager);
+    loader.setRequestHeader({ Authorization: `Bearer ${token.get()}` });
+    const gltf = await loader.parseAsync(buf, base + dirOf(m.path));
+    out.push(gltf.scene);
+  }
+  return out;
+}
+
+export function mount3d(el: HTMLElement, t: Texture, meshes: THREE.Object3D[],
+  colourAt: (x: number, y: number, z: number) => number[], onPick: (x: number, z: number) => void): View3D {
   const { x0, z0, x1, z1 } = t.bounds;
   const size = Math.max(x1 - x0, z1 - z0), cx = (x0 + x1) / 2, cz = (z0 + z1) / 2;
   const width = Math.min(640, Math.max(280, el.clientWidth || 640)), heightPx = Math.round(width * 0.62);
@@ -20,7 +68,7 @@ export function mount3d(el: HTMLElement, t: Texture, height: Texture | null, col
   renderer.setClearColor(0xf4f6f8);
   const canvas = renderer.domElement;
   canvas.setAttribute("role", "img");
-  canvas.setAttribute("aria-label", "3D view of the zone's highest geometry coloured by the baked light; drag the red probe or click the ground to move it, drag elsewhere to turn the view");
+  canvas.setAttribute("aria-label", "3D view of the zone's meshes coloured by the baked light, with the map at the probe's height as a plane; drag the red probe over the meshes or click them to move it, drag elsewhere to turn the view");
   el.replaceChildren(canvas);
 
   const scene = new THREE.Scene();
@@ -29,33 +77,48 @@ export function mount3d(el: HTMLElement, t: Texture, height: Texture | null, col
   const controls = new OrbitControls(camera, canvas);
   controls.target.set(cx, 0, cz);
 
-  // terrain: the height map (highest geometry per texel; 0 where it has none), at most 128 cells a side
-  const n = Math.max(2, Math.min(128, height ? height.levels[0].size : 64));
-  const ground = (x: number, z: number) => (height ? sampleUVL(height, (x - x0) / (x1 - x0), (z - z0) / (z1 - z0), 0)[0] : 0);
-  const pos = new Float32Array((n + 1) * (n + 1) * 3), col = new Float32Array((n + 1) * (n + 1) * 3);
-  for (let j = 0; j <= n; j++) for (let i = 0; i <= n; i++) {
-    const x = x0 + (i / n) * (x1 - x0), z = z0 + (j / n) * (z1 - z0), y = ground(x, z);
-    const k = (j * (n + 1) + i) * 3;
-    pos.set([x, y, z], k);
-    const c = colourAt(x, y + 0.05, z);
-    col.set([c[0] / 255, c[1] / 255, c[2] / 255], k);
-  }
-  const index: number[] = [];
-  for (let j = 0; j < n; j++) for (let i = 0; i < n; i++) {
-    const a = j * (n + 1) + i, b = a + 1, c = a + n + 1, d = c + 1;
-    index.push(a, c, b, b, c, d);
-  }
-  const geom = new THREE.BufferGeometry();
-  geom.setAttribute("position", new THREE.BufferAttribute(pos, 3));
-  geom.setAttribute("color", new THREE.BufferAttribute(col, 3));
-  geom.setIndex(index);
-  geom.computeVertexNormals();
-  // the baked light as the colour, shaded by a fixed light from the south-west so the shapes read
-  const terrain = new THREE.Mesh(geom, new THREE.MeshLambertMaterial({ vertexColors: true, side: THREE.DoubleSide }));
-  scene.add(terrain, new THREE.AmbientLight(0xffffff, 0.55));
-  const sun = new THREE.DirectionalLight(0xffffff, 0.9);
+  // the meshes, each vertex coloured by the light just above it (the baked light on the geometry)
+  const world = new THREE.Group();
+  const geoms: THREE.BufferGeometry[] = [];
+  let vertices = 0;
+  for (const m of meshes) world.add(m);
+  world.updateMatrixWorld(true);
+  const v = new THREE.Vector3();
+  world.traverse((o) => {
+    const mesh = o as THREE.Mesh;
+    if (!mesh.isMesh) return;
+    const g = mesh.geometry as THREE.BufferGeometry;
+    const pos = g.getAttribute("position");
+    if (!pos) return;
+    const col = new Float32Array(pos.count * 3);
+    for (let i = 0; i < pos.count; i++) {
+      v.fromBufferAttribute(pos, i).applyMatrix4(mesh.matrixWorld);
+      const c = colourAt(v.x, v.y + 0.05, v.z);
+      col.set([c[0] / 255, c[1] / 255, c[2] / 255], i * 3);
+    }
+    vertices += pos.count;
+    g.setAttribute("color", new THREE.BufferAttribute(col, 3));
+    if (!g.getAttribute("normal")) g.computeVertexNormals();
+    mesh.material = new THREE.MeshLambertMaterial({ vertexColors: true, side: THREE.DoubleSide });
+    geoms.push(g);
+  });
+  el.dataset.meshes = String(meshes.length);
+  el.dataset.vertices = String(vertices);
+  scene.add(world, new THREE.AmbientLight(0xffffff, 0.55));
+  const sun = new THREE.DirectionalLight(0xffffff, 0.9);  // a fixed light from the south-west: shapes read
   sun.position.set(cx - size, size * 1.5, cz + size * 0.5);
   scene.add(sun);
+  // the map plane (u along x, v along z: row 0 of the map at z0)
+  const planeTex = new THREE.CanvasTexture(document.createElement("canvas"));
+  planeTex.colorSpace = THREE.SRGBColorSpace;
+  planeTex.magFilter = THREE.NearestFilter;
+  const planeMat = new THREE.MeshBasicMaterial({ map: planeTex, transparent: true, opacity: 0.6, side: THREE.DoubleSide,
+    depthWrite: false });
+  const planeGeom = new THREE.PlaneGeometry(x1 - x0, z1 - z0);
+  planeGeom.rotateX(-Math.PI / 2);  // facing +y; the canvas's top row (the map's row 0) at z0, its left at x0
+  const plane = new THREE.Mesh(planeGeom, planeMat);
+  plane.position.set(cx, 0, cz);
+  scene.add(plane);
   const probe = new THREE.Mesh(new THREE.SphereGeometry(size / 70, 16, 12), new THREE.MeshBasicMaterial({ color: 0xd00000 }));
   scene.add(probe);
 
@@ -66,16 +129,17 @@ export function mount3d(el: HTMLElement, t: Texture, height: Texture | null, col
   controls.addEventListener("change", render);
 
   const ray = new THREE.Raycaster(), ndc = new THREE.Vector2();
-  const hit = (e: PointerEvent, what: THREE.Object3D) => {
+  const hit = (e: PointerEvent, what: THREE.Object3D[]) => {
     const r = canvas.getBoundingClientRect();
     ndc.set(((e.clientX - r.left) / r.width) * 2 - 1, -((e.clientY - r.top) / r.height) * 2 + 1);
     ray.setFromCamera(ndc, camera);
-    return ray.intersectObject(what, false)[0] ?? null;
+    return ray.intersectObjects(what, true)[0] ?? null;
   };
+  const ground = [world, plane];  // where a drag may put the probe: the meshes, else the plane
   let dragging = false, down: { x: number; y: number } | null = null;
   canvas.addEventListener("pointerdown", (e) => {
     down = { x: e.clientX, y: e.clientY };
-    if (hit(e, probe)) {
+    if (hit(e, [probe])) {
       dragging = true;
       controls.enabled = false;
       canvas.setPointerCapture(e.pointerId);
@@ -83,13 +147,13 @@ export function mount3d(el: HTMLElement, t: Texture, height: Texture | null, col
   });
   canvas.addEventListener("pointermove", (e) => {
     if (!dragging) return;
-    const h = hit(e, terrain);
+    const h = hit(e, ground);
     if (h) onPick(h.point.x, h.point.z);
   });
   canvas.addEventListener("pointerup", (e) => {
     const click = down && Math.hypot(e.clientX - down.x, e.clientY - down.y) < 4;
     if (dragging || click) {
-      const h = hit(e, terrain);
+      const h = hit(e, ground);
       if (h) onPick(h.point.x, h.point.z);
     }
     dragging = false;
@@ -103,9 +167,19 @@ export function mount3d(el: HTMLElement, t: Texture, height: Texture | null, col
       el.dataset.probe = `${x.toFixed(3)} ${y.toFixed(3)} ${z.toFixed(3)}`;
       render();
     },
+    setPlane(map, y, opacity) {
+      planeTex.image = map;
+      planeTex.needsUpdate = true;
+      planeMat.opacity = opacity;
+      plane.visible = opacity > 0;
+      plane.position.y = y;
+      render();
+    },
     dispose() {
       controls.dispose();
-      geom.dispose();
+      for (const g of geoms) g.dispose();
+      planeGeom.dispose();
+      planeTex.dispose();
       renderer.dispose();
     },
   };

@@ -55,6 +55,17 @@ export function viewerPage(main: HTMLElement, bakeId: string): () => void {
       ...[...byKey.values()].map((b) => h("li", {}, b.bake_id === bakeId
         ? h("span", { "aria-current": "page" }, h("b", {}, `${b.product}${b.tod ? ` ${b.tod}` : ""}`))
         : h("a", { href: `#/viewer/${b.bake_id}` }, `${b.product}${b.tod ? ` ${b.tod}` : ""}`)))));
+    // the zone's other products as overlays over the map, each with its opacity
+    const overlays = [...byKey.values()].filter((b) => b.bake_id !== bakeId).map((b) => {
+      const name = `${b.product}${b.tod ? ` ${b.tod}` : ""}`, id = `${b.product}${b.tod ? `-${b.tod}` : ""}`;
+      const c = h("canvas", { width: PX, height: PX, class: "overlay", "data-overlay": id, "aria-hidden": "true" });
+      const on = h("input", { type: "checkbox", id: `overlay-${id}` });
+      const alpha = h("input", { type: "range", id: `overlay-${id}-opacity`, min: 0, max: 1, step: 0.05, value: 0.5 });
+      return { b, name, id, canvas: c, on, alpha, tex: null as Texture | null, tone: null as ((v: number[]) => number[] | null) | null };
+    });
+    const overlayBox = h("fieldset", { class: "overlays" }, h("legend", {}, "Overlays over the map (and the 3D view's plane)"),
+      ...(overlays.length ? overlays.map((o) => h("p", {}, o.on, " ", h("label", { for: o.on.id }, o.name), " ",
+        h("label", { for: o.alpha.id }, "opacity "), o.alpha)) : [h("p", { class: "muted" }, "no other product of this zone is baked")]));
     const compareWith = sameZone.filter((b) => b.product === data.product && b.tod === data.tod && b.bake_id !== bakeId);
     const compare = h("select", { id: "compare" }, h("option", { value: "" }, "nothing"),
       ...compareWith.map((b) => h("option", { value: b.bake_id }, `${short(b.bake_id)} ${b.source} ${b.submitted_by ?? short(b.source_ref, 10)} ${when(b.finished_at)}`)));
@@ -82,11 +93,75 @@ export function viewerPage(main: HTMLElement, bakeId: string): () => void {
         const v = value((i + 0.5) / c.width, (j + 0.5) / c.height);
         const o = (j * c.width + i) * 4;
         if (v) for (let k = 0; k < 3; k++) img.data[o + k] = v[k];
-        img.data[o + 3] = 255;
+        img.data[o + 3] = v && v.length > 3 ? v[3] : 255;
       }
       ctx.putImageData(img, 0, 0);
     }
     const rgb = (v: number[]) => colour.map((c) => tone(v[c]));
+
+    /** How an overlay product is drawn: irradiance by its brightest texel, AO grey, height
+     *  from its lowest to its highest hit (no hit: transparent). */
+    function toneOf(o: Texture, product: string): (v: number[]) => number[] | null {
+      const l = o.levels[0], n = o.channels.length;
+      if (product === "height") {
+        let lo = Infinity, hi = -Infinity;
+        for (let i = 0; i < l.size * l.size; i++) {
+          const v = l.texels[i * n];
+          if (v > -5000) { lo = Math.min(lo, v); hi = Math.max(hi, v); }
+        }
+        return (v) => {
+          if (!(v[0] > -5000)) return [0, 0, 0, 0];
+          const g = Math.round(255 * (hi > lo ? 0.1 + 0.9 * (v[0] - lo) / (hi - lo) : 1));
+          return [g, g, g, 255];
+        };
+      }
+      if (product === "ao") return (v) => { const g = Math.round(255 * Math.min(1, Math.max(0, v[0]))); return [g, g, g, 255]; };
+      let mx = 0;
+      for (let i = 0; i < l.size * l.size; i++) for (let c = 0; c < Math.min(3, n); c++) mx = Math.max(mx, l.texels[i * n + c]);
+      mx = mx || 1;
+      return (v) => [0, 1, 2].map((c) => Math.round(255 * Math.pow(Math.min(1, Math.max(0, (v[Math.min(c, n - 1)]) / mx)), 1 / 2.2)));
+    }
+    function drawOverlays() {
+      for (const o of overlays) {
+        o.canvas.style.opacity = o.alpha.value;
+        o.canvas.hidden = !o.on.checked || !o.tex;
+        if (!o.on.checked || !o.tex || !o.tone) continue;
+        const ot = o.tex, tone = o.tone, lo = lodOf(ot, Number(y.value));
+        picture(o.canvas, (u, v) => tone(sampleUVL(ot, u, v, lo)));
+        o.canvas.dataset.drawn = y.value;
+      }
+      if (view3d) {  // the plane: the map and its overlays as they are drawn
+        const c = document.createElement("canvas");
+        c.width = PX;
+        c.height = PX;
+        const ctx = c.getContext("2d");
+        if (ctx) {
+          ctx.drawImage(canvas, 0, 0);
+          for (const o of overlays) if (o.on.checked && o.tex) {
+            ctx.globalAlpha = Number(o.alpha.value);
+            ctx.drawImage(o.canvas, 0, 0);
+          }
+        }
+        view3d.setPlane(c, Number(y.value), Number(planeAlpha.value));
+      }
+    }
+    for (const o of overlays) {
+      o.on.addEventListener("change", async () => {
+        if (o.on.checked && !o.tex) {
+          const r = await loadTexture(o.b.bake_id);
+          if (!r.t) {
+            o.on.checked = false;
+            overlayBox.append(errorBox(`${o.name}: ${r.error}`));
+            return;
+          }
+          o.tex = r.t;
+          o.tone = toneOf(r.t, o.b.product);
+        }
+        drawOverlays();
+      });
+      o.alpha.addEventListener("input", drawOverlays);
+    }
+    const planeAlpha = h("input", { type: "range", id: "plane-opacity", min: 0, max: 1, step: 0.05, value: 0.6 });
 
     function draw() {
       const lod = lodOf(t, Number(y.value));
@@ -113,6 +188,7 @@ export function viewerPage(main: HTMLElement, bakeId: string): () => void {
         });
       }
       drawSection();
+      drawOverlays();
     }
     function drawSection() {
       const [ax, az, bx, bz] = la.map((e) => Number(e.value));
@@ -121,7 +197,7 @@ export function viewerPage(main: HTMLElement, bakeId: string): () => void {
         return rgb(sample(t, ax + s * (bx - ax), yy, az + s * (bz - az)).value);
       });
     }
-    let view3d: { setProbe(x: number, y: number, z: number): void; dispose(): void } | null = null;
+    let view3d: import("./view3d").View3D | null = null;
     function probe() {
       const p = [Number(px.value), Number(py.value), Number(pz.value)] as const;
       view3d?.setProbe(...p);
@@ -174,13 +250,14 @@ export function viewerPage(main: HTMLElement, bakeId: string): () => void {
     const show3d = h("button", { type: "button", id: "show3d" }, "Show the 3D view");
     show3d.addEventListener("click", async () => {
       show3d.disabled = true;
-      box3d.replaceChildren(h("p", { class: "muted" }, "loading three.js and the height map"));
-      const hb = byKey.get("height|null");
-      const hm = hb ? (hb.bake_id === bakeId ? { t } : await loadTexture(hb.bake_id)) : null;
-      const { mount3d } = await import("./view3d");
+      box3d.replaceChildren(h("p", { class: "muted" }, "loading three.js and the zone's meshes"));
+      const [{ mount3d, loadMeshes }, g] = await Promise.all([import("./view3d"),
+        api.GET("/api/v1/bakes/{bake_id}/geometry", { params: { path: { bake_id: bakeId } } })]);
       if (stopped) return;
       try {
-        view3d = mount3d(box3d, t, hm?.t ?? null, (x, yy, z) => rgb(sample(t, x, yy, z).value), (x, z) => {
+        if (!g.data) throw new Error(`the geometry: ${why(g.error, g.response.status)}`);
+        const meshes = await loadMeshes(g.data.meshes, g.data.files);
+        view3d = mount3d(box3d, t, meshes, (x, yy, z) => rgb(sample(t, x, yy, z).value), (x, z) => {
           px.value = x.toFixed(3);
           pz.value = z.toFixed(3);
           probe();
@@ -192,9 +269,12 @@ export function viewerPage(main: HTMLElement, bakeId: string): () => void {
       const v = view3d;
       disposeView = () => v.dispose();
       show3d.remove();
-      if (!hm?.t) box3d.append(h("p", { class: "muted" }, "no height map of this zone is baked: the ground is drawn flat"));
+      box3d.append(h("p", {}, h("label", { for: "plane-opacity" }, "the map's plane at the probe height, opacity "), planeAlpha),
+        h("p", { class: "muted" }, `${g.data.meshes.map((m) => m.path).join(", ")}: ${box3d.dataset.vertices} vertices`));
+      drawOverlays();
       probe();
     });
+    planeAlpha.addEventListener("input", drawOverlays);
     const label = (id: string, text: string) => h("label", { for: id }, text);
     status.replaceChildren(
       h("p", {}, `${data.zone} ${data.product}${data.tod ? ` (${data.tod})` : ""}: x ${x0}..${x1} m, z ${z0}..${z1} m, `,
@@ -202,8 +282,10 @@ export function viewerPage(main: HTMLElement, bakeId: string): () => void {
       h("h2", {}, "Layers"), layers,
       h("h2", {}, "The light at a height"),
       h("p", {}, label("height", "Height y (m) "), y, " ", label("height-number", "or type it "), yNum, " ", lodOut),
+      overlayBox,
       h("div", { class: "figures" },
-        h("figure", {}, canvas, h("figcaption", {}, "x east to the right, z south down (north up); click: probe, drag: section line")),
+        h("figure", {}, h("div", { class: "stack" }, canvas, ...overlays.map((o) => o.canvas)),
+          h("figcaption", {}, "x east to the right, z south down (north up); click: probe, drag: section line")),
         compareBox),
       h("p", {}, label("compare", "Compare with another bake of this zone and product "), compare),
       h("form", { class: "probe", onsubmit: (e: Event) => { e.preventDefault(); probe(); } },
