@@ -16,7 +16,7 @@ import os
 import shutil
 import subprocess
 import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,6 +25,7 @@ from . import __version__
 from .estimators import quality_settings
 from .plan import PRODUCTS, group_jobs, parse_products, plan_jobs, write_jobs
 from .slices import (
+    FillResult,
     LevelImage,
     SliceError,
     fill_level,
@@ -34,6 +35,7 @@ from .slices import (
     write_preview_png,
     write_slice_exr,
 )
+from .texture import TextureError, assemble, slice_set
 from .zones import Lighting, content_hash, load_lighting, load_zone, sha256_file
 
 __all__ = [
@@ -67,6 +69,23 @@ class WorkerError(BakeError):
     @property
     def bad_input(self) -> bool:
         return self.returncode == 2
+
+
+@dataclass
+class PreparedLevel:
+    """A level stitched and filled before :func:`write_outputs` (the farm does it as the level's
+    last tile lands), with the slice and preview it wrote (None: not written yet)."""
+
+    image: LevelImage
+    fill: FillResult
+    slice_path: Path | None = None
+    preview_path: Path | None = None
+
+
+def _reread_slices() -> bool:
+    """``BAKEFARM_ASSEMBLY=reference``: the textures from the slice files read back, as before
+    issue 14 (the benchmarks' baseline; the bytes are the same)."""
+    return os.environ.get("BAKEFARM_ASSEMBLY") == "reference"
 
 
 @dataclass
@@ -295,10 +314,14 @@ def manifest_fields(zone, lighting: Lighting | None, products: Sequence[str], qu
 
 
 def write_outputs(zone, lighting: Lighting | None, products: Sequence[str], quality: str,
-                  jobs: list[dict], tiles_dir: Path, out: Path) -> BakeResult:
+                  jobs: list[dict], tiles_dir: Path, out: Path, *,
+                  prepared: Mapping[tuple[str, int], PreparedLevel] | None = None) -> BakeResult:
     """Stitch and fill the tiles ``tiles_dir/<job_id>.exr`` of ``jobs`` into ``out``: slices,
     previews and manifest.json.  The local bake and the farm (which fetches the tiles from
-    its blob store) both end here, so the same tiles give the same bytes."""
+    its blob store) both end here, so the same tiles give the same bytes.  ``prepared`` holds
+    levels the farm stitched and filled (and whose slice and preview it wrote into ``out``)
+    while the bake ran (bakefarm.farm.stream): they are not done again."""
+    prepared = prepared or {}
     out = Path(out)
     n_samples = jobs[0]["samples"] if jobs else zone.samples(quality)
     mvf = zone.bake.min_valid_fraction
@@ -307,12 +330,14 @@ def write_outputs(zone, lighting: Lighting | None, products: Sequence[str], qual
         for d, ext in ((slices_dir, "exr"), (previews_dir, "png")):
             if d.is_dir():
                 for p in d.glob(f"{product}_L*.{ext}"):
-                    p.unlink()
+                    if not any(p in (lv.slice_path, lv.preview_path) for lv in prepared.values()):
+                        p.unlink()
 
     result = BakeResult(out, out / "manifest.json", jobs)
     fill_info: list[dict] = []
     baker_versions: set[str] = set()
     groups = group_jobs(jobs)
+    slice_sets: dict[str, Any] = {}
     for product in products:
         levels: dict[int, LevelImage] = {}
         with_values: list[int] = []
@@ -320,14 +345,17 @@ def write_outputs(zone, lighting: Lighting | None, products: Sequence[str], qual
         for (p, k), gjobs in groups.items():
             if p != product:
                 continue
-            try:
-                img = stitch_level(product, k, zone.level_size(k),
-                                   [(j, tiles_dir / f"{j['job_id']}.exr") for j in gjobs])
-            except SliceError as e:
-                raise BakeError(f"{WORKER_NAME} output: {e}") from None
-            if "baker_version" in img.attrs:
-                baker_versions.add(str(img.attrs["baker_version"]))
-            filled, res = fill_level(img, mvf)
+            if (product, k) in prepared:
+                filled, res = prepared[(product, k)].image, prepared[(product, k)].fill
+            else:
+                try:
+                    img = stitch_level(product, k, zone.level_size(k),
+                                       [(j, tiles_dir / f"{j['job_id']}.exr") for j in gjobs])
+                except SliceError as e:
+                    raise BakeError(f"{WORKER_NAME} output: {e}") from None
+                filled, res = fill_level(img, mvf)
+            if "baker_version" in filled.attrs:
+                baker_versions.add(str(filled.attrs["baker_version"]))
             levels[k] = filled
             passes[k] = res.passes
             if not res.empty:
@@ -337,14 +365,22 @@ def write_outputs(zone, lighting: Lighting | None, products: Sequence[str], qual
                 if k not in with_values:
                     src = _nearest(k, with_values)
                     levels[k] = level_from(levels[k], levels[src] if src is not None else None)
+        images, headers = [], []
         for k in sorted(levels):
             img = levels[k]
             attrs = slice_attributes(zone, img, samples=n_samples, seed=zone.bake.seed,
                                      baker_version=img.attrs.get("baker_version", "unknown"),
                                      tod=lighting.name if lighting and product == "irradiance" else None,
                                      min_valid_fraction=mvf)
-            result.slices.append(write_slice_exr(slices_dir / f"{product}_L{k}.exr", img, attrs))
-            result.previews.append(write_preview_png(previews_dir / f"{product}_L{k}.png", img))
+            done = prepared.get((product, k))
+            if done is not None and done.slice_path is not None and img is done.image:  # written while baking
+                result.slices.append(done.slice_path)
+                result.previews.append(done.preview_path)
+            else:
+                result.slices.append(write_slice_exr(slices_dir / f"{product}_L{k}.exr", img, attrs))
+                result.previews.append(write_preview_png(previews_dir / f"{product}_L{k}.png", img))
+            images.append(img)
+            headers.append(attrs)
             fill_info.append({
                 "product": product,
                 "level": k,
@@ -354,6 +390,7 @@ def write_outputs(zone, lighting: Lighting | None, products: Sequence[str], qual
                 "had_values": k in with_values,
                 "from_level": img.source_level,
             })
+        slice_sets[product] = slice_set(product, images, headers)
 
     baker_version = sorted(baker_versions)[0] if len(baker_versions) == 1 else sorted(baker_versions) or None
     manifest: dict[str, Any] = {
@@ -365,11 +402,9 @@ def write_outputs(zone, lighting: Lighting | None, products: Sequence[str], qual
         ],
     }
     # the bake ends by assembling the textures the game loads (bakefarm.texture)
-    from .texture import TextureError, assemble
-
     try:
         tex = assemble(out, out, products=products, manifest=manifest, zone=zone.name,
-                       write_manifest=False)
+                       write_manifest=False, slices=None if _reread_slices() else slice_sets)
     except TextureError as e:
         raise BakeError(f"assembly: {e}") from None
     result.textures = dict(tex.textures)

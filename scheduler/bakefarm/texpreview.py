@@ -254,8 +254,22 @@ def cross_section(texture_path, out_path: Path | str, height_path=None,
     return path
 
 
-def write_texture_previews(res, sets: Mapping[str, Any], out_dir: Path | str) -> list[Path]:
-    """Contact sheets for every assembled product and the irradiance (else ao) cross-section."""
+def write_texture_previews(res, sets: Mapping[str, Any], out_dir: Path | str,
+                           chains: Mapping[str, Sequence[np.ndarray]] | None = None) -> list[Path]:
+    """Contact sheets for every assembled product and the irradiance (else ao) cross-section.
+    ``chains`` are the textures' levels as written (half floats), when the caller has them: the
+    section then samples them instead of reading the files again."""
+    from .sampler import ZoneTexture
+
+    def texture(product: str):
+        if chains is None or product not in chains:
+            return res.textures.get(product)
+        desc = res.descriptions[product]
+        n = int(desc["num_levels"])
+        levels = [np.asarray(lv, np.float32).astype(np.float16).astype(np.float32) if product != "height"
+                  else np.asarray(lv, np.float32) for lv in chains[product][:n]]
+        return ZoneTexture(levels, desc, list(desc["channels"]), res.textures.get(product))
+
     out = Path(out_dir)
     paths: list[Path] = []
     for product, s in sets.items():
@@ -266,7 +280,6 @@ def write_texture_previews(res, sets: Mapping[str, Any], out_dir: Path | str) ->
         paths.append(contact_sheet(product, levels, valid, desc, out / f"{product}_contact.png", mvf))
     for product in ("irradiance", "ao"):
         if product in res.textures:
-            paths.append(cross_section(res.textures[product], out / f"{product}_section.png",
-                                       res.textures.get("height")))
+            paths.append(cross_section(texture(product), out / f"{product}_section.png", texture("height")))
             break
     return paths

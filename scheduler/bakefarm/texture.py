@@ -43,6 +43,7 @@ __all__ = [
     "AssembleResult",
     "find_slices",
     "load_slices",
+    "slice_set",
     "components_of",
     "texture_description",
     "pad_chain",
@@ -226,6 +227,34 @@ def load_slices(slices_dir: Path | str, products: Sequence[str] | None = None,
             raise TextureError(f"{_show(s.paths[0], base)}: {s.product} slices have bounds/resolution/levels "
                                f"{key + (lv,)} but {ref[0].product} slices have {ref[1] + (ref[2],)}")
     return sets
+
+
+def _as_stored(a: np.ndarray, pixel_type) -> np.ndarray:
+    """``a`` as a slice file stores and reads it back: float32, through half for HALF channels."""
+    a = np.asarray(a, np.float32)
+    if pixel_type == oiio.HALF:
+        with np.errstate(over="ignore"):
+            return a.astype(np.float16).astype(np.float32)
+    return a
+
+
+def slice_set(product: str, images: Sequence[LevelImage], attrs: Sequence[Mapping[str, Any]]) -> SliceSet:
+    """The :class:`SliceSet` that :func:`load_slices` would read back from slices written with
+    these images and header attributes (bakefarm.slices.write_slice_exr), made in memory: values
+    and valid fractions rounded to the half floats the files hold (height values stay float), the
+    attributes every level shares.  A bake that has just written its slices assembles from this
+    instead of reading them again, with the same bytes."""
+    if not images:
+        raise TextureError(f"{product}: no levels to assemble")
+    vtype = oiio.FLOAT if product == "height" else oiio.HALF
+    stored = []
+    for img in images:
+        values = _as_stored(img.values, vtype).reshape(img.size, img.size, -1)
+        stored.append(LevelImage(img.product, img.level, img.size, values, _as_stored(img.valid, oiio.HALF),
+                                 img.stats, dict(img.attrs), img.filled, img.source_level))
+    shared = {k: v for k, v in attrs[0].items() if k in _SHARED}
+    shared["bakefarm:levels"] = [float(h) for h in shared.get("bakefarm:levels", [])]
+    return SliceSet(product, stored, [], shared)
 
 
 # --------------------------------------------------------------------------- description
@@ -421,6 +450,7 @@ def assemble(
     previews: bool = True,
     ktx2: bool = False,
     write_manifest: bool = True,
+    slices: Mapping[str, SliceSet] | None = None,
 ) -> AssembleResult:
     """Assemble the slices of a bake into irradiance.exr, ao.exr and height.exr in ``out_dir``.
 
@@ -430,7 +460,11 @@ def assemble(
     ``out_dir/previews/`` gets a contact sheet per product and a vertical cross-section;
     with ``ktx2``, ``<product>.ktx2`` files are exported next to the EXRs.  With
     ``write_manifest``, ``out_dir/manifest.json`` is the source manifest plus a ``textures`` list.
+    ``slices`` (:func:`slice_set` of each product) are the slices just written, taken from
+    memory instead of read back from ``source`` (and the section samples the levels in memory).
     """
+    if slices is not None:
+        return _assemble_sets(dict(slices), Path(out_dir), manifest or {}, previews, ktx2, write_manifest)
     slices_dir, mpath = find_slices(source)
     if manifest is None and mpath is not None:
         try:
@@ -441,12 +475,17 @@ def assemble(
         raise TextureError(f"{slices_dir}: no manifest.json beside the slices (the textures must "
                            "carry the inputs' content hashes; pass a bake folder)")
     sets = load_slices(slices_dir, products, zone=zone or manifest.get("zone"))
-    out = Path(out_dir)
+    return _assemble_sets(sets, Path(out_dir), manifest, previews, ktx2, write_manifest, from_files=True)
+
+
+def _assemble_sets(sets: dict[str, SliceSet], out: Path, manifest: Mapping[str, Any], previews: bool, ktx2: bool,
+                   write_manifest: bool, *, from_files: bool = False) -> AssembleResult:
     out.mkdir(parents=True, exist_ok=True)
     res = AssembleResult(out)
+    chains: dict[str, list[np.ndarray]] = {}
     for product, s in sets.items():
         desc = texture_description(product, s, manifest)
-        chain = _product_chain(product, s)
+        chain = chains[product] = _product_chain(product, s)
         ptype = oiio.FLOAT if product == "height" else oiio.HALF
         p = write_texture_exr(out / TEXTURE_NAMES[product], chain, TEXTURE_CHANNELS[product], ptype,
                               _attrs_from_description(desc))
@@ -457,7 +496,8 @@ def assemble(
     if previews:
         from .texpreview import write_texture_previews
 
-        res.previews = write_texture_previews(res, sets, out / "previews")
+        # the section samples the levels just written (the file's values) instead of reading it
+        res.previews = write_texture_previews(res, sets, out / "previews", None if from_files else chains)
     if write_manifest:
         from .zones import sha256_file
 
