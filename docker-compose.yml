@@ -62,7 +62,9 @@ services:
       dockerfile: deploy/scheduler/Dockerfile
     image: bakefarm/scheduler:${BAKEFARM_VERSION:-0.1.0}
     environment:
-      BAKEFARM_DB_URL: postgresql://bakefarm:${POSTGRES_PASSWORD}@postgres:5432/bakefarm
+      # libpq reads PGPASSWORD: the URL names no password (none to escape, none in the URL)
+      BAKEFARM_DB_URL: postgresql://bakefarm@postgres:5432/bakefarm
+      PGPASSWORD: ${POSTGRES_PASSWORD}
       BAKEFARM_STORE: s3://bakefarm/blobs?endpoint_url=http://s3:8333&create=1
       AWS_ACCESS_KEY_ID: ${S3_ACCESS_KEY}
       AWS_SECRET_ACCESS_KEY: ${S3_SECRET_KEY}

@@ -107,7 +107,7 @@ def test_the_scheduler_settings_accept_the_compose_environment(resolved, tmp_pat
     finally:
         os.environ.clear()
         os.environ.update(saved)
-    assert settings.database_url.startswith("postgresql://bakefarm:")
+    assert settings.database_url == "postgresql://bakefarm@postgres:5432/bakefarm"
     assert settings.store_spec.startswith("s3://bakefarm/blobs?")
     assert vcs is not None and vcs.branch == "main" and vcs.poll_interval_s == 30
     assert env["BAKEFARM_WORKER_TOKEN"] not in repr(settings)  # a secret, never printed
