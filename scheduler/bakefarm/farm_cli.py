@@ -89,6 +89,12 @@ def register(sub) -> None:
     t.add_argument("--once", action="store_true", help="print the table once (default when not a terminal)")
     t.add_argument("--bake", metavar="ID", help="one bake, with its jobs (any unique prefix of its id)")
     t.add_argument("--interval", type=float, default=1.0)
+    t.add_argument("--follow", action="store_true",
+                   help="print the farm's transitions as they happen, one line each (the event stream; with --json "
+                        "one JSON object a line; needs --token or $BAKEFARM_VIEWER_TOKEN, $BAKEFARM_SUBMIT_TOKEN or "
+                        "$BAKEFARM_ARTIST_TOKEN)")
+    t.add_argument("--token", metavar="T", help="--follow: a read credential (the viewer token is enough)")
+    t.add_argument("--count", type=int, metavar="N", help="--follow: stop after N events")
     t.set_defaults(run=cmd_status)
 
     c = sub.add_parser("cancel", help="cancel a bake and its jobs")
@@ -503,6 +509,11 @@ def cmd_status(args) -> int:
     with _client(args, None) as client:
         if args.bake:
             args.bake = resolve_bake_id(client, args.bake)
+        if args.follow:  # the event stream (status_follow.py)
+            from .status_follow import follow, stream_token
+
+            token, where = stream_token(args)
+            return follow(_server(args), token, where, bake=args.bake, as_json=args.json, count=args.count)
         snap = _snapshot(client, args.bake)
         if args.json:
             print(json.dumps(snap, indent=2))

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from farmkit import SUBMIT_TOKEN, WORKER_TOKEN, submit_zone, wait_bake
+from farmkit import SUBMIT_TOKEN, WORKER_TOKEN, submit_zone, wait_bake, wait_until
 
 VIEWER_TOKEN = "viewer-secret-89ab"
 REPO = Path(__file__).resolve().parents[2]
@@ -101,6 +101,8 @@ def test_a_job_finishing_by_a_real_worker_appears_on_the_stream(start_farm, zone
         bid = bake["bake_id"]
         created = reader.until(lambda e, d: e == "bake_created" and d["bake_id"] == bid, what="bake_created")
         assert created["jobs"] == 4 and created["zone"] == "plaza"
+        follower = Follower(farm.url, bid)
+        wait_until(lambda: farm.app.state.events.clients >= 2, timeout=120, what="status --follow connected")
         env = {**os.environ, "BAKEFARM_WORKER_TOKEN": WORKER_TOKEN}
         log = open(tmp_path / "worker.log", "ab")
         proc = subprocess.Popen([str(worker), "run", "--server", farm.url, "--name", "w-events", "--cache",
@@ -113,6 +115,11 @@ def test_a_job_finishing_by_a_real_worker_appears_on_the_stream(start_farm, zone
             reader.until(lambda e, d: e == "bake_done" and d["bake_id"] == bid, what="bake_done")
             assert wait_bake(farm.url, bid, timeout=120)["state"] == "done"
             _check_history_preview_and_geometry(farm.url, bid, zone)
+            # bakefarm status --follow printed the same transitions live, one line each
+            lines = follower.until("bake_done")
+            assert sum(" done " in f" {x} " for x in lines) == 4 and all(f"bake {bid[:8]}" in x for x in lines), lines
+            assert any("worker w-events" in x and " done " in f" {x} " for x in lines), lines
+            assert follower.stop() == 0
         finally:
             proc.terminate()
             proc.wait(timeout=60)
@@ -130,12 +137,76 @@ def test_a_job_finishing_by_a_real_worker_appears_on_the_stream(start_farm, zone
     assert VIEWER_TOKEN not in text
 
 
+class Follower:
+    """``bakefarm status --follow --bake ID`` in a subprocess (the viewer token from the environment)."""
+
+    def __init__(self, url: str, bake_id: str):
+        import sys
+
+        exe = Path(sys.executable).parent / "bakefarm"
+        self.proc = subprocess.Popen([str(exe), "status", "--follow", "--server", url, "--bake", bake_id],
+                                     env={**os.environ, "BAKEFARM_VIEWER_TOKEN": VIEWER_TOKEN}, text=True,
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        self.lines: queue.Queue = queue.Queue()
+        threading.Thread(target=lambda: [self.lines.put(x.rstrip("\n")) for x in self.proc.stdout] and None,
+                         daemon=True).start()
+
+    def until(self, word: str, timeout: float = 120.0) -> list[str]:
+        seen = []
+        while True:
+            try:
+                line = self.lines.get(timeout=timeout)
+            except queue.Empty:
+                raise AssertionError(f"status --follow printed no {word} within {timeout} s: {seen}") from None
+            seen.append(line)
+            if f" {word} " in f" {line} ":
+                return seen
+
+    def stop(self) -> int:
+        self.proc.terminate()  # SIGTERM ends it as Ctrl-C does
+        try:
+            return self.proc.wait(timeout=60)
+        finally:
+            self.proc.stdout.close()
+            self.proc.stderr.close()
+
+
+def test_status_follow_names_the_token_it_was_refused(start_farm, zone):
+    import sys
+
+    farm = start_farm(viewer_token=VIEWER_TOKEN)
+    exe = Path(sys.executable).parent / "bakefarm"
+    out = subprocess.run([str(exe), "status", "--follow", "--server", farm.url, "--token", "wrong-token-123"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode != 0 and "--token" in out.stderr and "401" in out.stderr, out.stderr
+    env = {k: v for k, v in os.environ.items() if k not in ("BAKEFARM_VIEWER_TOKEN", "BAKEFARM_SUBMIT_TOKEN",
+                                                              "BAKEFARM_ARTIST_TOKEN")}
+    out = subprocess.run([str(exe), "status", "--follow", "--server", farm.url], capture_output=True, text=True,
+                         timeout=120, env=env)
+    assert out.returncode != 0 and "BAKEFARM_VIEWER_TOKEN" in out.stderr, out.stderr
+    # the submit token reads the stream too; --json prints each event as one JSON line; --count ends it
+    env["BAKEFARM_SUBMIT_TOKEN"] = SUBMIT_TOKEN
+    p = subprocess.Popen([str(exe), "status", "--follow", "--json", "--count", "1", "--server", farm.url], env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_until(lambda: farm.app.state.events.clients >= 1, timeout=120, what="status --follow connected")
+        (bake,) = submit_zone(farm.url, zone, None, ("height",))
+        out, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait(timeout=60)
+    assert p.returncode == 0, err
+    (line,) = out.splitlines()
+    d = json.loads(line)
+    assert d["kind"] == "bake_created" and d["bake_id"] == bake["bake_id"] and d["jobs"] == 4
+
+
 def _check_history_preview_and_geometry(url: str, bid: str, zone: Path) -> None:
     """The dashboard's other reads, on the bake the real worker just did."""
     import hashlib
 
     import numpy as np
-    from farmkit import wait_until
     from PIL import Image
 
     auth = {"Authorization": f"Bearer {VIEWER_TOKEN}"}
