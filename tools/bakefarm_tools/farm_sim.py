@@ -6,7 +6,9 @@ workers give byte-identical results for the same job, as real ones do.
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
+import json
 import os
 import tempfile
 from dataclasses import dataclass
@@ -15,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 
-__all__ = ["result_exr", "SimulatedWorker", "Lease"]
+__all__ = ["result_exr", "SimulatedWorker", "Lease", "HttpConn", "AsyncSimulatedWorker", "height_jobs"]
 
 _CHANNELS = {
     "irradiance": (("R", "G", "B"), ("valid",), ("n", "var.R", "var.G", "var.B")),
@@ -158,3 +160,102 @@ class SimulatedWorker:
                 raise RuntimeError(f"upload answered {r.status_code}: {r.text}")
             n += 1
         return n
+
+
+def height_jobs(template: dict, first: int, count: int, prefix: str = "sim") -> list[dict]:
+    """``count`` tiny (1x1) height jobs made from a protocol job document (the spec's fixture)."""
+    return [{**template, "job_id": f"{prefix}-{i}", "samples": 1, "tile": {"x": 0, "y": 0, "width": 1, "height": 1}}
+            for i in range(first, first + count)]
+
+
+class HttpConn:
+    """One keep-alive HTTP/1.1 connection over asyncio streams: the lightest client there is,
+    so that many simulated workers in one process cost the machine little beside the server."""
+
+    def __init__(self, host: str, port: int):
+        self.host, self.port = host, port
+        self.reader: asyncio.StreamReader | None = None
+        self.writer: asyncio.StreamWriter | None = None
+
+    async def open(self) -> None:
+        self.reader, self.writer = await asyncio.open_connection(self.host, self.port)
+
+    async def request(self, method: str, path: str, body: bytes = b"",
+                      headers: dict | None = None) -> tuple[int, bytes]:
+        h = {"Host": f"{self.host}:{self.port}", "Content-Length": str(len(body)), **(headers or {})}
+        head = f"{method} {path} HTTP/1.1\r\n" + "".join(f"{k}: {v}\r\n" for k, v in h.items()) + "\r\n"
+        self.writer.write(head.encode() + body)
+        status = int((await self.reader.readline()).split()[1])
+        length, chunked = 0, False
+        while True:
+            line = await self.reader.readline()
+            if line in (b"\r\n", b""):
+                break
+            k, _, v = line.decode().partition(":")
+            k = k.strip().lower()
+            if k == "content-length":
+                length = int(v)
+            elif k == "transfer-encoding" and "chunked" in v.lower():
+                chunked = True
+        if not chunked:
+            return status, (await self.reader.readexactly(length) if length else b"")
+        parts = []
+        while True:
+            n = int((await self.reader.readline()).strip() or b"0", 16)
+            parts.append(await self.reader.readexactly(n + 2))
+            if n == 0:
+                return status, b"".join(p[:-2] for p in parts)
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+class AsyncSimulatedWorker:
+    """A simulated worker over :class:`HttpConn` (asyncio): register, lease, heartbeat, upload,
+    sign off.  Each call returns (status, decoded JSON body or raw bytes)."""
+
+    def __init__(self, server: str, worker_token: str, name: str = "sim"):
+        host, port = server.split("//", 1)[1].rstrip("/").rsplit(":", 1)
+        self.conn = HttpConn(host, int(port))
+        self.worker_token, self.name = worker_token, name
+        self.worker_id: str | None = None
+        self.auth: dict = {}
+
+    @staticmethod
+    def _decode(status: int, data: bytes):
+        return status, (json.loads(data) if data[:1] in (b"{", b"[") else data)
+
+    async def register(self, threads: int = 1) -> dict:
+        if self.conn.writer is None:
+            await self.conn.open()
+        body = json.dumps({"name": self.name, "hostname": "localhost", "version": "simulated",
+                           "threads": threads}).encode()
+        st, d = self._decode(*await self.conn.request("POST", "/api/v1/workers/register", body, {
+            "Authorization": f"Bearer {self.worker_token}", "Content-Type": "application/json"}))
+        if st != 201:
+            raise RuntimeError(f"register answered {st}: {d!r}")
+        self.worker_id = d["worker_id"]
+        self.auth = {"Authorization": f"Bearer {d['session_token']}"}
+        return d
+
+    async def lease(self, wait: float = 0.0):
+        return self._decode(*await self.conn.request("POST", f"/api/v1/workers/{self.worker_id}/lease?wait={wait}",
+                                                     b"", self.auth))
+
+    async def heartbeat(self, lease_id: str, done: int = 1, total: int = 1):
+        body = json.dumps({"done": done, "total": total}).encode()
+        return self._decode(*await self.conn.request("POST", f"/api/v1/leases/{lease_id}/heartbeat", body,
+                                                     {**self.auth, "Content-Type": "application/json"}))
+
+    async def upload(self, lease_id: str, data: bytes, sha256: str | None = None):
+        sha = sha256 or hashlib.sha256(data).hexdigest()
+        return self._decode(*await self.conn.request("PUT", f"/api/v1/leases/{lease_id}/result", data, {
+            **self.auth, "X-Content-SHA256": sha, "Content-Type": "application/octet-stream"}))
+
+    async def sign_off(self):
+        return self._decode(*await self.conn.request("POST", f"/api/v1/workers/{self.worker_id}/sign-off", b"",
+                                                     self.auth))
+
+    def close(self) -> None:
+        self.conn.close()
