@@ -98,7 +98,7 @@ class DashFarm:
         vcs = VcsConfig.for_data_dir(tmp / "farm", "file://" + str(self.remote), author_name=vcskit.FARM_NAME,
                                      author_email=vcskit.FARM_EMAIL, samples=4, poll_interval_s=3600)
         self.settings = make_settings(tmp, f"sqlite:///{tmp / 'farm.db'}", viewer_token=VIEWER_TOKEN,
-                                      lease_seconds=LEASE_S, heartbeat_interval_s=1.0)
+                                      lease_seconds=LEASE_S, heartbeat_interval_s=1.0, blocklist_after=2)
         self.server = ThreadServer(self.settings, vcs)
         self.url = self.server.url
         self.workers: dict[str, subprocess.Popen] = {}
@@ -137,6 +137,8 @@ def dash(tmp_path_factory, worker):
     assert (WEB / "dist" / "index.html").is_file(), "web/dist is not built: run make setup"
     assert Path(CHROMIUM).exists(), f"no Chromium at {CHROMIUM}: apt-get install chromium (make setup does)"
     tmp = tmp_path_factory.mktemp("dashboard")
+    mp = pytest.MonkeyPatch()
+    mp.setenv("BAKEFARM_HISTORY_INTERVAL_S", "1")  # the Farm page's last hour: a sample a second
     f = DashFarm(tmp)
     f.start_worker("w1")
     try:
@@ -168,6 +170,7 @@ def dash(tmp_path_factory, worker):
         if getattr(f, "browser", None) is not None:
             f.browser.close()
         f.stop()
+        mp.undo()
 
 
 def _not_blank(png: Path) -> None:
@@ -227,6 +230,26 @@ def test_every_page_renders_the_live_farm(dash):
     assert "ana" in text and "harbour" in text
     b("goto", url=f"{dash.url}/#/bakes/{commit_bake}")
     _check_page(b, dash, "bake", "li[data-job][data-state=done]")
+    # each level's picture from its landed tiles
+    b("waitFor", selector="canvas[data-level-preview='0'][data-landed]", timeout=WAIT * 1000)
+    landed, total = b("evaluate", expr="document.querySelector(\"canvas[data-level-preview='0']\").dataset.landed"
+                      ).split("/")
+    assert landed == total and int(total) >= 1
+    # the canvas grid (above 1,500 jobs; forced here): every job a square, the counts in words
+    jobs = len(b("evaluate", expr="[...document.querySelectorAll('li[data-job]')].map(l => l.dataset.job)"))
+    b("evaluate", expr="window.__bakefarmGrid = 'canvas', 1")
+    b("goto", url=f"{dash.url}/#/bakes")
+    b("goto", url=f"{dash.url}/#/bakes/{commit_bake}")
+    b("waitFor", selector="canvas.jobgrid[data-done]", timeout=WAIT * 1000)
+    _check_page(b, dash, "bake-canvas", "canvas.jobgrid[data-done]")
+    counts = b("evaluate", expr="[...document.querySelectorAll('canvas.jobgrid')].map(c => [+c.dataset.done, "
+                                "+c.dataset.jobs])")
+    assert sum(d for d, _ in counts) == sum(n for _, n in counts) == jobs, counts
+    assert b("evaluate", expr="document.querySelectorAll('li[data-job]').length") == 0
+    b("evaluate", expr="delete window.__bakefarmGrid, 1")
+    b("goto", url=f"{dash.url}/#/bakes")
+    b("goto", url=f"{dash.url}/#/bakes/{commit_bake}")
+    b("waitFor", selector="li[data-job][data-state=done]", timeout=WAIT * 1000)
     b("click", selector="#view")  # the bake links to its viewer
     b("waitFor", selector="#probe-value[data-values]", timeout=WAIT * 1000)
     b("goto", url=dash.url + "/#/commits")
@@ -237,6 +260,15 @@ def test_every_page_renders_the_live_farm(dash):
     b("goto", url=dash.url + "/#/farm")
     b("waitFor", selector="[data-worker-state=online], [data-worker-state=busy]", timeout=WAIT * 1000)
     assert "w1" in b("evaluate", expr="document.body.innerText")
+    # the last hour from the scheduler's history (uPlot canvases), the jobs done so far in it
+    with submitter(dash.url) as c:
+        done = sum(b_["progress"]["done"] for b_ in c.get("/bakes").json())
+    b("waitFor", selector="#chart-depth[data-ready] canvas", timeout=WAIT * 1000)
+    b("waitFor", selector="#chart-rate[data-ready] canvas", timeout=WAIT * 1000)
+    shown = int(b("evaluate", expr="document.querySelector('[data-metric=done-hour]').textContent"))
+    assert shown == done, (shown, done)
+    assert int(b("evaluate", expr="document.getElementById('chart-depth').dataset.ready")) >= 2
+    assert f"{done} jobs done" in b("evaluate", expr="document.querySelector('[data-summary=chart-rate]').textContent")
     logs = " ".join(b("console"))
     for secret in (VIEWER_TOKEN, dash.artist_token):
         assert secret not in logs
@@ -284,6 +316,9 @@ def test_the_viewer_s_probe_equals_bakefarm_sample_at_random_positions(dash):
     b("fill", selector="#probe-y", value="2.5")
     b("click", selector="#show3d")
     b("waitFor", selector="#view3d[data-ready] canvas", timeout=WAIT * 1000)
+    # the zone's own meshes (the glTF the bake baked, from the blob store), not a terrain
+    assert b("evaluate", expr="document.getElementById('view3d').dataset.meshes") == "1"
+    assert int(b("evaluate", expr="document.getElementById('view3d').dataset.vertices")) >= 4
     before = b("evaluate", expr="document.getElementById('view3d').dataset.probe")
     b("click", selector="#view3d canvas")
     b("waitForFunction", expr=f"document.getElementById('view3d').dataset.probe !== {json.dumps(before)}",
@@ -309,6 +344,16 @@ def test_the_viewer_s_layers_section_and_compare(dash):
     layers = b("evaluate", expr="[...document.querySelectorAll('nav[aria-label=\"Layers of this zone\"] li')]"
                                 ".map(li => li.textContent)")
     assert {"ao", "height", "irradiance noon", "irradiance dusk"} <= set(layers), layers
+    # the height map and the light as overlays over the AO map, with their opacity
+    b("click", selector="#overlay-height")
+    b("waitFor", selector="canvas[data-overlay=height][data-drawn]", timeout=WAIT * 1000)
+    b("click", selector="#overlay-irradiance-noon")
+    b("waitFor", selector="canvas[data-overlay=irradiance-noon][data-drawn]", timeout=WAIT * 1000)
+    b("evaluate", expr="(() => { const r = document.getElementById('overlay-height-opacity'); r.value = '0.3'; "
+                       "r.dispatchEvent(new Event('input')); return 1; })()")
+    opacity = b("evaluate", expr="getComputedStyle(document.querySelector('canvas[data-overlay=height]')).opacity")
+    assert opacity == "0.3", opacity
+    _check_page(b, dash, "viewer-overlays", "canvas[data-overlay=irradiance-noon][data-drawn]")
     # the artist's region bake of the same product is there to compare with
     b("evaluate", expr=f"(() => {{ const s = document.getElementById('compare'); s.value = '{dash.artist_bake}'; "
                        "s.dispatchEvent(new Event('change')); return 1; })()")
@@ -333,6 +378,9 @@ def test_a_job_that_finishes_shows_on_the_bake_page_without_a_reload(dash):
     b("waitForFunction", expr="document.querySelectorAll('li[data-job][data-state=done]').length === 4",
       timeout=WAIT * 1000)
     assert b("evaluate", expr="window.__bakefarmLoads") == 1  # the same document: no reload
+    # the level's picture filled in as the jobs landed (refetched on the events, same document)
+    b("waitForFunction", expr="document.querySelector(\"canvas[data-level-preview='0']\").dataset.landed === '4/4'",
+      timeout=WAIT * 1000)
     lat = b("evaluate", expr="window.__bakefarmLatencies")
     print(f"\ndashboard: job done -> shown on the bake page: {', '.join(f'{x} ms' for x in lat)}")
     (dash.tmp / "latency.json").write_text(json.dumps(lat))
@@ -359,6 +407,40 @@ def test_cancel_needs_a_token_that_may_cancel(dash):
     with submitter(dash.url) as c:
         assert c.get(f"/bakes/{bake['bake_id']}").json()["state"] == "cancelled"
     _set_token(b, VIEWER_TOKEN)
+
+
+def test_a_worker_blocklisted_on_a_bake_shows_in_the_workers_list(dash):
+    """A worker (this test, speaking the protocol) fails two jobs of a bake: the farm keeps it off
+    the bake (blocklist_after 2) and off those jobs; a second registered worker keeps the jobs
+    takeable meanwhile (else the farm fails them: no worker may take them)."""
+    b = dash.browser
+    zone = make_zone(dash.tmp / "flaky", "yard")
+    (bake,) = submit_zone(dash.url, zone, None, ("height",))
+    with httpx.Client(base_url=dash.url + "/api/v1", timeout=60) as c:
+        def register(name):
+            r = c.post("/workers/register", json={"name": name, "hostname": "test", "version": "test", "threads": 1},
+                       headers={"Authorization": f"Bearer {WORKER_TOKEN}"})
+            assert r.status_code == 201, r.text
+            return r.json()["worker_id"], {"Authorization": f"Bearer {r.json()['session_token']}"}
+
+        wid, session = register("w-flaky")
+        idle, idle_session = register("w-idle")
+        failed = []
+        for _ in range(2):
+            lease = c.post(f"/workers/{wid}/lease", headers=session).json()
+            failed.append(lease["job"]["job_id"])
+            r = c.post(f"/leases/{lease['lease_id']}/failure", json={"message": "the test fails it"}, headers=session)
+            assert r.status_code == 200, r.text
+        shown = {w["worker_id"]: w for w in c.get("/workers").json()}
+        assert shown[wid]["blocklisted_bakes"] == [bake["bake_id"]] and shown[wid]["excluded_jobs"] == failed
+        assert shown[idle]["blocklisted_bakes"] == [] and shown[idle]["excluded_jobs"] == []
+        b("goto", url=dash.url + "/#/farm")
+        b("waitFor", selector=f"[data-blocklist='{wid}'] a[href='#/bakes/{bake['bake_id']}']", timeout=WAIT * 1000)
+        _check_page(b, dash, "farm-blocklist", f"[data-blocklist='{wid}']")
+        for w, h in ((wid, session), (idle, idle_session)):
+            assert c.post(f"/workers/{w}/sign-off", headers=h).status_code == 204
+    with submitter(dash.url) as c:
+        assert c.post(f"/bakes/{bake['bake_id']}/cancel").status_code in (200, 409)  # 409: ended meanwhile
 
 
 def test_a_worker_killed_with_sigkill_shows_as_lost_after_its_lease(dash):

@@ -5,9 +5,11 @@
 
 page: a real ``bakefarm serve`` (SQLite) holding one bake of 10,000 1x1 AO jobs on 5 levels;
 the bake page in Debian's Chromium (web/tests/driver.mjs); the script time of its first render
-(the page's own performance.now() around the render, and Chromium's ScriptDuration for the whole
-load), then 16 simulated workers (bakefarm_tools.bench.farm's client) bake for 20 s while the page
-is open: the script time of each live update (an event's cell update; the refetch that follows).
+(the page's own performance.now() around the render, and Chromium's ScriptDuration and
+TaskDuration for the whole load), three times each with the canvas grid (the page's choice above
+1,500 jobs) and, as the baseline of the same run, the list grid (one element a job); then 16
+simulated workers (bakefarm_tools.bench.farm's client) bake for 20 s while the canvas page is
+open: the script time of each live update (an event's cell update; the refetch that follows).
 
 sse: the farm benchmark's 16 simulated workers (lease -> heartbeat -> verified result, tiny jobs)
 for 20 s against ``bakefarm serve`` with 0, 100, 0, 100, 0 dashboard clients reading the event
@@ -17,7 +19,6 @@ dispatch rate (cycles/s) of each run.  Clients, workers and server share this ma
 
 from __future__ import annotations
 
-import asyncio
 import hashlib
 import json
 import os
@@ -39,10 +40,9 @@ LEVELS = [80, 50, 30, 14, 2]  # tiles a side per level: 6400 + 2500 + 900 + 196 
 
 def _bake(db_url: str, levels: list[int], per_bake: int | None = None) -> tuple[dict, list[str]]:
     """Bakes of 1x1 AO jobs straight into the database (the farm benchmark's way); their results."""
-    from bakefarm_tools.farm_sim import result_exr
-
     from bakefarm.queue.db import make_engine, migrate
     from bakefarm.queue.machine import Farm
+    from bakefarm_tools.farm_sim import result_exr
 
     engine = make_engine(db_url)
     migrate(engine)
@@ -91,7 +91,28 @@ def _q(xs: list[float], p: float) -> float:
     return xs[min(len(xs) - 1, int(p * len(xs)))] if xs else float("nan")
 
 
-def bench_page(work: Path) -> dict:
+def _first_render(b: Browser, url: str, bake_id: str, grid: str) -> dict:
+    """Open the bake page with the ``grid`` kind ("canvas": the page's own choice above 1,500
+    jobs; "list": one element a job, the baseline); the script time of its first render."""
+    b("goto", url=f"{url}/#/bakes")
+    b("evaluate", expr=f"window.__bakefarmGrid = '{grid}', window.__bakefarmPerf = undefined, 1")
+    before = b("cdpMetrics")
+    t0 = time.perf_counter()
+    b("goto", url=f"{url}/#/bakes/{bake_id}")
+    b("waitForFunction", expr="window.__bakefarmPerf && window.__bakefarmPerf.first !== null")
+    wall = time.perf_counter() - t0
+    time.sleep(0.5)  # the layout and paint that follow the render
+    after = b("cdpMetrics")
+    cells = b("evaluate", expr="document.querySelectorAll('li[data-job]').length + [...document.querySelectorAll("
+                               "'canvas.jobgrid')].reduce((a, c) => a + Number(c.dataset.jobs), 0)")
+    return {"grid": grid, "jobs": cells, "first_render_ms": b("evaluate", expr="window.__bakefarmPerf.first"),
+            "load_script_ms": 1000 * (after["ScriptDuration"] - before["ScriptDuration"]),
+            "load_task_ms": 1000 * (after["TaskDuration"] - before["TaskDuration"]),
+            "load_layout_ms": 1000 * (after["LayoutDuration"] - before["LayoutDuration"]),
+            "load_wall_s": wall, "load_average": os.getloadavg()[0]}
+
+
+def bench_page(work: Path, rounds: int = 3) -> dict:
     db = f"sqlite:///{work / 'farm.db'}"
     results, (bake_id,) = _bake(db, LEVELS)
     proc, url = _serve(work, db)
@@ -101,33 +122,34 @@ def bench_page(work: Path) -> dict:
         b("fill", selector="#token", value=SUBMIT_TOKEN)
         b("click", selector="#token-form button[type=submit]")
         b("waitForFunction", expr="document.getElementById('live').dataset.state === 'on'")
-        before = b("cdpMetrics")
-        t0 = time.perf_counter()
-        b("goto", url=f"{url}/#/bakes/{bake_id}")
-        b("waitForFunction", expr="window.__bakefarmPerf && window.__bakefarmPerf.first !== null")
-        wall = time.perf_counter() - t0
-        after = b("cdpMetrics")
-        cells = b("evaluate", expr="document.querySelectorAll('li[data-job]').length")
-        first = b("evaluate", expr="window.__bakefarmPerf.first")
+        renders = [_first_render(b, url, bake_id, grid) for _ in range(rounds) for grid in ("list", "canvas")]
+        # live: the canvas grid open while 16 simulated workers bake for 20 s
+        _first_render(b, url, bake_id, "canvas")
+        b("evaluate", expr="window.__bakefarmPerf.event = [], window.__bakefarmPerf.refetch = [], 1")
         drive = {}
         th = threading.Thread(target=lambda: drive.update(_drive(url, results, 20.0, 16)))
         th.start()
         th.join()
         time.sleep(3.0)  # the last refetch
         perf = b("evaluate", expr="window.__bakefarmPerf")
-        done = b("evaluate", expr="document.querySelectorAll('li[data-job][data-state=done]').length")
+        done = b("evaluate", expr="[...document.querySelectorAll('canvas.jobgrid')].reduce((a, c) => a + "
+                                  "Number(c.dataset.done), 0)")
     finally:
         b.close()
         _stop(proc)
     ev, rf = perf["event"], perf["refetch"]
-    return {"jobs": cells, "first_render_ms": first,
-            "load_script_ms": 1000 * (after["ScriptDuration"] - before["ScriptDuration"]),
-            "load_task_ms": 1000 * (after["TaskDuration"] - before["TaskDuration"]),
-            "load_layout_ms": 1000 * (after["LayoutDuration"] - before["LayoutDuration"]),
-            "load_average": os.getloadavg()[0],
-            "load_wall_s": wall, "cycles": drive.get("cycles"), "cells_done": done,
-            "events": len(ev), "event_p50_ms": _q(ev, 0.5), "event_p99_ms": _q(ev, 0.99), "event_max_ms": max(ev or [0]),
-            "refetches": len(rf), "refetch_p50_ms": _q(rf, 0.5), "refetch_max_ms": max(rf or [0])}
+
+    def med(grid, key):
+        return statistics.median(r[key] for r in renders if r["grid"] == grid)
+
+    return {"renders": renders,
+            "median_first_render_ms": {g: med(g, "first_render_ms") for g in ("list", "canvas")},
+            "median_load_script_ms": {g: med(g, "load_script_ms") for g in ("list", "canvas")},
+            "median_load_task_ms": {g: med(g, "load_task_ms") for g in ("list", "canvas")},
+            "load_average": os.getloadavg()[0], "cycles": drive.get("cycles"), "cells_done": done,
+            "events": len(ev), "event_p50_ms": _q(ev, 0.5), "event_p99_ms": _q(ev, 0.99),
+            "event_max_ms": max(ev or [0]), "refetches": len(rf), "refetch_p50_ms": _q(rf, 0.5),
+            "refetch_max_ms": max(rf or [0])}
 
 
 SSE_CLIENT = """
