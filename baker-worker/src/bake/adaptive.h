@@ -1,26 +1,131 @@
-// adaptive.h: when a texel may stop sampling (adaptive sampling to a target relative error).
+// adaptive.h: a texel's running statistics, its honest standard error, and when it may stop
+// sampling (adaptive sampling to a target relative error).
 //
-// The decision depends only on the texel's own samples: checks happen at fixed sample counts
-// (min_samples, 2 min_samples, 4 min_samples, ... up to the job's samples, powers of two times
-// the minimum so that each prefix of the Sobol sequence stays stratified), and a texel stops at
-// the first check where the relative standard error of its luminance mean is at most the
-// target. Texels are independent, so tiling and thread count cannot change the result.
+// The standard error. A texel's samples are K independently scrambled batches (sample unit u
+// belongs to batch u % K, and is point u / K of that batch's own Owen-scrambled Sobol sequence;
+// a unit is one sample, or one antithetic pair under the paired validity rule). Each batch is an
+// independent randomised-QMC estimate, so the spread of the K batch estimates measures the error
+// of their combination, stratification included; sqrt(var / n) of the pooled samples does not
+// (it assumes independent samples and overstates the error of stratified ones many times over).
+// With invalid samples the texel mean is a ratio (sum of values / number of valid samples), so
+// the error is the ratio estimator's: se^2 = K / (K - 1) * sum_b (S_b - R V_b)^2 / V^2, with S_b,
+// V_b the batch's value sum and valid count, R = S / V. K = 1 falls back to sqrt(var / n).
+//
+// The stopping rule depends only on the texel's own samples: checks happen at fixed sample counts
+// (min_samples, 2 min_samples, 4 min_samples, ... up to the job's samples, min_samples a multiple
+// of K units, so that each batch's prefix of its Sobol sequence stays a power of two), and a texel
+// stops at the first check where
+//   - it is declared inside: the share of its sample directions that first meet a back face is
+//     above max_backface_fraction by three binomial standard deviations (the texel rule), or
+//   - it is declared invalid: its valid fraction is below min_valid_fraction by a margin that
+//     0 of 3 / min_valid_fraction samples would give (a texel that is almost all inside solid
+//     geometry gets no better by sampling on), or
+//   - it is converged: at least min_samples / 2 valid samples, every batch has valid samples,
+//     light was found (an all-zero start is never "converged": no light found yet is not a
+//     measurement of zero), and the relative standard error of its luminance is at most the
+//     target.
+// Texels are independent, so tiling and thread count cannot change the result.
 #pragma once
 
 #include "util/math.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 
 namespace bakefarm {
 
+// Running sums of one texel's (or point's) samples, in double so the order-fixed sum is exact
+// enough; `lum` tracks the channel the adaptive rule watches.
+struct TexelStats {
+  struct Batch {
+    dvec3 sum{0};
+    double lum = 0;
+    int valid = 0;
+  };
+  dvec3 sum{0}, sum_sq{0};
+  double lum = 0, lum_sq = 0;
+  int valid = 0, taken = 0;  // valid samples, samples drawn
+  int backface = 0;          // samples whose direction first met a back face
+  int batches = 1;
+  std::array<Batch, 16> batch{};
+
+  explicit TexelStats(int k = 1) : batches(std::clamp(k, 1, 16)) {}
+
+  void add(int b, const vec3& v, double l) {
+    dvec3 d(v);
+    sum += d;
+    sum_sq += d * d;
+    lum += l;
+    lum_sq += l * l;
+    ++valid;
+    Batch& x = batch[b];
+    x.sum += d;
+    x.lum += l;
+    ++x.valid;
+  }
+  double mean(int k) const { return valid ? sum[k] / valid : 0.0; }
+  // Sample variance of the valid samples of channel k.
+  double variance(int k) const {
+    if (valid < 2) return 0.0;
+    double m = mean(k);
+    return std::max(0.0, (sum_sq[k] - valid * m * m) / (valid - 1));
+  }
+  // Standard error of the texel mean of channel k (see the top of this file).
+  double standard_error(int k) const {
+    if (batches == 1) return valid ? std::sqrt(variance(k) / valid) : 0.0;
+    return ratio_error(sum[k], [&](const Batch& b) { return b.sum[k]; });
+  }
+  double lum_standard_error() const {
+    if (batches == 1) {
+      if (valid < 2) return 0.0;
+      double m = lum / valid;
+      return std::sqrt(std::max(0.0, (lum_sq - valid * m * m) / (valid - 1)) / valid);
+    }
+    return ratio_error(lum, [](const Batch& b) { return b.lum; });
+  }
+  bool every_batch_has_valid_samples() const {
+    for (int b = 0; b < batches; ++b)
+      if (batch[b].valid == 0) return false;
+    return true;
+  }
+  // The texel rule decided "inside": forget its samples (it is filled from its neighbours).
+  void declare_inside() {
+    const int t = taken, k = backface, n = batches;
+    *this = TexelStats(n);
+    taken = t;
+    backface = k;
+  }
+
+ private:
+  template <class Get>
+  double ratio_error(double total, Get get) const {
+    if (valid == 0) return 0.0;
+    const double r = total / valid;
+    double ss = 0;
+    for (int b = 0; b < batches; ++b) {
+      const double d = get(batch[b]) - r * batch[b].valid;
+      ss += d * d;
+    }
+    return std::sqrt(batches / (batches - 1.0) * ss) / valid;
+  }
+};
+
 class AdaptiveRule {
  public:
-  // target <= 0: never stop early (every texel takes max_samples).
-  AdaptiveRule(int max_samples, double target, int min_samples)
+  // target <= 0: never stop early (every texel takes max_samples). `granularity`: samples per
+  // round of all batches (K units); checks are multiples of it.
+  AdaptiveRule(int max_samples, double target, int min_samples, int granularity = 1, double min_valid_fraction = 0,
+               double max_backface_fraction = 1)
       : max_(max_samples),
         target_(target),
-        min_(std::clamp(min_samples > 0 ? min_samples : std::max(16, max_samples / 16), 1, max_samples)) {}
+        min_valid_fraction_(min_valid_fraction),
+        max_backface_fraction_(max_backface_fraction) {
+    const int g = std::max(1, granularity);
+    int m = min_samples > 0 ? min_samples : std::max(16, max_samples / 16);
+    m = (m + g - 1) / g * g;  // whole rounds of every batch
+    min_ = std::clamp(m, 1, std::max(1, max_samples));
+  }
 
   int max_samples() const { return max_; }
   int min_samples() const { return min_; }
@@ -34,23 +139,34 @@ class AdaptiveRule {
     return c == taken;
   }
 
-  // Stop after `taken` samples, `valid` of them valid, with luminance sums `sum` and `sum_sq`?
-  bool stop(int taken, int valid, double sum, double sum_sq) const {
-    if (taken >= max_) return true;
-    if (!is_check(taken)) return false;
-    // A texel that is (almost) entirely inside solid geometry gets no better by sampling on.
-    if (valid == 0) return true;
-    if (valid < 8) return false;
-    const double mean = sum / valid;
-    const double var = std::max(0.0, (sum_sq - valid * mean * mean) / (valid - 1));
-    if (!(mean > 0)) return var <= 0;  // black so far: stop only when it is uniformly black
-    return std::sqrt(var / valid) <= target_ * mean;
+  // The texel rule, on all samples taken: more than max_backface_fraction of the sample
+  // directions first met a back face.
+  bool inside(const TexelStats& s) const {
+    return max_backface_fraction_ < 1 && s.taken > 0 && s.backface > max_backface_fraction_ * s.taken;
+  }
+
+  bool stop(const TexelStats& s) const {
+    if (s.taken >= max_) return true;
+    if (!is_check(s.taken)) return false;
+    const double n = s.taken;
+    if (max_backface_fraction_ < 1) {
+      const double p = s.backface / n;
+      if (s.backface - 3 * std::sqrt(n * p * (1 - p)) > max_backface_fraction_ * n) return true;
+    }
+    // Zero valid samples out of 3 / f give a one-sided ~95 % bound below f; more valid ones need
+    // proportionally more samples.
+    if (min_valid_fraction_ > 0 && s.valid + 3 + 3 * std::sqrt(static_cast<double>(s.valid)) < min_valid_fraction_ * n)
+      return true;
+    if (2 * s.valid < min_ || !s.every_batch_has_valid_samples()) return false;
+    if (!(s.lum > 0)) return false;  // no light found yet is not "converged"
+    return s.lum_standard_error() <= target_ * (s.lum / s.valid);
   }
 
  private:
   int max_;
   double target_;
-  int min_;
+  int min_ = 1;
+  double min_valid_fraction_, max_backface_fraction_;
 };
 
 }  // namespace bakefarm

@@ -39,6 +39,7 @@ void store(TileResult& out, size_t texel, const TexelStats& acc) {
   for (int k = 0; k < c; ++k) {
     out.value[texel * c + k] = static_cast<float>(acc.mean(k));
     out.variance[texel * c + k] = static_cast<float>(acc.variance(k));
+    out.error[texel * c + k] = static_cast<float>(acc.standard_error(k));
   }
 }
 
@@ -70,6 +71,7 @@ TileResult bake_tile(const Scene& scene, const Job& job, const RowCallback& on_r
   const size_t texels = static_cast<size_t>(out.width) * out.height;
   out.value.assign(texels * out.channels, 0.0f);
   out.variance.assign(texels * out.channels, 0.0f);
+  out.error.assign(texels * out.channels, 0.0f);
   out.valid.assign(texels, 0.0f);
   out.count.assign(texels, 0.0f);
 
@@ -103,7 +105,7 @@ TileResult bake_tile(const Scene& scene, const Job& job, const RowCallback& on_r
             acc.taken = s + 1;
             if (v.valid) {
               highest = std::fmax(highest, v.value.x);
-              acc.add(v.value, v.value.x);
+              acc.add(0, v.value, v.value.x);
             }
           }
           store(out, texel, acc);

@@ -17,6 +17,7 @@ struct TileResult {
   int channels = 3;                                // 3 for irradiance, 1 for ao and height
   std::vector<float> value;                        // channels per texel: mean over valid samples (0 where none)
   std::vector<float> variance;                     // channels per texel: sample variance of valid samples
+  std::vector<float> error;                        // channels per texel: standard error of the mean (adaptive.h)
   std::vector<float> valid;                        // fraction of samples that were valid
   std::vector<float> count;                        // number of valid samples
   uint64_t intersect_rays = 0, occluded_rays = 0;  // rays traced

@@ -14,7 +14,9 @@ class PathEstimator : public SampleEstimator {
  public:
   PathEstimator(const Scene& scene, const Job& job)
       : sky_(job.lighting.sky), path_(scene, job.lighting, sky_, job.settings) {}
-  SampleValue sample(const vec3& p, SampleStream& stream) const override { return path_.sample(p, stream); }
+  vec3 value(const vec3& p, const vec3& w, const SurfaceHit& first, SampleStream& stream) const override {
+    return path_.value(p, w, first, stream);
+  }
   double watched(const vec3& value) const override { return luminance(value); }
 
  private:
@@ -26,27 +28,19 @@ class PathEstimator : public SampleEstimator {
 class CacheEstimator : public SampleEstimator {
  public:
   CacheEstimator(const Scene& scene, const Job& job)
-      : scene_(scene),
-        include_direct_(job.settings.include_direct),
+      : include_direct_(job.settings.include_direct),
         sky_(job.lighting.sky),
         path_(scene, job.lighting, sky_, job.settings),
         cache_(shared_radiance_cache(scene, job)) {}
-  SampleValue sample(const vec3& p, SampleStream& stream) const override {
-    Sample2 u = stream.next_2d();
-    vec3 w = uniform_sphere(u.u0, u.u1);
-    SurfaceHit first = scene_.intersect(p, w);
-    SampleValue out;
-    if (starts_inside(scene_, p, w, first)) return out;
-    out.valid = true;
+  vec3 value(const vec3& p, const vec3& w, const SurfaceHit& first, SampleStream& stream) const override {
     vec3 L = !first.hit ? sky_.radiance(w) : first.back_face ? vec3(0) : cache_->lookup(first);
-    out.value = kPi * L;
-    if (include_direct_) out.value += path_.direct_at_point(p, stream);
-    return out;
+    vec3 v = kPi * L;
+    if (include_direct_) v += path_.direct_at_point(p, stream);
+    return v;
   }
   double watched(const vec3& value) const override { return luminance(value); }
 
  private:
-  const Scene& scene_;
   bool include_direct_;
   Sky sky_;
   IrradianceIntegrator path_;  // for the include_direct term
@@ -56,12 +50,15 @@ class CacheEstimator : public SampleEstimator {
 // The fraction of directions unoccluded within settings.ao_radius.
 class AoEstimator : public SampleEstimator {
  public:
-  AoEstimator(const Scene& scene, const Job& job) : ao_(scene, static_cast<float>(job.settings.ao_radius)) {}
-  SampleValue sample(const vec3& p, SampleStream& stream) const override { return ao_.sample(p, stream); }
+  AoEstimator(const Scene&, const Job& job) : radius_(static_cast<float>(job.settings.ao_radius)) {}
+  // The first ray is traced to infinity so that validity is judged exactly as for irradiance.
+  vec3 value(const vec3&, const vec3&, const SurfaceHit& first, SampleStream&) const override {
+    return vec3(first.hit && first.t < radius_ ? 0.0f : 1.0f);
+  }
   double watched(const vec3& value) const override { return value.x; }
 
  private:
-  AoIntegrator ao_;
+  float radius_;
 };
 
 template <class E>

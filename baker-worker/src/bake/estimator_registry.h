@@ -16,11 +16,13 @@
 
 namespace bakefarm {
 
-// One sample of an irradiance or AO estimator at point p, from the sample's stream.
+// One valid sample of an irradiance or AO estimator at free-space point p, whose first ray
+// along the uniform sphere direction w met `first` (TexelEstimator traces it and judges the
+// sample's validity, validity.h); further random numbers from the sample's stream.
 class SampleEstimator {
  public:
   virtual ~SampleEstimator() = default;
-  virtual SampleValue sample(const vec3& p, SampleStream& stream) const = 0;
+  virtual vec3 value(const vec3& p, const vec3& w, const SurfaceHit& first, SampleStream& stream) const = 0;
   // The value of a sample the adaptive rule watches (adaptive.h): luminance for irradiance,
   // the unoccluded fraction for AO.
   virtual double watched(const vec3& value) const = 0;

@@ -3,6 +3,7 @@
 
 #include "bake/adaptive.h"
 #include "bake/estimator_registry.h"
+#include "bake/validity.h"
 #include "util/check.h"
 
 #include <tbb/blocked_range.h>
@@ -11,6 +12,7 @@
 #include <pmmintrin.h>
 #include <xmmintrin.h>
 
+#include <algorithm>
 #include <functional>
 #include <memory>
 
@@ -22,29 +24,66 @@ void set_ftz_daz() {
   _MM_SET_DENORMALS_ZERO_MODE(_MM_DENORMALS_ZERO_ON);
 }
 
+// Batch b of a texel draws from its own scrambling of the sequence (b = 0 is the texel's own
+// key, so one batch is the stream of a bake without error batches).
+uint64_t batch_key(uint64_t key, int b) {
+  return b == 0 ? key : hash_combine(key, 0xba7c4000u + static_cast<uint32_t>(b));
+}
+// The second sample of an antithetic pair continues its path with numbers of its own.
+constexpr uint64_t kOppositeStream = 0x0dd5a3e1u;
+
 }  // namespace
 
 TexelEstimator::TexelEstimator(const Scene& scene, const Job& job)
-    : job_(job), estimator_(make_estimator(scene, job)) {}
+    : scene_(scene), job_(job), estimator_(make_estimator(scene, job)) {}
 
 TexelEstimator::~TexelEstimator() = default;
 
 TexelStats TexelEstimator::estimate(uint64_t key, int samples, const std::function<vec3(Sample2)>& position) const {
   const BakeSettings& s = job_.settings;
-  AdaptiveRule rule(samples, s.target_rel_error, s.min_samples);
+  const bool paired = s.validity == ValidityRule::kPaired;
+  const int unit = paired ? 2 : 1;  // samples per sequence point
+  const int batches = std::clamp(s.error_batches, 1, kMaxErrorBatches);
+  AdaptiveRule rule(samples, s.target_rel_error, s.min_samples, unit * batches, s.min_valid_fraction,
+                    s.max_backface_fraction);
   const bool random = s.sampler == SamplerKind::kRandom;
-  TexelStats acc;
-  for (int i = 0; i < samples; ++i) {
-    SampleStream stream(key, static_cast<uint32_t>(i), random);
-    vec3 p = position(stream.next_2d());
-    SampleValue v = estimator_->sample(p, stream);
-    acc.taken = i + 1;
-    if (v.valid) {
-      CHECK(all_finite(v.value));
-      acc.add(v.value, estimator_->watched(v.value));
+  TexelStats acc(batches);
+  auto add = [&](int b, const vec3& v) {
+    CHECK(all_finite(v));
+    acc.add(b, v, estimator_->watched(v));
+  };
+  for (int i = 0, u = 0; i < samples; i += unit, ++u) {
+    const int b = u % batches;
+    const uint32_t index = static_cast<uint32_t>(u / batches);
+    const uint64_t bkey = batch_key(key, b);
+    SampleStream stream(bkey, index, random);
+    const vec3 p = position(stream.next_2d());
+    const Sample2 d = stream.next_2d();
+    const vec3 w = uniform_sphere(d.u0, d.u1);
+    const SurfaceHit first = scene_.intersect(p, w);
+    const bool back = meets_inside(scene_, p, w, first);
+    if (!paired || i + 1 == samples) {
+      // One sample (an odd last sample of the paired rule is judged two-sided, with a probe).
+      acc.taken = i + 1;
+      acc.backface += back;
+      const bool valid =
+          !back && (s.validity == ValidityRule::kWOnly || !meets_inside(scene_, p, -w, scene_.intersect(p, -w)));
+      if (valid) add(b, estimator_->value(p, w, first, stream));
+    } else {
+      // An antithetic pair: each ray is one sample's first ray and the other's validity probe.
+      const SurfaceHit opposite = scene_.intersect(p, -w);
+      const bool back_opposite = meets_inside(scene_, p, -w, opposite);
+      acc.taken = i + 2;
+      acc.backface += back + back_opposite;
+      if (!back && !back_opposite) {
+        add(b, estimator_->value(p, w, first, stream));
+        SampleStream other(hash_combine(bkey, kOppositeStream), index, random);
+        add(b, estimator_->value(p, -w, opposite, other));
+      }
     }
-    if (rule.stop(acc.taken, acc.valid, acc.lum, acc.lum_sq)) break;
+    if (rule.stop(acc)) break;
   }
+  if (rule.inside(acc)) acc.declare_inside();
   return acc;
 }
 
@@ -67,6 +106,7 @@ std::vector<PointEstimate> estimate_points(const Scene& scene, const Job& job, c
       for (int k = 0; k < 3; ++k) {
         e.mean[k] = static_cast<float>(acc.mean(k));
         e.variance[k] = static_cast<float>(acc.variance(k));
+        e.standard_error[k] = static_cast<float>(acc.standard_error(k));
       }
     }
   });

@@ -34,6 +34,18 @@ bool same_bits(const std::vector<float>& a, const std::vector<float>& b) {
 
 }  // namespace
 
+// `n` samples spread round-robin over the batches, value(i) each (valid when not negative).
+template <class F>
+TexelStats stats_of(int batches, int n, F value) {
+  TexelStats s(batches);
+  for (int i = 0; i < n; ++i) {
+    s.taken = i + 1;
+    double v = value(i);
+    if (v >= 0) s.add(i % batches, vec3(static_cast<float>(v)), v);
+  }
+  return s;
+}
+
 TEST(Adaptive, ChecksOnlyAtPowersOfTwoTimesTheMinimum) {
   AdaptiveRule rule(256, 0.05, 16);
   EXPECT_TRUE(rule.is_check(16));
@@ -42,14 +54,67 @@ TEST(Adaptive, ChecksOnlyAtPowersOfTwoTimesTheMinimum) {
   EXPECT_FALSE(rule.is_check(17));
   EXPECT_FALSE(rule.is_check(48));
   EXPECT_FALSE(rule.is_check(256));  // the end, not a check
-  EXPECT_TRUE(rule.stop(256, 0, 0, 0));
-  // Constant samples: zero variance, stops at the first check.
-  EXPECT_TRUE(rule.stop(16, 16, 16.0, 16.0));
-  EXPECT_FALSE(rule.stop(15, 15, 15.0, 15.0));
+  EXPECT_TRUE(rule.stop(stats_of(1, 256, [](int) { return -1; })));
+  // Constant samples: zero error, stops at the first check.
+  EXPECT_TRUE(rule.stop(stats_of(1, 16, [](int) { return 1; })));
+  EXPECT_FALSE(rule.stop(stats_of(1, 15, [](int) { return 1; })));
   // Noisy samples (mean 1, sd 1): standard error 1/sqrt(n) > 0.05 until n >= 400.
-  EXPECT_FALSE(rule.stop(128, 128, 128.0, 256.0));
+  EXPECT_FALSE(rule.stop(stats_of(1, 128, [](int i) { return i % 2 ? 2.0 : 0.0; })));
   AdaptiveRule off(256, 0, 0);
-  EXPECT_FALSE(off.stop(16, 16, 16.0, 16.0));
+  EXPECT_FALSE(off.stop(stats_of(1, 16, [](int) { return 1; })));
+  // The minimum is whole rounds of the batches (8 batches of antithetic pairs: 16 samples).
+  EXPECT_EQ(AdaptiveRule(256, 0.05, 40, 16).min_samples(), 48);
+}
+
+TEST(Adaptive, TheBatchErrorIsTheSpreadOfTheBatchMeans) {
+  // Batch b's samples are all b: the batch means 0..7 have standard deviation sqrt(6), so the
+  // standard error of their mean is sqrt(6 / 8); the pooled sqrt(var / n) would be far smaller.
+  TexelStats s = stats_of(8, 64, [](int i) { return i % 8; });
+  EXPECT_NEAR(s.standard_error(0), std::sqrt(6.0 / 8.0), 1e-12);
+  EXPECT_NEAR(s.lum_standard_error(), std::sqrt(6.0 / 8.0), 1e-12);
+  // Identical batches: no error, however noisy each sample is.
+  TexelStats same = stats_of(8, 64, [](int i) { return (i / 8) % 2 ? 3.0 : 1.0; });
+  EXPECT_NEAR(same.standard_error(0), 0.0, 1e-12);
+  // Invalid samples: the ratio estimator. Batches with equal means but unequal valid counts have
+  // no error; the texel mean is the valid samples' mean.
+  TexelStats ratio = stats_of(4, 64, [](int i) { return (i / 4) % ((i % 4) + 1) ? -1.0 : 2.0; });
+  EXPECT_NEAR(ratio.mean(0), 2.0, 1e-12);
+  EXPECT_NEAR(ratio.standard_error(0), 0.0, 1e-12);
+}
+
+TEST(Adaptive, NeverStopsOnAnAllZeroStartOrOnTooFewValidSamples) {
+  AdaptiveRule rule(256, 0.05, 64, 16, 0.04);
+  // 64 valid zeros: no light found yet is not converged.
+  EXPECT_FALSE(rule.stop(stats_of(8, 64, [](int) { return 0.0; })));
+  EXPECT_TRUE(rule.stop(stats_of(8, 64, [](int) { return 1.0; })));
+  // Light in one batch only: its spread says "not converged".
+  EXPECT_FALSE(rule.stop(stats_of(8, 64, [](int i) { return i == 3 ? 1.0 : 0.0; })));
+  // A small free fraction (1 valid sample in 8, constant value): 8 valid of 64 are too few to
+  // judge, 32 of 256 would be enough (but 256 is the end anyway); it is not declared invalid,
+  // since 1/8 is above min_valid_fraction.
+  auto eighth = [](int i) { return i % 8 == 0 && i % 16 != 0 ? 1.0 : i % 16 == 0 ? 1.0 : -1.0; };
+  EXPECT_FALSE(rule.stop(stats_of(8, 64, eighth)));
+  EXPECT_FALSE(rule.stop(stats_of(8, 128, eighth)));
+  // No valid sample in 64: could still be 4 % free; in 128 it is declared invalid (3/128 < 0.04).
+  EXPECT_FALSE(rule.stop(stats_of(8, 64, [](int) { return -1.0; })));
+  EXPECT_TRUE(rule.stop(stats_of(8, 128, [](int) { return -1.0; })));
+  // Without a min_valid_fraction such a texel samples to the end.
+  EXPECT_FALSE(AdaptiveRule(256, 0.05, 64, 16, 0).stop(stats_of(8, 128, [](int) { return -1.0; })));
+}
+
+TEST(Adaptive, TheTexelRuleDeclaresInsideOnlyAboveItsThreshold) {
+  AdaptiveRule rule(256, 0.05, 64, 16, 0.05, 0.3);
+  auto with_backfaces = [](int n, int backface) {
+    TexelStats s = stats_of(8, n, [](int i) { return i % 8; });  // batches far apart: never converged
+    s.backface = backface;
+    return s;
+  };
+  EXPECT_TRUE(rule.inside(with_backfaces(256, 78)));
+  EXPECT_FALSE(rule.inside(with_backfaces(256, 76)));
+  // Early: only when the share is above 30 % by three binomial standard deviations.
+  EXPECT_FALSE(rule.stop(with_backfaces(64, 25)));
+  EXPECT_TRUE(rule.stop(with_backfaces(64, 40)));
+  EXPECT_FALSE(AdaptiveRule(256, 0.05, 64, 16, 0.05, 1).inside(with_backfaces(256, 256)));
 }
 
 TEST(Estimators, DeterministicAcrossTilesAndThreads) {

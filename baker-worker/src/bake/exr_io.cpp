@@ -28,6 +28,10 @@ void write_tile_exr(const std::string& path, const Job& job, const TileResult& t
       names.push_back(std::string("var.") + (tile.channels == 3 ? "RGB"[c] : 'Y'));
       formats.push_back(TypeDesc::FLOAT);
     }
+    for (int c = 0; c < tile.channels; ++c) {
+      names.push_back(std::string("se.") + (tile.channels == 3 ? "RGB"[c] : 'Y'));
+      formats.push_back(TypeDesc::FLOAT);
+    }
   }
   const int nch = static_cast<int>(names.size());
   OIIO::ImageSpec spec(tile.width, tile.height, nch, TypeDesc::FLOAT);
@@ -60,6 +64,7 @@ void write_tile_exr(const std::string& path, const Job& job, const TileResult& t
     if (job.product != Product::kHeight) {
       px[k++] = tile.count[t];
       for (int c = 0; c < tile.channels; ++c) px[k++] = tile.variance[t * tile.channels + c];
+      for (int c = 0; c < tile.channels; ++c) px[k++] = tile.error[t * tile.channels + c];
     }
   }
 

@@ -232,8 +232,26 @@ void parse_estimator_settings(Fields& s, BakeSettings& out) {
     if (m < 1 || m > (1 << 20)) s.fail("min_samples", "must be within 1..1048576");
     out.min_samples = static_cast<int>(m);
   }
+  if (s.has("error_batches")) {
+    long long k = s.integer("error_batches");
+    if (k < 1 || k > kMaxErrorBatches) s.fail("error_batches", "must be within 1.." + std::to_string(kMaxErrorBatches));
+    out.error_batches = static_cast<int>(k);
+  }
+  if (s.has("validity")) {
+    std::string v = s.string("validity");
+    if (v == "paired") out.validity = ValidityRule::kPaired;
+    else if (v == "two_sided") out.validity = ValidityRule::kTwoSided;
+    else if (v == "w_only") out.validity = ValidityRule::kWOnly;
+    else s.fail("validity", "must be paired, two_sided or w_only, got '" + v + "'");
+  }
+  out.max_backface_fraction = s.number_or("max_backface_fraction", out.max_backface_fraction);
+  if (out.max_backface_fraction < 0 || out.max_backface_fraction > 1)
+    s.fail("max_backface_fraction", "must be within 0..1 (1: no texel rule)");
+  out.min_valid_fraction = s.number_or("min_valid_fraction", out.min_valid_fraction);
+  if (out.min_valid_fraction < 0 || out.min_valid_fraction > 1) s.fail("min_valid_fraction", "must be within 0..1");
   out.area_average = s.boolean_or("area_average", true);
   out.skip_emissive = s.boolean_or("skip_emissive", false);
+  out.sample_emitters = s.boolean_or("sample_emitters", true);
   if (s.has("sampler")) {
     std::string k = s.string("sampler");
     if (k == "sobol") out.sampler = SamplerKind::kSobol;

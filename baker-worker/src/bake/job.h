@@ -2,6 +2,7 @@
 #pragma once
 
 #include "bake/samplers.h"
+#include "bake/validity.h"
 #include "util/math.h"
 
 #include <nlohmann/json.hpp>
@@ -73,8 +74,15 @@ struct BakeSettings {
   std::string estimator = "path";  // a name of estimator_registry.h: "path" (reference), "cache" (two-pass)
   double target_rel_error = 0;     // > 0: adaptive: a texel stops at this relative standard error
   int min_samples = 0;             // adaptive: samples before the first check (0: samples / 16, >= 16)
-  bool area_average = true;        // false: every sample at the texel centre
-  bool skip_emissive = false;      // emissive surfaces contribute nothing (a simplification)
+  // The standard error of a texel comes from the spread of the means of this many independently
+  // scrambled batches of its samples (1: sqrt(var / n), which ignores the stratification).
+  int error_batches = 8;
+  ValidityRule validity = ValidityRule::kPaired;  // the sample rule (validity.h)
+  double max_backface_fraction = 1;               // the texel rule: inside above this share (1: off)
+  double min_valid_fraction = 0.05;               // adaptive: a texel confidently below this is declared invalid early
+  bool area_average = true;                       // false: every sample at the texel centre
+  bool skip_emissive = false;                     // emissive surfaces contribute nothing (a simplification)
+  bool sample_emitters = true;                    // next-event estimation of emissive triangles and envmap skies
   SamplerKind sampler = SamplerKind::kSobol;
   double cache_cell = 0;     // cache: surface cell size, metres (0: the level-0 texel size)
   int cache_samples = 16;    // cache: path samples per surface cell

@@ -98,7 +98,7 @@ int points_main(int argc, char** argv) {
     for (int k = 0; k < 3; ++k) {
       mean.push_back(e.mean[k]);
       var.push_back(e.variance[k]);
-      se.push_back(e.valid > 0 ? std::sqrt(e.variance[k] / e.valid) : 0.0);
+      se.push_back(e.standard_error[k]);  // from the error batches (bake/adaptive.h)
     }
     out_points.push_back({{"mean", mean},
                           {"stderr", se},
