@@ -30,6 +30,7 @@ from pathlib import Path
 from ..farm.inputs import INPUTS_SCHEMA, default_baker_version, inputs_hash, product_inputs
 from ..zones import NAME_RE, AssetError, load_lighting, load_zone, validate_name
 from .config import TRAILER_SOURCE, VcsConfig
+from .lfs import for_repo as lfs_of
 from .repo import AssetRepo, parse_trailers
 
 __all__ = ["ProductKey", "ProductState", "CommitPlan", "Planner", "product_inputs", "inputs_hash",
@@ -180,6 +181,8 @@ class Planner:
                 dest = tmp / "zones" / zone / rel
                 dest.parent.mkdir(parents=True, exist_ok=True)
                 dest.write_bytes(self.repo.blob_bytes(blob))
+            # geometry stored in Git LFS: pointers replaced by their objects (bakefarm.vcs.lfs)
+            lfs_of(self.repo).smudge_folder(tmp / "zones" / zone, f"{self.config.zones_dir}/{zone}")
             (tmp / ".complete").write_text(tree_oid + "\n")
             try:
                 os.rename(tmp, final)

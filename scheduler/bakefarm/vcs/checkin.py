@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 
 from .changes import Planner, ProductKey, is_farm_commit
 from .config import TRAILER_INPUTS, TRAILER_REMOVED, TRAILER_SOURCE, VcsConfig
+from .lfs import for_repo as lfs_of
 from .repo import AssetRepo, PushRejected, RepoError, parse_trailers
 
 __all__ = ["ProductResult", "CheckinOutcome", "Checkin", "MANIFEST_SCHEMA", "git_blob_id", "manifest_bytes"]
@@ -116,15 +117,16 @@ class Checkin:
             if mpath not in manifests:
                 manifests[mpath] = self._read_manifest(tree, r.key)
             entry_old = (manifests[mpath].get("products") or {}).get(r.key.product) or {}
+            stored = lfs_of(self.repo).clean_files(head, folder, r.files)  # LFS pointers where .gitattributes says
             same = all(self.repo.entry_id(tree, f"{folder}/{name}") == git_blob_id(data)
-                       for name, data in r.files.items())
+                       for name, data in stored.items())
             same = same and set(entry_old.get("files", {})) == set(r.files)
             if same:
                 out.unchanged.append(r.key)
                 log.info(f"{r.key}: baked bytes equal the tree's at {head[:12]}: nothing to check in",
                          extra={"event": "vcs_unchanged", "product": str(r.key)})
                 continue
-            for name, data in r.files.items():
+            for name, data in stored.items():
                 if self.repo.entry_id(tree, f"{folder}/{name}") != git_blob_id(data):
                     changes[f"{folder}/{name}"] = data
             for name in entry_old.get("files", {}):
@@ -252,6 +254,7 @@ class Checkin:
             commit = self.repo.make_commit(head, changes, self.message(source_commit, out, results))
             if self.before_push is not None:
                 self.before_push(attempt, commit)
+            lfs_of(self.repo).upload_for(head, changes)  # the LFS objects are on the server before the branch moves
             try:
                 self.repo.update_branch(commit, head)
             except PushRejected as e:

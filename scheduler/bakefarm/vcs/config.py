@@ -122,6 +122,8 @@ class VcsConfig:
     gitlab_token: str = field(default="", repr=False)
     # repository names the webhook accepts (besides any URL equal to ``repo``): "owner/name"
     webhook_repos: tuple[str, ...] = ()
+    # the Git LFS server (bakefarm.vcs.lfs); empty: .lfsconfig's lfs.url, else derived from ``repo``
+    lfs_url: str = field(default="", repr=False)
 
     def __post_init__(self):
         if not self.repo or not str(self.repo).strip():
@@ -188,7 +190,7 @@ class VcsConfig:
             "branch": str, "poll_interval_s": float, "author_name": str, "author_email": str,
             "zones_dir": str, "baked_dir": str, "quality": str, "samples": int, "baker_version": str,
             "push_attempts": int, "group_wait_s": float, "github_secret": str, "gitea_secret": str,
-            "gitlab_token": str,
+            "gitlab_token": str, "lfs_url": str,
         }
         for name, fn in conv.items():
             v = env.get(f"BAKEFARM_VCS_{name.upper()}")
