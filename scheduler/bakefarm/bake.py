@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from . import __version__
+from .error_preview import write_error_preview_png
 from .estimators import quality_settings
 from .plan import PRODUCTS, group_jobs, parse_products, plan_jobs, write_jobs
 from .slices import (
@@ -379,6 +380,8 @@ def write_outputs(zone, lighting: Lighting | None, products: Sequence[str], qual
             else:
                 result.slices.append(write_slice_exr(slices_dir / f"{product}_L{k}.exr", img, attrs))
                 result.previews.append(write_preview_png(previews_dir / f"{product}_L{k}.png", img))
+            if product != "height":  # the stated error (bakefarm.error_preview)
+                result.previews.append(write_error_preview_png(previews_dir / f"{product}_error_L{k}.png", img))
             images.append(img)
             headers.append(attrs)
             fill_info.append({

@@ -43,9 +43,9 @@ VALUE_CHANNELS: dict[str, tuple[str, ...]] = {
     "ao": ("Y",),
     "height": ("Y",),
 }
-STAT_CHANNELS: dict[str, tuple[str, ...]] = {
-    "irradiance": ("n", "var.R", "var.G", "var.B"),
-    "ao": ("n", "var.Y"),
+STAT_CHANNELS: dict[str, tuple[str, ...]] = {  # se.*: standard error of the texel mean (docs/job-format.md)
+    "irradiance": ("n", "var.R", "var.G", "var.B", "se.R", "se.G", "se.B"),
+    "ao": ("n", "var.Y", "se.Y"),
     "height": (),
 }
 HEIGHT_NO_HIT = -10000.0
@@ -164,7 +164,7 @@ def stitch_level(
             if key in tattrs and tattrs[key] != want:
                 raise SliceError(f"{path}: header {key} = {tattrs[key]!r}, expected {want!r}")
         for c in names + ("valid",) + stat_names:
-            if c not in chans:
+            if c not in chans and not c.startswith("se."):  # se.*: tiles of older bakers have none (0)
                 raise SliceError(f"{path}: channel {c!r} missing (has {', '.join(sorted(chans))})")
         for key in ("bakefarm:samples", "bakefarm:seed", "bakefarm:baker_version"):
             if key in tattrs:
@@ -178,7 +178,8 @@ def stitch_level(
             values[sl + (i,)] = chans[c]
         valid[sl] = chans["valid"]
         for s in stat_names:
-            stats[s][sl] = chans[s]
+            if s in chans:
+                stats[s][sl] = chans[s]
         cover[sl] += 1
     if (cover != 1).any():
         missing = int((cover == 0).sum())

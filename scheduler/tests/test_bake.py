@@ -53,8 +53,9 @@ def test_bake_writes_everything_with_fake_worker(zone_dir, fake_worker, tmp_path
     assert set(m["inputs"]) == {"zone.toml", "geometry/ground.glb", "lighting/noon.toml"}
     assert m["inputs"]["zone.toml"] == hashlib.sha256((zone_dir / "zone.toml").read_bytes()).hexdigest()
     assert {"geometry", "lighting", "all"} <= set(m["input_hash"])
-    # 7 slices + 7 previews, then the assembled textures and their previews (bakefarm.texture)
-    assert len(m["outputs"]) == 14 + 3 + 4
+    # 7 slices + 7 previews + 6 error previews (irradiance and ao levels), then the assembled
+    # textures and their previews (bakefarm.texture)
+    assert len(m["outputs"]) == 14 + 6 + 3 + 4
     for name in ("irradiance.exr", "ao.exr", "height.exr"):
         assert (out / name).is_file()
     for o in m["outputs"]:

@@ -265,9 +265,10 @@ def test_slice_exr_channels_and_header(tmp_path):
         inp.close()
         if product == "irradiance":
             assert types == {"R": "half", "G": "half", "B": "half", "valid": "half", "n": "float",
-                             "var.R": "float", "var.G": "float", "var.B": "float"}
+                             "var.R": "float", "var.G": "float", "var.B": "float",
+                             "se.R": "float", "se.G": "float", "se.B": "float"}
         elif product == "ao":
-            assert types == {"Y": "half", "valid": "half", "n": "float", "var.Y": "float"}
+            assert types == {"Y": "half", "valid": "half", "n": "float", "var.Y": "float", "se.Y": "float"}
         else:
             assert types == {"Y": "float", "valid": "half"}
         back = read_slice_exr(p)
