@@ -6,7 +6,7 @@
 page: a real ``bakefarm serve`` (SQLite) holding one bake of 10,000 1x1 AO jobs on 5 levels;
 the bake page in Debian's Chromium (web/tests/driver.mjs); the script time of its first render
 (the page's own performance.now() around the render, and Chromium's ScriptDuration and
-TaskDuration for the whole load), three times each with the canvas grid (the page's choice above
+TaskDuration for the whole load), five times each with the canvas grid (the page's choice above
 1,500 jobs) and, as the baseline of the same run, the list grid (one element a job); then 16
 simulated workers (bakefarm_tools.bench.farm's client) bake for 20 s while the canvas page is
 open: the script time of each live update (an event's cell update; the refetch that follows).
@@ -112,7 +112,7 @@ def _first_render(b: Browser, url: str, bake_id: str, grid: str) -> dict:
             "load_wall_s": wall, "load_average": os.getloadavg()[0]}
 
 
-def bench_page(work: Path, rounds: int = 3) -> dict:
+def bench_page(work: Path, rounds: int = 5) -> dict:
     db = f"sqlite:///{work / 'farm.db'}"
     results, (bake_id,) = _bake(db, LEVELS)
     proc, url = _serve(work, db)
@@ -144,6 +144,8 @@ def bench_page(work: Path, rounds: int = 3) -> dict:
 
     return {"renders": renders,
             "median_first_render_ms": {g: med(g, "first_render_ms") for g in ("list", "canvas")},
+            "min_first_render_ms": {g: min(r["first_render_ms"] for r in renders if r["grid"] == g)
+                                    for g in ("list", "canvas")},
             "median_load_script_ms": {g: med(g, "load_script_ms") for g in ("list", "canvas")},
             "median_load_task_ms": {g: med(g, "load_task_ms") for g in ("list", "canvas")},
             "load_average": os.getloadavg()[0], "cycles": drive.get("cycles"), "cells_done": done,

@@ -95,9 +95,10 @@ export function bakePage(main: HTMLElement, bakeId: string): () => void {
   const workerName = (id: string | null | undefined) => (id ? names.get(id) ?? id : "");
   const titleOf = (j: Job) => `${j.job_id}: ${j.state}, ${j.leases} attempts, ${j.failures} failures` +
     (j.worker_id ? `, worker ${workerName(j.worker_id)}` : "") + (j.message ? `: ${j.message}` : "");
+  let lazyTitles = false;  // the canvas grid: a job's words only when pointed at
   const cellOf = (j: Job): Cell => ({ job_id: j.job_id, state: j.state, leases: j.leases, worker: workerName(j.worker_id),
-    seconds: j.seconds, title: titleOf(j) });
-  const keyOf = (c: Cell) => `${c.state}|${c.leases}|${c.worker}|${c.seconds}|${c.title}`;
+    seconds: j.seconds, title: lazyTitles ? () => titleOf(j) : titleOf(j) });
+  const keyOf = (c: Cell) => `${c.state}|${c.leases}|${c.worker}|${c.seconds}|${typeof c.title === "string" ? c.title : ""}`;
 
   function set(c: Cell) {
     cellState.set(c.job_id, c);
@@ -113,13 +114,14 @@ export function bakePage(main: HTMLElement, bakeId: string): () => void {
   }
 
   function drawGrids(d: BakeDetail) {
+    const kind = forced() ?? (d.jobs_detail.length > COMPACT_ABOVE ? "canvas" : "list");
+    lazyTitles = kind === "canvas";
     const byLevel = new Map<number, Cell[]>();
     for (const j of d.jobs_detail) {
       const c = cellOf(j);
       cellState.set(j.job_id, c);
       (byLevel.get(j.level) ?? byLevel.set(j.level, []).get(j.level)!).push(c);
     }
-    const kind = forced() ?? (d.jobs_detail.length > COMPACT_ABOVE ? "canvas" : "list");
     const parts: HTMLElement[] = [];
     levels = [];
     for (const [level, cells] of [...byLevel.entries()].sort((a, b) => a[0] - b[0])) {

@@ -5,7 +5,12 @@
 // listener a canvas.  Live updates repaint only the changed square.
 import { h } from "../dom";
 
-export interface Cell { job_id: string; state: string; leases: number; worker: string; seconds: number | null; title: string }
+export interface Cell {
+  job_id: string; state: string; leases: number; worker: string; seconds: number | null;
+  /** its details in words (a function: the canvas grid builds them only when pointed at) */
+  title: string | (() => string);
+}
+const titleText = (c: Cell) => (typeof c.title === "function" ? c.title() : c.title);
 
 const ESC: Record<string, string> = { "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" };
 export const esc = (t: string) => t.replace(/[&<>"']/g, (c) => ESC[c]);
@@ -33,7 +38,7 @@ export function listGrid(level: number, cells: Cell[], key: (c: Cell) => string)
   const ol = h("ol", { class: "grid", "aria-label": `level ${level}: ${cells.length} jobs` });
   ol.style.gridTemplateColumns = `repeat(${cols}, minmax(5.5em, 1fr))`;
   ol.innerHTML = cells.map((c) => `<li data-job="${esc(c.job_id)}" data-state="${esc(c.state)}" ` +
-    `data-key="${esc(key(c))}" title="${esc(c.title)}">${cellHTML(c)}</li>`).join("");
+    `data-key="${esc(key(c))}" title="${esc(titleText(c))}">${cellHTML(c)}</li>`).join("");
   const byId = new Map<string, HTMLElement>();
   const state = new Map<string, string>();
   for (const li of ol.children) byId.set((li as HTMLElement).dataset.job!, li as HTMLElement);
@@ -48,7 +53,7 @@ export function listGrid(level: number, cells: Cell[], key: (c: Cell) => string)
       if (li.dataset.key === k) return true;  // unchanged: no DOM work
       li.dataset.key = k;
       li.dataset.state = c.state;
-      li.title = c.title;
+      li.title = titleText(c);
       li.innerHTML = cellHTML(c);
       return true;
     },
@@ -111,8 +116,9 @@ export function canvasGrid(level: number, cells: Cell[]): LevelGrid {
     const i = Math.floor((e.clientY - r.top) / PX) * cols + Math.floor((e.clientX - r.left) / PX);
     const c = cells[i];
     if (c) {
-      hover.textContent = c.title;
-      canvas.title = c.title;
+      const text = titleText(c);
+      hover.textContent = text;
+      canvas.title = text;
     }
   });
   return {
