@@ -4,7 +4,9 @@ assembly path (issue 14: faster, streaming, parallel assembly; byte-identical re
 The fixture (tests/fixtures/assembly) is a 64-texel zone of three levels cut into 16-texel tiles
 (16 + 4 + 1 tiles a product), baked once by the C++ worker and kept as files, so these digests
 depend on the assembly code only, not on the baker.  The digests were taken at 5ba8248, before
-issue 14's assembly work, with the Debian 12 OpenImageIO / OpenEXR of this tree.
+issue 14's assembly work, with the Debian 12 OpenImageIO / OpenEXR of this tree; the irradiance and
+ao slices again at 4721961, whose slices carry the baker's standard error (se.* channels, zero for
+these older tiles) -- the textures and previews did not change there.
 """
 
 from __future__ import annotations
@@ -21,25 +23,25 @@ from bakefarm.zones import load_lighting, load_zone
 
 FIXTURE = Path(__file__).resolve().parent / "fixtures" / "assembly"
 
-#: the textures, slices and slice previews at 5ba8248 (the old assembly path)
+#: the textures, slices and slice previews of the old assembly path (5ba8248; slices 4721961)
 PINNED_SHA256 = {
     "irradiance": {
         "irradiance.exr": "2b82bb4476b7e82375492c2b0d34088a11631678f54629add226d61e2d2a68fa",
         "previews/irradiance_L0.png": "6c03ec39e8c1c505fda679a26b18d897f478786ac2d1b71866defc464a35a077",
         "previews/irradiance_L1.png": "5e06febb6b8b67dc8d2fc7d9228bc62b41bb804972677518397981eb1474df3c",
         "previews/irradiance_L2.png": "3142aa34e7c93c69b80ee37b6cd13a626733b866d08a12505f1ad7b0eaf3a867",
-        "slices/irradiance_L0.exr": "297a526b11ddac040aed9291aa66156b8bb561b62904f672b32e2f05971b19c5",
-        "slices/irradiance_L1.exr": "d84ebd983c73ccbc3682e5f4da55ba1c0711eef78d3ace3151ceb500b8d47a67",
-        "slices/irradiance_L2.exr": "81dde9ca161cc31699dc72a49a6e270d4f1b93a8c6cda9e97d5590561a4787ae",
+        "slices/irradiance_L0.exr": "1164b1686db2e7050b56158d24ddcc739147110e71853975e60ce594fb156a77",
+        "slices/irradiance_L1.exr": "c1a6e32176c2d2feb9e966c87bb951633cae2a3950130efaac71507e76cb1cb9",
+        "slices/irradiance_L2.exr": "f471636e9f253d2a2d5959b1d2c2e2fc74c955935b1d7794b53e3c111f91e561",
     },
     "ao": {
         "ao.exr": "169d9c73222bcd26156064ae7c47def23cc338da34c5cf1808b7c454cf23cb4e",
         "previews/ao_L0.png": "168c91fdca1d114b64a2dd77c71df54f05fe8a699e1e47f1645064055f3c7f05",
         "previews/ao_L1.png": "298f5b1ad46e13ea42562b11d507115ed590723e676ba9f08e533095f9d8d8bd",
         "previews/ao_L2.png": "f43d50672f60fae049d4b2ca0b11fb23dec3de8bb9294b8909b4a974f893a1c0",
-        "slices/ao_L0.exr": "22b7220cc378a1898b2da2fae697b3f013cfeef3de912cb52897ad833fd016ab",
-        "slices/ao_L1.exr": "513bc622af18100104bbd24fb12891ca2d00cdf75a09a5bad2621f6df5ec8fe5",
-        "slices/ao_L2.exr": "6a55022e4430a6ca7478c919f28996b8be8541131f6d4711b3ff376f86d3902a",
+        "slices/ao_L0.exr": "69c6c5e2f9ae86e5a73e3601df6df894cab4c68a6c5a6cf53d8ea787797c949d",
+        "slices/ao_L1.exr": "ba6818c57522dc578eaf25a43a30457d10a83abae957e30a8fe54c2f55947750",
+        "slices/ao_L2.exr": "3f9583155fc8cbe8d7c9d29e6ec85c51f50342c35ba0003ea7843bd665584d87",
     },
     "height": {
         "height.exr": "08e125f954c2e7b38a20570b94665802f232fca27820feeefd664a25b381ed9d",

@@ -25,6 +25,7 @@ from .submit import materialise, plan_bake
 
 if TYPE_CHECKING:
     from ..queue.machine import Farm
+    from .stream import BakeStream
 
 __all__ = ["TileInvalid", "assembly_dir", "clean_stale_assemblies", "disk_trouble", "fetch_tile", "publish",
            "assemble_bake", "Assembler"]
@@ -131,6 +132,24 @@ def fetch_tile(store: BlobStore, job_id: str, sha: str | None, product: str, wid
     return dest
 
 
+def check_stored(store: BlobStore, job_id: str, sha: str) -> None:
+    """The stored copy of a result fetched and checked earlier still hashes to ``sha`` (disk rot
+    after the fetch is caught as a fetch would catch it): :class:`TileInvalid` otherwise."""
+    import hashlib
+
+    from ..store import BlobNotFound
+
+    h = hashlib.sha256()
+    try:
+        for block in store.iter_chunks(sha):
+            h.update(block)
+    except BlobNotFound:
+        raise TileInvalid(job_id, f"result {sha} is not in the store") from None
+    if h.hexdigest() != sha:
+        raise TileInvalid(job_id, f"blob {sha} is corrupt in the store (hashes to {h.hexdigest()})",
+                          corrupt_blob=sha)
+
+
 def publish(staged: Path, out: Path, work: Path, store: BlobStore) -> list[dict]:
     """Every file of ``staged`` into the store, then ``staged`` renamed to ``out`` (an earlier
     assembly's folder moved aside into ``work`` first): the outputs appear whole or not at all."""
@@ -145,7 +164,7 @@ def publish(staged: Path, out: Path, work: Path, store: BlobStore) -> list[dict]
 
 
 def assemble_bake(bake: dict, job_rows: Sequence[dict], store: BlobStore, zones_root: Path,
-                  results_root: Path) -> dict:
+                  results_root: Path, stream: BakeStream | None = None) -> dict:
     """Stitch, fill and (when bakefarm.texture exists) assemble a finished bake into
     ``results_root/<bake_id>``; every output also goes into the blob store.
 
@@ -153,28 +172,45 @@ def assemble_bake(bake: dict, job_rows: Sequence[dict], store: BlobStore, zones_
     outputs appear whole or not at all, and a killed run leaves only a folder that
     :func:`clean_stale_assemblies` recognises.  A stored tile that cannot be used raises
     :class:`TileInvalid` naming its job; a full or read-only disk raises OSError /
-    :class:`bakefarm.store.StoreUnavailable`.  (A region bake: :mod:`.region_assemble`.)"""
+    :class:`bakefarm.store.StoreUnavailable`.  (A region bake: :mod:`.region_assemble`.)
+
+    ``stream`` is what :class:`~bakefarm.farm.stream.Streamer` prepared while the bake ran (its
+    plan, the tiles it fetched, the levels it stitched and filled, in this same folder): the
+    levels whose tiles are still the jobs' results are taken as they are."""
     from ..bake import write_outputs
 
-    files = json.loads(bake["inputs"])
-    zone_dir = materialise(store, zones_root, bake["zone"], files)
-    zone, lighting, jobs = plan_bake(zone_dir, bake["tod"], bake["product"], bake["quality"], bake["samples"],
-                                     max_jobs=None)
+    if stream is not None:
+        zone, lighting, jobs = stream.zone, stream.lighting, stream.jobs
+    else:
+        zone_dir = materialise(store, zones_root, bake["zone"], json.loads(bake["inputs"]))
+        zone, lighting, jobs = plan_bake(zone_dir, bake["tod"], bake["product"], bake["quality"], bake["samples"],
+                                         max_jobs=None)
     by_name = {r["name"]: r for r in job_rows}
     if sorted(by_name) != sorted(j["job_id"] for j in jobs):
         raise RuntimeError("the planned jobs differ from the bake's jobs in the database")
     out = results_root / bake["id"]
     work = assembly_dir(results_root, bake["id"])
-    shutil.rmtree(work, ignore_errors=True)
+    if stream is None or stream.work != work:
+        shutil.rmtree(work, ignore_errors=True)
+        stream = None
     try:
         tiles = work / "tiles"
-        tiles.mkdir(parents=True)
+        tiles.mkdir(parents=True, exist_ok=True)
+        results = {name: r["result_sha256"] for name, r in by_name.items()}
+        prepared = stream.prepared(results) if stream is not None else {}
+        done_levels = {k for _, k in prepared}
         for j in jobs:
             row = by_name[j["job_id"]]
+            if stream is not None and stream.tiles.get(j["job_id"]) == row["result_sha256"]:
+                check_stored(store, j["job_id"], row["result_sha256"])  # fetched and checked while the bake ran
+                continue
+            if int(j["level"]) in done_levels:  # pragma: no cover - a prepared level's tiles were all fetched
+                continue
             fetch_tile(store, j["job_id"], row["result_sha256"], row["product"], row["tile_w"], row["tile_h"],
                        tiles / f"{j['job_id']}.exr")
         staged = work / "out"
-        res = write_outputs(zone, lighting, (bake["product"],), bake["quality"], jobs, tiles, staged)
+        res = write_outputs(zone, lighting, (bake["product"],), bake["quality"], jobs, tiles, staged,
+                            prepared=prepared)
         texture_note = None
         try:
             from .. import texture  # mip-packed textures (docs/texture-format.md)
@@ -192,8 +228,17 @@ def assemble_bake(bake: dict, job_rows: Sequence[dict], store: BlobStore, zones_
     return {"dir": str(out), "outputs": outputs, "note": texture_note}
 
 
+def _reference_mode() -> bool:
+    """``BAKEFARM_ASSEMBLY=reference``: one bake at a time, nothing streamed, the slices read back
+    (the assembly before issue 14: the benchmarks' baseline; the bytes are the same)."""
+    return os.environ.get("BAKEFARM_ASSEMBLY") == "reference"
+
+
 class Assembler:
-    """One thread that assembles finished bakes (and, after a restart, the ones left half done).
+    """A thread that assembles finished bakes (and, after a restart, the ones left half done),
+    ``threads`` bakes at a time (numpy and OpenImageIO work outside the interpreter lock, so the
+    products of a zone assemble side by side), with a :class:`~bakefarm.farm.stream.Streamer`
+    stitching and filling each level of a bake as its last tile lands.
 
     A full or read-only disk (results folder or store) does not fail the bake: it stays
     ``assembling`` with a message saying why and when the next try is, and is retried with a
@@ -202,7 +247,21 @@ class Assembler:
     earlier run are removed."""
 
     def __init__(self, farm: Farm, store: BlobStore, zones_root: Path, results_root: Path, *,
-                 retry_s: float = 5.0, retry_max_s: float = 300.0):
+                 retry_s: float = 5.0, retry_max_s: float = 300.0, threads: int | None = None,
+                 stream: bool | None = None):
+        from concurrent.futures import ThreadPoolExecutor
+
+        from .stream import Streamer
+
+        reference = _reference_mode()
+        if threads is None:
+            threads = 1 if reference else max(2, min(4, os.cpu_count() or 1))
+        self.threads = threads
+        self._pool = ThreadPoolExecutor(threads, thread_name_prefix="bakefarm-assemble")
+        self._running: set[str] = set()  # bake ids being assembled in the pool
+        self._mu = threading.Lock()  # _running, _retry, _growth: the loop and the pool's threads
+        self.streamer = Streamer(farm, store, zones_root, results_root) if (
+            not reference if stream is None else stream) else None
         self.farm = farm
         self.store = store
         self.zones_root = Path(zones_root)
@@ -221,12 +280,21 @@ class Assembler:
                         extra={"event": "assembly_cleaned", "path": str(p)})
         inner = self.farm.on_event
 
+        streamer = self.streamer
+
         def on_event(kind, fields):  # a growth bake ending (bakes the farm does not assemble end done)
             inner(kind, fields)
             if kind in ("bake_done", "bake_failed", "bake_cancelled") and self._growth:
                 self.kick()
+            if streamer is not None:  # each tile as it lands; a bake that ends is forgotten
+                if kind == "done" and fields.get("sha256") and fields.get("bake_id"):
+                    streamer.job_done(fields["bake_id"], fields["job_id"], fields["sha256"])
+                elif kind in ("bake_failed", "bake_cancelled") and fields.get("bake_id"):
+                    streamer.forget(fields["bake_id"])
 
         self.farm.on_event = on_event
+        if streamer is not None:
+            streamer.start()
         self._thread.start()
         self.kick()
 
@@ -237,11 +305,15 @@ class Assembler:
         self._stop.set()
         self._kick.set()
         self._thread.join(timeout=30)
+        self._pool.shutdown(wait=True, cancel_futures=True)
+        if self.streamer is not None:
+            self.streamer.stop()
 
     def _timeout(self) -> float:
-        if not self._retry:
-            return 5.0
-        return max(0.05, min(5.0, min(t for t, _ in self._retry.values()) - time.monotonic()))
+        with self._mu:
+            if not self._retry:
+                return 5.0
+            return max(0.05, min(5.0, min(t for t, _ in self._retry.values()) - time.monotonic()))
 
     def _loop(self) -> None:
         while not self._stop.is_set():
@@ -252,17 +324,28 @@ class Assembler:
             except Exception:  # pragma: no cover - database away: try later
                 log.exception("cannot list bakes to assemble", extra={"event": "assembly_error"})
                 continue
-            self._retry = {k: v for k, v in self._retry.items() if k in ids}
+            with self._mu:
+                self._retry = {k: v for k, v in self._retry.items() if k in ids}
             self._drop_growth(ids)
             for bake_id in ids:
                 if self._stop.is_set():
                     return
-                due = self._retry.get(bake_id)
-                if due is not None and due[0] > time.monotonic():
-                    continue
+                with self._mu:
+                    due = self._retry.get(bake_id)
+                    if bake_id in self._running or (due is not None and due[0] > time.monotonic()):
+                        continue
                 if self._waiting(bake_id):
                     continue
-                self._assemble(bake_id)
+                with self._mu:
+                    self._running.add(bake_id)
+                self._pool.submit(self._assemble_one, bake_id)
+
+    def _assemble_one(self, bake_id: str) -> None:
+        try:
+            self._assemble(bake_id)
+        finally:
+            with self._mu:
+                self._running.discard(bake_id)
 
     # ------------------------------------------------------------------ region bakes' growth
     def _waiting(self, bake_id: str) -> bool:
@@ -345,13 +428,16 @@ class Assembler:
                     self._grow(bake, result)
                     return
             else:
-                result = assemble_bake(bake, jobs, self.store, self.zones_root, self.results_root)
+                stream = self.streamer.claim(bake_id) if self.streamer is not None else None
+                result = assemble_bake(bake, jobs, self.store, self.zones_root, self.results_root, stream)
             farm.finish_assembly(bake_id, result)
-            self._retry.pop(bake_id, None)
+            with self._mu:
+                self._retry.pop(bake_id, None)
             log.info("bake assembled", extra={"event": "bake_assembled", "bake_id": bake_id, "path": result["dir"]})
             return
         except TileInvalid as e:
-            self._retry.pop(bake_id, None)
+            with self._mu:
+                self._retry.pop(bake_id, None)
             try:
                 if e.corrupt_blob:  # a re-upload of the same bytes must not meet the corrupt copy
                     self.store.delete(e.corrupt_blob)
@@ -366,19 +452,24 @@ class Assembler:
             error = e
         # room to copy the tiles and write slices and textures of about their size, with a margin
         need = sum(int(j.get("result_size") or 0) for j in jobs) * 4 + (16 << 20)
-        failure = storage_failure(error)
+        # a write that fails for want of space names no file: the results folder is where it was
+        named = getattr(error, "filename", None) is not None
+        failure = (storage_failure(error) if named else
+                   storage_failure(error, self.results_root, what="results folder"))
         why = str(failure) if failure is not None else disk_trouble(self.results_root, self.store, need)
         if why is None:
             log.error("assembly failed", exc_info=error, extra={"event": "assembly_failed", "bake_id": bake_id})
-            self._retry.pop(bake_id, None)
+            with self._mu:
+                self._retry.pop(bake_id, None)
             try:
                 farm.finish_assembly(bake_id, None, error=f"{type(error).__name__}: {error}")
             except Exception:  # pragma: no cover
                 pass
             return
-        _, wait = self._retry.get(bake_id, (0.0, 0.0))
-        wait = min(self.retry_max_s, wait * 2 if wait else self.retry_s)
-        self._retry[bake_id] = (time.monotonic() + wait, wait)
+        with self._mu:
+            _, wait = self._retry.get(bake_id, (0.0, 0.0))
+            wait = min(self.retry_max_s, wait * 2 if wait else self.retry_s)
+            self._retry[bake_id] = (time.monotonic() + wait, wait)
         message = f"assembly waiting: {why}; retrying in {wait:g} s (the done jobs are kept)"
         log.warning("assembly deferred", extra={"event": "assembly_deferred", "bake_id": bake_id, "detail": message})
         try:
