@@ -103,7 +103,12 @@ def _read_base(repo: AssetRepo | None, commit: str, path: str) -> bytes:
     if data is None:
         raise ZoneInputError(f"commit {commit[:12]} has no checked-in {path}: nothing to composite a region "
                              f"onto; {WHOLE_ZONE}", "base_commit")
-    return data
+    from ..vcs.lfs import LfsError, for_repo
+
+    try:  # a texture checked in through Git LFS is a pointer in the tree
+        return for_repo(repo).smudge(data, path)
+    except LfsError as e:
+        raise ZoneInputError(f"commit {commit[:12]}: {e}", "base_commit") from None
 
 
 def check_base_texture(desc: dict, levels: Sequence[np.ndarray], channels: Sequence[str], zone: Zone,
