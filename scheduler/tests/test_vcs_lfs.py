@@ -221,6 +221,10 @@ def test_a_local_repository_keeps_its_objects_in_its_own_lfs_folder(tmp_path):
     assert ao is not None and (store / ao.oid[:2] / ao.oid[2:4] / ao.oid).read_bytes().startswith(b"EXR ")
     git(work, "pull", "-q", "--no-rebase", "origin", "main", env=env)
     assert (work / "baked/harbour/ao.exr").read_bytes().startswith(b"EXR ")  # git-lfs smudged it
+    # a region bake's base texture is read through LFS too
+    from bakefarm.farm.region_plan import _read_base
+
+    assert _read_base(AssetRepo(config_for(tmp_path, str(bare))), c, "baked/harbour/ao.exr").startswith(b"EXR ")
 
 
 def test_a_pointer_without_its_object_names_the_file_and_the_server(tmp_path, server):
