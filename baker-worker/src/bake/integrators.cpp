@@ -21,23 +21,67 @@ bool starts_inside(const Scene& scene, const vec3& p, const vec3& w, const Surfa
 
 IrradianceIntegrator::IrradianceIntegrator(const Scene& scene, const LightingSpec& lighting, const Sky& sky,
                                            const BakeSettings& settings)
-    : scene_(scene), sky_(sky), local_(lighting), settings_(settings) {
+    : scene_(scene), sky_(sky), local_(lighting), settings_(settings), emitters_(scene) {
   if (lighting.sun && max_component(lighting.sun->irradiance) > 0) sun_.emplace(*lighting.sun);
+  sample_emitters_ = settings.sample_emitters && !settings.skip_emissive && !emitters_.empty();
+  sample_sky_ = settings.sample_emitters && sky.can_sample();
 }
 
-vec3 IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, SampleStream& stream) const {
+vec3 IrradianceIntegrator::emitter_light(const vec3& x, const vec3* normal, SampleStream& stream) const {
+  auto path_pdf = [normal](const vec3& w) {
+    return normal ? std::fmax(glm::dot(*normal, w), 0.0f) * kInvPi : 0.25f * kInvPi;
+  };
+  vec3 sum(0);
+  if (sample_emitters_) {
+    Sample2 pick = stream.next_2d(), point = stream.next_2d();
+    EmitterDirection e = emitters_.sample(x, pick, point);
+    const float pdf_path = path_pdf(e.direction);
+    if (e.pdf > 0 && pdf_path > 0 && max_component(e.radiance) > 0) {
+      const float tmax = e.distance - 2 * scene_.ray_epsilon(x + e.direction * e.distance);
+      if (tmax > 0 && !scene_.occluded(x, e.direction, tmax))
+        sum += e.radiance * (pdf_path / e.pdf * power_heuristic(e.pdf, pdf_path));
+    }
+  }
+  if (sample_sky_) {
+    EmitterDirection e = sky_.sample(stream.next_2d());
+    const float pdf_path = path_pdf(e.direction);
+    if (e.pdf > 0 && pdf_path > 0 && max_component(e.radiance) > 0 && !scene_.occluded(x, e.direction))
+      sum += e.radiance * (pdf_path / e.pdf * power_heuristic(e.pdf, pdf_path));
+  }
+  return sum;
+}
+
+vec3 IrradianceIntegrator::light_at_point(const vec3& p, SampleStream& stream) const {
+  // (1/4) L / pdf_light = pi * (L * pdf_path / pdf_light) with pdf_path = 1 / 4 pi.
+  return kPi * emitter_light(p, nullptr, stream);
+}
+
+vec3 IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, SampleStream& stream, float w_pdf) const {
   vec3 radiance(0), throughput(1);
   SurfaceHit hit = first;
   vec3 direction = w;
+  // Whether the previous vertex did next-event estimation of emitters and sky, and the density
+  // with which it chose `direction`: what an emitter or the sky hit now is weighted against.
+  bool mis = w_pdf > 0;
+  float path_pdf = w_pdf;
   for (int vertex = 0;; ++vertex) {
     if (!hit.hit) {
-      radiance += throughput * sky_.radiance(direction);
+      const float weight = mis && sample_sky_ ? power_heuristic(path_pdf, sky_.pdf(direction)) : 1.0f;
+      radiance += throughput * sky_.radiance(direction) * weight;
       break;
     }
     // A path that reaches the inside of a solid (seen through a single-sided surface) ends dark.
     if (hit.back_face) break;
     const Material& m = *hit.material;
-    if (!settings_.skip_emissive) radiance += throughput * m.emission;
+    if (!settings_.skip_emissive && max_component(m.emission) > 0) {
+      float weight = 1.0f;
+      if (mis && sample_emitters_) {
+        const float light_pdf = EmissiveTriangles::to_solid_angle(emitters_.pdf_area(hit.primitive), hit.t,
+                                                                  -glm::dot(direction, hit.normal));
+        weight = power_heuristic(path_pdf, light_pdf);
+      }
+      radiance += throughput * m.emission * weight;
+    }
     if (vertex >= settings_.max_bounces || max_component(m.albedo) <= 0) break;
 
     const vec3 n = hit.normal;
@@ -59,9 +103,13 @@ vec3 IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
       if (cos_l > 0 && !scene_.occluded(x, ls.direction, ls.distance * 0.9999f))
         radiance += throughput * brdf * ls.irradiance * (cos_l * pick_weight);
     }
+    // Next event: emissive triangles and an envmap sky, MIS-weighted against the bounce below.
+    if (sample_emitters_ || sample_sky_) radiance += throughput * m.albedo * emitter_light(x, &n, stream);
     // Continue along a cosine-weighted direction: BRDF * cos / pdf = albedo.
     Sample2 bounce_u = stream.next_2d();
     direction = cosine_hemisphere(n, bounce_u.u0, bounce_u.u1);
+    mis = true;
+    path_pdf = std::fmax(glm::dot(n, direction), 0.0f) * kInvPi;
     throughput *= m.albedo;
     if (vertex >= 2) {
       float survive = std::fmin(0.95f, max_component(throughput));
@@ -96,9 +144,20 @@ SampleValue IrradianceIntegrator::sample(const vec3& p, SampleStream& stream) co
   SampleValue out;
   if (starts_inside(scene_, p, w, first)) return out;
   out.valid = true;
-  out.value = kPi * incoming(first, w, stream);
-  if (settings_.include_direct) out.value += direct_at_point(p, stream);
+  out.value = value(p, w, first, stream);
   return out;
+}
+
+vec3 IrradianceIntegrator::value(const vec3& p, const vec3& w, const SurfaceHit& first, SampleStream& stream) const {
+  vec3 v(0);
+  if (sample_emitters_ || sample_sky_) {
+    v = light_at_point(p, stream);
+    v += kPi * incoming(first, w, stream, 0.25f * kInvPi);
+  } else {
+    v = kPi * incoming(first, w, stream);
+  }
+  if (settings_.include_direct) v += direct_at_point(p, stream);
+  return v;
 }
 
 SampleValue AoIntegrator::sample(const vec3& p, SampleStream& stream) const {

@@ -206,3 +206,155 @@ TEST(Validity, InsideTouchingSolidsIsInvalid) {
 }
 
 }  // namespace bakefarm
+
+#include <OpenImageIO/imageio.h>
+
+#include <filesystem>
+
+namespace bakefarm {
+namespace {
+
+// Estimates of A at points by the path integrator with independent random streams (so the
+// per-sample variance over n is an honest squared standard error of each point's mean).
+struct PointsEstimate {
+  std::vector<double> mean, se2;
+  double sample_variance = 0;  // per-sample variance of the luminance, averaged over the points
+};
+
+PointsEstimate estimate_at(const Scene& scene, const Job& job, const std::vector<vec3>& points, int samples) {
+  Sky sky(job.lighting.sky);
+  IrradianceIntegrator integrator(scene, job.lighting, sky, job.settings);
+  PointsEstimate out;
+  for (size_t i = 0; i < points.size(); ++i) {
+    double sum = 0, sq = 0;
+    int valid = 0;
+    for (int s = 0; s < samples; ++s) {
+      SampleStream stream(hash_combine(77, i), static_cast<uint32_t>(s), /*random=*/true);
+      SampleValue v = integrator.sample(points[i], stream);
+      if (!v.valid) continue;
+      double l = luminance(v.value);
+      sum += l;
+      sq += l * l;
+      ++valid;
+    }
+    double m = sum / valid, var = std::max(0.0, (sq - valid * m * m) / (valid - 1));
+    out.mean.push_back(m);
+    out.se2.push_back(var / valid);
+    out.sample_variance += var / points.size();
+  }
+  return out;
+}
+
+// Next-event estimation on and off agree within their standard errors (z of the summed
+// differences over the points), and NEE has at most `variance_ratio` of the per-sample variance.
+void expect_same_light_less_noise(const Scene& scene, Job job, const std::vector<vec3>& points, int samples,
+                                  double variance_ratio, const char* what) {
+  job.settings.sample_emitters = true;
+  PointsEstimate nee = estimate_at(scene, job, points, samples);
+  job.settings.sample_emitters = false;
+  PointsEstimate plain = estimate_at(scene, job, points, samples);
+  double d = 0, se2 = 0, total = 0;
+  for (size_t i = 0; i < points.size(); ++i) {
+    d += nee.mean[i] - plain.mean[i];
+    se2 += nee.se2[i] + plain.se2[i];
+    total += plain.mean[i];
+  }
+  const double z = d / std::sqrt(se2);
+  std::printf("%s: mean A %.4f with NEE, %.4f without (z %+.2f); per-sample variance %.4g vs %.4g (ratio %.4f)\n", what,
+              (total + d) / points.size(), total / points.size(), z, nee.sample_variance, plain.sample_variance,
+              nee.sample_variance / plain.sample_variance);
+  EXPECT_LT(std::abs(z), 4.0) << what;
+  EXPECT_LT(nee.sample_variance, variance_ratio * plain.sample_variance) << what;
+}
+
+std::vector<vec3> points_in(const vec3& lo, const vec3& hi, int n) {
+  std::vector<vec3> p;
+  for (int i = 0; i < n; ++i) {
+    Sample2 a = sample_2d(123, 0, i), b = sample_2d(123, 1, i);
+    p.push_back(lo + (hi - lo) * vec3(a.u0, b.u0, a.u1));
+  }
+  return p;
+}
+
+}  // namespace
+
+TEST(Irradiance, EmissiveRoomNextEventAgreesWithChanceHitsAndIsFarLessNoisy) {
+  // A closed grey room lit only by a small bright panel on its ceiling: the night case.
+  Scene scene;
+  Material wall, panel;
+  wall.albedo = vec3(0.6f, 0.55f, 0.5f);
+  panel.albedo = vec3(0.2f);
+  panel.emission = vec3(400, 300, 200);
+  add_box(scene, vec3(-5, 0, -5), vec3(5, 4, 5), wall, /*inward=*/true);
+  std::vector<vec3> quad = {
+      {-0.25f, 3.99f, -0.25f}, {0.25f, 3.99f, -0.25f}, {0.25f, 3.99f, 0.25f}, {-0.25f, 3.99f, 0.25f}};
+  scene.add_mesh(quad, {0, 1, 2, 0, 2, 3}, panel, "panel");  // facing down
+  scene.commit();
+  Job job = make_job(Product::kIrradiance, 5.0, 8, {1}, 0, 1);
+  expect_same_light_less_noise(scene, job, points_in(vec3(-4, 0.5f, -4), vec3(4, 3.5f, 4), 48), 2048, 0.1,
+                               "emissive room");
+}
+
+TEST(Irradiance, WithoutEmittersOrEnvmapNextEventChangesNoBit) {
+  // The settings switch draws no numbers and traces no rays where there is nothing to sample.
+  Scene scene;
+  add_ground(scene, 100, 0, Material{});
+  add_box(scene, vec3(-3, 0, -3), vec3(3, 6, 3), Material{});
+  scene.commit();
+  Job job = testing::street_job(Product::kIrradiance, 1);
+  Sky sky(job.lighting.sky);
+  job.settings.sample_emitters = true;
+  IrradianceIntegrator on(scene, job.lighting, sky, job.settings);
+  job.settings.sample_emitters = false;
+  IrradianceIntegrator off(scene, job.lighting, sky, job.settings);
+  EXPECT_FALSE(on.samples_emitters() || on.samples_sky());
+  for (uint32_t s = 0; s < 256; ++s) {
+    SampleStream a(9, s), b(9, s);
+    SampleValue va = on.sample(vec3(5, 2, 1), a), vb = off.sample(vec3(5, 2, 1), b);
+    EXPECT_EQ(va.valid, vb.valid);
+    EXPECT_EQ(va.value, vb.value);
+  }
+}
+
+namespace {
+// A lat-long EXR of a dim sky with a small bright sun (4 x 4 texels) 40 degrees up in the south-west.
+std::string write_sun_sky(int width, int height) {
+  namespace fs = std::filesystem;
+  fs::path dir = fs::temp_directory_path() / ("bakefarm-integrators-" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  std::string path = (dir / "sunsky.exr").string();
+  std::vector<float> px(static_cast<size_t>(width) * height * 3);
+  for (int y = 0; y < height; ++y)
+    for (int x = 0; x < width; ++x) {
+      float* p = &px[(static_cast<size_t>(y) * width + x) * 3];
+      bool sun = x / 4 == width * 5 / 32 && y / 4 == height * 5 / 72;
+      p[0] = sun ? 1000.0f : 0.4f;
+      p[1] = sun ? 950.0f : 0.6f;
+      p[2] = sun ? 850.0f : 1.0f;
+      if (y >= height / 2) p[0] = p[1] = p[2] = 0.1f;  // below the horizon
+    }
+  auto out = OIIO::ImageOutput::create(path);
+  OIIO::ImageSpec spec(width, height, 3, OIIO::TypeDesc::FLOAT);
+  EXPECT_TRUE(out && out->open(path, spec) && out->write_image(OIIO::TypeDesc::FLOAT, px.data()) && out->close());
+  return path;
+}
+}  // namespace
+
+TEST(Irradiance, EnvmapSunNextEventAgreesWithChanceHitsAndIsFarLessNoisy) {
+  // Ground and two buildings under an HDR sky whose sun is one texel of the map.
+  Scene scene;
+  Material ground, wall;
+  ground.albedo = vec3(0.3f);
+  wall.albedo = vec3(0.6f, 0.5f, 0.4f);
+  add_ground(scene, 200, 0, ground);
+  add_box(scene, vec3(-10, 0, -10), vec3(-2, 15, 10), wall);
+  add_box(scene, vec3(2, 0, -6), vec3(9, 8, 3), wall);
+  scene.commit();
+  Job job = make_job(Product::kIrradiance, 16.0, 8, {1}, 0, 1);
+  job.lighting.sky.type = SkySpec::Type::kEnvmap;
+  job.lighting.sky.envmap_path = write_sun_sky(256, 128);
+  expect_same_light_less_noise(scene, job, points_in(vec3(-1.5f, 0.5f, -12), vec3(1.5f, 12, 12), 48), 4096, 0.2,
+                               "envmap sun");
+}
+
+}  // namespace bakefarm

@@ -35,6 +35,7 @@ Sky::Sky(const SkySpec& spec) : spec_(spec) {
         texels_[i] = c * spec.envmap_scale;
       }
       black_ = spec.envmap_scale <= 0;
+      build_distribution();
       break;
     }
   }
@@ -47,11 +48,8 @@ vec3 Sky::radiance(const vec3& d) const {
       if (d.y < 0) return spec_.ground;
       return spec_.horizon + (spec_.zenith - spec_.horizon) * d.y;
     case SkySpec::Type::kEnvmap: {
-      // Azimuth clockwise from north (-z) towards east (+x).
-      float phi = std::atan2(d.x, -d.z) - spec_.envmap_rotation;
-      float u = phi / (2 * kPi);
-      u -= std::floor(u);
-      float v = std::acos(std::clamp(d.y, -1.0f, 1.0f)) * kInvPi;
+      float u, v;
+      lat_long(d, u, v);
       float fx = u * width_ - 0.5f, fy = v * height_ - 0.5f;
       int x0 = static_cast<int>(std::floor(fx)), y0 = static_cast<int>(std::floor(fy));
       float tx = fx - x0, ty = fy - y0;
@@ -65,6 +63,161 @@ vec3 Sky::radiance(const vec3& d) const {
     }
   }
   return vec3(0);
+}
+
+void Sky::lat_long(const vec3& d, float& u, float& v) const {
+  // Azimuth clockwise from north (-z) towards east (+x).
+  float phi = std::atan2(d.x, -d.z) - spec_.envmap_rotation;
+  u = phi / (2 * kPi);
+  u -= std::floor(u);
+  v = std::acos(std::clamp(d.y, -1.0f, 1.0f)) * kInvPi;
+}
+
+float Sky::texel_solid_angle(int row) const {
+  // A lat-long texel spans 2 pi / width in azimuth and rows [row, row + 1] / height of pi in polar angle.
+  double c0 = std::cos(M_PI * row / height_), c1 = std::cos(M_PI * (row + 1) / height_);
+  return static_cast<float>(2 * M_PI / width_ * (c0 - c1));
+}
+
+void Sky::build_distribution() {
+  if (black_) return;
+  const size_t w = static_cast<size_t>(width_), h = static_cast<size_t>(height_);
+  std::vector<double> weight(w * h);
+  double total = 0;
+  for (size_t y = 0; y < h; ++y) {
+    const double omega = texel_solid_angle(static_cast<int>(y));
+    for (size_t x = 0; x < w; ++x) {
+      // The bilinear lookup reaches half a texel into the neighbours: take the brightest of the 3 x 3.
+      float brightest = 0;
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dx = -1; dx <= 1; ++dx) {
+          size_t yy = static_cast<size_t>(std::clamp(static_cast<int>(y) + dy, 0, height_ - 1));
+          size_t xx = (x + w + static_cast<size_t>(dx + 1) - 1) % w;
+          brightest = std::fmax(brightest, luminance(texels_[yy * w + xx]));
+        }
+      weight[y * w + x] = brightest * omega;
+      total += weight[y * w + x];
+    }
+  }
+  if (!(total > 0)) return;
+  marginal_.assign(h + 1, 0.0);
+  conditional_.assign(h * (w + 1), 0.0);
+  texel_probability_.assign(w * h, 0.0f);
+  for (size_t y = 0; y < h; ++y) {
+    double row = 0;
+    double* c = &conditional_[y * (w + 1)];
+    for (size_t x = 0; x < w; ++x) {
+      row += weight[y * w + x];
+      c[x + 1] = row;
+      texel_probability_[y * w + x] = static_cast<float>(weight[y * w + x] / total);
+    }
+    for (size_t x = 1; x <= w; ++x) c[x] = row > 0 ? c[x] / row : static_cast<double>(x) / w;
+    c[w] = 1.0;
+    marginal_[y + 1] = marginal_[y] + row;
+  }
+  for (double& m : marginal_) m /= total;
+  marginal_.back() = 1.0;
+}
+
+namespace {
+// The bin of a cumulative distribution (n + 1 entries from 0 to 1) that holds u, skipping empty
+// bins, and where u lies within it (0..1).
+size_t invert_cdf(const double* cdf, size_t n, double u, double& within) {
+  size_t i = static_cast<size_t>(std::upper_bound(cdf, cdf + n + 1, u) - cdf);
+  i = std::clamp<size_t>(i, 1, n) - 1;
+  while (i + 1 < n && !(cdf[i + 1] > cdf[i])) ++i;  // u exactly on the edge of an empty bin
+  const double width = cdf[i + 1] - cdf[i];
+  within = width > 0 ? std::clamp((u - cdf[i]) / width, 0.0, std::nextafter(1.0, 0.0)) : 0.5;
+  return i;
+}
+}  // namespace
+
+EmitterDirection Sky::sample(Sample2 u) const {
+  EmitterDirection out;
+  if (!can_sample()) return out;
+  double fy, fx;
+  const size_t y = invert_cdf(marginal_.data(), static_cast<size_t>(height_), u.u0, fy);
+  const size_t x = invert_cdf(&conditional_[y * (width_ + 1)], static_cast<size_t>(width_), u.u1, fx);
+  const float p = texel_probability_[y * width_ + x];
+  if (!(p > 0)) return out;
+  // Uniform in solid angle within the texel: azimuth uniform, cos(polar angle) uniform.
+  const double c0 = std::cos(M_PI * y / height_), c1 = std::cos(M_PI * (y + 1) / height_);
+  const double cos_t = c0 + fy * (c1 - c0);
+  const double sin_t = std::sqrt(std::max(0.0, 1 - cos_t * cos_t));
+  const double phi = 2 * M_PI * (x + fx) / width_ + spec_.envmap_rotation;
+  out.direction = glm::normalize(vec3(static_cast<float>(sin_t * std::sin(phi)), static_cast<float>(cos_t),
+                                      static_cast<float>(-sin_t * std::cos(phi))));
+  out.pdf = p / texel_solid_angle(static_cast<int>(y));
+  out.radiance = radiance(out.direction);
+  return out;
+}
+
+float Sky::pdf(const vec3& d) const {
+  if (!can_sample()) return 0.0f;
+  float u, v;
+  lat_long(d, u, v);
+  const int x = std::clamp(static_cast<int>(u * width_), 0, width_ - 1);
+  const int y = std::clamp(static_cast<int>(v * height_), 0, height_ - 1);
+  return texel_probability_[static_cast<size_t>(y) * width_ + x] / texel_solid_angle(y);
+}
+
+EmissiveTriangles::EmissiveTriangles(const Scene& scene) : scene_(scene) {
+  std::vector<double> power;
+  for (uint32_t t = 0; t < scene.triangle_count(); ++t) {
+    const vec3 e = scene.material(t).emission;
+    if (!(max_component(e) > 0)) continue;
+    vec3 a, b, c;
+    scene.triangle(t, a, b, c);
+    const double area = 0.5 * glm::length(glm::cross(b - a, c - a));
+    const double p = area * std::fmax(luminance(e), 1e-12f);
+    if (!(p > 0) || !std::isfinite(p)) continue;
+    primitives_.push_back(t);
+    power.push_back(p);
+  }
+  cdf_.assign(primitives_.size() + 1, 0.0);
+  for (size_t i = 0; i < power.size(); ++i) cdf_[i + 1] = cdf_[i] + power[i];
+  const double total = cdf_.back();
+  pdf_area_.resize(primitives_.size());
+  for (size_t i = 0; i < primitives_.size(); ++i) {
+    vec3 a, b, c;
+    scene.triangle(primitives_[i], a, b, c);
+    const double area = 0.5 * glm::length(glm::cross(b - a, c - a));
+    // Probability of the triangle over its area: power / total / area = luminance / total.
+    pdf_area_[i] = static_cast<float>(power[i] / total / area);
+  }
+  for (double& x : cdf_) x /= total > 0 ? total : 1.0;
+  if (!cdf_.empty()) cdf_.back() = 1.0;
+}
+
+float EmissiveTriangles::pdf_area(uint32_t primitive) const {
+  auto it = std::lower_bound(primitives_.begin(), primitives_.end(), primitive);
+  if (it == primitives_.end() || *it != primitive) return 0.0f;
+  return pdf_area_[static_cast<size_t>(it - primitives_.begin())];
+}
+
+EmitterDirection EmissiveTriangles::sample(const vec3& receiver, Sample2 pick, Sample2 point) const {
+  EmitterDirection out;
+  if (empty()) return out;
+  // Both numbers of `pick` make one of 48 bits: a triangle of tiny power can still be chosen.
+  double within;
+  const double u = static_cast<double>(pick.u0) + static_cast<double>(pick.u1) * 0x1p-24;
+  const size_t i = invert_cdf(cdf_.data(), primitives_.size(), u, within);
+  vec3 a, b, c;
+  scene_.triangle(primitives_[i], a, b, c);
+  // Uniform on the triangle (square-root parameterisation).
+  const float s = std::sqrt(point.u0);
+  const float b0 = 1 - s, b1 = point.u1 * s;
+  const vec3 y = a * b0 + b * b1 + c * (1 - b0 - b1);
+  const vec3 to = y - receiver;
+  const float d2 = glm::dot(to, to);
+  if (!(d2 > 0)) return out;
+  out.distance = std::sqrt(d2);
+  out.direction = to / out.distance;
+  const float cos_e = -glm::dot(out.direction, scene_.normal(primitives_[i]));
+  if (!(cos_e > 0)) return out;  // behind the emitting face
+  out.pdf = to_solid_angle(pdf_area_[i], out.distance, cos_e);
+  out.radiance = scene_.material(primitives_[i]).emission;
+  return out;
 }
 
 LocalLights::LocalLights(const LightingSpec& spec) {

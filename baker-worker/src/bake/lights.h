@@ -2,24 +2,89 @@
 #pragma once
 
 #include "bake/job.h"
+#include "bake/samplers.h"
+#include "bake/scene.h"
 #include "util/math.h"
 
+#include <cstdint>
 #include <vector>
 
 namespace bakefarm {
 
+// Multiple importance sampling, power heuristic (Veach 1997): the weight of a sample drawn with
+// density `pdf` when `other` could have drawn it too (both per steradian).
+inline float power_heuristic(float pdf, float other) {
+  if (!(pdf > 0)) return 0.0f;
+  if (!std::isfinite(pdf)) return 1.0f;
+  const float a = pdf * pdf, b = other * other;
+  return a / (a + b);
+}
+
+// A direction chosen by next-event estimation of the sky or of an emitter, seen from a receiver.
+struct EmitterDirection {
+  vec3 direction{0};  // unit, from the receiver
+  float distance = INFINITY;
+  vec3 radiance{0};  // arriving along it (before visibility)
+  float pdf = 0;     // per steradian at the receiver
+};
+
 // Radiance arriving from the sky along a direction (unit, pointing away from the receiver).
+// An envmap sky can also be importance sampled: a piecewise-constant density over its texels, in
+// proportion to their luminance (the brightest of each texel's 3 x 3 neighbourhood, so the
+// bilinear lookup's spill into dark texels is covered) times their solid angle.
 class Sky {
  public:
   explicit Sky(const SkySpec& spec);  // loads an envmap; throws InputError naming its file
   vec3 radiance(const vec3& direction) const;
   bool black() const { return black_; }
 
+  // Whether sample() is available (an envmap sky that is not black); analytic skies are smooth
+  // and cosine-weighted bounces find them well.
+  bool can_sample() const { return !marginal_.empty(); }
+  // A direction with density pdf() (per steradian) and the radiance along it.
+  EmitterDirection sample(Sample2 u) const;
+  float pdf(const vec3& direction) const;
+
  private:
+  void build_distribution();
+  float texel_solid_angle(int row) const;
+  void lat_long(const vec3& d, float& u, float& v) const;
+
   SkySpec spec_;
   int width_ = 0, height_ = 0;
   std::vector<vec3> texels_;  // lat-long, row 0 at the zenith, u = 0 at north, east at u = 1/4
   bool black_ = false;
+  // Sampling: cumulative row weights (height_ + 1, from 0 to 1) and, per row, cumulative
+  // texel weights (width_ + 1 each, from 0 to 1); the probability of each texel.
+  std::vector<double> marginal_, conditional_;
+  std::vector<float> texel_probability_;
+};
+
+// The emissive triangles of a scene for next-event estimation: one chosen in proportion to its
+// power (area x luminance of its emitted radiance, by inverting a cumulative distribution with a
+// stratified number), then a uniform point on it. Only front faces emit.
+class EmissiveTriangles {
+ public:
+  explicit EmissiveTriangles(const Scene& scene);
+  bool empty() const { return primitives_.empty(); }
+  size_t size() const { return primitives_.size(); }
+  // A point on an emitter seen from `receiver`: direction, distance, radiance (0 when the
+  // receiver is behind the emitting face) and the density per steradian.
+  EmitterDirection sample(const vec3& receiver, Sample2 pick, Sample2 point) const;
+  // Density per unit area with which sample() chooses a point of triangle `primitive` (0 for a
+  // triangle that does not emit).
+  float pdf_area(uint32_t primitive) const;
+  // The same as a density per steradian seen from a receiver at `distance`, where the direction
+  // towards the emitter makes cosine `cos_emitter` with its normal.
+  static float to_solid_angle(float pdf_area, float distance, float cos_emitter) {
+    return cos_emitter > 0 ? pdf_area * distance * distance / cos_emitter : 0.0f;
+  }
+
+ private:
+  const Scene& scene_;
+  std::vector<uint32_t> primitives_;  // sorted
+  std::vector<double> cdf_;           // size() + 1, from 0 to 1
+  std::vector<float> pdf_area_;       // per entry of primitives_
 };
 
 // A point or spot light seen from a receiver: where to aim a shadow ray and what arrives.

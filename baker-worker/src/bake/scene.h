@@ -53,6 +53,9 @@ class Scene {
   size_t triangle_count() const { return normals_.size(); }
   // The corners of triangle `primitive` (after commit), as Embree stores them.
   void triangle(uint32_t primitive, vec3& a, vec3& b, vec3& c) const;
+  // The material and unit front-face normal of triangle `primitive` (emitters for next-event estimation).
+  const Material& material(uint32_t primitive) const { return materials_[material_ids_[primitive]]; }
+  const vec3& normal(uint32_t primitive) const { return normals_[primitive]; }
   const LoadStats& stats() const { return stats_; }
   vec3 bounds_min() const { return bounds_min_; }
   vec3 bounds_max() const { return bounds_max_; }
