@@ -2219,6 +2219,12 @@ components:
           description: default false
           examples:
           - false
+        sample_emitters:
+          type: boolean
+          title: Sample Emitters
+          description: 'default true: next-event estimation of emissive triangles and envmap skies'
+          examples:
+          - true
         sampler:
           type: string
           enum:

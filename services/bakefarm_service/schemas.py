@@ -218,6 +218,9 @@ class JobSettings(_Doc):
     min_samples: int | None = _optional("adaptive: the first check", ge=1, le=1 << 20, examples=[2])
     area_average: bool | None = _optional("default true", examples=[True])
     skip_emissive: bool | None = _optional("default false", examples=[False])
+    sample_emitters: bool | None = _optional(
+        "default true: next-event estimation of emissive triangles and envmap skies", examples=[True]
+    )
     sampler: Literal["sobol", "random"] | None = _optional("default sobol")
     cache_cell: float | None = _optional("metres; default the level-0 texel size", ge=0, examples=[0.5])
     cache_angle: float | None = _optional("default 0.1", ge=0, le=1, examples=[0.1])
