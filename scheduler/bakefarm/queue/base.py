@@ -39,6 +39,9 @@ class LeaseGrant:
     job: dict
 
 
+_IDLE_S = 5.0  # PostgreSQL: a kept connection idle this long is checked out afresh (pinged)
+
+
 def token_hash(token: str) -> str:
     return hashlib.sha256(token.encode("utf-8")).hexdigest()
 
@@ -64,7 +67,7 @@ class FarmBase:
         self._seen: dict[str, float] = {}
         self._lock = threading.Lock()
         self._local = threading.local()
-        self._keep_connections = engine.url.get_backend_name() == "sqlite"
+        self._pg = engine.url.get_backend_name() == "postgresql"
         # last_seen is written at most this often per worker (it must stay well inside the lease)
         self._touch_every = min(2.0, self.config.lease_seconds / 4.0)
         # Outage detection (the service's sweep): the time of the last sweep, and the gap
@@ -90,30 +93,42 @@ class FarmBase:
         if queued:
             self.on_queued()
 
-    def _connection(self) -> Connection:
-        """SQLite: each thread keeps one connection (no pool checkout per transaction)."""
-        conn = getattr(self._local, "conn", None)
+    def _connection(self, fast: bool) -> Connection:
+        """Each thread keeps its connection: no pool checkout (and on PostgreSQL no pre-ping
+        round trip) per transaction.  PostgreSQL: a connection idle for ``_IDLE_S`` goes back
+        to the pool and a fresh checkout pings the server (a restarted database is found there,
+        not by a failed call); ``fast`` picks the thread's second connection, whose commits do
+        not wait for the WAL flush (leases, heartbeats: see leases.py)."""
+        name = "fast" if fast and self._pg else "conn"
+        conn = getattr(self._local, name, None)
+        now = time.monotonic()
+        if conn is not None and self._pg and now - getattr(self._local, name + "_used", now) > _IDLE_S:
+            if name == "fast":
+                conn.invalidate()  # never back to the pool with its session setting
+            conn.close()
+            conn = None
         if conn is None or conn.closed or conn.invalidated:
-            conn = self._local.conn = self.engine.connect()
+            conn = self.engine.connect()
+            if name == "fast":
+                conn.exec_driver_sql("SET synchronous_commit TO OFF")
+                conn.commit()
+            setattr(self._local, name, conn)
+        setattr(self._local, name + "_used", now)
         return conn
 
-    def _tx(self, fn, *args, retries: int = 5, **kw):
+    def _tx(self, fn, *args, retries: int = 5, fast: bool = False, **kw):
         """Run ``fn(conn, events, *args)`` in one transaction, emit its events after commit."""
         for attempt in range(retries):
             events: list[tuple[str, dict]] = []
             try:
-                if self._keep_connections:
-                    conn = self._connection()
-                    try:
-                        with conn.begin():
-                            out = fn(conn, events, *args, **kw)
-                    except BaseException:
-                        if conn.invalidated:
-                            self._local.conn = None
-                        raise
-                else:
-                    with self.engine.begin() as conn:
+                conn = self._connection(fast)
+                try:
+                    with conn.begin():
                         out = fn(conn, events, *args, **kw)
+                except BaseException:
+                    if conn.invalidated or conn.closed:
+                        setattr(self._local, "fast" if fast and self._pg else "conn", None)
+                    raise
             except IntegrityError:
                 if attempt == retries - 1:
                     raise
@@ -122,7 +137,7 @@ class FarmBase:
             return out
         raise RuntimeError("unreachable")  # pragma: no cover
 
-    def _run_deferred(self, tx):
+    def _run_deferred(self, tx, fast: bool = False):
         """Run ``tx``; a _Deferred error commits the transaction's changes, then raises."""
         box: list[FarmError] = []
 
@@ -133,7 +148,7 @@ class FarmBase:
                 box.append(d.error)
                 return None
 
-        out = self._tx(wrapped)
+        out = self._tx(wrapped, fast=fast)
         if box:
             raise box[0]
         return out
@@ -156,6 +171,9 @@ class FarmBase:
         raise NotImplementedError
 
     def _fail_stuck(self, conn: Connection, events: list, now: float, bake_id: str | None = None) -> int:  # sweeps
+        raise NotImplementedError
+
+    def finish_bake(self, bake_id: str) -> str | None:  # leases
         raise NotImplementedError
 
     def bake(self, bake_id: str) -> dict:  # reads

@@ -51,7 +51,9 @@ def make_engine(url: str | Path, *, pool_size: int = 8) -> Engine:
             conn.exec_driver_sql("BEGIN IMMEDIATE")
 
         return engine
-    return create_engine(url, pool_size=pool_size, max_overflow=8, pool_pre_ping=True)
+    # each thread of the scheduler keeps two connections (queue/base.py): room for them and the
+    # short-lived checkouts of reads beside them
+    return create_engine(url, pool_size=pool_size, max_overflow=4 * pool_size, pool_pre_ping=True)
 
 
 def migrate(engine: Engine) -> str:

@@ -33,6 +33,13 @@ class LeaseOps(FarmBase):
                     self._end_attempt(conn, events, job, Outcome.EXPIRED, "lease expired", now)
             self._touch(conn, worker_id, now)
             for bake in _all(conn, "candidates", {"w": worker_id}):
+                if self._pg:  # one statement takes a job no concurrent lease holds
+                    lease_id = _new_id()
+                    job = _one(conn, "take_pg", {"b": bake.id, "w": worker_id, "l": lease_id, "e": expiry,
+                                                 "now": now})
+                    if job is not None:
+                        return self._granted(conn, events, bake, job, worker_id, lease_id, expiry, now)
+                    continue
                 for _ in range(8):
                     job = _one(conn, "next_job", {"b": bake.id, "w": worker_id})
                     if job is None:
@@ -43,13 +50,23 @@ class LeaseOps(FarmBase):
                     if got != 1:
                         continue  # taken by a concurrent lease (PostgreSQL): try the next one
                     _exec(conn, "attempt", {"l": lease_id, "j": job.id, "b": bake.id, "w": worker_id, "now": now})
-                    self._advance(conn, bake, now)
-                    events.append(("leased", {"job_id": job.name, "job": job.id, "bake_id": bake.id,
-                                              "worker_id": worker_id, "lease_id": lease_id}))
-                    return LeaseGrant(lease_id, expiry, job.id, bake.id, json.loads(job.doc))
+                    return self._granted(conn, events, bake, job, worker_id, lease_id, expiry, now)
             return None
 
-        return self._tx(tx)
+        # PostgreSQL: the lease commits without waiting for its WAL flush (the `fast` connection,
+        # synchronous_commit off): the advance below holds its bake's row lock until the commit,
+        # and a flush takes about 5 ms here, so every lease of a bake queued behind the last one's
+        # flush.  It stays atomic and survives a crash of the scheduler; only a crash of
+        # PostgreSQL itself can lose its last fraction of a second of leases: the queue then still
+        # holds those jobs as queued, and the workers' calls on the lost leases answer 404.
+        return self._tx(tx, fast=True)
+
+    def _granted(self, conn, events, bake, job, worker_id: str, lease_id: str, expiry: float,
+                 now: float) -> LeaseGrant:
+        self._advance(conn, bake, now)
+        events.append(("leased", {"job_id": job.name, "job": job.id, "bake_id": bake.id,
+                                  "worker_id": worker_id, "lease_id": lease_id}))
+        return LeaseGrant(lease_id, expiry, job.id, bake.id, json.loads(job.doc))
 
     @staticmethod
     def _advance(conn, bake, now: float) -> None:
@@ -105,7 +122,9 @@ class LeaseOps(FarmBase):
             _exec(conn, "extend", {"e": expiry, "d": max(0, int(done)), "t": max(0, int(total)), "id": job.id})
             return "continue", expiry
 
-        return self._run_deferred(tx)
+        # PostgreSQL: no wait for the WAL flush (see lease); an extension lost to a crash of the
+        # database is given again by the restart grace
+        return self._run_deferred(tx, fast=True)
 
     def lease_info(self, lease_id: str, worker_id: str | None = None) -> dict:
         """A lease and its job, as the result endpoint sees them."""
@@ -128,8 +147,19 @@ class LeaseOps(FarmBase):
         again) is a valid result too: it is recorded (the expiry then counts as no failure)."""
         now = self.clock()
         self._check_outage(now)
+        # PostgreSQL: no lock on the bake in the result's transaction (it held every upload of a
+        # bake in line behind the previous one's WAL flush); the bake's completion is checked
+        # after the commit instead, where the last of concurrent uploads sees every job done
+        after = self._pg
+
+        def finish(conn, events, bake_id: str) -> str | None:
+            if after:
+                bakes.append(bake_id)
+                return None
+            return self._finish_if_complete(conn, events, bake_id, now)
 
         def tx(conn, events):
+            bakes.clear()
             att, job = self._lease_row(conn, lease_id, worker_id)
             self._touch(conn, att, now)
             held = job.lease_id == lease_id and job.state == JS.LEASED
@@ -138,7 +168,8 @@ class LeaseOps(FarmBase):
                 held = False
                 att, job = self._lease_row(conn, lease_id, None)
             if not held and job.state == JS.QUEUED and job.att_outcome == Outcome.EXPIRED:
-                return self._complete_late(conn, events, job, worker_id, lease_id, sha256, size, check, now)
+                out = self._complete_late(conn, events, job, worker_id, lease_id, sha256, size, check, now)
+                return out[0], finish(conn, events, job.bake_id)
             if not held:
                 if job.state == JS.DONE and job.result_sha256 == sha256:
                     events.append(("result_identical", {"job_id": job.name, "bake_id": job.bake_id,
@@ -151,13 +182,34 @@ class LeaseOps(FarmBase):
                 check(job)
             seconds = now - (job.leased_at or now)
             pd = job.progress_total or job.tile_h
-            _exec(conn, "done", {"sha": sha256, "size": size, "sec": seconds, "pd": pd, "id": job.id})
-            _exec(conn, "attempt_done", {"now": now, "l": lease_id})
+            done = {"sha": sha256, "size": size, "sec": seconds, "pd": pd, "id": job.id, "now": now, "l": lease_id}
+            if self._pg:
+                _exec(conn, "done_pg", done)
+            else:
+                _exec(conn, "done", done)
+                _exec(conn, "attempt_done", done)
             events.append(("done", {"job_id": job.name, "bake_id": job.bake_id, "worker_id": worker_id,
                                     "lease_id": lease_id, "sha256": sha256, "seconds": seconds}))
-            return "created", self._finish_if_complete(conn, events, job.bake_id, now)
+            return "created", finish(conn, events, job.bake_id)
 
-        return self._run_deferred(tx)
+        bakes: list[str] = []
+        outcome, assemble = self._run_deferred(tx)
+        for bake_id in bakes:
+            assemble = self.finish_bake(bake_id)
+        return outcome, assemble
+
+    def finish_bake(self, bake_id: str) -> str | None:
+        """Move the bake on if its every job is done (after the commit that did the last one);
+        returns the bake id to assemble.  The lock on the bake is taken only then."""
+        now = self.clock()
+
+        def tx(conn, events):
+            if _one(conn, "unfinished", {"b": bake_id}) is not None:
+                return None
+            return self._finish_if_complete(conn, events, bake_id, now)
+
+        # a read, and rarely the bake's step on; lost to a crash of PostgreSQL, the sweep redoes it
+        return self._tx(tx, fast=True)
 
     def _complete_late(self, conn, events, job, worker_id: str, lease_id: str, sha256: str, size: int,
                        check, now: float) -> tuple[str, str | None]:
@@ -174,7 +226,7 @@ class LeaseOps(FarmBase):
             outcome=Outcome.DONE, ended_at=now, message="late upload after the lease expired; recorded"))
         events.append(("done", {"job_id": job.name, "bake_id": job.bake_id, "worker_id": worker_id,
                                 "lease_id": lease_id, "sha256": sha256, "seconds": None, "late": True}))
-        return "created", self._finish_if_complete(conn, events, job.bake_id, now)
+        return "created", None
 
     def _finish_if_complete(self, conn, events, bake_id: str, now: float) -> str | None:
         """The bake's last job is done: assembling (or done); returns the bake id to assemble."""

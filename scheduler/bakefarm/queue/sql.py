@@ -72,7 +72,33 @@ _Q = {
     "attempt_done": ("UPDATE attempts SET outcome = :outcome_done, ended_at = :now WHERE lease_id = :l"),
     "bake_lock": ("SELECT state, assemble FROM bakes WHERE id = :b"),
     "bake_lock_pg": ("SELECT state, assemble FROM bakes WHERE id = :b FOR UPDATE"),
-    "unfinished": ("SELECT 1 AS one FROM jobs WHERE bake_id = :b AND state != :job_done LIMIT 1"),
+    # every state but done, as an IN list: `state != done` walks the index over all done jobs of
+    # the bake (they sort between cancelled and failed), which made each upload O(done jobs)
+    "unfinished": ("SELECT 1 AS one FROM jobs WHERE bake_id = :b AND state IN ("
+                   + ", ".join(f":job_{s.value}" for s in JobState if s != JobState.DONE) + ") LIMIT 1"),
+    # PostgreSQL: next_job + claim + attempt in one round trip; concurrent leases skip a job
+    # another lease has locked (SKIP LOCKED) instead of queueing on its row lock until that
+    # transaction commits and then finding the job taken
+    "take_pg": (
+        "WITH c AS (UPDATE jobs SET state = :job_leased, lease_id = :l, worker_id = :w, lease_expiry = :e, "
+        "leased_at = :now, leases = leases + 1, progress_done = 0, progress_total = 0 "
+        "WHERE state = :job_queued AND id = (SELECT j.id FROM jobs j WHERE j.bake_id = :b AND j.state = :job_queued "
+        "AND NOT EXISTS (SELECT 1 FROM job_exclusions x WHERE x.job_id = j.id AND x.worker_id = :w) "
+        "ORDER BY j.seq LIMIT 1 FOR UPDATE SKIP LOCKED) RETURNING id, doc, name), "
+        "a AS (INSERT INTO attempts (lease_id, job_id, bake_id, worker_id, started_at, message) "
+        "SELECT :l, c.id, :b, :w, :now, '' FROM c) "
+        "SELECT c.id, c.doc, c.name FROM c"),
+    # PostgreSQL: done + attempt_done in one round trip
+    "done_pg": (
+        "WITH d AS (UPDATE jobs SET state = :job_done, result_sha256 = :sha, result_size = :size, seconds = :sec, "
+        "lease_expiry = NULL, progress_done = :pd, progress_total = :pd WHERE id = :id RETURNING id) "
+        "UPDATE attempts SET outcome = :outcome_done, ended_at = :now WHERE lease_id = :l"),
+    # active bakes whose every job is done (a completion a crash interrupted: leases.py)
+    "complete_bakes": (
+        "SELECT b.id FROM bakes b WHERE b.state IN (:bake_queued, :bake_running) "
+        "AND EXISTS (SELECT 1 FROM jobs j WHERE j.bake_id = b.id AND j.state = :job_done) "
+        "AND NOT EXISTS (SELECT 1 FROM jobs j WHERE j.bake_id = b.id AND j.state IN ("
+        + ", ".join(f":job_{s.value}" for s in JobState if s != JobState.DONE) + "))"),
 }
 # the transitions the statements above make: claim, done (of a held lease), start
 JOB_TRANSITIONS.check(JobState.QUEUED, JobState.LEASED)

@@ -57,7 +57,20 @@ class SweepOps(FarmBase):
             self._outage_gap = max(self.config.lease_seconds, 3.0 * period)
         self._check_outage(now)
         self._last_sweep = now
-        return {"expired": self.expire_leases(now), "failed": self.fail_unrunnable(now)}
+        out = {"expired": self.expire_leases(now), "failed": self.fail_unrunnable(now)}
+        if self.engine.dialect.name == "postgresql":
+            self.finish_complete_bakes()
+        return out
+
+    def finish_complete_bakes(self) -> int:
+        """Move on the active bakes whose every job is done.  On PostgreSQL a result's commit and
+        its bake's completion are two transactions (leases.py); a scheduler killed between the two
+        leaves such a bake, and the next sweep finishes it.  Returns how many."""
+        with self.engine.connect() as conn:
+            ids = [r.id for r in _all(conn, "complete_bakes", {})]
+        for bake_id in ids:
+            self.finish_bake(bake_id)
+        return len(ids)
 
     def expire_leases(self, now: float | None = None) -> int:
         """Put every job whose lease has expired back in the queue; returns how many."""
