@@ -59,7 +59,20 @@ $(STAMPS)/web: web/package-lock.json services/openapi.yaml $(WEB_SOURCES) $(wild
 	npm run --prefix web build --silent
 	@touch $@
 
-setup: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/npm $(STAMPS)/web
+# SeaweedFS from the Go module proxy: the real S3-compatible server of the S3 tests
+# (tests/farm/s3kit.py). Built inside its module's folder in the module cache (its go.mod has
+# replace directives, which `go install pkg@version` refuses): about 8 CPU-minutes, once per version.
+SEAWEEDFS_VERSION := v0.0.0-20261109003541-7506e5f91cd6
+WEED := build/tools/weed
+$(STAMPS)/seaweedfs-$(SEAWEEDFS_VERSION): | $(STAMPS)/apt
+	@mkdir -p $(STAMPS) build/tools
+	@command -v go >/dev/null || { echo "make: Go (go1.26) is needed to build SeaweedFS, the S3 server of the tests"; exit 1; }
+	@echo "building SeaweedFS $(SEAWEEDFS_VERSION) (the tests' S3 server; a few minutes, once)"
+	dir=$$(go mod download -json github.com/seaweedfs/seaweedfs@$(SEAWEEDFS_VERSION) | grep '"Dir"' | cut -d'"' -f4) && \
+	  cd "$$dir" && GOFLAGS="-mod=mod -buildvcs=false" go build -trimpath -o $(abspath $(WEED)) ./weed
+	@touch $@
+
+setup: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/npm $(STAMPS)/web $(STAMPS)/seaweedfs-$(SEAWEEDFS_VERSION)
 
 build: setup
 	@test -f $(BUILD_DIR)/build.ninja || cmake -S baker-worker -B $(BUILD_DIR) -G Ninja -DCMAKE_BUILD_TYPE=Release
