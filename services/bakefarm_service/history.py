@@ -1,7 +1,8 @@
 """The farm's last hour: ``GET /api/v1/farm/history`` (the dashboard's Farm charts).
 
 One sampler task wakes every ``interval_s`` (10 s) and records one sample: the queue's depth
-(jobs queued, jobs leased: one indexed count), the workers online, and how many jobs finished
+(jobs queued, jobs leased: one indexed count, on a thread of its own: about 7 ms for 12,000
+queued jobs), the workers online, and how many jobs finished
 and how many attempts failed since the last sample.  The finished and failed counts come from
 the event hub's per-kind counters (an integer increment on the event loop per transition, no
 query, no write), so the sampler costs dispatch one small query every 10 s whatever the rate.
@@ -33,7 +34,7 @@ from .routers.common import API, errors
 
 __all__ = ["FarmHistory", "router", "start_history"]
 
-#: seconds between samples; BAKEFARM_HISTORY_INTERVAL_S shortens it (the tests: a sample a second)
+#: seconds between samples; BAKEFARM_HISTORY_INTERVAL_S changes it (the tests: a sample a second; 0: none)
 INTERVAL_S = float(os.environ.get("BAKEFARM_HISTORY_INTERVAL_S") or 10.0)
 KEEP_S = 3600.0
 _FAILED_KINDS = ("requeued", "failed")  # an attempt that failed (retried), a job that failed for good
@@ -100,9 +101,12 @@ class FarmHistory:
         self.samples.append(_Sample(now, queued, leased, workers, done, failed))
 
     async def run(self, st) -> None:
+        # the queries run on a thread of their own, never on the event loop (where SQLite's
+        # farm calls run) nor on the database pool: dispatch does not wait for a sample
+        loop = asyncio.get_running_loop()
         now = time.time()
         try:
-            await st.run(self.backfill, now)
+            await loop.run_in_executor(None, self.backfill, now)
         except Exception:  # pragma: no cover - a history without the hour before
             log.exception("history backfill failed", extra={"event": "history_error"})
         self._finished()  # counts from here on
@@ -110,16 +114,19 @@ class FarmHistory:
             await asyncio.sleep(self.interval_s)
             now = time.time()
             try:
-                q, leased, workers = await st.run(self.depth, now)
+                q, leased, workers = await loop.run_in_executor(None, self.depth, now)
             except Exception:  # pragma: no cover - a gap, not a dead sampler
                 log.exception("history sample failed", extra={"event": "history_error"})
                 continue
             self.sample(now, q, leased, workers)
 
 
-def start_history(app, st) -> FarmHistory:
+def start_history(app, st) -> FarmHistory | None:
     """The app's history, its sampler a task of ``st`` (cancelled when the app stops)."""
     interval = float(os.environ.get("BAKEFARM_HISTORY_INTERVAL_S") or INTERVAL_S)
+    if interval <= 0:  # 0: no history (the benchmark's baseline); the endpoint answers no samples
+        app.state.history = None
+        return None
     h = app.state.history = FarmHistory(st.farm, app.state.events, interval_s=interval)
     st.tasks.append(asyncio.create_task(h.run(st)))
     return h

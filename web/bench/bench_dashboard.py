@@ -2,6 +2,7 @@
 
     .venv/bin/python web/bench/bench_dashboard.py page     # a bake of 10,000 jobs in Chromium
     .venv/bin/python web/bench/bench_dashboard.py sse      # 100 event-stream clients vs dispatch rate
+    .venv/bin/python web/bench/bench_dashboard.py history  # the farm's history sampler vs dispatch rate
 
 page: a real ``bakefarm serve`` (SQLite) holding one bake of 10,000 1x1 AO jobs on 5 levels;
 the bake page in Debian's Chromium (web/tests/driver.mjs); the script time of its first render
@@ -206,6 +207,54 @@ def bench_sse(work_root: Path, clients=(0, 100, 0, 100, 0), seconds: float = 20.
     return out
 
 
+def sample_cost(work: Path, jobs: int = 12000, n: int = 50) -> dict:
+    """What one sample of the history costs the scheduler: its query (queued and leased jobs,
+    workers online) on a queue of ``jobs`` jobs, median of ``n``; the hub counters cost nothing."""
+    from bakefarm.queue.db import make_engine
+    from bakefarm.queue.machine import Farm
+    from bakefarm_service.history import FarmHistory
+
+    db = f"sqlite:///{work / 'cost.db'}"
+    _bake(db, [int(jobs ** 0.5)], per_bake=500)
+    engine = make_engine(db)
+    try:
+        h = FarmHistory(Farm(engine), hub=None)  # type: ignore[arg-type]  (depth() reads no hub)
+        ts = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            h.depth(time.time())
+            ts.append(1000 * (time.perf_counter() - t0))
+    finally:
+        engine.dispose()
+    return {"jobs": jobs, "sample_query_ms_median": statistics.median(ts), "sample_query_ms_max": max(ts),
+            "load_average": os.getloadavg()[0]}
+
+
+def bench_history(work_root: Path, intervals=("0", "0.1", "0", "0.1", "0"), seconds: float = 20.0,
+                  jobs: int = 12000) -> list[dict]:
+    """The farm's history sampler against dispatch: the same 16 simulated workers with no sampler
+    (BAKEFARM_HISTORY_INTERVAL_S=0) and with one sampling every 0.1 s, 100 times its default."""
+    out = []
+    for i, iv in enumerate(intervals):
+        work = work_root / f"hist{i}"
+        work.mkdir()
+        db = f"sqlite:///{work / 'farm.db'}"
+        results, _ = _bake(db, [int(jobs ** 0.5)], per_bake=500)
+        os.environ["BAKEFARM_HISTORY_INTERVAL_S"] = iv
+        try:
+            proc, url = _serve(work, db)
+        finally:
+            del os.environ["BAKEFARM_HISTORY_INTERVAL_S"]
+        try:
+            r = _drive(url, results, seconds, 16)
+            r["history_interval_s"] = float(iv)
+            r["load_average"] = os.getloadavg()[0]
+            out.append(r)
+        finally:
+            _stop(proc)
+    return out
+
+
 def main(argv: list[str]) -> int:
     what = argv[0] if argv else "page"
     with tempfile.TemporaryDirectory(prefix="bakefarm-bench-dash-") as d:
@@ -217,6 +266,11 @@ def main(argv: list[str]) -> int:
             base = statistics.mean(x["cycles_per_s"] for x in r if x["clients"] == 0)
             with_clients = [x["cycles_per_s"] for x in r if x["clients"]]
             r = {"runs": r, "drop_percent": 100.0 * (1 - statistics.mean(with_clients) / base)}
+        elif what == "history":
+            r = bench_history(work)
+            base = statistics.mean(x["cycles_per_s"] for x in r if not x["history_interval_s"])
+            sampled = statistics.mean(x["cycles_per_s"] for x in r if x["history_interval_s"])
+            r = {"runs": r, "drop_percent": 100.0 * (1 - sampled / base), "one_sample": sample_cost(work)}
         else:
             print(__doc__)
             return 2
