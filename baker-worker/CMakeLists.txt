@@ -86,6 +86,7 @@ add_executable(bake_tests
   src/bake/integrators_test.cpp
   src/bake/bake_test.cpp
   src/bake/estimators_test.cpp
+  src/bake/validity_test.cpp
 )
 target_link_libraries(bake_tests PRIVATE bakefarm_bake GTest::gtest_main)
 # The third-party test scenes live beside the project (../shared/scenes).

@@ -14,6 +14,7 @@ namespace bakefarm {
 
 using testing::add_box;
 using testing::add_ground;
+using testing::add_horizontal;
 using testing::bake_tiled;
 using testing::make_job;
 using testing::tile_mean;
@@ -233,6 +234,63 @@ TEST(RadianceCache, CellKeysStayInsideTheTriangle) {
           EXPECT_LE(i + j, k - 2);
         }
       }
+}
+
+TEST(Adaptive, NoTexelEndsBlackWhereAnotherSeedFindsLight) {
+  // A closed room (10 x 10 x 4 m, walls facing in, albedo 0.8) lit only by a constant sky
+  // through a 1.5 m square hole in its roof: a path finds the sky in a few per cent of samples,
+  // so the first check (64 samples) often sees none. The old rule stopped there ("all zero:
+  // converged") and left such texels black; no light found yet must not count as converged.
+  Scene scene;
+  Material wall;
+  wall.albedo = vec3(0.8f);
+  add_box(scene, vec3(-5, 0, -5), vec3(5, 4, 5), wall, /*inward=*/true);
+  scene.commit();
+  Scene holed;
+  {
+    // The same room, its roof made of four quads around the hole (facing down, into the room).
+    const float h = 4, r = 0.75f;
+    add_horizontal(holed, -5, 5, -5, 5, 0, true, wall);
+    add_horizontal(holed, -5, -r, -5, 5, h, false, wall);
+    add_horizontal(holed, r, 5, -5, 5, h, false, wall);
+    add_horizontal(holed, -r, r, -5, -r, h, false, wall);
+    add_horizontal(holed, -r, r, r, 5, h, false, wall);
+    testing::add_quad(holed, {-5, 0, -5}, {5, 0, -5}, {5, h, -5}, {-5, h, -5}, wall);  // -z wall, facing +z
+    testing::add_quad(holed, {5, 0, 5}, {-5, 0, 5}, {-5, h, 5}, {5, h, 5}, wall);      // +z wall, facing -z
+    testing::add_quad(holed, {-5, 0, 5}, {-5, 0, -5}, {-5, h, -5}, {-5, h, 5}, wall);  // -x wall, facing +x
+    testing::add_quad(holed, {5, 0, -5}, {5, 0, 5}, {5, h, 5}, {5, h, -5}, wall);      // +x wall, facing -x
+    holed.commit();
+  }
+  Job job = make_job(Product::kIrradiance, 4.5, 16, {1}, 0, 512);
+  job.lighting.sky.radiance = vec3(1);
+  job.settings.target_rel_error = 0.05;
+  job.settings.min_samples = 64;
+  TileResult closed = bake_tile(scene, job);
+  for (size_t i = 0; i < closed.value.size(); ++i) EXPECT_EQ(closed.value[i], 0.0f);  // no light anywhere
+  for (float v : closed.valid) EXPECT_EQ(v, 1.0f);
+  std::vector<TileResult> seeds;
+  for (uint64_t seed : {1, 2, 3}) {
+    job.seed = seed;
+    seeds.push_back(bake_tile(holed, job));
+  }
+  int black_where_lit = 0, lit = 0;
+  double samples = 0;
+  for (size_t t = 0; t < seeds[0].valid.size(); ++t) {
+    bool any = false, some_black = false;
+    for (const TileResult& r : seeds) {
+      ASSERT_GT(r.valid[t], 0.9f);
+      const bool black = r.value[t * 3 + 1] == 0.0f;
+      any = any || !black;
+      some_black = some_black || black;
+      samples += r.count[t];
+    }
+    lit += any;
+    black_where_lit += any && some_black;
+  }
+  EXPECT_EQ(lit, static_cast<int>(seeds[0].valid.size()));
+  EXPECT_EQ(black_where_lit, 0);
+  // Rare light is noisy: these texels do not reach 5 % and take every sample.
+  EXPECT_GT(samples / (3.0 * seeds[0].valid.size()), 256.0);
 }
 
 }  // namespace bakefarm

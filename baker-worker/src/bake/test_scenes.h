@@ -29,6 +29,17 @@ inline void add_box(Scene& scene, const vec3& lo, const vec3& hi, const Material
   scene.add_mesh(p, idx, m, "box");
 }
 
+// A quad a, b, c, d (counter-clockwise seen from its front).
+inline void add_quad(Scene& scene, const vec3& a, const vec3& b, const vec3& c, const vec3& d, const Material& m) {
+  scene.add_mesh({a, b, c, d}, {0, 1, 2, 0, 2, 3}, m, "quad");
+}
+
+// A horizontal quad [x0,x1] x [z0,z1] at height y, facing up or down.
+inline void add_horizontal(Scene& scene, float x0, float x1, float z0, float z1, float y, bool up, const Material& m) {
+  if (up) add_quad(scene, {x0, y, z0}, {x0, y, z1}, {x1, y, z1}, {x1, y, z0}, m);
+  else add_quad(scene, {x0, y, z0}, {x1, y, z0}, {x1, y, z1}, {x0, y, z1}, m);
+}
+
 // A square plane at height y facing up.
 inline void add_ground(Scene& scene, float half_size, float y, const Material& m) {
   std::vector<vec3> p = {
