@@ -4,8 +4,8 @@
 
 The demo's story, twice: the example zones committed by an artist, the farm's first check-in,
 then ``--rounds`` edits each rebaked and checked in (round 1 is the demo's edit: a moved
-building in harbour and oldtown's dawn sun turned; later rounds turn the sun of harbour's three
-times of day and oldtown's dawn again). Once in a plain repository (the demo's own: binaries
+building in harbour and oldtown's dawn sun turned; later rounds turn the sun of harbour's dawn
+and noon and oldtown's dawn by 40 degrees). Once in a plain repository (the demo's own: binaries
 as git blobs), once in a repository whose ``.gitattributes`` puts ``*.glb``, ``*.exr`` and
 ``*.png`` in Git LFS (the artist pushes with git-lfs; the farm checks in pointers and stores
 objects, bakefarm.vcs.lfs). The farm is the watcher with local bakes (the C++ worker,
@@ -84,7 +84,7 @@ def edit(work: Path, round_no: int) -> str:
         return f"harbour: {what}; oldtown dawn: {turn_sun(work / 'zones/oldtown/lighting/dawn.toml', 40.0)}"
     turned = [
         turn_sun(work / f"zones/{z}/lighting/{t}.toml", 40.0)
-        for z, t in (("harbour", "dawn"), ("harbour", "noon"), ("harbour", "night"), ("oldtown", "dawn"))
+        for z, t in (("harbour", "dawn"), ("harbour", "noon"), ("oldtown", "dawn"))
     ]
     return "suns turned: " + "; ".join(turned)
 
@@ -151,10 +151,10 @@ def main(argv=None) -> int:
     ap.add_argument("--samples", type=int, default=4)
     args = ap.parse_args(argv)
     root = args.dir.absolute()
-    shutil.rmtree(root, ignore_errors=True)
-    (root / "plain").mkdir(parents=True)
-    (root / "lfs").mkdir()
-    cache = root / "bake-cache"  # shared: the LFS run bakes nothing the plain run baked
+    for story_dir in ("plain", "lfs"):
+        shutil.rmtree(root / story_dir, ignore_errors=True)
+        (root / story_dir).mkdir(parents=True)
+    cache = root / "bake-cache"  # shared (and kept between runs): the LFS run bakes nothing the plain run baked
     worker = os.environ.get("BAKEFARM_WORKER")
     t0 = time.monotonic()
     print(f"load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}", flush=True)
