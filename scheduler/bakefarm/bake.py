@@ -81,6 +81,7 @@ class PreparedLevel:
     fill: FillResult
     slice_path: Path | None = None
     preview_path: Path | None = None
+    error_path: Path | None = None  # its error preview (bakefarm.error_preview), irradiance and ao
 
 
 def _reread_slices() -> bool:
@@ -331,7 +332,7 @@ def write_outputs(zone, lighting: Lighting | None, products: Sequence[str], qual
         for d, ext in ((slices_dir, "exr"), (previews_dir, "png")):
             if d.is_dir():
                 for p in d.glob(f"{product}_L*.{ext}"):
-                    if not any(p in (lv.slice_path, lv.preview_path) for lv in prepared.values()):
+                    if not any(p in (lv.slice_path, lv.preview_path, lv.error_path) for lv in prepared.values()):
                         p.unlink()
 
     result = BakeResult(out, out / "manifest.json", jobs)
@@ -381,7 +382,10 @@ def write_outputs(zone, lighting: Lighting | None, products: Sequence[str], qual
                 result.slices.append(write_slice_exr(slices_dir / f"{product}_L{k}.exr", img, attrs))
                 result.previews.append(write_preview_png(previews_dir / f"{product}_L{k}.png", img))
             if product != "height":  # the stated error (bakefarm.error_preview)
-                result.previews.append(write_error_preview_png(previews_dir / f"{product}_error_L{k}.png", img))
+                if done is not None and done.error_path is not None and img is done.image:
+                    result.previews.append(done.error_path)
+                else:
+                    result.previews.append(write_error_preview_png(previews_dir / f"{product}_error_L{k}.png", img))
             images.append(img)
             headers.append(attrs)
             fill_info.append({

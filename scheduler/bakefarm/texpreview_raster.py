@@ -18,7 +18,6 @@ from typing import Any
 import numpy as np
 
 from .raster import BLACK, WHITE, Canvas, to_rgb8, write_png
-from .sampler import bilinear
 
 __all__ = ["raster_contact_sheet", "raster_section"]
 
@@ -26,6 +25,25 @@ PANEL = 256  # px a side of a contact-sheet panel (a 512 level shows every other
 GREY = (140, 140, 140)
 FONT = 11
 SMALL = 9
+
+
+def _bilinear(level: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """:func:`bakefarm.sampler.bilinear` of a few points: the four texels gathered first, then in
+    float64 (the same numbers, without converting the whole level)."""
+    s_v, s_u = level.shape[0], level.shape[1]
+    fx, fy = np.asarray(u, np.float64) * s_u - 0.5, np.asarray(v, np.float64) * s_v - 0.5
+    x0, y0 = np.floor(fx), np.floor(fy)
+    tx, ty = (fx - x0)[..., None], (fy - y0)[..., None]
+    x0, y0 = x0.astype(np.int64), y0.astype(np.int64)
+    xa, xb = np.clip(x0, 0, s_u - 1), np.clip(x0 + 1, 0, s_u - 1)
+    ya, yb = np.clip(y0, 0, s_v - 1), np.clip(y0 + 1, 0, s_v - 1)
+
+    def at(y, x):
+        return level[y, x].astype(np.float64)
+
+    top = at(ya, xa) * (1.0 - tx) + at(ya, xb) * tx
+    bot = at(yb, xa) * (1.0 - tx) + at(yb, xb) * tx
+    return top * (1.0 - ty) + bot * ty
 
 
 def _rgb8(rgba) -> tuple[int, int, int]:
@@ -160,7 +178,7 @@ def raster_section(tex, hmap: np.ndarray | None, line, out_path: Path) -> Path:
     width, height, left, pw, ph = 900, 640, 64, 710, 232
     t = (np.arange(pw) + 0.5) / pw
     u, v = tex.uv(xa + (xb - xa) * t, za + (zb - za) * t)
-    along = [bilinear(lv, u, v) for lv in tex.levels]  # (pw, C) at each level height
+    along = [_bilinear(lv, u, v) for lv in tex.levels]  # (pw, C) at each level height
     dist = float(np.hypot(xb - xa, zb - za))
     irr = desc["product"] == "irradiance"
 

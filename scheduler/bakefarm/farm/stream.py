@@ -75,7 +75,7 @@ class BakeStream:
             if all(results.get(j) == sha for j, sha in key.items()):
                 out[(self.product, k)] = lv
             else:
-                for p in (lv.slice_path, lv.preview_path):
+                for p in (lv.slice_path, lv.preview_path, lv.error_path):
                     if p is not None:
                         p.unlink(missing_ok=True)
         return out
@@ -224,4 +224,9 @@ class Streamer:
                                  min_valid_fraction=zone.bake.min_valid_fraction)
         sl = write_slice_exr(st.staged / "slices" / f"{product}_L{level}.exr", filled, attrs)
         pv = write_preview_png(st.staged / "previews" / f"{product}_L{level}.png", filled)
-        return PreparedLevel(filled, res, sl, pv)
+        err = None
+        if product != "height":
+            from ..error_preview import write_error_preview_png
+
+            err = write_error_preview_png(st.staged / "previews" / f"{product}_error_L{level}.png", filled)
+        return PreparedLevel(filled, res, sl, pv, err)
