@@ -342,7 +342,12 @@ class S3Store(BlobStore):
                  region_name: str | None = None, client=None, create_bucket: bool = False, **client_kw):
         if client is None:
             import boto3
+            from botocore.config import Config
 
+            # bounded waits: an unreachable store is a 507 / 503 in seconds, not a request hung
+            # on boto's default retries (the workers retry 5xx with back-off anyway)
+            client_kw.setdefault("config", Config(connect_timeout=5, read_timeout=60,
+                                                  retries={"max_attempts": 3, "mode": "standard"}))
             client = boto3.client("s3", endpoint_url=endpoint_url, region_name=region_name, **client_kw)
         self.client = client
         self.bucket = bucket
@@ -360,8 +365,11 @@ class S3Store(BlobStore):
         sha = check_sha256(sha)
         return f"{self.prefix}{sha[:2]}/{sha}"
 
+    def _unreachable(self, key: str, e: Exception) -> StoreUnavailable:
+        return StoreUnavailable(f"s3://{self.bucket}/{key}", "unreachable", str(e))
+
     def _head(self, sha: str):
-        from botocore.exceptions import ClientError
+        from botocore.exceptions import BotoCoreError, ClientError
 
         try:
             return self.client.head_object(Bucket=self.bucket, Key=self.key(sha))
@@ -369,7 +377,11 @@ class S3Store(BlobStore):
             code = str(e.response.get("Error", {}).get("Code", ""))
             if code in ("404", "NoSuchKey", "NotFound"):
                 return None
+            if code.startswith("5") or code in ("ServiceUnavailable", "SlowDown", "InternalError"):
+                raise self._unreachable(self.key(sha), e) from None
             raise BlobError(f"S3 head {self.key(sha)}: {e}") from None
+        except BotoCoreError as e:  # no answer (connection refused, timed out)
+            raise self._unreachable(self.key(sha), e) from None
 
     def _has(self, sha: str) -> bool:
         return self._head(sha) is not None
@@ -401,7 +413,7 @@ class S3Store(BlobStore):
         self._s3_write(key, lambda: self.client.delete_object(Bucket=self.bucket, Key=key))
 
     def _open(self, sha: str) -> BinaryIO:
-        from botocore.exceptions import ClientError
+        from botocore.exceptions import BotoCoreError, ClientError
 
         try:
             obj = self.client.get_object(Bucket=self.bucket, Key=self.key(sha))
@@ -410,11 +422,14 @@ class S3Store(BlobStore):
             if code in ("404", "NoSuchKey", "NotFound"):
                 raise BlobNotFound(sha) from None
             raise BlobError(f"S3 get {self.key(sha)}: {e}") from None
+        except BotoCoreError as e:
+            raise self._unreachable(self.key(sha), e) from None
         body = obj["Body"]
         return _Closing(body)
 
     def _delete(self, sha: str) -> None:
-        self.client.delete_object(Bucket=self.bucket, Key=self.key(sha))
+        key = self.key(sha)
+        self._s3_write(key, lambda: self.client.delete_object(Bucket=self.bucket, Key=key))
 
 
 class storage_errors:
