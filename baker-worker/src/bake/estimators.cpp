@@ -91,11 +91,7 @@ std::vector<PointEstimate> estimate_points(const Scene& scene, const Job& job, c
                                            int samples) {
   CHECK(job.product != Product::kHeight);
   set_ftz_daz();
-  // A point's error is read alone (no neighbours average the noise of the error estimate, as
-  // over a level's texels), so points use the most batches: 15 degrees of freedom, not 7.
-  Job point_job = job;
-  point_job.settings.error_batches = kMaxErrorBatches;
-  TexelEstimator estimator(scene, point_job);
+  TexelEstimator estimator(scene, job);
   std::vector<PointEstimate> out(points.size());
   tbb::parallel_for(tbb::blocked_range<size_t>(0, points.size(), 1), [&](const tbb::blocked_range<size_t>& r) {
     set_ftz_daz();

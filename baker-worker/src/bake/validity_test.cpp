@@ -5,6 +5,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cstdio>
+
 namespace bakefarm {
 
 using testing::add_box;
@@ -144,6 +146,8 @@ TEST(OpenShells, NoValidTexelReadsDarkerThanItsReachableNeighbourhood) {
           ++checked;
         }
     }
+    std::printf("dark bleed, %s rule: darkest partly inside texel / brightest free neighbour %.3f (%d texels)\n",
+                rule == ValidityRule::kPaired ? "paired" : "w_only", worst, checked);
     if (rule == ValidityRule::kPaired) {
       EXPECT_GT(checked, 10);
       EXPECT_GE(worst, 0.75f);
