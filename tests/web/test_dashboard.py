@@ -331,9 +331,7 @@ def test_the_viewer_s_probe_equals_bakefarm_sample_at_random_positions(dash):
                           str(z)], capture_output=True, text=True, timeout=300)
     want = [float(kv.split("=")[1]) for kv in out.stdout.split() if not kv.startswith("lod=")]
     assert all(abs(g - w) <= 1e-3 * max(abs(w), 1e-6) for g, w in zip(got, want, strict=True)), (got, want)
-    png = dash.shots / "viewer-3d.png"
-    b("screenshot", path=str(png))
-    _not_blank(png)
+    _check_page(b, dash, "viewer-3d", "#view3d[data-ready] canvas")
 
 
 def test_the_viewer_s_layers_section_and_compare(dash):

@@ -64,9 +64,10 @@ export function mount3d(el: HTMLElement, t: Texture, meshes: THREE.Object3D[],
   const size = Math.max(x1 - x0, z1 - z0), cx = (x0 + x1) / 2, cz = (z0 + z1) / 2;
   const width = Math.min(640, Math.max(280, el.clientWidth || 640)), heightPx = Math.round(width * 0.62);
   const renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
-  renderer.setSize(width, heightPx);
+  renderer.setSize(width, heightPx, false);  // the CSS sizes the canvas (100 % of its box at most): 400 px wide works
   renderer.setClearColor(0xf4f6f8);
   const canvas = renderer.domElement;
+  canvas.className = "view3d";
   canvas.setAttribute("role", "img");
   canvas.setAttribute("aria-label", "3D view of the zone's meshes coloured by the baked light, with the map at the probe's height as a plane; drag the red probe over the meshes or click them to move it, drag elsewhere to turn the view");
   el.replaceChildren(canvas);
