@@ -17,7 +17,8 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, help="also write the Markdown reports here")
     args = parser.parse_args(argv)
     # long benchmarks run only when named (python -m bakefarm_tools.bench chaos)
-    on_request = ("bakefarm_tools.bench.chaos", "bakefarm_tools.bench.error_calibration") if args.names else ()
+    on_request = ("bakefarm_tools.bench.chaos", "bakefarm_tools.bench.error_calibration", "bakefarm_tools.bench.fleet")
+    on_request = on_request if args.names else ()
     modules = [importlib.import_module(m) for m in BENCHMARKS + on_request]
     chosen = [m for m in modules if not args.names or m.NAME in args.names]
     if not chosen:
