@@ -319,6 +319,8 @@ def test_the_viewer_s_probe_equals_bakefarm_sample_at_random_positions(dash):
     # the zone's own meshes (the glTF the bake baked, from the blob store), not a terrain
     assert b("evaluate", expr="document.getElementById('view3d').dataset.meshes") == "1"
     assert int(b("evaluate", expr="document.getElementById('view3d').dataset.vertices")) >= 4
+    # the map (and its overlays) as a plane at the scrubber's height
+    assert b("evaluate", expr="document.getElementById('view3d').dataset.plane").split()[1] == "0.6"
     before = b("evaluate", expr="document.getElementById('view3d').dataset.probe")
     b("click", selector="#view3d canvas")
     b("waitForFunction", expr=f"document.getElementById('view3d').dataset.probe !== {json.dumps(before)}",

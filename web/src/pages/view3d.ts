@@ -110,15 +110,14 @@ export function mount3d(el: HTMLElement, t: Texture, meshes: THREE.Object3D[],
   sun.position.set(cx - size, size * 1.5, cz + size * 0.5);
   scene.add(sun);
   // the map plane (u along x, v along z: row 0 of the map at z0)
-  const planeTex = new THREE.CanvasTexture(document.createElement("canvas"));
-  planeTex.colorSpace = THREE.SRGBColorSpace;
-  planeTex.magFilter = THREE.NearestFilter;
-  const planeMat = new THREE.MeshBasicMaterial({ map: planeTex, transparent: true, opacity: 0.6, side: THREE.DoubleSide,
+  let planeTex: THREE.CanvasTexture | null = null;  // a new one each time: a texture's size is fixed once uploaded
+  const planeMat = new THREE.MeshBasicMaterial({ transparent: true, opacity: 0.6, side: THREE.DoubleSide,
     depthWrite: false });
   const planeGeom = new THREE.PlaneGeometry(x1 - x0, z1 - z0);
   planeGeom.rotateX(-Math.PI / 2);  // facing +y; the canvas's top row (the map's row 0) at z0, its left at x0
   const plane = new THREE.Mesh(planeGeom, planeMat);
   plane.position.set(cx, 0, cz);
+  plane.visible = false;  // until the map is drawn on it
   scene.add(plane);
   const probe = new THREE.Mesh(new THREE.SphereGeometry(size / 70, 16, 12), new THREE.MeshBasicMaterial({ color: 0xd00000 }));
   scene.add(probe);
@@ -169,18 +168,24 @@ export function mount3d(el: HTMLElement, t: Texture, meshes: THREE.Object3D[],
       render();
     },
     setPlane(map, y, opacity) {
-      planeTex.image = map;
-      planeTex.needsUpdate = true;
+      planeTex?.dispose();
+      planeTex = new THREE.CanvasTexture(map);
+      planeTex.colorSpace = THREE.SRGBColorSpace;
+      planeTex.magFilter = THREE.NearestFilter;
+      planeMat.map = planeTex;
+      planeMat.needsUpdate = true;
       planeMat.opacity = opacity;
       plane.visible = opacity > 0;
       plane.position.y = y;
+      el.dataset.plane = `${y} ${opacity}`;
       render();
     },
     dispose() {
       controls.dispose();
       for (const g of geoms) g.dispose();
       planeGeom.dispose();
-      planeTex.dispose();
+      planeTex?.dispose();
+      planeMat.dispose();
       renderer.dispose();
     },
   };

@@ -269,7 +269,7 @@ export function viewerPage(main: HTMLElement, bakeId: string): () => void {
       const v = view3d;
       disposeView = () => v.dispose();
       show3d.remove();
-      box3d.append(h("p", {}, h("label", { for: "plane-opacity" }, "the map's plane at the probe height, opacity "), planeAlpha),
+      box3d.append(h("p", {}, h("label", { for: "plane-opacity" }, "the map's plane at the chosen height, opacity "), planeAlpha),
         h("p", { class: "muted" }, `${g.data.meshes.map((m) => m.path).join(", ")}: ${box3d.dataset.vertices} vertices`));
       drawOverlays();
       probe();
