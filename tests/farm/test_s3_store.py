@@ -128,12 +128,18 @@ def test_farm_bakes_on_seaweedfs_byte_identical(start_farm, s3, aws_env, harbour
     assert len(keys) >= len(inputs | outputs) + bake["jobs"]
 
 
-def test_s3_server_stopped_mid_bake_507_then_the_bake_finishes(start_farm, aws_env, harbour, tmp_path):
+def test_s3_server_stopped_mid_bake_507_then_the_bake_finishes(aws_env, harbour, tmp_path):
+    """On SQLite only: the store's behaviour does not depend on the database, and the workers
+    wait the 507's Retry-After (30 s) before they try again."""
+    from farmkit import ThreadServer, make_settings
+
     zone, local = harbour
     server = SeaweedS3(tmp_path / "seaweedfs").start()
+    farm = None
     try:
-        farm = start_farm(store=server.store_spec("farm-outage", "p"), heartbeat_interval_s=0.5, lease_seconds=30.0,
-                          health_probe_s=0)
+        farm = ThreadServer(make_settings(tmp_path, f"sqlite:///{tmp_path / 'farm.db'}",
+                                          store=server.store_spec("farm-outage", "p"), heartbeat_interval_s=0.5,
+                                          lease_seconds=30.0, health_probe_s=0))
         (bake,) = submit_zone(farm.url, zone, "noon", ("irradiance",), samples=4)
         server.stop()  # the store goes away before any result is uploaded
         h = httpx.get(farm.url + "/api/v1/health", timeout=60)
@@ -157,4 +163,6 @@ def test_s3_server_stopped_mid_bake_507_then_the_bake_finishes(start_farm, aws_e
         finally:
             _stop_all(workers)
     finally:
+        if farm is not None:
+            farm.stop()
         server.stop()
