@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import hashlib
-import socket
 
 import pytest
 
-from bakefarm.store import BlobHashMismatch, BlobNotFound, LocalStore, S3Store, check_sha256, open_store
+from bakefarm.store import BlobHashMismatch, BlobNotFound, LocalStore, check_sha256, open_store
 
 DATA = b"zone geometry bytes"
 SHA = hashlib.sha256(DATA).hexdigest()
@@ -60,24 +59,5 @@ def test_open_store_specs(tmp_path):
         open_store("ftp://somewhere/x")
 
 
-def test_s3_store_against_moto_mock_server(tmp_path):
-    """The S3 backend over real HTTP against moto's S3 server: a *mock* of S3 (no real
-    S3-compatible server installs from PyPI or Debian quickly), on loopback."""
-    import moto.server as moto_server  # test extra: a missing moto fails the run
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
-    server.start()
-    try:
-        import boto3
-
-        client = boto3.client("s3", endpoint_url=f"http://127.0.0.1:{port}", region_name="us-east-1",
-                              aws_access_key_id="test", aws_secret_access_key="test")
-        store = S3Store("bakefarm-test", "farm/blobs", client=client, create_bucket=True)
-        _exercise(store, tmp_path)
-        assert store.key(SHA) == f"farm/blobs/{SHA[:2]}/{SHA}"
-        keys = [o["Key"] for o in client.list_objects_v2(Bucket="bakefarm-test").get("Contents", [])]
-        assert keys == [f"farm/blobs/{SHA[:2]}/{SHA}"]
-    finally:
-        server.stop()
+# The S3 backend is tested against a real S3-compatible server (SeaweedFS):
+# tests/farm/test_s3_store.py runs _exercise above on it.

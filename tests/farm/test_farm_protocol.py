@@ -158,35 +158,7 @@ def test_every_error_response_is_a_problem_and_the_job_document_is_closed():
     closed(schemas["LeasePublic"]["properties"]["job"], "job")
 
 
-def test_farm_on_an_s3_store_against_moto_mock_server(start_farm, zone, monkeypatch):
-    """The whole farm with its blobs in an S3-compatible store: moto's S3 server (a *mock*
-    of S3) on loopback."""
-    import socket
-
-    import moto.server as moto_server  # test extra: a missing moto fails the run
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
-    server.start()
-    for k, v in (("AWS_ACCESS_KEY_ID", "test"), ("AWS_SECRET_ACCESS_KEY", "test"), ("AWS_DEFAULT_REGION", "us-east-1")):
-        monkeypatch.setenv(k, v)
-    try:
-        farm = start_farm(store=f"s3://farm-blobs/prefix?endpoint_url=http://127.0.0.1:{port}&create=1")
-        (bake,) = submit_zone(farm.url, zone, None, ("height",))
-        with sim(farm) as w:
-            assert w.run_until_idle(wait=0) == 4
-            job_blob = w.get_blob(hashlib.sha256((zone / "geometry/city.glb").read_bytes()).hexdigest())
-            assert job_blob.status_code == 200
-        d = wait_bake(farm.url, bake["bake_id"])
-        assert d["state"] == "done", d["message"]
-        import boto3
-
-        s3 = boto3.client("s3", endpoint_url=f"http://127.0.0.1:{port}")
-        keys = {o["Key"] for o in s3.list_objects_v2(Bucket="farm-blobs").get("Contents", [])}
-        assert {f"prefix/{o['sha256'][:2]}/{o['sha256']}" for o in d["outputs"]} <= keys
-    finally:
-        server.stop()
+# The farm on an S3 store: tests/farm/test_s3_store.py (a real S3-compatible server, SeaweedFS).
 
 
 def test_logs_are_json_lines_with_ids():
