@@ -20,6 +20,7 @@ from .events import EventHub
 from .events import router as events_router
 from .history import router as history_router
 from .history import start_history
+from .hotpath import HotPaths
 from .levelpreview import router as level_preview_router
 from .logs import log, setup_logging
 from .metrics import FarmMetrics
@@ -129,6 +130,7 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
 
     install_handlers(app)  # every error is an RFC 9457 problem (problems.py)
     app.add_exception_handler(StoreUnavailable, store_unavailable_handler)  # 507: full / read-only store
+    app.add_middleware(HotPaths)  # lease, heartbeat, upload without FastAPI's per-request machinery (hotpath.py)
     for r in (workers.router, bakes.router, blobs.router, health.router, metrics.router, vcs_router.router,
               events_router, viewer_router, commits_router, history_router,
               level_preview_router):

@@ -67,7 +67,11 @@ async def list_workers(st: State) -> list[WorkerPublic]:
 async def lease(worker_id: WorkerId, request: Request, caller: WorkerSessionAuth,
                 wait: Annotated[float, Query(ge=0, le=60, description="long poll, seconds")] = 0.0):
     _own(caller, worker_id)
-    st = request.app.state.farm
+    return await lease_answer(request.app.state.farm, request, worker_id, wait)
+
+
+async def lease_answer(st, request: Request, worker_id: str, wait: float) -> LeasePublic | Response:
+    """The lease of an authorised worker (also hotpath.py's): a job, or 204 after the wait."""
     loop = asyncio.get_running_loop()
     wait = min(wait, st.settings.max_wait_s)
     start = loop.time()
@@ -160,7 +164,20 @@ _RESULT_BODY = {"requestBody": {"required": True, "description": "the result EXR
                                      "or the request does not match the schema")})
 async def upload_result(lease_id: LeaseId, request: Request, response: Response, caller: WorkerSessionAuth,
                         x_content_sha256: Annotated[str, Header(pattern=SHA256)]) -> ResultPublic | Response:
-    st = request.app.state.farm
+    try:
+        status, body = await result_answer(request.app.state.farm, request, caller.worker_id, lease_id,
+                                           x_content_sha256)
+    except FarmError as e:
+        raise http_error(e) from None
+    if isinstance(body, Response):  # refused: a problem
+        return body
+    response.status_code = status
+    return body
+
+
+async def result_answer(st, request: Request, worker_id: str, lease_id: str,
+                        claimed: str) -> tuple[int, ResultPublic | Response]:
+    """Read, verify, store and record an authorised worker's upload (also hotpath.py's)."""
     try:
         data = await _read_body(request, st.settings.max_result_bytes)
     except ResultInvalid as bad:
@@ -168,17 +185,13 @@ async def upload_result(lease_id: LeaseId, request: Request, response: Response,
     else:
         too_big = None
     # one trip to the database thread: check the lease, verify, store, record
-    try:
-        status, body = await st.run(_record_upload, st, caller.worker_id, lease_id, data, too_big, x_content_sha256)
-    except FarmError as e:
-        raise http_error(e) from None
-    if isinstance(body, Response):  # refused: a problem
-        return body
+    status, body = await st.run(_record_upload, st, worker_id, lease_id, data, too_big, claimed)
+    if isinstance(body, Response):
+        return status, body
     sha, assemble = body
     if status == 201 and assemble and st.assembler is not None:
         st.assembler.kick()
-    response.status_code = status
-    return ResultPublic(sha256=sha)
+    return status, ResultPublic(sha256=sha)
 
 
 def _record_upload(st, worker_id: str, lease_id: str, data: bytes | None, too_big: ResultInvalid | None,
