@@ -29,11 +29,12 @@ services:
       timeout: 3s
       retries: 12
 
-  # SeaweedFS: master, volume server, filer and the S3 gateway in one process. Its only S3
+  # SeaweedFS: master, volume server, filer and the S3 gateway in one process (as the S3 tests run
+  # it, tests/farm/s3kit.py). Its only S3
   # identity is written from the environment at start, so no key sits in a file of the repo.
   s3:
     <<: *restart
-    image: chrislusf/seaweedfs:3.80
+    image: chrislusf/seaweedfs:4.53  # the release the tests build from the Go module proxy (weed version)
     entrypoint: ["/bin/sh", "-c"]
     command:
       - >-
