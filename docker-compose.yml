@@ -29,9 +29,9 @@ services:
       timeout: 3s
       retries: 12
 
-  # SeaweedFS: master, volume server, filer and the S3 gateway in one process (as the S3 tests run
-  # it, tests/farm/s3kit.py). Its only S3
-  # identity is written from the environment at start, so no key sits in a file of the repo.
+  # SeaweedFS: master, volume server, filer and the S3 gateway in one process (as the S3 tests
+  # run it, tests/farm/s3kit.py). Its only S3 identity is written from the environment at start,
+  # so no key sits in a file of the repository.
   s3:
     <<: *restart
     image: chrislusf/seaweedfs:4.53  # the release the tests build from the Go module proxy (weed version)
