@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 
-__all__ = ["colormap", "to_rgb8", "Canvas", "write_png"]
+__all__ = ["colormap", "to_rgb8", "Canvas", "write_png", "warm_up"]
 
 WHITE = (255, 255, 255)
 BLACK = (0, 0, 0)
@@ -44,9 +44,24 @@ def to_rgb8(t: np.ndarray, cmap: str, bad=BLACK) -> np.ndarray:
 
 @functools.cache
 def _font() -> str:
-    import matplotlib
+    """matplotlib's DejaVu Sans, found without importing matplotlib (a third of a second)."""
+    import importlib.util
 
-    return str(Path(matplotlib.get_data_path()) / "fonts" / "ttf" / "DejaVuSans.ttf")
+    spec = importlib.util.find_spec("matplotlib")
+    roots = list(spec.submodule_search_locations or []) if spec is not None else []
+    for root in roots:
+        p = Path(root) / "mpl-data" / "fonts" / "ttf" / "DejaVuSans.ttf"
+        if p.is_file():
+            return str(p)
+    raise OSError("DejaVuSans.ttf not found in matplotlib's data (the previews' font)")
+
+
+def warm_up() -> None:
+    """Load what the first picture would (the colour maps' tables, the font): a long-running
+    scheduler calls it at start, so no bake's assembly pays for it."""
+    for name in ("inferno", "viridis", "terrain"):
+        colormap(name)
+    _glyphs("0123456789", 11)
 
 
 @functools.lru_cache(maxsize=512)

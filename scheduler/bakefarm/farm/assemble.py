@@ -295,6 +295,9 @@ class Assembler:
         self.farm.on_event = on_event
         if streamer is not None:
             streamer.start()
+            from ..raster import warm_up
+
+            self._pool.submit(warm_up)  # the previews' colour maps and font, before the first bake needs them
         self._thread.start()
         self.kick()
 

@@ -93,6 +93,21 @@ class Checkin:
         self.before_push = before_push  # test hook: called (attempt, commit) just before each push
         self.sleep = sleep
 
+    # ------------------------------------------------------------------ ahead of the check-in
+    def stage(self, key: ProductKey, files: dict[str, bytes]) -> None:
+        """Write one ready product's files into the repository's object store now, as the commit
+        will store them (LFS pointers where ``.gitattributes`` at the head says so): compressing
+        them is most of a commit's cost, and libgit2 does not write an object it already has, so
+        the check-in of the product's source commit, once its last product is ready, only hashes
+        them.  Objects of a product that is then dropped stay unreferenced until ``git gc``."""
+        head = self.repo.head()
+        if head is None:
+            return
+        stored = lfs_of(self.repo).clean_files(head, key.folder(self.config.baked_dir), files)
+        with self.repo.lock:
+            for data in stored.values():
+                self.repo.repo.create_blob(data)
+
     # ------------------------------------------------------------------ one attempt
     def _changes(self, head: str, results: list[ProductResult], removals: list[str],
                  out: CheckinOutcome) -> dict[str, bytes | None]:

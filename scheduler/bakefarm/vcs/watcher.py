@@ -62,6 +62,7 @@ class Watcher:
         self.repo = repo or AssetRepo(config)
         self.planner = Planner(self.repo, config)
         self.checkin = Checkin(self.repo, self.planner, config)
+        self._staged: dict[str, tuple[str, dict[str, bytes]]] = {}  # product -> (bake handle, files), _stage
         self.clock = clock
         self._lock = threading.RLock()
         self._fetch_now = threading.Event()
@@ -363,6 +364,7 @@ class Watcher:
             if st.state == BackendState.DONE:
                 e.update(state=_move(e["state"], P.READY), ready_at=self.clock(), timings=st.timings)
                 self._event("info", f"{k}: baked ({e['handle']})", "vcs_baked", product=k, bake_id=e["handle"])
+                self._stage(k, e)
             elif st.state == BackendState.LOST:
                 key = ProductKey.parse(k)
                 cur = self.planner.zone_products(e["source_commit"], key.zone).get(key)
@@ -404,17 +406,37 @@ class Watcher:
                 del self.state["groups"][sha]
         return done
 
+    def _stage(self, k: str, e: dict) -> None:
+        """A product just baked: its files fetched and written into the repository now
+        (:meth:`Checkin.stage`), while the other products of its commit still bake.  Only a head
+        start: whatever fails here, the check-in fetches and writes them itself."""
+        key = ProductKey.parse(k)
+        try:
+            with tempfile.TemporaryDirectory(prefix="bakefarm-vcs-", dir=self._scratch()) as td:
+                files = package_result(key, self.backend.fetch_result(e["handle"], Path(td) / "result"))
+            self.checkin.stage(key, files)
+        except Exception as ex:  # pragma: no cover - the check-in meets it again and reports it
+            log.info(f"{k}: not staged ahead of its check-in ({type(ex).__name__}: {ex})",
+                     extra={"event": "vcs_stage_skipped", "product": k})
+            return
+        self._staged[k] = (e["handle"], files)
+
     def _checkin_group(self, sha: str, g: dict, ready: list[str]) -> dict | None:
         products = self.state["products"]
         results: list[ProductResult] = []
         t0 = self.clock()
+        staged, self._staged = self._staged, {k: v for k, v in self._staged.items() if k in products and k not in ready}
         with tempfile.TemporaryDirectory(prefix="bakefarm-vcs-", dir=self._scratch()) as td:
             for k in ready:
                 e = products[k]
                 key = ProductKey.parse(k)
                 try:
-                    folder = self.backend.fetch_result(e["handle"], Path(td) / key.product / (key.tod or "_"))
-                    files = package_result(key, folder)
+                    hit = staged.get(k)
+                    if hit is not None and hit[0] == e["handle"]:
+                        files = hit[1]  # fetched when it was baked (_stage)
+                    else:
+                        folder = self.backend.fetch_result(e["handle"], Path(td) / key.product / (key.tod or "_"))
+                        files = package_result(key, folder)
                 except (ResultError, OSError, KeyError, ValueError) as ex:
                     _move(products.pop(k)["state"], P.FAILED)
                     self._fail(key, sha, f"result unusable: {ex}", None)
