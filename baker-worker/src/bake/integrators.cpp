@@ -25,6 +25,15 @@ IrradianceIntegrator::IrradianceIntegrator(const Scene& scene, const LightingSpe
   if (lighting.sun && max_component(lighting.sun->irradiance) > 0) sun_.emplace(*lighting.sun);
   sample_emitters_ = settings.sample_emitters && !settings.skip_emissive && !emitters_.empty();
   sample_sky_ = settings.sample_emitters && sky.can_sample();
+  if (sample_emitters_) {
+    // Power over the scene's footprint: the sun's irradiance (at most), the sky's pi x mean radiance.
+    const vec3 extent = scene.bounds_max() - scene.bounds_min();
+    const double footprint = std::max(1.0, static_cast<double>(extent.x) * extent.z);
+    double other = kPi * sky.mean_luminance() * footprint;
+    if (sun_) other += luminance(sun_->sun.irradiance) * footprint;
+    const double share = emitters_.power() / (emitters_.power() + other);
+    emitter_share_ = static_cast<float>(std::clamp(share, static_cast<double>(kMinEmitterShare), 1.0));
+  }
 }
 
 vec3 IrradianceIntegrator::emitter_light(const vec3& x, const vec3* normal, SampleStream& stream) const {
@@ -34,12 +43,17 @@ vec3 IrradianceIntegrator::emitter_light(const vec3& x, const vec3* normal, Samp
   vec3 sum(0);
   if (sample_emitters_) {
     Sample2 pick = stream.next_2d(), point = stream.next_2d();
-    EmitterDirection e = emitters_.sample(x, pick, point);
-    const float pdf_path = path_pdf(e.direction);
-    if (e.pdf > 0 && pdf_path > 0 && max_component(e.radiance) > 0) {
-      const float tmax = e.distance - 2 * scene_.ray_epsilon(x + e.direction * e.distance);
-      if (tmax > 0 && !scene_.occluded(x, e.direction, tmax))
-        sum += e.radiance * (pdf_path / e.pdf * power_heuristic(e.pdf, pdf_path));
+    // With probability emitter_share_ (pick.u0 below it, rescaled to 0..1 for the choice).
+    if (pick.u0 < emitter_share_) {
+      pick.u0 = std::fmin(pick.u0 / emitter_share_, std::nextafter(1.0f, 0.0f));
+      EmitterDirection e = emitters_.sample(x, pick, point);
+      const float pdf_path = path_pdf(e.direction);
+      const float pdf_light = emitter_share_ * e.pdf;  // as a strategy of emitter_share_ samples
+      if (e.pdf > 0 && pdf_path > 0 && max_component(e.radiance) > 0) {
+        const float tmax = e.distance - 2 * scene_.ray_epsilon(x + e.direction * e.distance);
+        if (tmax > 0 && !scene_.occluded(x, e.direction, tmax))
+          sum += e.radiance * (pdf_path / pdf_light * power_heuristic(pdf_light, pdf_path));
+      }
     }
   }
   if (sample_sky_) {
@@ -76,8 +90,9 @@ vec3 IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
     if (!settings_.skip_emissive && max_component(m.emission) > 0) {
       float weight = 1.0f;
       if (mis && sample_emitters_) {
-        const float light_pdf = EmissiveTriangles::to_solid_angle(emitters_.pdf_area(hit.primitive), hit.t,
-                                                                  -glm::dot(direction, hit.normal));
+        const float light_pdf =
+            emitter_share_ * EmissiveTriangles::to_solid_angle(emitters_.pdf_area(hit.primitive), hit.t,
+                                                               -glm::dot(direction, hit.normal));
         weight = power_heuristic(path_pdf, light_pdf);
       }
       radiance += throughput * m.emission * weight;

@@ -52,6 +52,8 @@ class IrradianceIntegrator {
   // Whether next-event estimation of emitters or sky is done (the scene has some, settings allow).
   bool samples_emitters() const { return sample_emitters_; }
   bool samples_sky() const { return sample_sky_; }
+  float emitter_share() const { return emitter_share_; }
+  static constexpr float kMinEmitterShare = 0.1f;
   // Direct sun and local light at a free-space point (the include_direct term).
   vec3 direct_at_point(const vec3& p, SampleStream& stream) const;
   const Sky& sky() const { return sky_; }
@@ -69,6 +71,11 @@ class IrradianceIntegrator {
   BakeSettings settings_;
   EmissiveTriangles emitters_;
   bool sample_emitters_ = false, sample_sky_ = false;
+  // Emitters are sampled at a vertex with this probability (their power's share of emitters,
+  // sun and sky over the scene's footprint, at least kMinEmitterShare): by day they add little
+  // light, and a shadow ray at every vertex would cost a third more time for it. MIS counts the
+  // light strategy as `emitter_share_` samples, so the estimate stays unbiased.
+  float emitter_share_ = 1;
 };
 
 // Fraction of directions unoccluded within `radius` (value in .x).

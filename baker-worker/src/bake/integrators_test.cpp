@@ -293,6 +293,16 @@ TEST(Irradiance, EmissiveRoomNextEventAgreesWithChanceHitsAndIsFarLessNoisy) {
   Job job = make_job(Product::kIrradiance, 5.0, 8, {1}, 0, 1);
   expect_same_light_less_noise(scene, job, points_in(vec3(-4, 0.5f, -4), vec3(4, 3.5f, 4), 48), 2048, 0.1,
                                "emissive room");
+  // A bright sky outside (the room is closed: it sees none of it) makes the emitters' share of
+  // the power small: they are then sampled at a tenth of the vertices, still unbiased.
+  job.lighting.sky.radiance = vec3(1000);
+  {
+    Sky sky(job.lighting.sky);
+    IrradianceIntegrator integrator(scene, job.lighting, sky, job.settings);
+    EXPECT_EQ(integrator.emitter_share(), IrradianceIntegrator::kMinEmitterShare);
+  }
+  expect_same_light_less_noise(scene, job, points_in(vec3(-4, 0.5f, -4), vec3(4, 3.5f, 4), 48), 2048, 0.1,
+                               "emissive room, emitters at a tenth of the vertices");
 }
 
 TEST(Irradiance, WithoutEmittersOrEnvmapNextEventChangesNoBit) {

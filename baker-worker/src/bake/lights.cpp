@@ -73,6 +73,24 @@ void Sky::lat_long(const vec3& d, float& u, float& v) const {
   v = std::acos(std::clamp(d.y, -1.0f, 1.0f)) * kInvPi;
 }
 
+float Sky::mean_luminance() const {
+  switch (spec_.type) {
+    case SkySpec::Type::kConstant: return luminance(spec_.radiance);
+    case SkySpec::Type::kGradient:  // the upper hemisphere's mean is horizon + (zenith - horizon) / 2
+      return 0.5f * (luminance(spec_.horizon + (spec_.zenith - spec_.horizon) * 0.5f) + luminance(spec_.ground));
+    case SkySpec::Type::kEnvmap: {
+      double sum = 0;
+      for (int y = 0; y < height_; ++y) {
+        double row = 0;
+        for (int x = 0; x < width_; ++x) row += luminance(texels_[static_cast<size_t>(y) * width_ + x]);
+        sum += row * texel_solid_angle(y);
+      }
+      return static_cast<float>(sum / (4 * M_PI));
+    }
+  }
+  return 0.0f;
+}
+
 float Sky::texel_solid_angle(int row) const {
   // A lat-long texel spans 2 pi / width in azimuth and rows [row, row + 1] / height of pi in polar angle.
   double c0 = std::cos(M_PI * row / height_), c1 = std::cos(M_PI * (row + 1) / height_);
@@ -177,6 +195,7 @@ EmissiveTriangles::EmissiveTriangles(const Scene& scene) : scene_(scene) {
   cdf_.assign(primitives_.size() + 1, 0.0);
   for (size_t i = 0; i < power.size(); ++i) cdf_[i + 1] = cdf_[i] + power[i];
   const double total = cdf_.back();
+  power_ = kPi * total;
   pdf_area_.resize(primitives_.size());
   for (size_t i = 0; i < primitives_.size(); ++i) {
     vec3 a, b, c;

@@ -37,6 +37,8 @@ class Sky {
   explicit Sky(const SkySpec& spec);  // loads an envmap; throws InputError naming its file
   vec3 radiance(const vec3& direction) const;
   bool black() const { return black_; }
+  // Mean luminance of the radiance over the sphere (for weighing the sky against emitters).
+  float mean_luminance() const;
 
   // Whether sample() is available (an envmap sky that is not black); analytic skies are smooth
   // and cosine-weighted bounces find them well.
@@ -68,6 +70,8 @@ class EmissiveTriangles {
   explicit EmissiveTriangles(const Scene& scene);
   bool empty() const { return primitives_.empty(); }
   size_t size() const { return primitives_.size(); }
+  // Emitted power (luminance, W): pi x area x luminance summed over the triangles.
+  double power() const { return power_; }
   // A point on an emitter seen from `receiver`: direction, distance, radiance (0 when the
   // receiver is behind the emitting face) and the density per steradian.
   EmitterDirection sample(const vec3& receiver, Sample2 pick, Sample2 point) const;
@@ -85,6 +89,7 @@ class EmissiveTriangles {
   std::vector<uint32_t> primitives_;  // sorted
   std::vector<double> cdf_;           // size() + 1, from 0 to 1
   std::vector<float> pdf_area_;       // per entry of primitives_
+  double power_ = 0;
 };
 
 // A point or spot light seen from a receiver: where to aim a shadow ray and what arrives.
