@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +32,7 @@ VALUE_RANGE = {
     "height": (("Y",), -np.inf, np.inf),
 }
 _TMP = Path("/dev/shm") if os.access("/dev/shm", os.W_OK) else None
+_MAGIC = b"\x76\x2f\x31\x01"
 
 
 class ResultInvalid(Exception):
@@ -44,23 +46,41 @@ class ResultInvalid(Exception):
 
 def verify_result(data: bytes, *, product: str, width: int, height: int, job_id: str | None = None) -> None:
     """Raise ResultInvalid unless ``data`` is the EXR a job of this product and tile size writes."""
-    if data[:4] != b"\x76\x2f\x31\x01":
+    if data[:4] != _MAGIC:
         raise ResultInvalid("not an OpenEXR file (bad magic number)", check="format")
-    fd, tmp = tempfile.mkstemp(suffix=".exr", dir=_TMP)
+    # one name per thread, created exclusively (mkstemp's random names cost more than the write
+    # of a small tile); a name left by a dead process of the same pid: mkstemp after all
+    tmp = os.path.join(_TMP or tempfile.gettempdir(), f"bakefarm-verify-{os.getpid()}-{threading.get_ident()}.exr")
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        verify_result_file(tmp, product=product, width=width, height=height, job_id=job_id)
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except FileExistsError:
+        fd, tmp = tempfile.mkstemp(suffix=".exr", dir=_TMP)
+    try:
+        try:
+            _write_all(fd, data)
+        finally:
+            os.close(fd)
+        _verify_exr(tmp, product=product, width=width, height=height, job_id=job_id)
     finally:
         os.unlink(tmp)
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view):]
 
 
 def verify_result_file(path: str | Path, *, product: str, width: int, height: int,
                        job_id: str | None = None) -> None:
     """:func:`verify_result` of a file: one open, header then every pixel of every channel."""
     with open(path, "rb") as f:
-        if f.read(4) != b"\x76\x2f\x31\x01":
+        if f.read(4) != _MAGIC:
             raise ResultInvalid("not an OpenEXR file (bad magic number)", check="format")
+    _verify_exr(path, product=product, width=width, height=height, job_id=job_id)
+
+
+def _verify_exr(path: str | Path, *, product: str, width: int, height: int, job_id: str | None) -> None:
     inp = oiio.ImageInput.open(str(path))
     if inp is None:
         raise ResultInvalid(f"unreadable EXR header: {_error(oiio.geterror)}", check="header")

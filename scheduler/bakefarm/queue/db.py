@@ -47,8 +47,9 @@ def make_engine(url: str | Path, *, pool_size: int = 8) -> Engine:
 
         @event.listens_for(engine, "begin")
         def _begin(conn):  # pragma: no cover - trivial
-            # writers take the lock up front: no deadlock-prone read->write upgrades
-            conn.exec_driver_sql("BEGIN IMMEDIATE")
+            # writers take the lock up front: no deadlock-prone read->write upgrades (straight on
+            # the DBAPI connection: SQLAlchemy's statement machinery cost more than the BEGIN)
+            conn.connection.dbapi_connection.execute("BEGIN IMMEDIATE")
 
         return engine
     # each thread of the scheduler keeps two connections (queue/base.py): room for them and the
