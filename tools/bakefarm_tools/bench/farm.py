@@ -24,6 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from ..farm_sim import HttpConn
+
 NAME = "farm"
 WORKER_TOKEN = "bench-worker-token"
 SUBMIT_TOKEN = "bench-submit-token"
@@ -33,44 +35,11 @@ PG_BIN = Path(os.environ.get("BAKEFARM_PG_BIN", "/usr/lib/postgresql/15/bin"))
 _JOB_FIXTURES = Path(__file__).resolve().parents[3] / "baker-worker" / "tests" / "fixtures" / "jobs"
 
 
-# --------------------------------------------------------------------------- a minimal HTTP/1.1 client
-
-
-class Conn:
-    """One keep-alive HTTP/1.1 connection (asyncio streams): the lightest possible client."""
-
-    def __init__(self, host: str, port: int):
-        self.host, self.port = host, port
-        self.r = self.w = None
-
-    async def open(self):
-        self.r, self.w = await asyncio.open_connection(self.host, self.port)
-
-    async def request(self, method: str, path: str, body: bytes = b"", headers: dict | None = None):
-        h = {"Host": f"{self.host}:{self.port}", "Content-Length": str(len(body))}
-        h.update(headers or {})
-        head = f"{method} {path} HTTP/1.1\r\n" + "".join(f"{k}: {v}\r\n" for k, v in h.items()) + "\r\n"
-        self.w.write(head.encode() + body)
-        status_line = await self.r.readline()
-        status = int(status_line.split()[1])
-        length = 0
-        while True:
-            line = await self.r.readline()
-            if line in (b"\r\n", b""):
-                break
-            k, _, v = line.decode().partition(":")
-            if k.lower() == "content-length":
-                length = int(v)
-        data = await self.r.readexactly(length) if length else b""
-        return status, data
-
-    def close(self):
-        if self.w is not None:
-            self.w.close()
+# --------------------------------------------------------------------------- the clients (farm_sim.HttpConn)
 
 
 async def _client(host, port, results: dict, stop_at: float, lat: list, n_done: list):
-    c = Conn(host, port)
+    c = HttpConn(host, port)
     await c.open()
     st, data = await c.request("POST", "/api/v1/workers/register",
                                json.dumps({"name": "bench", "hostname": "localhost", "version": "bench",
@@ -220,6 +189,41 @@ def _cpu_seconds(pid: int) -> float:
         return float("nan")
 
 
+def bench_empty(n: int = 8000, clients: int = CLIENTS) -> float:
+    """Server CPU (ms) of one request to an empty FastAPI route under the same uvicorn."""
+    port = _free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "bakefarm_tools.bench.empty_app:app", "--port",
+                             str(port), "--log-level", "warning", "--no-access-log"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                if proc.poll() is not None or time.monotonic() > deadline:
+                    raise RuntimeError("the empty FastAPI app did not start") from None
+                time.sleep(0.05)
+
+        async def one():
+            c = HttpConn("127.0.0.1", port)
+            await c.open()
+            for _ in range(n // clients):
+                st, _ = await c.request("POST", "/empty", b"", {"Authorization": "Bearer x" * 4})
+                assert st == 200, st
+            c.close()
+
+        async def main():
+            await asyncio.gather(*[one() for _ in range(clients)])
+
+        c0 = _cpu_seconds(proc.pid)
+        asyncio.run(main())
+        return 1000.0 * (_cpu_seconds(proc.pid) - c0) / (n // clients * clients)
+    finally:
+        _stop(proc)
+
+
 def bench_cycles(work: Path, db_url: str, label: str, n: int = JOBS, clients: int = CLIENTS) -> dict:
     results = _queue_jobs(db_url, n)
     proc, url = _serve(work, db_url)
@@ -284,8 +288,10 @@ def bench_overhead(work: Path) -> dict | None:
 
 def run(work: Path) -> str:
     load0 = os.getloadavg()[0]
+    empty = [bench_empty()]
     (work / "sqlite").mkdir(parents=True, exist_ok=True)
     rows = [bench_cycles(work / "sqlite", f"sqlite:///{work / 'sqlite' / 'bench.db'}", "SQLite (WAL, one file)")]
+    empty.append(bench_empty())
     pg_note = ""
     if (PG_BIN / "initdb").exists():
         pg = _Postgres()
@@ -294,9 +300,12 @@ def run(work: Path) -> str:
             rows.append(bench_cycles(work / "pg", pg.url, "PostgreSQL 15 (loopback)"))
         finally:
             pg.stop()
+        empty.append(bench_empty())
     else:
         pg_note = "\n(PostgreSQL not installed: skipped.)\n"
+    load1 = os.getloadavg()[0]
     ov = bench_overhead(work)
+    load2 = os.getloadavg()[0]
     lines = [
         "## Farm",
         "",
@@ -307,19 +316,26 @@ def run(work: Path) -> str:
         "(1x1 height tiles; every upload is hashed, its EXR header verified and stored in the blob store).",
         "",
         "| database | cycles | seconds | cycles/s | lease p50 (ms) | lease p99 (ms) | server CPU per cycle (ms) |"
-        " cycles/s per free core |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|",
+        " in empty requests | cycles/s per free core |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
+    empty_ms = sorted(empty)[len(empty) // 2]
     for r in rows:
         cap = 1000.0 / r["server_cpu_ms"] if r["server_cpu_ms"] > 0 else float("nan")
         lines.append(f"| {r['backend']} | {r['cycles']} | {r['seconds']:.2f} | **{r['cycles_per_s']:.0f}** | "
-                     f"{r['lease_p50_ms']:.1f} | {r['lease_p99_ms']:.1f} | {r['server_cpu_ms']:.2f} | {cap:.0f} |")
+                     f"{r['lease_p50_ms']:.1f} | {r['lease_p99_ms']:.1f} | {r['server_cpu_ms']:.2f} | "
+                     f"{r['server_cpu_ms'] / empty_ms:.1f} | {cap:.0f} |")
     lines += ["", "The scheduler is one process (its Python code runs on one core); *cycles/s per free core* is "
               "1000 / its CPU milliseconds per cycle: the rate when nothing else competes for that core "
-              "(PostgreSQL's own processes not counted)."]
+              "(PostgreSQL's own processes not counted).",
+              "",
+              "*In empty requests*: the server CPU of a cycle over that of one request to an empty FastAPI route "
+              "(`bakefarm_tools.bench.empty_app`, same uvicorn, same clients) measured in this run, "
+              f"{' / '.join(f'{e:.3f}' for e in empty)} ms (before, between and after the databases; the median "
+              "is used): the machine's load changes this ratio far less than the milliseconds."]
     lines.append(pg_note)
-    lines.append(f"Load average on the machine when the run started: {load0:.1f} (2 cores; other work running "
-                 "at the same time lowers these figures).")
+    lines.append(f"Load average on the machine when the run started: {load0:.1f}, when the dispatch runs ended: "
+                 f"{load1:.1f} (2 cores; other work running at the same time lowers these figures).")
     lines.append("")
     if ov is not None:
         lines += [
@@ -330,6 +346,7 @@ def run(work: Path) -> str:
             "|---:|---:|---:|---|",
             f"| {ov['local_s']:.2f} | {ov['farm_s']:.2f} | {ov['ratio']:.2f} | {'yes' if ov['identical'] else 'NO'} |",
             "",
-            "The farm time runs from `bakefarm submit` (input upload included) until every bake is assembled.",
+            "The farm time runs from `bakefarm submit` (input upload included) until every bake is assembled; "
+            f"load average {load1:.1f} before, {load2:.1f} after.",
         ]
     return "\n".join(lines)
