@@ -8,9 +8,11 @@ page: a real ``bakefarm serve`` (SQLite) holding one bake of 10,000 1x1 AO jobs 
 the bake page in Debian's Chromium (web/tests/driver.mjs); the script time of its first render
 (the page's own performance.now() around the render, and Chromium's ScriptDuration and
 TaskDuration for the whole load), five times each with the canvas grid (the page's choice above
-1,500 jobs) and, as the baseline of the same run, the list grid (one element a job); then 16
-simulated workers (bakefarm_tools.bench.farm's client) bake for 20 s while the canvas page is
-open: the script time of each live update (an event's cell update; the refetch that follows).
+1,500 jobs) and, as the baseline of the same run, the list grid (one element a job); after each
+first render the page renders again from the same answer 10 times (the minimum: the render's
+script time with the machine's load filtered out); then 16 simulated workers
+(bakefarm_tools.bench.farm's client) bake for 20 s while the canvas page is open: the script
+time of each live update (an event's cell update; the refetch that follows).
 
 sse: the farm benchmark's 16 simulated workers (lease -> heartbeat -> verified result, tiny jobs)
 for 20 s against ``bakefarm serve`` with 0, 100, 0, 100, 0 dashboard clients reading the event
@@ -106,7 +108,9 @@ def _first_render(b: Browser, url: str, bake_id: str, grid: str) -> dict:
     after = b("cdpMetrics")
     cells = b("evaluate", expr="document.querySelectorAll('li[data-job]').length + [...document.querySelectorAll("
                                "'canvas.jobgrid')].reduce((a, c) => a + Number(c.dataset.jobs), 0)")
+    again = [b("evaluate", expr="window.__bakefarmRenderAgain()") for _ in range(10)]
     return {"grid": grid, "jobs": cells, "first_render_ms": b("evaluate", expr="window.__bakefarmPerf.first"),
+            "again_min_ms": min(again), "again_median_ms": statistics.median(again),
             "load_script_ms": 1000 * (after["ScriptDuration"] - before["ScriptDuration"]),
             "load_task_ms": 1000 * (after["TaskDuration"] - before["TaskDuration"]),
             "load_layout_ms": 1000 * (after["LayoutDuration"] - before["LayoutDuration"]),
@@ -147,6 +151,9 @@ def bench_page(work: Path, rounds: int = 5) -> dict:
             "median_first_render_ms": {g: med(g, "first_render_ms") for g in ("list", "canvas")},
             "min_first_render_ms": {g: min(r["first_render_ms"] for r in renders if r["grid"] == g)
                                     for g in ("list", "canvas")},
+            "render_again_min_ms": {g: min(r["again_min_ms"] for r in renders if r["grid"] == g)
+                                    for g in ("list", "canvas")},
+            "render_again_median_ms": {g: med(g, "again_median_ms") for g in ("list", "canvas")},
             "median_load_script_ms": {g: med(g, "load_script_ms") for g in ("list", "canvas")},
             "median_load_task_ms": {g: med(g, "load_task_ms") for g in ("list", "canvas")},
             "load_average": os.getloadavg()[0], "cycles": drive.get("cycles"), "cells_done": done,

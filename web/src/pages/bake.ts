@@ -145,6 +145,18 @@ export function bakePage(main: HTMLElement, bakeId: string): () => void {
     if (!data) return msg.replaceChildren(errorBox(why(error, response.status)));
     const t0 = performance.now();
     const first = bake === null || bake.jobs_detail.length !== data.jobs_detail.length;
+    render(data, first);
+    const ms = performance.now() - t0;
+    if (first) {
+      perf().first = ms;
+      // the refetch after events: every 0.3 s at most, every 1.3 s for 10,000 jobs (an event
+      // updates its own cell at once)
+      later = debounce(() => void refresh(), Math.min(5000, 300 + data.jobs_detail.length / 10));
+    } else perf().refetch.push(ms);
+  }
+
+  /** The page from one answer: the first time (or a new job count) the grids from scratch. */
+  function render(data: BakeDetail, first: boolean) {
     bake = data;
     head.replaceChildren(h("div", { class: "scroll" }, table("Bake", BAKE_HEAD, [bakeRow(data)])),
       data.message ? h("p", {}, data.message) : "",
@@ -166,14 +178,15 @@ export function bakePage(main: HTMLElement, bakeId: string): () => void {
       when(a.ended_at), a.outcome ?? "running", a.message].map((c) => `<td>${esc(String(c))}</td>`).join("") + "</tr>").join("") +
       "</tbody>";
     attempts.replaceChildren(tbl);
-    const ms = performance.now() - t0;
-    if (first) {
-      perf().first = ms;
-      // the refetch after events: every 0.3 s at most, every 1.3 s for 10,000 jobs (an event
-      // updates its own cell at once)
-      later = debounce(() => void refresh(), Math.min(5000, 300 + data.jobs_detail.length / 10));
-    } else perf().refetch.push(ms);
   }
+  // the benchmark renders the page again from the same answer, as the first time, and times it
+  // (the minimum of several is its script time with the machine's load filtered out)
+  (window as unknown as { __bakefarmRenderAgain?: () => number | null }).__bakefarmRenderAgain = () => {
+    if (!bake) return null;
+    const t0 = performance.now();
+    render(bake, true);
+    return performance.now() - t0;
+  };
 
   cancel.addEventListener("click", async () => {
     const { data, error, response } = await api.POST("/api/v1/bakes/{bake_id}/cancel", { params: { path: { bake_id: bakeId } } });
