@@ -150,13 +150,22 @@ def check_stored(store: BlobStore, job_id: str, sha: str) -> None:
                           corrupt_blob=sha)
 
 
-def publish(staged: Path, out: Path, work: Path, store: BlobStore) -> list[dict]:
+def publish(staged: Path, out: Path, work: Path, store: BlobStore,
+            stored: dict[Path, tuple[str, int, int]] | None = None) -> list[dict]:
     """Every file of ``staged`` into the store, then ``staged`` renamed to ``out`` (an earlier
-    assembly's folder moved aside into ``work`` first): the outputs appear whole or not at all."""
+    assembly's folder moved aside into ``work`` first): the outputs appear whole or not at all.
+    ``stored``: files put into the store earlier (path -> sha256, size, mtime_ns then); those
+    not written since are not hashed again."""
     outputs = []
+    stored = stored or {}
     for p in sorted(q for q in staged.rglob("*") if q.is_file()):
-        sha = store.put_file(p)
-        outputs.append({"path": p.relative_to(staged).as_posix(), "sha256": sha, "size": p.stat().st_size})
+        stat = p.stat()
+        known = stored.get(p)
+        if known is not None and known[1:] == (stat.st_size, stat.st_mtime_ns) and store.has(known[0]):
+            sha = known[0]
+        else:
+            sha = store.put_file(p)
+        outputs.append({"path": p.relative_to(staged).as_posix(), "sha256": sha, "size": stat.st_size})
     if out.exists():  # an earlier assembly of this bake: moved aside, then replaced by a rename
         os.replace(out, work / "previous")
     os.replace(staged, out)
@@ -222,7 +231,7 @@ def assemble_bake(bake: dict, job_rows: Sequence[dict], store: BlobStore, zones_
                 texture.assemble(staged, staged, products=[bake["product"]], previews=False)
             except TypeError:
                 texture.assemble(staged, staged)
-        outputs = publish(staged, out, work, store)
+        outputs = publish(staged, out, work, store, stream.stored if stream is not None else None)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return {"dir": str(out), "outputs": outputs, "note": texture_note}

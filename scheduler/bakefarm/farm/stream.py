@@ -55,6 +55,8 @@ class BakeStream:
     levels: dict[int, tuple[dict[str, str], PreparedLevel]] = field(default_factory=dict)
     lock: threading.Lock = field(default_factory=threading.Lock)
     claimed: bool = False
+    #: files already in the store: path -> (sha256, size, mtime_ns) when it was put (publish skips them)
+    stored: dict[Path, tuple[str, int, int]] = field(default_factory=dict)
 
     @property
     def tiles_dir(self) -> Path:
@@ -229,4 +231,8 @@ class Streamer:
             from ..error_preview import write_error_preview_png
 
             err = write_error_preview_png(st.staged / "previews" / f"{product}_error_L{level}.png", filled)
+        for p in (sl, pv, err):  # into the store now: the assembly's publish then only checks them
+            if p is not None:
+                stat = p.stat()
+                st.stored[p] = (self.store.put_file(p), stat.st_size, stat.st_mtime_ns)
         return PreparedLevel(filled, res, sl, pv, err)
