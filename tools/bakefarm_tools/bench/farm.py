@@ -37,6 +37,8 @@ _JOB_FIXTURES = Path(__file__).resolve().parents[3] / "baker-worker" / "tests" /
 
 # --------------------------------------------------------------------------- the clients (farm_sim.HttpConn)
 
+Conn = HttpConn  # the name bench/fleet.py imports
+
 
 async def _client(host, port, results: dict, stop_at: float, lat: list, n_done: list):
     c = HttpConn(host, port)
