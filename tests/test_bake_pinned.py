@@ -4,6 +4,10 @@ The digests were taken at dbaa772, before the protocol / domain-layer / worker-l
 issue 10, with the Debian 12 OpenImageIO 2.4 / OpenEXR 3.1 and the worker built by `make build`.
 A deliberate change to the estimator, the texture format or the file writer updates them in
 the same commit and says why.
+
+Re-pinned for issue 13 (h13a): irradiance and ao are now sampled in 8 independently scrambled
+batches of antithetic pairs (error_batches, validity = "paired"), which changes every texel's
+samples; height is unchanged.
 """
 
 from __future__ import annotations
@@ -15,8 +19,8 @@ from testkit import box, ground, merge, write_zone
 from bakefarm.cli import main
 
 PINNED_SHA256 = {
-    "irradiance.exr": "fc36149124ebd7b5d3c77f3f494bcdce3425382d0496144ec3dba3dcbf860e98",
-    "ao.exr": "bf4f0c2c34276edcd72ea84d44795f568fe0fe792e92beb6786cff38bbc57654",
+    "irradiance.exr": "a91a5feb9e5f5c9eb73053e0a41c677942187ebd8b6481d970b29e0396d506e5",
+    "ao.exr": "bf217fa54a71ae7198df729f7f4dfc359c8e3c11d9e83b8d060634fddfc3ddbd",
     "height.exr": "0203c693bdf216c891565cc5ae7e79f15d9ebe489859eaa30ec8bb6bb42eebbe",
 }
 

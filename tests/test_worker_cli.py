@@ -32,7 +32,7 @@ def test_bake_writes_result_channels_and_progress(worker, tmp_path):
     assert events[-1]["event"] == "done" and events[-1]["rays"] > 0
     assert any(e["event"] == "progress" and e["done"] == e["total"] == 16 for e in events)
     channels, spec = read_channels(tmp_path / "job.exr")
-    assert set(channels) == {"R", "G", "B", "valid", "n", "var.R", "var.G", "var.B"}
+    assert set(channels) == {"R", "G", "B", "valid", "n", "var.R", "var.G", "var.B", "se.R", "se.G", "se.B"}
     assert spec.getattribute("bakefarm:product") == "irradiance"
     assert spec.getattribute("bakefarm:tile") == "0,0,16,16"
     assert (channels["valid"] == 1).all() and (channels["n"] == 8).all()

@@ -1,9 +1,17 @@
 """Which estimator each bake quality uses (docs/job-format.md, "Estimators").
 
 ``preview`` is plain path tracing, as before. ``final`` adds adaptive sampling: a texel stops at
-the first check (32, 64, 128 ... samples) where the standard error of its mean is at most
+the first check (64, 128 ... samples) where the standard error of its mean is at most
 ``FINAL_TARGET`` of the mean; ``samples`` stays the most it may take, so no texel gets fewer
 samples than it needs for that and none more than before.
+
+The standard error is the baker's honest one since issue 13 (the spread of 8 independently
+scrambled batches; the pooled sqrt(var / n) before overstated it 1.1-2x, so almost every texel
+ran to the cap). With it a 2 % target stops texels at about 2 % error; 1 % keeps the error of a
+final bake near what the cap gives: measured on 32 x 32 windows of every level at noon against a
+4,096-sample reference (docs/results.md, "Stated error"), Delft median 1.26 % with 1 % (247
+samples a texel on average) against 1.62 % with 2 % (204) and 1.16 % at 256 fixed; downtown,
+whose texels are noisier, takes the cap either way.
 
 Why, from the charts of ``make bench-accuracy`` (docs/results/accuracy.md): with the final
 sample count, adaptive sampling gives the same error as plain path tracing (texels that stop
@@ -18,8 +26,8 @@ from __future__ import annotations
 
 __all__ = ["FINAL_TARGET", "FINAL_MIN_SAMPLES", "quality_settings"]
 
-FINAL_TARGET = 0.02
-FINAL_MIN_SAMPLES = 32
+FINAL_TARGET = 0.01
+FINAL_MIN_SAMPLES = 64
 
 
 def quality_settings(quality: str, lighting: dict | None) -> dict:

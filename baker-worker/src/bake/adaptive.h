@@ -35,6 +35,9 @@
 
 namespace bakefarm {
 
+// At most this many independently scrambled batches per texel or point (settings.error_batches).
+constexpr int kMaxErrorBatches = 64;
+
 // Running sums of one texel's (or point's) samples, in double so the order-fixed sum is exact
 // enough; `lum` tracks the channel the adaptive rule watches.
 struct TexelStats {
@@ -48,9 +51,9 @@ struct TexelStats {
   int valid = 0, taken = 0;  // valid samples, samples drawn
   int backface = 0;          // samples whose direction first met a back face
   int batches = 1;
-  std::array<Batch, 16> batch{};
+  std::array<Batch, kMaxErrorBatches> batch{};
 
-  explicit TexelStats(int k = 1) : batches(std::clamp(k, 1, 16)) {}
+  explicit TexelStats(int k = 1) : batches(std::clamp(k, 1, kMaxErrorBatches)) {}
 
   void add(int b, const vec3& v, double l) {
     dvec3 d(v);

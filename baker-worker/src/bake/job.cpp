@@ -1,6 +1,7 @@
 // job.cpp: strict reading of the job document; every error names the field.
 #include "bake/job.h"
 
+#include "bake/adaptive.h"
 #include "bake/estimator_registry.h"
 #include "util/check.h"
 

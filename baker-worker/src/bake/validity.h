@@ -24,9 +24,6 @@ namespace bakefarm {
 
 enum class ValidityRule { kPaired, kTwoSided, kWOnly };
 
-// At most this many independently scrambled batches per texel (settings.error_batches).
-constexpr int kMaxErrorBatches = 16;
-
 // The nearest surface along the ray shows its inside: a back face, or a front face with a
 // coplanar back face at the same distance (two solids touching there).
 inline bool meets_inside(const Scene& scene, const vec3& p, const vec3& w, const SurfaceHit& hit) {

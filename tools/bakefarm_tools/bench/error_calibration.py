@@ -47,7 +47,7 @@ def _read(path: Path) -> dict:
 
 
 def bake_windows(worker: Path, zone_dir: Path, tod: str, work: Path, samples: int, window: int | None,
-                 pairs: Sequence[int], threads: int = 2, settings: dict | None = None) -> dict:
+                 pairs: Sequence[int], threads: int = 2, settings: dict | None = None, seed_base: int = 1000) -> dict:
     """Bake level k's window with pairs[k] seed pairs; {level: [(a, b), ...]} of channel dicts."""
     from bakefarm.plan import plan_jobs, write_jobs
     from bakefarm.zones import load_lighting, load_zone
@@ -64,7 +64,7 @@ def bake_windows(worker: Path, zone_dir: Path, tod: str, work: Path, samples: in
         tile = {"x": (size - w) // 2, "y": (size - w) // 2, "width": w, "height": w}
         for p in range(pairs[min(k, len(pairs) - 1)]):
             for side in (0, 1):
-                seed = 1000 + 2 * p + side
+                seed = seed_base + 2 * p + side
                 jobs.append({**j, "job_id": f"{zone.name}-L{k}-p{p}-s{side}", "tile": tile, "seed": seed,
                              "settings": {**j["settings"], **(settings or {})}})
     out = work / zone.name
