@@ -5,14 +5,16 @@ The demo's setup (bakefarm_tools.demo) with two example zones: a bare remote and
 scheduler with the watcher inside (SQLite, local store), two local workers.  After the first
 check-in, the demo edit -- a building moved in one zone (3 times of day + AO + height) and the
 sun of one time of day turned in the other (1 product) -- is pushed and announced by a signed
-webhook, ``ROUNDS`` times (each edit different, so nothing is a cache hit).  Baseline in the
-same run: ``bakefarm bake`` of the same six products on this machine with all cores.
+webhook, ``ROUNDS`` times (each edit different, so nothing is a cache hit).  Baselines in the
+same run: the same rounds on a farm whose scheduler assembles as before issue 14
+(``REFERENCE_ENV``), and ``bakefarm bake`` of the same six products on this machine with all cores.
 """
 
 from __future__ import annotations
 
 import os
 import statistics
+import subprocess
 import time
 from pathlib import Path
 
@@ -36,71 +38,262 @@ def _local_baseline(work: Path, products: list[str], samples: int) -> float:
     return time.perf_counter() - t0
 
 
-def run(workdir: Path) -> str:
-    from bakefarm.zones import load_zone
+#: the assembly before issue 14 (one bake at a time, nothing streamed, slices read back, matplotlib
+#: previews): the scheduler of the baseline rounds runs with these; the textures are the same bytes
+REFERENCE_ENV = {"BAKEFARM_ASSEMBLY": "reference", "BAKEFARM_PREVIEWS": "matplotlib"}
 
-    from ..demo import DemoFarm, git, latency, move_building, turn_sun
 
-    demo = DemoFarm(workdir / "demo", zones=ZONES, samples=SAMPLES, workers=2, log=lambda s: None)
-    demo.make_repo()
-    first = git(demo.work, "rev-parse", "HEAD")
-    rows = []
+def _load() -> str:
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def _textures(demo) -> dict[str, str]:
+    """sha256 of every checked-in texture at the remote's head."""
+    import hashlib
+
+    from ..demo import git
+
+    names = git(demo.work, "ls-tree", "-r", "--name-only", "origin/main", "baked").split()
+    return {n: hashlib.sha256(subprocess.run(["git", "-C", str(demo.work), "show", f"origin/main:{n}"],
+                                             capture_output=True, check=True).stdout).hexdigest()
+            for n in names if n.endswith(".exr")}
+
+
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of a process so far (/proc/<pid>/stat)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+class _Farm:
+    """One demo farm of the benchmark: its scheduler runs with ``env``."""
+
+    def __init__(self, root: Path, env: dict[str, str]):
+        from ..demo import DemoFarm, git
+
+        self.demo = DemoFarm(root, zones=ZONES, samples=SAMPLES, workers=2, log=lambda s: None)
+        self.demo.make_repo()
+        self.first = git(self.demo.work, "rev-parse", "HEAD")
+        saved = {k: os.environ.get(k) for k in env}
+        os.environ.update(env)  # DemoFarm.start passes its environment to the scheduler
+        try:
+            self.demo.start()
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+        self.started = time.time()  # both farms bake their first start at once: measured from each one's start
+        self.rows: list[tuple[dict, dict]] = []
+        self.cpu: list[float] = []  # the scheduler's CPU seconds of each round
+        self.first_s = 0.0
+        self.rec0: dict = {}
+
+    def first_start(self) -> None:
+        self.rec0 = self.demo.wait_checkin(self.first, progress=False)
+        self.first_s = self.rec0["at"] - self.started
+
+    def round(self, r: int) -> None:
+        from bakefarm.zones import load_zone
+
+        from ..demo import git, latency, move_building, turn_sun
+
+        demo = self.demo
+        git(demo.work, "pull", "-q", "--no-rebase", "origin", "main")
+        zdir = demo.work / "zones" / ZONES[0]
+        b = load_zone(zdir).bounds
+        move_building(zdir / "geometry" / "buildings.glb", 4.0 + r, (b.x0, b.z0, b.x1, b.z1))
+        turn_sun(demo.work / "zones" / ZONES[1] / "lighting" / "dawn.toml", 25.0 + 5 * r)
+        git(demo.work, "add", "-A")
+        git(demo.work, "commit", "-q", "-m", f"bench edit {r}")
+        cpu0 = _cpu_seconds(demo.procs[0].pid)
+        git(demo.work, "push", "-q", "origin", "main")
+        pushed = time.time()
+        sha = git(demo.work, "rev-parse", "HEAD")
+        demo.webhook()
+        rec = demo.wait_checkin(sha, progress=False)
+        self.cpu.append(_cpu_seconds(demo.procs[0].pid) - cpu0)
+        self.rows.append((rec, latency(rec, pushed)))
+
+    def stop(self) -> dict[str, str]:
+        from ..demo import git
+
+        self.demo.stop()
+        git(self.demo.work, "fetch", "-q", "origin")
+        return _textures(self.demo)
+
+
+def _tails(rows) -> list[float]:
+    """Each bake's assembly after its own last job (seconds), over all rounds."""
+    out = []
+    for rec, _ in rows:
+        for b in rec.get("bakes", {}).values():
+            t = b.get("timings") or {}
+            if t.get("jobs_done") and t.get("finished"):
+                out.append(t["finished"] - t["jobs_done"])
+    return out
+
+
+def _table(rows) -> list[str]:
+    med = {p: statistics.median(timing[p] for _, timing in rows) for p in PARTS}
+    lines = ["| round | " + " | ".join(PARTS) + " | total / baking |", "|---|" + "---:|" * (len(PARTS) + 1)]
+    for i, (_, timing) in enumerate(rows):
+        lines.append(f"| {i + 1} | " + " | ".join(f"{timing[p]:.2f}" for p in PARTS)
+                     + f" | {timing['total'] / timing['baking']:.2f} |")
+    ratio = statistics.median(timing["total"] / timing["baking"] for _, timing in rows)
+    lines.append("| median | " + " | ".join(f"{med[p]:.2f}" for p in PARTS) + f" | {ratio:.2f} |")
+    return lines
+
+
+def _replay(root: Path, zone_dir: Path, tiles: Path, env: dict[str, str], *, stream: bool, threads: int | None,
+            reverse: bool) -> float:
+    """Seconds from the last tile's upload to the last of a zone's products assembled, on an
+    in-process farm (SQLite, local store) whose "worker" uploads ``tiles`` (a local bake's)
+    one by one, each after the scheduler handled the one before (as tiles land on a farm)."""
+    from bakefarm.farm.assemble import Assembler
+    from bakefarm.farm.submit import BakeSpec, submit
+    from bakefarm.queue.db import make_engine, migrate
+    from bakefarm.queue.machine import Farm, FarmConfig
+    from bakefarm.store import LocalStore
+
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    engine = make_engine(root / "q.db")
+    migrate(engine)
+    farm = Farm(engine, FarmConfig(lease_seconds=3600, max_attempts=3, blocklist_after=2))
+    store = LocalStore(root / "store")
+    files = [{"path": p.relative_to(zone_dir).as_posix(), "sha256": store.put_file(p)}
+             for p in sorted(zone_dir.rglob("*")) if p.is_file()]
+    bakes = [submit(farm, store, root / "zones", BakeSpec(zone=zone_dir.name, product=product, files=files,
+                                                           tod="noon", quality="preview", samples=SAMPLES,
+                                                           source="commit")).bake_id
+             for product in ("irradiance", "ao", "height")]
+    asm = Assembler(farm, store, root / "zones", root / "results", threads=threads, stream=stream)
+    asm.start()
     try:
-        demo.start()
-        t0 = time.time()
-        rec0 = demo.wait_checkin(first, progress=False)
-        first_s = time.time() - t0
-        for r in range(ROUNDS):
-            git(demo.work, "pull", "-q", "--no-rebase", "origin", "main")
-            zdir = demo.work / "zones" / ZONES[0]
-            b = load_zone(zdir).bounds
-            move_building(zdir / "geometry" / "buildings.glb", 4.0 + r, (b.x0, b.z0, b.x1, b.z1))
-            turn_sun(demo.work / "zones" / ZONES[1] / "lighting" / "dawn.toml", 25.0 + 5 * r)
-            git(demo.work, "add", "-A")
-            git(demo.work, "commit", "-q", "-m", f"bench edit {r}")
-            git(demo.work, "push", "-q", "origin", "main")
-            pushed = time.time()
-            sha = git(demo.work, "rev-parse", "HEAD")
-            demo.webhook()
-            rec = demo.wait_checkin(sha, progress=False)
-            rows.append((rec, latency(rec, pushed)))
+        worker, _ = farm.register_worker("bench", "host", "bench", 1)
+        grants = []
+        while (g := farm.lease(worker)) is not None:
+            grants.append(g)
+        for g in reversed(grants) if reverse else grants:
+            tile = tiles / f"{g.job['job_id']}.exr"
+            t_last = time.perf_counter()
+            _, finished = farm.complete(worker, g.lease_id, store.put_file(tile), tile.stat().st_size)
+            if finished:
+                asm.kick()
+            elif asm.streamer is not None:
+                asm.streamer.drain()
+            time.sleep(0.01)
+        while any(farm.bake_row(b)["state"] not in ("done", "failed") for b in bakes):
+            time.sleep(0.005)
+        took = time.perf_counter() - t_last
+        assert all(farm.bake_row(b)["state"] == "done" for b in bakes), [farm.bake_row(b)["message"] for b in bakes]
     finally:
-        demo.stop()
+        asm.stop()
+        engine.dispose()
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    return took
+
+
+def _assembly_tail(workdir: Path, zone_dir: Path) -> list[str]:
+    """All products of one 512 zone x time of day after the last tile, old and new assembly, tiles
+    in plan order (the last lands in the smallest level) and reversed (the last lands in level 0)."""
+    from bakefarm.bake import bake
+
+    local = bake(zone_dir, "noon", workdir / "tail-bake", quality="preview", samples=SAMPLES, progress=False)
+    tiles = local.out_dir / "tiles"
+    lines = ["| tiles land | assembly before (s) | now (s) | before / now |", "|---|---:|---:|---:|"]
+    for reverse in (False, True):
+        times = {}
+        for name, env, stream, threads in (("before", REFERENCE_ENV, False, 1), ("now", {}, True, None)):
+            times[name] = statistics.median(
+                _replay(workdir / f"tail-{name}-{reverse}-{i}", zone_dir, tiles, env, stream=stream, threads=threads,
+                        reverse=reverse) for i in range(3))
+        what = "last tile in level 0 (reversed)" if reverse else "in plan order (last tile in the top level)"
+        lines.append(f"| {what} | {times['before']:.3f} | {times['now']:.3f} | "
+                     f"{times['before'] / times['now']:.1f} |")
+    return lines
+
+
+def run(workdir: Path) -> str:
+    load_start = _load()
+    ref, new = _Farm(workdir / "reference", REFERENCE_ENV), _Farm(workdir / "demo", {})
+    try:
+        ref.first_start()
+        new.first_start()
+        for r in range(ROUNDS):  # interleaved, so a change of the machine's load hits both alike
+            ref.round(r)
+            new.round(r)
+    finally:
+        textures_ref = ref.stop()
+        textures = new.stop()
+    load_end = _load()
+    before = (ref.first_s, ref.rec0, ref.rows, textures_ref)
+    first_s, rows = new.first_s, new.rows
     products = rows[-1][0]["products"]
-    git(demo.work, "pull", "-q", "--no-rebase", "origin", "main")
-    baseline = _local_baseline(demo.work, products, SAMPLES)
+    baseline = _local_baseline(workdir / "demo" / "work", products, SAMPLES)
+    load_mid = _load()
+    tail = _assembly_tail(workdir, workdir / "demo" / "work" / "zones" / ZONES[0])
+    load_tail = _load()
 
     med = {p: statistics.median(timing[p] for _, timing in rows) for p in PARTS}
+    med_ref = {p: statistics.median(timing[p] for _, timing in before[2]) for p in PARTS}
     overhead = statistics.median(timing["total"] - timing["baking"] for _, timing in rows)
     vcs_only = statistics.median(timing["detection"] + timing["planning"] + timing["check-in"] + timing["waiting"]
                                  for _, timing in rows)
     ratio = statistics.median(timing["total"] for _, timing in rows) / baseline
+    same = textures == before[3]
+    tails_ref, tails = _tails(ref.rows), _tails(new.rows)
     lines = [
         "## Commit-triggered rebakes (bakefarm_tools.bench.vcs)",
         "",
-        f"{os.cpu_count()} cores; zones {', '.join(ZONES)} of the examples (512 texels, 9 levels) at "
-        f"{SAMPLES} samples a texel; the scheduler with the watcher, 2 local workers; "
-        f"first start (all {len(rec0['products'])} products baked and checked in): {first_s:.1f} s.",
+        f"{os.cpu_count()} cores, load average (1, 5, 15 min) {load_start} at the start, {load_end} after the "
+        f"rounds, {load_mid} after the local baseline; zones {', '.join(ZONES)} of the examples (512 texels, "
+        f"9 levels) at {SAMPLES} samples a texel; the scheduler with the watcher, 2 local workers.  The demo edit "
+        f"({len(products)} products: {', '.join(products)}) pushed and announced by a signed webhook, {ROUNDS} "
+        "rounds (seconds) on two farms side by side, round by round: one whose scheduler assembles as before issue 14 "
+        f"(`{' '.join(f'{k}={v}' for k, v in REFERENCE_ENV.items())}`: one bake at a time, nothing streamed, "
+        "slices read back, matplotlib previews) and one with the assembly of now (streamed, "
+        "parallel, numpy previews), in the same run.",
         "",
-        f"The demo edit ({len(products)} products: {', '.join(products)}) pushed and announced by a "
-        f"signed webhook, {ROUNDS} rounds (seconds):",
+        f"Before (first start, all {len(ref.rec0['products'])} products, both farms at once: {ref.first_s:.1f} s):",
         "",
-        "| round | " + " | ".join(PARTS) + " |",
-        "|---|" + "---:|" * len(PARTS),
-    ]
-    for i, (_, timing) in enumerate(rows):
-        lines.append(f"| {i + 1} | " + " | ".join(f"{timing[p]:.2f}" for p in PARTS) + " |")
-    lines.append("| median | " + " | ".join(f"{med[p]:.2f}" for p in PARTS) + " |")
-    lines += [
+        *_table(before[2]),
+        "",
+        f"Now (first start: {first_s:.1f} s):",
+        "",
+        *_table(rows),
+        "",
+        f"Assembly after the last tile, median: {med_ref['assembly']:.2f} s before, {med['assembly']:.2f} s now "
+        f"({med_ref['assembly'] / max(med['assembly'], 1e-9):.1f} x); each bake's own assembly after its last job, "
+        f"median (largest): {statistics.median(tails_ref):.2f} ({max(tails_ref):.2f}) s before, "
+        f"{statistics.median(tails):.2f} ({max(tails):.2f}) s now, over {len(tails)} bakes; the scheduler's CPU "
+        f"a round, median: {statistics.median(ref.cpu):.2f} s before, {statistics.median(new.cpu):.2f} s now; "
+        f"commit to check-in {med_ref['total']:.2f} s -> {med['total']:.2f} s.  The checked-in textures of the two "
+        "farms "
+        + ("are byte-identical" if same else "DIFFER")
+        + f" ({len(textures)} EXR files at the head of each remote).",
+        "",
+        f"All three products of {ZONES[0]} at noon (512 texels, 9 levels) assembled after the last "
+        "tile, on a farm in this process (SQLite, local store, no workers: the tiles of a local bake uploaded one "
+        "by one, each after the scheduler handled the one before), median of 3 replays each, load average "
+        f"{load_tail} after them:",
+        "",
+        *tail,
         "",
         "detection: push to fetch (webhook; polling adds up to the poll interval); planning: fetch to the "
         "bakes queued (walk, zone materialisation, validation, hashing, blob upload, job planning); baking: "
         "bakes queued to their last job done (leases, workers, uploads); assembly: last job to the last "
-        "bake assembled (stitch, fill, mip-packed textures, previews; the scheduler's one assembler "
-        "thread); check-in: results fetched from the store, commit built on the fetched head, pushed; "
+        "bake assembled (what is left of stitch, fill, mip-packed textures, previews after the last tile); "
+        "check-in: results fetched from the store, commit built on the fetched head, pushed; "
         "waiting: the watcher's poll gaps between those.",
         "",
-        f"Farm overhead, median of the rounds: everything but baking (total - baking) {overhead:.2f} s = "
+        f"Farm overhead now, median of the rounds: everything but baking (total - baking) {overhead:.2f} s = "
         f"{overhead / med['baking']:.2f} of the baking time, of which the watcher's own part (detection + "
         f"planning + check-in + waiting) {vcs_only:.2f} s = {vcs_only / med['baking']:.3f} and the rest the "
         f"assembly tail.  Commit-to-check-in {med['total']:.2f} s against `bakefarm bake` of the same "
