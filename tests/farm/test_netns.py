@@ -1,9 +1,10 @@
-"""Hosts with their own addresses (tests/farm/netnskit.py): the database and the blob store on one
-host, the scheduler on another, three real C++ workers on three more, each in its own network
-namespace on a bridge (10.231.<k>.0/24).  A zone is baked across them; one worker's cable is
-pulled while it holds a lease: its lease expires, the job is baked again elsewhere, and the
-result is byte-identical to ``bakefarm bake``.  When the cable is back the worker's late upload
-is refused (409) or identical, and no job is counted twice.
+"""Hosts with their own addresses (tests/farm/netnskit.py): the database and the blob store
+(PostgreSQL, SeaweedFS's S3 gateway) on one host, the scheduler on another, three real C++
+workers on three more, each in its own network namespace on a bridge (10.231.<k>.0/24).  A
+zone is baked across them; one worker's cable is pulled while it bakes a leased job: its lease
+expires, the job is baked again elsewhere, and the result is byte-identical to ``bakefarm
+bake``.  When the cable is back the worker's late upload is refused (409) or identical, and no
+job is counted twice.
 
 Skips, saying why, where network namespaces cannot be made (not root).  The namespaces and
 what runs in them are removed even when the test fails.
@@ -23,6 +24,7 @@ import httpx
 import pytest
 from farmkit import BAKEFARM, PG_BIN, SUBMIT_TOKEN, WORKER_TOKEN, submit_zone, wait_until
 from netnskit import Host, Network, unavailable
+from s3kit import CREDENTIALS, SeaweedS3
 from test_farm_e2e import assert_same_as_local, small_harbour
 
 REPO = Path(__file__).resolve().parents[2]
@@ -107,15 +109,20 @@ def test_a_worker_cut_off_mid_job_its_job_reruns_elsewhere_byte_identical(net, t
     dbhost, sched = net.host("db"), net.host("sched")
     workers = {f"w{i}": net.host(f"w{i}") for i in (1, 2, 3)}
     pg = PostgresOn(dbhost)
+    s3 = None
     procs: list[subprocess.Popen] = []
     try:
+        # the blob store on the database's host: SeaweedFS's S3 gateway at its address
+        s3 = SeaweedS3(tmp_path / "seaweedfs", dbhost.addr, cmd_prefix=dbhost.cmd).start()
         ready = tmp_path / "ready"
         serve_log = tmp_path / "serve.log"
         procs.append(sched.popen(
             [BAKEFARM, "serve", "--host", sched.addr, "--port", "8600", "--data", str(tmp_path / "farm"),
-             "--db", pg.url, "--worker-token", WORKER_TOKEN, "--submit-token", SUBMIT_TOKEN,
+             "--db", pg.url, "--store", s3.store_spec("farm-blobs", "netns"), "--worker-token", WORKER_TOKEN,
+             "--submit-token", SUBMIT_TOKEN,
              "--lease-seconds", str(LEASE_S), "--heartbeat-interval", "1", "--log-level", "INFO",
-             "--ready-file", str(ready)], stdout=open(serve_log, "ab"), stderr=subprocess.STDOUT))
+             "--ready-file", str(ready)], stdout=open(serve_log, "ab"), stderr=subprocess.STDOUT,
+            env={**os.environ, **CREDENTIALS}))
         wait_until(ready.exists, timeout=120, what=f"the scheduler on {sched.addr}")
         url = f"http://{sched.addr}:8600"
         assert ready.read_text().strip().rstrip("/") == url
@@ -136,12 +143,18 @@ def test_a_worker_cut_off_mid_job_its_job_reruns_elsewhere_byte_identical(net, t
 
         (bake,) = submit_zone(url, zone, "noon", ("irradiance",), samples=SAMPLES)
 
-        def a_level0_lease():
+        def a_level0_lease_baking():
+            """A level-0 lease whose worker has its inputs and is baking (a cut before that would
+            leave it downloading, with nothing to upload late)."""
             rows = pg.query("SELECT a.lease_id, a.worker_id, j.name, j.id FROM attempts a JOIN jobs j "
                             "ON j.id = a.job_id WHERE a.outcome IS NULL AND j.level = 0 AND j.state = 'leased'")
-            return rows[0] if rows else None
+            for row in rows:
+                if any(e.get("lease_id") == row[0] and e.get("msg") in ("scene loaded", "scene reused")
+                       for e in _json_lines(tmp_path / f"{ids[row[1]]}.log")):
+                    return row
+            return None
 
-        lease_id, victim_id, job_name, job_id = wait_until(a_level0_lease, 120, "a level-0 job leased")
+        lease_id, victim_id, job_name, job_id = wait_until(a_level0_lease_baking, 120, "a level-0 job being baked")
         victim = ids[victim_id]
         net.cut(workers[victim])
         cut_at = time.time()
@@ -168,6 +181,7 @@ def test_a_worker_cut_off_mid_job_its_job_reruns_elsewhere_byte_identical(net, t
         d = httpx.get(f"{url}/api/v1/bakes/{bake['bake_id']}").json()
         assert d["state"] == "done", d["message"]
         assert_same_as_local(Path(d["result_dir"]), local, "irradiance")
+        assert {f"netns/{o['sha256'][:2]}/{o['sha256']}" for o in d["outputs"]} <= s3.keys("farm-blobs")
 
         # back on the network, the victim hears that its lease is gone: its late upload is refused
         # (409: lease_lost) or identical (already_recorded), or its bake is stopped before one
@@ -204,4 +218,6 @@ def test_a_worker_cut_off_mid_job_its_job_reruns_elsewhere_byte_identical(net, t
                 p.wait(timeout=15)
             except subprocess.TimeoutExpired:
                 p.kill()
+        if s3 is not None:
+            s3.stop()
         pg.stop()
