@@ -62,6 +62,8 @@ ADAPT_MIN = 16
 ESTIMATORS = {
     "path": {},
     "path-random": {"sampler": "random"},
+    # emitters and envmap skies found by chance hits only (no next-event estimation of them)
+    "path-no-nee": {"sample_emitters": False},
     "cache": {"estimator": "cache", "cache_samples": 4},
     "cache-16": {"estimator": "cache", "cache_samples": 16},
 }
@@ -489,6 +491,13 @@ def run(workdir: Path, zones=ZONES, out_dir: Path | None = None, quick: bool = F
     from .accuracy_report import write_summary
 
     path = write_summary(reports, rows, out_dir, (time.perf_counter() - start) / 60)
+    # Next-event estimation of emitters and envmap skies against chance hits (its own report).
+    from . import light_sampling
+
+    light_sampling.run(workdir / "light-sampling", out_dir=out_dir, quick=quick)
+    with path.open("a") as f:
+        f.write("\nLight sampling (next-event estimation of emitters and envmap skies against chance hits, "
+                "noon, dawn, night and an HDR sky): [accuracy-light-sampling.md](accuracy-light-sampling.md).\n")
     return path.read_text()
 
 

@@ -5,10 +5,15 @@ a batch of rays from the points in uniform directions goes through Mitsuba's ``p
 integrator, and pi times their mean radiance is the estimate. Conventions matched to the baker
 (docs/architecture.md):
 
-- The primary ray starts in free space, so no next-event estimation happens at p: a delta sun
-  (``directional``) and point/spot lights are never seen directly, which is the bake's default
-  (direct sun and local lights at p excluded). Sky and emissive surfaces seen directly count,
-  as in the bake. ``include_direct`` jobs add E_sun/4 and I/d^2/4 per visible light by shadow rays.
+- The primary ray starts in free space, so Mitsuba's integrator does no next-event estimation at p:
+  a delta sun (``directional``) and point/spot lights are never seen directly, which is the bake's
+  default (direct sun and local lights at p excluded). Sky and emissive surfaces seen directly
+  count, as in the bake; Mitsuba's own emitter sampling at p (``Scene.sample_emitter_direction``,
+  delta emitters dropped) is combined with the primary ray's own hits of emitters by multiple
+  importance sampling (power heuristic, the uniform direction's density 1 / 4 pi), as the baker
+  does with its own, independent emitter sampling. Chance hits alone of a small bright emitter or
+  an envmap's sun from p make the estimate and its standard error heavy-tailed (most points never
+  see them). ``include_direct`` jobs add E_sun/4 and I/d^2/4 per visible light by shadow rays.
 - Samples whose nearest surface along w or -w is a back face are invalid and left out, as in the
   baker. Mitsuba's ``diffuse`` BSDF and ``area`` emitters are one-sided, so a path reaching a back
   face ends dark, as in the baker.
@@ -189,6 +194,7 @@ class MitsubaReference:
             scene["sun"]["sampling_weight"] = 0.5 * max(1, len(others) + ("sky" in scene))
         if "sky" in scene:
             scene["sky"]["sampling_weight"] = 0.33 * max(1, len(others) + ("sun" in scene))
+        self._emitters = [k for k in scene if k == "sky" or (k.startswith("shape") and "emitter" in scene[k])]
         self.scene = mi.load_dict(scene)
         self.integrator = mi.load_dict({"type": "path", "max_depth": self.max_bounces + 1,
                                         "hide_emitters": False})
@@ -227,6 +233,30 @@ class MitsubaReference:
             raise NotImplementedError("include_direct with spot lights")
         return out
 
+    def _direct_emission(self, ray, sampler):
+        """The emission seen directly from the ray's origin p (free space), by multiple importance
+        sampling (power heuristic) of Mitsuba's emitter sampling at p and the uniform ray itself
+        (density 1 / 4 pi): (1/4) w_e L_e V / pdf_e + pi (w_u - 1) L_e(first hit); added to pi times
+        the path's radiance, which counts the emission the ray hits in full."""
+        mi = self.mi
+        import drjit as dr
+
+        if not self._emitters:  # only delta lights: nothing is seen directly
+            return mi.Color3f(0)
+        pdf_u = 0.25 / np.pi
+        it = dr.zeros(mi.Interaction3f, dr.width(ray.o))
+        it.p = ray.o
+        it.time = ray.time
+        scene = self.scene
+        si = scene.ray_intersect(ray)
+        emitter = si.emitter(scene)
+        hit_emission = dr.select(emitter != None, emitter.eval(si), mi.Color3f(0))  # noqa: E711 (a Dr.Jit mask)
+        pdf_e_hit = scene.pdf_emitter_direction(it, mi.DirectionSample3f(scene, si, it))
+        w_u = dr.sqr(pdf_u) / (dr.sqr(pdf_u) + dr.sqr(pdf_e_hit))
+        ds, weight = scene.sample_emitter_direction(it, sampler.next_2d(), True)
+        w_e = dr.select(ds.delta | (ds.pdf <= 0), 0.0, dr.sqr(ds.pdf) / (dr.sqr(ds.pdf) + dr.sqr(pdf_u)))
+        return 0.25 * w_e * weight + np.pi * (w_u - 1.0) * hit_emission
+
     def estimate(self, points, spp: int, seed: int = 0, batch_rays: int = 1 << 20) -> dict:
         """A(p) at each point: ``mean`` (n, 3), ``stderr`` (n, 3), ``n`` valid samples, ``valid``
         fraction, ``seconds`` (estimation wall time, excluding scene load), ``cpu`` (CPU seconds of this
@@ -255,8 +285,10 @@ class MitsubaReference:
             sampler = mi.load_dict({"type": "independent", "sample_count": 1})
             sampler.seed(int(seed * 1000003 + b0) & 0x7FFFFFFF, len(o))
             L, _, _ = self.integrator.sample(self.scene, sampler, ray)
-            dr.eval(L)
+            direct = self._direct_emission(ray, sampler)
+            dr.eval(L, direct)
             vals = np.pi * np.stack([np.array(L[0]), np.array(L[1]), np.array(L[2])], axis=1).astype(np.float64)
+            vals += np.stack([np.array(direct[0]), np.array(direct[1]), np.array(direct[2])], axis=1)
             vals = np.where(np.isfinite(vals), vals, 0.0)
             ok = (~inside).astype(np.float64)
             k = len(pts)
