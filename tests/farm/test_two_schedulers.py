@@ -1,6 +1,7 @@
 """Two schedulers on one PostgreSQL (services/bakefarm_service/leader.py).
 
-Both serve the API; exactly one -- the holder of the leader lock -- runs the assembler and the
+Both serve the API (each with its own data folder, as on two hosts; one PostgreSQL and one S3
+store, SeaweedFS, between them); exactly one -- the holder of the leader lock -- runs the assembler and the
 repository watcher.  ``kill -9`` of that one mid-bake: the other takes the lock within a lease,
 its watcher finds the bakes in flight again through their keys, the bake completes and the
 source commit is checked in exactly once.  Real ``bakefarm serve`` processes (uvicorn), real
@@ -23,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scheduler" / "test
 
 import vcskit  # noqa: E402
 from farmkit import WORKER_TOKEN, ServeProcess, make_zone, stop_process, wait_until  # noqa: E402
+from s3kit import CREDENTIALS, SeaweedS3  # noqa: E402
 from vcskit import git  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
@@ -96,7 +98,7 @@ def test_leader_lock_on_an_sqlite_file_is_a_flock(tmp_path):
 
 
 class TwoSchedulers:
-    def __init__(self, tmp: Path, db_url: str):
+    def __init__(self, tmp: Path, db_url: str, s3: SeaweedS3):
         self.tmp, self.db_url = tmp, db_url
         self.remote = tmp / "remote.git"
         git(tmp, "init", "-q", "--bare", "-b", "main", str(self.remote))
@@ -105,11 +107,11 @@ class TwoSchedulers:
         # 32 texels, tiles of 8: 32 irradiance, 32 ao and 16 height jobs
         make_zone(work / "zones", "plaza", resolution=32, tile=8)
         self.human = vcskit.commit_all(work, "plaza")
-        self.store = tmp / "store"  # shared by both (one host here; S3 between hosts)
+        self.store = s3.store_spec("farm-" + tmp.name[-20:].lower().replace("_", "-"), "blobs")  # one S3 for both
         env = {"BAKEFARM_VCS_REPO": "file://" + str(self.remote), "BAKEFARM_VCS_BRANCH": "main",
                "BAKEFARM_VCS_POLL_INTERVAL_S": "1", "BAKEFARM_VCS_QUALITY": "preview",
                "BAKEFARM_VCS_SAMPLES": "16", "BAKEFARM_VCS_AUTHOR_NAME": vcskit.FARM_NAME,
-               "BAKEFARM_VCS_AUTHOR_EMAIL": vcskit.FARM_EMAIL}
+               "BAKEFARM_VCS_AUTHOR_EMAIL": vcskit.FARM_EMAIL, **CREDENTIALS}
         self.servers = {}
         for name in ("a", "b"):  # each its own data folder, as on two hosts
             (tmp / name).mkdir()
@@ -147,11 +149,17 @@ class TwoSchedulers:
             s.stop()
 
 
+@pytest.fixture(scope="module")
+def s3(tmp_path_factory):
+    with SeaweedS3(tmp_path_factory.mktemp("seaweedfs")) as server:
+        yield server
+
+
 @pytest.fixture
-def two(tmp_path, postgres):
+def two(tmp_path, postgres, s3):
     if not _worker_exe().exists():
         pytest.fail(f"the C++ worker is not built: {_worker_exe()} (make build)")
-    t = TwoSchedulers(tmp_path, postgres.new_database())
+    t = TwoSchedulers(tmp_path, postgres.new_database(), s3)
     yield t
     t.close()
 
