@@ -106,6 +106,8 @@ class Streamer:
 
     # ------------------------------------------------------------------ events (any thread)
     def job_done(self, bake_id: str, job_id: str, sha256: str) -> None:
+        if self._bakes.get(bake_id, True) is None:  # known not to stream: no thread wake-up per tile
+            return
         self._queue.put((bake_id, job_id, sha256))
 
     def forget(self, bake_id: str) -> None:
