@@ -159,8 +159,8 @@ std::string fingerprint(const Scene& scene, const Job& job, double cell) {
   for (const auto& p : l.spot_lights)
     s << "|s" << hex(p.position) << hex(p.direction) << hex(p.intensity) << hex(p.cos_outer) << hex(p.cos_inner);
   const BakeSettings& b = job.settings;
-  s << "|" << b.max_bounces << b.skip_emissive << static_cast<int>(b.sampler) << "|" << b.cache_samples << "|"
-    << hex(static_cast<float>(b.cache_angle));
+  s << "|" << b.max_bounces << b.skip_emissive << b.sample_emitters << static_cast<int>(b.sampler) << "|"
+    << b.cache_samples << "|" << hex(static_cast<float>(b.cache_angle));
   return s.str();
 }
 
