@@ -33,24 +33,16 @@ class LeaseOps(FarmBase):
                     self._end_attempt(conn, events, job, Outcome.EXPIRED, "lease expired", now)
             self._touch(conn, worker_id, now)
             for bake in _all(conn, "candidates", {"w": worker_id}):
-                if self._pg:  # one statement takes a job no concurrent lease holds
-                    lease_id = _new_id()
-                    job = _one(conn, "take_pg", {"b": bake.id, "w": worker_id, "l": lease_id, "e": expiry,
-                                                 "now": now})
-                    if job is not None:
-                        return self._granted(conn, events, bake, job, worker_id, lease_id, expiry, now)
+                # one statement takes the bake's next job (on PostgreSQL one no concurrent lease
+                # holds, and the attempt too; SQLite has one writer at a time)
+                lease_id = _new_id()
+                job = _one(conn, "take_pg" if self._pg else "take", {"b": bake.id, "w": worker_id, "l": lease_id,
+                                                                    "e": expiry, "now": now})
+                if job is None:
                     continue
-                for _ in range(8):
-                    job = _one(conn, "next_job", {"b": bake.id, "w": worker_id})
-                    if job is None:
-                        break
-                    lease_id = _new_id()
-                    got = _exec(conn, "claim", {"l": lease_id, "w": worker_id, "e": expiry, "now": now,
-                                                "id": job.id})
-                    if got != 1:
-                        continue  # taken by a concurrent lease (PostgreSQL): try the next one
+                if not self._pg:
                     _exec(conn, "attempt", {"l": lease_id, "j": job.id, "b": bake.id, "w": worker_id, "now": now})
-                    return self._granted(conn, events, bake, job, worker_id, lease_id, expiry, now)
+                return self._granted(conn, events, bake, job, worker_id, lease_id, expiry, now)
             return None
 
         # PostgreSQL: the lease commits without waiting for its WAL flush (the `fast` connection,

@@ -48,12 +48,6 @@ _Q = {
         "(SELECT 1 FROM job_exclusions x WHERE x.job_id = j.id AND x.worker_id = :w)) "
         "AND NOT EXISTS (SELECT 1 FROM bake_blocks bb WHERE bb.bake_id = b.id AND bb.worker_id = :w) "
         "ORDER BY b.vpass, b.priority DESC, b.seq LIMIT 4"),
-    "next_job": (
-        "SELECT j.id, j.doc, j.name FROM jobs j WHERE j.bake_id = :b AND j.state = :job_queued AND NOT EXISTS "
-        "(SELECT 1 FROM job_exclusions x WHERE x.job_id = j.id AND x.worker_id = :w) ORDER BY j.seq LIMIT 1"),
-    "claim": (
-        "UPDATE jobs SET state = :job_leased, lease_id = :l, worker_id = :w, lease_expiry = :e, leased_at = :now, "
-        "leases = leases + 1, progress_done = 0, progress_total = 0 WHERE id = :id AND state = :job_queued"),
     "attempt": ("INSERT INTO attempts (lease_id, job_id, bake_id, worker_id, started_at, message) "
                 "VALUES (:l, :j, :b, :w, :now, '')"),
     "advance": ("UPDATE bakes SET vpass = vpass + :d WHERE id = :b"),
@@ -76,7 +70,7 @@ _Q = {
     # the bake (they sort between cancelled and failed), which made each upload O(done jobs)
     "unfinished": ("SELECT 1 AS one FROM jobs WHERE bake_id = :b AND state IN ("
                    + ", ".join(f":job_{s.value}" for s in JobState if s != JobState.DONE) + ") LIMIT 1"),
-    # PostgreSQL: next_job + claim + attempt in one round trip; concurrent leases skip a job
+    # PostgreSQL: pick + claim + attempt in one round trip; concurrent leases skip a job
     # another lease has locked (SKIP LOCKED) instead of queueing on its row lock until that
     # transaction commits and then finding the job taken
     "take_pg": (
@@ -88,6 +82,13 @@ _Q = {
         "a AS (INSERT INTO attempts (lease_id, job_id, bake_id, worker_id, started_at, message) "
         "SELECT :l, c.id, :b, :w, :now, '' FROM c) "
         "SELECT c.id, c.doc, c.name FROM c"),
+    # SQLite (3.35+): the bake's next job picked and claimed in one statement (UPDATE ... RETURNING)
+    "take": (
+        "UPDATE jobs SET state = :job_leased, lease_id = :l, worker_id = :w, lease_expiry = :e, leased_at = :now, "
+        "leases = leases + 1, progress_done = 0, progress_total = 0 "
+        "WHERE state = :job_queued AND id = (SELECT j.id FROM jobs j WHERE j.bake_id = :b AND j.state = :job_queued "
+        "AND NOT EXISTS (SELECT 1 FROM job_exclusions x WHERE x.job_id = j.id AND x.worker_id = :w) "
+        "ORDER BY j.seq LIMIT 1) RETURNING id, doc, name"),
     # PostgreSQL: done + attempt_done in one round trip
     "done_pg": (
         "WITH d AS (UPDATE jobs SET state = :job_done, result_sha256 = :sha, result_size = :size, seconds = :sec, "
@@ -100,7 +101,7 @@ _Q = {
         "AND NOT EXISTS (SELECT 1 FROM jobs j WHERE j.bake_id = b.id AND j.state IN ("
         + ", ".join(f":job_{s.value}" for s in JobState if s != JobState.DONE) + "))"),
 }
-# the transitions the statements above make: claim, done (of a held lease), start
+# the transitions the statements above make: take, done (of a held lease), start
 JOB_TRANSITIONS.check(JobState.QUEUED, JobState.LEASED)
 JOB_TRANSITIONS.check(JobState.LEASED, JobState.DONE)
 BAKE_TRANSITIONS.check(BakeState.QUEUED, BakeState.RUNNING)
