@@ -15,9 +15,15 @@ def luminance(rgb) -> np.ndarray:
 
 def agreement(a: dict, b: dict, mask=None) -> dict:
     """z-scores of luminance ``(a - b) / sqrt(se_a^2 + se_b^2)`` per point and the relative bias
-    ``sum(a - b) / sum(b)`` with its standard error; ``mask`` selects points."""
+    ``sum(a - b) / sum(b)`` with its standard error; ``mask`` selects points.
+
+    A luminance's standard error is the luminance-weighted sum of the channels' (their errors
+    move together: one path carries all three). Combining them as independent, sqrt(sum w^2
+    se^2), understates it: Mitsuba against itself with two seeds at the Delft dawn points has a
+    spread of 2.46 % per point, the independent combination says 1.80 % (rms z 1.36 between two
+    runs of the same renderer), the sum 2.54 %."""
     la, lb = luminance(a["mean"]), luminance(b["mean"])
-    sa, sb = np.sqrt((a["stderr"] ** 2) @ LUMA**2), np.sqrt((b["stderr"] ** 2) @ LUMA**2)
+    sa, sb = a["stderr"] @ LUMA, b["stderr"] @ LUMA
     m = np.ones(len(la), dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
     m &= (sa + sb) > 0
     se = np.sqrt(sa[m] ** 2 + sb[m] ** 2)
