@@ -316,6 +316,7 @@ def run_fleet(work: Path, workers: int, seconds: float, label: str) -> dict:
         sampler = Sampler(proc.pid)
         sampler.start()
         books = Books()
+        Worker.reconnects = 0
         results: dict = {}
         c0, pg0, t0 = _cpu_seconds(proc.pid), _postgres_cpu(pg.dir), time.perf_counter()
         me0 = sum(os.times()[:2])
