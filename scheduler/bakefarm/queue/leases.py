@@ -139,14 +139,21 @@ class LeaseOps(FarmBase):
         again) is a valid result too: it is recorded (the expiry then counts as no failure)."""
         now = self.clock()
         self._check_outage(now)
-        # PostgreSQL: no lock on the bake in the result's transaction (it held every upload of a
-        # bake in line behind the previous one's WAL flush); the bake's completion is checked
-        # after the commit instead, where the last of concurrent uploads sees every job done
-        after = self._pg
+        # PostgreSQL: no lock on the bake in every result's transaction (it held every upload of
+        # a bake in line behind the previous one's WAL flush).  The lock is taken when this
+        # transaction sees no other job of the bake unfinished; near the end (a few left, which
+        # concurrent uploads may be finishing right now) the completion is checked again after
+        # the commit, where the last of concurrent uploads sees every job done.  (Far from the
+        # end nothing is checked; were 33 jobs to finish during this one transaction, the sweep
+        # would finish the bake.)
 
         def finish(conn, events, bake_id: str) -> str | None:
-            if after:
-                bakes.append(bake_id)
+            if self._pg:
+                left = _one(conn, "unfinished_n", {"b": bake_id}).n
+                if left == 0:
+                    return self._finish_if_complete(conn, events, bake_id, now)
+                if left < 33:
+                    bakes.append(bake_id)
                 return None
             return self._finish_if_complete(conn, events, bake_id, now)
 

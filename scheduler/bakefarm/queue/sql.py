@@ -70,6 +70,9 @@ _Q = {
     # the bake (they sort between cancelled and failed), which made each upload O(done jobs)
     "unfinished": ("SELECT 1 AS one FROM jobs WHERE bake_id = :b AND state IN ("
                    + ", ".join(f":job_{s.value}" for s in JobState if s != JobState.DONE) + ") LIMIT 1"),
+    # PostgreSQL: how many of the bake's jobs are not done, up to 33 (leases.py, complete)
+    "unfinished_n": ("SELECT count(*) AS n FROM (SELECT 1 FROM jobs WHERE bake_id = :b AND state IN ("
+                     + ", ".join(f":job_{s.value}" for s in JobState if s != JobState.DONE) + ") LIMIT 33) t"),
     # PostgreSQL: pick + claim + attempt in one round trip; concurrent leases skip a job
     # another lease has locked (SKIP LOCKED) instead of queueing on its row lock until that
     # transaction commits and then finding the job taken
