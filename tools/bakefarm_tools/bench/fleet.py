@@ -8,7 +8,7 @@ Each simulated worker is one keep-alive HTTP/1.1 connection (asyncio, all in thi
 that registers and loops: lease with a 20 s long poll; on a job, "bake" for 5-15 s
 (uniformly drawn, seeded) with a heartbeat every 5 s, then upload a valid result EXR of the
 job (:func:`bakefarm_tools.farm_sim.result_exr`, verified to its pixels by the server).  A
-feeder submits a bake of a small zone (128 irradiance jobs, ``force``) whenever the queue
+feeder submits a bake of a small zone (80 irradiance jobs, ``force``) whenever the queue
 falls below one bake, up to the capacity the fleet can take in ``FEED_SHARE`` of its time, so
 most workers sit in long polls and each bake wakes them all at once.  The scheduler
 assembles every bake as usual.
@@ -62,7 +62,7 @@ def raise_fd_limit() -> int:
 
 
 def _zone(dest: Path) -> Path:
-    """A 64-texel zone with 8-texel tiles and two levels: 128 irradiance jobs a bake."""
+    """A 64-texel zone with 8-texel tiles and two levels (64 and 32 texels): 80 irradiance jobs a bake."""
     from bakefarm_tools.examples import PROCEDURAL_ZONES
 
     gen, desc = PROCEDURAL_ZONES["harbour"]
@@ -207,7 +207,7 @@ class Feeder(threading.Thread):
             ) as c:
                 while time.monotonic() < self.stop_at:
                     depth = _queue_depth(c, self.url)
-                    if depth < 128 and self.jobs <= self.rate * (time.monotonic() - t0):
+                    if depth < 80 and self.jobs <= self.rate * (time.monotonic() - t0):
                         (b,) = submit(c, self.zone, "noon", ("irradiance",), samples=4, source="commit", force=True)
                         self.bakes.append(b["bake_id"])
                         self.jobs += int(b["jobs"])
@@ -423,7 +423,7 @@ def report(rows: list[dict], fd_limit: int, load0: float, load1: float) -> str:
         f"`python -m bakefarm_tools.bench fleet` at commit {_commit()}: one `bakefarm serve` (uvicorn, one process) on "
         "PostgreSQL 15 (loopback), simulated workers as long-poll keep-alive connections in one asyncio process "
         f"(lease wait {LONG_POLL_S} s, jobs of {JOB_S[0]:g}-{JOB_S[1]:g} s, a heartbeat every {HEARTBEAT_S:g} s, "
-        f"a verified result EXR each), fed with real 128-job bakes through the API at {FEED_SHARE:.0%} of the "
+        f"a verified result EXR each), fed with real 80-job bakes through the API at {FEED_SHARE:.0%} of the "
         f"fleet's capacity; file-descriptor limit {fd_limit}.",
         "",
         "| run | workers | s | jobs done | jobs/s | lease p50 (ms) | lease p99 (ms) | lease max (ms) | heartbeat p99 "
