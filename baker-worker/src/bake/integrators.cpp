@@ -42,10 +42,12 @@ vec3 IrradianceIntegrator::emitter_light(const vec3& x, const vec3* normal, Samp
   };
   vec3 sum(0);
   if (sample_emitters_) {
-    Sample2 pick = stream.next_2d(), point = stream.next_2d();
-    // With probability emitter_share_ (pick.u0 below it, rescaled to 0..1 for the choice).
+    Sample2 pick = stream.next_2d();
+    // With probability emitter_share_ (pick.u0 below it, rescaled to 0..1 for the choice); the
+    // point's numbers are drawn only then (the stream's layout is still a function of the sample).
     if (pick.u0 < emitter_share_) {
       pick.u0 = std::fmin(pick.u0 / emitter_share_, std::nextafter(1.0f, 0.0f));
+      Sample2 point = stream.next_2d();
       EmitterDirection e = emitters_.sample(x, pick, point);
       const float pdf_path = path_pdf(e.direction);
       const float pdf_light = emitter_share_ * e.pdf;  // as a strategy of emitter_share_ samples
