@@ -264,6 +264,7 @@ class LocalStore(BlobStore):
         self.root.mkdir(parents=True, exist_ok=True)
         self._tmp = self.root / "tmp"
         self._tmp.mkdir(exist_ok=True)
+        self._dirs: set[Path] = set()  # blob folders known to exist
 
     def __repr__(self) -> str:
         return f"LocalStore({str(self.root)!r})"
@@ -284,12 +285,18 @@ class LocalStore(BlobStore):
     def _write_atomic(self, sha: str, write) -> None:
         dest = self.path(sha)
         with storage_errors(self.root):
-            dest.parent.mkdir(parents=True, exist_ok=True)
+            if dest.parent not in self._dirs:  # a mkdir per blob was a third of a small put
+                dest.parent.mkdir(parents=True, exist_ok=True)
+                self._dirs.add(dest.parent)
             fd, tmp = tempfile.mkstemp(dir=self._tmp, prefix=sha[:16] + ".")
             try:
                 with os.fdopen(fd, "wb") as f:
                     write(f)
-                os.replace(tmp, dest)
+                try:
+                    os.replace(tmp, dest)
+                except FileNotFoundError:  # the folder went away since (removed by hand)
+                    dest.parent.mkdir(parents=True, exist_ok=True)
+                    os.replace(tmp, dest)
             except BaseException:
                 Path(tmp).unlink(missing_ok=True)
                 raise
