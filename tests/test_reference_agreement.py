@@ -36,7 +36,9 @@ CASES = [
     # name, spp baker, spp mitsuba
     ("cornell", 4096, 2048),
     ("oldtown-noon", 1024, 1024),
-    ("harbour-night", 1024, 1024),
+    # At night Mitsuba's estimate is heavy-tailed (spot lights bounced off small bright patches):
+    # at 1024 samples the summed bias had a standard error of 3.5-3.8 %, above the 2 % it checks.
+    ("harbour-night", 4096, 16384),
     ("delft-dawn", 1024, 1024),
 ]
 
