@@ -294,6 +294,7 @@ class ChaosFarm:
         self._humans_stop = threading.Event()
         self._humans_error: list[BaseException] = []
         self._push_lock = threading.Lock()
+        self._store_lock = threading.Lock()  # one store-full episode at a time (the assembly one runs in a thread)
         self._push_seq = 0
         if plan.store_fulls and not self.store.mounted:
             self.report.notes.append(f"tmpfs mount refused ({self.store.mount_error}): the store is a plain "
@@ -499,6 +500,10 @@ class ChaosFarm:
     def store_full_episode(self, moment: str = "upload") -> None:
         """Fill the store while jobs are leased (``upload``) or while a bake assembles
         (``assembly``), until a log line says a write hit the full disk; then free it."""
+        with self._store_lock:
+            self._store_full_episode(moment)
+
+    def _store_full_episode(self, moment: str) -> None:
         if not self.store.mounted:
             return
         if moment == "upload":
@@ -642,11 +647,41 @@ class ChaosFarm:
             # stops last: while one worker is stopped the others use up the queue, and a fault
             # after that might find no lease to wait for (kills and outages use up nothing)
             script.sort(key=lambda f: f == "stop")
-            script += ["store_assembly"] * (p.store_fulls - n_upload)
+            uploads_done = threading.Event()
+            upload_episodes = [0]
+
+            def store_upload() -> None:
+                try:
+                    self.store_full_episode()
+                finally:
+                    upload_episodes[0] += 1
+                    if upload_episodes[0] >= n_upload:
+                        uploads_done.set()
+
+            if n_upload == 0:
+                uploads_done.set()
             do = {"kill": self.kill_worker, "restart": self.restart_scheduler, "stop": self.stop_worker,
-                  "store": self.store_full_episode, "store_assembly": lambda: self.store_full_episode("assembly")}
+                  "store": store_upload}
+            # the assembly episode (after the upload ones) waits for a bake assembling beside the
+            # other faults: an assembly streamed while its bake ran is over within a fraction of a
+            # second of the last tile, so waiting after the last fault could find every bake ended
+            asm_errors: list[BaseException] = []
+
+            def store_assembly() -> None:
+                try:
+                    uploads_done.wait(timeout=p.deadline_s)
+                    for _ in range(p.store_fulls - n_upload):
+                        self.store_full_episode("assembly")
+                except BaseException as e:  # re-raised below
+                    asm_errors.append(e)
+
+            asm = threading.Thread(target=store_assembly, name="store-assembly", daemon=True)
+            asm.start()
             for fault in script:
                 do[fault]()
+            asm.join(timeout=max(p.deadline_s - (time.monotonic() - self._t0), 1.0))
+            if asm_errors:
+                raise asm_errors[0]
             left = p.deadline_s - (time.monotonic() - self._t0)
             try:
                 self._wait(lambda: self.all_bakes_ended() and self._checked_in(), "every bake to end and check in",
