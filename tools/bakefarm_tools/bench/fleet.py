@@ -291,6 +291,16 @@ def _profile(pid: int, out: Path, after_s: float) -> threading.Thread:
     return t
 
 
+def _pg_commits(url: str) -> int:
+    """Transactions committed in the farm's database so far (pg_stat_database)."""
+    import psycopg
+
+    with psycopg.connect(url.replace("postgresql+psycopg://", "postgresql://"), autocommit=True) as db:
+        return int(
+            db.execute("SELECT xact_commit FROM pg_stat_database WHERE datname = current_database()").fetchone()[0]
+        )
+
+
 def _q(xs: list[float], p: float) -> float:
     if not xs:
         return float("nan")
@@ -318,6 +328,7 @@ def run_fleet(work: Path, workers: int, seconds: float, label: str) -> dict:
         books = Books()
         Worker.reconnects = 0
         results: dict = {}
+        x0 = _pg_commits(pg.url)
         c0, pg0, t0 = _cpu_seconds(proc.pid), _postgres_cpu(pg.dir), time.perf_counter()
         me0 = sum(os.times()[:2])
         feeder.start()
@@ -342,6 +353,7 @@ def run_fleet(work: Path, workers: int, seconds: float, label: str) -> dict:
         wall = time.perf_counter() - t0
         cpu, pg_cpu = _cpu_seconds(proc.pid) - c0, _postgres_cpu(pg.dir) - pg0
         client_cpu = sum(os.times()[:2]) - me0
+        commits = _pg_commits(pg.url) - x0
         # the books, from the database: every job of every bake done once, nothing expired
         deadline = time.monotonic() + 120
         with psycopg.connect(pg.url.replace("postgresql+psycopg://", "postgresql://"), autocommit=True) as db:
@@ -404,6 +416,7 @@ def run_fleet(work: Path, workers: int, seconds: float, label: str) -> dict:
         "rss_last_mib": sampler.rss_last / 2**20,
         "reconnects": Worker.reconnects,
         "client_cores": client_cpu / wall,
+        "pg_tx_per_s": commits / wall,
         "loop_lag_p99_ms": _q(lag, 0.99),
         "jobs_per_s": sum(jobs.values()) / wall,
     }
@@ -427,16 +440,18 @@ def report(rows: list[dict], fd_limit: int, load0: float, load1: float) -> str:
         f"fleet's capacity; file-descriptor limit {fd_limit}.",
         "",
         "| run | workers | s | jobs done | jobs/s | lease p50 (ms) | lease p99 (ms) | lease max (ms) | heartbeat p99 "
-        "(ms) | upload p99 (ms) | scheduler CPU (cores) | PostgreSQL CPU (cores) | clients CPU (cores) | clients' "
+        "(ms) | upload p99 (ms) | scheduler CPU (cores) | PostgreSQL CPU (cores) | PostgreSQL tx/s "
+        "| clients CPU (cores) | clients' "
         "loop lag p99 (ms) | scheduler RSS max (MiB) | lost | doubled | expired | errors |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['label']} | {r['workers']} | {r['seconds']:.0f} | {r['jobs'].get('done', 0)} "
             f"| {r['jobs_per_s']:.1f} "
             f"| {r['lease_p50_ms']:.1f} | **{r['lease_p99_ms']:.1f}** | {r['lease_max_ms']:.0f} | {r['hb_p99_ms']:.1f} "
-            f"| {r['up_p99_ms']:.1f} | {r['cpu_cores']:.2f} | {r['pg_cores']:.2f} | {r['client_cores']:.2f} "
+            f"| {r['up_p99_ms']:.1f} | {r['cpu_cores']:.2f} | {r['pg_cores']:.2f} | {r['pg_tx_per_s']:.0f} "
+            f"| {r['client_cores']:.2f} "
             f"| {r['loop_lag_p99_ms']:.0f} | {r['rss_max_mib']:.0f} "
             f"| {r['lost']} | {r['doubled']} | {r['outcomes'].get('expired', 0)} | {r['n_errors']} |"
         )
