@@ -354,6 +354,12 @@ class Assembler:
 
     def _assemble_one(self, bake_id: str) -> None:
         try:
+            # listed before another thread finished it: assembling it again would only redo it
+            try:
+                if self.farm.bake_row(bake_id)["state"] != BakeState.ASSEMBLING:
+                    return
+            except Exception:  # pragma: no cover - gone or database away: _assemble asks again and reports
+                pass
             self._assemble(bake_id)
         finally:
             with self._mu:
