@@ -106,6 +106,9 @@ OPERATION_IDS = {
     ("get", "/api/v1/health"): "health", ("get", "/metrics"): "metrics", ("post", "/api/v1/vcs/webhook"): "vcsWebhook",
     ("get", "/api/v1/vcs/status"): "vcsStatus", ("get", "/api/v1/events"): "streamEvents",
     ("get", "/api/v1/bakes/{bake_id}/texture"): "getBakeTexture", ("get", "/api/v1/vcs/commits/{sha}"): "vcsCommit",
+    ("get", "/api/v1/bakes/{bake_id}/geometry"): "getBakeGeometry",
+    ("get", "/api/v1/bakes/{bake_id}/levels/{level}/preview"): "getLevelPreview",
+    ("get", "/api/v1/farm/history"): "farmHistory",
 }
 
 
