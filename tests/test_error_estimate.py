@@ -18,7 +18,7 @@ import pytest
 from bakefarm_tools import examples
 from bakefarm_tools.bench.error_calibration import bake_windows, zone_ratios
 
-PAIRS = (2, 2, 2, 2, 4, 8, 16, 32, 64)  # seed pairs per level: ~1,500+ texel-channels each
+PAIRS = (6, 3, 2, 2, 4, 8, 16, 32, 64)  # seed pairs per level (harbour L0: 32 free texels in the window)
 
 
 @pytest.fixture(scope="module")
