@@ -95,6 +95,8 @@ def _bake(worker, job: dict, work: Path, tag: str, threads=None) -> dict:
     if "R" in ch:
         t["value"] = np.stack([ch["R"], ch["G"], ch["B"]], axis=-1).astype(np.float64)
         t["var"] = np.stack([ch["var.R"], ch["var.G"], ch["var.B"]], axis=-1).astype(np.float64)
+        if "se.R" in ch:
+            t["se"] = np.stack([ch["se.R"], ch["se.G"], ch["se.B"]], axis=-1).astype(np.float64)
     else:
         t["value"] = ch["Y"][..., None].astype(np.float64)
     t["finite"] = all(np.isfinite(np.asarray(v)).all() for v in ch.values())
@@ -191,36 +193,47 @@ def _rect_solid_angle(x0, x1, z0, z1, h):
 
 
 def tiny_bright_light(worker, work: Path) -> Result:
-    """An emissive 0.2 m square of radiance 1e5 W/(m^2 sr) 2 m above the slice, nothing else:
-    found only by chance hits (fireflies). Exact A = Le * Omega / 4 (rectangle solid angle),
-    texel-averaged. The baker does not clamp: the slice mean must be unbiased, and the texel
-    errors must be the variance the texels report."""
+    """An emissive 0.2 m square of radiance 1e5 W/(m^2 sr) 2 m above the slice, nothing else.
+    Exact A = Le * Omega / 4 (rectangle solid angle), texel-averaged. The baker does not clamp.
+    Found only by chance hits (sample_emitters off: fireflies), the slice mean must be unbiased and
+    the texel errors the Bernoulli variance of a hit; with next-event estimation of the emitter (the
+    default) the slice mean must be unbiased too and the texel errors those the baker states (se.*)."""
     w = ObjWriter()
     lamp = w.material("lamp", (0, 0, 0), (1e5, 1e5, 1e5))
     w.quad_up(lamp, -0.1, -0.1, 0.1, 0.1, 3.0, down=True)
     obj = w.write(work / "lamp.obj")
-    half, res = 4.0, 32
-    job = _tile_job(obj, half, res, [1.0], 0, 1024, BLACK)
-    t = _bake(worker, job, work, "lamp")
+    half, res, samples = 4.0, 32, 1024
     sub = 8
     c = -half + (np.arange(res * sub) + 0.5) * (2 * half / (res * sub))
     X, Z = np.meshgrid(c, c)
     omega = _rect_solid_angle(-0.1 - X, 0.1 - X, -0.1 - Z, 0.1 - Z, 2.0)
     exact = (1e5 * omega / 4).reshape(res, sub, res, sub).mean(axis=(1, 3))
-    est = t["value"][..., 1]
-    se = np.sqrt(t["var"][..., 1] / np.maximum(t["n"], 1))
+
+    chance = _bake(worker, _tile_job(obj, half, res, [1.0], 0, samples, BLACK, {"sample_emitters": False}),
+                   work, "lamp_chance")
+    est = chance["value"][..., 1]
+    se = np.sqrt(chance["var"][..., 1] / np.maximum(chance["n"], 1))
     bias = float(est.sum() / exact.sum() - 1)
-    bias_se = float(np.sqrt((exact * 0 + se**2).sum()) / exact.sum())
+    bias_se = float(np.sqrt((se**2).sum()) / exact.sum())
     # Predicted texel error from the exact per-sample variance: A(p) = Le pi * Bernoulli(Omega / 4pi).
     p_hit = exact / (1e5 * math.pi)
-    predicted = np.sqrt(((1e5 * math.pi) ** 2 * p_hit * (1 - p_hit) / 1024).mean())
-    rms = float(np.sqrt(((est - exact) ** 2).mean()))
-    ratio = rms / predicted
-    ok = abs(bias) < 4 * bias_se and 0.8 < ratio < 1.25 and t["finite"]
-    return Result("tiny_bright_light", "slice-mean relative bias (no clamping)", bias,
-                  f"|bias| < 4 SE ({4 * bias_se:.3f}); texel RMS error / predicted in 0.8..1.25",
-                  ok, {"bias_se": bias_se, "texel_rms_rel": rms / float(exact.mean()),
-                       "rms_over_predicted": ratio, "clamp": "none"})
+    predicted = np.sqrt(((1e5 * math.pi) ** 2 * p_hit * (1 - p_hit) / samples).mean())
+    ratio = float(np.sqrt(((est - exact) ** 2).mean()) / predicted)
+
+    nee = _bake(worker, _tile_job(obj, half, res, [1.0], 0, samples, BLACK), work, "lamp_nee")
+    est_nee, se_nee = nee["value"][..., 1], nee["se"][..., 1]
+    bias_nee = float(est_nee.sum() / exact.sum() - 1)
+    bias_nee_se = float(np.sqrt((se_nee**2).sum()) / exact.sum())
+    rms_nee = float(np.sqrt(((est_nee - exact) ** 2).mean()))
+    ratio_nee = rms_nee / float(np.sqrt((se_nee**2).mean()))
+    ok = (abs(bias) < 4 * bias_se and 0.8 < ratio < 1.25 and chance["finite"]
+          and abs(bias_nee) < 4 * bias_nee_se and 0.8 < ratio_nee < 1.25 and nee["finite"])
+    return Result("tiny_bright_light", "slice-mean relative bias, chance hits (no clamping)", bias,
+                  f"|bias| < 4 SE ({4 * bias_se:.3f}); texel RMS error / predicted in 0.8..1.25; the same"
+                  " with emitter sampling against the stated error", ok,
+                  {"bias_se": bias_se, "rms_over_predicted": ratio, "bias_nee": bias_nee,
+                   "bias_nee_se": bias_nee_se, "rms_nee_over_stated": ratio_nee,
+                   "rms_chance_over_nee": float(np.sqrt(((est - exact) ** 2).mean())) / rms_nee, "clamp": "none"})
 
 
 def sun_1_degree(worker, work: Path) -> Result:
