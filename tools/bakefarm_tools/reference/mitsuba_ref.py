@@ -252,9 +252,9 @@ class MitsubaReference:
         emitter = si.emitter(scene)
         hit_emission = dr.select(emitter != None, emitter.eval(si), mi.Color3f(0))  # noqa: E711 (a Dr.Jit mask)
         pdf_e_hit = scene.pdf_emitter_direction(it, mi.DirectionSample3f(scene, si, it))
-        w_u = dr.sqr(pdf_u) / (dr.sqr(pdf_u) + dr.sqr(pdf_e_hit))
+        w_u = dr.square(pdf_u) / (dr.square(pdf_u) + dr.square(pdf_e_hit))
         ds, weight = scene.sample_emitter_direction(it, sampler.next_2d(), True)
-        w_e = dr.select(ds.delta | (ds.pdf <= 0), 0.0, dr.sqr(ds.pdf) / (dr.sqr(ds.pdf) + dr.sqr(pdf_u)))
+        w_e = dr.select(ds.delta | (ds.pdf <= 0), 0.0, dr.square(ds.pdf) / (dr.square(ds.pdf) + dr.square(pdf_u)))
         return 0.25 * w_e * weight + np.pi * (w_u - 1.0) * hit_emission
 
     def estimate(self, points, spp: int, seed: int = 0, batch_rays: int = 1 << 20) -> dict:
