@@ -16,6 +16,7 @@ from sqlalchemy.exc import IntegrityError
 
 from ..states import AttemptOutcome, JobState
 from .errors import FarmError, _Deferred
+from .sql import _exec
 
 __all__ = ["FarmConfig", "LeaseGrant", "FarmBase", "token_hash"]
 
@@ -115,6 +116,25 @@ class FarmBase:
             setattr(self._local, name, conn)
         setattr(self._local, name + "_used", now)
         return conn
+
+    def _autocommit(self, name: str, params: dict) -> int:
+        """One hot-path statement as its own transaction, straight on the thread's `fast` DBAPI
+        connection (PostgreSQL: one round trip instead of BEGIN, statement, COMMIT; SQLite: no
+        BEGIN IMMEDIATE and COMMIT calls).  Returns its rowcount."""
+        conn = self._connection(True)
+        raw = conn.connection.dbapi_connection
+        try:
+            if self._pg:
+                raw.autocommit = True  # a client-side switch: no round trip
+            try:
+                return _exec(conn, name, params)
+            finally:
+                if self._pg:
+                    raw.autocommit = False
+        except BaseException:
+            conn.invalidate()
+            setattr(self._local, "fast" if self._pg else "conn", None)
+            raise
 
     def _tx(self, fn, *args, retries: int = 5, fast: bool = False, **kw):
         """Run ``fn(conn, events, *args)`` in one transaction, emit its events after commit."""

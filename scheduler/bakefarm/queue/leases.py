@@ -99,6 +99,14 @@ class LeaseOps(FarmBase):
         """Extend a lease; returns (action, lease_expiry).  Conflict when the lease is lost."""
         now = self.clock()
         self._check_outage(now)
+        expiry = now + self.config.lease_seconds
+        # the common case -- the worker's own lease, held, not expired, its last_seen fresh -- is
+        # one statement; anything else (and every _touch_every seconds) the transaction below
+        # decides, with its answers and transitions
+        if now - self._seen.get(worker_id, 0.0) < self._touch_every and self._autocommit("beat", {
+                "e": expiry, "d": max(0, int(done)), "t": max(0, int(total)), "l": lease_id, "w": worker_id,
+                "now": now}) == 1:
+            return "continue", expiry
 
         def tx(conn, events):
             att, job = self._lease_row(conn, lease_id, worker_id)
@@ -110,7 +118,6 @@ class LeaseOps(FarmBase):
             if job.lease_expiry is not None and job.lease_expiry < now:
                 self._end_attempt(conn, events, job, Outcome.EXPIRED, "lease expired", now)
                 raise _Deferred(Conflict(f"lease {lease_id} expired", "lease_id"))
-            expiry = now + self.config.lease_seconds
             _exec(conn, "extend", {"e": expiry, "d": max(0, int(done)), "t": max(0, int(total)), "id": job.id})
             return "continue", expiry
 

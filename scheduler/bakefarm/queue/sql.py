@@ -60,6 +60,10 @@ _Q = {
     "touch": ("UPDATE workers SET last_seen = :now WHERE id = :w"),
     "lease_row": (f"SELECT a.worker_id AS att_worker_id, a.outcome AS att_outcome, {_JOB_COLS} FROM attempts a "
                   "JOIN jobs j ON j.id = a.job_id WHERE a.lease_id = :l"),
+    # a heartbeat of a held, unexpired lease as one statement in autocommit (leases.py)
+    "beat": ("UPDATE jobs SET lease_expiry = :e, progress_done = :d, progress_total = :t "
+             "WHERE id = (SELECT a.job_id FROM attempts a WHERE a.lease_id = :l AND a.worker_id = :w) "
+             "AND lease_id = :l AND state = :job_leased AND lease_expiry >= :now"),
     "extend": ("UPDATE jobs SET lease_expiry = :e, progress_done = :d, progress_total = :t WHERE id = :id"),
     "done": ("UPDATE jobs SET state = :job_done, result_sha256 = :sha, result_size = :size, seconds = :sec, "
              "lease_expiry = NULL, progress_done = :pd, progress_total = :pd WHERE id = :id"),
