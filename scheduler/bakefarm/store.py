@@ -33,6 +33,7 @@ import io
 import os
 import re
 import tempfile
+import threading
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import BinaryIO
@@ -288,7 +289,13 @@ class LocalStore(BlobStore):
             if dest.parent not in self._dirs:  # a mkdir per blob was a third of a small put
                 dest.parent.mkdir(parents=True, exist_ok=True)
                 self._dirs.add(dest.parent)
-            fd, tmp = tempfile.mkstemp(dir=self._tmp, prefix=sha[:16] + ".")
+            # one name per process and thread, created exclusively (mkstemp's random name was 43 %
+            # of a small put); a name a dead process of the same pid left: mkstemp after all
+            tmp = str(self._tmp / f"put-{os.getpid()}-{threading.get_ident()}")
+            try:
+                fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)  # as mkstemp
+            except FileExistsError:
+                fd, tmp = tempfile.mkstemp(dir=self._tmp, prefix=sha[:16] + ".")
             try:
                 with os.fdopen(fd, "wb") as f:
                     write(f)
