@@ -343,3 +343,17 @@ def wait_until(pred, timeout: float = 30.0, what: str = "condition"):
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out waiting for {what}")
         time.sleep(0.05)
+
+
+def json_lines(path: Path) -> list[dict]:
+    """The JSON objects among a log's lines (a worker's --log-format json), the rest skipped."""
+    import json
+
+    out = []
+    for line in path.read_text(errors="replace").splitlines() if path.exists() else []:
+        if line.startswith("{"):
+            try:
+                out.append(json.loads(line))
+            except ValueError:
+                pass
+    return out

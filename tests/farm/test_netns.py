@@ -12,7 +12,6 @@ what runs in them are removed even when the test fails.
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import subprocess
@@ -22,7 +21,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from farmkit import BAKEFARM, PG_BIN, SUBMIT_TOKEN, WORKER_TOKEN, submit_zone, wait_until
+from farmkit import BAKEFARM, PG_BIN, SUBMIT_TOKEN, WORKER_TOKEN, json_lines, submit_zone, wait_until
 from netnskit import Host, Network, unavailable
 from s3kit import CREDENTIALS, SeaweedS3
 from test_farm_e2e import assert_same_as_local, small_harbour
@@ -34,17 +33,6 @@ SAMPLES = 256
 
 def _worker_exe() -> Path:
     return Path(os.environ.get("BAKEFARM_WORKER", REPO / "build/baker-worker/bakefarm-worker"))
-
-
-def _json_lines(path: Path) -> list[dict]:
-    out = []
-    for line in path.read_text(errors="replace").splitlines() if path.exists() else []:
-        if line.startswith("{"):
-            try:
-                out.append(json.loads(line))
-            except ValueError:
-                pass
-    return out
 
 
 class PostgresOn:
@@ -150,7 +138,7 @@ def test_a_worker_cut_off_mid_job_its_job_reruns_elsewhere_byte_identical(net, t
                             "ON j.id = a.job_id WHERE a.outcome IS NULL AND j.level = 0 AND j.state = 'leased'")
             for row in rows:
                 if any(e.get("lease_id") == row[0] and e.get("msg") in ("scene loaded", "scene reused")
-                       for e in _json_lines(tmp_path / f"{ids[row[1]]}.log")):
+                       for e in json_lines(tmp_path / f"{ids[row[1]]}.log")):
                     return row
             return None
 
@@ -171,7 +159,7 @@ def test_a_worker_cut_off_mid_job_its_job_reruns_elsewhere_byte_identical(net, t
         # that what it does with a late result is seen (not only a bake stopped by the 409)
         def victim_baked():
             return any(e.get("msg") == "baked" and e.get("lease_id") == lease_id
-                       for e in _json_lines(tmp_path / f"{victim}.log"))
+                       for e in json_lines(tmp_path / f"{victim}.log"))
 
         wait_until(victim_baked, 120, f"{victim} to finish its bake while cut off")
         net.mend(workers[victim])
@@ -186,7 +174,7 @@ def test_a_worker_cut_off_mid_job_its_job_reruns_elsewhere_byte_identical(net, t
         # back on the network, the victim hears that its lease is gone: its late upload is refused
         # (409: lease_lost) or identical (already_recorded), or its bake is stopped before one
         def victim_heard():
-            for e in _json_lines(tmp_path / f"{victim}.log"):
+            for e in json_lines(tmp_path / f"{victim}.log"):
                 if e.get("lease_id") == lease_id and e.get("msg") in (
                         "uploaded", "upload: lease lost and a different result is recorded; dropped",
                         "upload dropped: the server no longer holds this lease for us; back to leasing",

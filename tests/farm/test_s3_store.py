@@ -14,7 +14,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from farmkit import BAKEFARM, WORKER_TOKEN, submit_zone, wait_bake, wait_until
+from farmkit import BAKEFARM, WORKER_TOKEN, json_lines, submit_zone, wait_bake, wait_until
 from s3kit import CREDENTIALS, SeaweedS3
 from test_farm_e2e import assert_same_as_local, small_harbour
 
@@ -61,19 +61,6 @@ def _workers(url: str, tmp: Path, n: int = 2) -> list[subprocess.Popen]:
              "--wait", "2", "--backoff-initial", "0.2", "--backoff-max", "1"],
             env={**os.environ, "BAKEFARM_WORKER_TOKEN": WORKER_TOKEN},
             stdout=open(tmp / f"w{i}.log", "ab"), stderr=subprocess.STDOUT))
-    return out
-
-
-def _json_lines(path: Path) -> list[dict]:
-    import json
-
-    out = []
-    for line in path.read_text(errors="replace").splitlines() if path.exists() else []:
-        if line.startswith("{"):
-            try:
-                out.append(json.loads(line))
-            except ValueError:
-                pass
     return out
 
 
@@ -148,7 +135,7 @@ def test_s3_server_stopped_mid_bake_507_then_the_bake_finishes(aws_env, harbour,
         try:
             # the workers lease jobs and fetch their inputs through the scheduler: 507, and they retry
             def answered_507():
-                return [e for i in range(2) for e in _json_lines(tmp_path / f"w{i}.log")
+                return [e for i in range(2) for e in json_lines(tmp_path / f"w{i}.log")
                         if e.get("status") == 507 and e.get("call") in ("blob", "upload")]
 
             wait_until(answered_507, 120, "a worker's call to be answered 507")
