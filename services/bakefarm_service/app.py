@@ -59,7 +59,9 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
         revision = migrate(engine)
         store = open_store(s.store_spec)
         loop = asyncio.get_running_loop()
-        notifier = Notifier(loop)
+        # SQLite takes one writer at a time: its calls run on the event loop (FarmState.run).
+        workers_n = 1 if engine.url.get_backend_name() == "sqlite" else 8
+        notifier = Notifier(loop, probes=workers_n)
         cfg = FarmConfig(lease_seconds=s.lease_seconds, heartbeat_interval_s=s.heartbeat_interval_s,
                          max_attempts=s.max_attempts, blocklist_after=s.blocklist_after,
                          artist_priority=s.artist_priority, commit_priority=s.commit_priority)
@@ -75,8 +77,6 @@ def create_app(settings: Settings | None = None, *, start_background: bool = Tru
         farm.on_event = on_event
         # the leases workers held while no scheduler ran are not their fault (docs/farm.md)
         farm.grace_leases("the scheduler started", sweep_period=s.expiry_check_s if start_background else None)
-        # SQLite takes one writer at a time: its calls run on the event loop (FarmState.run).
-        workers_n = 1 if engine.url.get_backend_name() == "sqlite" else 8
         st = FarmState(settings=s, farm=farm, store=store, metrics=m,
                        executor=ThreadPoolExecutor(workers_n, thread_name_prefix="bakefarm-db"),
                        notifier=notifier, revision=revision, inline=workers_n == 1)

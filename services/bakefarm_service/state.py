@@ -27,17 +27,31 @@ def iso(ts: float | None) -> str | None:
     return datetime.fromtimestamp(ts, UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
 
 
-class Notifier:
-    """Wakes long-polling lease requests when jobs become leasable (thread-safe ``notify``)."""
+#: how long "a lease found no job" stands without a new notification (seconds)
+EMPTY_RECHECK_S = 0.5
 
-    def __init__(self, loop: asyncio.AbstractEventLoop):
+
+class Notifier:
+    """Wakes long-polling lease requests when jobs become leasable (thread-safe ``notify``), and
+    keeps the woken from all asking the database at once: a lease that found no job marks the
+    queue empty until the next notification (or EMPTY_RECHECK_S), and waiting leases ask at most
+    ``probes`` at a time and not at all while the mark stands. Without it every notification
+    and every 2 s re-poll of each waiting worker was a query: at 1,000 workers most of the
+    database's transactions (docs/results.md, "Fleet")."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, probes: int = 1):
         self.loop = loop
         self._event = asyncio.Event()
+        self.generation = 0  # notifications so far
+        self._empty_generation = -1
+        self._empty_at = 0.0
+        self.probes = asyncio.Semaphore(probes)
 
     def current(self) -> asyncio.Event:
         return self._event
 
     def _fire(self) -> None:
+        self.generation += 1
         ev, self._event = self._event, asyncio.Event()
         ev.set()
 
@@ -46,6 +60,15 @@ class Notifier:
             self.loop.call_soon_threadsafe(self._fire)
         except RuntimeError:  # loop closed
             pass
+
+    def known_empty(self) -> bool:
+        """A lease asked since the last notification, less than EMPTY_RECHECK_S ago, found no job."""
+        return self._empty_generation == self.generation and self.loop.time() - self._empty_at < EMPTY_RECHECK_S
+
+    def found_empty(self, generation: int, asked_at: float) -> None:
+        """A lease asked at ``asked_at`` (loop time), after notification ``generation``, found no job."""
+        if generation == self.generation:  # else jobs may have come since it asked
+            self._empty_generation, self._empty_at = generation, asked_at
 
 
 @dataclass

@@ -87,7 +87,7 @@ async def _lease_or_wait(st, request: Request, worker_id: str, loop, start: floa
         ev = st.notifier.current()
         if waited and await request.is_disconnected():
             return Response(status_code=204)  # nobody to answer: lease nothing
-        grant = await st.run(st.farm.lease, worker_id)
+        grant = await (_lease_after_wait(st, worker_id) if waited else _lease(st, worker_id))
         if grant is not None and waited and await request.is_disconnected():
             await st.run(st.farm.release, worker_id, grant.lease_id, "the lease's client went away")
             return Response(status_code=204)
@@ -108,6 +108,26 @@ async def _lease_or_wait(st, request: Request, worker_id: str, loop, start: floa
         except TimeoutError:
             pass
         waited = True
+
+
+async def _lease(st, worker_id: str):
+    """A job for the worker, or None; None marks the queue empty (Notifier.found_empty)."""
+    n = st.notifier
+    generation, asked_at = n.generation, n.loop.time()
+    grant = await st.run(st.farm.lease, worker_id)
+    if grant is None:
+        n.found_empty(generation, asked_at)
+    return grant
+
+
+async def _lease_after_wait(st, worker_id: str):
+    """The lease of a woken long poll: None without asking while the queue is marked empty, and at
+    most as many asking at once as the database has threads (the rest see the mark they leave)."""
+    n = st.notifier
+    if n.known_empty():
+        return None
+    async with n.probes:
+        return None if n.known_empty() else await _lease(st, worker_id)
 
 
 async def _refuse_job(st, worker_id: str, lease_id: str, e: ValidationError) -> None:
