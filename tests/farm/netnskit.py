@@ -35,13 +35,14 @@ def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 
 
 def unavailable() -> str | None:
-    """Why network namespaces cannot be made here, or None."""
+    """Why this user may not make network namespaces (not root), or None. As root, a namespace
+    that cannot be made raises: make test runs as root, and there that is a broken machine."""
     if os.geteuid() != 0:
         return "network namespaces need root (CAP_NET_ADMIN): run the test as root"
     name = f"{PREFIX}{os.getpid()}-probe"
     r = _ip("netns", "add", name, check=False)
     if r.returncode != 0:
-        return f"ip netns add failed here: {r.stderr.strip()}"
+        raise RuntimeError(f"ip netns add failed as root: {r.stderr.strip()}")
     _ip("netns", "del", name, check=False)
     return None
 
