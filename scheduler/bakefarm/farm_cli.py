@@ -38,6 +38,16 @@ def _server(args) -> str:
     return (getattr(args, "server", None) or os.environ.get("BAKEFARM_SERVER") or DEFAULT_SERVER).rstrip("/")
 
 
+def token_and_source(args, envs: tuple[str, ...]) -> tuple[str, str] | None:
+    """(--token or the first of ``envs`` that is set, which of them), or None when none is."""
+    if getattr(args, "token", None):
+        return args.token, "--token"
+    for env in envs:
+        if os.environ.get(env):
+            return os.environ[env], env
+    return None
+
+
 def _token(args, env: str) -> str:
     from .cli_errors import UsageError
 

@@ -11,7 +11,6 @@ events (for scripts and tests)."""
 from __future__ import annotations
 
 import json
-import os
 import signal
 import sys
 import time
@@ -28,12 +27,11 @@ _SHOWN = ("job_id", "worker_id", "state", "outcome", "attempts", "failures", "se
 def stream_token(args) -> tuple[str, str]:
     """(token, where it came from)."""
     from .cli_errors import UsageError
+    from .farm_cli import token_and_source
 
-    if getattr(args, "token", None):
-        return args.token, "--token"
-    for env in TOKEN_ENVS:
-        if os.environ.get(env):
-            return os.environ[env], env
+    found = token_and_source(args, TOKEN_ENVS)
+    if found is not None:
+        return found
     raise UsageError("status --follow reads the event stream, which needs a read credential: pass --token or set "
                      + ", ".join(TOKEN_ENVS[:-1]) + " or " + TOKEN_ENVS[-1])
 

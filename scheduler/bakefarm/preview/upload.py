@@ -11,13 +11,12 @@ Token: ``--token``, else ``$BAKEFARM_ARTIST_TOKEN`` (a named artist token), else
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 
 from ..cli_errors import ApiError, CliError, UsageError
-from ..farm_cli import Uploaded, _check, _client, bake_request, upload_missing, zone_files
+from ..farm_cli import Uploaded, _check, _client, bake_request, token_and_source, upload_missing, zone_files
 from .changes import ZoneChanges
 
 __all__ = ["TOKEN_ENVS", "resolve_token", "farm_client", "refused_token", "upload_zones", "submit_bake", "cancel_bakes",
@@ -28,11 +27,9 @@ TOKEN_ENVS = ("BAKEFARM_ARTIST_TOKEN", "BAKEFARM_SUBMIT_TOKEN")
 
 def resolve_token(args) -> tuple[str, str]:
     """(token, where it came from: ``--token`` or the variable)."""
-    if getattr(args, "token", None):
-        return args.token, "--token"
-    for env in TOKEN_ENVS:
-        if os.environ.get(env):
-            return os.environ[env], env
+    found = token_and_source(args, TOKEN_ENVS)
+    if found is not None:
+        return found
     raise UsageError("preview: no token: pass --token or set BAKEFARM_ARTIST_TOKEN (your artist token; "
                      "BAKEFARM_SUBMIT_TOKEN, the farm's submit token, is used when it is not set)")
 
