@@ -2207,6 +2207,41 @@ components:
           description: 'adaptive: the first check'
           examples:
           - 2
+        error_batches:
+          type: integer
+          maximum: 64.0
+          minimum: 1.0
+          title: Error Batches
+          description: 'default 8: independently scrambled batches whose spread is the stated error (1:
+            sqrt(var / n))'
+          examples:
+          - 8
+        validity:
+          type: string
+          enum:
+          - paired
+          - two_sided
+          - w_only
+          title: Validity
+          description: 'default paired: the sample rule'
+        max_backface_fraction:
+          type: number
+          maximum: 1.0
+          minimum: 0.0
+          title: Max Backface Fraction
+          description: 'default 1 (off): a texel whose sample directions first meet a back face in more
+            than this share is inside'
+          examples:
+          - 1.0
+        min_valid_fraction:
+          type: number
+          maximum: 1.0
+          minimum: 0.0
+          title: Min Valid Fraction
+          description: 'default 0.05: adaptive: a texel confidently below this valid fraction is declared
+            invalid'
+          examples:
+          - 0.05
         area_average:
           type: boolean
           title: Area Average

@@ -216,6 +216,19 @@ class JobSettings(_Doc):
     estimator: Literal["path", "cache"] | None = _optional("default path")
     target_rel_error: float | None = _optional("default 0: no adaptive sampling", ge=0, le=1, examples=[0.05])
     min_samples: int | None = _optional("adaptive: the first check", ge=1, le=1 << 20, examples=[2])
+    error_batches: int | None = _optional(
+        "default 8: independently scrambled batches whose spread is the stated error (1: sqrt(var / n))",
+        ge=1, le=64, examples=[8],
+    )
+    validity: Literal["paired", "two_sided", "w_only"] | None = _optional("default paired: the sample rule")
+    max_backface_fraction: float | None = _optional(
+        "default 1 (off): a texel whose sample directions first meet a back face in more than this share is inside",
+        ge=0, le=1, examples=[1.0],
+    )
+    min_valid_fraction: float | None = _optional(
+        "default 0.05: adaptive: a texel confidently below this valid fraction is declared invalid",
+        ge=0, le=1, examples=[0.05],
+    )
     area_average: bool | None = _optional("default true", examples=[True])
     skip_emissive: bool | None = _optional("default false", examples=[False])
     sample_emitters: bool | None = _optional(
