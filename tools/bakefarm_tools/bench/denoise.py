@@ -1,10 +1,28 @@
-"""The slice denoiser (bakefarm_tools.denoise) measured: on the accuracy benchmark's sub-zone of an
-example zone (64 m, 7 levels), the relative RMS error per texel of raw and denoised bakes at 16 to
-256 samples against a 2048-sample reference of another seed, and the denoiser's bias: the relative
-bias of the summed luminance over free-space texels, and the per-texel bias estimated from the
-mean over ``SEEDS`` independent bakes (raw and denoised) against the reference, whose noise and
-the bakes' (over the seeds) are subtracted. An analytic case: a sunlit infinite plane (A = rho E
-sin(el) / 2 at every height), where any bias is the filter's.
+"""The slice denoisers measured: the joint bilateral filter (bakefarm_tools.denoise) and Open Image
+Denoise (bakefarm_tools.denoise_oidn) in its variants, on the accuracy benchmark's sub-zone of an
+example zone (64 m, 7 levels, 64^2..1^2 texels) at noon, a low sun (dawn, 8 degrees) and night, and
+on the Mitsuba agreement scenes (oldtown noon, delft dawn, harbour night, the Cornell box: the
+baker agrees with Mitsuba there, so what the denoiser moves from the baker's converged reference is
+what it adds), and on analytic planes.
+
+Per case and samples per texel, over ``SEEDS`` independent bakes, for the raw bake and each method,
+all on the luminance of the free-space texels of every level:
+
+- error: the relative RMS error per texel against a 2048-sample reference of another seed, its own
+  noise subtracted (as bench/accuracy.py);
+- sum: the relative bias of the summed luminance against the reference;
+- signed: the mean over texels of the signed relative difference (x - ref) / scale against the
+  reference, and its standard error over the seeds;
+- texel: the RMS per-texel relative bias of the mean over the seeds against the reference, the
+  seeds' and the reference's noise subtracted (the measure of the bilateral filter's first
+  section; the raw column is its floor);
+- added: the RMS per-texel relative bias the denoiser adds, from the paired difference
+  mean_s(D(x_s) - x_s) (its seed noise subtracted): the raw bake is unbiased, so this is the
+  denoiser's own bias, and it is far less noisy than against the reference.
+
+scale = max(ref, 0.05 mean ref). The analytic planes (an infinite plane of albedo 0.6, lit by a
+sun at 30 degrees, A = rho E sin(el) / 2, or by a constant sky of radiance L, A = pi L (1 + rho) / 2,
+at every height) give the bias of the mean against the exact value with its standard error.
 
     python -m bakefarm_tools.bench.denoise [--cases harbour-noon,...] [--quick]
 """
@@ -12,8 +30,10 @@ sin(el) / 2 at every height), where any bias is the filter's.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -22,86 +42,183 @@ from pathlib import Path
 import numpy as np
 
 from bakefarm.bake import find_worker
+from bakefarm.plan import JOB_SCHEMA
+from bakefarm.slices import read_exr
 from bakefarm.zones import load_lighting, load_zone
 
 from ..denoise import LUMA, denoise_level
+from ..denoise_oidn import OidnSettings, denoise_level_oidn
 from ..examples import create_examples
-from .accuracy import OVERHEAD, REF_SEED, REF_SPP, Reference, bake_subzone, subzone
+from ..reference.agreement import CORNELL
+from .accuracy import REF_SEED, REF_SPP, THREADS, Bake, Reference, subzone
 
 NAME = "denoise"
-CASES = (("harbour", "noon"), ("harbour", "night"))
+#: (zone, time of day): noon, low sun, night, and the agreement scenes; "cornell" is the Cornell box
+CASES = (("harbour", "noon"), ("delft", "dawn"), ("harbour", "night"), ("oldtown", "noon"), ("cornell", ""))
 SPP = (16, 64, 256)
 SEEDS = 4
+FEATURE_SPP = 64  # AO and height bakes that make the OIDN aux images
+METHODS = {
+    "bilateral": None,
+    "oidn ao aux": OidnSettings(),
+    "oidn geometry aux clean": OidnSettings(aux="geometry", clean_aux=True),
+    "oidn no aux": OidnSettings(aux="none"),
+    "oidn lightmap": OidnSettings(filter_type="RTLightmap"),
+    "oidn lightmap clamp 2 se": OidnSettings(filter_type="RTLightmap", clamp=2.0),
+    "oidn lightmap blend 2 %": OidnSettings(filter_type="RTLightmap", target=0.02),
+    "oidn lightmap all levels": OidnSettings(filter_type="RTLightmap", min_size=1),
+}
 
 
-def denoise_bake(bake) -> list[np.ndarray]:
+def bake_levels(worker, zb: dict, lighting: dict, product: str, samples: int, work: Path, tag: str, seed: int = 1):
+    """Every level of the zone block ``zb`` as one worker run (height: level 0 only, as the worker
+    bakes it); per level a dict of its channels."""
+    work.mkdir(parents=True, exist_ok=True)
+    jobs = []
+    for k in range(1 if product == "height" else len(zb["levels"])):
+        size = zb["resolution"] >> k
+        jobs.append(
+            {
+                "schema": JOB_SCHEMA,
+                "job_id": f"{tag}-L{k}",
+                "zone": zb,
+                "lighting": lighting,
+                "product": product,
+                "level": k,
+                "tile": {"x": 0, "y": 0, "width": size, "height": size},
+                "samples": int(samples),
+                "seed": int(seed),
+                "settings": {"max_bounces": 64, "include_direct": False, "ao_radius": 10.0},
+            }
+        )
+    jp = work / f"{tag}.jsonl"
+    jp.write_text("".join(json.dumps(j) + "\n" for j in jobs))
+    subprocess.run(
+        [str(worker), "bake", "--jobs", str(jp), "--out-dir", str(work / tag), "--threads", str(THREADS)],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     out = []
-    for lv in bake.levels:
-        se2 = (lv["var"] @ LUMA**2) / np.maximum(lv["n"], 1)
-        out.append(denoise_level(lv["value"], lv["valid"], se2) @ LUMA)
+    for j in jobs:
+        ch, _, _ = read_exr(work / tag / f"{j['job_id']}.exr")
+        lv = {k: v.astype(np.float64) for k, v in ch.items()}
+        if product == "irradiance":
+            lv["value"] = np.stack([lv["R"], lv["G"], lv["B"]], -1)
+            lv["var"] = np.stack([lv["var.R"], lv["var.G"], lv["var.B"]], -1)
+            lv["se"] = np.stack([lv["se.R"], lv["se.G"], lv["se.B"]], -1)
+        out.append(lv)
     return out
 
 
-def bias_stats(ref: Reference, means: list[np.ndarray], se2: list[np.ndarray]) -> dict:
-    """Relative bias of the sum and RMS per-texel relative bias of ``means`` (per level, luminance,
-    each the mean of independent bakes with squared standard errors ``se2``)."""
-    num = den = sq = cnt = 0.0
-    for k, m in enumerate(means):
-        mask = ref.mask[k]
-        d = (m - ref.lum[k])[mask]
-        num += float(d.sum())
-        den += float(ref.lum[k][mask].sum())
-        sq += float((((d**2) - se2[k][mask] - ref.se2[k][mask]) / ref.scale[k][mask] ** 2).sum())
-        cnt += int(mask.sum())
-    return {"sum": num / den if den else 0.0, "texel": math.sqrt(max(sq, 0.0) / max(cnt, 1))}
+def features(worker, zb: dict, lighting: dict, work: Path) -> list[dict]:
+    """Per level: ao (H, W), height (H, W), the level height and texel size."""
+    ao = bake_levels(worker, zb, lighting, "ao", FEATURE_SPP, work, "ao")
+    h0 = bake_levels(worker, zb, lighting, "height", FEATURE_SPP, work, "height")[0]["Y"]
+    hm = []
+    for k in range(len(ao)):  # level k's texel is 2^k level-0 texels a side: its highest geometry is their max
+        f = 1 << k
+        hm.append({"Y": h0.reshape(h0.shape[0] // f, f, h0.shape[1] // f, f).max(axis=(1, 3))})
+    b = zb["bounds"]
+    return [
+        {
+            "ao": a["Y"],
+            "height": h["Y"],
+            "level_height": float(zb["levels"][k]),
+            "texel_m": (b["x1"] - b["x0"]) / (zb["resolution"] >> k),
+        }
+        for k, (a, h) in enumerate(zip(ao, hm, strict=True))
+    ]
+
+
+def denoise_all(levels: list[dict], feats: list[dict]) -> dict[str, list[np.ndarray]]:
+    """Luminance per level of the raw bake and of each method."""
+    out = {"raw": [lv["value"] @ LUMA for lv in levels]}
+    for name, s in METHODS.items():
+        res = []
+        for lv, f in zip(levels, feats, strict=True):
+            if s is None:
+                se2 = lv["se"] ** 2 @ LUMA**2
+                res.append(denoise_level(lv["value"], lv["valid"], se2) @ LUMA)
+            else:
+                res.append(
+                    denoise_level_oidn(
+                        lv["value"], lv["valid"], lv["se"], f["ao"], f["height"], f["level_height"], f["texel_m"], s
+                    )
+                    @ LUMA
+                )
+        out[name] = res
+    return out
+
+
+def _flat(ref: Reference, lums: list[np.ndarray]) -> np.ndarray:
+    return np.concatenate([lum[ref.mask[k]] for k, lum in enumerate(lums)])
+
+
+def stats(ref: Reference, runs: list[dict[str, list[np.ndarray]]]) -> dict:
+    """The figures of the module doc per method, from the seeds' luminances ``runs``."""
+    lref, scale = _flat(ref, ref.lum), _flat(ref, ref.scale)
+    rse2 = _flat(ref, ref.se2)
+    s_n = len(runs)
+    raw = np.stack([_flat(ref, r["raw"]) for r in runs])
+    out = {}
+    for name in runs[0]:
+        x = np.stack([_flat(ref, r[name]) for r in runs])
+        m = x.mean(0)
+        se2 = x.var(0, ddof=1) / s_n
+        signed = ((x - lref) / scale).mean(1)
+        texel = np.mean(((m - lref) ** 2 - se2 - rse2) / scale**2)
+        d = x - raw
+        dm, dse2 = d.mean(0), d.var(0, ddof=1) / s_n
+        added = np.mean((dm**2 - dse2) / scale**2)
+        err = [math.sqrt(max(np.mean(((xi - lref) ** 2 - rse2) / scale**2), 0.0)) for xi in x]
+        out[name] = {
+            "error": float(np.mean(err)),
+            "sum": float((m - lref).sum() / lref.sum()),
+            "signed": float(signed.mean()),
+            "signed_se": float(signed.std(ddof=1) / math.sqrt(s_n)),
+            "texel": math.sqrt(max(float(texel), 0.0)),
+            "added": math.sqrt(max(float(added), 0.0)),
+            "added_signed": float((dm / scale).mean()),
+        }
+    return out
+
+
+def cornell_block() -> tuple[dict, dict]:
+    zb = {
+        "name": "cornell",
+        "bounds": {"x0": -1.0, "z0": -1.0, "x1": 1.0, "z1": 1.0},
+        "resolution": 64,
+        "levels": [0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75],
+        "geometry": [{"path": str(CORNELL)}],
+    }
+    return zb, {"sky": {"type": "constant", "radiance": [0, 0, 0]}, "point_lights": [], "spot_lights": []}
 
 
 def run_case(worker, zones: Path, zone_name: str, tod: str, work: Path, quick: bool) -> dict:
-    zone = load_zone(zones / zone_name)
-    lighting = load_lighting(zone, tod).to_job()
-    zb = subzone(zone)
+    if zone_name == "cornell":
+        zb, lighting = cornell_block()
+    else:
+        zone = load_zone(zones / zone_name)
+        lighting, zb = load_lighting(zone, tod).to_job(), subzone(zone)
     work = work / f"{zone_name}-{tod}"
-    OVERHEAD["seconds"] = 0.0
-    ref = Reference(bake_subzone(worker, zb, lighting, 512 if quick else REF_SPP, {}, work, "ref", seed=REF_SEED))
+    ref_levels = bake_levels(worker, zb, lighting, "irradiance", 512 if quick else REF_SPP, work, "ref", REF_SEED)
+    ref = Reference(Bake(ref_levels, 0.0, 0))
+    feats = features(worker, zb, lighting, work)
     rows = []
     for spp in SPP[:2] if quick else SPP:
-        raw_sum, den_sum, raw_sq, den_sq, err_raw, err_den = None, None, None, None, [], []
-        for s in range(SEEDS):
-            b = bake_subzone(worker, zb, lighting, spp, {}, work, f"s{spp}-{s}", seed=1 + s)
-            raw = [lv["value"] @ LUMA for lv in b.levels]
-            den = denoise_bake(b)
-            err_raw.append(ref.error_of(raw, range(len(raw))))
-            err_den.append(ref.error_of(den, range(len(den))))
-            if raw_sum is None:
-                raw_sum, den_sum = [r.copy() for r in raw], [d.copy() for d in den]
-                raw_sq, den_sq = [r**2 for r in raw], [d**2 for d in den]
-            else:
-                for k in range(len(raw)):
-                    raw_sum[k] += raw[k]
-                    den_sum[k] += den[k]
-                    raw_sq[k] += raw[k] ** 2
-                    den_sq[k] += den[k] ** 2
-
-        def mean_se(total, sq):
-            m = [t / SEEDS for t in total]
-            return m, [np.maximum(q / SEEDS - mm**2, 0) / (SEEDS - 1) for q, mm in zip(sq, m, strict=True)]
-
-        rm, rse = mean_se(raw_sum, raw_sq)
-        dm, dse = mean_se(den_sum, den_sq)
-        rows.append(
-            {
-                "spp": spp,
-                "error_raw": float(np.mean(err_raw)),
-                "error_denoised": float(np.mean(err_den)),
-                "bias_raw": bias_stats(ref, rm, rse),
-                "bias_denoised": bias_stats(ref, dm, dse),
-            }
-        )
-    return {"zone": zone_name, "tod": tod, "rows": rows}
+        runs = [
+            denoise_all(bake_levels(worker, zb, lighting, "irradiance", spp, work, f"s{spp}-{s}", 1 + s), feats)
+            for s in range(SEEDS)
+        ]
+        rows.append({"spp": spp, "stats": stats(ref, runs)})
+    return {"zone": zone_name, "tod": tod or "emissive", "rows": rows}
 
 
-def sunlit_plane(worker, work: Path, quick: bool) -> dict:
-    """A 40 km ground plane of albedo 0.6 under a 1000 W/m^2 sun at 30 degrees: A = 150 W/m^2."""
+def plane_scene(work: Path, sky: bool, resolution: int = 64, levels=(1.0, 3.0, 6.0)) -> tuple[dict, dict, float]:
+    """A 40 km plane of albedo 0.6: sunlit (1000 W/m^2 at 30 degrees, black sky, A = rho E sin(el) / 2)
+    or under a constant sky of radiance 10 W/m^2/sr (A = pi L (1 + rho) / 2): the zone block, the
+    lighting and the exact A of every texel."""
     work.mkdir(parents=True, exist_ok=True)
     (work / "plane.mtl").write_text("newmtl ground\nKd 0.6 0.6 0.6\n")
     obj = work / "plane.obj"
@@ -112,56 +229,80 @@ def sunlit_plane(worker, work: Path, quick: bool) -> dict:
     zb = {
         "name": "plane",
         "bounds": {"x0": -32, "z0": -32, "x1": 32, "z1": 32},
-        "resolution": 64,
-        "levels": [1.0, 3.0, 6.0],
+        "resolution": resolution,
+        "levels": [float(h) for h in levels],
         "geometry": [{"path": str(obj)}],
     }
     el = math.radians(30)
+    if sky:
+        lighting = {"sky": {"type": "constant", "radiance": [10.0] * 3}, "point_lights": [], "spot_lights": []}
+        return zb, lighting, math.pi * 10.0 * 1.6 / 2
     lighting = {
         "sun": {"direction": [0.0, math.sin(el), -math.cos(el)], "irradiance": [1000.0] * 3, "angular_radius": 0.0},
         "sky": {"type": "constant", "radiance": [0, 0, 0]},
         "point_lights": [],
         "spot_lights": [],
     }
-    OVERHEAD["seconds"] = 0.0
-    b = bake_subzone(worker, zb, lighting, 16 if quick else 64, {}, work, "plane")
-    expected = 0.6 * 1000 * math.sin(el) / 2
-    raw = np.concatenate([(lv["value"] @ LUMA).ravel() for lv in b.levels])
-    den = np.concatenate([d.ravel() for d in denoise_bake(b)])
-    return {
-        "expected": expected,
-        "raw": float(raw.mean()),
-        "denoised": float(den.mean()),
-        "raw_rms": float(np.sqrt(((raw / expected - 1) ** 2).mean())),
-        "denoised_rms": float(np.sqrt(((den / expected - 1) ** 2).mean())),
-    }
+    return zb, lighting, 0.6 * 1000 * math.sin(el) / 2
 
 
-def report(results: list[dict], plane: dict, minutes: float, load: tuple) -> str:
+def plane(worker, work: Path, sky: bool, quick: bool) -> dict:
+    """Every method on an analytic plane (plane_scene): the bias of the mean with its standard error
+    over the seeds, and the RMS per-texel relative difference from the exact value."""
+    zb, lighting, expected = plane_scene(work, sky)
+    tag = "sky" if sky else "sun"
+    feats = features(worker, zb, lighting, work / tag)
+    runs = [
+        denoise_all(
+            bake_levels(worker, zb, lighting, "irradiance", 16 if quick else 64, work / tag, f"p{s}", 1 + s), feats
+        )
+        for s in range(SEEDS)
+    ]
+    out = {"expected": expected, "name": "constant sky" if sky else "sun at 30 degrees"}
+    for name in runs[0]:
+        per_seed = np.array([np.concatenate([x.ravel() for x in r[name]]).mean() / expected - 1 for r in runs])
+        rms = np.mean(
+            [np.sqrt(np.mean((np.concatenate([x.ravel() for x in r[name]]) / expected - 1) ** 2)) for r in runs]
+        )
+        out[name] = {
+            "bias": float(per_seed.mean()),
+            "se": float(per_seed.std(ddof=1) / math.sqrt(SEEDS)),
+            "rms": float(rms),
+        }
+    return out
+
+
+def _pct(x, signed=False):
+    return f"{100 * x:+.2f} %" if signed else f"{100 * x:.2f} %"
+
+
+def report(results: list[dict], planes: list[dict], minutes: float, load: tuple) -> str:
+    names = ["raw", *METHODS]
     lines = [
         "## Denoiser",
         "",
         f"`python -m bakefarm_tools.bench.denoise` ({minutes:.1f} min, {os.cpu_count()} cores, load average "
-        f"{load[0]:.1f} / {load[1]:.1f}); the filter: bakefarm_tools.denoise (joint bilateral, range kernel "
-        f"from each texel's standard error, radius 2). Bias from the mean of {SEEDS} seeds against the reference.",
+        f"{load[0]:.1f} / {load[1]:.1f}); {SEEDS} seeds per row; figures over the free-space texels of all levels.",
         "",
-        "| case | spp | error raw | error denoised | bias of the sum raw / denoised | per-texel bias raw / denoised |",
-        "|---|---|---|---|---|---|",
+        "| case | spp | method | error | sum | signed +- se | texel | added | added signed |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         for row in r["rows"]:
-            br, bd = row["bias_raw"], row["bias_denoised"]
+            for n in names:
+                s = row["stats"][n]
+                lines.append(
+                    f"| {r['zone']} {r['tod']} | {row['spp']} | {n} | {_pct(s['error'])} | {_pct(s['sum'], True)} | "
+                    f"{_pct(s['signed'], True)} +- {_pct(s['signed_se'])} | {_pct(s['texel'])} | "
+                    f"{_pct(s['added'])} | {_pct(s['added_signed'], True)} |"
+                )
+    lines += ["", "| plane | method | bias of the mean +- se | texel rms |", "|---|---|---|---|"]
+    for p in planes:
+        for n in names:
             lines.append(
-                f"| {r['zone']} {r['tod']} | {row['spp']} | {100 * row['error_raw']:.1f} % | "
-                f"{100 * row['error_denoised']:.1f} % | {100 * br['sum']:+.2f} % / {100 * bd['sum']:+.2f} % | "
-                f"{100 * br['texel']:.1f} % / {100 * bd['texel']:.1f} % |"
+                f"| {p['name']} (A = {p['expected']:.2f}) | {n} | {100 * p[n]['bias']:+.3f} % +- "
+                f"{100 * p[n]['se']:.3f} % | {_pct(p[n]['rms'])} |"
             )
-    lines += [
-        "",
-        f"Sunlit plane (A = {plane['expected']:.1f}): raw mean {plane['raw']:.3f} (texel rms "
-        f"{100 * plane['raw_rms']:.2f} %), denoised {plane['denoised']:.3f} "
-        f"({100 * plane['denoised_rms']:.2f} %).",
-    ]
     return "\n".join(lines) + "\n"
 
 
@@ -169,9 +310,12 @@ def run(workdir: Path, cases=CASES, quick: bool = False) -> str:
     start, load0 = time.perf_counter(), os.getloadavg()[0]
     worker = find_worker()
     create_examples(workdir / "assets")
-    results = [run_case(worker, workdir / "assets" / "zones", z, t, workdir, quick) for z, t in cases]
-    plane = sunlit_plane(worker, workdir, quick)
-    return report(results, plane, (time.perf_counter() - start) / 60, (load0, os.getloadavg()[0]))
+    results = []
+    for z, t in cases:
+        results.append(run_case(worker, workdir / "assets" / "zones", z, t, workdir, quick))
+        print(report(results, [], (time.perf_counter() - start) / 60, (load0, os.getloadavg()[0])), file=sys.stderr)
+    planes = [plane(worker, workdir / "plane", sky, quick) for sky in (False, True)]
+    return report(results, planes, (time.perf_counter() - start) / 60, (load0, os.getloadavg()[0]))
 
 
 def main(argv=None) -> int:
@@ -180,10 +324,10 @@ def main(argv=None) -> int:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--cases", help="comma-separated zone-tod")
+    p.add_argument("--cases", help="comma-separated zone-tod (cornell for the Cornell box)")
     p.add_argument("--quick", action="store_true")
     args = p.parse_args(argv)
-    cases = CASES if not args.cases else tuple(tuple(c.split("-", 1)) for c in args.cases.split(","))
+    cases = CASES if not args.cases else tuple((tuple(c.split("-", 1)) + ("",))[:2] for c in args.cases.split(","))
     with tempfile.TemporaryDirectory(prefix="bakefarm-denoise-") as work:
         print(run(Path(work), cases, args.quick))
     return 0
