@@ -67,14 +67,20 @@ LUMA = np.array([0.2126, 0.7152, 0.0722])
 THREADS = 2
 ZONE_NAMES = ("harbour", "oldtown", "downtown", "delft")
 #: One case of each lighting first, then the other zones at noon.
-CASES = (("harbour", "noon"), ("delft", "dawn"), ("harbour", "night"), ("oldtown", "noon"),
-         ("downtown", "noon"), ("delft", "noon"))
-FREE = 0.999           # a texel is in free space when its valid fraction is at least this
-FLOOR = 0.05           # relative error denominators are at least FLOOR x the mean reference luminance
+CASES = (
+    ("harbour", "noon"),
+    ("delft", "dawn"),
+    ("harbour", "night"),
+    ("oldtown", "noon"),
+    ("downtown", "noon"),
+    ("delft", "noon"),
+)
+FREE = 0.999  # a texel is in free space when its valid fraction is at least this
+FLOOR = 0.05  # relative error denominators are at least FLOOR x the mean reference luminance
 CURVE_ROUNDS = (64, 192, 768, 3072, 12288)  # nested prefixes 64, 256, 1024, 4096, 16384
-BASE_REF = 32768       # samples every texel gets after the curve prefixes (the curve's reference)
-ROUND = 16384          # later rounds, only for texels above the target standard error
-BATCH = 1 << 20        # Mitsuba rays per call
+BASE_REF = 32768  # samples every texel gets after the curve prefixes (the curve's reference)
+ROUND = 16384  # later rounds, only for texels above the target standard error
+BATCH = 1 << 20  # Mitsuba rays per call
 SEED = 20261224
 
 
@@ -111,10 +117,16 @@ def texel_errors(value, ref, ref_se2, weights=None, floor: float = FLOOR) -> dic
     factor = math.sqrt(max(1.0 - noise / total, 0.0)) if total > 0 else 0.0
     e = np.sqrt(d2)
     raw_median, raw_p95 = weighted_quantile(e, 0.5, w), weighted_quantile(e, 0.95, w)
-    return {"median": raw_median * factor, "p95": raw_p95 * factor,
-            "rms": math.sqrt(max(total - noise, 0.0) / float(w.sum())),
-            "raw_median": raw_median, "raw_p95": raw_p95, "factor": factor,
-            "ref_se_median": weighted_quantile(np.sqrt(s2), 0.5, w), "texels": int(len(ref))}
+    return {
+        "median": raw_median * factor,
+        "p95": raw_p95 * factor,
+        "rms": math.sqrt(max(total - noise, 0.0) / float(w.sum())),
+        "raw_median": raw_median,
+        "raw_p95": raw_p95,
+        "factor": factor,
+        "ref_se_median": weighted_quantile(np.sqrt(s2), 0.5, w),
+        "texels": int(len(ref)),
+    }
 
 
 def samples_at_error(ns, errors, target: float) -> dict:
@@ -195,14 +207,34 @@ def cpu_children() -> float:
 def bake_zone(zone_dir: Path, tod: str, out: Path, worker: Path) -> dict:
     """The project's own command, timed."""
     exe = Path(sys.executable).with_name("bakefarm")
-    cmd = [str(exe) if exe.exists() else "bakefarm", "bake", str(zone_dir), "--tod", tod, "--out", str(out),
-           "--quality", "final", "--threads", str(THREADS), "--worker", str(worker), "--no-progress"]
+    cmd = [
+        str(exe) if exe.exists() else "bakefarm",
+        "bake",
+        str(zone_dir),
+        "--tod",
+        tod,
+        "--out",
+        str(out),
+        "--quality",
+        "final",
+        "--threads",
+        str(THREADS),
+        "--worker",
+        str(worker),
+        "--no-progress",
+    ]
     load0 = os.getloadavg()
     start, cpu0 = time.perf_counter(), cpu_children()
     subprocess.run(cmd, check=True, capture_output=True, text=True)
     wall, cpu = time.perf_counter() - start, cpu_children() - cpu0
-    return {"command": " ".join(cmd), "wall": wall, "cpu": cpu, "idle_wall": cpu / THREADS,
-            "load_before": load0, "load_after": os.getloadavg()}
+    return {
+        "command": " ".join(cmd),
+        "wall": wall,
+        "cpu": cpu,
+        "idle_wall": cpu / THREADS,
+        "load_before": load0,
+        "load_after": os.getloadavg(),
+    }
 
 
 def read_levels(out: Path, levels: int) -> list[dict]:
@@ -261,20 +293,26 @@ class MitsubaTexels:
     def round(self, sums: TexelSums, texels: np.ndarray, per_texel: int) -> None:
         idx_all = np.repeat(texels, per_texel)
         for b0 in range(0, len(idx_all), BATCH):
-            idx = idx_all[b0: b0 + BATCH]
+            idx = idx_all[b0 : b0 + BATCH]
             self.calls += 1
             rng = np.random.default_rng([SEED, self.calls])
             u = rng.random((len(idx), 2))
-            pts = np.column_stack([self.corner[idx, 0] + u[:, 0] * self.side[idx, 0], self.height[idx],
-                                   self.corner[idx, 1] + u[:, 1] * self.side[idx, 1]])
+            pts = np.column_stack(
+                [
+                    self.corner[idx, 0] + u[:, 0] * self.side[idx, 0],
+                    self.height[idx],
+                    self.corner[idx, 1] + u[:, 1] * self.side[idx, 1],
+                ]
+            )
             r = self.mi.estimate(pts, 1, seed=self.calls, batch_rays=BATCH)
             self.cpu += r["cpu"]
             self.samples += len(idx)
             sums.add(idx, r["mean"], r["n"] > 0)
 
 
-def mitsuba_reference(mt: MitsubaTexels, texels: int, ref_se: float, ref_max: int, cpu_budget: float,
-                      log=print) -> dict:
+def mitsuba_reference(
+    mt: MitsubaTexels, texels: int, ref_se: float, ref_max: int, cpu_budget: float, log=print
+) -> dict:
     """The reference rounds (module docstring, step 3)."""
     everyone = np.arange(texels)
     prefixes, curve = [], TexelSums(texels)
@@ -288,9 +326,11 @@ def mitsuba_reference(mt: MitsubaTexels, texels: int, ref_se: float, ref_max: in
         m = full.mean_lum()
         rel = np.sqrt(full.se2()) / np.maximum(m, FLOOR * m.mean())
         todo = np.flatnonzero((rel > ref_se) & (full.taken + ROUND <= ref_max))
-        log(f"   reference: {int(full.taken.min())}-{int(full.taken.max())} samples a texel, "
+        log(
+            f"   reference: {int(full.taken.min())}-{int(full.taken.max())} samples a texel, "
             f"rel se median {np.median(rel) * 100:.2f} % max {rel.max() * 100:.2f} %, "
-            f"{len(todo)} above {ref_se * 100:.2g} %, Mitsuba CPU {mt.cpu:.0f} s")
+            f"{len(todo)} above {ref_se * 100:.2g} %, Mitsuba CPU {mt.cpu:.0f} s"
+        )
         if not len(todo) or mt.cpu >= cpu_budget:
             break
         mt.round(rest, todo, ROUND)
@@ -309,14 +349,24 @@ def run_case(zones_dir: Path, zone_name: str, tod: str, work: Path, worker: Path
     exact = exact_tod(zone_dir, tod)
     out = work / f"{zone_name}-{tod}"
     if args.reuse:
-        out, bake = Path(args.reuse), {"command": f"(reused {args.reuse})", "wall": None, "cpu": None,
-                                       "idle_wall": None, "load_before": os.getloadavg(),
-                                       "load_after": os.getloadavg()}
+        out, bake = (
+            Path(args.reuse),
+            {
+                "command": f"(reused {args.reuse})",
+                "wall": None,
+                "cpu": None,
+                "idle_wall": None,
+                "load_before": os.getloadavg(),
+                "load_after": os.getloadavg(),
+            },
+        )
     else:
         shutil.rmtree(out, ignore_errors=True)
         bake = bake_zone(zone_dir, exact, out, worker)
-        log(f"   bake: wall {bake['wall']:.1f} s, CPU {bake['cpu']:.1f} s (idle wall {bake['idle_wall']:.1f} s), "
-            f"load {bake['load_before'][0]:.1f} -> {bake['load_after'][0]:.1f}")
+        log(
+            f"   bake: wall {bake['wall']:.1f} s, CPU {bake['cpu']:.1f} s (idle wall {bake['idle_wall']:.1f} s), "
+            f"load {bake['load_before'][0]:.1f} -> {bake['load_after'][0]:.1f}"
+        )
     jobs = [json.loads(line) for line in (out / "jobs" / "jobs.jsonl").read_text().splitlines() if line.strip()]
     job = next(j for j in jobs if j["product"] == "irradiance")
     zone = job["zone"]
@@ -328,8 +378,9 @@ def run_case(zones_dir: Path, zone_name: str, tod: str, work: Path, worker: Path
     ref = mitsuba_reference(mt, len(height), args.ref_se, args.ref_max, args.ref_cpu, log)
     w = texels["weight"]
     full = ref["full"]
-    baker = np.array([levels[k]["lum"][r, c]
-                      for k, r, c in zip(texels["level"], texels["row"], texels["col"], strict=True)])
+    baker = np.array(
+        [levels[k]["lum"][r, c] for k, r, c in zip(texels["level"], texels["row"], texels["col"], strict=True)]
+    )
     err = texel_errors(baker, full.mean_lum(), full.se2(), w)
     per_level = {}
     for k in sorted(set(texels["level"].tolist())):
@@ -348,16 +399,37 @@ def run_case(zones_dir: Path, zone_name: str, tod: str, work: Path, worker: Path
     for stat in ("median", "p95"):
         at = samples_at_error([c["n"] for c in curve], [c[stat] for c in curve], err[stat])
         mi_cpu = at["n"] * cpu_per_sample * zone_texels if at["n"] else None
-        speed[stat] = {**at, "mitsuba_cpu": mi_cpu,
-                       "speedup": (mi_cpu / bake["cpu"]) if (mi_cpu and bake["cpu"]) else None}
-    return {"zone": zone_name, "tod": tod, "lighting": exact, "bake": bake, "settings": job["settings"],
-            "samples": job["samples"], "error": err, "per_level": per_level,
-            "curve": curve, "speed": speed, "mitsuba": {"cpu": mt.cpu, "samples": mt.samples,
-                                                        "cpu_per_sample": cpu_per_sample,
-                                                        "minutes": (time.perf_counter() - t0) / 60},
-            "ref": {"samples_min": int(full.taken.min()), "samples_max": int(full.taken.max()),
-                    "rel_se_median": float(np.median(ref["rel_se"])), "rel_se_max": float(ref["rel_se"].max())},
-            "zone_texels": zone_texels, "texels": len(height)}
+        speed[stat] = {
+            **at,
+            "mitsuba_cpu": mi_cpu,
+            "speedup": (mi_cpu / bake["cpu"]) if (mi_cpu and bake["cpu"]) else None,
+        }
+    return {
+        "zone": zone_name,
+        "tod": tod,
+        "lighting": exact,
+        "bake": bake,
+        "settings": job["settings"],
+        "samples": job["samples"],
+        "error": err,
+        "per_level": per_level,
+        "curve": curve,
+        "speed": speed,
+        "mitsuba": {
+            "cpu": mt.cpu,
+            "samples": mt.samples,
+            "cpu_per_sample": cpu_per_sample,
+            "minutes": (time.perf_counter() - t0) / 60,
+        },
+        "ref": {
+            "samples_min": int(full.taken.min()),
+            "samples_max": int(full.taken.max()),
+            "rel_se_median": float(np.median(ref["rel_se"])),
+            "rel_se_max": float(ref["rel_se"].max()),
+        },
+        "zone_texels": zone_texels,
+        "texels": len(height),
+    }
 
 
 # --------------------------------------------------------------------------- report
@@ -374,30 +446,38 @@ def _x(x) -> str:
 def markdown(results: list[dict], commit: str, command: str) -> str:
     commits = sorted({r.get("commit", commit) for r in results})
     settings = results[0]["settings"] if results else "-"
-    out = [f"Command: `{command}` at commit {', '.join(commits)}; worker "
-           f"`{os.environ.get('BAKEFARM_WORKER', 'build')}`; final settings {settings}.",
-           "", "| zone | time | bake wall s | CPU s | CPU/2 s | load | texels | median | p95 | rms | "
-           "ref se (median) | Mitsuba n at median | speed-up at median | at p95 |",
-           "|---|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    out = [
+        f"Command: `{command}` at commit {', '.join(commits)}; worker "
+        f"`{os.environ.get('BAKEFARM_WORKER', 'build')}`; final settings {settings}.",
+        "",
+        "| zone | time | bake wall s | CPU s | CPU/2 s | load | texels | median | p95 | rms | "
+        "ref se (median) | Mitsuba n at median | speed-up at median | at p95 |",
+        "|---|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for r in results:
         b, e, s = r["bake"], r["error"], r["speed"]
         load = f"{b['load_before'][0]:.1f}-{b['load_after'][0]:.1f}"
         n = s["median"]["n"]
-        out.append(f"| {r['zone']} | {r['tod']} | {_f(b['wall'])} | {_f(b['cpu'])} | {_f(b['idle_wall'])} | {load} | "
-                   f"{r['texels']} | {_pct(e['median'])} | {_pct(e['p95'])} | {_pct(e['rms'])} | "
-                   f"{_pct(e['ref_se_median'])} | {'-' if n is None else f'{n:,.0f}'}"
-                   f"{' (extrap.)' if s['median']['extrapolated'] else ''} | {_x(s['median']['speedup'])} | "
-                   f"{_x(s['p95']['speedup'])} |")
+        out.append(
+            f"| {r['zone']} | {r['tod']} | {_f(b['wall'])} | {_f(b['cpu'])} | {_f(b['idle_wall'])} | {load} | "
+            f"{r['texels']} | {_pct(e['median'])} | {_pct(e['p95'])} | {_pct(e['rms'])} | "
+            f"{_pct(e['ref_se_median'])} | {'-' if n is None else f'{n:,.0f}'}"
+            f"{' (extrap.)' if s['median']['extrapolated'] else ''} | {_x(s['median']['speedup'])} | "
+            f"{_x(s['p95']['speedup'])} |"
+        )
     out += ["", "Mitsuba's own error (median / p95) with n samples a texel, against the rest of its reference:", ""]
     for r in results:
         pts = ", ".join(f"{c['n']}: {_pct(c['median'])} / {_pct(c['p95'])}" for c in r["curve"])
-        out.append(f"- {r['zone']} {r['tod']}: {pts}; slope {r['speed']['median']['slope']:.2f}; "
-                   f"{r['mitsuba']['cpu_per_sample'] * 1e6:.2f} CPU us a sample; reference "
-                   f"{r['ref']['samples_min']:,}-{r['ref']['samples_max']:,} samples a texel")
+        out.append(
+            f"- {r['zone']} {r['tod']}: {pts}; slope {r['speed']['median']['slope']:.2f}; "
+            f"{r['mitsuba']['cpu_per_sample'] * 1e6:.2f} CPU us a sample; reference "
+            f"{r['ref']['samples_min']:,}-{r['ref']['samples_max']:,} samples a texel"
+        )
     out += ["", "Per level (median / p95):", ""]
     for r in results:
-        pts = ", ".join(f"L{k} ({v['texels']}): {_pct(v['median'])} / {_pct(v['p95'])}"
-                        for k, v in r["per_level"].items())
+        pts = ", ".join(
+            f"L{k} ({v['texels']}): {_pct(v['median'])} / {_pct(v['p95'])}" for k, v in r["per_level"].items()
+        )
         out.append(f"- {r['zone']} {r['tod']}: {pts}")
     return "\n".join(out) + "\n"
 
@@ -409,8 +489,9 @@ def _f(x) -> str:
 def _commit() -> str:
     try:
         root = Path(__file__).resolve().parents[3]
-        return subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, check=True).stdout.strip()
+        return subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
@@ -427,15 +508,22 @@ def cases(zones: str | None, times: str | None) -> list[tuple[str, str]]:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m bakefarm_tools.bench.fullzone", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m bakefarm_tools.bench.fullzone",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--zones", help="comma-separated zones (harbour, oldtown, downtown, delft)")
     p.add_argument("--times", help="comma-separated times of day (noon, dawn, night)")
     p.add_argument("--ref-texels", type=int, default=600, help="texels checked per case (spread over the levels)")
     p.add_argument("--ref-se", type=float, default=0.003, help="target relative standard error of the reference")
     p.add_argument("--ref-max", type=int, default=1 << 18, help="most reference samples a texel")
-    p.add_argument("--ref-cpu", type=float, default=600.0, help="Mitsuba CPU seconds per case after which "
-                   "the reference stops adding rounds")
+    p.add_argument(
+        "--ref-cpu",
+        type=float,
+        default=600.0,
+        help="Mitsuba CPU seconds per case after which the reference stops adding rounds",
+    )
     p.add_argument("--out", type=Path, help="append each case's figures as a JSON line to this file")
     p.add_argument("--markdown", type=Path, help="write the tables to this file")
     p.add_argument("--reuse", help="an existing bake folder of the (single) case, not timed (debugging)")
@@ -453,15 +541,19 @@ def main(argv=None) -> int:
         create_examples(work / "assets")
         for zone, tod in cases(args.zones, args.times):
             commit = _commit()  # other work may land on main between cases: each case names its own
-            print(f"-- {zone} {tod} (load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}, "
-                  f"{time.strftime('%H:%M:%S', time.gmtime())} UTC, commit {commit})", flush=True)
-            r = run_case(work / "assets" / "zones", zone, tod, work, worker, args,
-                         log=lambda s: print(s, flush=True))
+            print(
+                f"-- {zone} {tod} (load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}, "
+                f"{time.strftime('%H:%M:%S', time.gmtime())} UTC, commit {commit})",
+                flush=True,
+            )
+            r = run_case(work / "assets" / "zones", zone, tod, work, worker, args, log=lambda s: print(s, flush=True))
             r["commit"] = commit
             results.append(r)
-            print(f"   median {_pct(r['error']['median'])}, p95 {_pct(r['error']['p95'])}, speed-up "
-                  f"{_x(r['speed']['median']['speedup'])} (median), {_x(r['speed']['p95']['speedup'])} (p95)",
-                  flush=True)
+            print(
+                f"   median {_pct(r['error']['median'])}, p95 {_pct(r['error']['p95'])}, speed-up "
+                f"{_x(r['speed']['median']['speedup'])} (median), {_x(r['speed']['p95']['speedup'])} (p95)",
+                flush=True,
+            )
             if args.out:
                 with args.out.open("a") as f:
                     f.write(json.dumps(r, default=_jsonable) + "\n")
