@@ -8,4 +8,6 @@ baker's own estimates at exact points (``bakefarm-worker points``).
 - :mod:`.points` the baker's A(p) at points, with standard errors; job documents for scenes.
 - :mod:`.compare` z-scores and bias between two sets of estimates.
 - :mod:`.stability` the stability cases (a number and a bound each) for tests and the report.
+- :mod:`.open_shell` an open-shell courtyard (proxy meshes with outward normals, not closed), its
+  reachable points, and the references it is compared with (physical and the baker's conventions).
 """

@@ -16,7 +16,11 @@ integrator, and pi times their mean radiance is the estimate. Conventions matche
   see them). ``include_direct`` jobs add E_sun/4 and I/d^2/4 per visible light by shadow rays.
 - Samples whose nearest surface along w or -w is a back face are invalid and left out, as in the
   baker. Mitsuba's ``diffuse`` BSDF and ``area`` emitters are one-sided, so a path reaching a back
-  face ends dark, as in the baker.
+  face ends dark, as in the baker. For open shells, ``validity`` picks the rule (``"two_sided"``,
+  the default above; ``"w_only"``: only w's nearest surface counts; ``"none"``: every sample
+  counts) and ``two_sided_bsdf`` wraps every diffuse BSDF in Mitsuba's ``twosided`` (a back face
+  reflects like its front): both off-default together are the physical irradiance at a reachable
+  point of an open-shell scene (:mod:`bakefarm_tools.reference.open_shell`).
 - ``max_depth = max_bounces + 1`` (Mitsuba counts segments); Russian roulette in both is unbiased.
 - Materials: mean albedo (clamped to 0.999) and emission per material, from
   :mod:`bakefarm_tools.reference.geometry`. The sun's angular radius is not modelled (a delta sun):
@@ -37,7 +41,11 @@ import numpy as np
 
 from .geometry import load_geometry
 
-__all__ = ["mitsuba_available", "MitsubaReference", "gradient_envmap"]
+__all__ = ["mitsuba_available", "MitsubaReference", "gradient_envmap", "VALIDITY_RULES"]
+
+# Which samples the reference leaves out: w or -w meets a back face first (the baker's paired and
+# two_sided rules), only w (the baker's w_only), none (the physical estimate at reachable points).
+VALIDITY_RULES = ("two_sided", "w_only", "none")
 
 _VARIANT = None
 
@@ -123,10 +131,21 @@ class MitsubaReference:
     """One job's scene in Mitsuba. ``job`` is a job document (docs/job-format.md) whose geometry
     paths are absolute; its ``settings.max_bounces`` and ``include_direct`` are honoured."""
 
-    def __init__(self, job: dict, workdir: Path | str | None = None, checker: float | None = None):
+    def __init__(self, job: dict, workdir: Path | str | None = None, checker: float | None = None,
+                 validity: str = "two_sided", two_sided_bsdf: bool = False, emitters_at_point: bool = True):
         """``checker``: give every material a checkerboard of 0.5x and 1.5x its albedo with
-        squares of this many metres (the same mean albedo), to measure what textures change."""
+        squares of this many metres (the same mean albedo), to measure what textures change.
+        ``validity``: which samples are left out (module docstring); ``two_sided_bsdf``: back faces
+        reflect (Mitsuba's ``twosided``) instead of ending the path dark. ``emitters_at_point``:
+        Mitsuba's emitter sampling at p, MIS-combined with the uniform ray (off: the ray's own hits
+        only). Where the rule drops directions that see an emitter (inside an open shell: the sky
+        through a roof opening), that sampling is biased: it counts every visible emitter
+        direction, while the uniform ray's term is the mean over the kept directions only."""
+        if validity not in VALIDITY_RULES:
+            raise ValueError(f"validity {validity!r}: expected one of {VALIDITY_RULES}")
         mi = _mi()
+        self.validity = validity
+        self.emitters_at_point = emitters_at_point
         self.mi = mi
         self.job = job
         settings = job.get("settings", {})
@@ -148,8 +167,10 @@ class MitsubaReference:
                 reflectance = {"type": "checkerboard",
                                "color0": _rgb(mi, [0.5 * c for c in g.albedo]),
                                "color1": _rgb(mi, [min(1.5 * c, 0.999) for c in g.albedo])}
-            shape = {"type": "ply", "filename": str(ply), "face_normals": True,
-                     "bsdf": {"type": "diffuse", "reflectance": reflectance}}
+            bsdf = {"type": "diffuse", "reflectance": reflectance}
+            if two_sided_bsdf:
+                bsdf = {"type": "twosided", "bsdf": bsdf}
+            shape = {"type": "ply", "filename": str(ply), "face_normals": True, "bsdf": bsdf}
             if max(g.emission) > 0 and not self.skip_emissive:
                 shape["emitter"] = {"type": "area", "radiance": _rgb(mi, g.emission)}
             scene[f"shape{i}"] = shape
@@ -241,7 +262,7 @@ class MitsubaReference:
         mi = self.mi
         import drjit as dr
 
-        if not self._emitters:  # only delta lights: nothing is seen directly
+        if not self._emitters or not self.emitters_at_point:  # the path's own hits count in full
             return mi.Color3f(0)
         pdf_u = 0.25 / np.pi
         it = dr.zeros(mi.Interaction3f, dr.width(ray.o))
@@ -279,7 +300,11 @@ class MitsubaReference:
             r = np.sqrt(np.maximum(0, 1 - z * z))
             phi = 2 * np.pi * u[:, 1]
             d = np.stack([r * np.cos(phi), z, r * np.sin(phi)], axis=1)
-            inside = self._back_face(o, d) | self._back_face(o, -d)
+            inside = np.zeros(len(o), dtype=bool)
+            if self.validity != "none":
+                inside = self._back_face(o, d)
+            if self.validity == "two_sided":
+                inside |= self._back_face(o, -d)
             ray = mi.Ray3f(mi.Point3f(*[o[:, k].astype(np.float32) for k in range(3)]),
                            mi.Vector3f(*[d[:, k].astype(np.float32) for k in range(3)]))
             sampler = mi.load_dict({"type": "independent", "sample_count": 1})

@@ -1,0 +1,95 @@
+"""The baker against Mitsuba on an open-shell courtyard (issue 13, item 3): rooms without roofs, a
+box missing its floor, a lone facade plane and a closed box on a ground plane, sun and sky
+(bakefarm_tools.reference.open_shell; full figures: python -m bakefarm_tools.bench.open_shell,
+docs/results.md "Open-shell agreement with Mitsuba (issue 13)").
+
+Every bound is in standard errors of the mean relative difference, from both renderers' per-point
+standard errors (the baker's from its error batches, Mitsuba's from its sample variance), except
+the physical one, which is a measured bias of the baker's conventions and is bounded by the figure
+measured plus a margin (it is not noise).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bakefarm_tools.bench.open_shell import measure, region_mask
+from bakefarm_tools.reference import open_shell as scene
+from bakefarm_tools.reference.mitsuba_ref import mitsuba_available
+
+SAMPLES = 1024  # a point, both renderers
+OUTSIDE = 700  # points outside the shells' footprints (all points over a footprint are kept)
+
+
+@pytest.fixture(scope="module")
+def result(worker, tmp_path_factory):
+    if not mitsuba_available():
+        pytest.fail("Mitsuba 3 (llvm_ad_rgb) is not usable: make setup installs it (pip mitsuba, libllvm19)")
+    pts = scene.grid_points()
+    outside = np.flatnonzero(region_mask(pts, "outside"))
+    keep = np.sort(
+        np.concatenate(
+            [
+                np.flatnonzero(~region_mask(pts, "outside")),
+                np.random.default_rng(3).choice(outside, OUTSIDE, replace=False),
+            ]
+        )
+    )
+    pts = pts[keep]
+    rules = (("paired", 1.0), ("w_only", 1.0))
+    refs = ("physical", "matched", "matched_w_only")
+    r = measure(worker, tmp_path_factory.mktemp("open-shell"), SAMPLES, SAMPLES, pts, rules, refs, log=lambda s: None)
+    r["points"] = pts
+    return r
+
+
+def _show(name, x):
+    print(
+        f"\n{name}: {x['points']} points, mean relative difference {100 * x['bias']:+.2f} % "
+        f"+- {100 * x['bias_se']:.2f} %, ratio of sums {100 * x['ratio_bias']:+.2f} %, rms z {x['rms_z']:.2f}"
+    )
+
+
+def test_the_paired_rule_keeps_the_reachable_points_and_drops_the_closed_insides(result):
+    """Unreachable points (inside the floorless box on the ground, inside the closed box) are all
+    declared invalid; the only reachable points declared invalid are inside the roofless room with a
+    floor (every direction meets a back face, up through the opening pairs with the floor's back)."""
+    pts, reach = result["points"], result["reachable"]
+    valid = result["bakes"][("paired", 1.0)]["valid"] > 0
+    assert not (valid & ~reach).any()
+    dropped = reach & ~valid
+    assert dropped.sum() > 0
+    assert (scene.shell_of(pts[dropped]) == "roofless").all()
+    assert (pts[dropped][:, 1] < scene.SHELLS["roofless"][4]).all()
+    # w_only keeps the floorless box's inside (its downward samples meet the ground's front face).
+    w_valid = result["bakes"][("w_only", 1.0)]["valid"] > 0
+    assert (w_valid & ~reach).any()
+
+
+@pytest.mark.parametrize("rule,reference", [("paired", "matched"), ("w_only", "matched_w_only")])
+def test_baker_agrees_with_mitsuba_under_the_same_conventions(result, rule, reference):
+    """One-sided surfaces (a path reaching a back face ends dark) and the same sample rule: no bias
+    within 3 standard errors, and per point within noise (rms z)."""
+    for region in ("all", "outside", "tube"):
+        x = result["table"][(rule, 1.0)][(reference, region)]
+        _show(f"{rule} vs {reference}, {region}", x)
+        assert x["points"] >= 100
+        assert abs(x["bias"]) < 3 * x["bias_se"] + 1e-4
+        assert x["rms_z"] < 1.25
+
+
+def test_default_rule_against_the_physical_reference(result):
+    """Mitsuba with two-sided surfaces and every direction counted: the physical A(p) at reachable
+    points. The default rule reads -1.6 % (+- 0.03) there on the full grid, above the issue's 1 %:
+    0.9 points of it because a path reaching an open shell's inside ends dark, 0.7 because
+    directions that meet a back face are left out (docs/results.md). This subset keeps every point
+    over a shell and a quarter of the others, so it reads more: -2.0 % (+- 0.06); w_only -0.4 %.
+    Bounded here so that it does not grow unseen."""
+    x = result["table"][("paired", 1.0)][("physical", "all")]
+    _show("paired vs physical", x)
+    assert x["points"] >= 800
+    assert -0.03 < x["bias"] < 0.0
+    w = result["table"][("w_only", 1.0)][("physical", "all")]
+    _show("w_only vs physical", w)
+    assert abs(w["bias"]) < 0.02
