@@ -1,10 +1,11 @@
 """Upload checks: a result must be a readable EXR of the job's tile size with its product's
 channels, and every texel's pixels must be what docs/job-format.md promises.
 
-The file is opened once: the header is checked, then every channel of every scanline is read
-(a truncated or overwritten file fails there: OpenEXR cannot decompress the missing chunks)
-and the values are checked per channel.  OIIO's Python binding has no in-memory reader, so
-the bytes go to one temporary file in /dev/shm (RAM) when it is writable.
+The header is checked, then every channel of every scanline is read (a truncated or
+overwritten file fails there: its chunks do not decompress) and the values are checked per
+channel.  The plain form workers write is read from memory (exr_memory.py); anything else goes
+to OpenImageIO, whose Python binding reads only files, through one temporary file in /dev/shm
+(RAM) when it is writable.
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 import OpenImageIO as oiio
+
+from .exr_memory import Unsupported, read_header
 
 __all__ = ["ResultInvalid", "EXPECTED_CHANNELS", "verify_result", "verify_result_file", "check_pixels"]
 
@@ -48,6 +51,23 @@ def verify_result(data: bytes, *, product: str, width: int, height: int, job_id:
     """Raise ResultInvalid unless ``data`` is the EXR a job of this product and tile size writes."""
     if data[:4] != _MAGIC:
         raise ResultInvalid("not an OpenEXR file (bad magic number)", check="format")
+    try:  # the plain form from memory; OpenImageIO decides everything else
+        header = read_header(data)
+    except Unsupported:
+        header = None
+    if header is not None:
+        _check_header("openexr", header, product=product, width=width, height=height, job_id=job_id)
+        try:
+            channels = header.pixels()
+        except Unsupported:
+            pass  # OpenImageIO says what is wrong with the chunks
+        else:
+            check_pixels(channels, product)
+            return
+    _verify_with_oiio(data, product=product, width=width, height=height, job_id=job_id)
+
+
+def _verify_with_oiio(data: bytes, *, product: str, width: int, height: int, job_id: str | None) -> None:
     # one name per thread, created exclusively (mkstemp's random names cost more than the write
     # of a small tile); a name left by a dead process of the same pid: mkstemp after all
     tmp = os.path.join(_TMP or tempfile.gettempdir(), f"bakefarm-verify-{os.getpid()}-{threading.get_ident()}.exr")
@@ -68,11 +88,10 @@ def verify_result(data: bytes, *, product: str, width: int, height: int, job_id:
 def _write_all(fd: int, data: bytes) -> None:
     view = memoryview(data)
     while view:
-        view = view[os.write(fd, view):]
+        view = view[os.write(fd, view) :]
 
 
-def verify_result_file(path: str | Path, *, product: str, width: int, height: int,
-                       job_id: str | None = None) -> None:
+def verify_result_file(path: str | Path, *, product: str, width: int, height: int, job_id: str | None = None) -> None:
     """:func:`verify_result` of a file: one open, header then every pixel of every channel."""
     with open(path, "rb") as f:
         if f.read(4) != _MAGIC:
@@ -116,8 +135,10 @@ def _check_header(fmt: str, spec, *, product: str, width: int, height: int, job_
     have = set(spec.channelnames)
     missing = [c for c in EXPECTED_CHANNELS[product] if c not in have]
     if missing:
-        raise ResultInvalid(f"channels {', '.join(missing)} missing for product {product} "
-                            f"(has {', '.join(sorted(have))})", check="channels")
+        raise ResultInvalid(
+            f"channels {', '.join(missing)} missing for product {product} (has {', '.join(sorted(have))})",
+            check="channels",
+        )
     got = spec.getattribute("bakefarm:job_id")
     # not isinstance first: a fuzzed header can hold an array here, whose != is elementwise
     if job_id is not None and got is not None and (not isinstance(got, str) or got != job_id):
@@ -140,14 +161,18 @@ def check_pixels(channels: dict[str, np.ndarray], product: str) -> None:
     valid = channels["valid"]
     bad = ~((valid >= 0.0) & (valid <= 1.0))  # NaN fails both
     if bad.any():
-        raise ResultInvalid(f"channel valid is {valid[bad][0]!r} at {_first_bad(bad)}: must lie in [0, 1] "
-                            f"({int(bad.sum())} texels)", check="valid")
+        raise ResultInvalid(
+            f"channel valid is {valid[bad][0]!r} at {_first_bad(bad)}: must lie in [0, 1] ({int(bad.sum())} texels)",
+            check="valid",
+        )
     if "n" in channels:
         n = channels["n"]
         bad = ~(np.isfinite(n) & (n >= 0.0))
         if bad.any():
-            raise ResultInvalid(f"channel n is {n[bad][0]!r} at {_first_bad(bad)}: must be a count >= 0 "
-                                f"({int(bad.sum())} texels)", check="n")
+            raise ResultInvalid(
+                f"channel n is {n[bad][0]!r} at {_first_bad(bad)}: must be a count >= 0 ({int(bad.sum())} texels)",
+                check="n",
+            )
     where = valid > 0.0
     names, lo, hi = VALUE_RANGE[product]
     for c in names:
@@ -155,11 +180,17 @@ def check_pixels(channels: dict[str, np.ndarray], product: str) -> None:
         bad = where & ~(np.isfinite(v) & (v >= lo) & (v <= hi))
         if bad.any():
             span = "finite" if lo == -np.inf else (f">= {lo:g}" if hi == np.inf else f"in [{lo:g}, {hi:g}]")
-            raise ResultInvalid(f"channel {c} is {v[bad][0]!r} at valid {_first_bad(bad)}: {product} must be "
-                                f"{span} ({int(bad.sum())} texels)", check="range")
+            raise ResultInvalid(
+                f"channel {c} is {v[bad][0]!r} at valid {_first_bad(bad)}: {product} must be "
+                f"{span} ({int(bad.sum())} texels)",
+                check="range",
+            )
     for c in (k for k in channels if k.startswith("var.")):
         v = channels[c]
         bad = where & ~(np.isfinite(v) & (v >= 0.0))
         if bad.any():
-            raise ResultInvalid(f"channel {c} is {v[bad][0]!r} at valid {_first_bad(bad)}: a variance must be "
-                                f"finite and >= 0 ({int(bad.sum())} texels)", check="variance")
+            raise ResultInvalid(
+                f"channel {c} is {v[bad][0]!r} at valid {_first_bad(bad)}: a variance must be "
+                f"finite and >= 0 ({int(bad.sum())} texels)",
+                check="variance",
+            )
