@@ -14,12 +14,14 @@ These are features of the geometry, smooth and (AO aside) nearly noise-free, so 
 a choice the benchmark measures. Invalid texels (inside geometry) are filled from their
 neighbours first so no black bleeds in, and come back unchanged: the slice fill does them.
 
-Then the blend by the stated error: a texel whose relative standard error is at or below
-``target`` keeps its baked value; above it, weight 1 - (target / error)^2 goes to OIDN's value,
+Then the blend by the stated error: a texel whose relative standard error (pooled over its 3x3
+neighbourhood, see pooled_relative_error2) is at or below ``target`` keeps its baked value; above
+it, weight 1 - (target / error)^2 goes to OIDN's value,
 so the texels the noise dominates take the denoised value and converged ones are untouched (the
-bias goes to 0 as the samples grow). Levels smaller than ``min_size`` texels a side (the tiny
-top of the mip chain, 1x1..8x8: too small for the network's receptive field, and already
-averaged over large texels) are returned as baked.
+bias goes to 0 as the samples grow). Before the blend, OIDN's output is scaled so the level's
+valid texels keep the baked (unbiased) sum: OIDN takes the energy of fireflies away with them. Levels smaller than
+``min_size`` texels a side (the top of the mip chain, 1x1..8x8, averaged over large texels) are
+returned as baked; with the padding OIDN runs on any size, and the benchmark measures both.
 
 OIDN on the CPU runs with a fixed number of threads (``THREADS``) and no thread affinity, so the
 same input gives the same bytes (tests/test_denoise_oidn.py).
@@ -49,14 +51,19 @@ NO_HIT = -9999.0  # the height map's "nothing below" is -10000
 
 @dataclass(frozen=True)
 class OidnSettings:
-    aux: str = "ao"  # "ao": albedo-like (ao, valid, clearance) and normal-like images; "geometry": grey albedo = valid
-    # fraction and the normal-like image (no AO, so no AO noise); "none": the colour alone
-    clean_aux: bool = False  # tell OIDN the aux images are noise-free (no prefiltering)
-    target: float = 0.0  # blend: relative stated error at or below which a texel keeps its value (0: no blend)
+    """What the denoiser does; the defaults are the variant the benchmark measured best (docs/results.md,
+    "Denoiser for slices"): RTLightmap, blended by the stated error at 2 %, levels from 16x16 up, each
+    level's sum kept."""
+
+    filter_type: str = "RTLightmap"  # OIDN's filter for HDR lightmaps (no aux images), or "RT"
+    aux: str = "ao"  # RT only: "ao": albedo-like (ao, valid, clearance) and normal-like images; "geometry":
+    # grey albedo = valid fraction and the normal-like image (no AO, so no AO noise); "none": the colour alone
+    clean_aux: bool = False  # RT: tell OIDN the aux images are noise-free (no prefiltering)
+    target: float = 0.02  # blend: relative stated error at or below which a texel keeps its value (0: no blend)
     min_size: int = 16  # levels smaller than this a side are not denoised
     clamp: float = 0.0  # > 0: the change of a texel is at most clamp x its stated standard error (luminance)
+    keep_sum: bool = True  # scale the level so its valid texels keep the baked sum (OIDN drops the energy of fireflies)
     quality: str = "high"
-    filter_type: str = "RT"  # or "RTLightmap" (no aux images)
 
 
 class _Oidn:
@@ -153,6 +160,21 @@ def relative_error(value: np.ndarray, se: np.ndarray) -> np.ndarray:
         return np.where(lum > 0, s / np.where(lum > 0, lum, 1.0), np.where(s > 0, np.inf, 0.0))
 
 
+def pooled_relative_error2(value: np.ndarray, se: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """The squared stated relative error, averaged over each texel's valid 3x3 neighbourhood
+    (capped at 1 first). One texel's stated error is itself an estimate from a few batches (on
+    the gradient-sky plane it ranged 1.1-5 % where the true error was 3.6 %); the blend on it
+    alone kept texels 4 stated errors from the truth as "converged". Pooling 9 texels makes it
+    about 3x steadier; where the light changes fast the neighbours' errors are alike anyway."""
+    rel2 = np.where(ok, np.minimum(relative_error(value, se) ** 2, 1.0), 0.0)
+    num = np.pad(rel2, 1, mode="edge")
+    cnt = np.pad(ok.astype(np.float64), 1, mode="edge")
+    hh, ww = ok.shape
+    tot = sum(num[dy : dy + hh, dx : dx + ww] for dy in range(3) for dx in range(3))
+    n = sum(cnt[dy : dy + hh, dx : dx + ww] for dy in range(3) for dx in range(3))
+    return np.where(n > 0, tot / np.maximum(n, 1), rel2)
+
+
 def denoise_level_oidn(
     value: np.ndarray,
     valid: np.ndarray,
@@ -193,10 +215,16 @@ def denoise_level_oidn(
         quality=settings.quality,
         filter_type=settings.filter_type,
     ).astype(np.float64)
+    if settings.keep_sum:
+        # the baked sum over the level is unbiased; a denoiser that removes fireflies lowers it
+        # (-8 % at night, 16 samples): one factor per level on OIDN's output puts it back without moving detail
+        # (before the blend, so texels the blend keeps stay as baked)
+        base, got = float((value[ok] @ LUMA).sum()), float((den[ok] @ LUMA).sum())
+        if base > 0 and got > 0:
+            den = den * (base / got)
     if settings.target > 0:
-        rel = relative_error(value, np.asarray(se, np.float64))
-        with np.errstate(divide="ignore"):
-            alpha = np.where(rel > settings.target, 1.0 - (settings.target / np.where(rel > 0, rel, 1.0)) ** 2, 0.0)
+        rel2 = pooled_relative_error2(value, np.asarray(se, np.float64), ok)
+        alpha = np.where(rel2 > settings.target**2, 1.0 - settings.target**2 / np.maximum(rel2, 1e-300), 0.0)
         den = value + alpha[..., None] * (den - value)
     if settings.clamp > 0:
         # limit the luminance change to clamp x se, scaling all three channels alike (hue kept)

@@ -58,15 +58,17 @@ CASES = (("harbour", "noon"), ("delft", "dawn"), ("harbour", "night"), ("oldtown
 SPP = (16, 64, 256)
 SEEDS = 4
 FEATURE_SPP = 64  # AO and height bakes that make the OIDN aux images
+RAW = {"target": 0.0, "keep_sum": False}  # OIDN's output alone: no blend, no level sum kept
 METHODS = {
     "bilateral": None,
-    "oidn ao aux": OidnSettings(),
-    "oidn geometry aux clean": OidnSettings(aux="geometry", clean_aux=True),
-    "oidn no aux": OidnSettings(aux="none"),
-    "oidn lightmap": OidnSettings(filter_type="RTLightmap"),
-    "oidn lightmap clamp 2 se": OidnSettings(filter_type="RTLightmap", clamp=2.0),
-    "oidn lightmap blend 2 %": OidnSettings(filter_type="RTLightmap", target=0.02),
-    "oidn lightmap all levels": OidnSettings(filter_type="RTLightmap", min_size=1),
+    "oidn ao aux": OidnSettings(filter_type="RT", **RAW),
+    "oidn geometry aux clean": OidnSettings(filter_type="RT", aux="geometry", clean_aux=True, **RAW),
+    "oidn no aux": OidnSettings(filter_type="RT", aux="none", **RAW),
+    "oidn lightmap": OidnSettings(**RAW),
+    "oidn lightmap all levels": OidnSettings(min_size=1, **RAW),
+    "oidn lightmap blend 2 %": OidnSettings(keep_sum=False),
+    "oidn lightmap blend 2 % sum kept (default)": OidnSettings(),
+    "oidn geometry aux clean blend 2 % sum kept": OidnSettings(filter_type="RT", aux="geometry", clean_aux=True),
 }
 
 
@@ -215,10 +217,21 @@ def run_case(worker, zones: Path, zone_name: str, tod: str, work: Path, quick: b
     return {"zone": zone_name, "tod": tod or "emissive", "rows": rows}
 
 
-def plane_scene(work: Path, sky: bool, resolution: int = 64, levels=(1.0, 3.0, 6.0)) -> tuple[dict, dict, float]:
-    """A 40 km plane of albedo 0.6: sunlit (1000 W/m^2 at 30 degrees, black sky, A = rho E sin(el) / 2)
-    or under a constant sky of radiance 10 W/m^2/sr (A = pi L (1 + rho) / 2): the zone block, the
-    lighting and the exact A of every texel."""
+#: the analytic planes: name -> what lights them
+PLANES = ("sun", "constant sky", "gradient sky")
+
+
+def plane_scene(work: Path, kind: str, resolution: int = 64, levels=(1.0, 3.0, 6.0)) -> tuple[dict, dict, float]:
+    """A 40 km plane of albedo rho = 0.6 at y = 0 and what lights it (``kind``, one of PLANES): the
+    zone block, the lighting and the exact A of every texel at every height.
+
+    - sun: 1000 W/m^2 at 30 degrees, black sky: A = rho E sin(el) / 2;
+    - constant sky of radiance L = 10: A = pi L (1 + rho) / 2;
+    - gradient sky, horizon h = 2 to zenith z = 30, linear in sin(elevation) mu: for uniform sphere
+      directions mu is uniform, so the sky half gives (h + z) / 4; the plane's radiance is rho E / pi
+      with E = 2 pi (h / 2 + (z - h) / 3); A = pi ((h + z) / 4 + rho (h + 2 (z - h) / 3) / 2).
+    The first two are exact under the baker's stratification (each sample sees one of two constant
+    radiances, stated error 0); the gradient sky has noise (11 % per texel at 16 samples)."""
     work.mkdir(parents=True, exist_ok=True)
     (work / "plane.mtl").write_text("newmtl ground\nKd 0.6 0.6 0.6\n")
     obj = work / "plane.obj"
@@ -233,24 +246,25 @@ def plane_scene(work: Path, sky: bool, resolution: int = 64, levels=(1.0, 3.0, 6
         "levels": [float(h) for h in levels],
         "geometry": [{"path": str(obj)}],
     }
+    rho, dark = 0.6, {"point_lights": [], "spot_lights": []}
+    if kind == "constant sky":
+        return zb, {"sky": {"type": "constant", "radiance": [10.0] * 3}, **dark}, math.pi * 10.0 * (1 + rho) / 2
+    if kind == "gradient sky":
+        h, z = 2.0, 30.0
+        sky = {"type": "gradient", "zenith": [z] * 3, "horizon": [h] * 3, "ground": [0.0] * 3}
+        return zb, {"sky": sky, **dark}, math.pi * ((h + z) / 4 + rho * (h + 2 * (z - h) / 3) / 2)
+    if kind != "sun":
+        raise ValueError(f"plane {kind!r}: one of {PLANES}")
     el = math.radians(30)
-    if sky:
-        lighting = {"sky": {"type": "constant", "radiance": [10.0] * 3}, "point_lights": [], "spot_lights": []}
-        return zb, lighting, math.pi * 10.0 * 1.6 / 2
-    lighting = {
-        "sun": {"direction": [0.0, math.sin(el), -math.cos(el)], "irradiance": [1000.0] * 3, "angular_radius": 0.0},
-        "sky": {"type": "constant", "radiance": [0, 0, 0]},
-        "point_lights": [],
-        "spot_lights": [],
-    }
-    return zb, lighting, 0.6 * 1000 * math.sin(el) / 2
+    sun = {"direction": [0.0, math.sin(el), -math.cos(el)], "irradiance": [1000.0] * 3, "angular_radius": 0.0}
+    return zb, {"sun": sun, "sky": {"type": "constant", "radiance": [0, 0, 0]}, **dark}, rho * 1000 * math.sin(el) / 2
 
 
-def plane(worker, work: Path, sky: bool, quick: bool) -> dict:
+def plane(worker, work: Path, kind: str, quick: bool) -> dict:
     """Every method on an analytic plane (plane_scene): the bias of the mean with its standard error
     over the seeds, and the RMS per-texel relative difference from the exact value."""
-    zb, lighting, expected = plane_scene(work, sky)
-    tag = "sky" if sky else "sun"
+    zb, lighting, expected = plane_scene(work, kind)
+    tag = kind.replace(" ", "-")
     feats = features(worker, zb, lighting, work / tag)
     runs = [
         denoise_all(
@@ -258,7 +272,7 @@ def plane(worker, work: Path, sky: bool, quick: bool) -> dict:
         )
         for s in range(SEEDS)
     ]
-    out = {"expected": expected, "name": "constant sky" if sky else "sun at 30 degrees"}
+    out = {"expected": expected, "name": kind}
     for name in runs[0]:
         per_seed = np.array([np.concatenate([x.ravel() for x in r[name]]).mean() / expected - 1 for r in runs])
         rms = np.mean(
@@ -314,7 +328,7 @@ def run(workdir: Path, cases=CASES, quick: bool = False) -> str:
     for z, t in cases:
         results.append(run_case(worker, workdir / "assets" / "zones", z, t, workdir, quick))
         print(report(results, [], (time.perf_counter() - start) / 60, (load0, os.getloadavg()[0])), file=sys.stderr)
-    planes = [plane(worker, workdir / "plane", sky, quick) for sky in (False, True)]
+    planes = [plane(worker, workdir / "plane", kind, quick) for kind in PLANES]
     return report(results, planes, (time.perf_counter() - start) / 60, (load0, os.getloadavg()[0]))
 
 
