@@ -95,6 +95,19 @@ def test_blend_keeps_texels_whose_stated_error_is_below_target():
     assert not np.array_equal(out[12:20, 2:20], value[12:20, 2:20])
 
 
+def test_keep_sum_keeps_the_baked_sum_of_a_level():
+    value, valid, se, _, _ = noisy_level()
+    value[30, 5] = 4000.0  # a firefly: OIDN removes it, and its energy with it
+    ok = valid >= 0.5
+    for keep in (True, False):
+        out = denoise_level_oidn(value, valid, se, settings=OidnSettings(target=0.0, keep_sum=keep))
+        ratio = float((out[ok] @ LUMA).sum() / (value[ok] @ LUMA).sum())
+        if keep:
+            assert abs(ratio - 1) < 1e-9
+        else:
+            assert ratio < 0.995, "without it the firefly's energy is gone"
+
+
 def test_levels_below_min_size_are_kept_and_tiny_ones_run():
     value, valid, se, _, _ = noisy_level(n=8)
     assert np.array_equal(denoise_level_oidn(value, valid, se, settings=OidnSettings(min_size=16)), value)

@@ -1,8 +1,10 @@
 """Open Image Denoise (pyoidn) for baked slices, as a post-process outside the bake (off by default).
 
-Each level slice is an HDR image (W/m^2). OIDN's ``RT`` filter (``hdr``) gets it with two
-auxiliary images made from what the bake already has, which stand in for what a renderer's
-albedo and normal buffers tell the network -- where edges are that the noise must not blur:
+Each level slice is an HDR image (W/m^2). By default it goes through OIDN's ``RTLightmap``
+filter (made for HDR lightmaps, no auxiliary images), which the benchmark measured with the least
+bias. The alternative, OIDN's ``RT`` filter (``hdr``), gets two auxiliary images made from what
+the bake already has, which stand in for what a renderer's albedo and normal buffers tell the
+network -- where edges are that the noise must not blur:
 
 - albedo-like (all in 0..1): R = ambient occlusion, G = valid (free-space) fraction, B = the
   clearance to the surfaces below, (h_k - height) / CLEARANCE_M clipped to 0..1, where height is
