@@ -37,6 +37,7 @@ from .changes import Planner, ProductKey, is_farm_commit
 from .config import TRAILER_INPUTS, TRAILER_REMOVED, TRAILER_SOURCE, VcsConfig
 from .lfs import for_repo as lfs_of
 from .repo import AssetRepo, PushRejected, RepoError, parse_trailers
+from .staging import Staging
 
 __all__ = ["ProductResult", "CheckinOutcome", "Checkin", "MANIFEST_SCHEMA", "git_blob_id", "manifest_bytes"]
 
@@ -71,6 +72,8 @@ class CheckinOutcome:
     seconds: float = 0.0
     error: str | None = None
     found_on_branch: bool = False  # ``commit`` is an earlier check-in of these results (pushed, unrecorded)
+    # seconds by part, over all attempts: fetch, build (checks and the commit), lfs (uploads), push
+    timings: dict[str, float] = field(default_factory=dict)
 
 
 def git_blob_id(data: bytes) -> str:
@@ -92,21 +95,7 @@ class Checkin:
         self.config = config
         self.before_push = before_push  # test hook: called (attempt, commit) just before each push
         self.sleep = sleep
-
-    # ------------------------------------------------------------------ ahead of the check-in
-    def stage(self, key: ProductKey, files: dict[str, bytes]) -> None:
-        """Write one ready product's files into the repository's object store now, as the commit
-        will store them (LFS pointers where ``.gitattributes`` at the head says so): compressing
-        them is most of a commit's cost, and libgit2 does not write an object it already has, so
-        the check-in of the product's source commit, once its last product is ready, only hashes
-        them.  Objects of a product that is then dropped stay unreferenced until ``git gc``."""
-        head = self.repo.head()
-        if head is None:
-            return
-        stored = lfs_of(self.repo).clean_files(head, key.folder(self.config.baked_dir), files)
-        with self.repo.lock:
-            for data in stored.values():
-                self.repo.repo.create_blob(data)
+        self.staging = Staging(repo, config)  # objects pushed ahead of the check-in (watcher._stage)
 
     # ------------------------------------------------------------------ one attempt
     def _changes(self, head: str, results: list[ProductResult], removals: list[str],
@@ -249,36 +238,55 @@ class Checkin:
         return newest
 
     # ------------------------------------------------------------------ the loop
-    def run(self, source_commit: str, results: list[ProductResult], removals: list[str] = ()) -> CheckinOutcome:
-        """Commit and push (with retries); see the module docstring."""
+    def run(self, source_commit: str, results: list[ProductResult], removals: list[str] = (), *,
+            keep: set[str] = frozenset()) -> CheckinOutcome:
+        """Commit and push (with retries); see the module docstring.  The staging refs this
+        process pushed (:mod:`.staging`), except ``keep`` (products still waiting), are deleted
+        by the push that moves the branch, or after a check-in that moves nothing."""
         c = self.config
         t0 = time.monotonic()
         out = CheckinOutcome(None, None)
+        spent = out.timings
+        for part in ("fetch", "build", "lfs", "push"):
+            spent[part] = 0.0
+        drop = self.staging.to_drop(set(keep))
         for attempt in range(1, c.push_attempts + 1):
             out.attempts = attempt
+            t = time.monotonic()
             head = self.repo.fetch()
+            spent["fetch"] += time.monotonic() - t
             out.head = head
             if head is None:
                 out.error = f"branch {c.branch} does not exist"
                 break
+            t = time.monotonic()
             changes = self._changes(head, list(results), list(removals), out)
             if not changes:
                 out.commit = self._landed(head, source_commit, results, removals, out)
                 out.found_on_branch = out.commit is not None
+                spent["build"] += time.monotonic() - t
+                self.staging.delete(drop)
                 break
             commit = self.repo.make_commit(head, changes, self.message(source_commit, out, results))
+            spent["build"] += time.monotonic() - t
             if self.before_push is not None:
                 self.before_push(attempt, commit)
+            t = time.monotonic()
             lfs_of(self.repo).upload_for(head, changes)  # the LFS objects are on the server before the branch moves
+            spent["lfs"] += time.monotonic() - t
+            t = time.monotonic()
             try:
-                self.repo.update_branch(commit, head)
+                deleted = self.repo.update_branch(commit, head, drop=drop)
             except PushRejected as e:
+                spent["push"] += time.monotonic() - t
                 out.rejections += 1
                 log.warning(f"check-in {commit[:12]} on {head[:12]} rejected ({e}); fetching and committing again "
                             f"(attempt {attempt}/{c.push_attempts})", extra={"event": "vcs_push_rejected"})
                 if attempt < c.push_attempts:
                     self.sleep(c.push_backoff_s * (2 ** (attempt - 1)))
                 continue
+            spent["push"] += time.monotonic() - t
+            self.staging.dropped(deleted)
             out.commit = commit
             break
         else:

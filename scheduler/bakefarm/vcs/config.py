@@ -113,6 +113,8 @@ class VcsConfig:
     baker_version: str | None = None  # default: the scheduler's version (see changes.baker_version)
     push_attempts: int = 5
     push_backoff_s: float = 0.5
+    # a ready product's objects go to the remote (a staging ref) while the rest of its commit bakes
+    push_ahead: bool = True
     group_wait_s: float = 600.0  # how long done products wait for the rest of their source commit
     previews: bool = True
     remote_name: str = "origin"
@@ -190,7 +192,7 @@ class VcsConfig:
             "branch": str, "poll_interval_s": float, "author_name": str, "author_email": str,
             "zones_dir": str, "baked_dir": str, "quality": str, "samples": int, "baker_version": str,
             "push_attempts": int, "group_wait_s": float, "github_secret": str, "gitea_secret": str,
-            "gitlab_token": str, "lfs_url": str,
+            "gitlab_token": str, "lfs_url": str, "push_ahead": boolean,
         }
         for name, fn in conv.items():
             v = env.get(f"BAKEFARM_VCS_{name.upper()}")
@@ -204,6 +206,16 @@ class VcsConfig:
             kw["webhook_repos"] = tuple(r.strip() for r in repos.split(",") if r.strip())
         kw.update({k: v for k, v in overrides.items() if v is not None})
         return cls.for_data_dir(data_dir, repo, **kw)
+
+
+def boolean(v: str) -> bool:
+    """An environment flag: 1/true/yes/on or 0/false/no/off (any case)."""
+    low = v.strip().lower()
+    if low in ("1", "true", "yes", "on"):
+        return True
+    if low in ("0", "false", "no", "off"):
+        return False
+    raise ValueError(v)
 
 
 def is_url(repo: str) -> bool:

@@ -95,6 +95,7 @@ class AssetRepo:
         self.config = config
         self.lock = threading.RLock()
         self.repo = self._open()
+        self.atomic_push = True  # the remote takes ``git push --atomic`` (cleared when it says it does not)
 
     # ------------------------------------------------------------------ opening
     def _open(self) -> pygit2.Repository:
@@ -329,16 +330,20 @@ class AssetRepo:
     def tree_id(self, sha: str) -> str:
         return str(self.commit(sha).tree_id)
 
-    def update_branch(self, new: str, expected: str) -> None:
-        """Move the branch from ``expected`` to ``new`` (a descendant of it), or PushRejected."""
+    def update_branch(self, new: str, expected: str, drop: tuple[str, ...] | list[str] = ()) -> list[str]:
+        """Move the branch from ``expected`` to ``new`` (a descendant of it), or PushRejected.
+
+        ``drop``: staging refs of the remote (:mod:`bakefarm.vcs.staging`) deleted by the same
+        atomic push (mirror mode), so they go exactly when the branch moves and stay for the
+        retry when it does not; returns those deleted."""
         if not self.is_ancestor(expected, new):
             raise RepoError(f"refusing to move {self.config.branch} to {new[:12]}: not a descendant of "
                             f"{expected[:12]} (history is never rewritten)")
         with self.lock:
             if self.config.is_url:
-                self._push(new, expected)
-            else:
-                self._cas(new, expected)
+                return self._push(new, expected, list(drop))
+            self._cas(new, expected)
+            return []
 
     def _git(self, args: list[str], url: str | None = None) -> subprocess.CompletedProcess:
         """Run the git CLI on this repository; ``url`` (its credentials) goes through the environment."""
@@ -372,17 +377,27 @@ class AssetRepo:
                 raise PushRejected(f"{self.config.branch} moved during the update: {text}")
             raise RepoError(f"update {name} of {self.config.display_repo}: {text}")
 
-    def _push(self, new: str, expected: str) -> None:
-        """Mirror mode: a push the remote applies only if the branch is still at ``expected``."""
+    def _push(self, new: str, expected: str, drop: list[str] = (), atomic: bool = True) -> list[str]:
+        """Mirror mode: a push the remote applies only if the branch is still at ``expected``;
+        returns the refs of ``drop`` deleted (in the same atomic push, or right after it)."""
         ref = self.config.branch_ref
         url = self.config.repo
-        r = self._git(["push", "--porcelain", "--no-verify", f"--force-with-lease={ref}:{expected}",
-                       url, f"{new}:{ref}"], url=url)
+        atomic = bool(drop) and atomic and self.atomic_push
+        deletions = [f":{d}" for d in drop] if atomic else []
+        args = ["push", "--porcelain", "--no-verify", *(["--atomic"] if atomic else []),
+                f"--force-with-lease={ref}:{expected}", url, f"{new}:{ref}", *deletions]
+        r = self._git(args, url=url)
+        if atomic and "support --atomic" in r.stderr:
+            self.atomic_push = False  # an old server: the branch alone, the staging refs after it
+            return self._push(new, expected, drop)
         status = _porcelain_status(r.stdout, ref)
         if status is None:
             text = redact((r.stderr or r.stdout).strip())
             raise RepoError(f"push to {self.config.display_repo}: {text or f'git push exited {r.returncode}'}")
         flag, summary = status
+        if flag == "!" and atomic and "atomic push failed" in summary:
+            # the branch was not the refused one: a staging ref's deletion was; the branch alone
+            return self._push(new, expected, drop, atomic=False)
         if flag == "!":
             # stale info (the branch moved before the push), non-fast-forward, fetch first, or the
             # remote refused under its lock ("cannot lock ref ... but expected ..."): fetch, re-commit
@@ -391,6 +406,44 @@ class AssetRepo:
             raise RepoError(redact(f"push to {self.config.repo}: {summary}: {r.stderr.strip()}"))
         # the push went through: the tracking ref follows without another fetch
         self.repo.references.create(self.config.tracking_ref(), new, force=True)
+        if drop and not atomic:
+            try:
+                self.set_remote_refs({d: None for d in drop})
+            except RepoError as e:  # only a leftover: the next start's first check-in deletes it
+                log.info(f"staging refs not deleted after the check-in: {e}", extra={"event": "vcs_staging_left"})
+                return []
+        return list(drop)
+
+    def set_remote_refs(self, refs: dict[str, str | None]) -> None:
+        """Mirror mode: set refs of the remote outside the watched branch (the farm's own staging
+        refs) to objects of the mirror, or delete them (None), with force: nothing but the farm
+        writes them.  Runs without :attr:`lock` (the git CLI reads objects libgit2 wrote
+        already), so reads of the mirror go on meanwhile; any ref refused is a RepoError."""
+        if not refs:
+            return
+        url = self.config.repo
+        assert all(not r.startswith("refs/heads/") for r in refs), refs  # never a branch
+        r = self._git(["push", "--porcelain", "--no-verify", "--force", url,
+                       *[f"{oid or ''}:{ref}" for ref, oid in sorted(refs.items())]], url=url)
+        for ref in refs:
+            status = _porcelain_status(r.stdout, ref)
+            if status is None or status[0] == "!":
+                text = redact((status[1] if status else "") + " " + r.stderr.strip()).strip()
+                text = text or f"git push exited {r.returncode}"
+                raise RepoError(f"push {ref} to {self.config.display_repo}: {text}")
+
+    def remote_refs(self, prefix: str) -> dict[str, str]:
+        """Mirror mode: the remote's refs under ``prefix`` (``refs/.../``) -> object id."""
+        url = self.config.repo
+        r = self._git(["ls-remote", url, f"{prefix}*"], url=url)
+        if r.returncode != 0:
+            raise RepoError(redact(f"ls-remote {self.config.display_repo}: {r.stderr.strip()}"))
+        out = {}
+        for line in r.stdout.splitlines():
+            oid, _, name = line.partition("\t")
+            if name.startswith(prefix):
+                out[name] = oid
+        return out
 
 
 def _porcelain_status(stdout: str, ref: str) -> tuple[str, str] | None:

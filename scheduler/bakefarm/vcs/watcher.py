@@ -62,7 +62,8 @@ class Watcher:
         self.repo = repo or AssetRepo(config)
         self.planner = Planner(self.repo, config)
         self.checkin = Checkin(self.repo, self.planner, config)
-        self._staged: dict[str, tuple[str, dict[str, bytes]]] = {}  # product -> (bake handle, files), _stage
+        # product -> (bake handle, files, its staging ref on the remote or None), _stage
+        self._staged: dict[str, tuple[str, dict[str, bytes], str | None]] = {}
         self.clock = clock
         self._lock = threading.RLock()
         self._fetch_now = threading.Event()
@@ -355,6 +356,7 @@ class Watcher:
     # ------------------------------------------------------------------ bakes -> results
     def _poll(self) -> None:
         products = self.state["products"]
+        ready: list[str] = []
         for k, e in list(products.items()):
             if e["state"] != P.BAKING:
                 continue
@@ -364,7 +366,7 @@ class Watcher:
             if st.state == BackendState.DONE:
                 e.update(state=_move(e["state"], P.READY), ready_at=self.clock(), timings=st.timings)
                 self._event("info", f"{k}: baked ({e['handle']})", "vcs_baked", product=k, bake_id=e["handle"])
-                self._stage(k, e)
+                ready.append(k)
             elif st.state == BackendState.LOST:
                 key = ProductKey.parse(k)
                 cur = self.planner.zone_products(e["source_commit"], key.zone).get(key)
@@ -380,6 +382,7 @@ class Watcher:
                 if g is not None and k in g["keys"]:
                     g["keys"].remove(k)
                 self._fail(ProductKey.parse(k), e["source_commit"], f"bake {st.state}: {st.message}", None)
+        self._stage(ready)
 
     def _checkins(self) -> list[dict]:
         done = []
@@ -406,26 +409,50 @@ class Watcher:
                 del self.state["groups"][sha]
         return done
 
-    def _stage(self, k: str, e: dict) -> None:
-        """A product just baked: its files fetched and written into the repository now
-        (:meth:`Checkin.stage`), while the other products of its commit still bake.  Only a head
-        start: whatever fails here, the check-in fetches and writes them itself."""
-        key = ProductKey.parse(k)
-        try:
-            with tempfile.TemporaryDirectory(prefix="bakefarm-vcs-", dir=self._scratch()) as td:
-                files = package_result(key, self.backend.fetch_result(e["handle"], Path(td) / "result"))
-            self.checkin.stage(key, files)
-        except Exception as ex:  # pragma: no cover - the check-in meets it again and reports it
-            log.info(f"{k}: not staged ahead of its check-in ({type(ex).__name__}: {ex})",
-                     extra={"event": "vcs_stage_skipped", "product": k})
+    def _stage(self, keys: list[str]) -> None:
+        """Products just baked: their files fetched and written into the repository now
+        (:class:`bakefarm.vcs.staging.Staging`), and, for those whose commit still has products
+        baking, pushed ahead to the remote in one push, so the check-in sends little more than
+        the commit.  Only a head start: whatever fails here, the check-in fetches, writes and
+        pushes them itself."""
+        products, staging = self.state["products"], self.checkin.staging
+        ahead: dict[str, Any] = {}
+        for k in keys:
+            e, key = products[k], ProductKey.parse(k)
+            t0 = time.monotonic()
+            try:
+                with tempfile.TemporaryDirectory(prefix="bakefarm-vcs-", dir=self._scratch()) as td:
+                    files = package_result(key, self.backend.fetch_result(e["handle"], Path(td) / "result"))
+                staged = staging.stage(key.folder(self.config.baked_dir), files)
+            except Exception as ex:  # pragma: no cover - the check-in meets it again and reports it
+                log.info(f"{k}: not staged ahead of its check-in ({type(ex).__name__}: {ex})",
+                         extra={"event": "vcs_stage_skipped", "product": k})
+                continue
+            self._staged[k] = (e["handle"], files, None)
+            e["staged_s"] = time.monotonic() - t0
+            g = self.state["groups"].get(e["source_commit"]) or {}
+            if staged is not None and any(products.get(j, {}).get("state") == P.BAKING for j in g.get("keys", ())):
+                ahead[k] = staged
+        if not ahead or not staging.pushes_ahead:
             return
-        self._staged[k] = (e["handle"], files)
+        t0 = time.monotonic()
+        try:
+            refs = staging.push_ahead({products[k]["handle"]: s for k, s in ahead.items()})
+        except Exception as ex:  # the check-in pushes them itself
+            log.info(f"{', '.join(ahead)}: not pushed ahead of the check-in ({type(ex).__name__}: {ex})",
+                     extra={"event": "vcs_stage_skipped"})
+            return
+        for k in ahead:
+            handle, files, _ = self._staged[k]
+            self._staged[k] = (handle, files, refs[handle])
+            products[k]["pushed_ahead_s"] = (time.monotonic() - t0) / len(ahead)
 
     def _checkin_group(self, sha: str, g: dict, ready: list[str]) -> dict | None:
         products = self.state["products"]
         results: list[ProductResult] = []
         t0 = self.clock()
         staged, self._staged = self._staged, {k: v for k, v in self._staged.items() if k in products and k not in ready}
+        waiting = {v[2] for v in self._staged.values() if v[2]}  # staging refs of products still in flight
         with tempfile.TemporaryDirectory(prefix="bakefarm-vcs-", dir=self._scratch()) as td:
             for k in ready:
                 e = products[k]
@@ -445,7 +472,7 @@ class Watcher:
                                              cached=e.get("cached", False)))
         t_fetched = self.clock()
         try:
-            out = self.checkin.run(sha, results, g.get("removals", []))
+            out = self.checkin.run(sha, results, g.get("removals", []), keep=waiting)
         except RepoError as ex:
             self._event("error", f"check-in of {sha[:12]} failed: {ex}; retrying later", "vcs_checkin_error",
                         commit=sha)
@@ -463,11 +490,13 @@ class Watcher:
                "products": [str(k) for k in out.committed], "stale": [str(k) for k in out.stale],
                "unchanged": [str(k) for k in out.unchanged], "removed": out.removed,
                "attempts": out.attempts, "rejections": out.rejections, "at": self.clock(),
-               "checkin_seconds": out.seconds, "package_seconds": t_fetched - t0,
+               "checkin_seconds": out.seconds, "package_seconds": t_fetched - t0, "checkin_parts": out.timings,
                "detected_at": g.get("detected_at"), "fetched_at": g.get("fetched_at"),
                "plan_seconds": g.get("plan_seconds"), "found_on_branch": out.found_on_branch,
                "bakes": {k: {"handle": products[k].get("handle"), "cached": products[k].get("cached", False),
                              "submitted_at": products[k].get("submitted_at"), "ready_at": products[k].get("ready_at"),
+                             "staged_s": products[k].get("staged_s"),
+                             "pushed_ahead_s": products[k].get("pushed_ahead_s"),
                              "timings": products[k].get("timings", {})} for k in ready if k in products}}
         self.state["checkins"] = (self.state["checkins"] + [rec])[-_KEEP:]
         if out.commit and out.found_on_branch:
