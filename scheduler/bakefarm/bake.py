@@ -306,7 +306,7 @@ def manifest_fields(zone, lighting: Lighting | None, products: Sequence[str], qu
             "ao_radius": zone.bake.ao_radius,
             "min_valid_fraction": min_valid_fraction,
             # the estimator of the quality (bakefarm.estimators), irradiance only
-            **quality_settings(quality, lit.to_job() if lit is not None else None),
+            **quality_settings(quality, lit.to_job() if lit is not None else None, None, zone),
         },
         "baker_version": baker_version,
         "scheduler_version": __version__,

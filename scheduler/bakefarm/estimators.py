@@ -24,15 +24,40 @@ many small triangles are seen, as on Delft's terrain), so it stays an option
 
 from __future__ import annotations
 
-__all__ = ["FINAL_TARGET", "FINAL_MIN_SAMPLES", "quality_settings"]
+__all__ = ["FINAL_TARGET", "FINAL_MIN_SAMPLES", "FINAL_LEVEL_FACTOR", "FINAL_SAMPLES", "level_target",
+           "quality_settings"]
 
-FINAL_TARGET = 0.01
-FINAL_MIN_SAMPLES = 64
+FINAL_TARGET = 0.01       # level 0's target relative standard error
+FINAL_MIN_SAMPLES = 64    # the first check
+FINAL_LEVEL_FACTOR = 1.0  # level k's target = FINAL_TARGET * FINAL_LEVEL_FACTOR ** k
+FINAL_SAMPLES = 256       # the most samples a texel takes: a zone's default [quality.final] samples
 
 
-def quality_settings(quality: str, lighting: dict | None) -> dict:
-    """Extra job ``settings`` for a quality and a lighting block (the job's physical form);
-    ``lighting`` is None for products that have none (ao, height): those bake as before."""
+def level_target(target: float, factor: float, level: int) -> float:
+    """The adaptive target of ``level`` when level 0's is ``target`` (six significant digits, so
+    that job documents stay short and the same on every machine)."""
+    return float(f"{target * factor**level:.6g}")
+
+
+def quality_settings(quality: str, lighting: dict | None, level: int | None = 0, zone=None) -> dict:
+    """Extra job ``settings`` for a quality, a lighting block (the job's physical form) and a level;
+    ``lighting`` is None for products that have none (ao, height): those bake as before. A zone's
+    ``[quality.final]`` target_rel_error (level 0's, the levels above by the default rule; or one
+    per level) and min_samples override the defaults (``zone.final``: bakefarm.zones.FinalSettings).
+    ``level`` None (the manifest): level 0's settings and, given the zone, ``level_targets``."""
     if quality != "final" or lighting is None:
         return {}
-    return {"target_rel_error": FINAL_TARGET, "min_samples": FINAL_MIN_SAMPLES}
+    if level is None:
+        out = quality_settings(quality, lighting, 0, zone)
+        if zone is not None:
+            out["level_targets"] = [quality_settings(quality, lighting, k, zone)["target_rel_error"]
+                                    for k in range(zone.num_levels)]
+        return out
+    own = getattr(zone, "final", None)
+    if own is not None and own.level_targets:
+        target = own.level_targets[level]
+    else:
+        base = own.target_rel_error if own is not None and own.target_rel_error else FINAL_TARGET
+        target = level_target(base, FINAL_LEVEL_FACTOR, level)
+    min_samples = own.min_samples if own is not None and own.min_samples else FINAL_MIN_SAMPLES
+    return {"target_rel_error": target, "min_samples": min_samples}

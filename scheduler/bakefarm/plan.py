@@ -134,7 +134,8 @@ def plan_jobs(
                     "samples": n,
                     "seed": zone.bake.seed,
                     "settings": {**zone.bake.to_job(),
-                                 **(quality_settings(quality, lighting_block) if product == "irradiance" else {})},
+                                 **(quality_settings(quality, lighting_block, level, zone)
+                                    if product == "irradiance" else {})},
                 })
                 jobs.append(job)
     if out_dir is not None:

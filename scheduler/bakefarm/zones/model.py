@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..estimators import FINAL_SAMPLES
 from .fields import _display
 from .hashing import content_hash
 
@@ -57,6 +58,16 @@ class BakeSettings:
 
 
 @dataclass(frozen=True)
+class FinalSettings:
+    """A zone's own adaptive settings for the final quality ([quality.final]); None: the default
+    of bakefarm.estimators."""
+
+    target_rel_error: float | None = None          # level 0's target; the levels above by the default rule
+    level_targets: tuple[float, ...] | None = None  # or one target a level
+    min_samples: int | None = None                 # the first check
+
+
+@dataclass(frozen=True)
 class GeometryFile:
     """One geometry file of a zone.
 
@@ -81,7 +92,8 @@ class Zone:
     geometry: tuple[GeometryFile, ...]
     datum: Datum | None = None
     bake: BakeSettings = field(default_factory=BakeSettings)
-    quality: tuple[tuple[str, int], ...] = (("preview", 16), ("final", 256))
+    quality: tuple[tuple[str, int], ...] = (("preview", 16), ("final", FINAL_SAMPLES))
+    final: FinalSettings = field(default_factory=FinalSettings)
     display_base: Path | None = None  # folder that error/display paths are relative to
     sha256: str = ""  # sha256 of zone.toml
     levels_auto: bool = False  # levels = "auto": heights picked from the geometry (bakefarm.placement)

@@ -24,12 +24,12 @@ from .limits import (
     MAX_EXTENT,
     MAX_JOBS_PER_BAKE,
     MAX_RESOLUTION,
-    MAX_SAMPLES,
     MIN_RESOLUTION,
     MIN_TILE_SIZE,
     QUALITIES,
 )
 from .model import BakeSettings, Bounds, Datum, Zone
+from .quality import check_final_levels, parse_quality
 
 # --------------------------------------------------------------------------- zone
 
@@ -136,17 +136,7 @@ def load_zone(zone_dir: Path | str, *, max_jobs: int = MAX_JOBS_PER_BAKE) -> Zon
                                         "than it bakes")
         bk.finish()
 
-    quality = dict(Zone.__dataclass_fields__["quality"].default)
-    q = t.sub("quality", required=False)
-    if q is not None:
-        q.expect(*QUALITIES)
-        for qname in QUALITIES:
-            sub = q.sub(qname, required=False)
-            if sub is not None:
-                sub.expect("samples")
-                quality[qname] = sub.integer("samples", quality[qname], lo=1, hi=MAX_SAMPLES)
-                sub.finish()
-        q.finish()
+    quality, final = parse_quality(t)
 
     geometry = _zone_geometry(t, root, shown, base)
     t.finish()
@@ -175,6 +165,7 @@ def load_zone(zone_dir: Path | str, *, max_jobs: int = MAX_JOBS_PER_BAKE) -> Zon
                                     f"levels must increase and lie within +-{_fmt(MAX_EXTENT)} m "
                                     "(are the geometry's heights in metres?)")
 
+    check_final_levels(t, final, len(levels))
     jobs = jobs_per_product(resolution, len(levels), bake.tile_size)
     if jobs > max_jobs:
         fits = next(t for t in (1 << k for k in range(3, 15)) if jobs_per_product(resolution, len(levels), t)
@@ -194,6 +185,7 @@ def load_zone(zone_dir: Path | str, *, max_jobs: int = MAX_JOBS_PER_BAKE) -> Zon
         datum=datum,
         bake=bake,
         quality=tuple((k, quality[k]) for k in QUALITIES),
+        final=final,
         display_base=base,
         sha256=sha256_file(toml_path),
         levels_auto=levels_auto,
