@@ -165,8 +165,10 @@ def cmd_serve(args) -> int:
     host = f"[{args.host}]" if ":" in args.host else args.host
     url = f"http://{host}:{port}"
     app = create_app(settings)
+    from .coalesce import CoalescingHttpToolsProtocol  # an answer's head and body in one send
+
     config = uvicorn.Config(app, log_level="warning", access_log=False, timeout_graceful_shutdown=3,
-                            lifespan="on")
+                            lifespan="on", http=CoalescingHttpToolsProtocol)
     server = uvicorn.Server(config)
 
     if args.ready_file is not None:

@@ -119,8 +119,11 @@ class ThreadServer:
         self.sock.bind(("127.0.0.1", 0))
         self.url = f"http://127.0.0.1:{self.sock.getsockname()[1]}"
         served = self.app if wrap is None else wrap(self.app)
+        from bakefarm_service.coalesce import CoalescingHttpToolsProtocol  # as bakefarm serve
+
         self.server = uvicorn.Server(uvicorn.Config(served, log_level="warning", access_log=False,
-                                                    timeout_graceful_shutdown=1, lifespan="on"))
+                                                    timeout_graceful_shutdown=1, lifespan="on",
+                                                    http=CoalescingHttpToolsProtocol))
         self.thread = threading.Thread(target=self.server.run, kwargs={"sockets": [self.sock]}, daemon=True)
         self.thread.start()
         deadline = time.monotonic() + 60
