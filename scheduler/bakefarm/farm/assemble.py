@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 from ..states import ACTIVE_BAKE_STATES, BakeState
 from ..store import BlobStore
 from .submit import materialise, plan_bake
+from .tiling import planned_tile_size
 
 if TYPE_CHECKING:
     from ..queue.machine import Farm
@@ -193,7 +194,7 @@ def assemble_bake(bake: dict, job_rows: Sequence[dict], store: BlobStore, zones_
     else:
         zone_dir = materialise(store, zones_root, bake["zone"], json.loads(bake["inputs"]))
         zone, lighting, jobs = plan_bake(zone_dir, bake["tod"], bake["product"], bake["quality"], bake["samples"],
-                                         max_jobs=None)
+                                         max_jobs=None, tile_size=planned_tile_size(job_rows))
     by_name = {r["name"]: r for r in job_rows}
     if sorted(by_name) != sorted(j["job_id"] for j in jobs):
         raise RuntimeError("the planned jobs differ from the bake's jobs in the database")

@@ -167,14 +167,16 @@ class Streamer:
         from ..states import ACTIVE_BAKE_STATES
         from .assemble import assembly_dir
         from .submit import materialise, plan_bake
+        from .tiling import planned_tile_size
 
         bake = self.farm.bake_row(bake_id)
         plan = None
         # a bake already assembling is assembled whole; region bakes have their own assembly
         if bake["state"] in ACTIVE_BAKE_STATES and not bake.get("region") and bake.get("assemble", True):
             zone_dir = materialise(self.store, self.zones_root, bake["zone"], json.loads(bake["inputs"]))
+            # cut at the tile size the farm chose when it was submitted (bakefarm.farm.tiling)
             plan = plan_bake(zone_dir, bake["tod"], bake["product"], bake["quality"], bake["samples"],
-                             max_jobs=None)
+                             max_jobs=None, tile_size=planned_tile_size(self.farm.jobs(bake_id)))
         with self._lock:
             if bake_id in self._bakes:  # claimed meanwhile
                 return self._bakes[bake_id]

@@ -15,6 +15,7 @@ the checked-in texture of ``base_commit`` (:mod:`bakefarm.farm.region_plan`, doc
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -29,6 +30,7 @@ from ..plan import plan_jobs
 from ..store import BlobStore
 from ..zones import MAX_JOBS_PER_BAKE, Lighting, Zone, load_lighting, load_zone
 from .inputs import inputs_key
+from .tiling import Fleet, choose_tile_size, order_jobs
 
 if TYPE_CHECKING:
     from ..queue.machine import Farm
@@ -89,11 +91,8 @@ def materialise(store: BlobStore, zones_root: Path, zone: str, files: Sequence[d
     return final
 
 
-def plan_bake(zone_dir: Path, tod: str | None, product: str, quality: str, samples: int | None,
-              max_jobs: int | None = MAX_JOBS_PER_BAKE) -> tuple[Zone, Lighting | None, list[dict]]:
-    """Validate and plan (AssetError / ValueError on bad input).  A zone whose tile size and
-    resolution make more than ``max_jobs`` jobs is refused (AssetError naming
-    ``bake.tile_size``) before any job is built; None: no bound (assembly of an accepted bake)."""
+def _load(zone_dir: Path, tod: str | None, product: str, quality: str,
+          max_jobs: int | None) -> tuple[Zone, Lighting | None]:
     zone = load_zone(zone_dir, max_jobs=max_jobs if max_jobs is not None else 1 << 62)
     lighting = None
     if product == "irradiance":
@@ -102,6 +101,26 @@ def plan_bake(zone_dir: Path, tod: str | None, product: str, quality: str, sampl
         lighting = load_lighting(zone, tod)
     if quality not in dict(zone.quality):
         raise ZoneInputError(f"unknown quality {quality!r} (zone has {', '.join(dict(zone.quality))})", "quality")
+    return zone, lighting
+
+
+def _cut_at(zone: Zone, tile_size: int | None) -> Zone:
+    """The zone with its jobs cut at ``tile_size`` (the farm's tiling, bakefarm.farm.tiling)."""
+    if tile_size is None or tile_size == zone.bake.tile_size:
+        return zone
+    return dataclasses.replace(zone, bake=dataclasses.replace(zone.bake, tile_size=int(tile_size)))
+
+
+def plan_bake(zone_dir: Path, tod: str | None, product: str, quality: str, samples: int | None,
+              max_jobs: int | None = MAX_JOBS_PER_BAKE,
+              tile_size: int | None = None) -> tuple[Zone, Lighting | None, list[dict]]:
+    """Validate and plan (AssetError / ValueError on bad input).  A zone whose tile size and
+    resolution make more than ``max_jobs`` jobs is refused (AssetError naming
+    ``bake.tile_size``) before any job is built; None: no bound (assembly of an accepted bake).
+    ``tile_size``: the size the farm cut the bake's jobs at (bakefarm.farm.tiling), None: the
+    zone's ``bake.tile_size``; the zone returned carries it."""
+    zone, lighting = _load(zone_dir, tod, product, quality, max_jobs)
+    zone = _cut_at(zone, tile_size)
     jobs = plan_jobs(zone, lighting, (product,), quality, samples=samples, max_jobs=max_jobs)
     return zone, lighting, jobs
 
@@ -185,20 +204,28 @@ class Submitted:
 
 
 def prepare(store: BlobStore, zones_root: Path, spec: BakeSpec,
-            max_jobs: int | None = MAX_JOBS_PER_BAKE, *, repo: AssetRepo | None = None) -> PreparedBake:
+            max_jobs: int | None = MAX_JOBS_PER_BAKE, *, repo: AssetRepo | None = None,
+            fleet: Fleet | None = None) -> PreparedBake:
     """Materialise, validate, plan and key (ZoneInputError / AssetError / ValueError on bad
     input; ``max_jobs`` bounds the job count before the list is built).  No database access.
 
+    A whole-zone bake is cut at the tile size :func:`bakefarm.farm.tiling.choose_tile_size`
+    picks for ``fleet`` (the workers online, :func:`bakefarm.farm.tiling.fleet_of`; None: the
+    zone's ``bake.tile_size``) and its jobs are listed longest first (the queue's order).
     A spec with a ``region`` is a region bake (bakefarm.farm.region_plan): ``repo`` is the
-    asset repository the farm watches, where ``base_commit``'s checked-in texture is read."""
+    asset repository the farm watches, where ``base_commit``'s checked-in texture is read; it
+    keeps the zone's tile size (its supports are cut on that grid)."""
     files = [{"path": f["path"], "sha256": f["sha256"]} for f in spec.files]
     zone_dir = materialise(store, zones_root, spec.zone, files)
-    zone, lighting, jobs = plan_bake(zone_dir, spec.time_of_day, spec.product, spec.quality, spec.samples,
-                                     max_jobs=max_jobs)
+    zone, lighting = _load(zone_dir, spec.time_of_day, spec.product, spec.quality, max_jobs)
+    if spec.region is None:
+        samples = zone.samples(spec.quality) if spec.samples is None else int(spec.samples)
+        zone = _cut_at(zone, choose_tile_size(zone, spec.product, samples, fleet, max_jobs))
+    jobs = plan_jobs(zone, lighting, (spec.product,), spec.quality, samples=spec.samples, max_jobs=max_jobs)
     docs = [to_protocol(j, zone, lighting) for j in jobs]
     key = inputs_key(zone, lighting, spec.product, quality=spec.quality, samples=spec.samples, baker=spec.baker)
     if spec.region is None:
-        return PreparedBake(spec, key, docs)
+        return PreparedBake(spec, key, order_jobs(docs))
     from .region_plan import plan_region  # it uses this module's ZoneInputError
 
     plan, chosen, region_key = plan_region(store, repo, spec, zone, lighting, docs, key)
@@ -233,7 +260,8 @@ def enqueue(farm: Farm, store: BlobStore, prepared: PreparedBake) -> Submitted:
 
 
 def submit(farm: Farm, store: BlobStore, zones_root: Path, spec: BakeSpec,
-           max_jobs: int | None = MAX_JOBS_PER_BAKE, *, repo: AssetRepo | None = None) -> Submitted:
+           max_jobs: int | None = MAX_JOBS_PER_BAKE, *, repo: AssetRepo | None = None,
+           fleet: Fleet | None = None) -> Submitted:
     """:func:`prepare` then :func:`enqueue` (the API runs the two on different threads)."""
-    return enqueue(farm, store, prepare(store, zones_root, spec, max_jobs, repo=repo))
+    return enqueue(farm, store, prepare(store, zones_root, spec, max_jobs, repo=repo, fleet=fleet))
 

@@ -231,6 +231,7 @@ class FarmBackend:
         if b is not None and b["state"] not in (BakeState.FAILED, BakeState.CANCELLED):
             return b["id"]  # baking (or baked) already
         from ..farm.submit import BakeSpec, enqueue, prepare
+        from ..farm.tiling import fleet_of
 
         files = self._files(req)
         for f in files:
@@ -239,7 +240,7 @@ class FarmBackend:
         spec = BakeSpec(zone=req.key.zone, product=req.key.product, tod=req.key.tod,
                         files=[{"path": f["path"], "sha256": f["sha256"]} for f in files], quality=req.quality,
                         samples=req.samples, source="commit", source_ref=req.source_commit, baker=req.baker)
-        prepared = prepare(self.store, self.zones_root, spec)
+        prepared = prepare(self.store, self.zones_root, spec, fleet=fleet_of(self.farm))  # tiles for the workers online
         if prepared.key != req.inputs_hash:  # one key for the farm and the watcher (bakefarm.farm.inputs)
             raise RuntimeError(f"{req.key}: the farm's inputs key {prepared.key[:12]} differs from the watcher's "
                                f"inputs hash {req.inputs_hash[:12]} (a bug: report it)")

@@ -9,6 +9,7 @@ from fastapi import APIRouter, Path, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 
 from bakefarm.farm.submit import BakeSpec, ZoneInputError, enqueue, prepare
+from bakefarm.farm.tiling import fleet_of
 from bakefarm.queue.machine import FarmError
 from bakefarm.states import BakeState, JobState
 from bakefarm.zones import AssetError
@@ -82,10 +83,12 @@ async def create_bake(body: BakeCreate, st: State, caller: SubmitAuth, response:
     # a region bake composites onto a commit of the repository the farm watches (None: none)
     watcher = getattr(request.app.state, "vcs", None)
     try:
+        # the tile size is chosen for the workers online now (bakefarm.farm.tiling)
+        fleet = await off_loop(st, fleet_of, st.farm) if spec.region is None else None
         # bounded: the job count is checked by arithmetic before planning builds the list
         prepared = await run_in_threadpool(prepare, st.store, st.settings.zones_path, spec,
                                            st.settings.max_jobs_per_bake,
-                                           repo=watcher.repo if watcher is not None else None)
+                                           repo=watcher.repo if watcher is not None else None, fleet=fleet)
     except ZoneInputError as e:
         return _unprocessable(str(e), e.field)
     except AssetError as e:
