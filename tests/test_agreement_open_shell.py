@@ -20,6 +20,8 @@ from bakefarm_tools.reference.mitsuba_ref import mitsuba_available
 
 SAMPLES = 1024  # a point, both renderers
 OUTSIDE = 700  # points outside the shells' footprints (all points over a footprint are kept)
+PAIRED, W_ONLY = ("paired", 1.0, True), ("w_only", 1.0, True)  # (validity, texel rule, sample_emitters)
+PAIRED_CHANCE_HITS = ("paired", 1.0, False)
 
 
 @pytest.fixture(scope="module")
@@ -37,11 +39,21 @@ def result(worker, tmp_path_factory):
         )
     )
     pts = pts[keep]
-    rules = (("paired", 1.0), ("w_only", 1.0))
+    rules = (PAIRED, W_ONLY)
     refs = ("physical", "matched", "matched_w_only")
     r = measure(worker, tmp_path_factory.mktemp("open-shell"), SAMPLES, SAMPLES, pts, rules, refs, log=lambda s: None)
     r["points"] = pts
     return r
+
+
+@pytest.fixture(scope="module")
+def night(worker, tmp_path_factory):
+    """The night case (an emissive panel over the tube) at the points over the shells."""
+    pts = scene.grid_points()
+    pts = pts[~region_mask(pts, "outside")]
+    rules = (PAIRED, PAIRED_CHANCE_HITS)
+    work = tmp_path_factory.mktemp("open-shell-night")
+    return measure(worker, work, SAMPLES, SAMPLES, pts, rules, ("matched",), "night", log=lambda s: None)
 
 
 def _show(name, x):
@@ -56,23 +68,23 @@ def test_the_paired_rule_keeps_the_reachable_points_and_drops_the_closed_insides
     declared invalid; the only reachable points declared invalid are inside the roofless room with a
     floor (every direction meets a back face, up through the opening pairs with the floor's back)."""
     pts, reach = result["points"], result["reachable"]
-    valid = result["bakes"][("paired", 1.0)]["valid"] > 0
+    valid = result["bakes"][PAIRED]["valid"] > 0
     assert not (valid & ~reach).any()
     dropped = reach & ~valid
     assert dropped.sum() > 0
     assert (scene.shell_of(pts[dropped]) == "roofless").all()
     assert (pts[dropped][:, 1] < scene.SHELLS["roofless"][4]).all()
     # w_only keeps the floorless box's inside (its downward samples meet the ground's front face).
-    w_valid = result["bakes"][("w_only", 1.0)]["valid"] > 0
+    w_valid = result["bakes"][W_ONLY]["valid"] > 0
     assert (w_valid & ~reach).any()
 
 
-@pytest.mark.parametrize("rule,reference", [("paired", "matched"), ("w_only", "matched_w_only")])
+@pytest.mark.parametrize("rule,reference", [(PAIRED, "matched"), (W_ONLY, "matched_w_only")])
 def test_baker_agrees_with_mitsuba_under_the_same_conventions(result, rule, reference):
     """One-sided surfaces (a path reaching a back face ends dark) and the same sample rule: no bias
     within 3 standard errors, and per point within noise (rms z)."""
     for region in ("all", "outside", "tube"):
-        x = result["table"][(rule, 1.0)][(reference, region)]
+        x = result["table"][rule][(reference, region)]
         _show(f"{rule} vs {reference}, {region}", x)
         assert x["points"] >= 100
         assert abs(x["bias"]) < 3 * x["bias_se"] + 1e-4
@@ -86,10 +98,36 @@ def test_default_rule_against_the_physical_reference(result):
     directions that meet a back face are left out (docs/results.md). This subset keeps every point
     over a shell and a quarter of the others, so it reads more: -2.0 % (+- 0.06); w_only -0.4 %.
     Bounded here so that it does not grow unseen."""
-    x = result["table"][("paired", 1.0)][("physical", "all")]
+    x = result["table"][PAIRED][("physical", "all")]
     _show("paired vs physical", x)
     assert x["points"] >= 800
     assert -0.03 < x["bias"] < 0.0
-    w = result["table"][("w_only", 1.0)][("physical", "all")]
+    w = result["table"][W_ONLY][("physical", "all")]
     _show("w_only vs physical", w)
     assert abs(w["bias"]) < 0.02
+
+
+def test_night_chance_hits_agree_with_mitsuba(night):
+    """Without emitter sampling the baker's estimate of the mean over the kept directions agrees
+    with Mitsuba's (the ray's own hits of the lamp), in the tube too. At night a point's estimate
+    has a relative error of up to 20 %, so the mean of per-point ratios is biased by its noisy
+    denominators (Jensen: + var/mean^2, about +5 % here): the ratio of sums is compared instead;
+    chance hits of the lamp on both sides give heavy tails (rms z up to 1.4)."""
+    for region in ("all", "tube"):
+        x = night["table"][PAIRED_CHANCE_HITS][("matched", region)]
+        _show(f"night, paired without emitter NEE vs matched, {region}", x)
+        assert x["points"] >= 100
+        assert abs(x["ratio_bias"]) < 3 * x["ratio_bias_se"] + 1e-4
+        assert x["rms_z"] < 1.5
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the baker's emitter sampling at p (IrradianceIntegrator::light_at_point) counts every visible "
+    "emitter direction, also those the validity rule drops, while the uniform ray's term is the mean over "
+    "the kept directions: -38 % in the tube at night (docs/results.md). When fixed, remove this mark.",
+)
+def test_night_emitter_sampling_at_the_point_agrees_with_mitsuba(night):
+    x = night["table"][PAIRED][("matched", "tube")]
+    _show("night, paired (defaults) vs matched, tube", x)
+    assert abs(x["ratio_bias"]) < 3 * x["ratio_bias_se"] + 1e-4

@@ -6,7 +6,8 @@ The scene, the points and what each Mitsuba reference computes are in
 ``two_sided``; ``w_only``; ``paired`` with the texel rule at 0.3 and 0.5) is compared with every
 reference at the reachable points the baker declares valid (valid > 0): the mean relative
 difference of luminance with its standard error (both renderers' noise), overall and per region,
-and how many reachable points each rule declares invalid (they would be filled).
+and how many reachable points each rule declares invalid (they would be filled). By day (sun and
+constant sky) and at night (an emissive panel over the tube, sampled by the baker at p).
 
 ``python -m bakefarm_tools.bench.open_shell [--samples N] [--step M]`` prints the Markdown report
 (docs/results.md, "Open-shell agreement with Mitsuba (issue 13)"); the worker is found as for
@@ -29,7 +30,18 @@ from bakefarm.bake import find_worker
 from bakefarm_tools.reference import open_shell as scene
 
 NAME = "open_shell"
-RULES = (("paired", 1.0), ("two_sided", 1.0), ("w_only", 1.0), ("paired", 0.3), ("paired", 0.5))
+# (validity, texel rule, sample_emitters) per case; the night case also without emitter sampling.
+RULES = {
+    "day": (
+        ("paired", 1.0, True),
+        ("two_sided", 1.0, True),
+        ("w_only", 1.0, True),
+        ("paired", 0.3, True),
+        ("paired", 0.5, True),
+    ),
+    "night": (("paired", 1.0, True), ("w_only", 1.0, True), ("paired", 1.0, False), ("w_only", 1.0, False)),
+}
+NIGHT_REFERENCES = ("physical", "matched", "matched_w_only")
 REGIONS = ("all", "outside", "tube", "roofless", "floorless")
 
 
@@ -47,25 +59,26 @@ def measure(
     samples: int,
     spp_mitsuba: int,
     points: np.ndarray,
-    rules=RULES,
-    references=tuple(scene.REFERENCES),
+    rules,
+    references,
+    case: str = "day",
     threads: int = 2,
     log=print,
 ) -> dict:
     """Baker estimates per rule, Mitsuba estimates per reference, and the comparison table."""
-    obj = scene.write_scene(work / "scene")
+    obj = scene.scene_for(case, work / "scene")
     reach = scene.reachable(points)
     bakes, refs, seconds = {}, {}, {}
-    for rule, fraction in rules:
+    for rule in rules:
         t = time.perf_counter()
-        bakes[(rule, fraction)] = scene.bake_points(worker, obj, points, work, samples, rule, fraction, threads)
-        seconds[f"baker {rule} {fraction:g}"] = time.perf_counter() - t
-        log(f"   baker {rule} (texel rule {fraction:g}): {seconds[f'baker {rule} {fraction:g}']:.1f} s")
+        bakes[rule] = scene.bake_points(worker, obj, points, work, samples, rule, case, threads)
+        seconds[f"baker {rule}"] = time.perf_counter() - t
+        log(f"   {case}: baker {rule}: {seconds[f'baker {rule}']:.1f} s")
     for name in references:
         t = time.perf_counter()
-        refs[name] = scene.mitsuba_points(obj, points, work, spp_mitsuba, scene.REFERENCES[name])
+        refs[name] = scene.mitsuba_points(obj, points, work, spp_mitsuba, scene.REFERENCES[name], case)
         seconds[f"mitsuba {name}"] = time.perf_counter() - t
-        log(f"   mitsuba {name}: {seconds[f'mitsuba {name}']:.1f} s")
+        log(f"   {case}: mitsuba {name}: {seconds[f'mitsuba {name}']:.1f} s")
     table = {}
     for key, b in bakes.items():
         valid = b["valid"] > 0
@@ -74,45 +87,54 @@ def measure(
             for region in REGIONS:
                 row[(name, region)] = scene.relative_bias(b, m, reach & valid & region_mask(points, region))
         table[key] = row
-    return {"table": table, "bakes": bakes, "refs": refs, "reachable": reach, "seconds": seconds}
+    return {"table": table, "bakes": bakes, "refs": refs, "reachable": reach, "seconds": seconds, "case": case}
+
+
+def rule_label(rule: tuple) -> str:
+    validity, fraction, emitters = rule
+    return validity + (f" + texel rule {fraction:g}" if fraction < 1 else "") + ("" if emitters else ", no emitter NEE")
 
 
 def _cell(x: dict) -> str:
     return f"{100 * x['bias']:+.2f} ± {100 * x['bias_se']:.2f} ({x['points']})" if x["points"] else "-"
 
 
-def report(result: dict, points: np.ndarray, samples: int, spp_mitsuba: int, load: tuple, minutes: float) -> str:
+def report(result: dict, points: np.ndarray, samples: int, spp_mitsuba: int) -> str:
     reach = result["reachable"]
     lines = [
-        f"{len(points)} points ({int(reach.sum())} reachable), baker {samples} samples, Mitsuba {spp_mitsuba} "
-        f"samples a point; {minutes:.1f} min, load average {load[0]:.1f} -> {load[1]:.1f}.",
+        f"{result['case']}: {len(points)} points ({int(reach.sum())} reachable), baker {samples} samples, "
+        f"Mitsuba {spp_mitsuba} samples a point.",
         "",
     ]
     for name in result["refs"]:
         lines += [
-            f"Against `{name}` ({scene.REFERENCES[name]}): mean relative difference of luminance, % "
-            "± standard error (points)",
+            f"{result['case']}, against `{name}` {scene.REFERENCES[name]} (validity, two-sided BSDF, emitter "
+            "sampling at p): mean relative difference of luminance, % ± standard error (points)",
             "",
             "| baker rule | reachable declared invalid | " + " | ".join(REGIONS) + " |",
             "|---|---:|" + "---:|" * len(REGIONS),
         ]
-        for (rule, fraction), row in result["table"].items():
-            label = rule + (f" + texel rule {fraction:g}" if fraction < 1 else "")
+        for rule, row in result["table"].items():
             cells = " | ".join(_cell(row[(name, r)]) for r in REGIONS)
-            lines.append(f"| {label} | {row['reachable_invalid']} | {cells} |")
+            lines.append(f"| {rule_label(rule)} | {row['reachable_invalid']} | {cells} |")
         lines.append("")
-    unreach = {f"{r} {f:g}": row["unreachable_valid"] for (r, f), row in result["table"].items()}
-    lines.append(f"Unreachable points (inside closed or floorless boxes) counted valid: {unreach}")
+    unreach = {rule_label(r): row["unreachable_valid"] for r, row in result["table"].items()}
+    lines.append(f"Unreachable points (inside the closed and the floorless box) counted valid: {unreach}")
     return "\n".join(lines)
 
 
-def run(workdir: Path, samples: int = 4096, spp_mitsuba: int = 4096, step: float = 1.4) -> str:
+def run(workdir: Path, samples: int = 4096, spp_mitsuba: int = 4096, step: float = 1.4, cases=("day", "night")) -> str:
     worker = find_worker()
     load0, start = os.getloadavg()[0], time.perf_counter()
     points = scene.grid_points(step)
-    result = measure(worker, workdir, samples, spp_mitsuba, points)
-    load = (load0, os.getloadavg()[0])
-    return report(result, points, samples, spp_mitsuba, load, (time.perf_counter() - start) / 60)
+    parts = []
+    for case in cases:
+        refs = tuple(scene.REFERENCES) if case == "day" else NIGHT_REFERENCES
+        result = measure(worker, workdir, samples, spp_mitsuba, points, RULES[case], refs, case)
+        parts.append(report(result, points, samples, spp_mitsuba))
+    minutes = (time.perf_counter() - start) / 60
+    parts.append(f"Worker {worker}; {minutes:.1f} min, load average {load0:.1f} -> {os.getloadavg()[0]:.1f}.")
+    return "\n\n".join(parts)
 
 
 def main(argv=None) -> int:
@@ -123,9 +145,10 @@ def main(argv=None) -> int:
     )
     p.add_argument("--samples", type=int, default=4096, help="samples a point, baker and Mitsuba (default 4096)")
     p.add_argument("--step", type=float, default=1.4, help="grid spacing in metres (default 1.4)")
+    p.add_argument("--cases", default="day,night", help="comma-separated: day, night (default both)")
     args = p.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="bakefarm-open-shell-") as work:
-        print(run(Path(work), args.samples, args.samples, args.step))
+        print(run(Path(work), args.samples, args.samples, args.step, tuple(args.cases.split(","))))
     return 0
 
 

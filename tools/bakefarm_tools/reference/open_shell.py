@@ -10,8 +10,10 @@ A courtyard of open-shell proxy meshes on a ground plane (outward normals, as pr
 - ``facade``: a lone facade plane facing the courtyard (its back is reachable free space);
 - ``closed``: a closed box with a floor on the ground (touching solids; inside unreachable).
 
-Sun (a delta sun) and a constant sky. Points on a grid at four heights, each labelled reachable
-(free space connected to the sky) from the construction, not from either renderer.
+Two lightings (``CASES``): day, a delta sun and a constant sky; night, a dim sky and an emissive
+panel over the tube (next-event estimation of emitters at p meets the validity rule). Points on a
+grid at four heights, each labelled reachable (free space connected to the sky) from the
+construction, not from either renderer.
 
 What the reference computes (docs/results.md, "Open-shell agreement with Mitsuba (issue 13)"):
 the physical A(p) at reachable points, Mitsuba with two-sided diffuse surfaces (a proxy's inside
@@ -24,6 +26,7 @@ does: ``matched`` (w or -w, the baker's ``paired`` and ``two_sided``) and ``matc
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +42,8 @@ __all__ = [
     "grid_points",
     "reachable",
     "relative_bias",
+    "CASES",
+    "scene_for",
     "MitsubaVariant",
 ]
 
@@ -59,9 +64,11 @@ SHELLS = {
 }
 
 # Mitsuba references: (validity rule, two-sided BSDF, emitter sampling at p). The matched ones
-# sample no emitter at p (the baker samples none under a constant sky, and with directions dropped
-# that sampling is biased: mitsuba_ref.MitsubaReference); the last two split the physical
-# reference's difference from ``matched`` into the rule's share and the dark back faces' share.
+# sample no emitter at p: with directions dropped that sampling is biased (mitsuba_ref), the ray's
+# own hits are the consistent estimate of the mean over the kept directions (by day the baker
+# samples nothing at p either; at night it samples the lamp, which is what the night case checks).
+# The last two split the physical reference's difference from ``matched`` into the rule's share
+# and the dark back faces' share.
 REFERENCES = {
     "physical": ("none", True, True),
     "matched": ("two_sided", False, False),
@@ -98,43 +105,73 @@ def _shell_quads(x0, x1, z0, z1, h, faces) -> list[list]:
     return tris
 
 
-def write_scene(dest: Path | str) -> Path:
-    """The courtyard as an OBJ with its MTL (ground and shells as two materials); returns the OBJ."""
+def write_scene(dest: Path | str, lamp: bool = False) -> Path:
+    """The courtyard as an OBJ with its MTL (ground and shells as two materials; with ``lamp``, the
+    night case's emissive panel); returns the OBJ."""
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     groups = {
         "ground": _quad((-100, 0, -100), (100, 0, -100), (100, 0, 100), (-100, 0, 100), (0, 1, 0)),
         "shell": [t for s in SHELLS.values() for t in _shell_quads(*s)],
     }
-    (dest / "open_shells.mtl").write_text(
-        f"newmtl ground\nKd {GROUND_ALBEDO} {GROUND_ALBEDO} {GROUND_ALBEDO}\n"
-        f"newmtl shell\nKd {SHELL_ALBEDO} {SHELL_ALBEDO} {SHELL_ALBEDO}\n"
-    )
-    lines = ["mtllib open_shells.mtl"]
+    mtl = f"newmtl ground\nKd {GROUND_ALBEDO} {GROUND_ALBEDO} {GROUND_ALBEDO}\n"
+    mtl += f"newmtl shell\nKd {SHELL_ALBEDO} {SHELL_ALBEDO} {SHELL_ALBEDO}\n"
+    if lamp:
+        x0, x1, z0, z1, y = LAMP
+        groups["lamp"] = _quad((x0, y, z0), (x1, y, z0), (x1, y, z1), (x0, y, z1), (0, -1, 0))
+        mtl += f"newmtl lamp\nKd 0 0 0\nKe {LAMP_RADIANCE} {LAMP_RADIANCE} {LAMP_RADIANCE}\n"
+    name = "open_shells_lamp" if lamp else "open_shells"
+    (dest / f"{name}.mtl").write_text(mtl)
+    lines = [f"mtllib {name}.mtl"]
     k = 0
-    for name, tris in groups.items():
-        lines.append(f"usemtl {name}")
+    for group, tris in groups.items():
+        lines.append(f"usemtl {group}")
         for tri in tris:
             lines += [f"v {v[0]:.6g} {v[1]:.6g} {v[2]:.6g}" for v in tri]
             lines.append(f"f {k + 1} {k + 2} {k + 3}")
             k += 3
-    obj = dest / "open_shells.obj"
+    obj = dest / f"{name}.obj"
     obj.write_text("\n".join(lines) + "\n")
     return obj
 
 
-LIGHTING = {
-    "sun": {"direction": [0.45, 0.75, 0.48], "irradiance": [3.0, 2.9, 2.7], "angular_radius": 0.0},
-    "sky": {"type": "constant", "radiance": [0.35, 0.42, 0.55]},
+# Day: a delta sun from the south-east and a constant sky (the baker samples neither at p).
+# Night: a dim sky and an emissive panel facing down 4 m above the tube's open top, which the
+# baker samples by next-event estimation at p and at every vertex (sample_emitters, the default).
+LAMP = (-14.0, -6.0, -14.0, -6.0, 9.0)  # x0, x1, z0, z1, y
+LAMP_RADIANCE = 5.0
+CASES = {
+    "day": {
+        "sun": {"direction": [0.45, 0.75, 0.48], "irradiance": [3.0, 2.9, 2.7], "angular_radius": 0.0},
+        "sky": {"type": "constant", "radiance": [0.35, 0.42, 0.55]},
+    },
+    "night": {"sky": {"type": "constant", "radiance": [0.02, 0.02, 0.03]}},
 }
 
 
-def open_shell_job(obj: Path, validity: str = "paired", max_backface_fraction: float = 1.0) -> dict:
-    settings = {"validity": validity, "max_backface_fraction": max_backface_fraction}
-    job = job_for_files([obj], (-HALF, -HALF, HALF, HALF), LIGHTING, settings=settings, name=f"open-shell-{validity}")
-    n = np.asarray(job["lighting"]["sun"]["direction"], dtype=float)
-    job["lighting"]["sun"]["direction"] = (n / np.linalg.norm(n)).tolist()
-    return job
+def scene_for(case: str, dest: Path | str) -> Path:
+    return write_scene(Path(dest) / case, lamp=case == "night")
+
+
+def open_shell_job(
+    obj: Path,
+    validity: str = "paired",
+    max_backface_fraction: float = 1.0,
+    case: str = "day",
+    sample_emitters: bool = True,
+) -> dict:
+    settings = {
+        "validity": validity,
+        "max_backface_fraction": max_backface_fraction,
+        "sample_emitters": sample_emitters,
+    }
+    lighting = json.loads(json.dumps(CASES[case]))
+    if "sun" in lighting:
+        n = np.asarray(lighting["sun"]["direction"], dtype=float)
+        lighting["sun"]["direction"] = (n / np.linalg.norm(n)).tolist()
+    return job_for_files(
+        [obj], (-HALF, -HALF, HALF, HALF), lighting, settings=settings, name=f"open-shell-{case}-{validity}"
+    )
 
 
 def grid_points(step: float = 1.4, heights=HEIGHTS, clearance: float = 0.15) -> np.ndarray:
@@ -219,23 +256,26 @@ def bake_points(
     points: np.ndarray,
     work: Path,
     samples: int,
-    validity: str = "paired",
-    max_backface_fraction: float = 1.0,
+    rule: tuple,
+    case: str = "day",
     threads: int | None = None,
 ) -> dict:
-    """The baker at the points under one validity rule (and texel rule)."""
-    job = open_shell_job(obj, validity, max_backface_fraction)
-    tag = f"{validity}-{max_backface_fraction:g}"
+    """The baker at the points under one ``rule``: (validity, texel rule, sample_emitters)."""
+    validity, fraction, emitters = rule
+    job = open_shell_job(obj, validity, fraction, case, emitters)
+    tag = f"{case}-{validity}-{fraction:g}-{int(emitters)}"
     return baker_points(worker, job, points, samples, work, threads=threads, tag=tag)
 
 
-def mitsuba_points(obj: Path, points: np.ndarray, work: Path, spp: int, variant: MitsubaVariant, seed: int = 7):
+def mitsuba_points(
+    obj: Path, points: np.ndarray, work: Path, spp: int, variant: MitsubaVariant, case: str = "day", seed: int = 7
+) -> dict:
     from .mitsuba_ref import MitsubaReference
 
     validity, two_sided_bsdf, at_point = variant
     ref = MitsubaReference(
-        open_shell_job(obj),
-        work / f"mitsuba-{validity}-{int(two_sided_bsdf)}-{int(at_point)}",
+        open_shell_job(obj, case=case),
+        work / f"mitsuba-{case}-{validity}-{int(two_sided_bsdf)}-{int(at_point)}",
         validity=validity,
         two_sided_bsdf=two_sided_bsdf,
         emitters_at_point=at_point,
