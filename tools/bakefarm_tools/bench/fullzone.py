@@ -243,7 +243,14 @@ def read_levels(out: Path, levels: int) -> list[dict]:
     result = []
     for k in range(levels):
         ch, _, _ = read_exr(out / "slices" / f"irradiance_L{k}.exr")
-        result.append({"lum": lum(np.stack([ch["R"], ch["G"], ch["B"]], -1)), "valid": ch["valid"].astype(np.float64)})
+        result.append(
+            {
+                "lum": lum(np.stack([ch["R"], ch["G"], ch["B"]], -1)),
+                "valid": ch["valid"].astype(np.float64),
+                # the stated error of the luminance: the channels' errors added (they are correlated)
+                "se": lum(np.stack([ch["se.R"], ch["se.G"], ch["se.B"]], -1)),
+            }
+        )
     return result
 
 
@@ -382,11 +389,22 @@ def run_case(zones_dir: Path, zone_name: str, tod: str, work: Path, worker: Path
         [levels[k]["lum"][r, c] for k, r, c in zip(texels["level"], texels["row"], texels["col"], strict=True)]
     )
     err = texel_errors(baker, full.mean_lum(), full.se2(), w)
+    stated = np.array(
+        [levels[k]["se"][r, c] for k, r, c in zip(texels["level"], texels["row"], texels["col"], strict=True)]
+    )
+    # Is the difference the noise the baker states? z = d / sqrt(se_baker^2 + se_ref^2), rms 1 when it is.
+    z = (baker - full.mean_lum()) / np.sqrt(stated**2 + full.se2() + 1e-300)
     per_level = {}
     for k in sorted(set(texels["level"].tolist())):
         m = texels["level"] == k
         e = texel_errors(baker[m], full.mean_lum()[m], full.se2()[m], floor=FLOOR)
-        per_level[k] = {"texels": int(m.sum()), "median": e["median"], "p95": e["p95"]}
+        per_level[k] = {
+            "texels": int(m.sum()),
+            "median": e["median"],
+            "p95": e["p95"],
+            "rms_z": float(np.sqrt(np.mean(z[m] ** 2))),
+            "bias_z": float(np.mean(z[m]) * math.sqrt(m.sum())),
+        }
     # Mitsuba's own curve: prefixes against the rest.
     rest = ref["rest"]
     curve = []
@@ -428,6 +446,15 @@ def run_case(zones_dir: Path, zone_name: str, tod: str, work: Path, worker: Path
             "rel_se_max": float(ref["rel_se"].max()),
         },
         "zone_texels": zone_texels,
+        "per_texel": {
+            "level": texels["level"].tolist(),
+            "row": texels["row"].tolist(),
+            "col": texels["col"].tolist(),
+            "baker": baker.tolist(),
+            "stated_se": stated.tolist(),
+            "ref": full.mean_lum().tolist(),
+            "ref_se": np.sqrt(full.se2()).tolist(),
+        },
         "texels": len(height),
     }
 
@@ -473,10 +500,16 @@ def markdown(results: list[dict], commit: str, command: str) -> str:
             f"{r['mitsuba']['cpu_per_sample'] * 1e6:.2f} CPU us a sample; reference "
             f"{r['ref']['samples_min']:,}-{r['ref']['samples_max']:,} samples a texel"
         )
-    out += ["", "Per level (median / p95):", ""]
+    out += [
+        "",
+        "Per level (median / p95; rms of z = d / sqrt(stated se^2 + reference se^2), 1 when the"
+        " difference is the noise the baker states):",
+        "",
+    ]
     for r in results:
         pts = ", ".join(
-            f"L{k} ({v['texels']}): {_pct(v['median'])} / {_pct(v['p95'])}" for k, v in r["per_level"].items()
+            f"L{k} ({v['texels']}): {_pct(v['median'])} / {_pct(v['p95'])}, rms z {v.get('rms_z', math.nan):.2f}"
+            for k, v in r["per_level"].items()
         )
         out.append(f"- {r['zone']} {r['tod']}: {pts}")
     return "\n".join(out) + "\n"
