@@ -16,7 +16,7 @@ from sqlalchemy.exc import IntegrityError
 
 from ..states import AttemptOutcome, JobState
 from .errors import FarmError, _Deferred
-from .sql import _exec
+from .sql import _all, _exec
 
 __all__ = ["FarmConfig", "LeaseGrant", "FarmBase", "token_hash"]
 
@@ -117,23 +117,24 @@ class FarmBase:
         setattr(self._local, name + "_used", now)
         return conn
 
-    def _autocommit(self, name: str, params: dict) -> int:
-        """One hot-path statement as its own transaction, straight on the thread's `fast` DBAPI
-        connection (PostgreSQL: one round trip instead of BEGIN, statement, COMMIT; SQLite: no
-        BEGIN IMMEDIATE and COMMIT calls).  Returns its rowcount."""
-        conn = self._connection(True)
+    def _autocommit(self, name: str, params: dict, *, rows: bool = False, fast: bool = True):
+        """One hot-path statement as its own transaction, straight on the thread's DBAPI
+        connection, by default the `fast` one (PostgreSQL: one round trip instead of BEGIN,
+        statement, COMMIT; SQLite: no BEGIN IMMEDIATE and COMMIT calls).  Returns its rowcount,
+        or with ``rows`` its rows."""
+        conn = self._connection(fast)
         raw = conn.connection.dbapi_connection
         try:
             if self._pg:
                 raw.autocommit = True  # a client-side switch: no round trip
             try:
-                return _exec(conn, name, params)
+                return _all(conn, name, params) if rows else _exec(conn, name, params)
             finally:
                 if self._pg:
                     raw.autocommit = False
         except BaseException:
             conn.invalidate()
-            setattr(self._local, "fast" if self._pg else "conn", None)
+            setattr(self._local, "fast" if fast and self._pg else "conn", None)
             raise
 
     def _tx(self, fn, *args, retries: int = 5, fast: bool = False, **kw):

@@ -11,7 +11,7 @@ from sqlalchemy import func, insert, select, update
 
 from ..states import ACTIVE_BAKE_STATES, BAKE_TRANSITIONS, JOB_TRANSITIONS, AttemptOutcome, BakeState, JobState
 from .base import FarmBase, LeaseGrant, _new_id
-from .errors import Conflict, Forbidden, NotFound, _Deferred
+from .errors import Conflict, FarmError, Forbidden, NotFound, _Deferred
 from .sql import BB, EXCLUDING_OUTCOMES, FAILURE_OUTCOMES, A, B, J, X, _all, _exec, _one
 
 __all__ = ["LeaseOps"]
@@ -26,6 +26,10 @@ class LeaseOps(FarmBase):
         now = self.clock()
         self._check_outage(now)
         expiry = now + self.config.lease_seconds
+        if self._pg:  # one round trip (docs/farm.md); expired leases first: the transaction below
+            grant = self._lease_one_statement(worker_id, now, expiry)
+            if grant is not False:
+                return grant
 
         def tx(conn, events):
             if _one(conn, "expired_one", {"now": now}) is not None:
@@ -52,6 +56,25 @@ class LeaseOps(FarmBase):
         # PostgreSQL itself can lose its last fraction of a second of leases: the queue then still
         # holds those jobs as queued, and the workers' calls on the lost leases answer 404.
         return self._tx(tx, fast=True)
+
+    def _lease_one_statement(self, worker_id: str, now: float, expiry: float) -> LeaseGrant | None | bool:
+        """PostgreSQL: the lease as one statement in autocommit (sql.py, lease_pg); False when a
+        lease has expired (the transaction puts it back first).  Committed without waiting for
+        the WAL flush, as the transaction's lease (the `fast` connection)."""
+        lease_id = _new_id()
+        touch = now - self._seen.get(worker_id, 0.0) >= self._touch_every
+        rows = self._autocommit("lease_pg", {"w": worker_id, "l": lease_id, "e": expiry, "now": now,
+                                             "touch": touch}, rows=True)
+        if touch:
+            self._seen[worker_id] = now
+        if not rows:
+            return None
+        job = rows[0]
+        if job.expired:
+            return False
+        self._emit([("leased", {"job_id": job.name, "job": job.id, "bake_id": job.bake_id, "worker_id": worker_id,
+                                "lease_id": lease_id})])
+        return LeaseGrant(lease_id, expiry, job.id, job.bake_id, json.loads(job.doc))
 
     def _granted(self, conn, events, bake, job, worker_id: str, lease_id: str, expiry: float,
                  now: float) -> LeaseGrant:
@@ -199,10 +222,52 @@ class LeaseOps(FarmBase):
             return "created", finish(conn, events, job.bake_id)
 
         bakes: list[str] = []
+        if self._pg:
+            done = self._complete_one_statement(worker_id, lease_id, sha256, size, check, now)
+            if done is not None:
+                return done
         outcome, assemble = self._run_deferred(tx)
         for bake_id in bakes:
             assemble = self.finish_bake(bake_id)
         return outcome, assemble
+
+    def _complete_one_statement(self, worker_id: str, lease_id: str, sha256: str, size: int, check,
+                                now: float) -> tuple[str, str | None] | None:
+        """PostgreSQL: the result of a held, unexpired lease in two round trips instead of five:
+        the lease read (autocommit), ``check``, then one statement (sql.py, done_one_pg) that
+        records it only if the lease is still held and unexpired.  None: anything else (not
+        held, expired, a late result): the transaction decides, as before."""
+        conn = self._connection(False)
+        raw = conn.connection.dbapi_connection
+        try:
+            raw.autocommit = True
+            try:
+                _, job = self._lease_row(conn, lease_id, worker_id)
+            finally:
+                raw.autocommit = False
+        except FarmError:
+            raise
+        except BaseException:
+            conn.invalidate()
+            self._local.conn = None
+            raise
+        if job.lease_id != lease_id or job.state != JS.LEASED or (job.lease_expiry or 0.0) < now:
+            return None
+        if check is not None:
+            check(job)
+        seconds = now - (job.leased_at or now)
+        pd = job.progress_total or job.tile_h
+        touch = now - self._seen.get(worker_id, 0.0) >= self._touch_every
+        got = self._autocommit("done_one_pg", {"sha": sha256, "size": size, "sec": seconds, "pd": pd, "id": job.id,
+                                               "now": now, "l": lease_id, "w": worker_id, "b": job.bake_id,
+                                               "touch": touch}, rows=True, fast=False)[0]
+        if not got.got:
+            return None  # lost meanwhile: the transaction finds out how
+        if touch:
+            self._seen[worker_id] = now
+        self._emit([("done", {"job_id": job.name, "bake_id": job.bake_id, "worker_id": worker_id,
+                              "lease_id": lease_id, "sha256": sha256, "seconds": seconds})])
+        return "created", (self.finish_bake(job.bake_id) if got.n < 33 else None)
 
     def finish_bake(self, bake_id: str) -> str | None:
         """Move the bake on if its every job is done (after the commit that did the last one);

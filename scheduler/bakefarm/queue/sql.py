@@ -101,6 +101,52 @@ _Q = {
         "WITH d AS (UPDATE jobs SET state = :job_done, result_sha256 = :sha, result_size = :size, seconds = :sec, "
         "lease_expiry = NULL, progress_done = :pd, progress_total = :pd WHERE id = :id RETURNING id) "
         "UPDATE attempts SET outcome = :outcome_done, ended_at = :now WHERE lease_id = :l"),
+    # PostgreSQL: a whole lease in one statement, run in autocommit (leases.py): none expired
+    # (else one row `expired` and the transaction decides), the first of the four first bakes in
+    # fair-share order with a job this worker may take that no concurrent lease holds, claimed
+    # with its attempt, the bake's (or the artist's bakes') virtual time advanced, and the
+    # worker's last_seen when :touch.  Its row locks last only as long as the statement.
+    "lease_pg": (
+        "WITH exp AS (SELECT 1 AS one FROM jobs WHERE state = :job_leased AND lease_expiry < :now LIMIT 1), "
+        "cand AS (SELECT b.id, b.priority, b.state, b.submitted_by, b.vpass, b.seq FROM bakes b "
+        "WHERE b.state IN (:bake_queued, :bake_running) AND NOT EXISTS (SELECT 1 FROM exp) "
+        "AND EXISTS (SELECT 1 FROM jobs j WHERE j.bake_id = b.id AND j.state = :job_queued AND NOT EXISTS "
+        "(SELECT 1 FROM job_exclusions x WHERE x.job_id = j.id AND x.worker_id = :w)) "
+        "AND NOT EXISTS (SELECT 1 FROM bake_blocks bb WHERE bb.bake_id = b.id AND bb.worker_id = :w) "
+        "ORDER BY b.vpass, b.priority DESC, b.seq LIMIT 4), "
+        "pick AS (SELECT c.id AS bake_id, c.priority, c.submitted_by, p.id AS job_id FROM cand c "
+        "CROSS JOIN LATERAL (SELECT j.id FROM jobs j WHERE j.bake_id = c.id AND j.state = :job_queued "
+        "AND NOT EXISTS (SELECT 1 FROM job_exclusions x WHERE x.job_id = j.id AND x.worker_id = :w) "
+        "ORDER BY j.seq LIMIT 1 FOR UPDATE SKIP LOCKED) p ORDER BY c.vpass, c.priority DESC, c.seq LIMIT 1), "
+        "c AS (UPDATE jobs SET state = :job_leased, lease_id = :l, worker_id = :w, lease_expiry = :e, "
+        "leased_at = :now, leases = leases + 1, progress_done = 0, progress_total = 0 FROM pick "
+        "WHERE jobs.id = pick.job_id AND jobs.state = :job_queued "
+        "RETURNING jobs.id, jobs.doc, jobs.name, pick.bake_id, pick.priority, pick.submitted_by), "
+        "a AS (INSERT INTO attempts (lease_id, job_id, bake_id, worker_id, started_at, message) "
+        "SELECT :l, c.id, c.bake_id, :w, :now, '' FROM c), "
+        "adv AS (UPDATE bakes SET vpass = bakes.vpass + CAST(1 AS DOUBLE PRECISION) / c.priority, "
+        "state = CASE WHEN bakes.id = c.bake_id THEN :bake_running ELSE bakes.state END, "
+        "started_at = CASE WHEN bakes.id = c.bake_id AND bakes.state = :bake_queued THEN :now "
+        "ELSE bakes.started_at END FROM c WHERE bakes.id = c.bake_id OR (c.submitted_by IS NOT NULL "
+        "AND bakes.submitted_by = c.submitted_by AND bakes.state IN (:bake_queued, :bake_running))), "
+        "t AS (UPDATE workers SET last_seen = :now WHERE id = :w AND CAST(:touch AS BOOLEAN)) "
+        "SELECT c.id, c.doc, c.name, c.bake_id, false AS expired FROM c "
+        "UNION ALL SELECT NULL, NULL, NULL, NULL, true FROM exp"),
+    # PostgreSQL: a held, unexpired lease's result recorded in one statement, run in autocommit
+    # (leases.py): the job done, its attempt done, the worker's last_seen when :touch, and how
+    # many other jobs of the bake are unfinished (up to 33); got = 0: the lease is not held
+    # (the transaction decides)
+    "done_one_pg": (
+        "WITH d AS (UPDATE jobs SET state = :job_done, result_sha256 = :sha, result_size = :size, seconds = :sec, "
+        "lease_expiry = NULL, progress_done = :pd, progress_total = :pd "
+        "WHERE id = :id AND lease_id = :l AND state = :job_leased AND lease_expiry >= :now RETURNING id), "
+        "a AS (UPDATE attempts SET outcome = :outcome_done, ended_at = :now "
+        "WHERE lease_id = :l AND EXISTS (SELECT 1 FROM d)), "
+        "t AS (UPDATE workers SET last_seen = :now WHERE id = :w AND CAST(:touch AS BOOLEAN) "
+        "AND EXISTS (SELECT 1 FROM d)) "
+        "SELECT (SELECT count(*) FROM d) AS got, (SELECT count(*) FROM (SELECT 1 FROM jobs "
+        "WHERE bake_id = :b AND id <> :id AND state IN ("
+        + ", ".join(f":job_{s.value}" for s in JobState if s != JobState.DONE) + ") LIMIT 33) x) AS n"),
     # active bakes whose every job is done (a completion a crash interrupted: leases.py)
     "complete_bakes": (
         "SELECT b.id FROM bakes b WHERE b.state IN (:bake_queued, :bake_running) "
