@@ -42,7 +42,8 @@ SETTINGS = {
     "default": OidnSettings(),
     "rt ao aux": OidnSettings(filter_type="RT", aux="ao", target=0.0, keep_sum=False),
     "rt geometry aux clean": OidnSettings(filter_type="RT", aux="geometry", clean_aux=True, target=0.0, keep_sum=False),
-    "lightmap alone": OidnSettings(target=0.0, keep_sum=False),
+    "lightmap alone": OidnSettings(filter_type="RTLightmap", target=0.0, keep_sum=False),
+    "lightmap blend sum kept": OidnSettings(filter_type="RTLightmap"),
 }
 
 
@@ -88,7 +89,7 @@ def test_blend_keeps_texels_whose_stated_error_is_below_target():
     value, valid, se, ao, height = noisy_level()
     se = se.copy()
     se[20:30, 2:20] = 0.001 * value[20:30, 2:20]  # 0.1 % stated error: converged
-    out = denoise_level_oidn(value, valid, se, settings=OidnSettings(target=0.02))
+    out = denoise_level_oidn(value, valid, se, ao, height, 2.0, 1.0, OidnSettings(target=0.02))
     # the error is pooled over 3x3 texels: the block's own border sees its noisy neighbours
     assert np.array_equal(out[21:29, 3:19], value[21:29, 3:19])
     assert not np.array_equal(out[20, 3:19], value[20, 3:19])
@@ -96,11 +97,11 @@ def test_blend_keeps_texels_whose_stated_error_is_below_target():
 
 
 def test_keep_sum_keeps_the_baked_sum_of_a_level():
-    value, valid, se, _, _ = noisy_level()
+    value, valid, se, _, height = noisy_level()
     value[30, 5] = 4000.0  # a firefly: OIDN removes it, and its energy with it
     ok = valid >= 0.5
     for keep in (True, False):
-        out = denoise_level_oidn(value, valid, se, settings=OidnSettings(target=0.0, keep_sum=keep))
+        out = denoise_level_oidn(value, valid, se, height=height, settings=OidnSettings(target=0.0, keep_sum=keep))
         ratio = float((out[ok] @ LUMA).sum() / (value[ok] @ LUMA).sum())
         if keep:
             assert abs(ratio - 1) < 1e-9

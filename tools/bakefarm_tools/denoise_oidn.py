@@ -1,10 +1,9 @@
 """Open Image Denoise (pyoidn) for baked slices, as a post-process outside the bake (off by default).
 
-Each level slice is an HDR image (W/m^2). By default it goes through OIDN's ``RTLightmap``
-filter (made for HDR lightmaps, no auxiliary images), which the benchmark measured with the least
-bias. The alternative, OIDN's ``RT`` filter (``hdr``), gets two auxiliary images made from what
-the bake already has, which stand in for what a renderer's albedo and normal buffers tell the
-network -- where edges are that the noise must not blur:
+Each level slice is an HDR image (W/m^2). OIDN's ``RT`` filter (``hdr``) gets it with two
+auxiliary images made from what the bake already has, which stand in for what a renderer's
+albedo and normal buffers tell the network -- where edges are that the noise must not blur
+(``RTLightmap``, made for HDR lightmaps, takes none; the benchmark measures both):
 
 - albedo-like (all in 0..1): R = ambient occlusion, G = valid (free-space) fraction, B = the
   clearance to the surfaces below, (h_k - height) / CLEARANCE_M clipped to 0..1, where height is
@@ -13,7 +12,9 @@ network -- where edges are that the noise must not blur:
   slice are steep, far roofs and the open ground flat), in -1..1.
 
 These are features of the geometry, smooth and (AO aside) nearly noise-free, so ``cleanAux`` is
-a choice the benchmark measures. Invalid texels (inside geometry) are filled from their
+a choice the benchmark measures. The default, ``aux="geometry"``, leaves AO out (its noise and its
+shading, read as albedo, moved the analytic planes by -0.3 %): a grey albedo = valid fraction and
+the normal-like image. Invalid texels (inside geometry) are filled from their
 neighbours first so no black bleeds in, and come back unchanged: the slice fill does them.
 
 Then the blend by the stated error: a texel whose relative standard error (pooled over its 3x3
@@ -53,18 +54,20 @@ NO_HIT = -9999.0  # the height map's "nothing below" is -10000
 
 @dataclass(frozen=True)
 class OidnSettings:
-    """What the denoiser does; the defaults are the variant the benchmark measured best (docs/results.md,
-    "Denoiser for slices"): RTLightmap, blended by the stated error at 2 %, levels from 16x16 up, each
-    level's sum kept."""
+    """What the denoiser does. The defaults are the variant whose added per-texel bias the benchmark
+    measured below 1 % at 256 samples on every day and agreement scene (docs/results.md, "Denoiser for
+    slices"): RT with the geometry aux images (valid fraction, height-map normal) marked clean,
+    blended by the stated error at 2 %, OIDN's output scaled to keep each level's sum, levels from
+    16x16 up. ``filter_type="RTLightmap"`` removes more noise and adds more bias."""
 
-    filter_type: str = "RTLightmap"  # OIDN's filter for HDR lightmaps (no aux images), or "RT"
-    aux: str = "ao"  # RT only: "ao": albedo-like (ao, valid, clearance) and normal-like images; "geometry":
+    filter_type: str = "RT"  # OIDN's filter for rendered images, or "RTLightmap" (HDR lightmaps, no aux images)
+    aux: str = "geometry"  # RT only: "ao": albedo-like (ao, valid, clearance) and normal-like images; "geometry":
     # grey albedo = valid fraction and the normal-like image (no AO, so no AO noise); "none": the colour alone
-    clean_aux: bool = False  # RT: tell OIDN the aux images are noise-free (no prefiltering)
+    clean_aux: bool = True  # RT: tell OIDN the aux images are noise-free (no prefiltering)
     target: float = 0.02  # blend: relative stated error at or below which a texel keeps its value (0: no blend)
     min_size: int = 16  # levels smaller than this a side are not denoised
     clamp: float = 0.0  # > 0: the change of a texel is at most clamp x its stated standard error (luminance)
-    keep_sum: bool = True  # scale the level so its valid texels keep the baked sum (OIDN drops the energy of fireflies)
+    keep_sum: bool = True  # scale OIDN's output so the level's valid texels keep the baked sum (fireflies)
     quality: str = "high"
 
 

@@ -59,17 +59,20 @@ SPP = (16, 64, 256)
 SEEDS = 4
 FEATURE_SPP = 64  # AO and height bakes that make the OIDN aux images
 RAW = {"target": 0.0, "keep_sum": False}  # OIDN's output alone: no blend, no level sum kept
+DEFAULT = "oidn geometry aux clean blend 2 % sum kept (default)"
 METHODS = {
     "bilateral": None,
-    "oidn ao aux": OidnSettings(filter_type="RT", **RAW),
+    "oidn ao aux": OidnSettings(filter_type="RT", aux="ao", **RAW),
     "oidn geometry aux clean": OidnSettings(filter_type="RT", aux="geometry", clean_aux=True, **RAW),
     "oidn no aux": OidnSettings(filter_type="RT", aux="none", **RAW),
-    "oidn lightmap": OidnSettings(**RAW),
-    "oidn lightmap all levels": OidnSettings(min_size=1, **RAW),
-    "oidn lightmap blend 2 %": OidnSettings(keep_sum=False),
-    "oidn lightmap blend 2 % sum kept (default)": OidnSettings(),
-    "oidn geometry aux clean blend 2 % sum kept": OidnSettings(filter_type="RT", aux="geometry", clean_aux=True),
+    "oidn lightmap": OidnSettings(filter_type="RTLightmap", **RAW),
+    "oidn lightmap all levels": OidnSettings(filter_type="RTLightmap", min_size=1, **RAW),
+    "oidn lightmap blend 2 % sum kept": OidnSettings(filter_type="RTLightmap"),
+    "oidn lightmap blend 5 % sum kept": OidnSettings(filter_type="RTLightmap", target=0.05),
+    DEFAULT: OidnSettings(),
 }
+#: the rows of the summary table
+SUMMARY = ("bilateral", "oidn lightmap blend 2 % sum kept", DEFAULT)
 
 
 def bake_levels(worker, zb: dict, lighting: dict, product: str, samples: int, work: Path, tag: str, seed: int = 1):
@@ -182,6 +185,7 @@ def stats(ref: Reference, runs: list[dict[str, list[np.ndarray]]]) -> dict:
             "texel": math.sqrt(max(float(texel), 0.0)),
             "added": math.sqrt(max(float(added), 0.0)),
             "added_signed": float((dm / scale).mean()),
+            "added_sum": float(dm.sum() / lref.sum()),
         }
     return out
 
@@ -297,6 +301,22 @@ def report(results: list[dict], planes: list[dict], minutes: float, load: tuple)
         "",
         f"`python -m bakefarm_tools.bench.denoise` ({minutes:.1f} min, {os.cpu_count()} cores, load average "
         f"{load[0]:.1f} / {load[1]:.1f}); {SEEDS} seeds per row; figures over the free-space texels of all levels.",
+        "",
+        "Summary: error raw -> denoised; the bias the denoiser adds to the sum, and per texel (RMS, paired).",
+        "",
+        "| case | spp | raw error | " + " | ".join(f"{n}: error, sum, per texel" for n in SUMMARY) + " |",
+        "|---|---|---|" + "---|" * len(SUMMARY),
+    ]
+    for r in results:
+        for row in r["rows"]:
+            st = row["stats"]
+            cells = [
+                f"{_pct(st[n]['error'])}, {_pct(st[n]['added_sum'], True)}, {_pct(st[n]['added'])}" for n in SUMMARY
+            ]
+            lines.append(
+                f"| {r['zone']} {r['tod']} | {row['spp']} | {_pct(st['raw']['error'])} | " + " | ".join(cells) + " |"
+            )
+    lines += [
         "",
         "| case | spp | method | error | sum | signed +- se | texel | added | added signed |",
         "|---|---|---|---|---|---|---|---|---|",
