@@ -85,6 +85,7 @@ add_executable(bake_tests
   src/bake/scene_test.cpp
   src/bake/integrators_test.cpp
   src/bake/bake_test.cpp
+  src/bake/bake_times_test.cpp
   src/bake/estimators_test.cpp
   src/bake/validity_test.cpp
 )

@@ -59,25 +59,33 @@ ThreadSetup::ThreadSetup(int threads) : impl_(std::make_unique<Impl>()) {
 ThreadSetup::~ThreadSetup() = default;
 
 TileResult bake_tile(const Scene& scene, const Job& job, const RowCallback& on_row, const std::atomic<bool>* cancel) {
+  return bake_tile_times(scene, job, on_row, cancel)[0];
+}
+
+std::vector<TileResult> bake_tile_times(const Scene& scene, const Job& job, const RowCallback& on_row,
+                                        const std::atomic<bool>* cancel) {
   const ZoneSpec& zone = job.zone;
   const int size = zone.level_size(job.level);
   const double texel_w = (zone.x1 - zone.x0) / size, texel_d = (zone.z1 - zone.z0) / size;
   const float height = static_cast<float>(zone.levels[job.level]);
 
-  TileResult out;
-  out.width = job.tile.width;
-  out.height = job.tile.height;
-  out.channels = job.product == Product::kIrradiance ? 3 : 1;
-  const size_t texels = static_cast<size_t>(out.width) * out.height;
-  out.value.assign(texels * out.channels, 0.0f);
-  out.variance.assign(texels * out.channels, 0.0f);
-  out.error.assign(texels * out.channels, 0.0f);
-  out.valid.assign(texels, 0.0f);
-  out.count.assign(texels, 0.0f);
-
   // Irradiance and AO through the estimator the job's settings choose (estimators.h).
   std::unique_ptr<TexelEstimator> estimator;
   if (job.product != Product::kHeight) estimator = std::make_unique<TexelEstimator>(scene, job);
+  const size_t times = estimator ? estimator->times() : 1;
+  std::vector<TileResult> outs(times);
+  for (TileResult& out : outs) {
+    out.width = job.tile.width;
+    out.height = job.tile.height;
+    out.channels = job.product == Product::kIrradiance ? 3 : 1;
+    const size_t texels = static_cast<size_t>(out.width) * out.height;
+    out.value.assign(texels * out.channels, 0.0f);
+    out.variance.assign(texels * out.channels, 0.0f);
+    out.error.assign(texels * out.channels, 0.0f);
+    out.valid.assign(texels, 0.0f);
+    out.count.assign(texels, 0.0f);
+  }
+  TileResult& out = outs[0];
   const bool area = job.settings.area_average;
   HeightIntegrator height_rays(scene);
 
@@ -117,7 +125,8 @@ TileResult bake_tile(const Scene& scene, const Job& job, const RowCallback& on_r
           return vec3(static_cast<float>(zone.x0 + (ix + fx) * texel_w), height,
                       static_cast<float>(zone.z0 + (iy + fz) * texel_d));
         };
-        store(out, texel, estimator->estimate(key, job.samples, position));
+        const std::vector<TexelStats> acc = estimator->estimate_times(key, job.samples, position);
+        for (size_t t = 0; t < times; ++t) store(outs[t], texel, acc[t]);
       }
       if (on_row) on_row(++rows_done);
     }
@@ -125,12 +134,14 @@ TileResult bake_tile(const Scene& scene, const Job& job, const RowCallback& on_r
     rays.local().intersect += after.intersect - before.intersect;
     rays.local().occluded += after.occluded - before.occluded;
   });
-  out.cancelled = cancel && cancel->load();
-  for (const auto& r : rays) {
-    out.intersect_rays += r.intersect;
-    out.occluded_rays += r.occluded;
+  for (TileResult& o : outs) {
+    o.cancelled = cancel && cancel->load();
+    for (const auto& r : rays) {
+      o.intersect_rays += r.intersect;
+      o.occluded_rays += r.occluded;
+    }
   }
-  return out;
+  return outs;
 }
 
 }  // namespace bakefarm

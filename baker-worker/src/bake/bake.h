@@ -31,6 +31,11 @@ using RowCallback = std::function<void(int rows_done)>;
 // marked `cancelled`. It never changes the bits of a bake that runs to the end.
 TileResult bake_tile(const Scene& scene, const Job& job, const RowCallback& on_row = {},
                      const std::atomic<bool>* cancel = nullptr);
+// Every time of day of the job (job.times; one entry for a job without), in one pass whose
+// paths are shared by the times (integrators.h): entry t has the bytes bake_tile gives
+// time_job(job, t). The ray counts of each entry are those of the whole pass.
+std::vector<TileResult> bake_tile_times(const Scene& scene, const Job& job, const RowCallback& on_row = {},
+                                        const std::atomic<bool>* cancel = nullptr);
 
 // Sets flush-to-zero / denormals-are-zero on every TBB worker (Embree wants it, and it keeps
 // float results identical across threads) and optionally limits the thread count.

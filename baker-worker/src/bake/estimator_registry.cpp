@@ -9,42 +9,65 @@
 namespace bakefarm {
 namespace {
 
-// The plain path tracer: the unbiased reference, and the default.
+// Each time of day's sky (an envmap is loaded once per time).
+std::vector<std::unique_ptr<Sky>> make_skies(const Job& job) {
+  std::vector<std::unique_ptr<Sky>> skies;
+  for (const LightingSpec* l : job_lightings(job)) skies.push_back(std::make_unique<Sky>(l->sky));
+  return skies;
+}
+std::vector<const Sky*> pointers(const std::vector<std::unique_ptr<Sky>>& skies) {
+  std::vector<const Sky*> out;
+  for (const auto& s : skies) out.push_back(s.get());
+  return out;
+}
+
+// The plain path tracer: the unbiased reference, and the default. One path serves every time
+// of day of the job (integrators.h).
 class PathEstimator : public SampleEstimator {
  public:
   PathEstimator(const Scene& scene, const Job& job)
-      : sky_(job.lighting.sky), path_(scene, job.lighting, sky_, job.settings) {}
-  vec3 value(const vec3& p, const vec3& w, const SurfaceHit& first, SampleStream& stream) const override {
-    return path_.value(p, w, first, stream);
+      : skies_(make_skies(job)), path_(scene, job_lightings(job), pointers(skies_), job.settings) {}
+  size_t times() const override { return path_.times(); }
+  void values(const vec3& p, const vec3& w, const SurfaceHit& first, SampleStream& stream, TimeMask active,
+              vec3* out) const override {
+    path_.values(p, w, first, stream, active, out);
   }
   double watched(const vec3& value) const override { return luminance(value); }
 
  private:
-  Sky sky_;  // before path_, which holds a reference to it
+  std::vector<std::unique_ptr<Sky>> skies_;  // before path_, which holds references to them
   IrradianceIntegrator path_;
 };
 
-// Two-pass: one ray, then the cached outgoing radiance of what it hits (radiance_cache.h).
+// Two-pass: one ray, then the cached outgoing radiance of what it hits (radiance_cache.h); with
+// several times of day the ray is shared and each time has its own cache.
 class CacheEstimator : public SampleEstimator {
  public:
   CacheEstimator(const Scene& scene, const Job& job)
       : include_direct_(job.settings.include_direct),
-        sky_(job.lighting.sky),
-        path_(scene, job.lighting, sky_, job.settings),
-        cache_(shared_radiance_cache(scene, job)) {}
-  vec3 value(const vec3& p, const vec3& w, const SurfaceHit& first, SampleStream& stream) const override {
-    vec3 L = !first.hit ? sky_.radiance(w) : first.back_face ? vec3(0) : cache_->lookup(first);
-    vec3 v = kPi * L;
-    if (include_direct_) v += path_.direct_at_point(p, stream);
-    return v;
+        skies_(make_skies(job)),
+        path_(scene, job_lightings(job), pointers(skies_), job.settings) {
+    for (size_t t = 0; t < skies_.size(); ++t) caches_.push_back(shared_radiance_cache(scene, time_job(job, t)));
+  }
+  size_t times() const override { return caches_.size(); }
+  void values(const vec3& p, const vec3& w, const SurfaceHit& first, SampleStream& stream, TimeMask active,
+              vec3* out) const override {
+    const Sample2 u = include_direct_ ? stream.next_2d() : Sample2{0, 0};
+    for (TimeMask m = active; m; m &= m - 1) {
+      const size_t t = static_cast<size_t>(__builtin_ctzll(m));
+      vec3 L = !first.hit ? skies_[t]->radiance(w) : first.back_face ? vec3(0) : caches_[t]->lookup(first);
+      vec3 v = kPi * L;
+      if (include_direct_) v += path_.direct_at_point(t, p, u);
+      out[t] = v;
+    }
   }
   double watched(const vec3& value) const override { return luminance(value); }
 
  private:
   bool include_direct_;
-  Sky sky_;
+  std::vector<std::unique_ptr<Sky>> skies_;
   IrradianceIntegrator path_;  // for the include_direct term
-  std::shared_ptr<const RadianceCache> cache_;
+  std::vector<std::shared_ptr<const RadianceCache>> caches_;
 };
 
 // The fraction of directions unoccluded within settings.ao_radius.
@@ -52,8 +75,8 @@ class AoEstimator : public SampleEstimator {
  public:
   AoEstimator(const Scene&, const Job& job) : radius_(static_cast<float>(job.settings.ao_radius)) {}
   // The first ray is traced to infinity so that validity is judged exactly as for irradiance.
-  vec3 value(const vec3&, const vec3&, const SurfaceHit& first, SampleStream&) const override {
-    return vec3(first.hit && first.t < radius_ ? 0.0f : 1.0f);
+  void values(const vec3&, const vec3&, const SurfaceHit& first, SampleStream&, TimeMask, vec3* out) const override {
+    out[0] = vec3(first.hit && first.t < radius_ ? 0.0f : 1.0f);
   }
   double watched(const vec3& value) const override { return value.x; }
 

@@ -18,11 +18,16 @@ namespace bakefarm {
 
 // One valid sample of an irradiance or AO estimator at free-space point p, whose first ray
 // along the uniform sphere direction w met `first` (TexelEstimator traces it and judges the
-// sample's validity, validity.h); further random numbers from the sample's stream.
+// sample's validity, validity.h); further random numbers from the sample's stream. An
+// irradiance job with several times of day (job.times) estimates all of them from one sample:
+// out[t] for every time t in `active`, each exactly what a job of that time alone would get.
 class SampleEstimator {
  public:
   virtual ~SampleEstimator() = default;
-  virtual vec3 value(const vec3& p, const vec3& w, const SurfaceHit& first, SampleStream& stream) const = 0;
+  // How many times of day one sample estimates (1 but for an irradiance job with times).
+  virtual size_t times() const { return 1; }
+  virtual void values(const vec3& p, const vec3& w, const SurfaceHit& first, SampleStream& stream, TimeMask active,
+                      vec3* out) const = 0;
   // The value of a sample the adaptive rule watches (adaptive.h): luminance for irradiance,
   // the unoccluded fraction for AO.
   virtual double watched(const vec3& value) const = 0;

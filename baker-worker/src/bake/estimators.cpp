@@ -39,7 +39,16 @@ TexelEstimator::TexelEstimator(const Scene& scene, const Job& job)
 
 TexelEstimator::~TexelEstimator() = default;
 
+size_t TexelEstimator::times() const {
+  return estimator_->times();
+}
+
 TexelStats TexelEstimator::estimate(uint64_t key, int samples, const std::function<vec3(Sample2)>& position) const {
+  return estimate_times(key, samples, position)[0];
+}
+
+std::vector<TexelStats> TexelEstimator::estimate_times(uint64_t key, int samples,
+                                                       const std::function<vec3(Sample2)>& position) const {
   const BakeSettings& s = job_.settings;
   const bool paired = s.validity == ValidityRule::kPaired;
   const int unit = paired ? 2 : 1;  // samples per sequence point
@@ -47,12 +56,20 @@ TexelStats TexelEstimator::estimate(uint64_t key, int samples, const std::functi
   AdaptiveRule rule(samples, s.target_rel_error, s.min_samples, unit * batches, s.min_valid_fraction,
                     s.max_backface_fraction);
   const bool random = s.sampler == SamplerKind::kRandom;
-  TexelStats acc(batches);
-  auto add = [&](int b, const vec3& v) {
-    CHECK(all_finite(v));
-    acc.add(b, v, estimator_->watched(v));
+  const size_t n = estimator_->times();
+  CHECK(n >= 1 && n <= kMaxTimesOfDay);
+  std::vector<TexelStats> acc(n, TexelStats(batches));
+  // The times still sampling; each leaves at its own stop, as its lone job would.
+  TimeMask active = n == 64 ? ~TimeMask(0) : (TimeMask(1) << n) - 1;
+  auto each = [&](auto&& f) {
+    for (TimeMask m = active; m; m &= m - 1) f(static_cast<size_t>(__builtin_ctzll(m)));
   };
-  for (int i = 0, u = 0; i < samples; i += unit, ++u) {
+  vec3 a[kMaxTimesOfDay], c[kMaxTimesOfDay];
+  auto add = [&](size_t t, int b, const vec3& v) {
+    CHECK(all_finite(v));
+    acc[t].add(b, v, estimator_->watched(v));
+  };
+  for (int i = 0, u = 0; i < samples && active; i += unit, ++u) {
     const int b = u % batches;
     const uint32_t index = static_cast<uint32_t>(u / batches);
     const uint64_t bkey = batch_key(key, b);
@@ -64,26 +81,40 @@ TexelStats TexelEstimator::estimate(uint64_t key, int samples, const std::functi
     const bool back = meets_inside(scene_, p, w, first);
     if (!paired || i + 1 == samples) {
       // One sample (an odd last sample of the paired rule is judged two-sided, with a probe).
-      acc.taken = i + 1;
-      acc.backface += back;
+      each([&](size_t t) {
+        acc[t].taken = i + 1;
+        acc[t].backface += back;
+      });
       const bool valid =
           !back && (s.validity == ValidityRule::kWOnly || !meets_inside(scene_, p, -w, scene_.intersect(p, -w)));
-      if (valid) add(b, estimator_->value(p, w, first, stream));
+      if (valid) {
+        estimator_->values(p, w, first, stream, active, a);
+        each([&](size_t t) { add(t, b, a[t]); });
+      }
     } else {
       // An antithetic pair: each ray is one sample's first ray and the other's validity probe.
       const SurfaceHit opposite = scene_.intersect(p, -w);
       const bool back_opposite = meets_inside(scene_, p, -w, opposite);
-      acc.taken = i + 2;
-      acc.backface += back + back_opposite;
+      each([&](size_t t) {
+        acc[t].taken = i + 2;
+        acc[t].backface += back + back_opposite;
+      });
       if (!back && !back_opposite) {
-        add(b, estimator_->value(p, w, first, stream));
+        estimator_->values(p, w, first, stream, active, a);
         SampleStream other(hash_combine(bkey, kOppositeStream), index, random);
-        add(b, estimator_->value(p, -w, opposite, other));
+        estimator_->values(p, -w, opposite, other, active, c);
+        each([&](size_t t) {
+          add(t, b, a[t]);
+          add(t, b, c[t]);
+        });
       }
     }
-    if (rule.stop(acc)) break;
+    each([&](size_t t) {
+      if (rule.stop(acc[t])) active &= ~(TimeMask(1) << t);
+    });
   }
-  if (rule.inside(acc)) acc.declare_inside();
+  for (TexelStats& x : acc)
+    if (rule.inside(x)) x.declare_inside();
   return acc;
 }
 

@@ -30,7 +30,13 @@ class TexelEstimator {
   TexelEstimator& operator=(const TexelEstimator&) = delete;
   ~TexelEstimator();
   // All samples of one texel or point: `position(u)` maps the first sample pair to a point.
+  // One entry per time of day of the job (job_lightings): the samples are shared, and a
+  // texel samples on until every time has stopped, adding to a time only while it has not, so
+  // each time's statistics are those of its own job alone.
+  std::vector<TexelStats> estimate_times(uint64_t key, int samples, const std::function<vec3(Sample2)>& position) const;
+  // The first (or only) time of day's.
   TexelStats estimate(uint64_t key, int samples, const std::function<vec3(Sample2)>& position) const;
+  size_t times() const;
 
  private:
   const Scene& scene_;

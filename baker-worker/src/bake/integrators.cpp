@@ -19,109 +19,175 @@ bool starts_inside(const Scene& scene, const vec3& p, const vec3& w, const Surfa
   return sees_inside(scene, p, w, first) || sees_inside(scene, p, -w, scene.intersect(p, -w));
 }
 
-IrradianceIntegrator::IrradianceIntegrator(const Scene& scene, const LightingSpec& lighting, const Sky& sky,
-                                           const BakeSettings& settings)
-    : scene_(scene), sky_(sky), local_(lighting), settings_(settings), emitters_(scene) {
-  if (lighting.sun && max_component(lighting.sun->irradiance) > 0) sun_.emplace(*lighting.sun);
-  sample_emitters_ = settings.sample_emitters && !settings.skip_emissive && !emitters_.empty();
-  sample_sky_ = settings.sample_emitters && sky.can_sample();
-  if (sample_emitters_) {
+namespace {
+// The bits of `active`, lowest first.
+template <class F>
+void for_each_time(TimeMask active, F&& f) {
+  for (TimeMask m = active; m; m &= m - 1) f(static_cast<size_t>(__builtin_ctzll(m)));
+}
+}  // namespace
+
+TimeLights::TimeLights(const Scene& scene, const LightingSpec& lighting, const Sky& sky_, const BakeSettings& settings,
+                       bool sample_emitters, double emitter_power)
+    : sky(sky_), local(lighting) {
+  if (lighting.sun && max_component(lighting.sun->irradiance) > 0) sun.emplace(*lighting.sun);
+  sample_sky = settings.sample_emitters && sky.can_sample();
+  if (sample_emitters) {
     // Power over the scene's footprint: the sun's irradiance (at most), the sky's pi x mean radiance.
     const vec3 extent = scene.bounds_max() - scene.bounds_min();
     const double footprint = std::max(1.0, static_cast<double>(extent.x) * extent.z);
     double other = kPi * sky.mean_luminance() * footprint;
-    if (sun_) other += luminance(sun_->sun.irradiance) * footprint;
-    const double share = emitters_.power() / (emitters_.power() + other);
-    emitter_share_ = static_cast<float>(std::clamp(share, static_cast<double>(kMinEmitterShare), 1.0));
+    if (sun) other += luminance(sun->sun.irradiance) * footprint;
+    const double share = emitter_power / (emitter_power + other);
+    emitter_share =
+        static_cast<float>(std::clamp(share, static_cast<double>(IrradianceIntegrator::kMinEmitterShare), 1.0));
   }
 }
 
-vec3 IrradianceIntegrator::emitter_light(const vec3& x, const vec3* normal, SampleStream& stream) const {
-  auto path_pdf = [normal](const vec3& w) {
-    return normal ? std::fmax(glm::dot(*normal, w), 0.0f) * kInvPi : 0.25f * kInvPi;
-  };
+IrradianceIntegrator::IrradianceIntegrator(const Scene& scene, const LightingSpec& lighting, const Sky& sky,
+                                           const BakeSettings& settings)
+    : IrradianceIntegrator(scene, std::vector<const LightingSpec*>{&lighting}, std::vector<const Sky*>{&sky},
+                           settings) {}
+
+IrradianceIntegrator::IrradianceIntegrator(const Scene& scene, const std::vector<const LightingSpec*>& lightings,
+                                           const std::vector<const Sky*>& skies, const BakeSettings& settings)
+    : scene_(scene), settings_(settings), emitters_(scene) {
+  CHECK(!lightings.empty() && lightings.size() == skies.size() && lightings.size() <= kMaxTimesOfDay);
+  sample_emitters_ = settings.sample_emitters && !settings.skip_emissive && !emitters_.empty();
+  times_.reserve(lightings.size());
+  for (size_t t = 0; t < lightings.size(); ++t)
+    times_.emplace_back(scene, *lightings[t], *skies[t], settings, sample_emitters_, emitters_.power());
+}
+
+IrradianceIntegrator::EmitterNumbers IrradianceIntegrator::emitter_numbers(SampleStream& stream,
+                                                                           TimeMask active) const {
+  // Three slots whatever the lighting; a pair no active time uses is skipped, not computed.
+  bool sky = false;
+  for_each_time(active, [&](size_t t) { sky |= times_[t].sample_sky; });
+  EmitterNumbers u{};
+  u.pick = sample_emitters_ ? stream.next_2d() : stream.skip();
+  u.point = sample_emitters_ ? stream.next_2d() : stream.skip();
+  u.sky = sky ? stream.next_2d() : stream.skip();
+  return u;
+}
+
+vec3 IrradianceIntegrator::emitter_part(float share, const vec3& x, const vec3* normal, const EmitterNumbers& u) const {
   vec3 sum(0);
-  if (sample_emitters_) {
-    Sample2 pick = stream.next_2d();
-    // With probability emitter_share_ (pick.u0 below it, rescaled to 0..1 for the choice); the
-    // point's numbers are drawn only then (the stream's layout is still a function of the sample).
-    if (pick.u0 < emitter_share_) {
-      pick.u0 = std::fmin(pick.u0 / emitter_share_, std::nextafter(1.0f, 0.0f));
-      Sample2 point = stream.next_2d();
-      EmitterDirection e = emitters_.sample(x, pick, point);
-      const float pdf_path = path_pdf(e.direction);
-      const float pdf_light = emitter_share_ * e.pdf;  // as a strategy of emitter_share_ samples
-      if (e.pdf > 0 && pdf_path > 0 && max_component(e.radiance) > 0) {
-        const float tmax = e.distance - 2 * scene_.ray_epsilon(x + e.direction * e.distance);
-        if (tmax > 0 && !scene_.occluded(x, e.direction, tmax))
-          sum += e.radiance * (pdf_path / pdf_light * power_heuristic(pdf_light, pdf_path));
-      }
-    }
-  }
-  if (sample_sky_) {
-    EmitterDirection e = sky_.sample(stream.next_2d());
-    const float pdf_path = path_pdf(e.direction);
-    if (e.pdf > 0 && pdf_path > 0 && max_component(e.radiance) > 0 && !scene_.occluded(x, e.direction))
-      sum += e.radiance * (pdf_path / e.pdf * power_heuristic(e.pdf, pdf_path));
+  if (!sample_emitters_) return sum;
+  // With probability `share` (pick.u0 below it, rescaled to 0..1 for the choice).
+  Sample2 pick = u.pick;
+  if (!(pick.u0 < share)) return sum;
+  pick.u0 = std::fmin(pick.u0 / share, std::nextafter(1.0f, 0.0f));
+  EmitterDirection e = emitters_.sample(x, pick, u.point);
+  const float pdf_path = normal ? std::fmax(glm::dot(*normal, e.direction), 0.0f) * kInvPi : 0.25f * kInvPi;
+  const float pdf_light = share * e.pdf;  // as a strategy of `share` samples
+  if (e.pdf > 0 && pdf_path > 0 && max_component(e.radiance) > 0) {
+    const float tmax = e.distance - 2 * scene_.ray_epsilon(x + e.direction * e.distance);
+    if (tmax > 0 && !scene_.occluded(x, e.direction, tmax))
+      sum += e.radiance * (pdf_path / pdf_light * power_heuristic(pdf_light, pdf_path));
   }
   return sum;
 }
 
-vec3 IrradianceIntegrator::light_at_point(const vec3& p, SampleStream& stream) const {
-  // (1/4) L / pdf_light = pi * (L * pdf_path / pdf_light) with pdf_path = 1 / 4 pi.
-  return kPi * emitter_light(p, nullptr, stream);
+vec3 IrradianceIntegrator::sky_part(size_t t, const vec3& x, const vec3* normal, const EmitterNumbers& u) const {
+  const TimeLights& T = times_[t];
+  if (!T.sample_sky) return vec3(0);
+  EmitterDirection e = T.sky.sample(u.sky);
+  const float pdf_path = normal ? std::fmax(glm::dot(*normal, e.direction), 0.0f) * kInvPi : 0.25f * kInvPi;
+  if (e.pdf > 0 && pdf_path > 0 && max_component(e.radiance) > 0 && !scene_.occluded(x, e.direction))
+    return e.radiance * (pdf_path / e.pdf * power_heuristic(e.pdf, pdf_path));
+  return vec3(0);
 }
 
-vec3 IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, SampleStream& stream, float w_pdf) const {
-  vec3 radiance(0), throughput(1);
+vec3 IrradianceIntegrator::emitter_light(size_t t, const vec3& x, const vec3* normal, const EmitterNumbers& u) const {
+  vec3 sum = emitter_part(times_[t].emitter_share, x, normal, u);
+  if (times_[t].sample_sky) sum += sky_part(t, x, normal, u);
+  return sum;
+}
+
+void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, SampleStream& stream, float w_pdf,
+                                    TimeMask active, vec3* out) const {
+  for_each_time(active, [&](size_t t) { out[t] = vec3(0); });
+  vec3 throughput(1);
   SurfaceHit hit = first;
   vec3 direction = w;
   // Whether the previous vertex did next-event estimation of emitters and sky, and the density
   // with which it chose `direction`: what an emitter or the sky hit now is weighted against.
   bool mis = w_pdf > 0;
   float path_pdf = w_pdf;
+  bool area_sun = false;
+  for_each_time(active, [&](size_t t) { area_sun |= times_[t].sun && times_[t].sun->sun.angular_radius > 0; });
   for (int vertex = 0;; ++vertex) {
     if (!hit.hit) {
-      const float weight = mis && sample_sky_ ? power_heuristic(path_pdf, sky_.pdf(direction)) : 1.0f;
-      radiance += throughput * sky_.radiance(direction) * weight;
+      for_each_time(active, [&](size_t t) {
+        const TimeLights& T = times_[t];
+        const float weight = mis && T.sample_sky ? power_heuristic(path_pdf, T.sky.pdf(direction)) : 1.0f;
+        out[t] += throughput * T.sky.radiance(direction) * weight;
+      });
       break;
     }
     // A path that reaches the inside of a solid (seen through a single-sided surface) ends dark.
     if (hit.back_face) break;
     const Material& m = *hit.material;
     if (!settings_.skip_emissive && max_component(m.emission) > 0) {
-      float weight = 1.0f;
-      if (mis && sample_emitters_) {
-        const float light_pdf =
-            emitter_share_ * EmissiveTriangles::to_solid_angle(emitters_.pdf_area(hit.primitive), hit.t,
-                                                               -glm::dot(direction, hit.normal));
-        weight = power_heuristic(path_pdf, light_pdf);
-      }
-      radiance += throughput * m.emission * weight;
+      const float area_pdf = mis && sample_emitters_ ? emitters_.pdf_area(hit.primitive) : 0.0f;
+      for_each_time(active, [&](size_t t) {
+        float weight = 1.0f;
+        if (mis && sample_emitters_) {
+          const float light_pdf = times_[t].emitter_share *
+                                  EmissiveTriangles::to_solid_angle(area_pdf, hit.t, -glm::dot(direction, hit.normal));
+          weight = power_heuristic(path_pdf, light_pdf);
+        }
+        out[t] += throughput * m.emission * weight;
+      });
     }
     if (vertex >= settings_.max_bounces || max_component(m.albedo) <= 0) break;
 
     const vec3 n = hit.normal;
     const vec3 x = hit.position + n * scene_.ray_epsilon(hit.position);
     const vec3 brdf = m.albedo * kInvPi;
-    // Next event: sun (a point sun needs no random numbers).
-    if (sun_) {
-      Sample2 sun_u = sun_->sun.angular_radius > 0 ? stream.next_2d() : Sample2{0, 0};
-      vec3 ws = sun_->sample_direction(sun_u.u0, sun_u.u1);
-      float cos_s = glm::dot(n, ws);
-      if (cos_s > 0 && !scene_.occluded(x, ws)) radiance += throughput * brdf * sun_->sun.irradiance * cos_s;
-    }
-    // Next event: one local light, chosen by power.
-    Sample2 light_u = stream.next_2d();
-    LightSample ls;
-    float pick_weight = 0;
-    if (!local_.empty() && local_.sample(x, light_u.u0, ls, pick_weight)) {
-      float cos_l = glm::dot(n, ls.direction);
-      if (cos_l > 0 && !scene_.occluded(x, ls.direction, ls.distance * 0.9999f))
-        radiance += throughput * brdf * ls.irradiance * (cos_l * pick_weight);
-    }
-    // Next event: emissive triangles and an envmap sky, MIS-weighted against the bounce below.
-    if (sample_emitters_ || sample_sky_) radiance += throughput * m.albedo * emitter_light(x, &n, stream);
+    // The vertex's six slots, in a fixed order (see the class comment).
+    const Sample2 sun_u = area_sun ? stream.next_2d() : stream.skip();
+    const Sample2 light_u = stream.next_2d();  // u0: which local light; u1: Russian roulette
+    const EmitterNumbers emitter_u = emitter_numbers(stream, active);
+    // Emitters' next event depends on the time only through its share: times of equal share
+    // (nights, most often) share the shadow ray.
+    float shares[kMaxTimesOfDay];
+    vec3 parts[kMaxTimesOfDay];
+    int known = 0;
+    for_each_time(active, [&](size_t t) {
+      const TimeLights& T = times_[t];
+      // Next event: sun.
+      if (T.sun) {
+        vec3 ws = T.sun->sample_direction(sun_u.u0, sun_u.u1);
+        float cos_s = glm::dot(n, ws);
+        if (cos_s > 0 && !scene_.occluded(x, ws)) out[t] += throughput * brdf * T.sun->sun.irradiance * cos_s;
+      }
+      // Next event: one local light, chosen by power.
+      LightSample ls;
+      float pick_weight = 0;
+      if (!T.local.empty() && T.local.sample(x, light_u.u0, ls, pick_weight)) {
+        float cos_l = glm::dot(n, ls.direction);
+        if (cos_l > 0 && !scene_.occluded(x, ls.direction, ls.distance * 0.9999f))
+          out[t] += throughput * brdf * ls.irradiance * (cos_l * pick_weight);
+      }
+      // Next event: emissive triangles and an envmap sky, MIS-weighted against the bounce below.
+      if (sample_emitters_ || T.sample_sky) {
+        vec3 sum(0);
+        if (sample_emitters_) {
+          int k = 0;
+          while (k < known && shares[k] != T.emitter_share) ++k;
+          if (k == known) {
+            shares[k] = T.emitter_share;
+            parts[k] = emitter_part(T.emitter_share, x, &n, emitter_u);
+            ++known;
+          }
+          sum = parts[k];
+        }
+        if (T.sample_sky) sum += sky_part(t, x, &n, emitter_u);
+        out[t] += throughput * m.albedo * sum;
+      }
+    });
     // Continue along a cosine-weighted direction: BRDF * cos / pdf = albedo.
     Sample2 bounce_u = stream.next_2d();
     direction = cosine_hemisphere(n, bounce_u.u0, bounce_u.u1);
@@ -135,23 +201,37 @@ vec3 IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
     }
     hit = scene_.intersect(x, direction);
   }
-  return radiance;
 }
 
-vec3 IrradianceIntegrator::direct_at_point(const vec3& p, SampleStream& stream) const {
+vec3 IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, SampleStream& stream, float w_pdf) const {
+  vec3 out[kMaxTimesOfDay];
+  incoming(first, w, stream, w_pdf, 1, out);
+  return out[0];
+}
+
+vec3 IrradianceIntegrator::light_at_point(const vec3& p, SampleStream& stream) const {
+  // (1/4) L / pdf_light = pi * (L * pdf_path / pdf_light) with pdf_path = 1 / 4 pi.
+  return kPi * emitter_light(0, p, nullptr, emitter_numbers(stream, 1));
+}
+
+vec3 IrradianceIntegrator::direct_at_point(size_t t, const vec3& p, Sample2 u) const {
   // A free-space point has no normal: the sun's share of A is E/4 where it is visible.
+  const TimeLights& T = times_[t];
   vec3 direct(0);
-  Sample2 u = stream.next_2d();
-  if (sun_) {
-    vec3 ws = sun_->sample_direction(u.u0, u.u1);
-    if (!scene_.occluded(p, ws)) direct += 0.25f * sun_->sun.irradiance;
+  if (T.sun) {
+    vec3 ws = T.sun->sample_direction(u.u0, u.u1);
+    if (!scene_.occluded(p, ws)) direct += 0.25f * T.sun->sun.irradiance;
   }
-  for (size_t i = 0; i < local_.size(); ++i) {
-    LightSample ls = local_.evaluate(i, p);
+  for (size_t i = 0; i < T.local.size(); ++i) {
+    LightSample ls = T.local.evaluate(i, p);
     if (max_component(ls.irradiance) > 0 && !scene_.occluded(p, ls.direction, ls.distance * 0.9999f))
       direct += 0.25f * ls.irradiance;
   }
   return direct;
+}
+
+vec3 IrradianceIntegrator::direct_at_point(const vec3& p, SampleStream& stream) const {
+  return direct_at_point(0, p, stream.next_2d());
 }
 
 SampleValue IrradianceIntegrator::sample(const vec3& p, SampleStream& stream) const {
@@ -165,16 +245,25 @@ SampleValue IrradianceIntegrator::sample(const vec3& p, SampleStream& stream) co
   return out;
 }
 
-vec3 IrradianceIntegrator::value(const vec3& p, const vec3& w, const SurfaceHit& first, SampleStream& stream) const {
-  vec3 v(0);
-  if (sample_emitters_ || sample_sky_) {
-    v = light_at_point(p, stream);
-    v += kPi * incoming(first, w, stream, 0.25f * kInvPi);
-  } else {
-    v = kPi * incoming(first, w, stream);
+void IrradianceIntegrator::values(const vec3& p, const vec3& w, const SurfaceHit& first, SampleStream& stream,
+                                  TimeMask active, vec3* out) const {
+  // The point's next event of emitters and sky (three slots), then the path, then the direct
+  // term's pair: the order every time sees.
+  const EmitterNumbers at_p = emitter_numbers(stream, active);
+  vec3 light[kMaxTimesOfDay];
+  for_each_time(active, [&](size_t t) { light[t] = kPi * emitter_light(t, p, nullptr, at_p); });
+  incoming(first, w, stream, 0.25f * kInvPi, active, out);
+  for_each_time(active, [&](size_t t) { out[t] = light[t] + kPi * out[t]; });
+  if (settings_.include_direct) {
+    const Sample2 u = stream.next_2d();
+    for_each_time(active, [&](size_t t) { out[t] += direct_at_point(t, p, u); });
   }
-  if (settings_.include_direct) v += direct_at_point(p, stream);
-  return v;
+}
+
+vec3 IrradianceIntegrator::value(const vec3& p, const vec3& w, const SurfaceHit& first, SampleStream& stream) const {
+  vec3 out[kMaxTimesOfDay];
+  values(p, w, first, stream, 1, out);
+  return out[0];
 }
 
 SampleValue AoIntegrator::sample(const vec3& p, SampleStream& stream) const {

@@ -10,7 +10,9 @@
 #include "bake/samplers.h"
 #include "bake/scene.h"
 
+#include <cstdint>
 #include <optional>
+#include <vector>
 
 namespace bakefarm {
 
@@ -26,6 +28,25 @@ struct SampleValue {
   vec3 value{0};
 };
 
+// The times of day one pass evaluates (a bit per time, as an index into the integrator's list).
+using TimeMask = uint64_t;
+
+// One time of day's lights as the path tracer evaluates them at a vertex: its sun, local
+// lights and sky, whether its sky is importance sampled, and its emitters' share (below).
+struct TimeLights {
+  TimeLights(const Scene& scene, const LightingSpec& lighting, const Sky& sky, const BakeSettings& settings,
+             bool sample_emitters, double emitter_power);
+  const Sky& sky;
+  std::optional<SunSampler> sun;
+  LocalLights local;
+  bool sample_sky = false;
+  // Emitters are sampled at a vertex with this probability (their power's share of emitters,
+  // sun and sky over the scene's footprint, at least kMinEmitterShare): by day they add little
+  // light, and a shadow ray at every vertex would cost a third more time for it. MIS counts the
+  // light strategy as `emitter_share` samples, so the estimate stays unbiased.
+  float emitter_share = 1;
+};
+
 // A(p) = (1/4) * integral over the sphere of L_in(p, w) dw, one uniform direction per sample:
 // the estimate is pi * L_in(p, w). L_in is path traced: emission and sky along the path, next
 // event estimation of the sun and local lights at every vertex, Russian roulette after the
@@ -33,49 +54,74 @@ struct SampleValue {
 // Emissive triangles and an envmap sky are also sampled by next-event estimation, at p and at
 // every vertex, combined with the path's own hits of them by multiple importance sampling (power
 // heuristic): light that a path finds by chance and light found by a shadow ray are each
-// weighted, never counted twice. Scenes without emitters or envmap draw no extra numbers.
+// weighted, never counted twice.
+//
+// Several times of day in one pass (docs/job-format.md, "Times of day in one pass"): the path's
+// geometry (its directions, throughput and Russian roulette) does not depend on the lighting,
+// so one path serves every time; at each vertex each time's sun, local lights, emitters and sky
+// are evaluated with that time's MIS weights. Every random number has a fixed slot whatever the
+// lighting: a vertex takes six pairs of its stream in a fixed order (sun, local light and
+// roulette, emitter pick, emitter point, sky, bounce) whether or not a time uses them, and the
+// point's own next event three (pick, point, sky). So time t's estimate uses exactly the
+// numbers, and the arithmetic, of a pass of time t alone: its bytes are the same baked alone
+// or with others.
 class IrradianceIntegrator {
  public:
+  // One time of day.
   IrradianceIntegrator(const Scene& scene, const LightingSpec& lighting, const Sky& sky, const BakeSettings& settings);
+  // Several (at most kMaxTimesOfDay): lightings[t] lit under skies[t].
+  IrradianceIntegrator(const Scene& scene, const std::vector<const LightingSpec*>& lightings,
+                       const std::vector<const Sky*>& skies, const BakeSettings& settings);
+  size_t times() const { return times_.size(); }
+
+  // Every time in `active`: the estimate of a valid sample at p whose first ray along the
+  // uniform direction w met `first`, into out[t] (out has times() entries; others untouched).
+  void values(const vec3& p, const vec3& w, const SurfaceHit& first, SampleStream& stream, TimeMask active,
+              vec3* out) const;
+  // Radiance arriving from direction w (first hit given) for every time in `active`, into out[t]
+  // (set, not added). `w_pdf` > 0: w was drawn with this density (per steradian) and p did next
+  // event estimation of emitters and sky (light_at_point), so emitters and sky hit by the first
+  // segment are MIS weighted; 0: they count fully (the radiance cache's cell points).
+  void incoming(const SurfaceHit& first, const vec3& w, SampleStream& stream, float w_pdf, TimeMask active,
+                vec3* out) const;
+
+  // Time 0 alone (tests, the reference, the radiance cache):
   SampleValue sample(const vec3& p, SampleStream& stream) const;
-  // The estimate of a valid sample at p whose first ray along the uniform direction w met
-  // `first` (what sample() adds up after its validity test; TexelEstimator judges validity itself).
   vec3 value(const vec3& p, const vec3& w, const SurfaceHit& first, SampleStream& stream) const;
-  // Radiance arriving at p from direction w (first hit given), for tests and the reference.
-  // `w_pdf` > 0: w was drawn with this density (per steradian) and p did next-event estimation of
-  // emitters and sky (light_at_point), so emitters and sky hit by the first segment are MIS
-  // weighted; 0: they count fully (the radiance cache's cell points).
   vec3 incoming(const SurfaceHit& first, const vec3& w, SampleStream& stream, float w_pdf = 0) const;
   // Next-event estimate of (1/4) * integral of L_in from emitters and an envmap sky at a
   // free-space point, MIS-weighted against uniform sphere directions (density 1 / 4 pi).
   vec3 light_at_point(const vec3& p, SampleStream& stream) const;
-  // Whether next-event estimation of emitters or sky is done (the scene has some, settings allow).
-  bool samples_emitters() const { return sample_emitters_; }
-  bool samples_sky() const { return sample_sky_; }
-  float emitter_share() const { return emitter_share_; }
-  static constexpr float kMinEmitterShare = 0.1f;
   // Direct sun and local light at a free-space point (the include_direct term).
   vec3 direct_at_point(const vec3& p, SampleStream& stream) const;
-  const Sky& sky() const { return sky_; }
+  // The same for time t, with the one pair of numbers it takes.
+  vec3 direct_at_point(size_t t, const vec3& p, Sample2 u) const;
+
+  // Whether next-event estimation of emitters or (time 0's) sky is done.
+  bool samples_emitters() const { return sample_emitters_; }
+  bool samples_sky() const { return times_[0].sample_sky; }
+  float emitter_share() const { return times_[0].emitter_share; }
+  static constexpr float kMinEmitterShare = 0.1f;
+  const Sky& sky() const { return times_[0].sky; }
 
  private:
-  // Next event of emitters and sky from x: the sum over the two strategies of
+  // The numbers of one next event of emitters and sky (fixed slots, drawn whether used or not).
+  struct EmitterNumbers {
+    Sample2 pick, point, sky;
+  };
+  EmitterNumbers emitter_numbers(SampleStream& stream, TimeMask active) const;
+  // Next event of emitters and sky from x for time t: the sum over the two strategies of
   // L * pdf_path(w) / pdf_light(w) * MIS weight, where the path continues with pdf_path = cos / pi
   // about `normal` (a surface) or 1 / 4 pi (normal == nullptr: a free-space point).
-  vec3 emitter_light(const vec3& x, const vec3* normal, SampleStream& stream) const;
+  vec3 emitter_light(size_t t, const vec3& x, const vec3* normal, const EmitterNumbers& u) const;
+  vec3 emitter_part(float share, const vec3& x, const vec3* normal, const EmitterNumbers& u) const;
+  vec3 sky_part(size_t t, const vec3& x, const vec3* normal, const EmitterNumbers& u) const;
 
   const Scene& scene_;
-  const Sky& sky_;
-  std::optional<SunSampler> sun_;
-  LocalLights local_;
   BakeSettings settings_;
   EmissiveTriangles emitters_;
-  bool sample_emitters_ = false, sample_sky_ = false;
-  // Emitters are sampled at a vertex with this probability (their power's share of emitters,
-  // sun and sky over the scene's footprint, at least kMinEmitterShare): by day they add little
-  // light, and a shadow ray at every vertex would cost a third more time for it. MIS counts the
-  // light strategy as `emitter_share_` samples, so the estimate stays unbiased.
-  float emitter_share_ = 1;
+  bool sample_emitters_ = false;
+  std::vector<TimeLights> times_;
 };
 
 // Fraction of directions unoccluded within `radius` (value in .x).

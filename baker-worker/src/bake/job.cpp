@@ -293,8 +293,28 @@ Job parse_job(const json& doc, const std::string& source, const std::string& bas
   else if (product == "ao") job.product = Product::kAo;
   else if (product == "height") job.product = Product::kHeight;
   else f.fail("product", "must be irradiance, ao or height, got '" + product + "'");
-  if (f.has("lighting") && !f.get("lighting").is_null()) job.lighting = parse_lighting(f.object("lighting"), base_dir);
-  else if (job.product == Product::kIrradiance) f.fail("lighting", "an irradiance job needs lighting");
+  const bool has_lighting = f.has("lighting") && !f.get("lighting").is_null();
+  if (f.has("times")) {
+    if (has_lighting) f.fail("times", "give lighting or times, not both");
+    if (job.product != Product::kIrradiance) f.fail("times", "only irradiance jobs have times of day");
+    const json& arr = f.get("times");
+    if (!arr.is_array() || arr.empty() || arr.size() > kMaxTimesOfDay)
+      f.fail("times", "must be an array of 1.." + std::to_string(kMaxTimesOfDay) + " times of day");
+    std::set<std::string> ids;
+    for (size_t i = 0; i < arr.size(); ++i) {
+      Fields t(arr[i], f.name("times[" + std::to_string(i) + "]"), f.source());
+      TimeOfDay tod;
+      tod.job_id = t.string("job_id");
+      if (!ids.insert(tod.job_id).second) t.fail("job_id", "appears twice in times");
+      tod.lighting = parse_lighting(t.object("lighting"), base_dir);
+      job.times.push_back(std::move(tod));
+    }
+    job.lighting = job.times[0].lighting;
+  } else if (has_lighting) {
+    job.lighting = parse_lighting(f.object("lighting"), base_dir);
+  } else if (job.product == Product::kIrradiance) {
+    f.fail("lighting", "an irradiance job needs lighting");
+  }
 
   long long level = f.integer("level");
   if (level < 0 || level >= static_cast<long long>(job.zone.levels.size()))
@@ -330,6 +350,26 @@ Job parse_job(const json& doc, const std::string& source, const std::string& bas
     parse_estimator_settings(s, job.settings);
   }
   return job;
+}
+
+std::vector<const LightingSpec*> job_lightings(const Job& job) {
+  if (job.times.empty()) return {&job.lighting};
+  std::vector<const LightingSpec*> out;
+  for (const TimeOfDay& t : job.times) out.push_back(&t.lighting);
+  return out;
+}
+
+Job time_job(const Job& job, size_t t) {
+  if (job.times.empty()) {
+    CHECK(t == 0);
+    return job;
+  }
+  CHECK(t < job.times.size());
+  Job one = job;
+  one.times.clear();
+  one.job_id = job.times[t].job_id;
+  one.lighting = job.times[t].lighting;
+  return one;
 }
 
 Job load_job_file(const std::string& path) {

@@ -59,6 +59,15 @@ struct LightingSpec {
   std::vector<SpotLight> spot_lights;
 };
 
+// A job may carry several times of day of the same tile, baked in one pass (docs/job-format.md,
+// "Times of day in one pass"): each has the job id (and so the output file) its own job would
+// have, and its lighting.
+constexpr size_t kMaxTimesOfDay = 32;
+struct TimeOfDay {
+  std::string job_id;
+  LightingSpec lighting;
+};
+
 struct Tile {
   int x = 0, y = 0, width = 0, height = 0;
 };
@@ -92,7 +101,8 @@ struct BakeSettings {
 struct Job {
   std::string job_id;
   ZoneSpec zone;
-  LightingSpec lighting;
+  LightingSpec lighting;         // a job with `times`: the first time's
+  std::vector<TimeOfDay> times;  // empty: one time of day, `lighting`
   Product product = Product::kIrradiance;
   int level = 0;
   Tile tile;
@@ -107,5 +117,11 @@ Job parse_job(const nlohmann::json& doc, const std::string& source, const std::s
 Job load_job_file(const std::string& path);
 
 const char* product_name(Product p);
+
+// The lightings a job bakes: `lighting`, or each of `times` in order.
+std::vector<const LightingSpec*> job_lightings(const Job& job);
+// The job of time t of a job with times (t = 0 of a job without: the job itself): the job its
+// time of day would be alone, with that time's job id and lighting.
+Job time_job(const Job& job, size_t t);
 
 }  // namespace bakefarm

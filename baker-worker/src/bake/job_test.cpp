@@ -80,4 +80,35 @@ TEST(Job, EstimatorNamesComeFromTheRegistry) {
   }
 }
 
+// "times": the times of day of one pass, each with the job id its own job would have.
+TEST(Job, TimesOfDayReplaceLighting) {
+  nlohmann::json doc = valid_job();
+  nlohmann::json night = {{"sky", {{"type", "constant"}, {"radiance", {0, 0, 0.01}}}},
+                          {"point_lights", {{{"position", {0, 3, 0}}, {"intensity", {5, 5, 5}}}}}};
+  doc["times"] = {{{"job_id", "z-noon"}, {"lighting", doc["lighting"]}}, {{"job_id", "z-night"}, {"lighting", night}}};
+  doc.erase("lighting");
+  Job job = parse_job(doc, "job.json", "/base");
+  ASSERT_EQ(job.times.size(), 2u);
+  EXPECT_TRUE(job.lighting.sun.has_value());  // the first time's
+  EXPECT_EQ(job_lightings(job).size(), 2u);
+  Job night_job = time_job(job, 1);
+  EXPECT_EQ(night_job.job_id, "z-night");
+  EXPECT_TRUE(night_job.times.empty());
+  EXPECT_FALSE(night_job.lighting.sun.has_value());
+  EXPECT_EQ(night_job.lighting.point_lights.size(), 1u);
+  auto with_times = [&](const std::function<void(nlohmann::json&)>& edit) {
+    return error_field([&](nlohmann::json& d) {
+      d = doc;
+      edit(d);
+    });
+  };
+  EXPECT_EQ(with_times([](auto&) {}), "<accepted>");
+  EXPECT_EQ(with_times([&](auto& d) { d["lighting"] = night; }), "times");
+  EXPECT_EQ(with_times([](auto& d) { d["times"][1]["job_id"] = "z-noon"; }), "times[1].job_id");
+  EXPECT_EQ(with_times([](auto& d) { d["times"][1].erase("lighting"); }), "times[1].lighting");
+  EXPECT_EQ(with_times([](auto& d) { d["times"][0]["lighting"]["sky"]["type"] = "x"; }), "times[0].lighting.sky.type");
+  EXPECT_EQ(with_times([](auto& d) { d["times"] = nlohmann::json::array(); }), "times");
+  EXPECT_EQ(with_times([](auto& d) { d["product"] = "ao"; }), "times");
+}
+
 }  // namespace bakefarm

@@ -113,6 +113,12 @@ class SampleStream {
     return sample_2d(key_, pair_++, index_);
   }
   float next_1d() { return next_2d().u0; }
+  // Passes over the next pair without computing it (a slot nobody uses this time): the pairs
+  // after it are the same as if it had been drawn.
+  Sample2 skip() {
+    ++pair_;
+    return {0, 0};
+  }
 
  private:
   uint64_t key_;

@@ -31,7 +31,8 @@ const char* kBakeUsage =
     "       bakefarm-worker bake --jobs JOBS.jsonl --out-dir DIR [--threads N]\n"
     "\n"
     "Bakes one job, or one job per line of a JSON-lines file (jobs of the same geometry share\n"
-    "one Embree scene; results go to DIR/<job_id>.exr). Progress goes to stdout as JSON lines.\n"
+    "one Embree scene; results go to DIR/<job_id>.exr; a job with \"times\" bakes its times of day\n"
+    "in one pass, into DIR/<times[i].job_id>.exr). Progress goes to stdout as JSON lines.\n"
     "  --threads N   worker threads (default: all cores)\n"
     "exit codes: 0 done, 2 bad input (one line on stderr names the file and field), 1 failure\n";
 
@@ -78,24 +79,36 @@ class ProgressReporter {
   std::thread thread_;
 };
 
-void run_job(SceneCache& cache, const Job& job, const std::string& out_path) {
+// A job with several times of day (job.times) is one pass whose tiles go to `out_paths[t]`,
+// one "done" line each (their seconds and rays are the whole pass's, with "times": how many
+// shared it); progress lines name every time's job id.
+void run_job(SceneCache& cache, const Job& job, const std::vector<std::string>& out_paths) {
   auto start = std::chrono::steady_clock::now();
   std::shared_ptr<const Scene> cached = cache.get(job);
   const Scene& scene = *cached;
-  TileResult tile;
+  std::vector<std::string> ids;
+  if (job.times.empty()) ids.push_back(job.job_id);
+  for (const TimeOfDay& t : job.times) ids.push_back(t.job_id);
+  std::vector<TileResult> tiles;
   {
-    ProgressReporter progress(job.job_id, job.tile.height);
-    tile = bake_tile(scene, job, [&](int rows) { progress.rows_done(rows); });
+    std::vector<std::unique_ptr<ProgressReporter>> progress;
+    for (const std::string& id : ids) progress.push_back(std::make_unique<ProgressReporter>(id, job.tile.height));
+    tiles = bake_tile_times(scene, job, [&](int rows) {
+      for (auto& p : progress) p->rows_done(rows);
+    });
   }
-  write_tile_exr(out_path, job, tile);
+  CHECK(tiles.size() == ids.size() && out_paths.size() == ids.size());
+  for (size_t t = 0; t < tiles.size(); ++t) write_tile_exr(out_paths[t], time_job(job, t), tiles[t]);
   double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  std::cout << json{{"event", "done"},
-                    {"job_id", job.job_id},
-                    {"out", out_path},
-                    {"seconds", seconds},
-                    {"rays", tile.intersect_rays + tile.occluded_rays}}
-                   .dump()
-            << std::endl;
+  for (size_t t = 0; t < tiles.size(); ++t) {
+    json done{{"event", "done"},
+              {"job_id", ids[t]},
+              {"out", out_paths[t]},
+              {"seconds", seconds},
+              {"rays", tiles[t].intersect_rays + tiles[t].occluded_rays}};
+    if (!job.times.empty()) done["times"] = ids.size();
+    std::cout << done.dump() << std::endl;
+  }
 }
 
 bool safe_file_name(const std::string& id) {
@@ -125,7 +138,10 @@ int bake_main(int argc, char** argv) {
   SceneCache cache;
   if (!job_path.empty()) {
     if (out_path.empty()) throw InputError("command line", "--out", "missing (where to write the result)");
-    run_job(cache, load_job_file(job_path), out_path);
+    Job job = load_job_file(job_path);
+    if (!job.times.empty())
+      throw InputError(job_path, "times", "a job with times of day writes one tile each: use --jobs and --out-dir");
+    run_job(cache, job, {out_path});
     return 0;
   }
   if (jobs_path.empty() || out_dir.empty()) {
@@ -149,7 +165,15 @@ int bake_main(int argc, char** argv) {
     Job job = parse_job(doc, source, base);
     if (!safe_file_name(job.job_id))
       throw InputError(source, "job_id", "must be letters, digits, '-', '_' or '.' (it names a file)");
-    run_job(cache, job, (std::filesystem::path(out_dir) / (job.job_id + ".exr")).string());
+    std::vector<std::string> outs;
+    if (job.times.empty()) outs.push_back((std::filesystem::path(out_dir) / (job.job_id + ".exr")).string());
+    for (size_t t = 0; t < job.times.size(); ++t) {
+      if (!safe_file_name(job.times[t].job_id))
+        throw InputError(source, "times[" + std::to_string(t) + "].job_id",
+                         "must be letters, digits, '-', '_' or '.' (it names a file)");
+      outs.push_back((std::filesystem::path(out_dir) / (job.times[t].job_id + ".exr")).string());
+    }
+    run_job(cache, job, outs);
   }
   return 0;
 }
