@@ -162,6 +162,8 @@ class Daemon {
           },
           backoff_, job_stopped, retry_log("blob"), &contact_);
       Job job = parse_job(doc, "lease " + lease.lease_id, "");
+      if (!job.times.empty())  // the farm's protocol has one tile a job: one time of day
+        throw InputError("lease " + lease.lease_id, "times", "the farm bakes one time of day a job");
       state.total = job.tile.height;
       const size_t loads = scenes_.loads();
       std::shared_ptr<const Scene> scene = scenes_.get(job);
