@@ -17,7 +17,7 @@ texels that are in free space. Time is CPU time (user + system, all threads) of 
 the benchmark machine's 2 cores are shared with other work: on an idle machine wall time is CPU
 time / 2 (both threads busy), and CPU time is what a farm pays for.
 
-    python -m bakefarm_tools.bench.accuracy [--zones harbour,oldtown,...] [--out docs/results] [--quick]
+    python -m bakefarm_tools.bench.accuracy [--zones harbour,oldtown,...] [--out docs/results] [--quick] [--final-only]
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from bakefarm.bake import find_worker, repo_root
+from bakefarm.estimators import FINAL_SAMPLES  # the most samples of "final" (a zone's default), used by the report
 from bakefarm.plan import JOB_SCHEMA
 from bakefarm.slices import fill_invalid, read_exr
 from bakefarm.zones import load_lighting, load_zone
@@ -71,7 +72,6 @@ ADAPTIVE = {
     "path+adaptive": {},
     "cache+adaptive": {"estimator": "cache", "cache_samples": 4},
 }
-FINAL_SAMPLES = 256  # the example zones' "final" samples per texel
 
 
 # --------------------------------------------------------------------------- baking the sub-zone
@@ -105,7 +105,8 @@ def subzone(zone) -> dict:
 
 
 def bake_subzone(worker, zone_block: dict, lighting: dict, samples: int, settings: dict, work: Path,
-                 tag: str, repeats: int = 1, levels=None, seed: int = 1) -> Bake:
+                 tag: str, repeats: int = 1, levels=None, seed: int = 1, level_settings=None) -> Bake:
+    """``level_settings(k)``: settings of level k on top of ``settings`` (per-level targets)."""
     work.mkdir(parents=True, exist_ok=True)
     tag = "".join(c if c.isalnum() or c in "-_." else "_" for c in tag)
     levels = range(len(zone_block["levels"])) if levels is None else levels
@@ -115,7 +116,8 @@ def bake_subzone(worker, zone_block: dict, lighting: dict, samples: int, setting
         jobs.append({"schema": JOB_SCHEMA, "job_id": f"{tag}-L{k}", "zone": zone_block, "lighting": lighting,
                      "product": "irradiance", "level": k, "tile": {"x": 0, "y": 0, "width": size, "height": size},
                      "samples": int(samples), "seed": int(seed),
-                     "settings": {"max_bounces": 64, "include_direct": False, "ao_radius": 10.0, **settings}})
+                     "settings": {"max_bounces": 64, "include_direct": False, "ao_radius": 10.0, **settings,
+                                  **(level_settings(k) if level_settings else {})}})
     jp = work / f"{tag}.jsonl"
     jp.write_text("".join(json.dumps(j) + "\n" for j in jobs))
     out = work / tag
@@ -131,7 +133,8 @@ def bake_subzone(worker, zone_block: dict, lighting: dict, samples: int, setting
         ch, _, _ = read_exr(out / f"{j['job_id']}.exr")
         result.append({"value": np.stack([ch["R"], ch["G"], ch["B"]], -1).astype(np.float64),
                        "valid": ch["valid"].astype(np.float64), "n": ch["n"].astype(np.float64),
-                       "var": np.stack([ch["var.R"], ch["var.G"], ch["var.B"]], -1).astype(np.float64)})
+                       "var": np.stack([ch["var.R"], ch["var.G"], ch["var.B"]], -1).astype(np.float64),
+                       "se": np.stack([ch["se.R"], ch["se.G"], ch["se.B"]], -1).astype(np.float64)})
     return Bake(result, max(float(np.min(times)) - OVERHEAD["seconds"], 1e-3), rays)
 
 
@@ -303,7 +306,8 @@ def run_zone(worker, assets: Path, zone_name: str, tod: str, work: Path, out_dir
     from bakefarm.estimators import quality_settings
 
     final = quality_settings("final", lighting)
-    fb = bake_subzone(worker, zb, lighting, FINAL_SAMPLES, final, work, "final", repeats=1)
+    fb = bake_subzone(worker, zb, lighting, FINAL_SAMPLES, final, work, "final", repeats=1,
+                      level_settings=lambda k: quality_settings("final", lighting, k))
     pb = bake_subzone(worker, zb, lighting, FINAL_SAMPLES, {}, work, "final-path", repeats=1)
     fe = ref.error(fb)
     tp = time_at_error(curves["path"], fe)
@@ -495,9 +499,15 @@ def run(workdir: Path, zones=ZONES, out_dir: Path | None = None, quick: bool = F
     from . import light_sampling
 
     light_sampling.run(workdir / "light-sampling", out_dir=out_dir, quick=quick)
+    # The final quality's candidates, per-texel error against CPU time (its own report).
+    from . import accuracy_final
+
+    accuracy_final.run(workdir / "final", zones, out_dir=out_dir, quick=quick)
     with path.open("a") as f:
         f.write("\nLight sampling (next-event estimation of emitters and envmap skies against chance hits, "
-                "noon, dawn, night and an HDR sky): [accuracy-light-sampling.md](accuracy-light-sampling.md).\n")
+                "noon, dawn, night and an HDR sky): [accuracy-light-sampling.md](accuracy-light-sampling.md).\n"
+                "\nThe final quality's default from the chart of its candidates (per-texel error against CPU "
+                "time, issue 13): [accuracy-final.md](accuracy-final.md).\n")
     return path.read_text()
 
 
@@ -507,12 +517,19 @@ def main(argv=None) -> int:
     p.add_argument("--zones", help="comma-separated zone names (default: all four)")
     p.add_argument("--out", type=Path, help="report folder (default: docs/results)")
     p.add_argument("--quick", action="store_true", help="fewer samples (a smoke run, not for the record)")
+    p.add_argument("--final-only", action="store_true",
+                   help="only the final quality's chart (bakefarm_tools.bench.accuracy_final)")
     args = p.parse_args(argv)
     zones = ZONES
     if args.zones:
         want = args.zones.split(",")
         zones = tuple(z for z in ZONES if z[0] in want)
     with tempfile.TemporaryDirectory(prefix="bakefarm-accuracy-") as work:
+        if args.final_only:
+            from . import accuracy_final
+
+            print(accuracy_final.run(Path(work), zones, args.out, args.quick))
+            return 0
         print(run(Path(work), zones, args.out, args.quick))
     return 0
 

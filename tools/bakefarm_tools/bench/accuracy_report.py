@@ -225,3 +225,56 @@ def _jsonable(x):
     if isinstance(x, (np.floating, np.integer)):
         return x.item()
     return x
+
+
+# --------------------------------------------------------------------------- final quality (issue 13)
+
+
+def chart_final(path: Path, title: str, rows: list[dict]) -> None:
+    """Median and p95 per-texel error against CPU time, one point per candidate."""
+    plt = _plt()
+    fig, ax = plt.subplots(1, 2, figsize=(10.5, 4.4), sharex=True)
+    for r in rows:
+        for a, key in ((ax[0], "median"), (ax[1], "p95")):
+            a.loglog([r["cpu"]], [100 * r[key]], "o", ms=4)
+            a.annotate(r["name"], (r["cpu"], 100 * r[key]), fontsize=5.5, xytext=(3, 2), textcoords="offset points")
+    for a, key, aim in ((ax[0], "median", 1.0), (ax[1], "p95", 5.0)):
+        a.axhline(aim, color="tab:red", lw=0.8, ls="--")
+        a.set_xlabel("CPU time (s), 2 threads")
+        a.set_ylabel(f"{key} per-texel error (%)")
+        a.grid(True, which="both", alpha=0.3)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_final_report(reports: list[dict], ranking, out_dir: Path, minutes: float, quick: bool) -> Path:
+    """docs/results/accuracy-final.md: the chart of the final quality's candidates."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cmd = "python -m bakefarm_tools.bench.accuracy_final" + (" --quick" if quick else "")
+    lines = ["# Final quality from the chart (issue 13)", "",
+             f"`{cmd}` ({minutes:.1f} min, load average {' '.join(f'{x:.1f}' for x in os.getloadavg())} at the end); "
+             "how it measures: the module's docstring. Aim: median per-texel error <= 1 %, p95 <= 5 %.", "",
+             "## Cheapest first (CPU time summed over the zones)", "",
+             "| candidate | CPU s, all zones | meets the aim in every zone |", "|---|---:|---|"]
+    lines += [f"| {n} | {t:.1f} | {'yes' if ok else 'no'} |" for n, t, ok in ranking]
+    for rep in reports:
+        base = f"accuracy-final-{rep['zone']}-{rep['tod']}"
+        chart_final(out_dir / f"{base}.png", f"{rep['zone']} ({rep['tod']}): final candidates", rep["rows"])
+        nlev = len(rep["rows"][0]["levels"])
+        lines += ["", f"## {rep['zone']} ({rep['tod']})", "",
+                  f"Reference {rep['ref_spp']} samples a texel ({rep['ref_cpu']:.0f} CPU s), its own median stated "
+                  f"error {100 * rep['ref_noise']:.2f} %.", "", f"![{base}]({base}.png)", "",
+                  "| candidate | CPU s | rays / texel | median | p95 | lookup median | lookup p95 | "
+                  + " | ".join(f"L{k} median / p95" for k in range(nlev)) + " | lookup RMS share L0..L"
+                  + f"{nlev - 1} |", "|---|" + "---:|" * (6 + nlev) + "---|"]
+        for r in rep["rows"]:
+            lines.append(
+                f"| {r['name']} | {r['cpu']:.2f} | {r['rays_per_texel']:.0f} | {100 * r['median']:.2f} % | "
+                f"{100 * r['p95']:.2f} % | {100 * r['lookup_median']:.2f} % | {100 * r['lookup_p95']:.2f} % | "
+                + " | ".join(f"{100 * lv['median']:.2f} / {100 * lv['p95']:.1f}" for lv in r["levels"])
+                + " | " + ", ".join(f"{100 * x:.2f}" for x in r["lookup_level_rms"]) + " |")
+    path = out_dir / "accuracy-final.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
