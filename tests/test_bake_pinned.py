@@ -8,6 +8,11 @@ the same commit and says why.
 Re-pinned for issue 13 (h13a): irradiance and ao are now sampled in 8 independently scrambled
 batches of antithetic pairs (error_batches, validity = "paired"), which changes every texel's
 samples; height is unchanged.
+
+Re-pinned for issue 13 (h1, all times of day in one pass): every random number of a path has a
+fixed slot whatever the lighting (a vertex takes six pairs: sun, local light and roulette,
+emitter pick, emitter point, sky, bounce; integrators.h), so that the times of day of a tile can
+share one path and each keep its lone bytes; irradiance changes, ao and height do not.
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ from testkit import box, ground, merge, write_zone
 from bakefarm.cli import main
 
 PINNED_SHA256 = {
-    "irradiance.exr": "a91a5feb9e5f5c9eb73053e0a41c677942187ebd8b6481d970b29e0396d506e5",
+    "irradiance.exr": "17e9254737ed1cdff7b0fd29a33e7e3cbf034b3592b32d3fc5ad76cd9d2b6b80",
     "ao.exr": "bf217fa54a71ae7198df729f7f4dfc359c8e3c11d9e83b8d060634fddfc3ddbd",
     "height.exr": "0203c693bdf216c891565cc5ae7e79f15d9ebe489859eaa30ec8bb6bb42eebbe",
 }
