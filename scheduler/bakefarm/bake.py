@@ -24,7 +24,7 @@ from typing import Any
 from . import __version__
 from .error_preview import write_error_preview_png
 from .estimators import quality_settings
-from .plan import PRODUCTS, group_jobs, parse_products, plan_jobs, write_jobs
+from .plan import PRODUCTS, group_jobs, join_times, parse_products, plan_jobs, write_jobs
 from .slices import (
     FillResult,
     LevelImage,
@@ -48,6 +48,8 @@ __all__ = [
     "find_worker",
     "run_worker",
     "bake",
+    "bake_times",
+    "one_pass_default",
     "write_outputs",
 ]
 
@@ -247,30 +249,104 @@ def bake(
     for j in jobs:  # never stitch a stale tile from an earlier run
         (tiles_dir / f"{j['job_id']}.exr").unlink(missing_ok=True)
 
-    if progress:
-        from rich.console import Console
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TextColumn,
-            TimeElapsedColumn,
-            TimeRemainingColumn,
-        )
-
-        total = sum(int(j["tile"]["height"]) for j in jobs)
-        bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                       TextColumn("rows"), TimeElapsedColumn(), TimeRemainingColumn(),
-                       console=Console(stderr=True))
-        label = f"{zone.name} {tod or 'geom'} {','.join(products)}"
-        with bar:
-            task = bar.add_task(label, total=total)
-            run_worker(exe, jobs_path, tiles_dir, jobs, threads,
-                       lambda d, t: bar.update(task, completed=d))
-            bar.update(task, completed=total)
-    else:
-        run_worker(exe, jobs_path, tiles_dir, jobs, threads)
+    _run(exe, jobs_path, tiles_dir, jobs, threads, f"{zone.name} {tod or 'geom'} {','.join(products)}", progress)
     return write_outputs(zone, lighting, products, quality, jobs, tiles_dir, out)
+
+
+def _run(exe: Path, jobs_path: Path, tiles_dir: Path, jobs: Sequence[dict], threads: int | None, label: str,
+         progress: bool) -> None:
+    """One run of the worker over ``jobs_path``; ``jobs``: the jobs whose tiles it writes (for the
+    progress bar)."""
+    if not progress:
+        run_worker(exe, jobs_path, tiles_dir, jobs, threads)
+        return
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    total = sum(int(j["tile"]["height"]) for j in jobs)
+    bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                   TextColumn("rows"), TimeElapsedColumn(), TimeRemainingColumn(),
+                   console=Console(stderr=True))
+    with bar:
+        task = bar.add_task(label, total=total)
+        run_worker(exe, jobs_path, tiles_dir, jobs, threads, lambda d, t: bar.update(task, completed=d))
+        bar.update(task, completed=total)
+
+
+def one_pass_default() -> bool:
+    """Whether :func:`bake_times` bakes the times of day of a tile in one pass: yes, unless
+    ``BAKEFARM_TIMES_ONE_PASS=0`` (each time's bytes are the same either way; one pass is faster,
+    docs/results.md "All times of day in one pass")."""
+    return os.environ.get("BAKEFARM_TIMES_ONE_PASS", "1") != "0"
+
+
+def bake_times(
+    zone_dir: Path | str,
+    tods: Sequence[str],
+    out_dir: Path | str,
+    *,
+    quality: str = "preview",
+    products: Sequence[str] | str = PRODUCTS,
+    samples: int | None = None,
+    threads: int | None = None,
+    worker: str | Path | None = None,
+    progress: bool = True,
+    one_pass: bool | None = None,
+) -> dict[str, BakeResult]:
+    """Bake several times of day of one zone with one run of the worker: ``out_dir/<tod>/`` is,
+    byte for byte, what ``bake(zone_dir, tod, out_dir/<tod>)`` writes.  With ``one_pass``
+    (default :func:`one_pass_default`) the irradiance jobs of a tile bake every time of day in
+    one pass whose paths they share (bakefarm.plan.join_times); ao and height are baked once for
+    all.  The worker's own jobs and tiles are kept in ``out_dir/times/``."""
+    tods = list(tods)
+    if not tods:
+        raise BakeError("bake_times: no time of day given")
+    if len(set(tods)) != len(tods):
+        raise BakeError(f"bake_times: a time of day is named twice ({', '.join(tods)})")
+    products = parse_products(products)
+    zone = load_zone(zone_dir)
+    lightings = [load_lighting(zone, tod) for tod in tods]
+    if quality not in dict(zone.quality):
+        raise BakeError(f"unknown quality {quality!r} (expected {', '.join(dict(zone.quality))})")
+    if samples is not None and samples < 1:
+        raise BakeError(f"samples must be at least 1, got {samples}")
+    if threads is None:
+        threads = os.cpu_count() or 1
+    exe = find_worker(worker)
+    if one_pass is None:
+        one_pass = one_pass_default()
+
+    out = Path(out_dir).absolute()
+    plans = [plan_jobs(zone, lit if "irradiance" in products else None, products, quality, samples=samples)
+             for lit in lightings]
+    flat = list({j["job_id"]: j for p in plans for j in p}.values())  # ao, height: once
+    work = out / "times"
+    jobs_path = write_jobs(join_times(plans) if one_pass else flat, work / "jobs" / "jobs.jsonl")
+    tiles_dir = work / "tiles"
+    tiles_dir.mkdir(parents=True, exist_ok=True)
+    for j in flat:  # never stitch a stale tile from an earlier run
+        (tiles_dir / f"{j['job_id']}.exr").unlink(missing_ok=True)
+    _run(exe, jobs_path, tiles_dir, flat, threads, f"{zone.name} {','.join(tods)} {','.join(products)}", progress)
+
+    results: dict[str, BakeResult] = {}
+    for tod, lit, jobs in zip(tods, lightings, plans, strict=True):
+        tod_out = out / tod
+        write_jobs(jobs, tod_out / "jobs" / "jobs.jsonl")
+        tod_tiles = tod_out / "tiles"
+        tod_tiles.mkdir(parents=True, exist_ok=True)
+        for j in jobs:  # the folder of a bake of this time alone
+            dst = tod_tiles / f"{j['job_id']}.exr"
+            dst.unlink(missing_ok=True)
+            shutil.copyfile(tiles_dir / f"{j['job_id']}.exr", dst)
+        results[tod] = write_outputs(zone, lit, products, quality, jobs, tod_tiles, tod_out)
+    return results
 
 
 def manifest_fields(zone, lighting: Lighting | None, products: Sequence[str], quality: str, samples: int,

@@ -8,6 +8,10 @@ level 0.  ``ao`` and ``height`` depend on geometry only: their job ids carry
 ``geom`` instead of the time of day, so every time of day shares them.
 
 Job ids: ``<zone>-<tod|geom>-<product>-L<k>-T<tx>_<ty>`` (tile column, row).
+
+:func:`join_times` turns the jobs of several times of day into jobs that bake all of them in one
+pass (a ``times`` array, docs/job-format.md "Times of day in one pass"); each time's tiles keep
+their job ids and bytes.
 """
 
 from __future__ import annotations
@@ -30,6 +34,8 @@ __all__ = [
     "job_id",
     "plan_jobs",
     "group_jobs",
+    "join_times",
+    "TIMES_PART",
     "write_jobs",
     "read_jobs",
 ]
@@ -141,6 +147,45 @@ def plan_jobs(
     if out_dir is not None:
         write_jobs(jobs, Path(out_dir) / "jobs" / "jobs.jsonl")
     return jobs
+
+
+TIMES_PART = "times"  # the job id part of a job that bakes several times of day
+
+
+def join_times(plans: Sequence[Sequence[dict]]) -> list[dict]:
+    """The jobs of several times of day (``plans[i]``: :func:`plan_jobs` of time i, same zone,
+    products, quality and samples) as one list: the irradiance jobs of a tile, equal but for
+    their id and lighting, become one job with ``times`` ([{job_id, lighting}], in the order
+    of ``plans``) whose id says ``times`` instead of the time of day; jobs of geometry products
+    appear once.  A single time of day, or jobs that differ otherwise, stay as they were."""
+    if len(plans) < 2:
+        return [dict(j) for p in plans for j in p]
+    out: list[dict] = []
+    seen: set[str] = set()
+    for jobs in zip(*plans, strict=True):
+        first = jobs[0]
+        if first["product"] == "irradiance" and all(_same_but_lighting(first, j) for j in jobs[1:]):
+            joint = {k: v for k, v in first.items() if k not in ("job_id", "lighting")}
+            joint["job_id"] = job_id(first["zone"]["name"], TIMES_PART, "irradiance", first["level"],
+                                     *_tile_index(first["job_id"]))
+            joint["times"] = [{"job_id": j["job_id"], "lighting": j["lighting"]} for j in jobs]
+            out.append(joint)
+            continue
+        for j in jobs:
+            if j["job_id"] not in seen:  # ao and height: one job for every time of day
+                seen.add(j["job_id"])
+                out.append(j)
+    return out
+
+
+def _same_but_lighting(a: dict, b: dict) -> bool:
+    strip = ("job_id", "lighting")
+    return {k: v for k, v in a.items() if k not in strip} == {k: v for k, v in b.items() if k not in strip}
+
+
+def _tile_index(jid: str) -> tuple[int, int]:
+    tx, ty = jid.rsplit("-T", 1)[1].split("_")
+    return int(tx), int(ty)
 
 
 def group_jobs(jobs: Iterable[dict]) -> dict[tuple[str, int], list[dict]]:
