@@ -116,3 +116,15 @@ def test_exact_lighting_file_has_a_delta_sun_and_hard_spots(tmp_path):
     assert "angular_radius = 0.0" in text
     assert "inner_angle = 55.0" in text and "inner_angle = 30.0" in text
     assert "35.0" not in text and "20.0" not in text
+
+
+def test_bootstrap_interval_holds_the_known_median():
+    rng = np.random.default_rng(5)
+    n = 600
+    truth = rng.uniform(1.0, 5.0, n)
+    baker = truth * (1 + 0.02 * rng.standard_normal(n))
+    levels = np.repeat(np.arange(6), n // 6)
+    iv = fz.bootstrap_interval(baker, truth, np.zeros(n), np.ones(n), levels, draws=200)
+    lo, hi = iv["median"]
+    assert lo < 0.6745 * 0.02 < hi and hi - lo < 0.3 * 0.6745 * 0.02
+    assert iv["p95"][0] < 1.96 * 0.02 < iv["p95"][1]

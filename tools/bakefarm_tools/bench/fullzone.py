@@ -129,6 +129,21 @@ def texel_errors(value, ref, ref_se2, weights=None, floor: float = FLOOR) -> dic
     }
 
 
+def bootstrap_interval(value, ref, ref_se2, weights, strata, draws: int = 400, seed: int = SEED) -> dict:
+    """95 % intervals of the median and p95 of ``texel_errors``: texels drawn again with
+    replacement within each stratum (level), so each level keeps its count and weight."""
+    value, ref, se2, w, strata = (np.asarray(a) for a in (value, ref, ref_se2, weights, strata))
+    rng = np.random.default_rng(seed)
+    groups = [np.flatnonzero(strata == k) for k in np.unique(strata)]
+    med, p95 = [], []
+    for _ in range(draws):
+        i = np.concatenate([rng.choice(g, size=len(g)) for g in groups])
+        e = texel_errors(value[i], ref[i], se2[i], w[i])
+        med.append(e["median"])
+        p95.append(e["p95"])
+    return {"median": np.quantile(med, [0.025, 0.975]).tolist(), "p95": np.quantile(p95, [0.025, 0.975]).tolist()}
+
+
 def samples_at_error(ns, errors, target: float) -> dict:
     """Where a straight line through log error against log samples reaches ``target``:
     ``{"n", "slope", "extrapolated"}`` (n None when the line does not fall)."""
@@ -389,6 +404,7 @@ def run_case(zones_dir: Path, zone_name: str, tod: str, work: Path, worker: Path
         [levels[k]["lum"][r, c] for k, r, c in zip(texels["level"], texels["row"], texels["col"], strict=True)]
     )
     err = texel_errors(baker, full.mean_lum(), full.se2(), w)
+    err["interval"] = bootstrap_interval(baker, full.mean_lum(), full.se2(), w, texels["level"])
     stated = np.array(
         [levels[k]["se"][r, c] for k, r, c in zip(texels["level"], texels["row"], texels["col"], strict=True)]
     )
@@ -466,6 +482,11 @@ def _pct(x) -> str:
     return "-" if x is None else f"{100 * x:.2f} %"
 
 
+def _ci(e: dict, stat: str) -> str:
+    iv = e.get("interval", {}).get(stat)
+    return f" ({100 * iv[0]:.2f}-{100 * iv[1]:.2f})" if iv else ""
+
+
 def _x(x) -> str:
     return "-" if x is None else f"{x:.1f}x"
 
@@ -487,7 +508,8 @@ def markdown(results: list[dict], commit: str, command: str) -> str:
         n = s["median"]["n"]
         out.append(
             f"| {r['zone']} | {r['tod']} | {_f(b['wall'])} | {_f(b['cpu'])} | {_f(b['idle_wall'])} | {load} | "
-            f"{r['texels']} | {_pct(e['median'])} | {_pct(e['p95'])} | {_pct(e['rms'])} | "
+            f"{r['texels']} | {_pct(e['median'])}{_ci(e, 'median')} | {_pct(e['p95'])}{_ci(e, 'p95')} | "
+            f"{_pct(e['rms'])} | "
             f"{_pct(e['ref_se_median'])} | {'-' if n is None else f'{n:,.0f}'}"
             f"{' (extrap.)' if s['median']['extrapolated'] else ''} | {_x(s['median']['speedup'])} | "
             f"{_x(s['p95']['speedup'])} |"
