@@ -95,12 +95,19 @@ def rule_label(rule: tuple) -> str:
     return validity + (f" + texel rule {fraction:g}" if fraction < 1 else "") + ("" if emitters else ", no emitter NEE")
 
 
-def _cell(x: dict) -> str:
-    return f"{100 * x['bias']:+.2f} ± {100 * x['bias_se']:.2f} ({x['points']})" if x["points"] else "-"
+# By day a point's relative error is about 1 %, at night up to 20 % (chance hits of the lamp):
+# there the mean of per-point ratios is biased by its noisy denominators (+ var / mean^2), so the
+# night tables give the ratio of sums, sum(baker - reference) / sum(reference).
+METRIC = {"day": ("bias", "mean relative difference"), "night": ("ratio_bias", "ratio of sums")}
+
+
+def _cell(x: dict, key: str) -> str:
+    return f"{100 * x[key]:+.2f} ± {100 * x[key + '_se']:.2f} ({x['points']})" if x["points"] else "-"
 
 
 def report(result: dict, points: np.ndarray, samples: int, spp_mitsuba: int) -> str:
     reach = result["reachable"]
+    key, metric = METRIC[result["case"]]
     lines = [
         f"{result['case']}: {len(points)} points ({int(reach.sum())} reachable), baker {samples} samples, "
         f"Mitsuba {spp_mitsuba} samples a point.",
@@ -109,13 +116,13 @@ def report(result: dict, points: np.ndarray, samples: int, spp_mitsuba: int) -> 
     for name in result["refs"]:
         lines += [
             f"{result['case']}, against `{name}` {scene.REFERENCES[name]} (validity, two-sided BSDF, emitter "
-            "sampling at p): mean relative difference of luminance, % ± standard error (points)",
+            f"sampling at p): {metric} of luminance, % ± standard error (points)",
             "",
             "| baker rule | reachable declared invalid | " + " | ".join(REGIONS) + " |",
             "|---|---:|" + "---:|" * len(REGIONS),
         ]
         for rule, row in result["table"].items():
-            cells = " | ".join(_cell(row[(name, r)]) for r in REGIONS)
+            cells = " | ".join(_cell(row[(name, r)], key) for r in REGIONS)
             lines.append(f"| {rule_label(rule)} | {row['reachable_invalid']} | {cells} |")
         lines.append("")
     unreach = {rule_label(r): row["unreachable_valid"] for r, row in result["table"].items()}
