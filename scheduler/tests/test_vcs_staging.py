@@ -8,6 +8,7 @@ them), real concurrent pushers; bakes faked as in test_vcs (results are bytes of
 from __future__ import annotations
 
 import subprocess
+import threading
 from pathlib import Path
 
 import lfskit
@@ -19,7 +20,7 @@ from vcskit import commit_all, git, pull
 
 from bakefarm.vcs.config import ConfigError, VcsConfig
 from bakefarm.vcs.lfs import parse_pointer
-from bakefarm.vcs.staging import STAGING_PREFIX, staging_ref
+from bakefarm.vcs.staging import STAGING_PREFIX, Stager, staging_ref
 
 HOOK = """#!/bin/sh
 # what this push brought: its ref updates, then every object it sent (unpacked loose, quarantined)
@@ -199,3 +200,37 @@ def test_lfs_objects_are_on_the_server_before_a_staging_ref_names_their_pointers
             assert p is not None and server.objects().get(p.oid) == p.size
     finally:
         server.stop()
+
+
+def test_the_stager_thread_is_waited_for_by_the_check_in_and_never_stages_after_it(tmp_path, remote):
+    bare, work = remote
+    w = mirror_watcher(tmp_path, bare, FakeBackend())
+    w.repo.fetch()
+    started, release, fetched = threading.Event(), threading.Event(), []
+
+    def fetch(k, handle):
+        fetched.append(k)
+        if k == "slow":
+            started.set()
+            assert release.wait(30)
+        return "baked/harbour", {f"{k}.exr": k.encode()}
+
+    stager = Stager(w.checkin.staging, fetch)
+    try:
+        stager.put([("slow", "b1", False)])
+        assert started.wait(30)
+        stager.put([("queued", "b2", False)])
+        assert stager.settle({"queued"}) == {}, "not started: taken out, the check-in fetches it"
+        out: dict = {}
+        waiter = threading.Thread(target=lambda: out.update(stager.settle({"slow"})))
+        waiter.start()
+        waiter.join(0.5)
+        assert waiter.is_alive(), "the check-in waits for a product being staged"
+        release.set()
+        waiter.join(30)
+        assert list(out) == ["slow"] and out["slow"].files == {"slow.exr": b"slow"} and out["slow"].ref is None
+        stager.stop()
+        assert "queued" not in fetched
+    finally:
+        release.set()
+        stager.stop()

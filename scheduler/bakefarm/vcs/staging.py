@@ -26,6 +26,9 @@ from __future__ import annotations
 
 import logging
 import re
+import threading
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import pygit2
@@ -35,7 +38,7 @@ from .config import VcsConfig
 from .lfs import for_repo as lfs_of
 from .repo import AssetRepo, RepoError
 
-__all__ = ["STAGING_PREFIX", "Staged", "Staging", "staging_ref"]
+__all__ = ["STAGING_PREFIX", "Staged", "StagedProduct", "Stager", "Staging", "staging_ref"]
 
 log = logging.getLogger("bakefarm.vcs")
 
@@ -64,6 +67,7 @@ class Staging:
         self.config = config
         self.pushed: set[str] = set()  # staging refs this process set on the remote and has not deleted
         self._swept = False
+        self._lock = threading.Lock()  # ``pushed`` is changed by the stager's thread and the watcher's
 
     @property
     def pushes_ahead(self) -> bool:
@@ -99,7 +103,8 @@ class Staging:
                 lfs.upload_for(s.head, s.pointers)
         refs = {name: staging_ref(name) for name in staged}
         self.repo.set_remote_refs({refs[name]: s.tree for name, s in staged.items()})
-        self.pushed.update(refs.values())
+        with self._lock:
+            self.pushed.update(refs.values())
         return refs
 
     def to_drop(self, keep: set[str]) -> list[str]:
@@ -110,14 +115,19 @@ class Staging:
         if not self._swept:
             self._swept = True
             try:
-                self.pushed.update(self.repo.remote_refs(STAGING_PREFIX))
+                listed = self.repo.remote_refs(STAGING_PREFIX)
             except RepoError as e:  # the check-in goes on; the next start tries again
                 log.info(f"staging refs of the remote not listed: {e}", extra={"event": "vcs_staging_left"})
-        return sorted(self.pushed - keep)
+                listed = {}
+            with self._lock:
+                self.pushed.update(listed)
+        with self._lock:
+            return sorted(self.pushed - keep)
 
     def dropped(self, refs: list[str]) -> None:
         """``refs`` are gone from the remote (deleted with the branch's move)."""
-        self.pushed.difference_update(refs)
+        with self._lock:
+            self.pushed.difference_update(refs)
 
     def delete(self, refs: list[str]) -> None:
         """Delete ``refs`` now (a check-in that moved nothing); a failure leaves them for the next one."""
@@ -129,3 +139,126 @@ class Staging:
             log.info(f"staging refs not deleted: {e}", extra={"event": "vcs_staging_left"})
             return
         self.dropped(refs)
+
+
+@dataclass
+class StagedProduct:
+    """A product the stager has done: its files (the check-in does not fetch them again)."""
+
+    handle: str  # the bake they came from
+    files: dict[str, bytes]
+    ref: str | None = None  # its staging ref on the remote (pushed ahead), or None
+    seconds: float = 0.0  # fetching its result and writing its objects
+    push_seconds: float = 0.0  # its share of the push ahead
+
+
+class Stager:
+    """Stages ready products on a thread of its own, so that while an earlier product's
+    objects are being pushed the watcher still notices the next bake that ends and checks in a
+    complete commit at once.  ``fetch(product, handle) -> (folder, files)`` gets a result.
+
+    :meth:`put` queues products (``ahead``: push them to the remote too); the thread takes all
+    that are queued, fetches and writes each, then pushes the ``ahead`` ones in one push.
+    :meth:`settle` is the check-in's side: products not started are taken out of the queue (the
+    check-in fetches them itself: the same work, with no push of its own), products in progress
+    are waited for.  ``threaded=False`` (a watcher stepped by hand: tests, ``--once``) stages in
+    the caller's thread, in :meth:`put`."""
+
+    def __init__(self, staging: Staging, fetch: Callable[[str, str], tuple[str, dict[str, bytes]]], *,
+                 threaded: bool = True):
+        self.staging = staging
+        self.fetch = fetch
+        self.threaded = threaded
+        self._cv = threading.Condition()
+        self._queue: list[tuple[str, str, bool]] = []  # (product, bake handle, push ahead)
+        self._busy: set[str] = set()  # products being staged now
+        self._done: dict[str, StagedProduct] = {}
+        self._thread: threading.Thread | None = None
+        self._stopped = False
+
+    def put(self, items: list[tuple[str, str, bool]]) -> None:
+        if not items:
+            return
+        if not self.threaded:
+            self._stage_batch(items)
+            return
+        with self._cv:
+            self._queue.extend(items)
+            if self._thread is None and not self._stopped:
+                self._thread = threading.Thread(target=self._run, name="bakefarm-vcs-stager", daemon=True)
+                self._thread.start()
+            self._cv.notify_all()
+
+    def settle(self, products: set[str]) -> dict[str, StagedProduct]:
+        """The staged ``products`` for their check-in (taken out); none of them is staged after this."""
+        with self._cv:
+            self._queue = [item for item in self._queue if item[0] not in products]
+            while self._busy & products:
+                self._cv.wait(1.0)  # a push ends within the git timeout (bakefarm.vcs.repo.GIT_TIMEOUT_S)
+            return {k: self._done.pop(k) for k in products if k in self._done}
+
+    def forget(self, in_flight: set[str]) -> None:
+        """Drop what was staged for products no longer in flight (superseded, failed)."""
+        with self._cv:
+            for k in [k for k in self._done if k not in in_flight]:
+                del self._done[k]
+
+    def held_refs(self) -> set[str]:
+        """Staging refs of products staged and not checked in yet (kept by a check-in)."""
+        with self._cv:
+            return {d.ref for d in self._done.values() if d.ref}
+
+    def stop(self, timeout: float = 30.0) -> None:
+        with self._cv:
+            self._stopped = True
+            self._cv.notify_all()
+            thread = self._thread
+        if thread is not None:
+            thread.join(timeout)
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while not self._queue and not self._stopped:
+                    self._cv.wait()
+                if self._stopped:
+                    return
+                batch, self._queue = self._queue, []
+                self._busy = {k for k, _, _ in batch}
+            try:
+                self._stage_batch(batch)
+            except Exception:  # pragma: no cover - _stage_batch reports its own failures
+                log.exception("staging failed", extra={"event": "vcs_stage_skipped"})
+            finally:
+                with self._cv:
+                    self._busy = set()
+                    self._cv.notify_all()
+
+    def _stage_batch(self, batch: list[tuple[str, str, bool]]) -> None:
+        done: dict[str, StagedProduct] = {}
+        ahead: dict[str, Staged] = {}
+        for k, handle, push in batch:
+            t0 = time.monotonic()
+            try:
+                folder, files = self.fetch(k, handle)
+                staged = self.staging.stage(folder, files)
+            except Exception as ex:  # the check-in meets it again and reports it
+                log.info(f"{k}: not staged ahead of its check-in ({type(ex).__name__}: {ex})",
+                         extra={"event": "vcs_stage_skipped", "product": k})
+                continue
+            done[k] = StagedProduct(handle, files, seconds=time.monotonic() - t0)
+            if push and staged is not None:
+                ahead[k] = staged
+        if ahead and self.staging.pushes_ahead:
+            t0 = time.monotonic()
+            try:
+                refs = self.staging.push_ahead({done[k].handle: s for k, s in ahead.items()})
+            except Exception as ex:  # the check-in pushes them itself
+                log.info(f"{', '.join(ahead)}: not pushed ahead of the check-in ({type(ex).__name__}: {ex})",
+                         extra={"event": "vcs_stage_skipped"})
+                refs = {}
+            for k in ahead:
+                done[k].ref = refs.get(done[k].handle)
+                done[k].push_seconds = (time.monotonic() - t0) / len(ahead)
+        with self._cv:
+            self._done.update(done)

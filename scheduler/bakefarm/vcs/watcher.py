@@ -42,6 +42,7 @@ from .changes import CommitPlan, Planner, ProductKey, ProductState, is_farm_comm
 from .checkin import Checkin, CheckinOutcome, ProductResult
 from .config import VcsConfig
 from .repo import AssetRepo, RepoError
+from .staging import Stager
 
 __all__ = ["Watcher", "STATE_SCHEMA"]
 
@@ -62,8 +63,8 @@ class Watcher:
         self.repo = repo or AssetRepo(config)
         self.planner = Planner(self.repo, config)
         self.checkin = Checkin(self.repo, self.planner, config)
-        # product -> (bake handle, files, its staging ref on the remote or None), _stage
-        self._staged: dict[str, tuple[str, dict[str, bytes], str | None]] = {}
+        # ready products fetched, written and pushed ahead (on its own thread once start()ed)
+        self.stager = Stager(self.checkin.staging, self._fetch_files, threaded=False)
         self.clock = clock
         self._lock = threading.RLock()
         self._fetch_now = threading.Event()
@@ -160,6 +161,7 @@ class Watcher:
     def start(self) -> None:
         if self._thread is not None:
             return
+        self.stager.threaded = True
         self._thread = threading.Thread(target=self._loop, name="bakefarm-vcs-watcher", daemon=True)
         self._thread.start()
 
@@ -168,6 +170,7 @@ class Watcher:
         self._wake.set()
         if self._thread is not None:
             self._thread.join(timeout)
+        self.stager.stop(timeout)
 
     def trigger(self, reason: str = "webhook") -> None:
         """Fetch at once (a webhook said the branch moved).  Any thread."""
@@ -410,57 +413,40 @@ class Watcher:
         return done
 
     def _stage(self, keys: list[str]) -> None:
-        """Products just baked: their files fetched and written into the repository now
-        (:class:`bakefarm.vcs.staging.Staging`), and, for those whose commit still has products
-        baking, pushed ahead to the remote in one push, so the check-in sends little more than
-        the commit.  Only a head start: whatever fails here, the check-in fetches, writes and
-        pushes them itself."""
-        products, staging = self.state["products"], self.checkin.staging
-        ahead: dict[str, Any] = {}
+        """Products just baked: fetched and written into the repository by the stager, and, for
+        those whose commit still has products baking, pushed ahead to the remote
+        (:mod:`bakefarm.vcs.staging`), so the check-in sends little more than the commit.  Only a
+        head start: whatever fails there, the check-in fetches, writes and pushes them itself."""
+        products, items = self.state["products"], []
         for k in keys:
-            e, key = products[k], ProductKey.parse(k)
-            t0 = time.monotonic()
-            try:
-                with tempfile.TemporaryDirectory(prefix="bakefarm-vcs-", dir=self._scratch()) as td:
-                    files = package_result(key, self.backend.fetch_result(e["handle"], Path(td) / "result"))
-                staged = staging.stage(key.folder(self.config.baked_dir), files)
-            except Exception as ex:  # pragma: no cover - the check-in meets it again and reports it
-                log.info(f"{k}: not staged ahead of its check-in ({type(ex).__name__}: {ex})",
-                         extra={"event": "vcs_stage_skipped", "product": k})
-                continue
-            self._staged[k] = (e["handle"], files, None)
-            e["staged_s"] = time.monotonic() - t0
+            e = products[k]
             g = self.state["groups"].get(e["source_commit"]) or {}
-            if staged is not None and any(products.get(j, {}).get("state") == P.BAKING for j in g.get("keys", ())):
-                ahead[k] = staged
-        if not ahead or not staging.pushes_ahead:
-            return
-        t0 = time.monotonic()
-        try:
-            refs = staging.push_ahead({products[k]["handle"]: s for k, s in ahead.items()})
-        except Exception as ex:  # the check-in pushes them itself
-            log.info(f"{', '.join(ahead)}: not pushed ahead of the check-in ({type(ex).__name__}: {ex})",
-                     extra={"event": "vcs_stage_skipped"})
-            return
-        for k in ahead:
-            handle, files, _ = self._staged[k]
-            self._staged[k] = (handle, files, refs[handle])
-            products[k]["pushed_ahead_s"] = (time.monotonic() - t0) / len(ahead)
+            ahead = any(products.get(j, {}).get("state") == P.BAKING for j in g.get("keys", ()))
+            items.append((k, e["handle"], ahead))
+        self.stager.put(items)
+
+    def _fetch_files(self, k: str, handle: str) -> tuple[str, dict[str, bytes]]:
+        key = ProductKey.parse(k)
+        with tempfile.TemporaryDirectory(prefix="bakefarm-vcs-", dir=self._scratch()) as td:
+            files = package_result(key, self.backend.fetch_result(handle, Path(td) / "result"))
+        return key.folder(self.config.baked_dir), files
 
     def _checkin_group(self, sha: str, g: dict, ready: list[str]) -> dict | None:
         products = self.state["products"]
         results: list[ProductResult] = []
         t0 = self.clock()
-        staged, self._staged = self._staged, {k: v for k, v in self._staged.items() if k in products and k not in ready}
-        waiting = {v[2] for v in self._staged.values() if v[2]}  # staging refs of products still in flight
+        staged = self.stager.settle(set(ready))
+        self.stager.forget(set(products) - set(ready))
+        waiting = self.stager.held_refs()  # staging refs of products still in flight
         with tempfile.TemporaryDirectory(prefix="bakefarm-vcs-", dir=self._scratch()) as td:
             for k in ready:
                 e = products[k]
                 key = ProductKey.parse(k)
                 try:
                     hit = staged.get(k)
-                    if hit is not None and hit[0] == e["handle"]:
-                        files = hit[1]  # fetched when it was baked (_stage)
+                    if hit is not None and hit.handle == e["handle"]:
+                        files = hit.files  # fetched when it was baked (_stage)
+                        e.update(staged_s=hit.seconds, pushed_ahead_s=hit.push_seconds)
                     else:
                         folder = self.backend.fetch_result(e["handle"], Path(td) / key.product / (key.tod or "_"))
                         files = package_result(key, folder)
