@@ -5,6 +5,7 @@
   commits without a working copy, push / compare-and-swap (pygit2)
 - :mod:`.changes`  -- :class:`Planner`: changed paths -> affected products, inputs hashes
 - :mod:`.checkin`  -- :class:`Checkin`: one commit per source commit, stale checks, push retries
+- :mod:`.staging`  -- :class:`Staging`: a ready product's objects pushed ahead to a staging ref
 - :mod:`.backend`  -- where bakes run: :class:`FarmBackend` (the queue) or :class:`LocalBackend`
 - :mod:`.watcher`  -- :class:`Watcher`: the loop that ties them together
 - :mod:`.webhooks` -- GitHub / Gitea / GitLab push hooks: verification and matching

@@ -1,13 +1,15 @@
 """Commit-triggered rebakes: commit-to-check-in latency of the demo edit, split into detection,
-planning, baking, assembly and check-in, and the farm's overhead against its baking time.
+planning, baking, assembly, check-in (and its push), and the farm's overhead against its baking time.
 
 The demo's setup (bakefarm_tools.demo) with two example zones: a bare remote and a clone, the
 scheduler with the watcher inside (SQLite, local store), two local workers.  After the first
 check-in, the demo edit -- a building moved in one zone (3 times of day + AO + height) and the
 sun of one time of day turned in the other (1 product) -- is pushed and announced by a signed
 webhook, ``ROUNDS`` times (each edit different, so nothing is a cache hit).  Baselines in the
-same run: the same rounds on a farm whose scheduler assembles as before issue 14
-(``REFERENCE_ENV``), and ``bakefarm bake`` of the same six products on this machine with all cores.
+same run, round by round: the same rounds on a farm as before issue 14 (``REFERENCE_ENV``: the
+assembly of before, nothing pushed ahead) and on one with the assembly of now that pushes
+everything with the check-in (``NO_PUSH_AHEAD_ENV``: the check-in before objects were pushed
+ahead to a staging ref), and ``bakefarm bake`` of the same six products on this machine.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ NAME = "vcs"
 ZONES = ["harbour", "oldtown"]
 SAMPLES = 4
 ROUNDS = 3
-PARTS = ("detection", "planning", "baking", "assembly", "check-in", "waiting", "total")
+PARTS = ("detection", "planning", "baking", "assembly", "check-in", "push", "ahead", "waiting", "total")
 
 
 def _local_baseline(work: Path, products: list[str], samples: int) -> float:
@@ -40,7 +42,22 @@ def _local_baseline(work: Path, products: list[str], samples: int) -> float:
 
 #: the assembly before issue 14 (one bake at a time, nothing streamed, slices read back, matplotlib
 #: previews): the scheduler of the baseline rounds runs with these; the textures are the same bytes
-REFERENCE_ENV = {"BAKEFARM_ASSEMBLY": "reference", "BAKEFARM_PREVIEWS": "matplotlib"}
+REFERENCE_ENV = {"BAKEFARM_ASSEMBLY": "reference", "BAKEFARM_PREVIEWS": "matplotlib", "BAKEFARM_VCS_PUSH_AHEAD": "0"}
+#: the check-in before objects were pushed ahead: every product's objects go with the check-in's push
+NO_PUSH_AHEAD_ENV = {"BAKEFARM_VCS_PUSH_AHEAD": "0"}
+
+
+def _timing(rec: dict, pushed: float) -> dict:
+    """The demo's latency split plus the check-in's own push and the time spent ahead of it:
+    fetching, writing and pushing ready products' objects while others still baked (summed over
+    the products; only a last product's staging is on the critical path, inside check-in)."""
+    from ..demo import latency
+
+    out = latency(rec, pushed)
+    out["push"] = (rec.get("checkin_parts") or {}).get("push", 0.0)
+    out["ahead"] = sum((b.get("staged_s") or 0.0) + (b.get("pushed_ahead_s") or 0.0)
+                       for b in rec.get("bakes", {}).values())
+    return out
 
 
 def _load() -> str:
@@ -97,7 +114,7 @@ class _Farm:
     def round(self, r: int) -> None:
         from bakefarm.zones import load_zone
 
-        from ..demo import git, latency, move_building, turn_sun
+        from ..demo import git, move_building, turn_sun
 
         demo = self.demo
         git(demo.work, "pull", "-q", "--no-rebase", "origin", "main")
@@ -114,7 +131,7 @@ class _Farm:
         demo.webhook()
         rec = demo.wait_checkin(sha, progress=False)
         self.cpu.append(_cpu_seconds(demo.procs[0].pid) - cpu0)
-        self.rows.append((rec, latency(rec, pushed)))
+        self.rows.append((rec, _timing(rec, pushed)))
 
     def stop(self) -> dict[str, str]:
         from ..demo import git
@@ -122,6 +139,21 @@ class _Farm:
         self.demo.stop()
         git(self.demo.work, "fetch", "-q", "origin")
         return _textures(self.demo)
+
+
+def _checkin_parts(rows) -> str:
+    """The check-in's parts, medians over the rounds: its fetch, build, LFS upload and push, the
+    results fetched and written then, and the rest of the watcher's step (the last product's
+    staging, the state)."""
+    def med(f) -> float:
+        return statistics.median(f(rec, t) for rec, t in rows)
+
+    parts = [f"{part} {med(lambda rec, t, part=part: (rec.get('checkin_parts') or {}).get(part, 0.0)):.3f}"
+             for part in ("fetch", "build", "lfs", "push")]
+    parts.append(f"results fetched and written then {med(lambda rec, t: rec.get('package_seconds') or 0.0):.3f}")
+    rest = med(lambda rec, t: t["check-in"] - rec.get("checkin_seconds", 0.0) - (rec.get("package_seconds") or 0.0))
+    parts.append(f"the rest of the watcher's step (the last product's staging, the state) {rest:.3f}")
+    return "the check-in's parts now, median (s): " + ", ".join(parts)
 
 
 def _tails(rows) -> list[float]:
@@ -220,35 +252,46 @@ def _assembly_tail(workdir: Path, zone_dir: Path) -> list[str]:
     return lines
 
 
+#: the farms of the benchmark, side by side, round by round: (name, scheduler environment)
+FARMS = (("before issue 14", REFERENCE_ENV), ("no push ahead", NO_PUSH_AHEAD_ENV), ("now", {}))
+
+
 def run(workdir: Path) -> str:
     load_start = _load()
-    ref, new = _Farm(workdir / "reference", REFERENCE_ENV), _Farm(workdir / "demo", {})
+    farms = [_Farm(workdir / f"farm{i}", env) for i, (_, env) in enumerate(FARMS)]
+    textures: list[dict[str, str]] = []
     try:
-        ref.first_start()
-        new.first_start()
-        for r in range(ROUNDS):  # interleaved, so a change of the machine's load hits both alike
-            ref.round(r)
-            new.round(r)
+        for f in farms:
+            f.first_start()
+        for r in range(ROUNDS):  # interleaved, so a change of the machine's load hits all alike
+            for f in farms:
+                f.round(r)
     finally:
-        textures_ref = ref.stop()
-        textures = new.stop()
+        for f in farms:
+            textures.append(f.stop())
     load_end = _load()
-    before = (ref.first_s, ref.rec0, ref.rows, textures_ref)
-    first_s, rows = new.first_s, new.rows
+    ref, mid, new = farms
+    rows = new.rows
     products = rows[-1][0]["products"]
-    baseline = _local_baseline(workdir / "demo" / "work", products, SAMPLES)
+    baseline = _local_baseline(new.demo.work, products, SAMPLES)
     load_mid = _load()
-    tail = _assembly_tail(workdir, workdir / "demo" / "work" / "zones" / ZONES[0])
+    tail = _assembly_tail(workdir, new.demo.work / "zones" / ZONES[0])
     load_tail = _load()
 
-    med = {p: statistics.median(timing[p] for _, timing in rows) for p in PARTS}
-    med_ref = {p: statistics.median(timing[p] for _, timing in before[2]) for p in PARTS}
+    meds = [{p: statistics.median(timing[p] for _, timing in f.rows) for p in PARTS} for f in farms]
+    med_ref, med_mid, med = meds
+    ratios = [statistics.median(timing["total"] / timing["baking"] for _, timing in f.rows) for f in farms]
     overhead = statistics.median(timing["total"] - timing["baking"] for _, timing in rows)
     vcs_only = statistics.median(timing["detection"] + timing["planning"] + timing["check-in"] + timing["waiting"]
                                  for _, timing in rows)
     ratio = statistics.median(timing["total"] for _, timing in rows) / baseline
-    same = textures == before[3]
+    same = all(t == textures[0] for t in textures)
     tails_ref, tails = _tails(ref.rows), _tails(new.rows)
+    summary = ["| median of the rounds | " + " | ".join(PARTS) + " | total / baking |",
+               "|---|" + "---:|" * (len(PARTS) + 1)]
+    for (name, env), m, q in zip(FARMS, meds, ratios, strict=True):
+        label = f"{name} (`{' '.join(f'{k}={v}' for k, v in env.items())}`)" if env else name
+        summary.append(f"| {label} | " + " | ".join(f"{m[p]:.2f}" for p in PARTS) + f" | {q:.3f} |")
     lines = [
         "## Commit-triggered rebakes (bakefarm_tools.bench.vcs)",
         "",
@@ -256,28 +299,34 @@ def run(workdir: Path) -> str:
         f"rounds, {load_mid} after the local baseline; zones {', '.join(ZONES)} of the examples (512 texels, "
         f"9 levels) at {SAMPLES} samples a texel; the scheduler with the watcher, 2 local workers.  The demo edit "
         f"({len(products)} products: {', '.join(products)}) pushed and announced by a signed webhook, {ROUNDS} "
-        "rounds (seconds) on two farms side by side, round by round: one whose scheduler assembles as before issue 14 "
-        f"(`{' '.join(f'{k}={v}' for k, v in REFERENCE_ENV.items())}`: one bake at a time, nothing streamed, "
-        "slices read back, matplotlib previews) and one with the assembly of now (streamed, "
-        "parallel, numpy previews), in the same run.",
+        f"rounds (seconds) on {len(FARMS)} farms side by side, round by round: "
+        + "; ".join(f"*{name}*" + (f" (`{' '.join(f'{k}={v}' for k, v in env.items())}`)" if env else "")
+                    for name, env in FARMS)
+        + ".  Before issue 14: one bake assembled at a time, nothing streamed, slices read back, matplotlib "
+        "previews, every object sent by the check-in's push; no push ahead: the assembly of now (streamed, "
+        "parallel, numpy previews), every object sent by the check-in's push; now: each product's objects "
+        "pushed to a staging ref of the remote when it is ready while others still bake, so the check-in's "
+        "push sends the commit, its trees and the manifests.",
         "",
-        f"Before (first start, all {len(ref.rec0['products'])} products, both farms at once: {ref.first_s:.1f} s):",
+        *summary,
         "",
-        *_table(before[2]),
+        f"First start (all {len(ref.rec0['products'])} products, the farms at once): "
+        + ", ".join(f"{name} {f.first_s:.1f} s" for (name, _), f in zip(FARMS, farms, strict=True)) + ".",
         "",
-        f"Now (first start: {first_s:.1f} s):",
-        "",
-        *_table(rows),
-        "",
-        f"Assembly after the last tile, median: {med_ref['assembly']:.2f} s before, {med['assembly']:.2f} s now "
-        f"({med_ref['assembly'] / max(med['assembly'], 1e-9):.1f} x); each bake's own assembly after its last job, "
-        f"median (largest): {statistics.median(tails_ref):.2f} ({max(tails_ref):.2f}) s before, "
+        *[line for (name, _), f in zip(FARMS, farms, strict=True) for line in (f"{name}:", "", *_table(f.rows), "")],
+        f"Assembly after the last tile, median: {med_ref['assembly']:.2f} s before issue 14, {med['assembly']:.2f} s "
+        f"now ({med_ref['assembly'] / max(med['assembly'], 1e-9):.1f} x); each bake's own assembly after its last "
+        f"job, median (largest): {statistics.median(tails_ref):.2f} ({max(tails_ref):.2f}) s before, "
         f"{statistics.median(tails):.2f} ({max(tails):.2f}) s now, over {len(tails)} bakes; the scheduler's CPU "
-        f"a round, median: {statistics.median(ref.cpu):.2f} s before, {statistics.median(new.cpu):.2f} s now; "
-        f"commit to check-in {med_ref['total']:.2f} s -> {med['total']:.2f} s.  The checked-in textures of the two "
-        "farms "
+        f"a round, median: " + ", ".join(f"{name} {statistics.median(f.cpu):.2f} s"
+                                         for (name, _), f in zip(FARMS, farms, strict=True))
+        + f"; check-in (the last product ready to the branch moved) {med_mid['check-in']:.2f} s without pushing "
+        f"ahead, {med['check-in']:.2f} s now, of which the push {med_mid['push']:.2f} -> {med['push']:.2f} s; "
+        f"commit to check-in {med_ref['total']:.2f} -> {med_mid['total']:.2f} -> {med['total']:.2f} s.  The "
+        f"{_checkin_parts(rows)}.  The "
+        "checked-in textures of the farms "
         + ("are byte-identical" if same else "DIFFER")
-        + f" ({len(textures)} EXR files at the head of each remote).",
+        + f" ({len(textures[-1])} EXR files at the head of each remote).",
         "",
         f"All three products of {ZONES[0]} at noon (512 texels, 9 levels) assembled after the last "
         "tile, on a farm in this process (SQLite, local store, no workers: the tiles of a local bake uploaded one "
@@ -290,7 +339,10 @@ def run(workdir: Path) -> str:
         "bakes queued (walk, zone materialisation, validation, hashing, blob upload, job planning); baking: "
         "bakes queued to their last job done (leases, workers, uploads); assembly: last job to the last "
         "bake assembled (what is left of stitch, fill, mip-packed textures, previews after the last tile); "
-        "check-in: results fetched from the store, commit built on the fetched head, pushed; "
+        "check-in: the last product ready to the branch moved (results fetched from the store and written "
+        "into the mirror, the commit built on the fetched head, pushed); push: the check-in's `git push` "
+        "alone; ahead: the watcher's time on products ready before the last (fetched, written, pushed to "
+        "the staging ref), summed over them, while the rest baked -- not on the critical path; "
         "waiting: the watcher's poll gaps between those.",
         "",
         f"Farm overhead now, median of the rounds: everything but baking (total - baking) {overhead:.2f} s = "
