@@ -3,7 +3,7 @@
 
     BAKEFARM_WORKER=$PWD/build/baker-worker/bakefarm-worker \\
         .venv/bin/python -m bakefarm_tools.bench.farm_overhead [--zone harbour] [--resolution 512]
-        [--quality final] [--workers 2] [--rounds 1]
+        [--quality final] [--workers 2] [--rounds 1] [--samples N] [--tile-size N]
 
 The zone is an example zone (bakefarm_tools.examples), whole (every level, irradiance + ao +
 height at noon) unless ``--resolution`` makes it smaller.  Each round bakes it locally and on the
@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import sqlite3
 import subprocess
@@ -39,7 +40,7 @@ NAME = "farm_overhead"
 TOD = "noon"
 
 
-def _zone(work: Path, name: str, resolution: int) -> Path:
+def _zone(work: Path, name: str, resolution: int, tile_size: int | None = None) -> Path:
     from ..examples import LEVELS, PROCEDURAL_ZONES
 
     gen, desc = PROCEDURAL_ZONES[name]
@@ -51,10 +52,21 @@ def _zone(work: Path, name: str, resolution: int) -> Path:
         t = t.replace("resolution = 512", f"resolution = {resolution}")
         t = t.replace(f"levels = {LEVELS}".replace("'", ""), f"levels = {LEVELS[:n]}")
         (z / "zone.toml").write_text(t)
+    if tile_size is not None:
+        t = (z / "zone.toml").read_text().replace("[bake]\n", f"[bake]\ntile_size = {tile_size}\n")
+        (z / "zone.toml").write_text(t)
     return z
 
 
-def _local(z: Path, out: Path, quality: str, threads: int) -> float:
+def _cpu() -> float:
+    """User + system CPU seconds of this process's waited-for children and their descendants."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _local(z: Path, out: Path, how: list[str], threads: int) -> tuple[float, float]:
+    """(wall seconds, CPU seconds) of ``bakefarm bake``."""
+    c0 = _cpu()
     t0 = time.perf_counter()
     subprocess.run(
         [
@@ -65,8 +77,7 @@ def _local(z: Path, out: Path, quality: str, threads: int) -> float:
             TOD,
             "--out",
             str(out),
-            "--quality",
-            quality,
+            *how,
             "--threads",
             str(threads),
             "--no-progress",
@@ -74,7 +85,7 @@ def _local(z: Path, out: Path, quality: str, threads: int) -> float:
         check=True,
         capture_output=True,
     )
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, _cpu() - c0
 
 
 def _get(url: str, path: str):
@@ -83,7 +94,7 @@ def _get(url: str, path: str):
     return httpx.get(url + path, timeout=30).json()
 
 
-def _farm(work: Path, z: Path, quality: str, workers: int) -> dict:
+def _farm(work: Path, z: Path, how: list[str], workers: int) -> dict:
     """One farm bake of the zone on a fresh scheduler; its time and its records."""
     work.mkdir(parents=True)
     db = work / "farm.db"
@@ -124,7 +135,7 @@ def _farm(work: Path, z: Path, quality: str, workers: int) -> dict:
         t0 = time.perf_counter()
         wall0 = time.time()
         out = subprocess.run(
-            [_bakefarm(), "submit", str(z), "--tod", TOD, "--quality", quality, "--json"],
+            [_bakefarm(), "submit", str(z), "--tod", TOD, *how, "--json"],
             env=env,
             check=True,
             capture_output=True,
@@ -143,9 +154,14 @@ def _farm(work: Path, z: Path, quality: str, workers: int) -> dict:
                 f"a farm bake did not finish: {[(r['product'], r['state'], r['message']) for r in rows]}"
             )
     finally:
+        c0 = _cpu()
         _stop(wk)
+        workers_cpu = _cpu() - c0  # the workers (and the `bakefarm worker` parent) exit and are waited for here
         _stop(proc)
+        server_cpu = _cpu() - c0 - workers_cpu
     return {
+        "workers_cpu": workers_cpu,
+        "server_cpu": server_cpu,
         "farm_s": farm_s,
         "submit_s": submitted,
         "wall0": wall0,
@@ -202,14 +218,35 @@ def _breakdown(rec: dict) -> dict:
     }
 
 
-def _identical(local: Path, results: Path) -> tuple[int, int]:
-    """(files compared, files equal): every slice and texture of the farm's bakes against the local bake's."""
-    n = same = 0
+def _pixels(a: Path, b: Path) -> bool:
+    import numpy as np
+    import OpenImageIO as oiio
+
+    ia, ib = oiio.ImageInput.open(str(a)), oiio.ImageInput.open(str(b))
+    try:
+        same = True
+        for level in range(64):
+            if not (ia.seek_subimage(0, level) and ib.seek_subimage(0, level)):
+                return same and not ib.seek_subimage(0, level)
+            same = same and np.array_equal(ia.read_image(), ib.read_image())
+        return same
+    finally:
+        ia.close()
+        ib.close()
+
+
+def _identical(local: Path, results: Path) -> dict:
+    """Every slice and texture of the farm's bakes against the local bake's: how many files, how
+    many byte-identical, and the textures whose pixels (every MIP level) are equal but not bytes."""
+    out = {"compared": 0, "equal": 0, "pixels_only": []}
     for p in sorted(results.glob("*/slices/*.exr")) + sorted(results.glob("*/*.exr")):
         q = local / ("slices" if p.parent.name == "slices" else "") / p.name
-        n += 1
-        same += q.is_file() and q.read_bytes() == p.read_bytes()
-    return n, same
+        out["compared"] += 1
+        if q.is_file() and q.read_bytes() == p.read_bytes():
+            out["equal"] += 1
+        elif q.is_file() and p.parent.name != "slices" and _pixels(p, q):
+            out["pixels_only"].append(p.name)
+    return out
 
 
 def measure(
@@ -220,8 +257,11 @@ def measure(
     quality: str = "final",
     workers: int = 2,
     rounds: int = 1,
+    samples: int | None = None,
+    tile_size: int | None = None,
 ) -> list[dict]:
-    z = _zone(work, zone, resolution)
+    z = _zone(work, zone, resolution, tile_size)
+    how = ["--quality", quality] + (["--samples", str(samples)] if samples else [])
     rows = []
     for i in range(rounds):
         r: dict = {"round": i + 1, "load0": os.getloadavg()[0]}
@@ -229,12 +269,18 @@ def measure(
         order = ("local", "farm") if i % 2 == 0 else ("farm", "local")
         for what in order:
             if what == "local":
-                r["local_s"] = _local(z, local_out, quality, workers)
+                r["local_s"], r["local_cpu"] = _local(z, local_out, how, workers)
             else:
-                rec = _farm(work / f"farm-{i}", z, quality, workers)
-                r.update(farm_s=rec["farm_s"], submit_s=rec["submit_s"], **_breakdown(rec))
+                rec = _farm(work / f"farm-{i}", z, how, workers)
+                r.update(
+                    farm_s=rec["farm_s"],
+                    submit_s=rec["submit_s"],
+                    workers_cpu=rec["workers_cpu"],
+                    server_cpu=rec["server_cpu"],
+                    **_breakdown(rec),
+                )
                 r["rec"] = rec
-        r["compared"], r["equal"] = _identical(local_out, r.pop("rec")["results"])
+        r.update(_identical(local_out, r.pop("rec")["results"]))
         r["load1"] = os.getloadavg()[0]
         r["ratio"] = r["farm_s"] / r["local_s"]
         rows.append(r)
@@ -247,14 +293,18 @@ def report(rows: list[dict], *, zone: str, resolution: int, quality: str, worker
         f"Farm overhead, {zone} at {resolution} texels, whole zone (irradiance at {TOD} + ao + height), "
         f"{quality} quality, {workers} workers x 1 thread (`--nice 0`) against `bakefarm bake --threads {workers}`:",
         "",
-        "| round | load avg (start, end) | local (s) | farm (s) | **ratio** | tile | jobs | identical |",
-        "|---:|---|---:|---:|---:|---:|---:|---|",
+        "| round | load avg (start, end) | local (s) | farm (s) | **ratio** | CPU local / farm workers / "
+        "scheduler (s) | tile | jobs | byte-identical |",
+        "|---:|---|---:|---:|---:|---|---:|---:|---|",
     ]
     for r in rows:
+        same = f"{r['equal']}/{r['compared']} files"
+        if r["pixels_only"]:
+            same += f"; {', '.join(r['pixels_only'])}: pixels equal, header differs"
         lines.append(
             f"| {r['round']} | {r['load0']:.1f}, {r['load1']:.1f} | {r['local_s']:.1f} | {r['farm_s']:.1f} | "
-            f"**{r['ratio']:.3f}** | {r['tile']} | {r['jobs']} | "
-            f"{'yes' if r['equal'] == r['compared'] else 'NO'} ({r['equal']}/{r['compared']} files) |"
+            f"**{r['ratio']:.3f}** | {r['local_cpu']:.0f} / {r['workers_cpu']:.0f} / {r['server_cpu']:.0f} | "
+            f"{r['tile']} | {r['jobs']} | {same} |"
         )
     lines += [
         "",
@@ -276,7 +326,9 @@ def report(rows: list[dict], *, zone: str, resolution: int, quality: str, worker
         "",
         "*Tail*: how long after the first worker's last result the last worker's came (one worker "
         "idle); *per-job overhead*: time holding a lease minus the baking itself (download of the job, "
-        "scene cache, EXR write, upload and verification), per job.",
+        "scene cache, EXR write, upload and verification), per job. *CPU*: user + system seconds of "
+        "`bakefarm bake` and its worker, of the farm's worker processes, and of `bakefarm serve` (the "
+        "machine's load moves these far less than the wall times).",
     ]
     return "\n".join(lines)
 
@@ -297,13 +349,24 @@ def main(argv=None) -> int:
     p.add_argument("--quality", default="final", choices=("preview", "final"))
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--rounds", type=int, default=1)
+    p.add_argument("--samples", type=int, help="override the quality's samples (bench farm's row: 64)")
+    p.add_argument("--tile-size", type=int, help="write [bake] tile_size into zone.toml (bench farm's row: 64)")
     p.add_argument("--keep", type=Path, help="work here and keep it (default: a temporary folder)")
     a = p.parse_args(argv)
     work = a.keep or Path(tempfile.mkdtemp(prefix="bakefarm-bench-overhead-"))
     try:
         rows = measure(
-            work, zone=a.zone, resolution=a.resolution, quality=a.quality, workers=a.workers, rounds=a.rounds
+            work,
+            zone=a.zone,
+            resolution=a.resolution,
+            quality=a.quality,
+            workers=a.workers,
+            rounds=a.rounds,
+            samples=a.samples,
+            tile_size=a.tile_size,
         )
+        if a.samples:
+            print(f"(--samples {a.samples}, zone tile_size {a.tile_size or 'as written'})")
         print(report(rows, zone=a.zone, resolution=a.resolution, quality=a.quality, workers=a.workers))
     finally:
         if a.keep is None:
