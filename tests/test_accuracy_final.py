@@ -41,8 +41,10 @@ def test_the_shipped_final_is_a_candidate():
 
 def test_cheapest_meeting_aim_needs_every_zone():
     def rep(rows):
-        return {"rows": [{"name": n, "cpu": c, "median": m, "p95": p} for n, c, m, p in rows]}
+        return {"tod": "noon", "rows": [{"name": n, "cpu": c, "median": m, "p95": p} for n, c, m, p in rows]}
 
     reports = [rep([("a", 1.0, 0.009, 0.04), ("b", 2.0, 0.008, 0.03)]),
                rep([("a", 1.0, 0.012, 0.04), ("b", 2.0, 0.009, 0.049)])]
-    assert cheapest_meeting_aim(reports) == [("a", 2.0, False), ("b", 4.0, True)]
+    assert cheapest_meeting_aim(reports) == [("a", 2.0, False, False), ("b", 4.0, True, True)]
+    reports[1]["tod"] = "night"  # the by-day flag leaves the night out
+    assert cheapest_meeting_aim(reports)[0] == ("a", 2.0, False, True)

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -177,17 +178,20 @@ def run_zone(worker, assets: Path, zone_name: str, tod: str, work: Path, quick: 
         print(f"   {c.name:40s} cpu {b.seconds:7.2f} s  median {rows[-1]['median']:.2%}  p95 {rows[-1]['p95']:.2%}"
               f"  lookup {rows[-1]['lookup_median']:.2%} / {rows[-1]['lookup_p95']:.2%}", flush=True)
     return {"zone": zone_name, "tod": tod, "ref_spp": ref_spp, "ref_noise": ref_noise(ref),
-            "ref_cpu": ref.seconds, "rows": rows, "minutes": (time.perf_counter() - t0) / 60}
+            "ref_cpu": ref.seconds, "rows": rows, "minutes": (time.perf_counter() - t0) / 60,
+            "load": list(os.getloadavg())}
 
 
-def cheapest_meeting_aim(reports: list[dict], median=0.01, p95=0.05) -> list[tuple[str, float, bool]]:
-    """Candidates by total CPU time over the zones, and whether each meets the aim in every zone."""
+def cheapest_meeting_aim(reports: list[dict], median=0.01, p95=0.05) -> list[tuple[str, float, bool, bool]]:
+    """Candidates by total CPU time over the zones, whether each meets the aim in every zone, and
+    in every zone by day (night left out: no sample count here reaches the aim at night)."""
     names = [r["name"] for r in reports[0]["rows"]]
     out = []
     for n in names:
-        rows = [next(r for r in rep["rows"] if r["name"] == n) for rep in reports]
-        ok = all(r["median"] <= median and r["p95"] <= p95 for r in rows)
-        out.append((n, sum(r["cpu"] for r in rows), ok))
+        rows = [(rep["tod"], next(r for r in rep["rows"] if r["name"] == n)) for rep in reports]
+        meets = [r["median"] <= median and r["p95"] <= p95 for _, r in rows]
+        by_day = [m for (tod, _), m in zip(rows, meets, strict=True) if tod != "night"]
+        out.append((n, sum(r["cpu"] for _, r in rows), all(meets), bool(by_day) and all(by_day)))
     return sorted(out, key=lambda x: x[1])
 
 
@@ -217,6 +221,8 @@ def main(argv=None) -> int:
     p.add_argument("--tods", help="comma-separated times of day to keep (default: all)")
     p.add_argument("--out", type=Path, help="report folder (default: docs/results)")
     p.add_argument("--quick", action="store_true", help="an 8,192-sample reference (1.4x the error of the full run's)")
+    p.add_argument("--report-from", type=Path, help="an accuracy-final.json: write its report again, bake nothing")
+    p.add_argument("--minutes", type=float, default=0.0, help="with --report-from: the run's minutes, for the report")
     args = p.parse_args(argv)
     zones = ZONES
     if args.zones:  # names (every time of day of the zone) or zone:tod, run in the order given
@@ -224,6 +230,13 @@ def main(argv=None) -> int:
         zones = tuple(z for w in want for z in ZONES if w in (z[0], f"{z[0]}:{z[1]}"))
     if args.tods:
         zones = tuple(z for z in zones if z[1] in args.tods.split(","))
+    if args.report_from:  # write the report again from a run's JSON (no baking)
+        from .accuracy_report import write_final_report
+
+        reports = json.loads(args.report_from.read_text())
+        out = args.out or args.report_from.parent
+        print(write_final_report(reports, cheapest_meeting_aim(reports), out, args.minutes, args.quick).read_text())
+        return 0
     with tempfile.TemporaryDirectory(prefix="bakefarm-accuracy-final-") as work:
         print(run(Path(work), zones, args.out, args.quick))
     return 0

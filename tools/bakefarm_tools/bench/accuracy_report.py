@@ -253,19 +253,25 @@ def write_final_report(reports: list[dict], ranking, out_dir: Path, minutes: flo
     """docs/results/accuracy-final.md: the chart of the final quality's candidates."""
     out_dir.mkdir(parents=True, exist_ok=True)
     cmd = "python -m bakefarm_tools.bench.accuracy_final" + (" --quick" if quick else "")
+    zones = ",".join(f"{r['zone']}:{r['tod']}" for r in reports)
+    cmd += f" --zones {zones}"
     lines = ["# Final quality from the chart (issue 13)", "",
-             f"`{cmd}` ({minutes:.1f} min, load average {' '.join(f'{x:.1f}' for x in os.getloadavg())} at the end); "
+             f"`BAKEFARM_WORKER=build/baker-worker/bakefarm-worker {cmd}` ({minutes:.1f} min on "
+             f"{os.cpu_count()} cores; the load average after each zone is under its heading); "
              "how it measures: the module's docstring. Aim: median per-texel error <= 1 %, p95 <= 5 %.", "",
              "## Cheapest first (CPU time summed over the zones)", "",
-             "| candidate | CPU s, all zones | meets the aim in every zone |", "|---|---:|---|"]
-    lines += [f"| {n} | {t:.1f} | {'yes' if ok else 'no'} |" for n, t, ok in ranking]
+             "| candidate | CPU s, all zones | meets the aim in every zone | ... by day (night left out) |",
+             "|---|---:|---|---|"]
+    lines += [f"| {n} | {t:.1f} | {'yes' if ok else 'no'} | {'yes' if day else 'no'} |" for n, t, ok, day in ranking]
     for rep in reports:
         base = f"accuracy-final-{rep['zone']}-{rep['tod']}"
         chart_final(out_dir / f"{base}.png", f"{rep['zone']} ({rep['tod']}): final candidates", rep["rows"])
         nlev = len(rep["rows"][0]["levels"])
         lines += ["", f"## {rep['zone']} ({rep['tod']})", "",
                   f"Reference {rep['ref_spp']} samples a texel ({rep['ref_cpu']:.0f} CPU s), its own median stated "
-                  f"error {100 * rep['ref_noise']:.2f} %.", "", f"![{base}]({base}.png)", "",
+                  f"error {100 * rep['ref_noise']:.2f} %. Load average after the zone: "
+                  f"{' '.join(f'{x:.1f}' for x in rep.get('load', ())) or 'not recorded'}.", "",
+                  f"![{base}]({base}.png)", "",
                   "| candidate | CPU s | rays / texel | median | p95 | lookup median | lookup p95 | "
                   + " | ".join(f"L{k} median / p95" for k in range(nlev)) + " | lookup RMS share L0..L"
                   + f"{nlev - 1} |", "|---|" + "---:|" * (6 + nlev) + "---|"]
