@@ -128,3 +128,15 @@ def test_join_times_keeps_jobs_that_differ_apart(street):
     ids = [j["job_id"] for j in join_times(plans)]
     assert "street-noon-irradiance-L0-T0_0" in ids and "street-night-irradiance-L0-T0_0" in ids
     assert json.dumps(join_times(plans[:1])) == json.dumps(plans[0])
+
+
+def test_the_command_line_takes_several_times_of_day(tmp_path, worker, street, capsys):
+    from bakefarm.cli import main
+
+    out = tmp_path / "out"
+    assert main(["bake", str(street), "--tod", "noon,night", "--out", str(out), "--products", "irradiance",
+                 "--worker", str(worker), "--no-progress", "--threads", "2"]) == 0
+    for tod in ("noon", "night"):
+        assert json.loads((out / tod / "manifest.json").read_text())["tod"] == tod
+        assert (out / tod / "slices" / "irradiance_L0.exr").is_file()
+    assert "night: " in capsys.readouterr().out

@@ -1,6 +1,6 @@
 """The ``bakefarm`` command line.
 
-    bakefarm bake ZONE_DIR --tod NAME --out DIR [--quality preview|final]
+    bakefarm bake ZONE_DIR --tod NAME[,NAME...] --out DIR [--quality preview|final]
                   [--products irradiance,ao,height] [--samples N] [--threads N] [--worker PATH]
     bakefarm validate ZONE_DIR
     bakefarm examples create DIR [--delft-source PATH]   (from bakefarm_tools, when installed)
@@ -77,7 +77,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bake", help="bake a zone locally with bakefarm-worker")
     b.add_argument("zone_dir", metavar="ZONE_DIR", type=Path)
-    b.add_argument("--tod", metavar="NAME", help="time of day (lighting/NAME.toml); needed for irradiance")
+    b.add_argument("--tod", metavar="NAME", help="time of day (lighting/NAME.toml); needed for irradiance; "
+                   "several (noon,dawn,night): one pass, into DIR/<tod>/ each")
     b.add_argument("--out", metavar="DIR", type=Path, required=True, help="output folder")
     b.add_argument("--quality", choices=("preview", "final"), default="preview")
     b.add_argument("--products", type=_products, default=("irradiance", "ao", "height"),
@@ -129,9 +130,18 @@ def _cmd_bake(args) -> int:
 
     if "irradiance" in args.products and not args.tod:
         raise UsageError("bake: --tod NAME is required for the irradiance product")
+    progress = not args.no_progress and sys.stderr.isatty()
+    tods = [t.strip() for t in (args.tod or "").split(",") if t.strip()]
+    if len(tods) > 1:  # several times of day, one worker run: DIR/<tod>/ each (bakefarm.bake.bake_times)
+        from .bake import bake_times
+
+        for tod, res in bake_times(args.zone_dir, tods, args.out, quality=args.quality, products=args.products,
+                                   samples=args.samples, threads=args.threads, worker=args.worker,
+                                   progress=progress).items():
+            print(f"{tod}: {len(res.jobs)} jobs -> {len(res.slices)} slices in {res.out_dir / 'slices'}")
+        return 0
     res = bake(args.zone_dir, args.tod, args.out, quality=args.quality, products=args.products,
-               samples=args.samples, threads=args.threads, worker=args.worker,
-               progress=not args.no_progress and sys.stderr.isatty())
+               samples=args.samples, threads=args.threads, worker=args.worker, progress=progress)
     print(f"baked {len(res.jobs)} jobs -> {len(res.slices)} slices in {res.out_dir / 'slices'}")
     print(f"manifest: {res.manifest}")
     return 0
