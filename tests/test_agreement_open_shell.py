@@ -24,10 +24,14 @@ PAIRED, W_ONLY = ("paired", 1.0, True), ("w_only", 1.0, True)  # (validity, texe
 PAIRED_CHANCE_HITS = ("paired", 1.0, False)
 
 
-@pytest.fixture(scope="module")
-def result(worker, tmp_path_factory):
+@pytest.fixture(scope="module", autouse=True)
+def _mitsuba_installed():
     if not mitsuba_available():
         pytest.fail("Mitsuba 3 (llvm_ad_rgb) is not usable: make setup installs it (pip mitsuba, libllvm19)")
+
+
+@pytest.fixture(scope="module")
+def result(worker, tmp_path_factory):
     pts = scene.grid_points()
     outside = np.flatnonzero(region_mask(pts, "outside"))
     keep = np.sort(
