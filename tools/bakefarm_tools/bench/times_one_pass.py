@@ -1,6 +1,7 @@
 """All times of day of a zone in one pass (issue 13) against one bake per time of day.
 
-``python -m bakefarm_tools.bench.times_one_pass [--zone harbour] [--resolution 64] [--quality preview final]``
+``python -m bakefarm_tools.bench.times_one_pass [--zone harbour] [--resolution 64] [--quality preview final]
+[--rounds 2]``
 
 An example zone (written by ``bakefarm examples create``) at a reduced resolution (its levels
 that fit), irradiance only: first its times of day as separate jobs (one worker run, one job
@@ -55,21 +56,30 @@ def _run(exe: Path, jobs_run: list[dict], tiles: list[dict], work: Path, threads
     return {"cpu": cpu, "wall": wall, "rays": rays, "done": len(done)}
 
 
-def measure(zone_dir: Path, quality: str, work: Path, threads: int, worker: Path) -> dict:
+def measure(zone_dir: Path, quality: str, work: Path, threads: int, worker: Path, rounds: int = 2) -> dict:
+    """``rounds`` runs of each way, alternating which goes first (a load that drifts during the run
+    weighs on both); CPU and wall times summed over the rounds, rays of one round."""
     zone = load_zone(zone_dir)
     tods = list_times_of_day(zone)
     plans = [plan_jobs(zone, load_lighting(zone, t), "irradiance", quality) for t in tods]
     flat = [j for p in plans for j in p]
-    alone = _run(worker, flat, flat, work / f"{quality}-alone", threads)
-    joint = _run(worker, join_times(plans), flat, work / f"{quality}-joint", threads)
+    ways = {"alone": flat, "joint": join_times(plans)}
+    total = {w: {"cpu": 0.0, "wall": 0.0, "rays": 0.0} for w in ways}
+    for r in range(rounds):
+        for w in (("alone", "joint") if r % 2 == 0 else ("joint", "alone")):
+            got = _run(worker, ways[w], flat, work / f"{quality}-{w}", threads)
+            total[w]["cpu"] += got["cpu"]
+            total[w]["wall"] += got["wall"]
+            total[w]["rays"] = got["rays"]
     same = all((work / f"{quality}-alone" / "tiles" / f"{j['job_id']}.exr").read_bytes()
                == (work / f"{quality}-joint" / "tiles" / f"{j['job_id']}.exr").read_bytes() for j in flat)
-    return {"quality": quality, "tods": tods, "jobs": len(flat), "samples": flat[0]["samples"], "alone": alone,
-            "joint": joint, "same_bytes": same}
+    return {"quality": quality, "tods": tods, "jobs": len(flat), "samples": flat[0]["samples"],
+            "alone": total["alone"], "joint": total["joint"], "same_bytes": same, "rounds": rounds}
 
 
 def report(zone: str, resolution: int, rows: list[dict], load: tuple) -> str:
-    out = [f"### {NAME}: {zone} at {resolution} x {resolution}, irradiance, load {load[0]:.1f} -> {load[1]:.1f}",
+    out = [f"### {NAME}: {zone} at {resolution} x {resolution}, irradiance, load {load[0]:.1f} -> {load[1]:.1f}, "
+           f"{rows[0]['rounds']} rounds each way (times summed)",
            "",
            "| quality | times of day | jobs | alone CPU s | one pass CPU s | CPU ratio | alone wall s | one pass wall s"
            " | alone rays | one pass rays | ray ratio | same bytes |",
@@ -83,14 +93,14 @@ def report(zone: str, resolution: int, rows: list[dict], load: tuple) -> str:
 
 
 def run(work: Path, zone: str = "harbour", resolution: int = 64, qualities=("preview", "final"),
-        threads: int = 2) -> str:
+        threads: int = 2, rounds: int = 2) -> str:
     from bakefarm_tools.examples import create_examples
 
     create_examples(work / "examples")
     zone_dir = _small_zone(work / "examples" / "zones" / zone, work / zone, resolution)
     worker = find_worker(None)
     load0 = os.getloadavg()[0]
-    rows = [measure(zone_dir, q, work, threads, worker) for q in qualities]
+    rows = [measure(zone_dir, q, work, threads, worker, rounds) for q in qualities]
     return report(zone, resolution, rows, (load0, os.getloadavg()[0]))
 
 
@@ -100,9 +110,10 @@ def main(argv=None) -> int:
     p.add_argument("--resolution", type=int, default=64)
     p.add_argument("--quality", nargs="+", default=["preview", "final"])
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--rounds", type=int, default=2)
     args = p.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="bakefarm-times-") as work:
-        print(run(Path(work), args.zone, args.resolution, args.quality, args.threads), flush=True)
+        print(run(Path(work), args.zone, args.resolution, args.quality, args.threads, args.rounds), flush=True)
     return 0
 
 
