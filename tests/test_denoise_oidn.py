@@ -40,7 +40,7 @@ def noisy_level(seed: int = 3, n: int = 48):
 
 SETTINGS = {
     "default": OidnSettings(),
-    "rt ao aux": OidnSettings(filter_type="RT", aux="ao", target=0.0, keep_sum=False),
+    "rt ao aux": OidnSettings(filter_type="RT", aux="ao", clean_aux=False, target=0.0, keep_sum=False),
     "rt geometry aux clean": OidnSettings(filter_type="RT", aux="geometry", clean_aux=True, target=0.0, keep_sum=False),
     "lightmap alone": OidnSettings(filter_type="RTLightmap", target=0.0, keep_sum=False),
     "lightmap blend sum kept": OidnSettings(filter_type="RTLightmap"),

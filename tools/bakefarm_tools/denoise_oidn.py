@@ -12,19 +12,19 @@ albedo and normal buffers tell the network -- where edges are that the noise mus
   slice are steep, far roofs and the open ground flat), in -1..1.
 
 These are features of the geometry, smooth and (AO aside) nearly noise-free, so ``cleanAux`` is
-a choice the benchmark measures. The default, ``aux="geometry"``, leaves AO out (its noise and its
-shading, read as albedo, moved the analytic planes by -0.3 %): a grey albedo = valid fraction and
-the normal-like image. Invalid texels (inside geometry) are filled from their
+a choice the benchmark measures. The default, ``aux="geometry"``, leaves AO out (its noise and
+shading, read as albedo, moved the analytic planes by -0.25 to -0.39 %): a grey albedo = valid
+fraction and the normal-like image. Invalid texels (inside geometry) are filled from their
 neighbours first so no black bleeds in, and come back unchanged: the slice fill does them.
 
-Then the blend by the stated error: a texel whose relative standard error (pooled over its 3x3
-neighbourhood, see pooled_relative_error2) is at or below ``target`` keeps its baked value; above
-it, weight 1 - (target / error)^2 goes to OIDN's value,
-so the texels the noise dominates take the denoised value and converged ones are untouched (the
-bias goes to 0 as the samples grow). Before the blend, OIDN's output is scaled so the level's
-valid texels keep the baked (unbiased) sum: OIDN takes the energy of fireflies away with them. Levels smaller than
-``min_size`` texels a side (the top of the mip chain, 1x1..8x8, averaged over large texels) are
-returned as baked; with the padding OIDN runs on any size, and the benchmark measures both.
+Before the blend, OIDN's output is scaled so the level's valid texels keep the baked (unbiased)
+sum: OIDN takes the energy of fireflies away with them. Then the blend by the stated error: a
+texel whose relative standard error (pooled over its 3x3 neighbourhood, pooled_relative_error2)
+is at or below ``target`` keeps its baked value; above it, weight 1 - (target / error)^2 goes to
+OIDN's value, so the texels the noise dominates take the denoised value and converged ones are
+untouched (the bias goes to 0 as the samples grow). Levels smaller than ``min_size`` texels a
+side (the top of the mip chain, averaged over large texels) are returned as baked; with the
+padding OIDN runs on any size, and the benchmark measures both.
 
 OIDN on the CPU runs with a fixed number of threads (``THREADS``) and no thread affinity, so the
 same input gives the same bytes (tests/test_denoise_oidn.py).
@@ -66,7 +66,6 @@ class OidnSettings:
     clean_aux: bool = True  # RT: tell OIDN the aux images are noise-free (no prefiltering)
     target: float = 0.02  # blend: relative stated error at or below which a texel keeps its value (0: no blend)
     min_size: int = 16  # levels smaller than this a side are not denoised
-    clamp: float = 0.0  # > 0: the change of a texel is at most clamp x its stated standard error (luminance)
     keep_sum: bool = True  # scale OIDN's output so the level's valid texels keep the baked sum (fireflies)
     quality: str = "high"
 
@@ -193,7 +192,8 @@ def denoise_level_oidn(
 ) -> np.ndarray:
     """Denoise one level. ``value``, ``se`` (H, W, 3) (the slice's R, G, B and se.R, se.G, se.B);
     ``valid`` (H, W); ``ao``, ``height`` (H, W), the level's ao.Y and the height map at this
-    level's resolution (needed when ``settings.aux``). Returns float64 (H, W, 3)."""
+    level's resolution (RT with aux "geometry" needs the height, with "ao" both). Returns float64
+    (H, W, 3)."""
     value = np.asarray(value, dtype=np.float64)
     hh, ww = valid.shape
     if min(hh, ww) < settings.min_size:
@@ -231,12 +231,4 @@ def denoise_level_oidn(
         rel2 = pooled_relative_error2(value, np.asarray(se, np.float64), ok)
         alpha = np.where(rel2 > settings.target**2, 1.0 - settings.target**2 / np.maximum(rel2, 1e-300), 0.0)
         den = value + alpha[..., None] * (den - value)
-    if settings.clamp > 0:
-        # limit the luminance change to clamp x se, scaling all three channels alike (hue kept)
-        lum, dlum = value @ LUMA, den @ LUMA
-        lim = settings.clamp * (np.asarray(se, np.float64) @ LUMA)
-        target = np.clip(dlum, lum - lim, lum + lim)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            f = np.where(dlum > 0, target / np.where(dlum > 0, dlum, 1.0), 1.0)
-        den = np.where((dlum > 0)[..., None], den * f[..., None], value)
     return np.where(ok[..., None], den, value)

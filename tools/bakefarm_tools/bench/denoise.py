@@ -62,7 +62,7 @@ RAW = {"target": 0.0, "keep_sum": False}  # OIDN's output alone: no blend, no le
 DEFAULT = "oidn geometry aux clean blend 2 % sum kept (default)"
 METHODS = {
     "bilateral": None,
-    "oidn ao aux": OidnSettings(filter_type="RT", aux="ao", **RAW),
+    "oidn ao aux": OidnSettings(filter_type="RT", aux="ao", clean_aux=False, **RAW),
     "oidn geometry aux clean": OidnSettings(filter_type="RT", aux="geometry", clean_aux=True, **RAW),
     "oidn no aux": OidnSettings(filter_type="RT", aux="none", **RAW),
     "oidn lightmap": OidnSettings(filter_type="RTLightmap", **RAW),
