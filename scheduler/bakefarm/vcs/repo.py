@@ -24,6 +24,7 @@ URL credentials never reach a command line, a log line or an exception text
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import os
 import subprocess
@@ -79,6 +80,10 @@ def parse_trailers(message: str) -> list[tuple[str, str]]:
             return []  # not a trailer block
     return out
 
+
+# what the farm pushes is compressed textures and previews: git's delta search over them costs
+# more than it saves (11 MB of them pushed at load 24: 7.5-8.4 s with it, 4.3-4.9 s without)
+_NO_DELTAS = ["-c", "pack.window=0"]
 
 GIT_TIMEOUT_S = 600.0  # a push or ref update that takes longer is a failure, never a hang
 
@@ -320,12 +325,21 @@ class AssetRepo:
                     except (OSError, pygit2.GitError, KeyError):
                         pass
                     continue
-                blob = self.repo.create_blob(data)
-                index.add(pygit2.IndexEntry(path, blob, FileMode.BLOB))
+                index.add(pygit2.IndexEntry(path, self.blob(data), FileMode.BLOB))
             tree = index.write_tree(self.repo)
             sig = pygit2.Signature(c.author_name, c.author_email)
             oid = self.repo.create_commit(None, sig, sig, message, tree, [base.id])
             return str(oid)
+
+    def blob(self, data: bytes) -> pygit2.Oid:
+        """The blob of ``data``, written only if the object store lacks it: libgit2's
+        ``create_blob`` deflates the bytes even when the object exists (a 2 MB texture: 10 times
+        the hash), and a check-in's textures were mostly written already when they were staged."""
+        h = hashlib.sha1(b"blob %d\0" % len(data))
+        h.update(data)
+        oid = pygit2.Oid(hex=h.hexdigest())
+        with self.lock:
+            return oid if self.repo.odb.exists(oid) else self.repo.create_blob(data)
 
     def tree_id(self, sha: str) -> str:
         return str(self.commit(sha).tree_id)
@@ -345,13 +359,13 @@ class AssetRepo:
             self._cas(new, expected)
             return []
 
-    def _git(self, args: list[str], url: str | None = None) -> subprocess.CompletedProcess:
+    def _git(self, args: list[str], url: str | None = None, options: list[str] = ()) -> subprocess.CompletedProcess:
         """Run the git CLI on this repository; ``url`` (its credentials) goes through the environment."""
         env = {k: v for k, v in os.environ.items() if not k.startswith("GIT_") or k in (
             "GIT_SSH", "GIT_SSH_COMMAND", "GIT_SSL_CAINFO", "GIT_SSL_NO_VERIFY", "GIT_CONFIG_GLOBAL",
             "GIT_CONFIG_NOSYSTEM", "GIT_TRACE", "GIT_CURL_VERBOSE")}
         env.update(GIT_TERMINAL_PROMPT="0", LC_ALL="C", LANGUAGE="C")
-        cmd = ["git", "--git-dir", str(self.repo.path)]
+        cmd = ["git", "--git-dir", str(self.repo.path), *options]
         if url is not None:
             bare_url, user, password = split_credentials(url)
             if user is not None:
@@ -386,7 +400,7 @@ class AssetRepo:
         deletions = [f":{d}" for d in drop] if atomic else []
         args = ["push", "--porcelain", "--no-verify", *(["--atomic"] if atomic else []),
                 f"--force-with-lease={ref}:{expected}", url, f"{new}:{ref}", *deletions]
-        r = self._git(args, url=url)
+        r = self._git(args, url=url, options=_NO_DELTAS)
         if atomic and "support --atomic" in r.stderr:
             self.atomic_push = False  # an old server: the branch alone, the staging refs after it
             return self._push(new, expected, drop)
@@ -424,7 +438,7 @@ class AssetRepo:
         url = self.config.repo
         assert all(not r.startswith("refs/heads/") for r in refs), refs  # never a branch
         r = self._git(["push", "--porcelain", "--no-verify", "--force", url,
-                       *[f"{oid or ''}:{ref}" for ref, oid in sorted(refs.items())]], url=url)
+                       *[f"{oid or ''}:{ref}" for ref, oid in sorted(refs.items())]], url=url, options=_NO_DELTAS)
         for ref in refs:
             status = _porcelain_status(r.stdout, ref)
             if status is None or status[0] == "!":

@@ -75,8 +75,8 @@ class Staging:
 
     def stage(self, folder: str, files: dict[str, bytes]) -> Staged | None:
         """Write one ready product's files (``folder``/name -> bytes) into the object store now:
-        compressing them is most of a commit's cost, and libgit2 does not write an object it
-        already has, so the check-in only hashes them.  Objects of a product that is then dropped
+        compressing them is most of a commit's cost, and the check-in writes only the objects
+        the store lacks (:meth:`AssetRepo.blob`), so it only hashes them.  Objects of a product that is then dropped
         stay unreferenced until ``git gc``.  None: the branch has no head yet."""
         head = self.repo.head()
         if head is None:
@@ -86,7 +86,7 @@ class Staging:
         with self.repo.lock:
             index = pygit2.Index()
             for name, data in sorted(stored.items()):
-                index.add(pygit2.IndexEntry(f"{folder}/{name}", self.repo.repo.create_blob(data), FileMode.BLOB))
+                index.add(pygit2.IndexEntry(f"{folder}/{name}", self.repo.blob(data), FileMode.BLOB))
             tree = str(index.write_tree(self.repo.repo))
         pointers = {f"{folder}/{n}": d for n, d in stored.items() if lfs.tracked(head, f"{folder}/{n}")}
         return Staged(tree, head, pointers)
