@@ -71,18 +71,20 @@ def test_oidn_same_bytes_in_one_process(name):
     assert _digest(SETTINGS[name]) == _digest(SETTINGS[name])
 
 
-def test_oidn_same_bytes_in_two_processes():
-    code = (
-        f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
-        "from test_denoise_oidn import SETTINGS, _digest\n"
-        "print(' '.join(_digest(SETTINGS[k]) for k in sorted(SETTINGS)))\n"
-    )
+def test_oidn_same_bytes_in_two_processes_and_with_other_thread_counts():
+    def run(threads=None):
+        code = (
+            f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
+            "import bakefarm_tools.denoise_oidn as d\n"
+            + (f"d.THREADS = {threads}\n" if threads else "")
+            + "from test_denoise_oidn import SETTINGS, _digest\n"
+            "print(' '.join(_digest(SETTINGS[k]) for k in sorted(SETTINGS)))\n"
+        )
+        return subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, timeout=120)
+
     here = " ".join(_digest(SETTINGS[k]) for k in sorted(SETTINGS))
-    runs = [
-        subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, timeout=120).stdout
-        for _ in range(2)
-    ]
-    assert runs[0].strip() == runs[1].strip() == here
+    assert run().stdout.strip() == run().stdout.strip() == here
+    assert run(threads=1).stdout.strip() == here, "OIDN's result does not depend on its thread count"
 
 
 def test_blend_keeps_texels_whose_stated_error_is_below_target():

@@ -70,6 +70,17 @@ class OidnSettings:
     quality: str = "high"
 
 
+def _pyoidn():
+    try:
+        import pyoidn
+    except ImportError as e:  # the runtime has no need of it; the tools' environment has
+        raise RuntimeError(
+            f"Open Image Denoise: the pyoidn package is not importable ({e}); `make build` installs it "
+            "(scheduler/pyproject.toml, test extra)"
+        ) from e
+    return pyoidn
+
+
 class _Oidn:
     """One OIDN CPU device for the process, with THREADS threads and affinity off."""
 
@@ -78,7 +89,7 @@ class _Oidn:
 
     def get(self):
         if self.device is None:
-            import pyoidn
+            pyoidn = _pyoidn()
 
             dev = pyoidn.Device(pyoidn.OIDN_DEVICE_TYPE_CPU)
             dev.set_int("numThreads", THREADS)
@@ -104,7 +115,7 @@ def oidn_filter(
     filter_type: str = "RT",
 ) -> np.ndarray:
     """Run OIDN once on an (H, W, 3) HDR image; float32 in, float32 out."""
-    import pyoidn
+    pyoidn = _pyoidn()
 
     qualities = {"high": pyoidn.OIDN_QUALITY_HIGH, "balanced": pyoidn.OIDN_QUALITY_BALANCED}
     if quality not in qualities:
@@ -135,7 +146,7 @@ def oidn_filter(
         flt.execute()
         err = dev.get_error()
         if err:
-            raise RuntimeError(f"Open Image Denoise: {filter_type} filter on {color.shape[1]}x{color.shape[0]}: {err}")
+            raise RuntimeError(f"Open Image Denoise: {filter_type} filter on {ww}x{hh} texels: {err}")
     finally:
         flt.release()
     return out[PAD : PAD + hh, PAD : PAD + ww]
