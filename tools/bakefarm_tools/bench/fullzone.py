@@ -498,16 +498,17 @@ def markdown(results: list[dict], commit: str, command: str) -> str:
         f"Command: `{command}` at commit {', '.join(commits)}; worker "
         f"`{os.environ.get('BAKEFARM_WORKER', 'build')}`; final settings {settings}.",
         "",
-        "| zone | time | bake wall s | CPU s | CPU/2 s | load | texels | median | p95 | rms | "
+        "| zone | time | commit | bake wall s | CPU s | CPU/2 s | load | texels | median | p95 | rms | "
         "ref se (median) | Mitsuba n at median | speed-up at median | at p95 |",
-        "|---|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---|---|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in results:
         b, e, s = r["bake"], r["error"], r["speed"]
         load = f"{b['load_before'][0]:.1f}-{b['load_after'][0]:.1f}"
         n = s["median"]["n"]
         out.append(
-            f"| {r['zone']} | {r['tod']} | {_f(b['wall'])} | {_f(b['cpu'])} | {_f(b['idle_wall'])} | {load} | "
+            f"| {r['zone']} | {r['tod']} | {r.get('commit', '-')} |"
+            f" {_f(b['wall'])} | {_f(b['cpu'])} | {_f(b['idle_wall'])} | {load} | "
             f"{r['texels']} | {_pct(e['median'])}{_ci(e, 'median')} | {_pct(e['p95'])}{_ci(e, 'p95')} | "
             f"{_pct(e['rms'])} | "
             f"{_pct(e['ref_se_median'])} | {'-' if n is None else f'{n:,.0f}'}"
@@ -530,7 +531,8 @@ def markdown(results: list[dict], commit: str, command: str) -> str:
     ]
     for r in results:
         pts = ", ".join(
-            f"L{k} ({v['texels']}): {_pct(v['median'])} / {_pct(v['p95'])}, rms z {v.get('rms_z', math.nan):.2f}"
+            f"L{k} ({v['texels']}): {_pct(v['median'])} / {_pct(v['p95'])}"
+            + (f", rms z {v['rms_z']:.2f}" if "rms_z" in v else "")
             for k, v in r["per_level"].items()
         )
         out.append(f"- {r['zone']} {r['tod']}: {pts}")
