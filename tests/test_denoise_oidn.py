@@ -6,6 +6,7 @@ its bias stays within what the bake's stated standard errors allow."""
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import subprocess
 import sys
@@ -142,3 +143,41 @@ def test_oidn_bias_on_a_gradient_sky_plane_within_the_stated_error(worker, tmp_p
         den = np.concatenate(den) / exact - 1
         assert abs(den.mean()) <= 4 * se_mean + HALF_ROUNDING, (name, den.mean(), se_mean)
         assert np.sqrt(np.mean(den**2)) < 0.7 * np.sqrt(np.mean(raw**2)), name
+
+
+def test_denoise_slices_of_a_bake_writes_a_folder_that_assembles(worker, tmp_path):
+    """`python -m bakefarm_tools.denoise_slices`: a real bake's irradiance slices denoised into
+    another folder (valid and statistics as baked, the settings in an attribute and the manifest),
+    the same bytes twice, and `bakefarm assemble` makes textures of it; the bake is untouched."""
+    from testkit import box, ground, merge, write_zone
+
+    from bakefarm.cli import main as bakefarm_main
+    from bakefarm.slices import read_slice_exr
+    from bakefarm_tools.denoise_slices import main
+
+    city = merge(ground(200), box((-12, -1, -12), (-3, 14, 12)), box((3, -1, -10), (11, 7, 2)))
+    zone = write_zone(tmp_path / "street", {"city": city})
+    bake = tmp_path / "bake"
+    argv = ["bake", str(zone), "--tod", "noon", "--out", str(bake), "--worker", str(worker), "--no-progress"]
+    assert bakefarm_main(argv) == 0
+    baked = {p.name: p.read_bytes() for p in (bake / "slices").glob("*.exr")}
+    assert main([str(bake), "--out", str(tmp_path / "a")]) == 0
+    assert main([str(bake), "--out", str(tmp_path / "b")]) == 0
+    assert baked == {p.name: p.read_bytes() for p in (bake / "slices").glob("*.exr")}
+    for name in baked:
+        a, b = (tmp_path / "a" / "slices" / name).read_bytes(), (tmp_path / "b" / "slices" / name).read_bytes()
+        assert a == b, name
+    for k in range(3):
+        raw = read_slice_exr(bake / "slices" / f"irradiance_L{k}.exr")
+        den = read_slice_exr(tmp_path / "a" / "slices" / f"irradiance_L{k}.exr")
+        assert np.array_equal(raw.valid, den.valid) and all(
+            np.array_equal(raw.stats[s], den.stats[s]) for s in raw.stats
+        )
+        assert '"oidn"' in den.attrs["bakefarm:denoiser"]
+        if raw.size >= 16:
+            assert not np.array_equal(raw.values, den.values), k
+    assert "denoiser" in json.loads((tmp_path / "a" / "manifest.json").read_text())
+    assert bakefarm_main(["assemble", str(tmp_path / "a"), "--out", str(tmp_path / "a")]) == 0
+    assert (tmp_path / "a" / "irradiance.exr").is_file()
+    assert main([str(bake), "--out", str(bake)]) == 2
+    assert main([str(tmp_path / "nothing"), "--out", str(tmp_path / "c")]) == 1
