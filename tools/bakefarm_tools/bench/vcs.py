@@ -54,10 +54,16 @@ def _timing(rec: dict, pushed: float) -> dict:
     from ..demo import latency
 
     out = latency(rec, pushed)
-    out["push"] = (rec.get("checkin_parts") or {}).get("push", 0.0)
-    out["ahead"] = sum((b.get("staged_s") or 0.0) + (b.get("pushed_ahead_s") or 0.0)
-                       for b in rec.get("bakes", {}).values())
+    nan = float("nan")  # a scheduler that does not record it (a base tree before these records)
+    out["push"] = (rec.get("checkin_parts") or {}).get("push", nan)
+    bakes = rec.get("bakes", {}).values()
+    out["ahead"] = sum((b.get("staged_s") or 0.0) + (b.get("pushed_ahead_s") or 0.0) for b in bakes) \
+        if any("staged_s" in b for b in bakes) else nan
     return out
+
+
+def _f(x: float, digits: int = 2) -> str:
+    return "-" if x != x else f"{x:.{digits}f}"
 
 
 def _load() -> str:
@@ -171,10 +177,10 @@ def _table(rows) -> list[str]:
     med = {p: statistics.median(timing[p] for _, timing in rows) for p in PARTS}
     lines = ["| round | " + " | ".join(PARTS) + " | total / baking |", "|---|" + "---:|" * (len(PARTS) + 1)]
     for i, (_, timing) in enumerate(rows):
-        lines.append(f"| {i + 1} | " + " | ".join(f"{timing[p]:.2f}" for p in PARTS)
+        lines.append(f"| {i + 1} | " + " | ".join(_f(timing[p]) for p in PARTS)
                      + f" | {timing['total'] / timing['baking']:.2f} |")
     ratio = statistics.median(timing["total"] / timing["baking"] for _, timing in rows)
-    lines.append("| median | " + " | ".join(f"{med[p]:.2f}" for p in PARTS) + f" | {ratio:.2f} |")
+    lines.append("| median | " + " | ".join(_f(med[p]) for p in PARTS) + f" | {ratio:.2f} |")
     return lines
 
 
@@ -252,13 +258,26 @@ def _assembly_tail(workdir: Path, zone_dir: Path) -> list[str]:
     return lines
 
 
-#: the farms of the benchmark, side by side, round by round: (name, scheduler environment)
-FARMS = (("before issue 14", REFERENCE_ENV), ("no push ahead", NO_PUSH_AHEAD_ENV), ("now", {}))
+#: ``BAKEFARM_BENCH_VCS_BASE=<a source tree>`` (e.g. ``git archive <commit> scheduler services``
+#: unpacked): the middle farm runs that tree's scheduler instead of this one's with
+#: ``NO_PUSH_AHEAD_ENV``, as the check-in was at that commit
+BASE_ENV = "BAKEFARM_BENCH_VCS_BASE"
+#: ``BAKEFARM_BENCH_VCS_TAIL=0``: leave out the in-process assembly replays (several minutes on a busy machine)
+TAIL_ENV = "BAKEFARM_BENCH_VCS_TAIL"
+
+
+def _farms() -> tuple[tuple[str, dict[str, str]], ...]:
+    """The farms of the benchmark, side by side, round by round: (name, scheduler environment)."""
+    base = os.environ.get(BASE_ENV)
+    middle = ((f"previous commit (the tree at {base})", {"PYTHONPATH": f"{base}/scheduler:{base}/services"})
+              if base else ("no push ahead", NO_PUSH_AHEAD_ENV))
+    return (("before issue 14", REFERENCE_ENV), middle, ("now", {}))
 
 
 def run(workdir: Path) -> str:
+    spec = _farms()
     load_start = _load()
-    farms = [_Farm(workdir / f"farm{i}", env) for i, (_, env) in enumerate(FARMS)]
+    farms = [_Farm(workdir / f"farm{i}", env) for i, (_, env) in enumerate(spec)]
     textures: list[dict[str, str]] = []
     try:
         for f in farms:
@@ -275,7 +294,8 @@ def run(workdir: Path) -> str:
     products = rows[-1][0]["products"]
     baseline = _local_baseline(new.demo.work, products, SAMPLES)
     load_mid = _load()
-    tail = _assembly_tail(workdir, new.demo.work / "zones" / ZONES[0])
+    tail = (_assembly_tail(workdir, new.demo.work / "zones" / ZONES[0]) if os.environ.get(TAIL_ENV) != "0"
+            else [f"(not measured in this run: {TAIL_ENV}=0)"])
     load_tail = _load()
 
     meds = [{p: statistics.median(timing[p] for _, timing in f.rows) for p in PARTS} for f in farms]
@@ -289,9 +309,9 @@ def run(workdir: Path) -> str:
     tails_ref, tails = _tails(ref.rows), _tails(new.rows)
     summary = ["| median of the rounds | " + " | ".join(PARTS) + " | total / baking |",
                "|---|" + "---:|" * (len(PARTS) + 1)]
-    for (name, env), m, q in zip(FARMS, meds, ratios, strict=True):
+    for (name, env), m, q in zip(spec, meds, ratios, strict=True):
         label = f"{name} (`{' '.join(f'{k}={v}' for k, v in env.items())}`)" if env else name
-        summary.append(f"| {label} | " + " | ".join(f"{m[p]:.2f}" for p in PARTS) + f" | {q:.3f} |")
+        summary.append(f"| {label} | " + " | ".join(_f(m[p]) for p in PARTS) + f" | {q:.3f} |")
     lines = [
         "## Commit-triggered rebakes (bakefarm_tools.bench.vcs)",
         "",
@@ -299,11 +319,11 @@ def run(workdir: Path) -> str:
         f"rounds, {load_mid} after the local baseline; zones {', '.join(ZONES)} of the examples (512 texels, "
         f"9 levels) at {SAMPLES} samples a texel; the scheduler with the watcher, 2 local workers.  The demo edit "
         f"({len(products)} products: {', '.join(products)}) pushed and announced by a signed webhook, {ROUNDS} "
-        f"rounds (seconds) on {len(FARMS)} farms side by side, round by round: "
+        f"rounds (seconds) on {len(spec)} farms side by side, round by round: "
         + "; ".join(f"*{name}*" + (f" (`{' '.join(f'{k}={v}' for k, v in env.items())}`)" if env else "")
-                    for name, env in FARMS)
+                    for name, env in spec)
         + ".  Before issue 14: one bake assembled at a time, nothing streamed, slices read back, matplotlib "
-        "previews, every object sent by the check-in's push; no push ahead: the assembly of now (streamed, "
+        f"previews, every object sent by the check-in's push; {spec[1][0]}: the assembly of now (streamed, "
         "parallel, numpy previews), every object sent by the check-in's push; now: each product's objects "
         "pushed to a staging ref of the remote when it is ready while others still bake, so the check-in's "
         "push sends the commit, its trees and the manifests.",
@@ -311,17 +331,17 @@ def run(workdir: Path) -> str:
         *summary,
         "",
         f"First start (all {len(ref.rec0['products'])} products, the farms at once): "
-        + ", ".join(f"{name} {f.first_s:.1f} s" for (name, _), f in zip(FARMS, farms, strict=True)) + ".",
+        + ", ".join(f"{name} {f.first_s:.1f} s" for (name, _), f in zip(spec, farms, strict=True)) + ".",
         "",
-        *[line for (name, _), f in zip(FARMS, farms, strict=True) for line in (f"{name}:", "", *_table(f.rows), "")],
+        *[line for (name, _), f in zip(spec, farms, strict=True) for line in (f"{name}:", "", *_table(f.rows), "")],
         f"Assembly after the last tile, median: {med_ref['assembly']:.2f} s before issue 14, {med['assembly']:.2f} s "
         f"now ({med_ref['assembly'] / max(med['assembly'], 1e-9):.1f} x); each bake's own assembly after its last "
         f"job, median (largest): {statistics.median(tails_ref):.2f} ({max(tails_ref):.2f}) s before, "
         f"{statistics.median(tails):.2f} ({max(tails):.2f}) s now, over {len(tails)} bakes; the scheduler's CPU "
         f"a round, median: " + ", ".join(f"{name} {statistics.median(f.cpu):.2f} s"
-                                         for (name, _), f in zip(FARMS, farms, strict=True))
-        + f"; check-in (the last product ready to the branch moved) {med_mid['check-in']:.2f} s without pushing "
-        f"ahead, {med['check-in']:.2f} s now, of which the push {med_mid['push']:.2f} -> {med['push']:.2f} s; "
+                                         for (name, _), f in zip(spec, farms, strict=True))
+        + f"; check-in (the last product ready to the branch moved) {med_mid['check-in']:.2f} s {spec[1][0]}, "
+        f"{med['check-in']:.2f} s now, of which the push {_f(med_mid['push'])} -> {_f(med['push'])} s; "
         f"commit to check-in {med_ref['total']:.2f} -> {med_mid['total']:.2f} -> {med['total']:.2f} s.  The "
         f"{_checkin_parts(rows)}.  The "
         "checked-in textures of the farms "
