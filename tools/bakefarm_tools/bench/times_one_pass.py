@@ -1,7 +1,7 @@
 """All times of day of a zone in one pass (issue 13) against one bake per time of day.
 
 ``python -m bakefarm_tools.bench.times_one_pass [--zone harbour] [--resolution 64] [--quality preview final]
-[--rounds 2]``
+[--rounds 2] [--baseline-worker PATH]``
 
 An example zone (written by ``bakefarm examples create``) at a reduced resolution (its levels
 that fit), irradiance only: first its times of day as separate jobs (one worker run, one job
@@ -56,7 +56,8 @@ def _run(exe: Path, jobs_run: list[dict], tiles: list[dict], work: Path, threads
     return {"cpu": cpu, "wall": wall, "rays": rays, "done": len(done)}
 
 
-def measure(zone_dir: Path, quality: str, work: Path, threads: int, worker: Path, rounds: int = 2) -> dict:
+def measure(zone_dir: Path, quality: str, work: Path, threads: int, worker: Path, rounds: int = 2,
+            baseline: Path | None = None) -> dict:
     """``rounds`` runs of each way, alternating which goes first (a load that drifts during the run
     weighs on both); CPU and wall times summed over the rounds, rays of one round."""
     zone = load_zone(zone_dir)
@@ -64,17 +65,21 @@ def measure(zone_dir: Path, quality: str, work: Path, threads: int, worker: Path
     plans = [plan_jobs(zone, load_lighting(zone, t), "irradiance", quality) for t in tods]
     flat = [j for p in plans for j in p]
     ways = {"alone": flat, "joint": join_times(plans)}
+    exes = {"alone": worker, "joint": worker}
+    if baseline is not None:  # the same separate jobs with another build (before the one-pass change)
+        ways["baseline"], exes["baseline"] = flat, baseline
     total = {w: {"cpu": 0.0, "wall": 0.0, "rays": 0.0} for w in ways}
     for r in range(rounds):
-        for w in (("alone", "joint") if r % 2 == 0 else ("joint", "alone")):
-            got = _run(worker, ways[w], flat, work / f"{quality}-{w}", threads)
+        for w in (list(ways) if r % 2 == 0 else list(ways)[::-1]):
+            got = _run(exes[w], ways[w], flat, work / f"{quality}-{w}", threads)
             total[w]["cpu"] += got["cpu"]
             total[w]["wall"] += got["wall"]
             total[w]["rays"] = got["rays"]
     same = all((work / f"{quality}-alone" / "tiles" / f"{j['job_id']}.exr").read_bytes()
                == (work / f"{quality}-joint" / "tiles" / f"{j['job_id']}.exr").read_bytes() for j in flat)
     return {"quality": quality, "tods": tods, "jobs": len(flat), "samples": flat[0]["samples"],
-            "alone": total["alone"], "joint": total["joint"], "same_bytes": same, "rounds": rounds}
+            "alone": total["alone"], "joint": total["joint"], "baseline": total.get("baseline"), "same_bytes": same,
+            "rounds": rounds}
 
 
 def report(zone: str, resolution: int, rows: list[dict], load: tuple) -> str:
@@ -89,18 +94,23 @@ def report(zone: str, resolution: int, rows: list[dict], load: tuple) -> str:
         out.append(f"| {r['quality']} ({r['samples']}) | {', '.join(r['tods'])} | {r['jobs']} | {a['cpu']:.1f} | "
                    f"{j['cpu']:.1f} | {a['cpu'] / j['cpu']:.2f}x | {a['wall']:.1f} | {j['wall']:.1f} | "
                    f"{a['rays']:,.0f} | {j['rays']:,.0f} | {a['rays'] / j['rays']:.2f}x | {r['same_bytes']} |")
+    for r in rows:
+        if r["baseline"]:
+            b, a = r["baseline"], r["alone"]
+            out.append(f"\nbaseline worker, {r['quality']}: separate jobs {b['cpu']:.1f} CPU s, {b['rays']:,.0f} rays "
+                       f"(this worker's: {a['cpu']:.1f} s, {a['rays']:,.0f}; CPU ratio {a['cpu'] / b['cpu']:.2f})")
     return "\n".join(out)
 
 
 def run(work: Path, zone: str = "harbour", resolution: int = 64, qualities=("preview", "final"),
-        threads: int = 2, rounds: int = 2) -> str:
+        threads: int = 2, rounds: int = 2, baseline: Path | None = None) -> str:
     from bakefarm_tools.examples import create_examples
 
     create_examples(work / "examples")
     zone_dir = _small_zone(work / "examples" / "zones" / zone, work / zone, resolution)
     worker = find_worker(None)
     load0 = os.getloadavg()[0]
-    rows = [measure(zone_dir, q, work, threads, worker, rounds) for q in qualities]
+    rows = [measure(zone_dir, q, work, threads, worker, rounds, baseline) for q in qualities]
     return report(zone, resolution, rows, (load0, os.getloadavg()[0]))
 
 
@@ -111,9 +121,11 @@ def main(argv=None) -> int:
     p.add_argument("--quality", nargs="+", default=["preview", "final"])
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--rounds", type=int, default=2)
+    p.add_argument("--baseline-worker", type=Path, help="also bake the separate jobs with this worker (an older build)")
     args = p.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="bakefarm-times-") as work:
-        print(run(Path(work), args.zone, args.resolution, args.quality, args.threads, args.rounds), flush=True)
+        print(run(Path(work), args.zone, args.resolution, args.quality, args.threads, args.rounds,
+                  args.baseline_worker), flush=True)
     return 0
 
 
