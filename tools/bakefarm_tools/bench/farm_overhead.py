@@ -11,8 +11,9 @@ farm (local first in odd rounds, farm first in even ones, so a load that drifts 
 falls on both); the farm is a real ``bakefarm serve`` on SQLite and ``bakefarm worker --count N
 --nice 0 -- --threads 1`` (the same priority as the local bake: on a shared machine a niced worker
 measures the other users, not the farm).  The farm time runs from the start of ``bakefarm submit``
-(inputs uploaded, bakes planned) until every bake is assembled, polled every 0.1 s here instead of
-the CLI's 0.5 s.
+(inputs uploaded, bakes planned) until the scheduler recorded the last bake assembled (polled
+every 0.5 s, as ``bakefarm submit --wait`` does, but the poll's delay is not counted: a faster
+poll is more requests the scheduler answers on the workers' cores).
 
 Where the farm's time goes comes from its own records (the database's bakes, jobs and attempts,
 the workers' JSON logs): the submit's upload and planning, the wait for the first lease, each
@@ -147,8 +148,8 @@ def _farm(work: Path, z: Path, how: list[str], workers: int) -> dict:
             rows = [_get(url, f"/api/v1/bakes/{b}") for b in ids]
             if all(r["state"] in ("done", "failed", "cancelled") for r in rows):
                 break
-            time.sleep(0.1)
-        farm_s = time.perf_counter() - t0
+            time.sleep(0.5)  # as `bakefarm submit --wait`; the end is the scheduler's record, not this poll
+        polled_s = time.perf_counter() - t0
         if any(r["state"] != "done" for r in rows):
             raise RuntimeError(
                 f"a farm bake did not finish: {[(r['product'], r['state'], r['message']) for r in rows]}"
@@ -162,9 +163,10 @@ def _farm(work: Path, z: Path, how: list[str], workers: int) -> dict:
     return {
         "workers_cpu": workers_cpu,
         "server_cpu": server_cpu,
-        "farm_s": farm_s,
+        "farm_s": polled_s,
         "submit_s": submitted,
         "wall0": wall0,
+        "polled_s": polled_s,
         "db": db,
         "logs": logs,
         "results": work / "farm" / "results",
@@ -282,6 +284,7 @@ def measure(
                 r["rec"] = rec
         r.update(_identical(local_out, r.pop("rec")["results"]))
         r["load1"] = os.getloadavg()[0]
+        r["farm_s"] = r["assembled"]  # submit's start to the last bake's assembly, as the scheduler recorded it
         r["ratio"] = r["farm_s"] / r["local_s"]
         rows.append(r)
         print(json.dumps(r), file=sys.stderr, flush=True)
