@@ -100,13 +100,23 @@ class LeaseQueue:
                         stop = True
                     else:  # nothing for this worker: nothing at all, or only jobs it may not take?
                         checked = True
-                        stop = not await st.run(st.farm.has_leasable)
+                        try:
+                            stop = not await st.run(st.farm.has_leasable)
+                        except Exception:  # the database: the leases under way still end here
+                            log.exception("lease dispatch failed", extra={"event": "dispatch_error"})
+                            stop = True
                 elif fut.done():  # the waiter left meanwhile (its wait ended, its client went away)
-                    await st.run(st.farm.release, worker_id, grant.lease_id, "the long poll ended first")
+                    await self._release(worker_id, grant)
                 else:
                     self.waiting.pop(key, None)
                     fut.set_result(grant)
                     width = min(self.parallel, width * 2)
+
+    async def _release(self, worker_id: str, grant) -> None:
+        try:
+            await self.st.run(self.st.farm.release, worker_id, grant.lease_id, "the long poll ended first")
+        except Exception:  # it expires instead
+            log.exception("lease release failed", extra={"event": "dispatch_error", "lease_id": grant.lease_id})
 
     async def _lease(self, key: int, worker_id: str, fut: asyncio.Future):
         st, n = self.st, self.st.notifier
