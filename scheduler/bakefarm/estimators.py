@@ -1,25 +1,65 @@
 """Which estimator each bake quality uses (docs/job-format.md, "Estimators").
 
-``preview`` is plain path tracing, as before. ``final`` adds adaptive sampling: a texel stops at
-the first check (64, 128 ... samples) where the standard error of its mean is at most
-``FINAL_TARGET`` of the mean; ``samples`` stays the most it may take, so no texel gets fewer
-samples than it needs for that and none more than before.
+``preview`` is plain path tracing, as before. ``final`` is the path tracer with adaptive sampling:
+a texel of level k stops at the first check (64, 128 ... samples) where the stated standard error
+of its luminance (the spread of 8 independently scrambled batches) is at most
+``FINAL_TARGET * FINAL_LEVEL_FACTOR ** k`` of its mean, and takes ``FINAL_SAMPLES`` (a zone's
+``[quality.final] samples``) at most. A zone may set its own level-0 target, one target a level,
+and the first check (``[quality.final]``, docs/asset-format.md).
 
-The standard error is the baker's honest one since issue 13 (the spread of 8 independently
-scrambled batches; the pooled sqrt(var / n) before overstated it 1.1-2x, so almost every texel
-ran to the cap). With it a 2 % target stops texels at about 2 % error; 1 % keeps the error of a
-final bake near what the cap gives: measured on 32 x 32 windows of every level at noon against a
-4,096-sample reference (docs/results.md, "Stated error"), Delft median 1.26 % with 1 % (247
-samples a texel on average) against 1.62 % with 2 % (204) and 1.16 % at 256 fixed; downtown,
-whose texels are noisier, takes the cap either way.
+Final quality from the chart (issue 13 item 5). The aim: median per-texel error <= 1 % and p95
+<= 5 % against a converged reference. ``python -m bakefarm_tools.bench.accuracy_final`` (also the
+end of ``make bench-accuracy``; docs/results/accuracy-final.md) bakes the benchmark's sub-zones
+(64 m, 1 m texels at level 0, seven levels) with each candidate and compares every texel with a
+16,384-sample reference (its own median error 0.25-0.37 % by day). CPU seconds, median / p95 %:
 
-Why, from the charts of ``make bench-accuracy`` (docs/results/accuracy.md): with the final
-sample count, adaptive sampling gives the same error as plain path tracing (texels that stop
-early are the ones already converged: open sky, flat streets) in 6-29 % less time, in every
-zone and at night. The two-pass radiance cache is not faster at that error in any of the
-benchmark's sub-zones (nearest in the dense downtown; its cells cost more than they save where
-many small triangles are seen, as on Delft's terrain), so it stays an option
-(``estimator = "cache"``), not a default.
+=================================  ==================  ==================  ===================
+candidate                          harbour noon        Delft dawn          downtown noon
+=================================  ==================  ==================  ===================
+final before (1 % from 64, 256)    0.46  2.36 / 9.1    0.58  2.05 / 8.2    1.46  2.73 / 10.7
+path 1024                          2.54  1.06 / 4.2    2.53  0.94 / 3.7    6.27  1.30 / 5.1
+path 2048                          5.21  0.76 / 2.9    5.09  0.65 / 2.6    11.63 0.91 / 3.4
+1.5 % x 2^(-k/2), 2048             3.35  0.98 / 3.2    3.35  0.96 / 3.4    8.70  1.08 / 3.8
+1.25 % x 2^(-k/2), 2048            3.52  0.90 / 3.1    3.59  0.87 / 3.2    10.15 1.02 / 3.6
+1.25 % x 2^(k/2), 2048             3.25  0.99 / 3.7    2.99  1.05 / 4.0    9.11  1.08 / 3.9
+1 %, 2048                          3.74  0.83 / 2.9    4.14  0.80 / 3.0    10.05 0.96 / 3.4
+=================================  ==================  ==================  ===================
+
+The default, 1 % x 2^(-k/2) from 64 samples, at most 2,048: the cheapest candidate that meets the
+aim in every zone by day. (It and 1 % at every level agree on a shared reference, median and p95
+within 0.03 %: the upper levels are small; docs/results.md, "Final quality from the chart".)
+
+- The cap did the work at 256: the old final was plain 256-sample path tracing. The median needs
+  about 2,000 samples' worth where texels are not converged, so the most is 2,048 and the target
+  decides which texels stop early: 0.72-0.86 of plain 2,048-sample path tracing's CPU.
+- The median is the binding bound; p95 is met with room by every candidate of 2,048 samples.
+  1.5 % and 1.25 % meet it in harbour and Delft but not in downtown, the noisiest zone.
+- The per-level rule: a runtime lookup is bilinear in the two slices around its height and
+  linear between them, so its noise is sum_k a_k t_k^2 (a_k: the weight lookups give level k, t_k
+  its texels' error), while level k costs N_k / t_k^2 with N_k = N_0 / 4^k texels. The least cost
+  for a given lookup noise is t_k ~ (N_k / a_k)^(1/4): 2^(-k/2) when lookups spread over the
+  levels, finer targets up the chain, cheap because those levels are small. Measured at random
+  free-space points (1/2 near the ground), 1.5 %: lookup median / p95 0.62 / 2.48 % (harbour) and
+  0.45 / 1.67 % (Delft) with 2^(-k/2), against 0.82 / 2.73 and 0.77 / 2.19 % for one target at
+  every level, for 1-8 % more CPU; the reverse rule (2^(k/2)) saves 7-17 % and has two to three
+  times the lookup error (p95 7.2 % at harbour, 10.3 % downtown, against 2.5 and 3.0 %). A target
+  relative to the level median (so that dark texels stop sooner) needs an absolute stopping rule,
+  which the worker does not have.
+- The first check (32, 64 or 128 samples) changes neither error nor time beyond the noise (no
+  texel is converged at 64); 64 stays. Emitter next-event estimation stays on: by day it costs
+  4-8 % CPU (downtown's median reads 1.03 % with it, 0.96 % without, at 1.25 %); at night it is
+  what lets emitters converge (7.7 / 39 % with it, 12.0 / 71 % without). ``validity`` stays
+  ``paired``: ``w_only`` reads the unreachable insides of open shells as black (p95 14 % at
+  harbour against the paired reference).
+- Night (harbour: local lights, emissive signs): the reference itself is at 5.1 % median at
+  16,384 samples; the bake at 2,048 reads 7.7 / 39 % against it, 20.9 / 90 % at 256, falling as
+  samples^-0.5, so the aim would take 50-100x the samples: no default reaches it (every texel runs
+  to the cap, adaptive or not). Night bakes get the same settings; that is for light sampling.
+- Cost: 7-8x the CPU of the old final (3.74 against 0.46 s at harbour, 10.05 against 1.46 s at
+  downtown, for 1 % at every level).
+
+The two-pass radiance cache is not faster at the old final error in any of the benchmark's
+sub-zones (docs/results/accuracy.md), so it stays an option (``estimator = "cache"``).
 """
 
 from __future__ import annotations
@@ -27,10 +67,10 @@ from __future__ import annotations
 __all__ = ["FINAL_TARGET", "FINAL_MIN_SAMPLES", "FINAL_LEVEL_FACTOR", "FINAL_SAMPLES", "level_target",
            "quality_settings"]
 
-FINAL_TARGET = 0.01       # level 0's target relative standard error
-FINAL_MIN_SAMPLES = 64    # the first check
-FINAL_LEVEL_FACTOR = 1.0  # level k's target = FINAL_TARGET * FINAL_LEVEL_FACTOR ** k
-FINAL_SAMPLES = 256       # the most samples a texel takes: a zone's default [quality.final] samples
+FINAL_TARGET = 0.01              # level 0's target relative standard error
+FINAL_MIN_SAMPLES = 64           # the first check
+FINAL_LEVEL_FACTOR = 2.0**-0.5   # level k's target = FINAL_TARGET * FINAL_LEVEL_FACTOR ** k
+FINAL_SAMPLES = 2048             # the most samples a texel takes: a zone's default [quality.final] samples
 
 
 def level_target(target: float, factor: float, level: int) -> float:

@@ -57,7 +57,7 @@ def test_defaults_and_geometry_scan(zone_dir):
     assert [g.rel for g in z.geometry] == ["geometry/a.gltf", "geometry/b.obj", "geometry/ground.glb"]
     assert z.bake.seed == 1 and z.bake.tile_size == 128 and z.bake.min_valid_fraction == 0.05
     assert z.bake.include_direct is False and z.bake.max_bounces == 64 and z.bake.ao_radius == 10.0
-    assert z.samples("preview") == 16 and z.samples("final") == 256
+    assert z.samples("preview") == 16 and z.samples("final") == 2048  # bakefarm.estimators.FINAL_SAMPLES
     assert z.datum is None
     assert isinstance(z.bounds.x0, float)
 

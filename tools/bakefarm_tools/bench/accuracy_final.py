@@ -76,6 +76,7 @@ def candidates(lighting: dict) -> list[Candidate]:
         Candidate("1.50% x 2^(-k/2) from 64, cap 2048", 2048, {"target_rel_error": 0.015, "min_samples": 64}, down),
         Candidate("1.50% x 2^(-k/2) from 64, cap 4096", 4096, {"target_rel_error": 0.015, "min_samples": 64}, down),
         Candidate("1.25% x 2^(-k/2) from 64, cap 4096", 4096, {**base, "min_samples": 64}, down),
+        Candidate("1.00% x 2^(-k/2) from 64, cap 2048", 2048, {"target_rel_error": 0.01, "min_samples": 64}, down),
         Candidate("1.25% from 32, cap 2048", 2048, {**base, "min_samples": 32}),
         Candidate("1.25% from 128, cap 2048", 2048, {**base, "min_samples": 128}),
         # finer targets up the chain: each level's share of the lookup error alike at least cost when
@@ -147,7 +148,8 @@ class Lookups:
         return out
 
 
-def run_zone(worker, assets: Path, zone_name: str, tod: str, work: Path, quick: bool) -> dict:
+def run_zone(worker, assets: Path, zone_name: str, tod: str, work: Path, quick: bool, only=None) -> dict:
+    """``only``: candidate names to run (all if None)."""
     zone = load_zone(assets / zone_name)
     lighting = load_lighting(zone, tod).to_job()
     zb = subzone(zone)
@@ -160,6 +162,8 @@ def run_zone(worker, assets: Path, zone_name: str, tod: str, work: Path, quick: 
     looks = Lookups(zb, ref, LOOKUPS)
     rows = []
     for c in candidates(lighting):
+        if only is not None and c.name not in only:
+            continue
         b = bake_subzone(worker, zb, lighting, c.samples, c.settings, work, c.name, level_settings=c.level_settings)
         per = texel_errors(b, ref)
         allerr = np.concatenate(per)
@@ -195,7 +199,7 @@ def cheapest_meeting_aim(reports: list[dict], median=0.01, p95=0.05) -> list[tup
     return sorted(out, key=lambda x: x[1])
 
 
-def run(workdir: Path, zones=ZONES, out_dir: Path | None = None, quick: bool = False) -> str:
+def run(workdir: Path, zones=ZONES, out_dir: Path | None = None, quick: bool = False, only=None) -> str:
     from .accuracy_report import write_final_report
 
     worker = find_worker()
@@ -205,7 +209,7 @@ def run(workdir: Path, zones=ZONES, out_dir: Path | None = None, quick: bool = F
     reports = []
     for zone, tod in zones:
         print(f"-- {zone} ({tod})", flush=True)
-        reports.append(run_zone(worker, workdir / "assets" / "zones", zone, tod, workdir, quick))
+        reports.append(run_zone(worker, workdir / "assets" / "zones", zone, tod, workdir, quick, only))
         # after every zone, so that a long run cut short keeps what it measured
         path = write_final_report(reports, cheapest_meeting_aim(reports), out_dir,
                                   (time.perf_counter() - start) / 60, quick)
@@ -221,6 +225,7 @@ def main(argv=None) -> int:
     p.add_argument("--tods", help="comma-separated times of day to keep (default: all)")
     p.add_argument("--out", type=Path, help="report folder (default: docs/results)")
     p.add_argument("--quick", action="store_true", help="an 8,192-sample reference (1.4x the error of the full run's)")
+    p.add_argument("--only", help="candidates to run, by name, separated by ';' (default: all)")
     p.add_argument("--report-from", type=Path, help="an accuracy-final.json: write its report again, bake nothing")
     p.add_argument("--minutes", type=float, default=0.0, help="with --report-from: the run's minutes, for the report")
     args = p.parse_args(argv)
@@ -238,7 +243,7 @@ def main(argv=None) -> int:
         print(write_final_report(reports, cheapest_meeting_aim(reports), out, args.minutes, args.quick).read_text())
         return 0
     with tempfile.TemporaryDirectory(prefix="bakefarm-accuracy-final-") as work:
-        print(run(Path(work), zones, args.out, args.quick))
+        print(run(Path(work), zones, args.out, args.quick, args.only.split(";") if args.only else None))
     return 0
 
 

@@ -5,10 +5,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from bakefarm.estimators import FINAL_SAMPLES  # noqa: F401  (re-exported: the example zones' final samples)
+
 LEVELS = [1, 3, 6, 10, 16, 25, 40, 70, 120]
 RESOLUTION = 512
 PREVIEW_SAMPLES = 16
-FINAL_SAMPLES = 256
 TIMES_OF_DAY = ("dawn", "noon", "night")
 
 #: Where the Delft CityJSON lives when no source is given (override: $BAKEFARM_DELFT_SOURCE):
