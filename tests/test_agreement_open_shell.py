@@ -85,8 +85,9 @@ def test_the_paired_rule_keeps_the_reachable_points_and_drops_the_closed_insides
 
 @pytest.mark.parametrize("rule,reference", [(PAIRED, "matched"), (W_ONLY, "matched_w_only")])
 def test_baker_agrees_with_mitsuba_under_the_same_conventions(result, rule, reference):
-    """One-sided surfaces (a path reaching a back face ends dark) and the same sample rule: no bias
-    within 3 standard errors, and per point within noise (rms z)."""
+    """Two-sided surfaces (the baker shades a back face reached from free space with its normal
+    flipped) and the same sample rule: no bias within 3 standard errors, and per point within noise
+    (rms z)."""
     for region in ("all", "outside", "tube"):
         x = result["table"][rule][(reference, region)]
         _show(f"{rule} vs {reference}, {region}", x)
@@ -97,15 +98,15 @@ def test_baker_agrees_with_mitsuba_under_the_same_conventions(result, rule, refe
 
 def test_default_rule_against_the_physical_reference(result):
     """Mitsuba with two-sided surfaces and every direction counted: the physical A(p) at reachable
-    points. The default rule reads -1.6 % (+- 0.03) there on the full grid, above the issue's 1 %:
-    0.9 points of it because a path reaching an open shell's inside ends dark, 0.7 because
-    directions that meet a back face are left out (docs/results.md). This subset keeps every point
-    over a shell and a quarter of the others, so it reads more: -2.0 % (+- 0.06); w_only -0.4 %.
-    Bounded here so that it does not grow unseen."""
+    points. With back faces shading like front faces the default rule reads -0.75 % (+- 0.01) there
+    on the full grid, within the issue's 1 %: what is left is the directions the rule drops (behind
+    the facade its sunlit back is left out; docs/results.md). This subset keeps every point over a
+    shell and a quarter of the others: -0.48 % (+- 0.06); w_only +1.1 % (+16 % in the roofless
+    room, over-weighted here). Bounded by the aim, |bias| < 1 %, so that it does not grow unseen."""
     x = result["table"][PAIRED][("physical", "all")]
     _show("paired vs physical", x)
     assert x["points"] >= 800
-    assert -0.03 < x["bias"] < 0.0
+    assert -0.01 < x["bias"] < 0.0
     w = result["table"][W_ONLY][("physical", "all")]
     _show("w_only vs physical", w)
     assert abs(w["bias"]) < 0.02

@@ -126,10 +126,10 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
       });
       break;
     }
-    // A path that reaches the inside of a solid (seen through a single-sided surface) ends dark.
-    if (hit.back_face) break;
+    // An open shell's inside (a back face reached from free space) reflects like its outside:
+    // proxy walls have two sides. Closed solids are never entered, so they see no change.
     const Material& m = *hit.material;
-    if (!settings_.skip_emissive && max_component(m.emission) > 0) {
+    if (!hit.back_face && !settings_.skip_emissive && max_component(m.emission) > 0) {
       const float area_pdf = mis && sample_emitters_ ? emitters_.pdf_area(hit.primitive) : 0.0f;
       for_each_time(active, [&](size_t t) {
         float weight = 1.0f;
@@ -143,7 +143,7 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
     }
     if (vertex >= settings_.max_bounces || max_component(m.albedo) <= 0) break;
 
-    const vec3 n = hit.normal;
+    const vec3 n = hit.back_face ? -hit.normal : hit.normal;
     const vec3 x = hit.position + n * scene_.ray_epsilon(hit.position);
     const vec3 brdf = m.albedo * kInvPi;
     // The vertex's six slots, in a fixed order (see the class comment).

@@ -18,10 +18,11 @@ construction, not from either renderer.
 What the reference computes (docs/results.md, "Open-shell agreement with Mitsuba (issue 13)"):
 the physical A(p) at reachable points, Mitsuba with two-sided diffuse surfaces (a proxy's inside
 faces reflect like its outside: a real wall has two sides) and every sample direction counted
-(``physical``). Two more references match the baker's own conventions (one-sided surfaces, a path
-reaching a back face ends dark, samples dropped by the baker's validity rule), so the baker's
-bias against the physical value is split into what its rule does and what its implementation
-does: ``matched`` (w or -w, the baker's ``paired`` and ``two_sided``) and ``matched_w_only``.
+(``physical``). Two more references match the baker's own conventions (two-sided surfaces, as the
+baker shades a back face reached from free space with its normal flipped; samples dropped by the
+baker's validity rule), so the baker's bias against the physical value is split into what its rule
+does and what its implementation does: ``matched`` (w or -w, the baker's ``paired`` and
+``two_sided``) and ``matched_w_only``.
 """
 
 from __future__ import annotations
@@ -64,17 +65,15 @@ SHELLS = {
 }
 
 # Mitsuba references: (validity rule, two-sided BSDF, emitter sampling at p). The matched ones
-# sample no emitter at p: with directions dropped that sampling is biased (mitsuba_ref), the ray's
-# own hits are the consistent estimate of the mean over the kept directions (by day the baker
-# samples nothing at p either; at night it samples the lamp, which is what the night case checks).
-# The last two split the physical reference's difference from ``matched`` into the rule's share
-# and the dark back faces' share.
+# sample no emitter at p: with directions dropped Mitsuba's sampling at p is biased (mitsuba_ref),
+# the ray's own hits are the consistent estimate of the mean over the kept directions (by day the
+# baker samples nothing at p either; at night it samples the lamp, counting only directions its
+# rule keeps, which is what the night case checks). The physical reference's difference from
+# ``matched`` is the rule's share alone: the baker's surfaces reflect on both sides, as Mitsuba's.
 REFERENCES = {
     "physical": ("none", True, True),
-    "matched": ("two_sided", False, False),
-    "matched_w_only": ("w_only", False, False),
-    "reflecting_rule": ("two_sided", True, False),
-    "dark_all_directions": ("none", False, True),
+    "matched": ("two_sided", True, False),
+    "matched_w_only": ("w_only", True, False),
 }
 MitsubaVariant = tuple[str, bool, bool]
 
