@@ -11,29 +11,32 @@ Final quality from the chart (issue 13 item 5). The aim: median per-texel error 
 <= 5 % against a converged reference. ``python -m bakefarm_tools.bench.accuracy_final`` (also the
 end of ``make bench-accuracy``; docs/results/accuracy-final.md) bakes the benchmark's sub-zones
 (64 m, 1 m texels at level 0, seven levels) with each candidate and compares every texel with a
-16,384-sample reference (its own median error 0.25-0.37 % by day). CPU seconds, median / p95 %:
+16,384-sample reference (its own median error 0.25-0.37 % by day). CPU s, median / p95 %:
 
-=================================  ==================  ==================  ===================
-candidate                          harbour noon        Delft dawn          downtown noon
-=================================  ==================  ==================  ===================
-final before (1 % from 64, 256)    0.46  2.36 / 9.1    0.58  2.05 / 8.2    1.46  2.73 / 10.7
-path 1024                          2.54  1.06 / 4.2    2.53  0.94 / 3.7    6.27  1.30 / 5.1
-path 2048                          5.21  0.76 / 2.9    5.09  0.65 / 2.6    11.63 0.91 / 3.4
-1.5 % x 2^(-k/2), 2048             3.35  0.98 / 3.2    3.35  0.96 / 3.4    8.70  1.08 / 3.8
-1.25 % x 2^(-k/2), 2048            3.52  0.90 / 3.1    3.59  0.87 / 3.2    10.15 1.02 / 3.6
-1.25 % x 2^(k/2), 2048             3.25  0.99 / 3.7    2.99  1.05 / 4.0    9.11  1.08 / 3.9
-1 %, 2048                          3.74  0.83 / 2.9    4.14  0.80 / 3.0    10.05 0.96 / 3.4
-=================================  ==================  ==================  ===================
+===============================  ================  ================  =================  ================
+candidate                        harbour noon      Delft dawn        downtown noon      oldtown noon
+===============================  ================  ================  =================  ================
+final before (1 % from 64, 256)  0.46 2.36 / 9.1   0.58 2.05 / 8.2   1.46 2.73 / 10.7   0.64 2.47 / 8.8
+path 1024                        2.54 1.06 / 4.2   2.53 0.94 / 3.7   6.27 1.30 / 5.1    3.48 1.13 / 3.8
+path 2048                        5.21 0.76 / 2.9   5.09 0.65 / 2.6   11.63 0.91 / 3.4   7.11 0.77 / 2.7
+1.5 % x 2^(-k/2), 2048           3.35 0.98 / 3.2   3.35 0.96 / 3.4   8.70 1.08 / 3.8    4.09 0.98 / 3.3
+1.25 % x 2^(-k/2), 2048          3.52 0.90 / 3.1   3.59 0.87 / 3.2   10.15 1.02 / 3.6   4.29 0.89 / 3.1
+1.25 % x 2^(k/2), 2048           3.25 0.99 / 3.7   2.99 1.05 / 4.0   9.11 1.08 / 3.9    3.89 0.98 / 3.7
+1 %, 2048                        3.74 0.83 / 2.9   4.14 0.80 / 3.0   10.05 0.96 / 3.4   4.75 0.84 / 2.8
+===============================  ================  ================  =================  ================
 
 The default, 1 % x 2^(-k/2) from 64 samples, at most 2,048: the cheapest candidate that meets the
-aim in every zone by day. (It and 1 % at every level agree on a shared reference, median and p95
-within 0.03 %: the upper levels are small; docs/results.md, "Final quality from the chart".)
+aim in every zone by day with emitter next-event estimation on (1.25 % without it is 10 % cheaper
+by day and also meets it, but nearly doubles the night's error: below). It and 1 % at every level
+agree on a shared 4,096-sample reference in downtown, harbour and Delft: median within 0.02 and
+p95 within 0.12 points, CPU within the noise (the upper levels are small; docs/results.md,
+"Final quality from the chart").
 
 - The cap did the work at 256: the old final was plain 256-sample path tracing. The median needs
   about 2,000 samples' worth where texels are not converged, so the most is 2,048 and the target
-  decides which texels stop early: 0.72-0.86 of plain 2,048-sample path tracing's CPU.
+  decides which texels stop early: 0.67-0.86 of plain 2,048-sample path tracing's CPU.
 - The median is the binding bound; p95 is met with room by every candidate of 2,048 samples.
-  1.5 % and 1.25 % meet it in harbour and Delft but not in downtown, the noisiest zone.
+  1.5 % and 1.25 % meet it in harbour, Delft and oldtown but not in downtown, the noisiest zone.
 - The per-level rule: a runtime lookup is bilinear in the two slices around its height and
   linear between them, so its noise is sum_k a_k t_k^2 (a_k: the weight lookups give level k, t_k
   its texels' error), while level k costs N_k / t_k^2 with N_k = N_0 / 4^k texels. The least cost
@@ -55,8 +58,8 @@ within 0.03 %: the upper levels are small; docs/results.md, "Final quality from 
   16,384 samples; the bake at 2,048 reads 7.7 / 39 % against it, 20.9 / 90 % at 256, falling as
   samples^-0.5, so the aim would take 50-100x the samples: no default reaches it (every texel runs
   to the cap, adaptive or not). Night bakes get the same settings; that is for light sampling.
-- Cost: 7-8x the CPU of the old final (3.74 against 0.46 s at harbour, 10.05 against 1.46 s at
-  downtown, for 1 % at every level).
+- Cost: 7-8x the CPU of the old final (1 % at every level: 3.74 against 0.46 s at harbour, 10.05
+  against 1.46 s at downtown).
 
 The two-pass radiance cache is not faster at the old final error in any of the benchmark's
 sub-zones (docs/results/accuracy.md), so it stays an option (``estimator = "cache"``).

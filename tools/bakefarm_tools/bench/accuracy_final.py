@@ -14,7 +14,7 @@ worker run; the report gives, per candidate:
   and each level's share of it (that level alone from the candidate, the others from the reference);
 - CPU time (user + system, 2 threads, less a 1-sample run's) and rays.
 
-The reference is the plain path tracer at 16,384 samples a texel (8,192 with --quick) with its own
+The reference is the plain path tracer at 16,384 samples a texel (4,096 with --quick) with its own
 seed; its own median stated relative error is printed beside the figures (it adds in quadrature).
 
     python -m bakefarm_tools.bench.accuracy_final [--zones harbour:noon,delft] [--quick] [--out docs/results]
@@ -224,7 +224,7 @@ def main(argv=None) -> int:
                    "(default: all of make bench-accuracy's)")
     p.add_argument("--tods", help="comma-separated times of day to keep (default: all)")
     p.add_argument("--out", type=Path, help="report folder (default: docs/results)")
-    p.add_argument("--quick", action="store_true", help="an 8,192-sample reference (1.4x the error of the full run's)")
+    p.add_argument("--quick", action="store_true", help="a 4,096-sample reference (twice the error of the full run's)")
     p.add_argument("--only", help="candidates to run, by name, separated by ';' (default: all)")
     p.add_argument("--report-from", type=Path, help="an accuracy-final.json: write its report again, bake nothing")
     p.add_argument("--minutes", type=float, default=0.0, help="with --report-from: the run's minutes, for the report")
