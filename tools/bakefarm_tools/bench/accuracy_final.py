@@ -202,6 +202,9 @@ def cheapest_meeting_aim(reports: list[dict], median=0.01, p95=0.05) -> list[tup
 def run(workdir: Path, zones=ZONES, out_dir: Path | None = None, quick: bool = False, only=None) -> str:
     from .accuracy_report import write_final_report
 
+    if not zones:
+        known = ", ".join(f"{z}:{t}" for z, t in ZONES)
+        raise SystemExit(f"no zone to run: --zones takes names or zone:tod of {known}")
     worker = find_worker()
     out_dir = out_dir or repo_root() / "docs" / "results"
     create_examples(workdir / "assets")
