@@ -264,6 +264,10 @@ def _assembly_tail(workdir: Path, zone_dir: Path) -> list[str]:
 BASE_ENV = "BAKEFARM_BENCH_VCS_BASE"
 #: ``BAKEFARM_BENCH_VCS_TAIL=0``: leave out the in-process assembly replays (several minutes on a busy machine)
 TAIL_ENV = "BAKEFARM_BENCH_VCS_TAIL"
+#: ``BAKEFARM_BENCH_VCS_REFERENCE=0``: no farm as before issue 14 (the middle farm is then the
+#: "before" of the assembly lines); ``BAKEFARM_BENCH_VCS_ROUNDS=N``: N rounds instead of ``ROUNDS``
+REFERENCE_FARM_ENV = "BAKEFARM_BENCH_VCS_REFERENCE"
+ROUNDS_ENV = "BAKEFARM_BENCH_VCS_ROUNDS"
 
 
 def _farms() -> tuple[tuple[str, dict[str, str]], ...]:
@@ -271,25 +275,27 @@ def _farms() -> tuple[tuple[str, dict[str, str]], ...]:
     base = os.environ.get(BASE_ENV)
     middle = ((f"previous commit (the tree at {base})", {"PYTHONPATH": f"{base}/scheduler:{base}/services"})
               if base else ("no push ahead", NO_PUSH_AHEAD_ENV))
-    return (("before issue 14", REFERENCE_ENV), middle, ("now", {}))
+    before = (("before issue 14", REFERENCE_ENV),) if os.environ.get(REFERENCE_FARM_ENV) != "0" else ()
+    return (*before, middle, ("now", {}))
 
 
 def run(workdir: Path) -> str:
     spec = _farms()
+    rounds = int(os.environ.get(ROUNDS_ENV) or ROUNDS)
     load_start = _load()
     farms = [_Farm(workdir / f"farm{i}", env) for i, (_, env) in enumerate(spec)]
     textures: list[dict[str, str]] = []
     try:
         for f in farms:
             f.first_start()
-        for r in range(ROUNDS):  # interleaved, so a change of the machine's load hits all alike
+        for r in range(rounds):  # interleaved, so a change of the machine's load hits all alike
             for f in farms:
                 f.round(r)
     finally:
         for f in farms:
             textures.append(f.stop())
     load_end = _load()
-    ref, mid, new = farms
+    ref, new = farms[0], farms[-1]
     rows = new.rows
     products = rows[-1][0]["products"]
     baseline = _local_baseline(new.demo.work, products, SAMPLES)
@@ -299,7 +305,7 @@ def run(workdir: Path) -> str:
     load_tail = _load()
 
     meds = [{p: statistics.median(timing[p] for _, timing in f.rows) for p in PARTS} for f in farms]
-    med_ref, med_mid, med = meds
+    med_ref, med_mid, med = meds[0], meds[-2], meds[-1]
     ratios = [statistics.median(timing["total"] / timing["baking"] for _, timing in f.rows) for f in farms]
     overhead = statistics.median(timing["total"] - timing["baking"] for _, timing in rows)
     vcs_only = statistics.median(timing["detection"] + timing["planning"] + timing["check-in"] + timing["waiting"]
@@ -318,12 +324,12 @@ def run(workdir: Path) -> str:
         f"{os.cpu_count()} cores, load average (1, 5, 15 min) {load_start} at the start, {load_end} after the "
         f"rounds, {load_mid} after the local baseline; zones {', '.join(ZONES)} of the examples (512 texels, "
         f"9 levels) at {SAMPLES} samples a texel; the scheduler with the watcher, 2 local workers.  The demo edit "
-        f"({len(products)} products: {', '.join(products)}) pushed and announced by a signed webhook, {ROUNDS} "
+        f"({len(products)} products: {', '.join(products)}) pushed and announced by a signed webhook, {rounds} "
         f"rounds (seconds) on {len(spec)} farms side by side, round by round: "
         + "; ".join(f"*{name}*" + (f" (`{' '.join(f'{k}={v}' for k, v in env.items())}`)" if env else "")
                     for name, env in spec)
         + ".  Before issue 14: one bake assembled at a time, nothing streamed, slices read back, matplotlib "
-        f"previews, every object sent by the check-in's push; {spec[1][0]}: the assembly of now (streamed, "
+        f"previews, every object sent by the check-in's push; {spec[-2][0]}: the assembly of now (streamed, "
         "parallel, numpy previews), every object sent by the check-in's push; now: each product's objects "
         "pushed to a staging ref of the remote when it is ready while others still bake, so the check-in's "
         "push sends the commit, its trees and the manifests.",
@@ -334,13 +340,13 @@ def run(workdir: Path) -> str:
         + ", ".join(f"{name} {f.first_s:.1f} s" for (name, _), f in zip(spec, farms, strict=True)) + ".",
         "",
         *[line for (name, _), f in zip(spec, farms, strict=True) for line in (f"{name}:", "", *_table(f.rows), "")],
-        f"Assembly after the last tile, median: {med_ref['assembly']:.2f} s before issue 14, {med['assembly']:.2f} s "
+        f"Assembly after the last tile, median: {med_ref['assembly']:.2f} s {spec[0][0]}, {med['assembly']:.2f} s "
         f"now ({med_ref['assembly'] / max(med['assembly'], 1e-9):.1f} x); each bake's own assembly after its last "
         f"job, median (largest): {statistics.median(tails_ref):.2f} ({max(tails_ref):.2f}) s before, "
         f"{statistics.median(tails):.2f} ({max(tails):.2f}) s now, over {len(tails)} bakes; the scheduler's CPU "
         f"a round, median: " + ", ".join(f"{name} {statistics.median(f.cpu):.2f} s"
                                          for (name, _), f in zip(spec, farms, strict=True))
-        + f"; check-in (the last product ready to the branch moved) {med_mid['check-in']:.2f} s {spec[1][0]}, "
+        + f"; check-in (the last product ready to the branch moved) {med_mid['check-in']:.2f} s {spec[-2][0]}, "
         f"{med['check-in']:.2f} s now, of which the push {_f(med_mid['push'])} -> {_f(med['push'])} s; "
         f"commit to check-in {med_ref['total']:.2f} -> {med_mid['total']:.2f} -> {med['total']:.2f} s.  The "
         f"{_checkin_parts(rows)}.  The "
