@@ -190,8 +190,9 @@ def write_summary(reports: list[dict], stability_rows, out_dir: Path, minutes: f
                      f"{_fmt_ratio(f['speedup'])} | "
                      f"{_fmt_ratio(sp5.get('cache'))} | {_fmt_ratio(sp5.get('path+adaptive'))} | "
                      f"{_fmt_ratio(sp5.get('cache+adaptive'))} |")
-    lines += ["", "Why the new final default is plain path tracing with adaptive sampling (target 2 %, first check "
-              "at 32 samples, the quality's samples as the most; bakefarm.estimators): at the final sample count "
+    lines += ["", "Why the final default is plain path tracing with adaptive sampling (its targets and most samples, "
+              "from the per-texel chart of its candidates: [accuracy-final.md](accuracy-final.md); "
+              "bakefarm.estimators): at the final sample count "
               "it reaches the same error as path tracing in less time in every scene above, day and night, "
               "because the texels that stop early are already converged. The radiance cache has a lower "
               "per-sample cost but its cells (4 paths each) add a correlated error and cost more than they save "
