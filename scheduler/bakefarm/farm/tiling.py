@@ -60,10 +60,14 @@ __all__ = [
 ]
 
 #: fixed cost of one job on the farm beside its baking (s): lease, job parse, EXR write, upload,
-#: verification, the gap to the next lease (bench farm_overhead, harbour 512 final, 2 workers)
+#: verification, the gap to the next lease.  On a quiet machine the gap was 16-17 ms (bench farm,
+#: harbour 128); bench farm_overhead at load 14-27 measured 58-123 ms gaps and 80-172 ms beside
+#: the baking (docs/results.md, "Farm overhead"): a busier farm cuts larger tiles than this says
 JOB_OVERHEAD_S = 0.04
-#: seconds of one worker thread per texel and sample of the quality, by product (harbour 512 at
-#: final quality; irradiance includes adaptive sampling's early stops; relative, not a promise)
+#: seconds of one worker thread per texel and sample of the quality, by product: harbour 512 at
+#: final quality, per-job times of `bakefarm-worker bake --jobs` on 2 threads, halved for a quiet
+#: machine (irradiance includes adaptive sampling's early stops); what matters is their ratio to
+#: JOB_OVERHEAD_S and to each other, not the machine's speed
 SAMPLE_SECONDS = {"irradiance": 0.4e-6, "ao": 0.75e-6, "height": 0.5e-6}
 #: spread of the real cost of equally sized tiles around the estimate (log-normal sigma)
 COST_SPREAD = 0.7
