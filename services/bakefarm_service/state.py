@@ -32,11 +32,12 @@ EMPTY_RECHECK_S = 0.5
 
 
 class Notifier:
-    """Says when jobs became leasable (thread-safe ``notify``): wakes the lease queue's
-    dispatcher (dispatch.py, its ``listeners``) and whoever waits on ``current()``.  A lease that
-    found no job marks the queue empty until the next notification (or EMPTY_RECHECK_S): a new
-    long poll then joins the waiters without asking the database.  ``probes``: how many leases
-    the dispatcher runs at once (the database threads)."""
+    """Wakes long-polling lease requests when jobs become leasable (thread-safe ``notify``), and
+    keeps the woken from all asking the database at once: a lease that found no job marks the
+    queue empty until the next notification (or EMPTY_RECHECK_S), and waiting leases ask at most
+    ``probes`` at a time and not at all while the mark stands. Without it every notification
+    and every 2 s re-poll of each waiting worker was a query: at 1,000 workers most of the
+    database's transactions (docs/results.md, "Fleet")."""
 
     def __init__(self, loop: asyncio.AbstractEventLoop, probes: int = 1):
         self.loop = loop
@@ -44,8 +45,7 @@ class Notifier:
         self.generation = 0  # notifications so far
         self._empty_generation = -1
         self._empty_at = 0.0
-        self.parallel = probes
-        self.listeners: list[Callable[[], None]] = []
+        self.probes = asyncio.Semaphore(probes)
 
     def current(self) -> asyncio.Event:
         return self._event
@@ -54,8 +54,6 @@ class Notifier:
         self.generation += 1
         ev, self._event = self._event, asyncio.Event()
         ev.set()
-        for wake in self.listeners:
-            wake()
 
     def notify(self) -> None:
         try:
@@ -84,7 +82,6 @@ class FarmState:
     revision: str
     assembler: Assembler | None = None
     tasks: list[asyncio.Task] = field(default_factory=list)
-    lease_queue: Any = None  # dispatch.LeaseQueue, made on the first long poll that waits
 
     inline: bool = False
 

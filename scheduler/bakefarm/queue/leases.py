@@ -57,10 +57,6 @@ class LeaseOps(FarmBase):
         # holds those jobs as queued, and the workers' calls on the lost leases answer 404.
         return self._tx(tx, fast=True)
 
-    def has_leasable(self) -> bool:
-        """Whether any job of an active bake is queued, whoever may take it (one read)."""
-        return bool(self._autocommit("leasable_any", {}, rows=True, fast=False))
-
     def _lease_one_statement(self, worker_id: str, now: float, expiry: float) -> LeaseGrant | None | bool:
         """PostgreSQL: the lease as one statement in autocommit (sql.py, lease_pg); False when a
         lease has expired (the transaction puts it back first).  Committed without waiting for

@@ -147,9 +147,6 @@ _Q = {
         "SELECT (SELECT count(*) FROM d) AS got, (SELECT count(*) FROM (SELECT 1 FROM jobs "
         "WHERE bake_id = :b AND id <> :id AND state IN ("
         + ", ".join(f":job_{s.value}" for s in JobState if s != JobState.DONE) + ") LIMIT 33) x) AS n"),
-    # is any job of an active bake queued (whoever may take it)? (the lease queue: dispatch.py)
-    "leasable_any": ("SELECT 1 AS one FROM bakes b WHERE b.state IN (:bake_queued, :bake_running) AND EXISTS "
-                     "(SELECT 1 FROM jobs j WHERE j.bake_id = b.id AND j.state = :job_queued) LIMIT 1"),
     # active bakes whose every job is done (a completion a crash interrupted: leases.py)
     "complete_bakes": (
         "SELECT b.id FROM bakes b WHERE b.state IN (:bake_queued, :bake_running) "

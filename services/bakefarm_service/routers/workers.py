@@ -14,7 +14,6 @@ from bakefarm.farm.verify import ResultInvalid, verify_result
 from bakefarm.queue.machine import FarmError
 
 from ..deps import RegisterAuth, State, WorkerSessionAuth
-from ..dispatch import lease_queue
 from ..logs import log
 from ..schemas import (
     JOB_DOCUMENT,
@@ -83,26 +82,32 @@ async def lease_answer(st, request: Request, worker_id: str, wait: float) -> Lea
 
 async def _lease_or_wait(st, request: Request, worker_id: str, loop, start: float,
                          deadline: float) -> LeasePublic | Response:
+    waited = False
     while True:
-        n, queue = st.notifier, lease_queue(st)
-        generation = n.generation
-        # while a lease just found nothing and others wait, join them without asking again
-        grant = None if queue.waiting and n.known_empty() else await _lease(st, worker_id)
-        if grant is None:
-            grant = await _wait_for_grant(st, queue, request, worker_id, loop, deadline, generation)
-            if grant is not None and await request.is_disconnected():
-                await st.run(st.farm.release, worker_id, grant.lease_id, "the lease's client went away")
-                grant = None
-            if grant is None:
-                st.metrics.lease_wait.observe(loop.time() - start)
-                return Response(status_code=204)
+        ev = st.notifier.current()
+        if waited and await request.is_disconnected():
+            return Response(status_code=204)  # nobody to answer: lease nothing
+        grant = await (_lease_after_wait(st, worker_id) if waited else _lease(st, worker_id))
+        if grant is not None and waited and await request.is_disconnected():
+            await st.run(st.farm.release, worker_id, grant.lease_id, "the lease's client went away")
+            return Response(status_code=204)
+        if grant is not None:
+            try:
+                job = JOB_DOCUMENT.validate_python(grant.job)
+            except ValidationError as e:
+                await _refuse_job(st, worker_id, grant.lease_id, e)
+                continue  # lease the next one
+            st.metrics.lease_wait.observe(loop.time() - start)
+            return LeasePublic(lease_id=grant.lease_id, lease_expiry=iso(grant.lease_expiry), job=job)
+        remaining = deadline - loop.time()
+        if remaining <= 0:
+            st.metrics.lease_wait.observe(loop.time() - start)
+            return Response(status_code=204)
         try:
-            job = JOB_DOCUMENT.validate_python(grant.job)
-        except ValidationError as e:
-            await _refuse_job(st, worker_id, grant.lease_id, e)
-            continue  # lease the next one
-        st.metrics.lease_wait.observe(loop.time() - start)
-        return LeasePublic(lease_id=grant.lease_id, lease_expiry=iso(grant.lease_expiry), job=job)
+            await asyncio.wait_for(ev.wait(), timeout=min(remaining, 2.0))
+        except TimeoutError:
+            pass
+        waited = True
 
 
 async def _lease(st, worker_id: str):
@@ -115,25 +120,14 @@ async def _lease(st, worker_id: str):
     return grant
 
 
-async def _wait_for_grant(st, queue, request: Request, worker_id: str, loop, deadline: float, generation: int):
-    """Wait in the lease queue (dispatch.py) until its dispatcher hands over a job (or the
-    database's error), the wait ends or the client goes away (checked every 2 s): the grant or
-    None.  ``generation``: the notification before this poll last asked."""
-    if deadline - loop.time() <= 0:
+async def _lease_after_wait(st, worker_id: str):
+    """The lease of a woken long poll: None without asking while the queue is marked empty, and at
+    most as many asking at once as the database has threads (the rest see the mark they leave)."""
+    n = st.notifier
+    if n.known_empty():
         return None
-    fut = queue.join(worker_id, kick=st.notifier.generation != generation)
-    while True:
-        remaining = deadline - loop.time()
-        if remaining > 0:
-            try:
-                return await asyncio.wait_for(asyncio.shield(fut), timeout=min(remaining, 2.0))
-            except TimeoutError:
-                pass
-            if remaining > 2.0 and not await request.is_disconnected():
-                continue
-        if queue.leave(fut):
-            return None
-        return fut.result()  # handed over just now: take it (or the database's error)
+    async with n.probes:
+        return None if n.known_empty() else await _lease(st, worker_id)
 
 
 async def _refuse_job(st, worker_id: str, lease_id: str, e: ValidationError) -> None:
