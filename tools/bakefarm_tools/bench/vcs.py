@@ -159,7 +159,7 @@ def _checkin_parts(rows) -> str:
     parts.append(f"results fetched and written then {med(lambda rec, t: rec.get('package_seconds') or 0.0):.3f}")
     rest = med(lambda rec, t: t["check-in"] - rec.get("checkin_seconds", 0.0) - (rec.get("package_seconds") or 0.0))
     parts.append(f"the rest of the watcher's step (the last product's staging, the state) {rest:.3f}")
-    return "the check-in's parts now, median (s): " + ", ".join(parts)
+    return "The check-in's parts now, median (s): " + ", ".join(parts)
 
 
 def _tails(rows) -> list[float]:
@@ -347,8 +347,8 @@ def run(workdir: Path) -> str:
         f"a round, median: " + ", ".join(f"{name} {statistics.median(f.cpu):.2f} s"
                                          for (name, _), f in zip(spec, farms, strict=True))
         + f"; check-in (the last product ready to the branch moved) {med_mid['check-in']:.2f} s {spec[-2][0]}, "
-        f"{med['check-in']:.2f} s now, of which the push {_f(med_mid['push'])} -> {_f(med['push'])} s; "
-        f"commit to check-in {med_ref['total']:.2f} -> {med_mid['total']:.2f} -> {med['total']:.2f} s.  The "
+        f"{med['check-in']:.2f} s now, of which the push {_f(med_mid['push'])} -> {_f(med['push'])} s"
+        "; commit to check-in " + " -> ".join(f"{m['total']:.2f}" for m in meds) + " s.  "
         f"{_checkin_parts(rows)}.  The "
         "checked-in textures of the farms "
         + ("are byte-identical" if same else "DIFFER")
