@@ -55,9 +55,10 @@ def night(worker, tmp_path_factory):
     """The night case (an emissive panel over the tube) at the points over the shells."""
     pts = scene.grid_points()
     pts = pts[~region_mask(pts, "outside")]
-    rules = (PAIRED, PAIRED_CHANCE_HITS)
+    rules = (PAIRED, W_ONLY, PAIRED_CHANCE_HITS)
     work = tmp_path_factory.mktemp("open-shell-night")
-    return measure(worker, work, SAMPLES, SAMPLES, pts, rules, ("matched",), "night", log=lambda s: None)
+    refs = ("matched", "matched_w_only")
+    return measure(worker, work, SAMPLES, SAMPLES, pts, rules, refs, "night", log=lambda s: None)
 
 
 def _show(name, x):
@@ -126,13 +127,17 @@ def test_night_chance_hits_agree_with_mitsuba(night):
         assert x["rms_z"] < 1.5
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the baker's emitter sampling at p (IrradianceIntegrator::light_at_point) counts every visible "
-    "emitter direction, also those the validity rule drops, while the uniform ray's term is the mean over "
-    "the kept directions: -38 % in the tube at night (docs/results.md). When fixed, remove this mark.",
-)
-def test_night_emitter_sampling_at_the_point_agrees_with_mitsuba(night):
-    x = night["table"][PAIRED][("matched", "tube")]
-    _show("night, paired (defaults) vs matched, tube", x)
-    assert abs(x["ratio_bias"]) < 3 * x["ratio_bias_se"] + 1e-4
+@pytest.mark.parametrize("rule,reference", [(PAIRED, "matched"), (W_ONLY, "matched_w_only")])
+def test_night_emitter_sampling_at_the_point_agrees_with_mitsuba(night, rule, reference):
+    """The baker's emitter sampling at p (the default) counts a lamp direction only where the rule
+    would keep a sample along it, and every sample adds it, kept or not, over the kept count: the
+    same mean over the kept directions as the chance hits (before: -38 % in the tube, docs/results.md).
+    Per point (rms z) only in the tube, under the lamp: away from it Mitsuba's chance hits miss the
+    small lamp at most points at this sample count, and its sample variance then understates its
+    error (rms z 2.1 over all the points over the shells, 1.0 in the tube)."""
+    for region in ("all", "tube"):
+        x = night["table"][rule][(reference, region)]
+        _show(f"night, {rule} (emitter NEE) vs {reference}, {region}", x)
+        assert x["points"] >= 100
+        assert abs(x["ratio_bias"]) < 3 * x["ratio_bias_se"] + 1e-4
+    assert night["table"][rule][(reference, "tube")]["rms_z"] < 1.5

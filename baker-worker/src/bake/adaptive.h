@@ -67,6 +67,18 @@ struct TexelStats {
     x.lum += l;
     ++x.valid;
   }
+  // A dropped sample's share of the ratio's numerator (the point's next event of emitters along
+  // kept directions, integrators.h): into the sums, not the valid counts. Its square goes into
+  // sum_sq, so the K = 1 error stays the ratio estimator's, sum (y - R x)^2 / V^2.
+  void add_dropped(int b, const vec3& v, double l) {
+    dvec3 d(v);
+    sum += d;
+    sum_sq += d * d;
+    lum += l;
+    lum_sq += l * l;
+    batch[b].sum += d;
+    batch[b].lum += l;
+  }
   double mean(int k) const { return valid ? sum[k] / valid : 0.0; }
   // Sample variance of the valid samples of channel k.
   double variance(int k) const {

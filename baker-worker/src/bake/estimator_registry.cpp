@@ -32,6 +32,11 @@ class PathEstimator : public SampleEstimator {
               vec3* out) const override {
     path_.values(p, w, first, stream, active, out);
   }
+  bool dropped_values(const vec3& p, SampleStream& stream, TimeMask active, vec3* out) const override {
+    if (!path_.samples_at_point()) return false;
+    path_.light_at_point(p, stream, active, out);
+    return true;
+  }
   double watched(const vec3& value) const override { return luminance(value); }
 
  private:

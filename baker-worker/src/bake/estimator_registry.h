@@ -28,6 +28,13 @@ class SampleEstimator {
   virtual size_t times() const { return 1; }
   virtual void values(const vec3& p, const vec3& w, const SurfaceHit& first, SampleStream& stream, TimeMask active,
                       vec3* out) const = 0;
+  // A sample the validity rule drops still adds the point's own next event of emitters and sky
+  // along directions the rule keeps (IrradianceIntegrator::light_at_point) to the texel's sum,
+  // not to its valid count: into out[t] for every time in `active`, from the sample's stream.
+  // False (out untouched) when the estimator has no such term.
+  virtual bool dropped_values(const vec3& /*p*/, SampleStream& /*stream*/, TimeMask /*active*/, vec3* /*out*/) const {
+    return false;
+  }
   // The value of a sample the adaptive rule watches (adaptive.h): luminance for irradiance,
   // the unoccluded fraction for AO.
   virtual double watched(const vec3& value) const = 0;

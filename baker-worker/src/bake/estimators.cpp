@@ -69,6 +69,16 @@ std::vector<TexelStats> TexelEstimator::estimate_times(uint64_t key, int samples
     CHECK(all_finite(v));
     acc[t].add(b, v, estimator_->watched(v));
   };
+  // A dropped sample's next event at p (estimator_registry.h), into the sums only; zero adds
+  // nothing, so where no light is seen along a kept direction (inside closed solids) the bytes
+  // are those of a bake that skips dropped samples.
+  auto add_dropped = [&](int b, const vec3& p, SampleStream& st) {
+    if (!estimator_->dropped_values(p, st, active, a)) return;
+    each([&](size_t t) {
+      CHECK(all_finite(a[t]));
+      if (max_component(a[t]) > 0) acc[t].add_dropped(b, a[t], estimator_->watched(a[t]));
+    });
+  };
   for (int i = 0, u = 0; i < samples && active; i += unit, ++u) {
     const int b = u % batches;
     const uint32_t index = static_cast<uint32_t>(u / batches);
@@ -90,6 +100,8 @@ std::vector<TexelStats> TexelEstimator::estimate_times(uint64_t key, int samples
       if (valid) {
         estimator_->values(p, w, first, stream, active, a);
         each([&](size_t t) { add(t, b, a[t]); });
+      } else {
+        add_dropped(b, p, stream);
       }
     } else {
       // An antithetic pair: each ray is one sample's first ray and the other's validity probe.
@@ -107,6 +119,10 @@ std::vector<TexelStats> TexelEstimator::estimate_times(uint64_t key, int samples
           add(t, b, a[t]);
           add(t, b, c[t]);
         });
+      } else {
+        add_dropped(b, p, stream);
+        SampleStream other(hash_combine(bkey, kOppositeStream), index, random);
+        add_dropped(b, p, other);
       }
     }
     each([&](size_t t) {

@@ -8,6 +8,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <cstdio>
 #include <cstring>
 
 namespace bakefarm {
@@ -15,6 +17,7 @@ namespace bakefarm {
 using testing::add_box;
 using testing::add_ground;
 using testing::add_horizontal;
+using testing::add_quad;
 using testing::bake_tiled;
 using testing::make_job;
 using testing::tile_mean;
@@ -291,6 +294,58 @@ TEST(Adaptive, NoTexelEndsBlackWhereAnotherSeedFindsLight) {
   EXPECT_EQ(black_where_lit, 0);
   // Rare light is noisy: these texels do not reach 5 % and take every sample.
   EXPECT_GT(samples / (3.0 * seeds[0].valid.size()), 256.0);
+}
+
+TEST(Estimators, EmitterSamplingAtThePointAgreesWithChanceHitsInAnOpenShell) {
+  // A 6 m room without roof or floor (outward walls) on the ground, a lamp facing down 3 m above
+  // its open top, a dim sky. Inside, the validity rule drops the directions that meet a wall's
+  // inside, so a texel's mean is over the kept directions; the point's emitter sample must count
+  // the lamp only along kept directions and for every sample, kept or not (integrators.h,
+  // light_at_point); counted along every visible direction and for kept samples only, it read
+  // -58 % here. Compared over the points' sum: chance hits of the lamp are rare, so their
+  // per-point standard errors understate their error (they read 0.7-4 % low at 16384 samples).
+  constexpr int kSamples = 16384;
+  Scene scene;
+  Material ground, wall, lamp;
+  ground.albedo = vec3(0.3f);
+  wall.albedo = vec3(0.6f);
+  lamp.emission = vec3(60);
+  add_ground(scene, 30, 0, ground);
+  add_quad(scene, {-3, 0, -3}, {-3, 6, -3}, {3, 6, -3}, {3, 0, -3}, wall);  // -z wall, facing -z
+  add_quad(scene, {3, 0, 3}, {3, 6, 3}, {-3, 6, 3}, {-3, 0, 3}, wall);      // +z
+  add_quad(scene, {-3, 0, 3}, {-3, 6, 3}, {-3, 6, -3}, {-3, 0, -3}, wall);  // -x
+  add_quad(scene, {3, 0, -3}, {3, 6, -3}, {3, 6, 3}, {3, 0, 3}, wall);      // +x
+  add_horizontal(scene, -1, 1, -1, 1, 9, /*up=*/false, lamp);
+  scene.commit();
+  std::vector<vec3> points;
+  for (float y : {1.0f, 3.0f, 5.0f})
+    for (float x : {-2.0f, 0.5f, 2.2f})
+      for (float z : {-1.5f, 1.8f}) points.push_back({x, y, z});
+  points.push_back({5, 2, 0});  // outside, every direction kept
+  for (ValidityRule rule : {ValidityRule::kPaired, ValidityRule::kTwoSided, ValidityRule::kWOnly}) {
+    Job job = make_job(Product::kIrradiance, 30.0, 8, {1}, 0, kSamples);
+    job.lighting.sky.radiance = vec3(0.02f);
+    job.settings.validity = rule;
+    job.settings.sample_emitters = true;
+    const std::vector<PointEstimate> nee = estimate_points(scene, job, points, kSamples);
+    job.settings.sample_emitters = false;
+    const std::vector<PointEstimate> hits = estimate_points(scene, job, points, kSamples);
+    double d = 0, se2 = 0, total = 0;
+    for (size_t i = 0; i < points.size(); ++i) {
+      ASSERT_GT(nee[i].valid, 0);
+      ASSERT_EQ(nee[i].valid, hits[i].valid);  // the same samples are kept
+      const double a = luminance(nee[i].mean), b = luminance(hits[i].mean);
+      const double s2 = std::pow(luminance(nee[i].standard_error), 2) + std::pow(luminance(hits[i].standard_error), 2);
+      d += a - b;
+      se2 += s2;
+      total += b;
+    }
+    const double z = d / std::sqrt(se2);
+    std::printf("rule %d: sum of A %.4f with emitter sampling, %.4f by chance hits (%+.2f %%, z %+.2f)\n",
+                static_cast<int>(rule), total + d, total, 100 * d / total, z);
+    EXPECT_LT(std::abs(z), 4.0);
+    EXPECT_LT(std::abs(d / total), 0.08);
+  }
 }
 
 }  // namespace bakefarm

@@ -83,7 +83,7 @@ vec3 IrradianceIntegrator::emitter_part(float share, const vec3& x, const vec3* 
   const float pdf_light = share * e.pdf;  // as a strategy of `share` samples
   if (e.pdf > 0 && pdf_path > 0 && max_component(e.radiance) > 0) {
     const float tmax = e.distance - 2 * scene_.ray_epsilon(x + e.direction * e.distance);
-    if (tmax > 0 && !scene_.occluded(x, e.direction, tmax))
+    if (tmax > 0 && !scene_.occluded(x, e.direction, tmax) && (normal || kept_at_point(x, e.direction)))
       sum += e.radiance * (pdf_path / pdf_light * power_heuristic(pdf_light, pdf_path));
   }
   return sum;
@@ -94,9 +94,15 @@ vec3 IrradianceIntegrator::sky_part(size_t t, const vec3& x, const vec3* normal,
   if (!T.sample_sky) return vec3(0);
   EmitterDirection e = T.sky.sample(u.sky);
   const float pdf_path = normal ? std::fmax(glm::dot(*normal, e.direction), 0.0f) * kInvPi : 0.25f * kInvPi;
-  if (e.pdf > 0 && pdf_path > 0 && max_component(e.radiance) > 0 && !scene_.occluded(x, e.direction))
+  if (e.pdf > 0 && pdf_path > 0 && max_component(e.radiance) > 0 && !scene_.occluded(x, e.direction) &&
+      (normal || kept_at_point(x, e.direction)))
     return e.radiance * (pdf_path / e.pdf * power_heuristic(e.pdf, pdf_path));
   return vec3(0);
+}
+
+bool IrradianceIntegrator::kept_at_point(const vec3& p, const vec3& d) const {
+  // Along d the first hit is the emitter's front face or nothing: w_only keeps it.
+  return settings_.validity == ValidityRule::kWOnly || !sees_inside(scene_, p, -d, scene_.intersect(p, -d));
 }
 
 vec3 IrradianceIntegrator::emitter_light(size_t t, const vec3& x, const vec3* normal, const EmitterNumbers& u) const {
@@ -210,8 +216,21 @@ vec3 IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
 }
 
 vec3 IrradianceIntegrator::light_at_point(const vec3& p, SampleStream& stream) const {
+  vec3 out[kMaxTimesOfDay];
+  light_at_point(p, stream, 1, out);
+  return out[0];
+}
+
+void IrradianceIntegrator::light_at_point(const vec3& p, SampleStream& stream, TimeMask active, vec3* out) const {
   // (1/4) L / pdf_light = pi * (L * pdf_path / pdf_light) with pdf_path = 1 / 4 pi.
-  return kPi * emitter_light(0, p, nullptr, emitter_numbers(stream, 1));
+  const EmitterNumbers u = emitter_numbers(stream, active);
+  for_each_time(active, [&](size_t t) { out[t] = kPi * emitter_light(t, p, nullptr, u); });
+}
+
+bool IrradianceIntegrator::samples_at_point() const {
+  bool sky = false;
+  for (const TimeLights& T : times_) sky |= T.sample_sky;
+  return sample_emitters_ || sky;
 }
 
 vec3 IrradianceIntegrator::direct_at_point(size_t t, const vec3& p, Sample2 u) const {
@@ -249,9 +268,8 @@ void IrradianceIntegrator::values(const vec3& p, const vec3& w, const SurfaceHit
                                   TimeMask active, vec3* out) const {
   // The point's next event of emitters and sky (three slots), then the path, then the direct
   // term's pair: the order every time sees.
-  const EmitterNumbers at_p = emitter_numbers(stream, active);
   vec3 light[kMaxTimesOfDay];
-  for_each_time(active, [&](size_t t) { light[t] = kPi * emitter_light(t, p, nullptr, at_p); });
+  light_at_point(p, stream, active, light);
   incoming(first, w, stream, 0.25f * kInvPi, active, out);
   for_each_time(active, [&](size_t t) { out[t] = light[t] + kPi * out[t]; });
   if (settings_.include_direct) {

@@ -90,8 +90,19 @@ class IrradianceIntegrator {
   vec3 value(const vec3& p, const vec3& w, const SurfaceHit& first, SampleStream& stream) const;
   vec3 incoming(const SurfaceHit& first, const vec3& w, SampleStream& stream, float w_pdf = 0) const;
   // Next-event estimate of (1/4) * integral of L_in from emitters and an envmap sky at a
-  // free-space point, MIS-weighted against uniform sphere directions (density 1 / 4 pi).
+  // free-space point, MIS-weighted against uniform sphere directions (density 1 / 4 pi), over
+  // the directions the validity rule keeps: a light direction counts only if a sample along it
+  // would be kept (its first hit is no back face, which the unoccluded shadow ray already says;
+  // under paired and two_sided also -direction's). The texel mean is the mean of L_in over the
+  // kept directions, a ratio (sum / kept count); this term is the emitters' share of its
+  // numerator, so every sample adds it, also one the rule drops (TexelEstimator): then the
+  // uniform ray and the light sample estimate the same integral, and MIS weights sum to one.
   vec3 light_at_point(const vec3& p, SampleStream& stream) const;
+  // The same for every time in `active`, into out[t], from the stream's first three slots (as
+  // values() draws them).
+  void light_at_point(const vec3& p, SampleStream& stream, TimeMask active, vec3* out) const;
+  // Whether light_at_point is ever non-zero (emitters or some time's sky are sampled).
+  bool samples_at_point() const;
   // Direct sun and local light at a free-space point (the include_direct term).
   vec3 direct_at_point(const vec3& p, SampleStream& stream) const;
   // The same for time t, with the one pair of numbers it takes.
@@ -116,6 +127,9 @@ class IrradianceIntegrator {
   vec3 emitter_light(size_t t, const vec3& x, const vec3* normal, const EmitterNumbers& u) const;
   vec3 emitter_part(float share, const vec3& x, const vec3* normal, const EmitterNumbers& u) const;
   vec3 sky_part(size_t t, const vec3& x, const vec3* normal, const EmitterNumbers& u) const;
+  // Whether the validity rule keeps direction d at free-space point p, d known to reach a light
+  // unoccluded (light_at_point).
+  bool kept_at_point(const vec3& p, const vec3& d) const;
 
   const Scene& scene_;
   BakeSettings settings_;
