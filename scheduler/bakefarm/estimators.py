@@ -67,8 +67,8 @@ sub-zones (docs/results/accuracy.md), so it stays an option (``estimator = "cach
 
 from __future__ import annotations
 
-__all__ = ["FINAL_TARGET", "FINAL_MIN_SAMPLES", "FINAL_LEVEL_FACTOR", "FINAL_SAMPLES", "level_target",
-           "quality_settings"]
+__all__ = ["IRRADIANCE_SETTINGS", "FINAL_TARGET", "FINAL_MIN_SAMPLES", "FINAL_LEVEL_FACTOR", "FINAL_SAMPLES",
+           "level_target", "quality_settings"]
 
 FINAL_TARGET = 0.01              # level 0's target relative standard error
 FINAL_MIN_SAMPLES = 64           # the first check
@@ -80,6 +80,12 @@ def level_target(target: float, factor: float, level: int) -> float:
     """The adaptive target of ``level`` when level 0's is ``target`` (six significant digits, so
     that job documents stay short and the same on every machine)."""
     return float(f"{target * factor**level:.6g}")
+
+
+#: The settings :func:`quality_settings` adds: the irradiance estimator's, so a texture of a
+#: geometry-only product (ao, height) leaves them out of its description whatever else its bake
+#: baked beside it (a local bake of all products and the farm's one-product bake then agree).
+IRRADIANCE_SETTINGS = ("target_rel_error", "min_samples", "level_targets")
 
 
 def quality_settings(quality: str, lighting: dict | None, level: int | None = 0, zone=None) -> dict:

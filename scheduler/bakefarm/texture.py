@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 import OpenImageIO as oiio
 
+from .estimators import IRRADIANCE_SETTINGS
 from .slices import HEIGHT_NO_HIT, LevelImage, SliceError, read_slice_exr
 
 __all__ = [
@@ -290,6 +291,7 @@ def texture_description(product: str, s: SliceSet, manifest: Mapping[str, Any] |
     if product != "irradiance":  # geometry-only products do not depend on lighting
         inputs = {k: v for k, v in inputs.items() if not k.startswith(("lighting/", "sky/"))}
         input_hash = {k: v for k, v in input_hash.items() if k == "geometry"}
+        settings = {k: v for k, v in settings.items() if k not in IRRADIANCE_SETTINGS}
     d: dict[str, Any] = {
         "schema": TEXTURE_SCHEMA,
         "zone": zone,

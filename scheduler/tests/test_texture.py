@@ -124,6 +124,22 @@ def test_metadata_round_trips(baked):
     assert spec.getattribute("DateTime") is None
 
 
+def test_geometry_products_leave_out_the_irradiance_estimator_settings(tmp_path):
+    """A local bake of all products at final quality has the irradiance estimator's settings in
+    its manifest; ao and height do not depend on them, so their textures must describe themselves
+    as the farm's one-product bakes do (same header bytes)."""
+    src = texkit.make_bake_dir(tmp_path)
+    m = json.loads((src / "manifest.json").read_text())
+    m["settings"].update(target_rel_error=0.01, min_samples=64, level_targets=[0.01, 0.007, 0.005])
+    (src / "manifest.json").write_text(json.dumps(m))
+    res = assemble(src, tmp_path / "tex", previews=False)
+    assert read_description(res.textures["irradiance"])["settings"]["level_targets"] == [0.01, 0.007, 0.005]
+    for product in ("ao", "height"):
+        settings = read_description(res.textures[product])["settings"]
+        assert not {"target_rel_error", "min_samples", "level_targets"} & settings.keys(), product
+        assert settings["ao_radius"] == 5.0
+
+
 def test_assembly_is_deterministic(baked, tmp_path):
     src, res = baked
     again = assemble(src, tmp_path / "again", previews=False)
