@@ -13,6 +13,7 @@ import numpy as np
 import pygltflib
 import pytest
 
+from bakefarm.estimators import FINAL_SAMPLES
 from bakefarm_tools import examples
 
 PROCEDURAL = ("harbour", "oldtown", "downtown")
@@ -174,7 +175,7 @@ def test_required_files(repo):
         assert b["x1"] > b["x0"] and b["z1"] > b["z0"]
         assert 200 <= b["x1"] - b["x0"] <= 600 and 200 <= b["z1"] - b["z0"] <= 600
         assert zone["quality"]["preview"]["samples"] == 16
-        assert zone["quality"]["final"]["samples"] == 256
+        assert zone["quality"]["final"]["samples"] == FINAL_SAMPLES  # bakefarm.estimators: from the chart
         assert set(zone) <= {"resolution", "levels", "geometry", "bounds", "datum", "bake", "quality"}
         geo = zone["geometry"]
         assert geo and all((zd / g).is_file() and g.endswith(".glb") for g in geo)

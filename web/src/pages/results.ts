@@ -36,6 +36,8 @@ export function resultsPage(main: HTMLElement, name: string): void {
     return;
   }
   body.innerHTML = marked.parse(text, { async: false }) as string;  // the repository's own docs, at build time
+  // a long command line scrolls sideways in its block: keyboard users must reach it too
+  for (const pre of body.querySelectorAll("pre")) pre.tabIndex = 0;
   const nav = h("nav", { "aria-label": "Result reports" }, h("ul", { class: "cards" },
     h("li", {}, h("a", { href: "#/results" }, "Measured results")),
     ...[...pages.keys()].sort().map((k) => h("li", {}, h("a", { href: `#/results/${k}` }, k)))));
