@@ -89,6 +89,9 @@ def test_two_real_workers_bake_byte_identical_to_local(start_farm, harbour, tmp_
                                 "--", "--cache", str(tmp_path / "cache"), "--threads", "1", "--wait", "2"],
                                env=env, stdout=subprocess.DEVNULL, stderr=open(tmp_path / "workers.log", "wb"))
     try:
+        # both online before the bake: on a loaded machine the second one once registered after
+        # the tiny bake was done, and "both workers baked" failed for a reason not under test
+        wait_until(lambda: len(httpx.get(farm.url + "/api/v1/workers").json()) >= 2, 60, "both workers register")
         bakes = submit_zone(farm.url, zone, "noon", ("irradiance", "ao", "height"), samples=4)
         checked = 0
         for b in bakes:
