@@ -119,12 +119,15 @@ def test_assembly_meeting_a_corrupt_stored_tile_requeues_that_job(start_farm, zo
         sha = hashlib.sha256(result_exr(first.job)).hexdigest()
         blob = farm.state.store.path(sha)
         blob.write_bytes(blob.read_bytes()[:-40])  # damaged in the store
-        assert w.run_until_idle(wait=0) == 4
-    # assembly meets the damaged tile, the job is queued again
-    wait_until(lambda: _job(farm.url, bake["bake_id"], first.job["job_id"])["state"] == "queued", 60,
-               "the damaged tile's job to be requeued")
+        baked = w.run_until_idle(wait=0)
+        # the streaming assembly may meet the damaged tile while w still bakes the rest: then w
+        # gets the requeued job too (5); otherwise it is queued after w went idle (4)
+        assert baked in (4, 5)
+    if baked == 4:  # assembly meets the damaged tile, the job is queued again
+        wait_until(lambda: _job(farm.url, bake["bake_id"], first.job["job_id"])["state"] == "queued", 60,
+                   "the damaged tile's job to be requeued")
     with w2:
-        assert w2.run_until_idle(wait=0) == 1
+        assert w2.run_until_idle(wait=0) == 5 - baked
     d = wait_bake(farm.url, bake["bake_id"])
     assert d["state"] == "done", d["message"]
     job = next(j for j in d["jobs_detail"] if j["job_id"] == first.job["job_id"])
