@@ -55,17 +55,11 @@ struct TexelStats {
 
   explicit TexelStats(int k = 1) : batches(std::clamp(k, 1, kMaxErrorBatches)) {}
 
+  // A kept sample: a dropped one's sums, and it counts as valid.
   void add(int b, const vec3& v, double l) {
-    dvec3 d(v);
-    sum += d;
-    sum_sq += d * d;
-    lum += l;
-    lum_sq += l * l;
+    add_dropped(b, v, l);
     ++valid;
-    Batch& x = batch[b];
-    x.sum += d;
-    x.lum += l;
-    ++x.valid;
+    ++batch[b].valid;
   }
   // A dropped sample's share of the ratio's numerator (the point's next event of emitters along
   // kept directions, integrators.h): into the sums, not the valid counts. Its square goes into
