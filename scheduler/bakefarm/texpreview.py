@@ -20,8 +20,10 @@ Either writes no time stamps, so the same texture gives the same bytes.
 
 from __future__ import annotations
 
+import functools
 import os
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -270,16 +272,23 @@ def write_texture_previews(res, sets: Mapping[str, Any], out_dir: Path | str,
                   else np.asarray(lv, np.float32) for lv in chains[product][:n]]
         return ZoneTexture(levels, desc, list(desc["channels"]), res.textures.get(product))
 
-    out = Path(out_dir)
-    paths: list[Path] = []
-    for product, s in sets.items():
-        desc = res.descriptions[product]
+    def sheet(product: str, s) -> Path:
         mvf = float(s.attrs.get("bakefarm:min_valid_fraction", 0.05))
         levels = [np.concatenate([img.values.reshape(img.size, img.size, -1)], axis=2) for img in s.images]
         valid = [np.asarray(img.valid, np.float32) for img in s.images]
-        paths.append(contact_sheet(product, levels, valid, desc, out / f"{product}_contact.png", mvf))
+        return contact_sheet(product, levels, valid, res.descriptions[product], out / f"{product}_contact.png", mvf)
+
+    out = Path(out_dir)
+    pictures = [functools.partial(sheet, product, s) for product, s in sets.items()]
     for product in ("irradiance", "ao"):
         if product in res.textures:
-            paths.append(cross_section(texture(product), out / f"{product}_section.png", texture("height")))
+            pictures.append(lambda product=product: cross_section(texture(product), out / f"{product}_section.png",
+                                                                  texture("height")))
             break
-    return paths
+    if renderer() != "raster" or len(pictures) < 2:  # matplotlib's pyplot is not thread-safe
+        return [draw() for draw in pictures]
+    # numpy, zlib and OpenImageIO leave the interpreter lock: the pictures of a texture are drawn
+    # side by side (the section and the contact sheet each take about as long as the texture's
+    # EXR encode, and the last product's assembly is on the path to its check-in); same bytes
+    with ThreadPoolExecutor(min(len(pictures), os.cpu_count() or 1), thread_name_prefix="bakefarm-preview") as pool:
+        return [f.result() for f in [pool.submit(draw) for draw in pictures]]  # in the order above

@@ -478,26 +478,37 @@ def assemble(
     return _assemble_sets(sets, Path(out_dir), manifest, previews, ktx2, write_manifest, from_files=True)
 
 
+def _write_textures(res: AssembleResult, chains: Mapping[str, list[np.ndarray]], ktx2: bool, out: Path) -> None:
+    for product, chain in chains.items():
+        ptype = oiio.FLOAT if product == "height" else oiio.HALF
+        p = write_texture_exr(res.textures[product], chain, TEXTURE_CHANNELS[product], ptype,
+                              _attrs_from_description(res.descriptions[product]))
+        if ktx2 and product != "height":
+            res.ktx2[product] = export_ktx2(p, out / f"{product}.ktx2")
+
+
 def _assemble_sets(sets: dict[str, SliceSet], out: Path, manifest: Mapping[str, Any], previews: bool, ktx2: bool,
                    write_manifest: bool, *, from_files: bool = False) -> AssembleResult:
     out.mkdir(parents=True, exist_ok=True)
     res = AssembleResult(out)
     chains: dict[str, list[np.ndarray]] = {}
     for product, s in sets.items():
-        desc = texture_description(product, s, manifest)
-        chain = chains[product] = _product_chain(product, s)
-        ptype = oiio.FLOAT if product == "height" else oiio.HALF
-        p = write_texture_exr(out / TEXTURE_NAMES[product], chain, TEXTURE_CHANNELS[product], ptype,
-                              _attrs_from_description(desc))
-        res.textures[product] = p
-        res.descriptions[product] = desc
-        if ktx2 and product != "height":
-            res.ktx2[product] = export_ktx2(p, out / f"{product}.ktx2")
-    if previews:
-        from .texpreview import write_texture_previews
+        res.descriptions[product] = texture_description(product, s, manifest)
+        chains[product] = _product_chain(product, s)
+        res.textures[product] = out / TEXTURE_NAMES[product]
+    from concurrent.futures import ThreadPoolExecutor
 
-        # the section samples the levels just written (the file's values) instead of reading it
-        res.previews = write_texture_previews(res, sets, out / "previews", None if from_files else chains)
+    from .texpreview import write_texture_previews
+
+    if previews and not from_files:  # drawn from the levels in memory while the EXRs are encoded (same bytes)
+        with ThreadPoolExecutor(1, thread_name_prefix="bakefarm-previews") as pool:
+            drawing = pool.submit(write_texture_previews, res, sets, out / "previews", chains)
+            _write_textures(res, chains, ktx2, out)
+        res.previews = drawing.result()
+    else:
+        _write_textures(res, chains, ktx2, out)
+        if previews:  # the section samples the files just written
+            res.previews = write_texture_previews(res, sets, out / "previews", None)
     if write_manifest:
         from .zones import sha256_file
 
