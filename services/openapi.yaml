@@ -94,6 +94,19 @@ paths:
           default: 0.0
           title: Wait
         description: long poll, seconds
+      - name: max_jobs
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 32
+          minimum: 1
+          description: take up to this many jobs of one bake, each with its own lease (the answer's `more`);
+            for jobs of a fraction of a second
+          default: 1
+          title: Max Jobs
+        description: take up to this many jobs of one bake, each with its own lease (the answer's `more`);
+          for jobs of a fraction of a second
       responses:
         '200':
           description: Successful Response
@@ -188,6 +201,56 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+  /api/v1/leases/heartbeat:
+    post:
+      tags:
+      - workers
+      summary: Heartbeat Leases
+      description: 'Extend several of the caller''s leases at once; each answered on its own (a lease
+        lost
+
+        answers 409 in its place and does not fail the others).'
+      operationId: heartbeatLeases
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/HeartbeatBatchCreate'
+        required: true
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HeartbeatBatchPublic'
+        '400':
+          description: the body cannot be parsed as its content type says (not JSON)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '401':
+          description: 'missing or unknown credentials (WWW-Authenticate: Bearer)'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '403':
+          description: credentials of the wrong kind, or another worker's lease or session
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: the request does not match the schema (errors lists every reason; field names the
+            first), or its content is refused (detail says why)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+      security:
+      - HTTPBearer: []
   /api/v1/leases/{lease_id}/result:
     put:
       tags:
@@ -1890,6 +1953,33 @@ components:
       - store
       - schema_revision
       title: Health
+    HeartbeatBatchCreate:
+      properties:
+        leases:
+          items:
+            $ref: '#/components/schemas/LeaseBeat'
+          type: array
+          maxItems: 32
+          minItems: 1
+          title: Leases
+          description: the leases to extend (1..32)
+      additionalProperties: false
+      type: object
+      required:
+      - leases
+      title: HeartbeatBatchCreate
+    HeartbeatBatchPublic:
+      properties:
+        leases:
+          items:
+            $ref: '#/components/schemas/LeaseBeatPublic'
+          type: array
+          title: Leases
+          description: one answer per lease asked, in the same order
+      type: object
+      required:
+      - leases
+      title: HeartbeatBatchPublic
     HeartbeatCreate:
       properties:
         done:
@@ -2387,7 +2477,104 @@ components:
       - levels
       - geometry
       title: JobZone
+    LeaseBeat:
+      properties:
+        lease_id:
+          type: string
+          pattern: ^[0-9a-f]{32}$
+          title: Lease Id
+        done:
+          type: integer
+          maximum: 2147483647.0
+          minimum: 0.0
+          title: Done
+        total:
+          type: integer
+          maximum: 2147483647.0
+          minimum: 0.0
+          title: Total
+      additionalProperties: false
+      type: object
+      required:
+      - lease_id
+      - done
+      - total
+      title: LeaseBeat
+    LeaseBeatPublic:
+      properties:
+        lease_id:
+          type: string
+          title: Lease Id
+        status:
+          type: integer
+          enum:
+          - 200
+          - 403
+          - 404
+          - 409
+          title: Status
+        action:
+          anyOf:
+          - type: string
+            enum:
+            - continue
+            - abort
+          - type: 'null'
+          title: Action
+        lease_expiry:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Lease Expiry
+        detail:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Detail
+      type: object
+      required:
+      - lease_id
+      - status
+      title: LeaseBeatPublic
+      description: 'One lease''s answer: status 200 with its action, or the status the single heartbeat
+        would
+
+        answer for it (403 another worker''s, 404 unknown, 409 no longer held: drop that job).'
     LeasePublic:
+      properties:
+        lease_id:
+          type: string
+          title: Lease Id
+        lease_expiry:
+          type: string
+          title: Lease Expiry
+          description: ISO 8601 UTC
+        job:
+          oneOf:
+          - $ref: '#/components/schemas/IrradianceJob'
+          - $ref: '#/components/schemas/AoJob'
+          - $ref: '#/components/schemas/HeightJob'
+          title: Job
+          discriminator:
+            propertyName: product
+            mapping:
+              ao: '#/components/schemas/AoJob'
+              height: '#/components/schemas/HeightJob'
+              irradiance: '#/components/schemas/IrradianceJob'
+        more:
+          items:
+            $ref: '#/components/schemas/LeasedJob'
+          type: array
+          title: More
+          description: 'leaseJob with max_jobs > 1: the batch''s other jobs (possibly none), each with
+            its own lease; absent when max_jobs is 1'
+      type: object
+      required:
+      - lease_id
+      - lease_expiry
+      - job
+      title: LeasePublic
+    LeasedJob:
       properties:
         lease_id:
           type: string
@@ -2413,7 +2600,8 @@ components:
       - lease_id
       - lease_expiry
       - job
-      title: LeasePublic
+      title: LeasedJob
+      description: One job of a batch lease, with its own lease (heartbeated, uploaded, lost on its own).
     Output:
       properties:
         path:

@@ -1,4 +1,5 @@
-"""The three calls every job makes -- lease, heartbeat, result upload -- answered without
+"""The three calls every job makes -- lease, heartbeat, result upload (and the batch heartbeat
+of a worker holding several leases) -- answered without
 FastAPI's routing, dependency solving and response re-validation, which cost more CPU than the
 queue's own work on a tiny job (issue 14's profile: a third of the scheduler's time per cycle).
 
@@ -20,13 +21,13 @@ from pydantic import ValidationError
 from starlette.requests import Request
 from starlette.responses import Response
 
-from bakefarm.queue.machine import FarmError
+from bakefarm.queue.machine import MAX_BATCH, FarmError
 from bakefarm.store import StoreUnavailable
 
 from .problems import problem
 from .routers.common import API, store_unavailable
-from .routers.workers import lease_answer, result_answer
-from .schemas import HeartbeatCreate, HeartbeatPublic
+from .routers.workers import heartbeat_batch_answer, lease_answer, result_answer
+from .schemas import HeartbeatBatchCreate, HeartbeatCreate, HeartbeatPublic
 from .state import iso
 
 __all__ = ["HotPaths"]
@@ -34,8 +35,10 @@ __all__ = ["HotPaths"]
 _ID = "([0-9a-f]{32})"  # routers/common.py: WORKER_ID, LEASE_ID
 _LEASE = re.compile(f"{API}/workers/{_ID}/lease")
 _HEARTBEAT = re.compile(f"{API}/leases/{_ID}/heartbeat")
+_HEARTBEATS = f"{API}/leases/heartbeat"
 _RESULT = re.compile(f"{API}/leases/{_ID}/result")
-_WAIT = re.compile(rb"(?:wait=(\d{1,2}(?:\.\d{1,9})?))?")  # what the route's float query surely takes
+# what the route's queries surely take: wait (a float), then max_jobs (its bound checked below)
+_WAIT = re.compile(rb"(?:wait=(\d{1,2}(?:\.\d{1,9})?))?(?:(?:^|(?<=\d)&)max_jobs=([1-9]\d?))?")
 _SHA256 = re.compile(rb"[0-9a-f]{64}")
 _JSON = (b"content-type", b"application/json")
 
@@ -55,6 +58,8 @@ class HotPaths:
                     m = _HEARTBEAT.fullmatch(path)
                     if m is not None:
                         receive = await _heartbeat(scope, receive, send, m.group(1))
+                    elif path == _HEARTBEATS:
+                        receive = await _heartbeats(scope, receive, send)
             elif method == "PUT":
                 m = _RESULT.fullmatch(path)
                 if m is not None:
@@ -96,9 +101,10 @@ async def _lease(scope, receive, send, worker_id: str):
     if m is None or _worker(st, _headers(scope)) != worker_id:
         return receive
     wait = float(m.group(1) or 0.0)
-    if wait > 60:
+    max_jobs = int(m.group(2) or 1)
+    if wait > 60 or max_jobs > MAX_BATCH:
         return receive
-    out = await lease_answer(st, Request(scope, receive), worker_id, wait)
+    out = await lease_answer(st, Request(scope, receive), worker_id, wait, max_jobs)
     if isinstance(out, Response):
         await _answer(scope, receive, send, out)
     else:  # the route's response_model_exclude_unset: optional job keys stay absent
@@ -147,6 +153,24 @@ async def _heartbeat(scope, receive, send, lease_id: str):
         await _answer(scope, receive, send, problem(e.status, str(e), e.field))
         return None
     await _json(send, 200, HeartbeatPublic(action=action, lease_expiry=iso(expiry)).model_dump_json(by_alias=True))
+    return None
+
+
+async def _heartbeats(scope, receive, send):
+    headers = _headers(scope)
+    st = scope["app"].state.farm
+    if headers.get(b"content-type") != b"application/json":
+        return receive
+    worker_id = _worker(st, headers)
+    if worker_id is None:
+        return receive
+    body, messages = await _read_all(receive)
+    try:
+        batch = HeartbeatBatchCreate.model_validate_json(body)
+    except ValidationError:
+        return _replay(messages, receive)
+    out = await heartbeat_batch_answer(st, worker_id, batch)
+    await _json(send, 200, out.model_dump_json(by_alias=True))
     return None
 
 

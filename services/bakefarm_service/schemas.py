@@ -17,6 +17,7 @@ from pydantic import (
     field_validator,
 )
 
+from bakefarm.queue.batches import MAX_BATCH
 from bakefarm.states import AttemptOutcome, BakeState, JobState, WorkerState
 
 Sha256 = Annotated[str, StringConstraints(pattern=r"^[0-9a-f]{64}$")]
@@ -276,10 +277,18 @@ JobDocument = Annotated[IrradianceJob | AoJob | HeightJob, Field(discriminator="
 JOB_DOCUMENT: TypeAdapter[IrradianceJob | AoJob | HeightJob] = TypeAdapter(JobDocument)
 
 
-class LeasePublic(BaseModel):
+class LeasedJob(BaseModel):
+    """One job of a batch lease, with its own lease (heartbeated, uploaded, lost on its own)."""
+
     lease_id: str
     lease_expiry: str = Field(description="ISO 8601 UTC")
     job: JobDocument
+
+
+class LeasePublic(LeasedJob):
+    more: list[LeasedJob] | None = _optional(
+        "leaseJob with max_jobs > 1: the batch's other jobs (possibly none), each with its own lease; "
+        "absent when max_jobs is 1")
 
 
 class HeartbeatCreate(_In):
@@ -290,6 +299,35 @@ class HeartbeatCreate(_In):
 class HeartbeatPublic(BaseModel):
     action: Literal["continue", "abort"]
     lease_expiry: str | None = None
+
+
+LeaseIdText = Annotated[str, StringConstraints(pattern=r"^[0-9a-f]{32}$")]
+
+
+class LeaseBeat(_In):
+    lease_id: LeaseIdText
+    done: Count
+    total: Count
+
+
+class HeartbeatBatchCreate(_In):
+    leases: list[LeaseBeat] = Field(min_length=1, max_length=MAX_BATCH,
+                                    description=f"the leases to extend (1..{MAX_BATCH})")
+
+
+class LeaseBeatPublic(BaseModel):
+    """One lease's answer: status 200 with its action, or the status the single heartbeat would
+    answer for it (403 another worker's, 404 unknown, 409 no longer held: drop that job)."""
+
+    lease_id: str
+    status: Literal[200, 403, 404, 409]
+    action: Literal["continue", "abort"] | None = None
+    lease_expiry: str | None = None
+    detail: str | None = None
+
+
+class HeartbeatBatchPublic(BaseModel):
+    leases: list[LeaseBeatPublic] = Field(description="one answer per lease asked, in the same order")
 
 
 class FailureCreate(_In):

@@ -87,6 +87,36 @@ def test_a_stored_job_the_schema_refuses_fails_its_bake_naming_the_field(farm):
     assert "does not match the protocol's schema" in d["message"] and "settings.estimator" in d["message"], d
 
 
+def test_a_batch_lease_and_heartbeat_over_http(farm, zone):
+    """max_jobs takes several jobs of one bake, each its own lease; one heartbeat renews them and
+    answers each on its own (a lost lease's 409 does not fail the others); each result is its own
+    upload; a lease without max_jobs is the single-job document as before."""
+    submit_zone(farm.url, zone, "noon", ("irradiance",))  # 5 jobs
+    with sim(farm, "a") as a:
+        single = a.lease_raw(0).json()
+        assert set(single) == {"lease_id", "lease_expiry", "job"}  # no `more`: the old document
+        batch = a.lease_batch(3)  # the only worker online: all 3 of the 4 left
+        assert len(batch) == 3 and len({x.lease_id for x in batch} | {single["lease_id"]}) == 4
+        assert len({x.job["job_id"] for x in batch} | {single["job"]["job_id"]}) == 4
+        assert a.complete(batch[0]).status_code == 201
+        b = sim(farm, "b")
+        r = a.heartbeat_batch([batch[0], batch[1], single["lease_id"]], 1, 2)
+        assert r.status_code == 200, r.text
+        got = r.json()["leases"]
+        assert [(x["lease_id"], x["status"], x["action"]) for x in got] == [
+            (batch[0].lease_id, 409, None), (batch[1].lease_id, 200, "continue"), (single["lease_id"], 200, "continue")]
+        assert "no longer held" in got[0]["detail"] and got[1]["lease_expiry"].endswith("Z")
+        assert [x["status"] for x in b.heartbeat_batch([batch[1]]).json()["leases"]] == [403]  # not b's
+        assert a.http.post("/leases/heartbeat", json={"leases": []}, headers=a.auth).status_code == 422
+        assert a.lease_raw(0).status_code == 200  # the fifth job, single
+        assert b.http.post(f"/workers/{b.worker_id}/lease", params={"max_jobs": 33},
+                           headers=b.auth).status_code == 422
+        for x in batch[1:]:
+            assert a.complete(x).status_code == 201
+        assert b.lease_batch(4) == []  # 204
+        b.close()
+
+
 def test_openapi_yaml_matches_the_running_app(farm):
     served = httpx.get(farm.url + "/openapi.json").json()
     committed = yaml.safe_load((REPO / "services" / "openapi.yaml").read_text())
@@ -97,6 +127,7 @@ OPERATION_IDS = {
     ("post", "/api/v1/workers/register"): "registerWorker", ("get", "/api/v1/workers"): "listWorkers",
     ("post", "/api/v1/workers/{worker_id}/lease"): "leaseJob",
     ("post", "/api/v1/leases/{lease_id}/heartbeat"): "heartbeat",
+    ("post", "/api/v1/leases/heartbeat"): "heartbeatLeases",
     ("put", "/api/v1/leases/{lease_id}/result"): "uploadResult",
     ("post", "/api/v1/leases/{lease_id}/failure"): "reportFailure",
     ("post", "/api/v1/workers/{worker_id}/sign-off"): "signOff", ("post", "/api/v1/bakes"): "createBake",

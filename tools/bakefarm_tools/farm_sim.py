@@ -122,6 +122,21 @@ class SimulatedWorker:
         d = r.json()
         return Lease(d["lease_id"], d["lease_expiry"], d["job"])
 
+    def lease_batch(self, max_jobs: int, wait: float = 0.0) -> list[Lease]:
+        """Up to ``max_jobs`` jobs in one call, each its own lease ([] on 204)."""
+        r = self.http.post(f"/workers/{self.worker_id}/lease", params={"wait": wait, "max_jobs": max_jobs},
+                           headers=self.auth, timeout=wait * 1.3 + 10)
+        if r.status_code == 204:
+            return []
+        r.raise_for_status()
+        d = r.json()
+        return [Lease(x["lease_id"], x["lease_expiry"], x["job"]) for x in [d, *d["more"]]]
+
+    def heartbeat_batch(self, leases: list[Lease | str], done: int = 0, total: int = 0):
+        body = {"leases": [{"lease_id": x.lease_id if isinstance(x, Lease) else x, "done": done, "total": total}
+                           for x in leases]}
+        return self.http.post("/leases/heartbeat", json=body, headers=self.auth)
+
     def heartbeat(self, lease: Lease | str, done: int = 0, total: int = 0):
         lid = lease.lease_id if isinstance(lease, Lease) else lease
         return self.http.post(f"/leases/{lid}/heartbeat", json={"done": done, "total": total}, headers=self.auth)
@@ -239,9 +254,17 @@ class AsyncSimulatedWorker:
         self.auth = {"Authorization": f"Bearer {d['session_token']}"}
         return d
 
-    async def lease(self, wait: float = 0.0):
-        return self._decode(*await self.conn.request("POST", f"/api/v1/workers/{self.worker_id}/lease?wait={wait}",
+    async def lease(self, wait: float = 0.0, max_jobs: int = 1):
+        """One job (``max_jobs`` 1), or up to ``max_jobs`` each with its own lease (the answer's
+        first job and its ``more``)."""
+        q = f"wait={wait}" + (f"&max_jobs={max_jobs}" if max_jobs != 1 else "")
+        return self._decode(*await self.conn.request("POST", f"/api/v1/workers/{self.worker_id}/lease?{q}",
                                                      b"", self.auth))
+
+    async def heartbeat_batch(self, lease_ids: list[str], done: int = 1, total: int = 1):
+        body = json.dumps({"leases": [{"lease_id": lid, "done": done, "total": total} for lid in lease_ids]}).encode()
+        return self._decode(*await self.conn.request("POST", "/api/v1/leases/heartbeat", body,
+                                                     {**self.auth, "Content-Type": "application/json"}))
 
     async def heartbeat(self, lease_id: str, done: int = 1, total: int = 1):
         body = json.dumps({"done": done, "total": total}).encode()

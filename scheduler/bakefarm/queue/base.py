@@ -197,6 +197,16 @@ class FarmBase:
     def finish_bake(self, bake_id: str) -> str | None:  # leases
         raise NotImplementedError
 
+    def lease(self, worker_id: str) -> LeaseGrant | None:  # leases
+        raise NotImplementedError
+
+    def heartbeat(self, worker_id: str, lease_id: str, done: int, total: int) -> tuple[str, float | None]:  # leases
+        raise NotImplementedError
+
+    @staticmethod
+    def _advance(conn: Connection, bake: Any, now: float, k: int = 1) -> None:  # leases
+        raise NotImplementedError
+
     def bake(self, bake_id: str) -> dict:  # reads
         raise NotImplementedError
 

@@ -84,11 +84,12 @@ class LeaseOps(FarmBase):
         return LeaseGrant(lease_id, expiry, job.id, bake.id, json.loads(job.doc))
 
     @staticmethod
-    def _advance(conn, bake, now: float) -> None:
+    def _advance(conn, bake, now: float, k: int = 1) -> None:
         """Stride scheduling: the leased bake's fair-share entity moves on by 1 / priority in
-        virtual time -- the bake itself, or for an artist's bake all of that artist's active
-        bakes (two artists so interleave lease by lease, however many bakes each has queued)."""
-        d = 1.0 / bake.priority
+        virtual time per job leased (``k``: a batch lease) -- the bake itself, or for an
+        artist's bake all of that artist's active bakes (two artists so interleave lease by
+        lease, however many bakes each has queued)."""
+        d = k / bake.priority
         if bake.submitted_by is not None:
             _exec(conn, "advance_artist", {"d": d, "a": bake.submitted_by})
             if bake.state == BS.QUEUED:

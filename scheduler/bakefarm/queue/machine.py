@@ -59,7 +59,8 @@ Rules (docs/protocol.md, docs/farm.md):
 
 The states and their transition tables are :mod:`bakefarm.states`; ``Farm`` is one class put
 together from one module per concept: :mod:`.workers`, :mod:`.bakes` (and assembly),
-:mod:`.leases`, :mod:`.sweeps` (outages, expiry, no eligible worker), :mod:`.artists` (named
+:mod:`.leases`, :mod:`.batches` (several jobs per lease call, several leases per heartbeat),
+:mod:`.sweeps` (outages, expiry, no eligible worker), :mod:`.artists` (named
 artist tokens) and :mod:`.reads`, over
 :mod:`.base` (transactions, events) and :mod:`.sql` (tables, hot-path statements).
 """
@@ -69,6 +70,7 @@ from __future__ import annotations
 from .artists import ArtistOps
 from .bakes import BakeOps, job_doc_hash
 from .base import FarmConfig, LeaseGrant, token_hash
+from .batches import MAX_BATCH, BatchOps, BeatAnswer
 from .errors import Conflict, FarmError, Forbidden, Invalid, NotFound
 from .leases import LeaseOps
 from .reads import ReadOps
@@ -78,10 +80,10 @@ from .workers import WorkerOps
 
 __all__ = ["Farm", "FarmConfig", "FarmError", "Conflict", "Forbidden", "NotFound", "Invalid",
            "LeaseGrant", "token_hash", "job_doc_hash", "WAITING_NO_WORKER", "ACTIVE_BAKE_STATES",
-           "FAILURE_OUTCOMES", "EXCLUDING_OUTCOMES"]
+           "FAILURE_OUTCOMES", "EXCLUDING_OUTCOMES", "MAX_BATCH", "BeatAnswer"]
 
 
-class Farm(WorkerOps, ArtistOps, BakeOps, LeaseOps, SweepOps, ReadOps):
+class Farm(WorkerOps, ArtistOps, BakeOps, LeaseOps, BatchOps, SweepOps, ReadOps):
     """The queue over one database.  ``on_event(kind, fields)`` sees every transition
     (after commit); ``on_queued()`` is called when jobs became leasable.  Every public method
     is one transaction and returns plain values (see the module's rules)."""

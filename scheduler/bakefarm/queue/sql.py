@@ -147,6 +147,83 @@ _Q = {
         "SELECT (SELECT count(*) FROM d) AS got, (SELECT count(*) FROM (SELECT 1 FROM jobs "
         "WHERE bake_id = :b AND id <> :id AND state IN ("
         + ", ".join(f":job_{s.value}" for s in JobState if s != JobState.DONE) + ") LIMIT 33) x) AS n"),
+    # Batch leases (batches.py): up to :n jobs of one bake claimed in one statement, each with its
+    # own lease id (random, made by the database: 16 random bytes as 32 hex digits, as _new_id)
+    "take_many": (
+        "UPDATE jobs SET state = :job_leased, lease_id = lower(hex(randomblob(16))), worker_id = :w, "
+        "lease_expiry = :e, leased_at = :now, leases = leases + 1, progress_done = 0, progress_total = 0 "
+        "WHERE state = :job_queued AND id IN (SELECT j.id FROM jobs j WHERE j.bake_id = :b "
+        "AND j.state = :job_queued AND NOT EXISTS (SELECT 1 FROM job_exclusions x WHERE x.job_id = j.id "
+        "AND x.worker_id = :w) ORDER BY j.seq LIMIT :n) RETURNING id, doc, name, seq, lease_id"),
+    "take_many_pg": (
+        "WITH c AS (UPDATE jobs SET state = :job_leased, lease_id = replace(CAST(gen_random_uuid() AS TEXT), '-', ''), "
+        "worker_id = :w, lease_expiry = :e, leased_at = :now, leases = leases + 1, progress_done = 0, "
+        "progress_total = 0 WHERE state = :job_queued AND id IN (SELECT j.id FROM jobs j WHERE j.bake_id = :b "
+        "AND j.state = :job_queued AND NOT EXISTS (SELECT 1 FROM job_exclusions x WHERE x.job_id = j.id "
+        "AND x.worker_id = :w) ORDER BY j.seq LIMIT :n FOR UPDATE SKIP LOCKED) "
+        "RETURNING id, doc, name, seq, lease_id), "
+        "a AS (INSERT INTO attempts (lease_id, job_id, bake_id, worker_id, started_at, message) "
+        "SELECT c.lease_id, c.id, :b, :w, :now, '' FROM c) "
+        "SELECT c.id, c.doc, c.name, c.seq, c.lease_id FROM c"),
+    # PostgreSQL: a batch lease as one statement in autocommit, as lease_pg: up to :n jobs of the
+    # first bake in fair-share order that has jobs this worker may take and no concurrent lease
+    # holds (SKIP LOCKED) -- at most the bake's queued jobs over the workers online, at least one
+    # -- claimed with their attempts, the bake's (or the artist's bakes') virtual
+    # time advanced by one stride per job, the worker's last_seen when :touch
+    "lease_many_pg": (
+        "WITH exp AS (SELECT 1 AS one FROM jobs WHERE state = :job_leased AND lease_expiry < :now LIMIT 1), "
+        "cand AS (SELECT b.id, b.priority, b.state, b.submitted_by, b.vpass, b.seq FROM bakes b "
+        "WHERE b.state IN (:bake_queued, :bake_running) AND NOT EXISTS (SELECT 1 FROM exp) "
+        "AND EXISTS (SELECT 1 FROM jobs j WHERE j.bake_id = b.id AND j.state = :job_queued AND NOT EXISTS "
+        "(SELECT 1 FROM job_exclusions x WHERE x.job_id = j.id AND x.worker_id = :w)) "
+        "AND NOT EXISTS (SELECT 1 FROM bake_blocks bb WHERE bb.bake_id = b.id AND bb.worker_id = :w) "
+        "ORDER BY b.vpass, b.priority DESC, b.seq LIMIT 4), "
+        "pick AS (SELECT c.id AS bake_id, c.priority, c.submitted_by, c.vpass, c.seq AS bseq, p.id AS job_id, "
+        "p.seq AS jseq FROM cand c CROSS JOIN LATERAL (SELECT j.id, j.seq FROM jobs j WHERE j.bake_id = c.id "
+        "AND j.state = :job_queued AND NOT EXISTS (SELECT 1 FROM job_exclusions x WHERE x.job_id = j.id "
+        "AND x.worker_id = :w) ORDER BY j.seq LIMIT :n FOR UPDATE SKIP LOCKED) p), "
+        "first AS (SELECT bake_id, priority, submitted_by FROM pick ORDER BY vpass, priority DESC, bseq LIMIT 1), "
+        "share AS (SELECT least(:n, greatest(1, (SELECT count(*) FROM (SELECT 1 FROM jobs WHERE bake_id = "
+        "(SELECT bake_id FROM first) AND state = :job_queued LIMIT :cap) q) / (SELECT greatest(1, count(*)) "
+        "FROM workers WHERE NOT signed_off AND last_seen >= :since))) AS k), "
+        "c AS (UPDATE jobs SET state = :job_leased, lease_id = replace(CAST(gen_random_uuid() AS TEXT), '-', ''), "
+        "worker_id = :w, lease_expiry = :e, leased_at = :now, leases = leases + 1, progress_done = 0, "
+        "progress_total = 0 FROM first WHERE jobs.id IN (SELECT pick.job_id FROM pick "
+        "WHERE pick.bake_id = first.bake_id ORDER BY pick.jseq LIMIT (SELECT k FROM share)) "
+        "AND jobs.state = :job_queued "
+        "RETURNING jobs.id, jobs.doc, jobs.name, jobs.seq, jobs.lease_id, first.bake_id, first.priority, "
+        "first.submitted_by), "
+        "a AS (INSERT INTO attempts (lease_id, job_id, bake_id, worker_id, started_at, message) "
+        "SELECT c.lease_id, c.id, c.bake_id, :w, :now, '' FROM c), "
+        "k AS (SELECT bake_id, priority, submitted_by, count(*) AS k FROM c GROUP BY bake_id, priority, submitted_by), "
+        "adv AS (UPDATE bakes SET vpass = bakes.vpass + CAST(k.k AS DOUBLE PRECISION) / k.priority, "
+        "state = CASE WHEN bakes.id = k.bake_id THEN :bake_running ELSE bakes.state END, "
+        "started_at = CASE WHEN bakes.id = k.bake_id AND bakes.state = :bake_queued THEN :now "
+        "ELSE bakes.started_at END FROM k WHERE bakes.id = k.bake_id OR (k.submitted_by IS NOT NULL "
+        "AND bakes.submitted_by = k.submitted_by AND bakes.state IN (:bake_queued, :bake_running))), "
+        "t AS (UPDATE workers SET last_seen = :now WHERE id = :w AND CAST(:touch AS BOOLEAN)) "
+        "SELECT c.id, c.doc, c.name, c.seq, c.lease_id, c.bake_id, false AS expired FROM c "
+        "UNION ALL SELECT NULL, NULL, NULL, NULL, NULL, NULL, true FROM exp"),
+    # a batch's fair part of its bake (batches.py): the bake's queued jobs (counted up to :cap)
+    # and the workers online to share them
+    "batch_share": (
+        "SELECT (SELECT count(*) FROM (SELECT 1 FROM jobs WHERE bake_id = :b AND state = :job_queued "
+        "LIMIT :cap) q) AS queued, (SELECT count(*) FROM workers WHERE NOT signed_off "
+        "AND last_seen >= :since) AS online"),
+    # the batch heartbeat's common case (batches.py): every listed lease the worker holds,
+    # unexpired, extended in one statement; :items is a JSON list of {l, d, t}; the lease ids
+    # it extended come back (the others: the per-lease transaction decides)
+    "beat_many": (
+        "UPDATE jobs SET lease_expiry = :e, progress_done = v.d, progress_total = v.t "
+        "FROM (SELECT json_extract(value, '$.l') AS l, json_extract(value, '$.d') AS d, "
+        "json_extract(value, '$.t') AS t FROM json_each(:items)) v "
+        "WHERE jobs.lease_id = v.l AND jobs.worker_id = :w AND jobs.state = :job_leased "
+        "AND jobs.lease_expiry >= :now RETURNING jobs.lease_id"),
+    "beat_many_pg": (
+        "UPDATE jobs SET lease_expiry = :e, progress_done = v.d, progress_total = v.t "
+        "FROM jsonb_to_recordset(CAST(:items AS JSONB)) AS v(l TEXT, d INTEGER, t INTEGER) "
+        "WHERE jobs.lease_id = v.l AND jobs.worker_id = :w AND jobs.state = :job_leased "
+        "AND jobs.lease_expiry >= :now RETURNING jobs.lease_id"),
     # active bakes whose every job is done (a completion a crash interrupted: leases.py)
     "complete_bakes": (
         "SELECT b.id FROM bakes b WHERE b.state IN (:bake_queued, :bake_running) "

@@ -11,7 +11,7 @@ from fastapi import APIRouter, Header, HTTPException, Path, Query, Request, Resp
 from pydantic import ValidationError
 
 from bakefarm.farm.verify import ResultInvalid, verify_result
-from bakefarm.queue.machine import FarmError
+from bakefarm.queue.machine import MAX_BATCH, FarmError
 
 from ..deps import RegisterAuth, State, WorkerSessionAuth
 from ..logs import log
@@ -19,8 +19,12 @@ from ..schemas import (
     JOB_DOCUMENT,
     FailureCreate,
     FailurePublic,
+    HeartbeatBatchCreate,
+    HeartbeatBatchPublic,
     HeartbeatCreate,
     HeartbeatPublic,
+    LeaseBeatPublic,
+    LeasedJob,
     LeasePublic,
     ResultPublic,
     WorkerCreate,
@@ -65,40 +69,52 @@ async def list_workers(st: State) -> list[WorkerPublic]:
              response_model_exclude_unset=True,  # the job document's optional keys stay absent, never null
              responses={204: {"description": "no job came within the wait"}, **errors(401, 403, 422)})
 async def lease(worker_id: WorkerId, request: Request, caller: WorkerSessionAuth,
-                wait: Annotated[float, Query(ge=0, le=60, description="long poll, seconds")] = 0.0):
+                wait: Annotated[float, Query(ge=0, le=60, description="long poll, seconds")] = 0.0,
+                max_jobs: Annotated[int, Query(ge=1, le=MAX_BATCH, description=(
+                    "take up to this many jobs of one bake, each with its own lease (the answer's `more`); "
+                    "for jobs of a fraction of a second"))] = 1):
     _own(caller, worker_id)
-    return await lease_answer(request.app.state.farm, request, worker_id, wait)
+    return await lease_answer(request.app.state.farm, request, worker_id, wait, max_jobs)
 
 
-async def lease_answer(st, request: Request, worker_id: str, wait: float) -> LeasePublic | Response:
-    """The lease of an authorised worker (also hotpath.py's): a job, or 204 after the wait."""
+async def lease_answer(st, request: Request, worker_id: str, wait: float,
+                       max_jobs: int = 1) -> LeasePublic | Response:
+    """The lease of an authorised worker (also hotpath.py's): a job (with ``max_jobs`` > 1 up to
+    that many), or 204 after the wait."""
     loop = asyncio.get_running_loop()
     wait = min(wait, st.settings.max_wait_s)
     start = loop.time()
     deadline = start + wait * (1.0 - JITTER * random.random())
     with st.metrics.long_polls.track_inprogress():
-        return await _lease_or_wait(st, request, worker_id, loop, start, deadline)
+        return await _lease_or_wait(st, request, worker_id, loop, start, deadline, max_jobs)
 
 
 async def _lease_or_wait(st, request: Request, worker_id: str, loop, start: float,
-                         deadline: float) -> LeasePublic | Response:
+                         deadline: float, max_jobs: int) -> LeasePublic | Response:
     waited = False
     while True:
         ev = st.notifier.current()
         if waited and await request.is_disconnected():
             return Response(status_code=204)  # nobody to answer: lease nothing
-        grant = await (_lease_after_wait(st, worker_id) if waited else _lease(st, worker_id))
-        if grant is not None and waited and await request.is_disconnected():
-            await st.run(st.farm.release, worker_id, grant.lease_id, "the lease's client went away")
+        grants = await (_lease_after_wait(st, worker_id, max_jobs) if waited else _lease(st, worker_id, max_jobs))
+        if grants and waited and await request.is_disconnected():
+            for grant in grants:
+                await st.run(st.farm.release, worker_id, grant.lease_id, "the lease's client went away")
             return Response(status_code=204)
-        if grant is not None:
+        leased = []
+        for grant in grants:
             try:
                 job = JOB_DOCUMENT.validate_python(grant.job)
             except ValidationError as e:
                 await _refuse_job(st, worker_id, grant.lease_id, e)
-                continue  # lease the next one
+                continue
+            leased.append(LeasedJob(lease_id=grant.lease_id, lease_expiry=iso(grant.lease_expiry), job=job))
+        if leased:
             st.metrics.lease_wait.observe(loop.time() - start)
-            return LeasePublic(lease_id=grant.lease_id, lease_expiry=iso(grant.lease_expiry), job=job)
+            first, more = leased[0], ({"more": leased[1:]} if max_jobs > 1 else {})
+            return LeasePublic(lease_id=first.lease_id, lease_expiry=first.lease_expiry, job=first.job, **more)
+        if grants:
+            continue  # every job leased was refused: lease the next ones
         remaining = deadline - loop.time()
         if remaining <= 0:
             st.metrics.lease_wait.observe(loop.time() - start)
@@ -110,24 +126,28 @@ async def _lease_or_wait(st, request: Request, worker_id: str, loop, start: floa
         waited = True
 
 
-async def _lease(st, worker_id: str):
-    """A job for the worker, or None; None marks the queue empty (Notifier.found_empty)."""
+async def _lease(st, worker_id: str, max_jobs: int = 1) -> list:
+    """Jobs for the worker, or []; [] marks the queue empty (Notifier.found_empty)."""
     n = st.notifier
     generation, asked_at = n.generation, n.loop.time()
-    grant = await st.run(st.farm.lease, worker_id)
-    if grant is None:
+    if max_jobs == 1:
+        grant = await st.run(st.farm.lease, worker_id)
+        grants = [] if grant is None else [grant]
+    else:
+        grants = await st.run(st.farm.lease_batch, worker_id, max_jobs)
+    if not grants:
         n.found_empty(generation, asked_at)
-    return grant
+    return grants
 
 
-async def _lease_after_wait(st, worker_id: str):
-    """The lease of a woken long poll: None without asking while the queue is marked empty, and at
+async def _lease_after_wait(st, worker_id: str, max_jobs: int = 1) -> list:
+    """The lease of a woken long poll: [] without asking while the queue is marked empty, and at
     most as many asking at once as the database has threads (the rest see the mark they leave)."""
     n = st.notifier
     if n.known_empty():
-        return None
+        return []
     async with n.probes:
-        return None if n.known_empty() else await _lease(st, worker_id)
+        return [] if n.known_empty() else await _lease(st, worker_id, max_jobs)
 
 
 async def _refuse_job(st, worker_id: str, lease_id: str, e: ValidationError) -> None:
@@ -155,6 +175,24 @@ async def heartbeat(lease_id: LeaseId, body: HeartbeatCreate, request: Request,
     except FarmError as e:
         raise http_error(e) from None
     return HeartbeatPublic(action=action, lease_expiry=iso(expiry))
+
+
+@router.post("/leases/heartbeat", response_model=HeartbeatBatchPublic, operation_id="heartbeatLeases",
+             responses=errors(400, 401, 403, 422))
+async def heartbeat_leases(body: HeartbeatBatchCreate, request: Request,
+                           caller: WorkerSessionAuth) -> HeartbeatBatchPublic:
+    """Extend several of the caller's leases at once; each answered on its own (a lease lost
+    answers 409 in its place and does not fail the others)."""
+    return await heartbeat_batch_answer(request.app.state.farm, caller.worker_id, body)
+
+
+async def heartbeat_batch_answer(st, worker_id: str, body: HeartbeatBatchCreate) -> HeartbeatBatchPublic:
+    """Also hotpath.py's."""
+    beats = [(b.lease_id, b.done, b.total) for b in body.leases]
+    answers = await st.run(st.farm.heartbeat_batch, worker_id, beats)
+    return HeartbeatBatchPublic(leases=[
+        LeaseBeatPublic(lease_id=a.lease_id, status=a.status, action=a.action, lease_expiry=iso(a.lease_expiry),
+                        detail=a.detail) for a in answers])
 
 
 async def _read_body(request: Request, limit: int) -> bytes:

@@ -31,6 +31,7 @@ WORKER_TOKEN = "bench-worker-token"
 SUBMIT_TOKEN = "bench-submit-token"
 CLIENTS = 16
 JOBS = 4000
+BATCH = 8  # jobs per lease call in the batch rows (issue 14: tiny jobs)
 PG_BIN = Path(os.environ.get("BAKEFARM_PG_BIN", "/usr/lib/postgresql/15/bin"))
 _JOB_FIXTURES = Path(__file__).resolve().parents[3] / "baker-worker" / "tests" / "fixtures" / "jobs"
 
@@ -40,7 +41,7 @@ _JOB_FIXTURES = Path(__file__).resolve().parents[3] / "baker-worker" / "tests" /
 Conn = HttpConn  # the name bench/fleet.py imports
 
 
-async def _client(host, port, results: dict, stop_at: float, lat: list, n_done: list):
+async def _client(host, port, results: dict, stop_at: float, lat: list, n_done: list, batch: int = 1):
     c = HttpConn(host, port)
     await c.open()
     st, data = await c.request("POST", "/api/v1/workers/register",
@@ -52,34 +53,43 @@ async def _client(host, port, results: dict, stop_at: float, lat: list, n_done: 
     auth = {"Authorization": f"Bearer {reg['session_token']}"}
     wid = reg["worker_id"]
     hb = json.dumps({"done": 1, "total": 1}).encode()
+    ask = f"/api/v1/workers/{wid}/lease?wait=0" + (f"&max_jobs={batch}" if batch > 1 else "")
     while time.monotonic() < stop_at:
         t0 = time.perf_counter()
-        st, data = await c.request("POST", f"/api/v1/workers/{wid}/lease?wait=0", b"", auth)
+        st, data = await c.request("POST", ask, b"", auth)
         lat.append(time.perf_counter() - t0)
         if st == 204:
             break
         assert st == 200, (st, data)
-        lease = json.loads(data)
-        lid = lease["lease_id"]
-        st, data = await c.request("POST", f"/api/v1/leases/{lid}/heartbeat", hb,
-                                   {**auth, "Content-Type": "application/json"})
-        assert st == 200, (st, data)
-        exr, sha = results[lease["job"]["job_id"]]
-        st, data = await c.request("PUT", f"/api/v1/leases/{lid}/result", exr,
-                                   {**auth, "X-Content-SHA256": sha, "Content-Type": "application/octet-stream"})
-        assert st == 201, (st, data)
-        n_done[0] += 1
+        first = json.loads(data)
+        leases = [first, *first.get("more", ())]  # a server without batch leases answers one job
+        if len(leases) == 1:
+            st, data = await c.request("POST", f"/api/v1/leases/{first['lease_id']}/heartbeat", hb,
+                                       {**auth, "Content-Type": "application/json"})
+            assert st == 200, (st, data)
+        else:  # one heartbeat renews the batch (what a worker baking them one after another sends)
+            body = json.dumps({"leases": [{"lease_id": x["lease_id"], "done": 1, "total": 1} for x in leases]})
+            st, data = await c.request("POST", "/api/v1/leases/heartbeat", body.encode(),
+                                       {**auth, "Content-Type": "application/json"})
+            assert st == 200 and all(x["status"] == 200 for x in json.loads(data)["leases"]), (st, data)
+        for x in leases:
+            exr, sha = results[x["job"]["job_id"]]
+            st, data = await c.request("PUT", f"/api/v1/leases/{x['lease_id']}/result", exr,
+                                       {**auth, "X-Content-SHA256": sha, "Content-Type": "application/octet-stream"})
+            assert st == 201, (st, data)
+            n_done[0] += 1
     c.close()
 
 
-def _drive(url: str, results: dict, seconds: float, clients: int) -> dict:
+def _drive(url: str, results: dict, seconds: float, clients: int, batch: int = 1) -> dict:
     host, port = url.split("//", 1)[1].rsplit(":", 1)
     lat: list[float] = []
     n_done = [0]
 
     async def main():
         stop_at = time.monotonic() + seconds
-        await asyncio.gather(*[_client(host, int(port), results, stop_at, lat, n_done) for _ in range(clients)])
+        await asyncio.gather(*[_client(host, int(port), results, stop_at, lat, n_done, batch)
+                               for _ in range(clients)])
 
     t0 = time.perf_counter()
     asyncio.run(main())
@@ -87,7 +97,7 @@ def _drive(url: str, results: dict, seconds: float, clients: int) -> dict:
     lat.sort()
     q = lambda p: lat[min(len(lat) - 1, int(p * len(lat)))] * 1000.0  # noqa: E731
     return {"cycles": n_done[0], "seconds": wall, "cycles_per_s": n_done[0] / wall,
-            "lease_p50_ms": q(0.50), "lease_p99_ms": q(0.99)}
+            "lease_p50_ms": q(0.50), "lease_p99_ms": q(0.99), "batch": batch}
 
 
 # --------------------------------------------------------------------------- fixtures
@@ -130,9 +140,13 @@ def _bakefarm() -> str:
     return str(Path(sys.executable).parent / "bakefarm")
 
 
-def _serve(work: Path, db_url: str, *extra: str) -> tuple[subprocess.Popen, str]:
+def _serve(work: Path, db_url: str, *extra: str, pythonpath: str | None = None) -> tuple[subprocess.Popen, str]:
+    """``bakefarm serve`` on ``db_url``; ``pythonpath``: the server runs that tree's code (a
+    baseline measured in the same run)."""
     ready = work / f"ready-{time.monotonic_ns()}"
     env = {**os.environ, "BAKEFARM_WORKER_TOKEN": WORKER_TOKEN, "BAKEFARM_SUBMIT_TOKEN": SUBMIT_TOKEN}
+    if pythonpath is not None:
+        env["PYTHONPATH"] = pythonpath
     proc = subprocess.Popen([_bakefarm(), "serve", "--port", "0", "--data", str(work / "farm"), "--db", db_url,
                              "--log-level", "WARNING", "--ready-file", str(ready), *extra],
                             env=env, stdout=subprocess.DEVNULL, stderr=open(work / "serve.log", "ab"))
@@ -154,8 +168,9 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait()
 
 
-def _queue_jobs(db_url: str, n: int) -> dict:
-    """Synthetic bakes of 1x1 height jobs straight into the database; their result EXRs."""
+def _queue_jobs(db_url: str, n: int, tag: str = "") -> dict:
+    """Synthetic bakes of 1x1 height jobs straight into the database; their result EXRs.
+    ``tag``: another run's bakes in the same database (bakes of the same key are one bake)."""
     from bakefarm.queue.db import make_engine, migrate
     from bakefarm.queue.machine import Farm
 
@@ -177,7 +192,7 @@ def _queue_jobs(db_url: str, n: int) -> dict:
             results[job["job_id"]] = (data, hashlib.sha256(data).hexdigest())
             jobs.append(job)
         farm.create_bake(zone="bench", tod=None, product="height", quality="preview",
-                         source="artist" if b % 2 else "commit", jobs=jobs, key=f"bench-{b}", assemble=False)
+                         source="artist" if b % 2 else "commit", jobs=jobs, key=f"bench-{tag}{b}", assemble=False)
     engine.dispose()
     return results
 
@@ -226,12 +241,14 @@ def bench_empty(n: int = 8000, clients: int = CLIENTS) -> float:
         _stop(proc)
 
 
-def bench_cycles(work: Path, db_url: str, label: str, n: int = JOBS, clients: int = CLIENTS) -> dict:
-    results = _queue_jobs(db_url, n)
-    proc, url = _serve(work, db_url)
+def bench_cycles(work: Path, db_url: str, label: str, n: int = JOBS, clients: int = CLIENTS, batch: int = 1,
+                 pythonpath: str | None = None) -> dict:
+    """Cycles of ``clients`` workers on ``n`` queued jobs, ``batch`` jobs per lease call."""
+    results = _queue_jobs(db_url, n, tag=f"{label}-{batch}-{time.monotonic_ns()}-")
+    proc, url = _serve(work, db_url, pythonpath=pythonpath)
     try:
         c0 = _cpu_seconds(proc.pid)
-        r = _drive(url, results, 60.0, clients)
+        r = _drive(url, results, 60.0, clients, batch)
         r["server_cpu_ms"] = 1000.0 * (_cpu_seconds(proc.pid) - c0) / max(1, r["cycles"])
     finally:
         _stop(proc)
@@ -292,14 +309,15 @@ def run(work: Path) -> str:
     load0 = os.getloadavg()[0]
     empty = [bench_empty()]
     (work / "sqlite").mkdir(parents=True, exist_ok=True)
-    rows = [bench_cycles(work / "sqlite", f"sqlite:///{work / 'sqlite' / 'bench.db'}", "SQLite (WAL, one file)")]
+    sqlite = f"sqlite:///{work / 'sqlite' / 'bench.db'}"
+    rows = [bench_cycles(work / "sqlite", sqlite, "SQLite (WAL, one file)", batch=b) for b in (1, BATCH)]
     empty.append(bench_empty())
     pg_note = ""
     if (PG_BIN / "initdb").exists():
         pg = _Postgres()
         try:
             (work / "pg").mkdir()
-            rows.append(bench_cycles(work / "pg", pg.url, "PostgreSQL 15 (loopback)"))
+            rows += [bench_cycles(work / "pg", pg.url, "PostgreSQL 15 (loopback)", batch=b) for b in (1, BATCH)]
         finally:
             pg.stop()
         empty.append(bench_empty())
@@ -317,14 +335,19 @@ def run(work: Path) -> str:
         f"{JOBS} tiny jobs",
         "(1x1 height tiles; every upload is hashed, its EXR header verified and stored in the blob store).",
         "",
-        "| database | cycles | seconds | cycles/s | lease p50 (ms) | lease p99 (ms) | server CPU per cycle (ms) |"
-        " in empty requests | cycles/s per free core |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        f"A row of {BATCH} jobs per lease asks `leaseJob` for up to {BATCH} jobs (`max_jobs`), renews them with one",
+        "`heartbeatLeases` and uploads each result on its own; a cycle is still one job (its lease, heartbeat",
+        "and verified upload), and the lease latency is that of one lease call.",
+        "",
+        "| database | jobs per lease | cycles | seconds | cycles/s | lease p50 (ms) | lease p99 (ms) |"
+        " server CPU per cycle (ms) | in empty requests | cycles/s per free core |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     empty_ms = sorted(empty)[len(empty) // 2]
     for r in rows:
         cap = 1000.0 / r["server_cpu_ms"] if r["server_cpu_ms"] > 0 else float("nan")
-        lines.append(f"| {r['backend']} | {r['cycles']} | {r['seconds']:.2f} | **{r['cycles_per_s']:.0f}** | "
+        lines.append(f"| {r['backend']} | {r['batch']} | {r['cycles']} | {r['seconds']:.2f} | "
+                     f"**{r['cycles_per_s']:.0f}** | "
                      f"{r['lease_p50_ms']:.1f} | {r['lease_p99_ms']:.1f} | {r['server_cpu_ms']:.2f} | "
                      f"{r['server_cpu_ms'] / empty_ms:.1f} | {cap:.0f} |")
     lines += ["", "The scheduler is one process (its Python code runs on one core); *cycles/s per free core* is "
