@@ -52,6 +52,7 @@ add_library(bakefarm_bake STATIC
   src/bake/integrators.cpp
   src/bake/estimator_registry.cpp
   src/bake/estimators.cpp
+  src/bake/guiding.cpp
   src/bake/radiance_cache.cpp
   src/bake/bake.cpp
   src/bake/exr_io.cpp
@@ -88,6 +89,7 @@ add_executable(bake_tests
   src/bake/bake_times_test.cpp
   src/bake/estimators_test.cpp
   src/bake/validity_test.cpp
+  src/bake/guiding_test.cpp
 )
 target_link_libraries(bake_tests PRIVATE bakefarm_bake GTest::gtest_main)
 # The third-party test scenes live beside the project (../shared/scenes).

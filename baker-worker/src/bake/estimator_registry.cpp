@@ -2,6 +2,7 @@
 // them. A new estimator is a SampleEstimator class and one line in kRegistry.
 #include "bake/estimator_registry.h"
 
+#include "bake/guiding.h"
 #include "bake/lights.h"
 #include "bake/radiance_cache.h"
 #include "util/check.h"
@@ -107,6 +108,7 @@ struct Registration {
 const Registration kRegistry[] = {
     {Product::kIrradiance, "path", make<PathEstimator>},
     {Product::kIrradiance, "cache", make<CacheEstimator>},
+    {Product::kIrradiance, "guided", make_guided_estimator},  // guiding.h: off unless chosen
     {Product::kAo, kAnyName, make<AoEstimator>},
 };
 

@@ -65,7 +65,7 @@ TEST(Job, ErrorsNameTheField) {
 // settings.estimator takes exactly the names of the estimator registry, and a wrong one is
 // refused with the list.
 TEST(Job, EstimatorNamesComeFromTheRegistry) {
-  EXPECT_EQ(estimator_names(), (std::vector<std::string>{"path", "cache"}));
+  EXPECT_EQ(estimator_names(), (std::vector<std::string>{"path", "cache", "guided"}));
   nlohmann::json doc = valid_job();
   EXPECT_EQ(parse_job(doc, "job.json", "/base").settings.estimator, "path");  // the default
   doc["settings"]["estimator"] = "cache";
@@ -76,7 +76,8 @@ TEST(Job, EstimatorNamesComeFromTheRegistry) {
     FAIL() << "accepted an estimator that is not registered";
   } catch (const InputError& e) {
     EXPECT_EQ(e.field(), "settings.estimator");
-    EXPECT_NE(std::string(e.what()).find("must be path or cache, got 'photons'"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("must be path, cache or guided, got 'photons'"), std::string::npos)
+        << e.what();
   }
 }
 
