@@ -152,18 +152,26 @@ def check_stored(store: BlobStore, job_id: str, sha: str) -> None:
 
 
 def publish(staged: Path, out: Path, work: Path, store: BlobStore,
-            stored: dict[Path, tuple[str, int, int]] | None = None) -> list[dict]:
+            stored: dict[Path, tuple[str, int, int]] | None = None, hand_off: set[str] = frozenset()) -> list[dict]:
     """Every file of ``staged`` into the store, then ``staged`` renamed to ``out`` (an earlier
     assembly's folder moved aside into ``work`` first): the outputs appear whole or not at all.
     ``stored``: files put into the store earlier (path -> sha256, size, mtime_ns then); those
-    not written since are not hashed again."""
+    not written since are not hashed again.  ``hand_off``: paths (relative to ``staged``) whose
+    bytes also stay in memory for this process's check-in (:mod:`bakefarm.farm.handoff`)."""
+    from .handoff import HANDOFF
+
     outputs = []
     stored = stored or {}
     for p in sorted(q for q in staged.rglob("*") if q.is_file()):
         stat = p.stat()
         known = stored.get(p)
+        rel = p.relative_to(staged).as_posix()
         if known is not None and known[1:] == (stat.st_size, stat.st_mtime_ns) and store.has(known[0]):
             sha = known[0]
+        elif rel in hand_off:
+            data = p.read_bytes()
+            sha = store.put_bytes(data)
+            HANDOFF.keep(sha, data)
         else:
             sha = store.put_file(p)
         outputs.append({"path": p.relative_to(staged).as_posix(), "sha256": sha, "size": stat.st_size})
@@ -189,6 +197,7 @@ def assemble_bake(bake: dict, job_rows: Sequence[dict], store: BlobStore, zones_
     levels whose tiles are still the jobs' results are taken as they are."""
     from ..bake import write_outputs
 
+    marks = {"assembly_started": time.time()}  # when each step ended (UNIX s): the tail's split (bench vcs)
     if stream is not None:
         zone, lighting, jobs = stream.zone, stream.lighting, stream.jobs
     else:
@@ -218,6 +227,7 @@ def assemble_bake(bake: dict, job_rows: Sequence[dict], store: BlobStore, zones_
                 continue
             fetch_tile(store, j["job_id"], row["result_sha256"], row["product"], row["tile_w"], row["tile_h"],
                        tiles / f"{j['job_id']}.exr")
+        marks["tiles_checked"] = time.time()
         staged = work / "out"
         res = write_outputs(zone, lighting, (bake["product"],), bake["quality"], jobs, tiles, staged,
                             prepared=prepared)
@@ -232,10 +242,16 @@ def assemble_bake(bake: dict, job_rows: Sequence[dict], store: BlobStore, zones_
                 texture.assemble(staged, staged, products=[bake["product"]], previews=False)
             except TypeError:
                 texture.assemble(staged, staged)
-        outputs = publish(staged, out, work, store, stream.stored if stream is not None else None)
+        marks["outputs_written"] = time.time()
+        product = bake["product"]
+        checked_in = {f"previews/{product}_contact.png", f"previews/{product}_section.png"}  # bakefarm.vcs.backend
+        if texture is not None:
+            checked_in.add(texture.TEXTURE_NAMES[product])
+        outputs = publish(staged, out, work, store, stream.stored if stream is not None else None, checked_in)
+        marks["published"] = time.time()
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    return {"dir": str(out), "outputs": outputs, "note": texture_note}
+    return {"dir": str(out), "outputs": outputs, "note": texture_note, "timings": marks}
 
 
 def _reference_mode() -> bool:
@@ -447,8 +463,13 @@ class Assembler:
                     self._grow(bake, result)
                     return
             else:
+                picked = time.time()
                 stream = self.streamer.claim(bake_id) if self.streamer is not None else None
+                claimed = time.time()  # a streaming step in progress finishes first
                 result = assemble_bake(bake, jobs, self.store, self.zones_root, self.results_root, stream)
+                result["timings"].update(picked=picked, claimed=claimed)
+                if stream is not None and stream.prepared_at:
+                    result["timings"]["stream_prepared"] = stream.prepared_at
             farm.finish_assembly(bake_id, result)
             with self._mu:
                 self._retry.pop(bake_id, None)

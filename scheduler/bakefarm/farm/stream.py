@@ -25,6 +25,7 @@ import logging
 import queue
 import shutil
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -57,6 +58,7 @@ class BakeStream:
     claimed: bool = False
     #: files already in the store: path -> (sha256, size, mtime_ns) when it was put (publish skips them)
     stored: dict[Path, tuple[str, int, int]] = field(default_factory=dict)
+    prepared_at: float = 0.0  # when the last level was prepared (UNIX s; the tail's split)
 
     @property
     def tiles_dir(self) -> Path:
@@ -211,6 +213,7 @@ class Streamer:
                 st.levels.pop(level, None)
                 key = {j["job_id"]: st.tiles[j["job_id"]] for j in members}
                 st.levels[level] = (key, self._prepare(st, level, members))
+                st.prepared_at = time.time()
                 self.prepared_levels += 1
 
     def _prepare(self, st: BakeStream, level: int, members: list[dict]) -> PreparedLevel:

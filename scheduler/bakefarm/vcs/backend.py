@@ -67,6 +67,7 @@ class Backend(Protocol):
     def status(self, handle: str) -> BakeStatus: ...
     def supersede(self, handle: str, by: str) -> None: ...
     def fetch_result(self, handle: str, dest: Path) -> Path: ...
+    # optional: ``result_files(handle, key) -> {name: bytes}``, package_result of the result without a folder
     def report_failure(self, req: BakeRequest | None, key: ProductKey, commit: str, message: str) -> str | None: ...
 
 
@@ -177,6 +178,10 @@ class LocalBackend:
             raise ResultError(f"no finished result for {handle[:12]}")
         return src
 
+    def result_files(self, handle: str, key: ProductKey) -> dict[str, bytes]:
+        """The files of ``key``'s folder in the repository from a finished bake (package_result)."""
+        return package_result(key, self.fetch_result(handle, self._dir(handle)))
+
     def report_failure(self, req, key: ProductKey, commit: str, message: str) -> str | None:
         self.failures.append({"key": str(key), "commit": commit, "message": message})
         return None
@@ -268,6 +273,11 @@ class FarmBackend:
                     times["jobs_done"] = max(ends)
             except Exception:  # pragma: no cover - timings are informative only
                 pass
+            try:  # the assembly's steps (bakefarm.farm.assemble): the split of the tail after the last job
+                steps = json.loads(b.get("result") or "{}").get("timings") or {}
+                times.update({k: float(v) for k, v in steps.items() if isinstance(v, (int, float))})
+            except (ValueError, AttributeError):  # pragma: no cover - informative only
+                pass
             return BakeStatus(BackendState.DONE, timings=times)
         if state in (BakeState.FAILED, BakeState.CANCELLED):
             return BakeStatus(BackendState(state), b.get("message") or state, times)
@@ -295,6 +305,37 @@ class FarmBackend:
                 raise ResultError(f"bake {handle}: output path {rel!r} leaves the result folder")
             self.store.get_file(o["sha256"], target)
         return dest
+
+    def result_files(self, handle: str, key: ProductKey) -> dict[str, bytes]:
+        """The files of ``key``'s folder in the repository (:func:`package_result`'s) straight from
+        the bake's outputs: the bytes the assembly of this process just handed off
+        (:mod:`bakefarm.farm.handoff`), else the store's, checked against their hashes."""
+        import hashlib
+
+        from ..farm.handoff import HANDOFF
+        from ..store import BlobError
+
+        result = json.loads(self.farm.bake_row(handle)["result"] or "{}")
+        tex = texture_name(key.product)
+        wanted = {tex: tex, **{f"previews/{n}": n for n in (f"{key.product}_contact.png",
+                                                             f"{key.product}_section.png")}}
+        files: dict[str, bytes] = {}
+        for o in result.get("outputs", []):
+            name = wanted.get(o["path"])
+            if name is None:
+                continue
+            data = HANDOFF.get(o["sha256"])
+            if data is None:
+                try:
+                    data = self.store.get_bytes(o["sha256"])
+                except BlobError as e:
+                    raise ResultError(f"bake {handle}: {o['path']}: {e}") from None
+                if hashlib.sha256(data).hexdigest() != o["sha256"]:
+                    raise ResultError(f"bake {handle}: {o['path']}: blob {o['sha256']} is corrupt in the store")
+            files[name] = data
+        if tex not in files:
+            raise ResultError(f"{key}: the bake's result has no {tex}")
+        return {n: files[n] for n in (tex, *sorted(set(files) - {tex}))}  # package_result's order
 
     def report_failure(self, req, key: ProductKey, commit: str, message: str) -> str | None:
         fn = getattr(self.farm, "record_failed_bake", None)

@@ -82,8 +82,13 @@ def parse_trailers(message: str) -> list[tuple[str, str]]:
 
 
 # what the farm pushes is compressed textures and previews: git's delta search over them costs
-# more than it saves (11 MB of them pushed at load 24: 7.5-8.4 s with it, 4.3-4.9 s without)
-_NO_DELTAS = ["-c", "pack.window=0"]
+# more than it saves (11 MB of them pushed at load 24: 7.5-8.4 s with it, 4.3-4.9 s without), and
+# so does deflating them again into the pack (2.5 MB: 0.25-0.34 s a push at level 0 against
+# 0.31-0.48 s at git's default, load 6); the objects and their ids are the same either way
+_NO_DELTAS = ["-c", "pack.window=0", "-c", "pack.compression=0"]
+
+#: blobs from this size on are written into the mirror as loose objects at zlib level 0
+STORED_LOOSE_BYTES = 64 << 10
 
 GIT_TIMEOUT_S = 600.0  # a push or ref update that takes longer is a failure, never a hang
 
@@ -334,12 +339,19 @@ class AssetRepo:
     def blob(self, data: bytes) -> pygit2.Oid:
         """The blob of ``data``, written only if the object store lacks it: libgit2's
         ``create_blob`` deflates the bytes even when the object exists (a 2 MB texture: 10 times
-        the hash), and a check-in's textures were mostly written already when they were staged."""
+        the hash), and a check-in's textures were mostly written already when they were staged.
+        In mirror mode (the farm's own object store) a large blob is written as a loose object
+        without compression (:func:`_write_stored_loose`)."""
         h = hashlib.sha1(b"blob %d\0" % len(data))
         h.update(data)
         oid = pygit2.Oid(hex=h.hexdigest())
         with self.lock:
-            return oid if self.repo.odb.exists(oid) else self.repo.create_blob(data)
+            if self.repo.odb.exists(oid):
+                return oid
+            if self.config.is_url and len(data) >= STORED_LOOSE_BYTES:
+                _write_stored_loose(Path(self.repo.path) / "objects", str(oid), data)
+                return oid
+            return self.repo.create_blob(data)
 
     def tree_id(self, sha: str) -> str:
         return str(self.commit(sha).tree_id)
@@ -458,6 +470,31 @@ class AssetRepo:
             if name.startswith(prefix):
                 out[name] = oid
         return out
+
+
+def _write_stored_loose(objects: Path, oid: str, data: bytes) -> None:
+    """Write a blob as a loose object whose zlib stream is *stored* (level 0), as git writes one
+    (a temporary file in its fan-out folder, read-only, renamed into place).  Textures and
+    previews are compressed already: deflating them again (libgit2 writes loose objects at zlib
+    level 1) took about 80 ms for 2.5 MB here and saved under 1 % (docs/vcs.md, "Pushing ahead");
+    git and libgit2 read any zlib stream, and the object id is the same."""
+    import tempfile
+    import zlib
+
+    folder = objects / oid[:2]
+    folder.mkdir(exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix="tmp_obj_")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            z = zlib.compressobj(0)
+            f.write(z.compress(b"blob %d\0" % len(data)))
+            f.write(z.compress(data))
+            f.write(z.flush())
+        os.chmod(tmp, 0o444)
+        os.replace(tmp, folder / oid[2:])
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def _porcelain_status(stdout: str, ref: str) -> tuple[str, str] | None:

@@ -427,9 +427,16 @@ class Watcher:
 
     def _fetch_files(self, k: str, handle: str) -> tuple[str, dict[str, bytes]]:
         key = ProductKey.parse(k)
+        return key.folder(self.config.baked_dir), self._result_files(key, handle)
+
+    def _result_files(self, key: ProductKey, handle: str) -> dict[str, bytes]:
+        """The files a finished bake checks in (the backend's own way when it has one: the farm's
+        takes the bytes its assembly just handed off, without a folder)."""
+        direct = getattr(self.backend, "result_files", None)
+        if direct is not None:
+            return direct(handle, key)
         with tempfile.TemporaryDirectory(prefix="bakefarm-vcs-", dir=self._scratch()) as td:
-            files = package_result(key, self.backend.fetch_result(handle, Path(td) / "result"))
-        return key.folder(self.config.baked_dir), files
+            return package_result(key, self.backend.fetch_result(handle, Path(td) / "result"))
 
     def _checkin_group(self, sha: str, g: dict, ready: list[str]) -> dict | None:
         products = self.state["products"]
@@ -438,24 +445,22 @@ class Watcher:
         staged = self.stager.settle(set(ready))
         self.stager.forget(set(products) - set(ready))
         waiting = self.stager.held_refs()  # staging refs of products still in flight
-        with tempfile.TemporaryDirectory(prefix="bakefarm-vcs-", dir=self._scratch()) as td:
-            for k in ready:
-                e = products[k]
-                key = ProductKey.parse(k)
-                try:
-                    hit = staged.get(k)
-                    if hit is not None and hit.handle == e["handle"]:
-                        files = hit.files  # fetched when it was baked (_stage)
-                        e.update(staged_s=hit.seconds, pushed_ahead_s=hit.push_seconds)
-                    else:
-                        folder = self.backend.fetch_result(e["handle"], Path(td) / key.product / (key.tod or "_"))
-                        files = package_result(key, folder)
-                except (ResultError, OSError, KeyError, ValueError) as ex:
-                    _move(products.pop(k)["state"], P.FAILED)
-                    self._fail(key, sha, f"result unusable: {ex}", None)
-                    continue
-                results.append(ProductResult(key, e["inputs_hash"], sha, files, e.get("inputs") or {},
-                                             cached=e.get("cached", False)))
+        for k in ready:
+            e = products[k]
+            key = ProductKey.parse(k)
+            try:
+                hit = staged.get(k)
+                if hit is not None and hit.handle == e["handle"]:
+                    files = hit.files  # fetched when it was baked (_stage)
+                    e.update(staged_s=hit.seconds, pushed_ahead_s=hit.push_seconds)
+                else:
+                    files = self._result_files(key, e["handle"])
+            except (ResultError, OSError, KeyError, ValueError) as ex:
+                _move(products.pop(k)["state"], P.FAILED)
+                self._fail(key, sha, f"result unusable: {ex}", None)
+                continue
+            results.append(ProductResult(key, e["inputs_hash"], sha, files, e.get("inputs") or {},
+                                         cached=e.get("cached", False)))
         t_fetched = self.clock()
         try:
             out = self.checkin.run(sha, results, g.get("removals", []), keep=waiting)

@@ -162,6 +162,39 @@ def _checkin_parts(rows) -> str:
     return "The check-in's parts now, median (s): " + ", ".join(parts)
 
 
+#: the steps of the tail after the last job, in order: (name, the record of the bake where it ends)
+TAIL_STEPS = (("the last level stitched, filled, written (stream)", "stream_prepared"),
+              ("the assembler picks the bake up", "picked"), ("the stream's step in progress ends", "claimed"),
+              ("stored tiles checked", "tiles_checked"),
+              ("textures, previews, manifest written", "outputs_written"), ("outputs into the store", "published"),
+              ("the bake recorded done", "finished"), ("the watcher sees it", "ready_at"))
+
+
+def _tail_split(rows) -> str:
+    """The critical path after the last job, median over the rounds: the steps of the bake that
+    finished last (its assembly's own records, bakefarm.farm.assemble), then the watcher's."""
+    split: dict[str, list[float]] = {}
+    for rec, _ in rows:
+        bakes = [b for b in rec.get("bakes", {}).values() if (b.get("timings") or {}).get("finished")]
+        if not bakes:
+            continue
+        last = max(bakes, key=lambda b: b["timings"]["finished"])
+        t = dict(last["timings"], ready_at=last.get("ready_at"))
+        jobs_done = max(b["timings"].get("jobs_done") or 0 for b in bakes)
+        prev = jobs_done
+        for name, key in TAIL_STEPS:
+            at = t.get(key)
+            if not at:
+                continue
+            split.setdefault(name, []).append(max(0.0, at - prev))
+            prev = max(prev, at)
+        split.setdefault("the check-in (staging the last product, fetch, commit, push)", []).append(rec["at"] - prev)
+    if not split:
+        return "The tail's split: not recorded by this scheduler"
+    return ("The critical path after the last job (the bake that finished last; median of the rounds, s): "
+            + ", ".join(f"{name} {statistics.median(v):.3f}" for name, v in split.items()))
+
+
 def _tails(rows) -> list[float]:
     """Each bake's assembly after its own last job (seconds), over all rounds."""
     out = []
@@ -349,7 +382,7 @@ def run(workdir: Path) -> str:
         + f"; check-in (the last product ready to the branch moved) {med_mid['check-in']:.2f} s {spec[-2][0]}, "
         f"{med['check-in']:.2f} s now, of which the push {_f(med_mid['push'])} -> {_f(med['push'])} s"
         "; commit to check-in " + " -> ".join(f"{m['total']:.2f}" for m in meds) + " s.  "
-        f"{_checkin_parts(rows)}.  The "
+        f"{_checkin_parts(rows)}.  {_tail_split(rows)}.  The "
         "checked-in textures of the farms "
         + ("are byte-identical" if same else "DIFFER")
         + f" ({len(textures[-1])} EXR files at the head of each remote).",
