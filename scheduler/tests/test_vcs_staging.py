@@ -234,3 +234,35 @@ def test_the_stager_thread_is_waited_for_by_the_check_in_and_never_stages_after_
     finally:
         release.set()
         stager.stop()
+
+
+def test_large_blobs_go_into_the_mirror_stored_and_reach_the_remote_byte_for_byte(tmp_path, remote):
+    """The mirror writes a texture-sized blob as a loose object whose zlib stream is stored
+    (level 0: the bytes are compressed already) and the farm's push packs at level 0: the same
+    object id, the same bytes in the remote, and git fsck is content with both repositories."""
+    import os
+    import zlib
+
+    from test_vcs import config_for
+
+    from bakefarm.vcs.repo import STORED_LOOSE_BYTES, AssetRepo
+
+    bare, _ = remote
+    repo = AssetRepo(config_for(tmp_path, "file://" + str(bare)))
+    head = repo.fetch()
+    big, small = os.urandom(STORED_LOOSE_BYTES + 12345), b"a small manifest\n"
+    commit = repo.make_commit(head, {"baked/harbour/ao.exr": big, "baked/harbour/manifest.json": small}, "farm\n")
+    tree = repo.tree_of(commit)
+    big_id = repo.entry_id(tree, "baked/harbour/ao.exr")
+    loose = repo.path / "objects" / big_id[:2] / big_id[2:]
+    raw = loose.read_bytes()
+    assert zlib.decompress(raw) == b"blob %d\0" % len(big) + big
+    assert len(raw) > len(big)  # stored: no deflate of data that does not shrink
+    assert repo.blob_bytes(big_id) == big
+    assert repo.update_branch(commit, head) == []
+    assert git_bytes(bare, "main:baked/harbour/ao.exr") == big
+    assert git_bytes(bare, "main:baked/harbour/manifest.json") == small
+    for r in (repo.path, bare):
+        assert subprocess.run(["git", "--git-dir", str(r), "fsck", "--full", "--strict"], capture_output=True,
+                              text=True).returncode == 0
+    assert repo.blob(big) == repo.repo.get(big_id).id  # present: not written again
