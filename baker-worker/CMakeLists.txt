@@ -53,6 +53,7 @@ add_library(bakefarm_bake STATIC
   src/bake/estimator_registry.cpp
   src/bake/estimators.cpp
   src/bake/guiding.cpp
+  src/bake/light_pick.cpp
   src/bake/radiance_cache.cpp
   src/bake/bake.cpp
   src/bake/exr_io.cpp
@@ -90,6 +91,7 @@ add_executable(bake_tests
   src/bake/estimators_test.cpp
   src/bake/validity_test.cpp
   src/bake/guiding_test.cpp
+  src/bake/light_pick_test.cpp
 )
 target_link_libraries(bake_tests PRIVATE bakefarm_bake GTest::gtest_main)
 # The third-party test scenes live beside the project (../shared/scenes).

@@ -1,6 +1,7 @@
 // integrators.cpp: the path tracer, AO and height estimators.
 #include "bake/integrators.h"
 
+#include "bake/light_pick.h"
 #include "util/check.h"
 
 namespace bakefarm {
@@ -169,10 +170,12 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
         float cos_s = glm::dot(n, ws);
         if (cos_s > 0 && !scene_.occluded(x, ws)) out[t] += throughput * brdf * T.sun->sun.irradiance * cos_s;
       }
-      // Next event: one local light, chosen by power.
+      // Next event: one local light, chosen by power (or by its contribution here, light_pick.h).
       LightSample ls;
       float pick_weight = 0;
-      if (!T.local.empty() && T.local.sample(x, light_u.u0, ls, pick_weight)) {
+      if (!T.local.empty() &&
+          (settings_.lights_by_contribution ? pick_light_by_contribution(T.local, x, n, light_u.u0, ls, pick_weight)
+                                            : T.local.sample(x, light_u.u0, ls, pick_weight))) {
         float cos_l = glm::dot(n, ls.direction);
         if (cos_l > 0 && !scene_.occluded(x, ls.direction, ls.distance * 0.9999f))
           out[t] += throughput * brdf * ls.irradiance * (cos_l * pick_weight);

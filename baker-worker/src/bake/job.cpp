@@ -253,6 +253,7 @@ void parse_estimator_settings(Fields& s, BakeSettings& out) {
   out.area_average = s.boolean_or("area_average", true);
   out.skip_emissive = s.boolean_or("skip_emissive", false);
   out.sample_emitters = s.boolean_or("sample_emitters", true);
+  out.lights_by_contribution = s.boolean_or("lights_by_contribution", false);
   if (s.has("sampler")) {
     std::string k = s.string("sampler");
     if (k == "sobol") out.sampler = SamplerKind::kSobol;

@@ -1,0 +1,95 @@
+// The local light of a vertex chosen by its contribution (light_pick.h): the choice follows the
+// contributions, and on a night street of many lights the path tracer with it agrees with the
+// path tracer picking by power, with less noise.
+#include "bake/light_pick.h"
+
+#include "bake/estimators.h"
+#include "bake/test_scenes.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+
+namespace bakefarm {
+
+using testing::add_ground;
+using testing::add_horizontal;
+using testing::make_job;
+
+TEST(LightPick, ChoosesInProportionToTheContributionAndSkipsLightsThatCannotReach) {
+  LightingSpec spec;
+  spec.point_lights.push_back({vec3(0, 2, 0), vec3(4)});     // 1 W/m^2 overhead
+  spec.point_lights.push_back({vec3(0, 1, 0), vec3(3)});     // 3 W/m^2 overhead
+  spec.point_lights.push_back({vec3(0, -1, 0), vec3(100)});  // below the surface: none
+  const LocalLights lights(spec);
+  const vec3 x(0), n(0, 1, 0);
+  int chosen[3] = {0, 0, 0};
+  constexpr int kN = 4000;
+  for (int i = 0; i < kN; ++i) {
+    LightSample s;
+    float weight = 0;
+    ASSERT_TRUE(pick_light_by_contribution(lights, x, n, (i + 0.5f) / kN, s, weight));
+    const int which = s.distance > 1.5f ? 0 : s.direction.y > 0 ? 1 : 2;
+    ++chosen[which];
+    EXPECT_NEAR(weight, which == 0 ? 4.0f : 4.0f / 3.0f, 1e-4f);  // 1 / probability
+  }
+  EXPECT_NEAR(chosen[0], kN / 4, 1);
+  EXPECT_NEAR(chosen[1], 3 * kN / 4, 1);
+  EXPECT_EQ(chosen[2], 0);
+  LightSample s;
+  float weight = 0;
+  ASSERT_TRUE(pick_light_by_contribution(lights, x, -n, 0.5f, s, weight));  // facing down: only the one below
+  EXPECT_LT(s.direction.y, 0);
+  EXPECT_EQ(weight, 1.0f);
+  EXPECT_FALSE(pick_light_by_contribution(lights, vec3(0, 3, 0), n, 0.5f, s, weight));  // every light below
+}
+
+TEST(LightPick, AgreesWithThePickByPowerOnANightStreetWithLessNoise) {
+  // A dark ground with bright patches under eight narrow spot lights spread over 48 m and four
+  // dim point lights: picked by power, a patch's own spot light is chosen at one vertex in nine.
+  Scene scene;
+  Material ground, patch;
+  ground.albedo = vec3(0.1f);
+  patch.albedo = vec3(0.8f);
+  add_ground(scene, 40, 0, ground);
+  Job job = make_job(Product::kIrradiance, 32.0, 64, {1}, 0, 4096);
+  for (int i = 0; i < 8; ++i) {
+    const float x = -24.0f + 6.5f * i, z = (i % 2 ? 4.0f : -4.0f);
+    add_horizontal(scene, x - 1, x + 1, z - 1, z + 1, 0.01f, /*up=*/true, patch);
+    SpotLight spot;
+    spot.position = vec3(x, 6, z);
+    spot.direction = vec3(0, -1, 0);
+    spot.intensity = vec3(1500);
+    spot.cos_outer = std::cos(0.16f);
+    spot.cos_inner = std::cos(0.12f);
+    job.lighting.spot_lights.push_back(spot);
+  }
+  for (int i = 0; i < 4; ++i) job.lighting.point_lights.push_back({vec3(-20.0f + 13 * i, 4, 0), vec3(20)});
+  scene.commit();
+  std::vector<vec3> points;
+  for (float x : {-20.0f, -7.0f, 0.0f, 9.0f, 20.0f})
+    for (float z : {-2.0f, 2.0f}) points.push_back({x, 1.5f, z});
+  auto run = [&](bool by_contribution, int samples) {
+    Job j = job;
+    j.samples = samples;
+    j.settings.lights_by_contribution = by_contribution;
+    return estimate_points(scene, j, points, samples);
+  };
+  const std::vector<PointEstimate> picked = run(true, 4096), power = run(false, 4096), power16 = run(false, 65536);
+  double a = 0, b = 0, se_a = 0, se_b = 0, se2 = 0;
+  for (size_t i = 0; i < points.size(); ++i) {
+    a += luminance(picked[i].mean);
+    b += luminance(power16[i].mean);
+    se_a += luminance(picked[i].standard_error);
+    se_b += luminance(power[i].standard_error);
+    se2 += std::pow(luminance(picked[i].standard_error), 2) + std::pow(luminance(power16[i].standard_error), 2);
+  }
+  const double z = (a - b) / std::sqrt(se2);
+  std::printf("sum of A: by contribution %.5f, by power at 16x %.5f (z %+.2f); se at equal samples %.5f vs %.5f\n", a,
+              b, z, se_a, se_b);
+  EXPECT_LT(std::abs(z), 4.0);
+  EXPECT_LT(se_a, 0.6 * se_b);
+}
+
+}  // namespace bakefarm
