@@ -2279,6 +2279,7 @@ components:
           enum:
           - path
           - cache
+          - guided
           title: Estimator
           description: default path
         target_rel_error:
@@ -2350,6 +2351,13 @@ components:
           description: 'default true: next-event estimation of emissive triangles and envmap skies'
           examples:
           - true
+        lights_by_contribution:
+          type: boolean
+          title: Lights By Contribution
+          description: 'default false: a path vertex picks its local light by its contribution there,
+            not by power'
+          examples:
+          - false
         sampler:
           type: string
           enum:

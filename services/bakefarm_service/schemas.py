@@ -214,7 +214,7 @@ class JobSettings(_Doc):
     max_bounces: int = Field(ge=1, le=1024, examples=[4])
     include_direct: bool = Field(examples=[False])
     ao_radius: float = Field(gt=0, examples=[5.0])
-    estimator: Literal["path", "cache"] | None = _optional("default path")
+    estimator: Literal["path", "cache", "guided"] | None = _optional("default path")
     target_rel_error: float | None = _optional("default 0: no adaptive sampling", ge=0, le=1, examples=[0.05])
     min_samples: int | None = _optional("adaptive: the first check", ge=1, le=1 << 20, examples=[2])
     error_batches: int | None = _optional(
@@ -234,6 +234,9 @@ class JobSettings(_Doc):
     skip_emissive: bool | None = _optional("default false", examples=[False])
     sample_emitters: bool | None = _optional(
         "default true: next-event estimation of emissive triangles and envmap skies", examples=[True]
+    )
+    lights_by_contribution: bool | None = _optional(
+        "default false: a path vertex picks its local light by its contribution there, not by power", examples=[False]
     )
     sampler: Literal["sobol", "random"] | None = _optional("default sobol")
     cache_cell: float | None = _optional("metres; default the level-0 texel size", ge=0, examples=[0.5])
