@@ -375,3 +375,52 @@ def run(work: Path) -> str:
             f"load average {load1:.1f} before, {load2:.1f} after.",
         ]
     return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- before and after in one run
+
+
+def ab(base: Path, *, rounds: int = 2, jobs: int = JOBS, batch: int = BATCH, backends=("sqlite", "pg")) -> list[dict]:
+    """The dispatch cycle of the tree ``base`` (``git archive <sha> scheduler services tools``
+    unpacked there) and of this tree, alternated in one run: each round runs base with single
+    leases, this tree with single leases, this tree with batches; the load average at each
+    start.  Prints one JSON line per run."""
+    here = Path(__file__).resolve().parents[3]
+    path = lambda t: f"{t}/scheduler:{t}/services:{t}/tools"  # noqa: E731
+    work = Path(tempfile.mkdtemp(prefix="bakefarm-bench-ab-"))
+    out = []
+    print(json.dumps({"empty_request_ms": bench_empty(), "load": os.getloadavg()[0]}), flush=True)
+    for be in backends:
+        pg = _Postgres() if be == "pg" else None
+        try:
+            for r in range(rounds):
+                for tree, b in (("base", 1), ("now", 1), ("now", batch)):
+                    d = work / f"{be}-{tree}-{b}-{r}"
+                    d.mkdir()
+                    db = pg.url if pg else f"sqlite:///{d / 'bench.db'}"
+                    load = os.getloadavg()[0]
+                    res = bench_cycles(d, db, be, n=jobs, batch=b, pythonpath=path(base if tree == "base" else here))
+                    res.update(tree=tree, load=load, round=r)
+                    out.append(res)
+                    print(json.dumps(res), flush=True)
+        finally:
+            if pg:
+                pg.stop()
+    print(json.dumps({"empty_request_ms": bench_empty(), "load": os.getloadavg()[0]}), flush=True)
+    shutil.rmtree(work, ignore_errors=True)
+    return out
+
+
+if __name__ == "__main__":
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m bakefarm_tools.bench.farm",
+                                description="ab: the dispatch cycle before (BASE tree) and now, alternated")
+    p.add_argument("mode", choices=["ab"])
+    p.add_argument("--base", type=Path, required=True, help="an unpacked `git archive <sha> scheduler services tools`")
+    p.add_argument("--rounds", type=int, default=2)
+    p.add_argument("--jobs", type=int, default=JOBS)
+    p.add_argument("--batch", type=int, default=BATCH)
+    p.add_argument("--backends", default="sqlite,pg")
+    a = p.parse_args()
+    ab(a.base, rounds=a.rounds, jobs=a.jobs, batch=a.batch, backends=tuple(a.backends.split(",")))
