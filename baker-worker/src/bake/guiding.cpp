@@ -6,6 +6,7 @@
 #include "util/check.h"
 
 #include <algorithm>
+#include <atomic>
 #include <cstring>
 
 namespace bakefarm {
@@ -83,8 +84,11 @@ uint32_t float_bits(float f) {
 
 }  // namespace
 
+std::atomic<uint64_t> GuideCache::next_id_{1};
+
 GuideCache::GuideCache(const Scene& scene, const IrradianceIntegrator& path, const Job& job)
-    : scene_(scene),
+    : id_(next_id_++),
+      scene_(scene),
       path_(path),
       validity_(job.settings.validity),
       random_(job.settings.sampler == SamplerKind::kRandom),
@@ -111,6 +115,15 @@ bool GuideCache::kept(const vec3& p, const vec3& d, const SurfaceHit& first) con
 const DirectionGuide& GuideCache::at(const vec3& p) const {
   const Key key{static_cast<int64_t>(std::floor((p.x - x0_) / cell_)),
                 static_cast<int64_t>(std::floor((p.z - z0_) / cell_)), float_bits(p.y)};
+  // A texel's samples ask for the same cell again and again: each thread remembers its last one
+  // (by the cache's id, never reused), so the lock is taken once per cell, not per sample.
+  struct Last {
+    uint64_t cache = 0;
+    Key key;
+    const DirectionGuide* guide = nullptr;
+  };
+  thread_local Last last;
+  if (last.cache == id_ && last.key == key) return *last.guide;
   Cell* cell;
   {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -119,6 +132,7 @@ const DirectionGuide& GuideCache::at(const vec3& p) const {
     cell = c.get();
   }
   std::call_once(cell->once, [&] { cell->guide = std::make_unique<DirectionGuide>(learn(key)); });
+  last = {id_, key, cell->guide.get()};
   return *cell->guide;
 }
 

@@ -38,6 +38,7 @@
 #include "bake/samplers.h"
 #include "bake/scene.h"
 
+#include <atomic>
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -90,6 +91,8 @@ class GuideCache {
   };
   DirectionGuide learn(const Key& key) const;
 
+  static std::atomic<uint64_t> next_id_;
+  const uint64_t id_;  // names this cache in each thread's memory of its last cell
   const Scene& scene_;
   const IrradianceIntegrator& path_;
   ValidityRule validity_;
