@@ -415,6 +415,9 @@ def write_outputs(zone, lighting: Lighting | None, products: Sequence[str], qual
     fill_info: list[dict] = []
     baker_versions: set[str] = set()
     groups = group_jobs(jobs)
+    # each product's own samples (bakefarm.estimators.product_samples): what its slices say, as a
+    # farm bake of that product alone says
+    product_n = {p: int(g[0]["samples"]) for (p, _), g in groups.items()}
     slice_sets: dict[str, Any] = {}
     for product in products:
         levels: dict[int, LevelImage] = {}
@@ -446,7 +449,7 @@ def write_outputs(zone, lighting: Lighting | None, products: Sequence[str], qual
         images, headers = [], []
         for k in sorted(levels):
             img = levels[k]
-            attrs = slice_attributes(zone, img, samples=n_samples, seed=zone.bake.seed,
+            attrs = slice_attributes(zone, img, samples=product_n.get(product, n_samples), seed=zone.bake.seed,
                                      baker_version=img.attrs.get("baker_version", "unknown"),
                                      tod=lighting.name if lighting and product == "irradiance" else None,
                                      min_valid_fraction=mvf)

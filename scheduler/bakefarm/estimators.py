@@ -61,6 +61,28 @@ p95 within 0.12 points, CPU within the noise (the upper levels are small; docs/r
 - Cost: 7-8x the CPU of the old final (1 % at every level: 3.74 against 0.46 s at harbour, 10.05
   against 1.46 s at downtown).
 
+AO and the height map (issue 13; session 8, h16final). On a whole zone at final (harbour noon, 2,048
+samples for every product) irradiance took 279 CPU s, AO 206 s and the height map 94 s: the
+geometry products were half the bake. Each now takes what its own aim needs
+(:data:`FINAL_PRODUCT_SAMPLES`, at most the zone's samples), measured by ``python -m
+bakefarm_tools.bench.accuracy_geometry`` on the same sub-zones against a converged bake of the
+same texels (16,384 samples, its own seed):
+
+- AO, aim: irradiance's, median per-texel error <= 1 % and p95 <= 5 % of the texel's value (with
+  the same floor, 0.05 x the level mean): AO scales the engine's ambient light, so its relative
+  error is a light error of the same size. Plain n samples (median / p95 %): harbour 1024: 1.31 /
+  6.5, 2048: 0.85 / 4.8; oldtown 1024: 1.45 / 5.2, 2048: 0.91 / 3.4; downtown 512: 0.89 / 3.6
+  (its AO is smoother); so AO keeps 2,048. Adaptive AO (a relative target from 64 samples) stops
+  open texels too early: 1 % at most 2,048 reads p95 5.9 % at harbour. Measured against the
+  unoccluded value instead (an absolute aim, 1 % / 5 % of AO = 1), 512 samples would do (harbour
+  0.63 / 2.0 %): a looser aim, not taken.
+- Height, aim: the highest geometry over the texel (a shelter for rain, CPU-side), at most 1 % of
+  texels more than 1 m below the 16,384-ray reference and its p99 shortfall <= 0.25 m. The
+  procedural zones (boxes) need few rays: 64 give the reference's heights at every texel of
+  harbour and downtown. Delft's real roofs do not: texels > 0.1 m / > 1 m low, p99 shortfall:
+  64 rays 2.05 / 1.12 %, 1.14 m; 256 rays 1.25 / 0.71 %, 0.21 m; 2,048 rays 0.49 / 0.27 %, 0.01
+  m. So 256, an eighth of the old cost.
+
 The two-pass radiance cache is not faster at the old final error in any of the benchmark's
 sub-zones (docs/results/accuracy.md), so it stays an option (``estimator = "cache"``).
 """
@@ -68,12 +90,25 @@ sub-zones (docs/results/accuracy.md), so it stays an option (``estimator = "cach
 from __future__ import annotations
 
 __all__ = ["IRRADIANCE_SETTINGS", "FINAL_TARGET", "FINAL_MIN_SAMPLES", "FINAL_LEVEL_FACTOR", "FINAL_SAMPLES",
-           "level_target", "quality_settings"]
+           "FINAL_PRODUCT_SAMPLES", "level_target", "product_samples", "quality_settings"]
 
 FINAL_TARGET = 0.01              # level 0's target relative standard error
 FINAL_MIN_SAMPLES = 64           # the first check
 FINAL_LEVEL_FACTOR = 2.0**-0.5   # level k's target = FINAL_TARGET * FINAL_LEVEL_FACTOR ** k
 FINAL_SAMPLES = 2048             # the most samples a texel takes: a zone's default [quality.final] samples
+#: At final quality ao and height take their own samples, each what its own aim needs (the
+#: docstring's "AO and the height map"), at most the zone's [quality.final] samples.
+FINAL_PRODUCT_SAMPLES = {"ao": 2048, "height": 256}
+
+
+def product_samples(product: str, quality: str, samples: int) -> int:
+    """The samples a texel of ``product`` takes at ``quality`` when the quality's samples (the
+    zone's) are ``samples``: irradiance all of them; at final, ao and height their own
+    :data:`FINAL_PRODUCT_SAMPLES`, never more than ``samples`` (a zone that asks fewer gets fewer).
+    A bake's explicit sample count (``--samples``) is not the quality's: every product takes it."""
+    if quality != "final":
+        return samples
+    return min(samples, FINAL_PRODUCT_SAMPLES.get(product, samples))
 
 
 def level_target(target: float, factor: float, level: int) -> float:

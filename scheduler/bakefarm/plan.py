@@ -20,7 +20,7 @@ import json
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from .estimators import quality_settings
+from .estimators import product_samples, quality_settings
 from .zones import Lighting, Zone
 
 __all__ = [
@@ -106,7 +106,8 @@ def plan_jobs(
 ) -> list[dict]:
     """All jobs of one bake, grouped by (product, level) in canonical order.
 
-    ``samples`` overrides the quality's sample count.  If ``out_dir`` is given
+    ``samples`` overrides the quality's sample count (for every product; without it each
+    product takes :func:`bakefarm.estimators.product_samples` of the quality's).  If ``out_dir`` is given
     the jobs are also written to ``out_dir/jobs/jobs.jsonl``.  More than ``max_jobs``
     jobs: ValueError before any is built.
     """
@@ -137,7 +138,7 @@ def plan_jobs(
                     "product": product,
                     "level": level,
                     "tile": {"x": t["x"], "y": t["y"], "width": t["width"], "height": t["height"]},
-                    "samples": n,
+                    "samples": n if samples is not None else product_samples(product, quality, n),
                     "seed": zone.bake.seed,
                     "settings": {**zone.bake.to_job(),
                                  **(quality_settings(quality, lighting_block, level, zone)

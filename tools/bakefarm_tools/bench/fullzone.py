@@ -38,7 +38,14 @@ For each zone and time of day:
    for all three products (which is more than its irradiance alone: the ratio is a lower bound).
 
     python -m bakefarm_tools.bench.fullzone [--zones harbour,...] [--times noon,dawn,night]
-        [--ref-texels 600] [--out FILE.json] [--markdown FILE.md]
+        [--ref-texels 600] [--one-pass [noon,dawn,night]] [--out FILE.json] [--markdown FILE.md]
+
+``--one-pass``: each zone's times of day (those of ``--times``, or the ones named) are also baked
+together in one run, ``bakefarm bake ZONE --tod noon-exact,dawn-exact,... --quality final
+--threads 2`` (paths shared, ao and height once: docs/results.md "All times of day of a zone in
+one pass"), timed in the same run as the one-time bakes; its CPU and wall time over the number of
+times is the cost per zone x time of day, and each time's textures are checked to be the bytes
+of its one-time bake (so the one-time bake's error is the one-pass bake's).
 
 Without ``--zones``/``--times``: every example zone at noon, Delft at dawn (8 degree sun) and
 harbour at night, one case of each lighting first. With either, their cross product (default
@@ -250,6 +257,32 @@ def bake_zone(zone_dir: Path, tod: str, out: Path, worker: Path) -> dict:
         "load_before": load0,
         "load_after": os.getloadavg(),
     }
+
+
+def bake_times(zone_dir: Path, tods: list[str], out: Path, worker: Path) -> dict:
+    """The zone's times of day in one pass (``bakefarm bake --tod a,b,...``), timed; per zone x
+    time of day: the totals over the number of times."""
+    if len(tods) < 2:
+        raise SystemExit(f"--one-pass: {zone_dir.name} needs two or more times of day, got {', '.join(tods)}")
+    exact = [exact_tod(zone_dir, t) for t in tods]
+    b = bake_zone(zone_dir, ",".join(exact), out, worker)
+    n = len(tods)
+    return {
+        **b,
+        "tods": tods,
+        "times": n,
+        "wall_per_time": b["wall"] / n,
+        "cpu_per_time": b["cpu"] / n,
+        "idle_wall_per_time": b["idle_wall"] / n,
+    }
+
+
+TEXTURES = ("irradiance.exr", "ao.exr", "height.exr")
+
+
+def same_textures(alone: Path, joint: Path) -> bool:
+    """Whether a one-time bake and its time's folder of a one-pass bake wrote the same textures."""
+    return all((alone / t).read_bytes() == (joint / t).read_bytes() for t in TEXTURES)
 
 
 def read_levels(out: Path, levels: int) -> list[dict]:
@@ -515,6 +548,7 @@ def markdown(results: list[dict], commit: str, command: str) -> str:
             f"{' (extrap.)' if s['median']['extrapolated'] else ''} | {_x(s['median']['speedup'])} | "
             f"{_x(s['p95']['speedup'])} |"
         )
+    out += one_pass_table(results)
     out += ["", "Mitsuba's own error (median / p95) with n samples a texel, against the rest of its reference:", ""]
     for r in results:
         pts = ", ".join(f"{c['n']}: {_pct(c['median'])} / {_pct(c['p95'])}" for c in r["curve"])
@@ -537,6 +571,35 @@ def markdown(results: list[dict], commit: str, command: str) -> str:
         )
         out.append(f"- {r['zone']} {r['tod']}: {pts}")
     return "\n".join(out) + "\n"
+
+
+def one_pass_table(results: list[dict]) -> list[str]:
+    """The one-pass bakes (``--one-pass``) beside the one-time bakes of the same times in this run."""
+    zones = {r["zone"]: r["one_pass"] for r in results if "one_pass" in r}
+    if not zones:
+        return []
+    out = [
+        "",
+        "All times of day of the zone in one pass (`bakefarm bake ZONE --tod a,b,...`), per zone x time of day ="
+        " the bake's figure / the number of times, beside the one-time bakes of the same run:",
+        "",
+        "| zone | times | commit | wall s | CPU s | CPU/2 s | load | per time: wall s | CPU s | CPU/2 s | "
+        "one-time bakes: CPU s a time | CPU ratio | same bytes |",
+        "|---|---|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---|",
+    ]
+    for zone, j in zones.items():
+        alone = [r["bake"]["cpu"] for r in results if r["zone"] == zone and r["tod"] in j["tods"] and r["bake"]["cpu"]]
+        full = len(alone) == j["times"]
+        per_alone = sum(alone) / len(alone) if alone else None
+        ratio = f"{sum(alone) / j['cpu']:.2f}x" if full else "-"
+        same = ", ".join(f"{t}: {'yes' if v else 'NO'}" for t, v in j.get("same_bytes", {}).items()) or "-"
+        out.append(
+            f"| {zone} | {','.join(j['tods'])} | {j.get('commit', '-')} | {_f(j['wall'])} | {_f(j['cpu'])} | "
+            f"{_f(j['idle_wall'])} | {j['load_before'][0]:.1f}-{j['load_after'][0]:.1f} | {_f(j['wall_per_time'])} | "
+            f"{_f(j['cpu_per_time'])} | {_f(j['idle_wall_per_time'])} | {_f(per_alone)} | {ratio} | "
+            f"{same} |"
+        )
+    return out
 
 
 def _f(x) -> str:
@@ -584,7 +647,17 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, help="append each case's figures as a JSON line to this file")
     p.add_argument("--markdown", type=Path, help="write the tables to this file")
     p.add_argument("--reuse", help="an existing bake folder of the (single) case, not timed (debugging)")
+    p.add_argument(
+        "--one-pass",
+        nargs="?",
+        const="",
+        metavar="TIMES",
+        help="also bake each zone's times of day in one pass (default: the zone's --times; or these, "
+        "comma-separated) and give its CPU / wall time per zone x time of day beside the one-time bakes'",
+    )
     args = p.parse_args(argv)
+    if args.one_pass is not None and args.reuse:
+        raise SystemExit("--one-pass and --reuse: the one-pass bake is compared with the one-time bakes of this run")
     from bakefarm.bake import find_worker
 
     from ..examples import create_examples
@@ -596,8 +669,27 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="bakefarm-fullzone-") as tmp:
         work = Path(tmp)
         create_examples(work / "assets")
-        for zone, tod in cases(args.zones, args.times):
+        todo = cases(args.zones, args.times)
+        passes: dict[str, dict] = {}
+        for zone, tod in todo:
             commit = _commit()  # other work may land on main between cases: each case names its own
+            if args.one_pass is not None and zone not in passes:
+                tods = args.one_pass.split(",") if args.one_pass else [t for z, t in todo if z == zone]
+                print(
+                    f"-- {zone} {','.join(tods)} in one pass (load average "
+                    f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}, commit {commit})",
+                    flush=True,
+                )
+                passes[zone] = bake_times(work / "assets" / "zones" / zone, tods, work / f"{zone}-one-pass", worker)
+                passes[zone]["commit"] = commit
+                j = passes[zone]
+                print(
+                    f"   one pass: wall {j['wall']:.1f} s, CPU {j['cpu']:.1f} s; per time of day: wall "
+                    f"{j['wall_per_time']:.1f} s, CPU {j['cpu_per_time']:.1f} s (idle wall "
+                    f"{j['idle_wall_per_time']:.1f} s), load {j['load_before'][0]:.1f} -> "
+                    f"{j['load_after'][0]:.1f}",
+                    flush=True,
+                )
             print(
                 f"-- {zone} {tod} (load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}, "
                 f"{time.strftime('%H:%M:%S', time.gmtime())} UTC, commit {commit})",
@@ -605,6 +697,10 @@ def main(argv=None) -> int:
             )
             r = run_case(work / "assets" / "zones", zone, tod, work, worker, args, log=lambda s: print(s, flush=True))
             r["commit"] = commit
+            if zone in passes and tod in passes[zone]["tods"]:
+                same = same_textures(work / f"{zone}-{tod}", work / f"{zone}-one-pass" / f"{tod}-exact")
+                passes[zone].setdefault("same_bytes", {})[tod] = same
+                r["one_pass"] = passes[zone]
             results.append(r)
             print(
                 f"   median {_pct(r['error']['median'])}, p95 {_pct(r['error']['p95'])}, speed-up "
