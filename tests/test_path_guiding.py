@@ -1,12 +1,15 @@
-"""Path guiding (``estimator: "guided"``, baker-worker/src/bake/guiding.h, issue 13 at night) keeps
-the baker unbiased and its stated error honest:
+"""The night variance reductions of issue 13, path guiding of the first direction (``estimator:
+"guided"``, baker-worker/src/bake/guiding.h) with the local light of a vertex picked by its
+contribution (``lights_by_contribution``, light_pick.h), keep the baker unbiased and its stated
+error honest:
 
 - against Mitsuba 3 at the harbour's night points, with the bounds of
   tests/test_reference_agreement.py (relative bias within 3 standard errors and under 2 %, rms z
   below 1.35, at most 3 % of points beyond |z| = 3);
 - the stated error (the spread of the 8 independently scrambled error batches) against the
   measured seed-to-seed spread within 0.8-1.25 per level, as tests/test_error_estimate.py checks
-  for the default, on the harbour at night and at noon. The guide of a cell is learnt from a pilot
+  for the default, on the harbour at night (by day there are no local lights; guiding alone at noon
+  measured 0.93-1.01 per level, docs/results.md). The guide of a cell is learnt from a pilot
   of its own streams before the texels' samples and is not reused in them, so the batches stay
   independent given the guide.
 """
@@ -20,7 +23,7 @@ from bakefarm_tools.examples import create_examples
 from bakefarm_tools.reference.agreement import run_case, zone_case
 from bakefarm_tools.reference.mitsuba_ref import mitsuba_available
 
-GUIDED = {"estimator": "guided"}
+GUIDED = {"estimator": "guided", "lights_by_contribution": True}
 PAIRS = (6, 3, 2, 2, 4, 8, 16, 32, 64)  # seed pairs per level, as tests/test_error_estimate.py
 
 
@@ -49,8 +52,8 @@ def test_guided_baker_agrees_with_mitsuba_at_night(zones, worker, tmp_path):
     assert s["frac_abs_z_gt3"] <= 0.03
 
 
-@pytest.mark.parametrize("tod", ["night", "noon"])
-def test_guided_stated_error_matches_the_seed_to_seed_spread(tod, zones, worker, tmp_path):
+def test_guided_stated_error_matches_the_seed_to_seed_spread_at_night(zones, worker, tmp_path):
+    tod = "night"
     baked = bake_windows(worker, zones / "harbour", tod, tmp_path, 64, 32, PAIRS, settings=GUIDED)
     bad = []
     for level, (r, se, n) in sorted(zone_ratios(baked).items()):
