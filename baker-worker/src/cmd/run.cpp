@@ -24,7 +24,7 @@ namespace fs = std::filesystem;
 const char* kRunUsage =
     "usage: bakefarm-worker run --server URL [--token-file PATH] [--name NAME] [--cache DIR] [--threads N]\n"
     "                           [--once] [--wait S] [--grace S] [--scenes N]\n"
-    "                           [--backoff-initial S] [--backoff-max S]\n"
+    "                           [--backoff-initial S] [--backoff-max S] [--max-batch N]\n"
     "\n"
     "The farm worker (docs/protocol.md): registers with the scheduler, leases jobs (long poll),\n"
     "downloads zone inputs by hash into the cache, bakes with all cores while a thread\n"
@@ -48,6 +48,8 @@ const char* kRunUsage =
     "  --backoff-initial S   first retry delay when the server is unreachable (default 1)\n"
     "  --backoff-max S       longest retry delay (default 10); an answer to any call (a\n"
     "                        heartbeat) ends the wait early, a Retry-After from the server wins\n"
+    "  --max-batch N         after a job that took under a second, lease up to N jobs at once\n"
+    "                        (each its own lease; default 8, 1 = one job a lease)\n"
     "exit codes: 0 stopped cleanly, 2 bad command line or worker token refused, 1 failure\n";
 
 // The worker token from a file: the first line, without surrounding blanks. A file other users
@@ -91,6 +93,7 @@ int run_main(int argc, char** argv) {
     else if (a == "--scenes") c.scenes = static_cast<size_t>(flags.number(1, 64));
     else if (a == "--backoff-initial") c.backoff_initial_s = flags.number(0.001, 3600);
     else if (a == "--backoff-max") c.backoff_max_s = flags.number(0.001, 3600);
+    else if (a == "--max-batch") c.max_batch = static_cast<int>(flags.number(1, 32));
     else flags.unknown();
   }
   if (c.server.empty()) throw InputError("command line", "--server", "missing (the scheduler's URL)");

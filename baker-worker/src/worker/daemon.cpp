@@ -23,8 +23,10 @@
 #include <tbb/info.h>
 #include <unistd.h>
 
+#include <deque>
 #include <filesystem>
 #include <functional>
+#include <iterator>
 #include <optional>
 
 namespace bakefarm {
@@ -64,10 +66,18 @@ class Daemon {
       register_worker(threads);
       flush_spool();
       while (!shutdown_.requested()) {
-        std::optional<Lease> lease = lease_next(threads);
-        if (!lease) continue;
-        process(*lease);
-        if (config_.once) break;
+        if (pending_.empty()) {
+          pending_ = lease_next(threads);
+          pending_renewed_ = Clock::now();
+        }
+        if (pending_.empty()) continue;
+        Lease lease = std::move(pending_.front());
+        pending_.pop_front();
+        const auto start = Clock::now();
+        process(lease);
+        small_jobs_ = seconds_since(start) < config_.batch_below_s;
+        if (config_.once) break;  // leases still pending go back with the sign-off
+        renew_pending();
       }
     } catch (const Stopped&) {
       // a shutdown interrupted a wait; fall through to sign-off
@@ -116,21 +126,51 @@ class Daemon {
         {{"name", name}, {"heartbeat_interval_s", reg_.heartbeat_interval_s}, {"lease_seconds", reg_.lease_seconds}});
   }
 
-  std::optional<Lease> lease_next(int threads) {
+  // The next jobs: one, or after small jobs up to max_batch of one bake, each with its own lease.
+  std::deque<Lease> lease_next(int threads) {
+    const int max_jobs = small_jobs_ && !config_.once ? config_.max_batch : 1;
     try {
-      return retry_protocol([&] { return client_.lease(config_.wait_s); }, backoff_, on_shutdown(), retry_log("lease"),
-                            &contact_);
+      std::vector<Lease> got = retry_protocol([&] { return client_.lease_batch(config_.wait_s, max_jobs); }, backoff_,
+                                              on_shutdown(), retry_log("lease"), &contact_);
+      if (got.size() > 1) Log::info("leased a batch", {{"jobs", got.size()}});
+      return std::deque<Lease>(std::make_move_iterator(got.begin()), std::make_move_iterator(got.end()));
     } catch (const ProtocolError& e) {
       if (e.status() == 401 || e.status() == 403 || e.status() == 404) {
         // The server no longer knows this session (its state was reset): register again.
         Log::warn("session rejected, registering again", {{"error", e.what()}});
         register_worker(threads);
-        return std::nullopt;
+        return {};
       }
       Log::error("lease: unexpected answer", {{"error", e.what()}});
       sleep_unless(backoff_.next(), on_shutdown());
-      return std::nullopt;
+      return {};
     }
+  }
+
+  // The leases of a batch not started yet are renewed in one call once a heartbeat interval has
+  // passed (the job being baked has its own heartbeat); those the server no longer holds for us,
+  // or asks to abort, are dropped. Without an answer they are kept: the next try or the job's
+  // own heartbeat finds out.
+  void renew_pending() {
+    if (pending_.empty() || seconds_since(pending_renewed_) < reg_.heartbeat_interval_s) return;
+    std::vector<std::string> ids;
+    for (const Lease& l : pending_) ids.push_back(l.lease_id);
+    std::vector<HeartbeatAction> actions;
+    try {
+      actions = client_.heartbeat_batch(ids);
+    } catch (const std::exception& e) {
+      Log::warn("renewing the batch's waiting leases failed", {{"error", e.what()}});
+      return;
+    }
+    pending_renewed_ = Clock::now();
+    std::deque<Lease> kept;
+    for (size_t i = 0; i < ids.size(); ++i) {
+      if (actions[i] == HeartbeatAction::kContinue) kept.push_back(std::move(pending_[i]));
+      else
+        Log::warn("dropped a waiting lease of the batch",
+                  {{"lease_id", ids[i]}, {"reason", actions[i] == HeartbeatAction::kAbort ? "abort" : "lost"}});
+    }
+    pending_ = std::move(kept);
   }
 
   void process(const Lease& lease) {
@@ -142,8 +182,10 @@ class Daemon {
     try {
       state.total = lease.job.at("tile").at("height").get<long>();
     } catch (const std::exception&) {}
+    std::vector<std::string> waiting;
+    for (const Lease& l : pending_) waiting.push_back(l.lease_id);
     Heartbeat heartbeat(config_.server, config_.grace_s, client_, reg_.heartbeat_interval_s, lease.lease_id, state,
-                        shutdown_, contact_);
+                        shutdown_, contact_, std::move(waiting));
     // While this job runs, a transfer stops when the job is cancelled or on a second signal.
     client_.http().set_abort([&] { return state.cancel.load() || shutdown_.immediate(); });
     auto job_stopped = [&] { return state.cancel.load() || shutdown_.immediate(); };
@@ -367,6 +409,9 @@ class Daemon {
   Registration reg_;
   bool registered_ = false;
   bool left_spooled_ = false;  // a result of this run is still in the spool
+  std::deque<Lease> pending_;  // leased jobs of a batch not started yet, in the bake's order
+  Clock::time_point pending_renewed_ = Clock::now();
+  bool small_jobs_ = false;  // the last job took less than batch_below_s: lease a batch
 };
 
 }  // namespace

@@ -18,6 +18,10 @@ struct DaemonConfig {
   // call (a heartbeat) already ends the wait early, and a refused connection costs nothing.
   double backoff_initial_s = 1, backoff_max_s = 10;
   size_t scenes = 2;  // Embree scenes kept in memory (last zones)
+  // Batch leases (docs/protocol.md): after a job that took less than `batch_below_s` from its
+  // lease to its upload, the next lease asks for up to `max_batch` jobs; 1 = one job a lease.
+  int max_batch = 8;
+  double batch_below_s = 1.0;
 };
 
 // Runs until SIGTERM/SIGINT (or one job with `once`). Returns the process exit code: 0 after a

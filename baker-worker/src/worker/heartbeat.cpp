@@ -17,10 +17,12 @@ const char* reason_name(StopReason r) {
 }
 
 Heartbeat::Heartbeat(const std::string& server, double grace_s, const ProtocolClient& main, double interval_s,
-                     std::string lease_id, JobState& state, Shutdown& shutdown, ServerContact& contact)
+                     std::string lease_id, JobState& state, Shutdown& shutdown, ServerContact& contact,
+                     std::vector<std::string> waiting)
     : grace_s_(grace_s),
       interval_s_(interval_s),
       lease_id_(std::move(lease_id)),
+      waiting_(std::move(waiting)),
       state_(state),
       shutdown_(shutdown),
       contact_(contact),
@@ -111,6 +113,12 @@ void Heartbeat::beat() {
     contact_.answered();
   } catch (const std::exception& e) {
     Log::warn("heartbeat: unexpected answer", {{"error", e.what()}});
+  }
+  if (waiting_.empty()) return;
+  try {  // what they answer is acted on when each one's turn comes (the daemon renews them again)
+    client_.heartbeat_batch(waiting_);
+  } catch (const std::exception& e) {
+    Log::warn("heartbeat: renewing the batch's waiting leases failed", {{"error", e.what()}});
   }
 }
 

@@ -13,6 +13,7 @@
 #include <mutex>
 #include <string>
 #include <thread>
+#include <vector>
 
 namespace bakefarm {
 
@@ -46,8 +47,11 @@ struct JobState {
 class Heartbeat {
  public:
   // `grace_s` is the SIGTERM grace period of DaemonConfig.
+  // `waiting`: leases of the same batch not started yet, renewed with each beat (one
+  // heartbeatLeases call) so that a job longer than expected does not let them expire.
   Heartbeat(const std::string& server, double grace_s, const ProtocolClient& main, double interval_s,
-            std::string lease_id, JobState& state, Shutdown& shutdown, ServerContact& contact);
+            std::string lease_id, JobState& state, Shutdown& shutdown, ServerContact& contact,
+            std::vector<std::string> waiting = {});
   ~Heartbeat();
   void stop();
 
@@ -60,6 +64,7 @@ class Heartbeat {
   double grace_s_;
   double interval_s_;
   std::string lease_id_;
+  std::vector<std::string> waiting_;
   JobState& state_;
   Shutdown& shutdown_;
   ServerContact& contact_;

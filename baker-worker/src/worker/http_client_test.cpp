@@ -444,5 +444,42 @@ TEST(Protocol, RetryProtocolRetriesOnlyWhatTheServerMightStillAnswer) {
   EXPECT_THROW(retry_protocol([&] { return other.heartbeat("L", 0, 1); }, backoff, {}), ProtocolError);
 }
 
+TEST(Protocol, BatchLeaseAsksForMaxJobsAndReadsEveryLease) {
+  std::string target;
+  TestHttpServer server([&](const TestRequest& r) {
+    target = r.target;
+    return TestResponse{200, R"({"lease_id":"a","lease_expiry":"t1","job":{"job_id":"j0"},"more":[)"
+                             R"({"lease_id":"b","lease_expiry":"t2","job":{"job_id":"j1"}}]})"};
+  });
+  ProtocolClient client(server.url());
+  client.set_session("w1", "s");
+  std::vector<Lease> leases = client.lease_batch(0, 8);
+  EXPECT_EQ(target, "/api/v1/workers/w1/lease?wait=0&max_jobs=8");
+  ASSERT_EQ(leases.size(), 2u);
+  EXPECT_EQ(leases[0].lease_id, "a");
+  EXPECT_EQ(leases[1].lease_id, "b");
+  EXPECT_EQ(leases[1].job["job_id"], "j1");
+  // one job a lease: the old query and document
+  ASSERT_TRUE(client.lease(0).has_value());
+  EXPECT_EQ(target, "/api/v1/workers/w1/lease?wait=0");
+}
+
+TEST(Protocol, BatchHeartbeatAnswersEachLeaseOnItsOwn) {
+  std::string body;
+  TestHttpServer server([&](const TestRequest& r) {
+    body = r.body;
+    return TestResponse{200, R"({"leases":[{"lease_id":"a","status":200,"action":"continue"},)"
+                             R"({"lease_id":"b","status":409,"action":null,"detail":"gone"},)"
+                             R"({"lease_id":"c","status":200,"action":"abort"}]})"};
+  });
+  ProtocolClient client(server.url());
+  client.set_session("w1", "s");
+  std::vector<HeartbeatAction> got = client.heartbeat_batch({"a", "b", "c"});
+  EXPECT_EQ(
+      got, (std::vector<HeartbeatAction>{HeartbeatAction::kContinue, HeartbeatAction::kLost, HeartbeatAction::kAbort}));
+  EXPECT_NE(body.find(R"("lease_id":"b")"), std::string::npos);
+  EXPECT_THROW(client.heartbeat_batch({"a"}), ProtocolError);  // three answers for one lease
+}
+
 }  // namespace
 }  // namespace bakefarm

@@ -115,15 +115,9 @@ Registration ProtocolClient::register_worker(const std::string& worker_token, co
   return reg;
 }
 
-std::optional<Lease> ProtocolClient::lease(int wait_s) {
-  const std::string what = "lease";
-  // The server may add up to 20% jitter to the wait: leave room for it before timing out.
-  const double timeout = wait_s * 1.25 + 10;
-  HttpResponse r = call(what, "POST", "/workers/" + segment(worker_id_) + "/lease?wait=" + std::to_string(wait_s), "",
-                        auth(), timeout);
-  if (r.status == 204) return std::nullopt;
-  if (r.status != 200) throw ProtocolError(what, r);
-  json doc = parse_body(what, r);
+namespace {
+
+Lease lease_of(const std::string& what, const HttpResponse& r, const json& doc) {
   Lease lease;
   lease.lease_id = field<std::string>(what, r, doc, "lease_id");
   if (doc.contains("lease_expiry") && doc["lease_expiry"].is_string()) lease.lease_expiry = doc["lease_expiry"];
@@ -131,6 +125,58 @@ std::optional<Lease> ProtocolClient::lease(int wait_s) {
     throw ProtocolError(what, r.status, "answer has no 'job' object");
   lease.job = doc["job"];
   return lease;
+}
+
+}  // namespace
+
+std::optional<Lease> ProtocolClient::lease(int wait_s) {
+  std::vector<Lease> leases = lease_batch(wait_s, 1);
+  if (leases.empty()) return std::nullopt;
+  return std::move(leases.front());
+}
+
+std::vector<Lease> ProtocolClient::lease_batch(int wait_s, int max_jobs) {
+  const std::string what = "lease";
+  // The server may add up to 20% jitter to the wait: leave room for it before timing out.
+  const double timeout = wait_s * 1.25 + 10;
+  std::string path = "/workers/" + segment(worker_id_) + "/lease?wait=" + std::to_string(wait_s);
+  if (max_jobs > 1) path += "&max_jobs=" + std::to_string(max_jobs);
+  HttpResponse r = call(what, "POST", path, "", auth(), timeout);
+  if (r.status == 204) return {};
+  if (r.status != 200) throw ProtocolError(what, r);
+  json doc = parse_body(what, r);
+  std::vector<Lease> leases{lease_of(what, r, doc)};
+  if (doc.contains("more")) {
+    if (!doc["more"].is_array()) throw ProtocolError(what, r.status, "answer's 'more' is not a list");
+    for (const json& more : doc["more"]) {
+      if (!more.is_object()) throw ProtocolError(what, r.status, "answer's 'more' holds a non-object");
+      leases.push_back(lease_of(what, r, more));
+    }
+  }
+  return leases;
+}
+
+std::vector<HeartbeatAction> ProtocolClient::heartbeat_batch(const std::vector<std::string>& lease_ids) {
+  const std::string what = "heartbeat";
+  json items = json::array();
+  for (const std::string& id : lease_ids) items.push_back({{"lease_id", id}, {"done", 0}, {"total", 0}});
+  Headers h = auth();
+  h.push_back("Content-Type: application/json");
+  HttpResponse r = call(what, "POST", "/leases/heartbeat", json{{"leases", items}}.dump(), h);
+  if (r.status != 200) throw ProtocolError(what, r);
+  json doc = parse_body(what, r);
+  if (!doc.contains("leases") || !doc["leases"].is_array() || doc["leases"].size() != lease_ids.size())
+    throw ProtocolError(what, r.status, "answer does not hold one entry per lease");
+  std::vector<HeartbeatAction> out;
+  for (const json& one : doc["leases"]) {
+    const long status = one.value("status", 0L);
+    const std::string action = one.contains("action") && one["action"].is_string() ? one["action"] : "";
+    if (status == 403 || status == 404 || status == 409) out.push_back(HeartbeatAction::kLost);
+    else if (status == 200 && action == "continue") out.push_back(HeartbeatAction::kContinue);
+    else if (status == 200 && action == "abort") out.push_back(HeartbeatAction::kAbort);
+    else throw ProtocolError(what, r.status, "unknown entry " + one.dump());
+  }
+  return out;
 }
 
 HeartbeatAction ProtocolClient::heartbeat(const std::string& lease_id, long done, long total,

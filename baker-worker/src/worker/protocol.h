@@ -11,6 +11,7 @@
 
 #include <optional>
 #include <string>
+#include <vector>
 
 namespace bakefarm {
 
@@ -67,7 +68,13 @@ class ProtocolClient {
                                const std::string& version, int threads);
   // Long poll: std::nullopt on 204.
   std::optional<Lease> lease(int wait_s);
+  // Up to `max_jobs` jobs of one bake, each with its own lease (leaseJob's max_jobs and `more`);
+  // empty on 204. A server without batch leases answers one job.
+  std::vector<Lease> lease_batch(int wait_s, int max_jobs);
   HeartbeatAction heartbeat(const std::string& lease_id, long done, long total, std::string* lease_expiry = nullptr);
+  // One heartbeatLeases call for leases held but not started (done = total = 0): one action per
+  // lease, in order; 403, 404 and 409 of a lease are kLost for that lease only.
+  std::vector<HeartbeatAction> heartbeat_batch(const std::vector<std::string>& lease_ids);
   UploadOutcome upload_result(const std::string& lease_id, const std::string& bytes, const std::string& sha256,
                               std::string* message = nullptr);
   // False when the lease is already gone (409): nothing left to report.
