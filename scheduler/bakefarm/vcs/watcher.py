@@ -443,6 +443,7 @@ class Watcher:
         results: list[ProductResult] = []
         t0 = self.clock()
         staged = self.stager.settle(set(ready))
+        g["settle_seconds"] = self.clock() - t0  # waiting for the stager (its push ahead of a product in progress)
         self.stager.forget(set(products) - set(ready))
         waiting = self.stager.held_refs()  # staging refs of products still in flight
         for k in ready:
@@ -482,6 +483,7 @@ class Watcher:
                "unchanged": [str(k) for k in out.unchanged], "removed": out.removed,
                "attempts": out.attempts, "rejections": out.rejections, "at": self.clock(),
                "checkin_seconds": out.seconds, "package_seconds": t_fetched - t0, "checkin_parts": out.timings,
+               "settle_seconds": g.get("settle_seconds"),
                "detected_at": g.get("detected_at"), "fetched_at": g.get("fetched_at"),
                "plan_seconds": g.get("plan_seconds"), "found_on_branch": out.found_on_branch,
                "bakes": {k: {"handle": products[k].get("handle"), "cached": products[k].get("cached", False),

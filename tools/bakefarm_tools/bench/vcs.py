@@ -156,7 +156,8 @@ def _checkin_parts(rows) -> str:
 
     parts = [f"{part} {med(lambda rec, t, part=part: (rec.get('checkin_parts') or {}).get(part, 0.0)):.3f}"
              for part in ("fetch", "build", "lfs", "push")]
-    parts.append(f"results fetched and written then {med(lambda rec, t: rec.get('package_seconds') or 0.0):.3f}")
+    parts.append(f"results fetched and written then {med(lambda rec, t: rec.get('package_seconds') or 0.0):.3f}"
+                 f" (of it waiting for the stager {med(lambda rec, t: rec.get('settle_seconds') or 0.0):.3f})")
     rest = med(lambda rec, t: t["check-in"] - rec.get("checkin_seconds", 0.0) - (rec.get("package_seconds") or 0.0))
     parts.append(f"the rest of the watcher's step (the last product's staging, the state) {rest:.3f}")
     return "The check-in's parts now, median (s): " + ", ".join(parts)
