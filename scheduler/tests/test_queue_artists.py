@@ -186,3 +186,19 @@ def test_an_artist_cancels_only_their_own_bakes(farm):
         farm.cancel_bake(mine, artist="alice")
     # without an artist (the shared submit token) any bake
     assert farm.cancel_bake(bobs)["state"] == "cancelled"
+
+
+def test_a_commit_s_bakes_run_one_after_another_and_other_commits_and_artists_interleave(farm):
+    """The bakes of one commit (the same source_ref) run in order, so the first is assembled
+    while the next bakes; another commit and an artist still get their fair share at once."""
+    w, _ = farm.register_worker("w", "h", "1", 1)
+    c1 = bake(farm, 3, "commit", "c1", source_ref="abc")
+    c2 = bake(farm, 3, "commit", "c2", source_ref="abc")
+    c3 = bake(farm, 2, "commit", "c3", source_ref="abc")
+    assert lease_order(farm, w, {c1: "1", c2: "2", c3: "3"}, 4) == "1112"
+    assert farm.bake(c1)["state"] == "done" and farm.bake(c3)["state"] == "queued"
+    d = bake(farm, 3, "commit", "d", source_ref="def")  # another commit: its own entity
+    a = bake(farm, 2, prefix="a", by="alice")
+    order = lease_order(farm, w, {c2: "2", c3: "3", d: "d", a: "A"}, 9)
+    assert order == "A2dA2d3d3"  # stride: the artist (priority 10) at 4.0, 4.1; c2 and d at 4, 5
+    assert all(farm.bake(b)["state"] == "done" for b in (c2, c3, d, a))

@@ -8,7 +8,7 @@ import hashlib
 import json
 from collections.abc import Iterable, Sequence
 
-from sqlalchemy import case, func, insert, select, update
+from sqlalchemy import Float, case, cast, func, insert, select, update
 
 from ..states import (
     ACTIVE_BAKE_STATES,
@@ -77,7 +77,7 @@ class BakeOps(FarmBase):
 
         def tx(conn, events):
             seq = (conn.execute(select(func.max(B.c.seq))).scalar() or 0) + 1
-            vstart = self._start_vpass(conn, submitted_by)
+            vstart = self._start_vpass(conn, submitted_by, source, source_ref)
             conn.execute(insert(B).values(
                 id=bake_id, seq=seq, key=key, zone=zone, tod=tod, product=product, quality=quality,
                 samples=samples, source=source, source_ref=source_ref, priority=priority,
@@ -101,18 +101,32 @@ class BakeOps(FarmBase):
         self._tx(tx)
         return bake_id
 
-    def _start_vpass(self, conn, submitted_by: str | None) -> float:
+    def _start_vpass(self, conn, submitted_by: str | None, source: str = "", source_ref: str = "") -> float:
         """Where a new bake starts in virtual time.  An artist's bakes share one virtual time
         (the artist is the fair-share entity: leases.py advances all of them together), so a
-        new bake of an artist with active bakes joins them there; any other bake starts at the
-        smallest vpass of the active bakes (no old credit, no waiting for a backlog)."""
+        new bake of an artist with active bakes joins them there.  A commit's bakes (the same
+        ``source_ref``) run one after another: a new one starts where the commit's active bakes
+        end (their vpass plus their queued jobs over their priority).  The commit is checked in
+        when its last bake is assembled, so baking them side by side would only make them all end
+        together, each assembly then waiting for the others; one after another, the earlier
+        bakes' assembly and push ahead run while the later ones bake.  Any other bake starts at
+        the smallest vpass of the active bakes (no old credit, no waiting for a backlog)."""
         if submitted_by is not None:
             own = conn.execute(select(func.max(B.c.vpass)).where(
                 B.c.submitted_by == submitted_by, B.c.state.in_(ACTIVE_BAKE_STATES))).scalar()
             if own is not None:
                 return float(own)
-        vmin = conn.execute(select(func.min(B.c.vpass)).where(B.c.state.in_(ACTIVE_BAKE_STATES))).scalar()
-        return float(vmin or 0.0)
+        vmin = float(conn.execute(select(func.min(B.c.vpass)).where(B.c.state.in_(ACTIVE_BAKE_STATES))).scalar()
+                     or 0.0)
+        if submitted_by is None and source == "commit" and source_ref:
+            queued = (select(func.count()).where(J.c.bake_id == B.c.id, J.c.state == JS.QUEUED)
+                      .correlate(B).scalar_subquery())
+            end = conn.execute(select(func.max(B.c.vpass + cast(queued, Float) / B.c.priority)).where(
+                B.c.source == "commit", B.c.source_ref == source_ref, B.c.submitted_by.is_(None),
+                B.c.state.in_(ACTIVE_BAKE_STATES))).scalar()
+            if end is not None:
+                return max(vmin, float(end))
+        return vmin
 
     def _supersede_own(self, conn, events, bake_id: str, artist: str, now: float) -> None:
         """An artist's new bake of a (zone, time of day, product) supersedes their own older

@@ -47,8 +47,11 @@ Rules (docs/protocol.md, docs/farm.md):
   weight, not a strict order: with n artists busy a commit bake still gets 1 lease in
   10 n + 1).  Two artists interleave lease by lease however many bakes each queued;
   inside one artist their bakes go oldest first.  A new bake starts at its artist's
-  ``vpass`` when the artist has active bakes, else at the smallest ``vpass`` of the
-  active bakes, so it neither jumps ahead on old credit nor waits for a backlog.
+  ``vpass`` when the artist has active bakes, a commit's bake where that commit's active
+  bakes end (so a commit's bakes run one after another: the earlier ones are assembled and
+  pushed ahead while the later ones bake, instead of all ending together), else at the
+  smallest ``vpass`` of the active bakes, so it neither jumps ahead on old credit nor waits
+  for a backlog.
 * An artist's new bake of a (zone, time of day, product) with other inputs, region or base
   commit supersedes their own older unfinished one (its queued jobs are cancelled, as
   :meth:`Farm.supersede_bake` does for commits); another artist's bakes are never touched.
