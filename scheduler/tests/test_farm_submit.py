@@ -65,6 +65,18 @@ def test_the_farm_key_is_the_watchers_inputs_hash(tmp_path):
     assert again.key == prepared.key and len(again.jobs) != len(prepared.jobs)
 
 
+def test_the_key_follows_the_samples_each_product_takes_at_final(tmp_path, monkeypatch):
+    """At final ao and height take their own samples (bakefarm.estimators.FINAL_PRODUCT_SAMPLES):
+    a change of those changes their keys, so a farm never reuses a texture baked at the old count."""
+    from bakefarm import estimators
+
+    zone = load_zone(make_zone(tmp_path / "assets"))
+    before = {p: inputs_key(zone, None, p, quality="final", samples=None) for p in ("ao", "height")}
+    monkeypatch.setitem(estimators.FINAL_PRODUCT_SAMPLES, "height", 1)
+    assert inputs_key(zone, None, "height", quality="final", samples=None) != before["height"]
+    assert inputs_key(zone, None, "ao", quality="final", samples=None) == before["ao"]
+
+
 def test_identical_inputs_dedupe_and_force_bakes_again(tmp_path, farm):
     store = LocalStore(tmp_path / "blobs")
     zone_dir = make_zone(tmp_path / "assets")

@@ -57,7 +57,6 @@ def product_inputs(zone: Zone, lighting: Lighting | None, product: str, *, quali
                    samples: int | None, baker: str) -> dict[str, Any]:
     """The canonical document the inputs key is taken over (see the module table)."""
     b = zone.bake
-    n = int(samples) if samples is not None else zone.samples(quality)
     geo_files = []
     for g in zone.geometry:
         geo_files.append(g.path)
@@ -66,7 +65,6 @@ def product_inputs(zone: Zone, lighting: Lighting | None, product: str, *, quali
         "resolution": zone.resolution,
         "bounds": zone.bounds.to_job(),
         "datum": None if zone.datum is None else {"crs": zone.datum.crs, "origin": list(zone.datum.origin)},
-        "samples": n,
     }
     if product != "height":
         settings["levels"] = [float(h) for h in zone.levels]
@@ -83,7 +81,10 @@ def product_inputs(zone: Zone, lighting: Lighting | None, product: str, *, quali
     # lighting, bakefarm.estimators), minus what this product does not read
     from ..plan import plan_jobs
 
-    job = plan_jobs(zone, lighting if product == "irradiance" else None, (product,), quality, samples=n)[0]
+    job = plan_jobs(zone, lighting if product == "irradiance" else None, (product,), quality, samples=samples)[0]
+    # the planned job's count, not the quality's: at final each product takes its own
+    # (bakefarm.estimators.product_samples), and a change of those must change the key
+    settings["samples"] = int(job["samples"])
     job_settings = {k: v for k, v in sorted(job.get("settings", {}).items())
                     if k not in BAKE_AFFECTS_NOTHING and (k not in BAKE_ONLY_FOR or product in BAKE_ONLY_FOR[k])}
     doc: dict[str, Any] = {
