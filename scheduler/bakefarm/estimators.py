@@ -89,8 +89,8 @@ sub-zones (docs/results/accuracy.md), so it stays an option (``estimator = "cach
 
 from __future__ import annotations
 
-__all__ = ["IRRADIANCE_SETTINGS", "FINAL_TARGET", "FINAL_MIN_SAMPLES", "FINAL_LEVEL_FACTOR", "FINAL_SAMPLES",
-           "FINAL_PRODUCT_SAMPLES", "level_target", "product_samples", "quality_settings"]
+__all__ = ["IRRADIANCE_SETTINGS", "IRRADIANCE_DEFAULTS", "FINAL_TARGET", "FINAL_MIN_SAMPLES", "FINAL_LEVEL_FACTOR",
+           "FINAL_SAMPLES", "FINAL_PRODUCT_SAMPLES", "level_target", "product_samples", "quality_settings"]
 
 FINAL_TARGET = 0.01              # level 0's target relative standard error
 FINAL_MIN_SAMPLES = 64           # the first check
@@ -120,7 +120,15 @@ def level_target(target: float, factor: float, level: int) -> float:
 #: The settings :func:`quality_settings` adds: the irradiance estimator's, so a texture of a
 #: geometry-only product (ao, height) leaves them out of its description whatever else its bake
 #: baked beside it (a local bake of all products and the farm's one-product bake then agree).
-IRRADIANCE_SETTINGS = ("target_rel_error", "min_samples", "level_targets")
+IRRADIANCE_SETTINGS = ("target_rel_error", "min_samples", "level_targets", "lights_by_contribution")
+
+#: What every irradiance job carries at every quality.  ``lights_by_contribution``: a path vertex
+#: picks its local light by that light's unshadowed contribution there, not by its power over the
+#: zone (unbiased; baker-worker/src/bake/light_pick.h).  At night (harbour: 20 point and 13 spot
+#: lights) it reaches the path tracer's error in 1/2.7-1/3.1 of the CPU; without local lights it
+#: changes no bit (docs/results.md, "Path guiding at night").  The same at every time of day, so the
+#: times of a zone still bake in one pass.
+IRRADIANCE_DEFAULTS = {"lights_by_contribution": True}
 
 
 def quality_settings(quality: str, lighting: dict | None, level: int | None = 0, zone=None) -> dict:

@@ -20,7 +20,7 @@ import json
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from .estimators import product_samples, quality_settings
+from .estimators import IRRADIANCE_DEFAULTS, product_samples, quality_settings
 from .zones import Lighting, Zone
 
 __all__ = [
@@ -141,7 +141,7 @@ def plan_jobs(
                     "samples": n if samples is not None else product_samples(product, quality, n),
                     "seed": zone.bake.seed,
                     "settings": {**zone.bake.to_job(),
-                                 **(quality_settings(quality, lighting_block, level, zone)
+                                 **({**IRRADIANCE_DEFAULTS, **quality_settings(quality, lighting_block, level, zone)}
                                     if product == "irradiance" else {})},
                 })
                 jobs.append(job)

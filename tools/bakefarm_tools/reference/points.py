@@ -17,7 +17,12 @@ __all__ = ["job_for_zone", "job_for_files", "baker_points"]
 
 def job_for_zone(zone, lighting, samples: int = 64, settings: dict | None = None, level: int = 0,
                  product: str = "irradiance", tile: dict | None = None) -> dict:
-    """A job document for a validated zone and lighting (``bakefarm.zones``)."""
+    """A job document for a validated zone and lighting (``bakefarm.zones``), with the settings
+    the planner gives every irradiance job (``bakefarm.estimators.IRRADIANCE_DEFAULTS``), so the
+    references check the defaults."""
+    from bakefarm.estimators import IRRADIANCE_DEFAULTS
+
+    own = IRRADIANCE_DEFAULTS if product == "irradiance" else {}
     job = {
         "schema": JOB_SCHEMA,
         "job_id": f"{zone.name}-{lighting.name if lighting else 'geom'}-{product}-ref",
@@ -27,7 +32,7 @@ def job_for_zone(zone, lighting, samples: int = 64, settings: dict | None = None
         "tile": tile or {"x": 0, "y": 0, "width": 1, "height": 1},
         "samples": samples,
         "seed": zone.bake.seed,
-        "settings": {**zone.bake.to_job(), **(settings or {})},
+        "settings": {**zone.bake.to_job(), **own, **(settings or {})},
     }
     if lighting is not None:
         job["lighting"] = lighting.to_job()
