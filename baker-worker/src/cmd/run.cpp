@@ -49,7 +49,7 @@ const char* kRunUsage =
     "  --backoff-max S       longest retry delay (default 10); an answer to any call (a\n"
     "                        heartbeat) ends the wait early, a Retry-After from the server wins\n"
     "  --max-batch N         after a job that took under a second, lease up to N jobs at once\n"
-    "                        (each its own lease; default 8, 1 = one job a lease)\n"
+    "                        (each its own lease; default 1 = one job a lease)\n"
     "exit codes: 0 stopped cleanly, 2 bad command line or worker token refused, 1 failure\n";
 
 // The worker token from a file: the first line, without surrounding blanks. A file other users

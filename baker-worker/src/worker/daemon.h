@@ -20,7 +20,7 @@ struct DaemonConfig {
   size_t scenes = 2;  // Embree scenes kept in memory (last zones)
   // Batch leases (docs/protocol.md): after a job that took less than `batch_below_s` from its
   // lease to its upload, the next lease asks for up to `max_batch` jobs; 1 = one job a lease.
-  int max_batch = 8;
+  int max_batch = 1;
   double batch_below_s = 1.0;
 };
 
