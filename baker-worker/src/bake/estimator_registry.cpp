@@ -8,26 +8,26 @@
 #include "util/check.h"
 
 namespace bakefarm {
-namespace {
 
-// Each time of day's sky (an envmap is loaded once per time).
 std::vector<std::unique_ptr<Sky>> make_skies(const Job& job) {
   std::vector<std::unique_ptr<Sky>> skies;
   for (const LightingSpec* l : job_lightings(job)) skies.push_back(std::make_unique<Sky>(l->sky));
   return skies;
 }
-std::vector<const Sky*> pointers(const std::vector<std::unique_ptr<Sky>>& skies) {
+std::vector<const Sky*> sky_pointers(const std::vector<std::unique_ptr<Sky>>& skies) {
   std::vector<const Sky*> out;
   for (const auto& s : skies) out.push_back(s.get());
   return out;
 }
+
+namespace {
 
 // The plain path tracer: the unbiased reference, and the default. One path serves every time
 // of day of the job (integrators.h).
 class PathEstimator : public SampleEstimator {
  public:
   PathEstimator(const Scene& scene, const Job& job)
-      : skies_(make_skies(job)), path_(scene, job_lightings(job), pointers(skies_), job.settings) {}
+      : skies_(make_skies(job)), path_(scene, job_lightings(job), sky_pointers(skies_), job.settings) {}
   size_t times() const override { return path_.times(); }
   void values(const vec3& p, const vec3& w, const SurfaceHit& first, SampleStream& stream, TimeMask active,
               vec3* out) const override {
@@ -52,7 +52,7 @@ class CacheEstimator : public SampleEstimator {
   CacheEstimator(const Scene& scene, const Job& job)
       : include_direct_(job.settings.include_direct),
         skies_(make_skies(job)),
-        path_(scene, job_lightings(job), pointers(skies_), job.settings) {
+        path_(scene, job_lightings(job), sky_pointers(skies_), job.settings) {
     for (size_t t = 0; t < skies_.size(); ++t) caches_.push_back(shared_radiance_cache(scene, time_job(job, t)));
   }
   size_t times() const override { return caches_.size(); }

@@ -16,6 +16,11 @@
 
 namespace bakefarm {
 
+// Each time of day's sky of a job (an envmap is loaded once per time), and those skies as the
+// pointers IrradianceIntegrator takes.
+std::vector<std::unique_ptr<Sky>> make_skies(const Job& job);
+std::vector<const Sky*> sky_pointers(const std::vector<std::unique_ptr<Sky>>& skies);
+
 // One valid sample of an irradiance or AO estimator at free-space point p, whose first ray
 // along the uniform sphere direction w met `first` (TexelEstimator traces it and judges the
 // sample's validity, validity.h); further random numbers from the sample's stream. An

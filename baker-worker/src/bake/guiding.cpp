@@ -1,6 +1,7 @@
 // guiding.cpp: the direction guide, its per-cell pilot and the guided estimator (guiding.h).
 #include "bake/guiding.h"
 
+#include "bake/estimator_registry.h"
 #include "bake/lights.h"
 #include "bake/validity.h"
 #include "util/check.h"
@@ -164,29 +165,13 @@ DirectionGuide GuideCache::learn(const Key& key) const {
 
 namespace {
 
-std::vector<std::unique_ptr<Sky>> make_skies(const Job& job) {
-  std::vector<std::unique_ptr<Sky>> skies;
-  for (const LightingSpec* l : job_lightings(job)) skies.push_back(std::make_unique<Sky>(l->sky));
-  return skies;
-}
-std::vector<const Sky*> pointers(const std::vector<std::unique_ptr<Sky>>& skies) {
-  std::vector<const Sky*> out;
-  for (const auto& s : skies) out.push_back(s.get());
-  return out;
-}
-
-template <class F>
-void for_each_time(TimeMask active, F&& f) {
-  for (TimeMask m = active; m; m &= m - 1) f(static_cast<size_t>(__builtin_ctzll(m)));
-}
-
 class GuidedPathEstimator : public SampleEstimator {
  public:
   GuidedPathEstimator(const Scene& scene, const Job& job)
       : scene_(scene),
         include_direct_(job.settings.include_direct),
         skies_(make_skies(job)),
-        path_(scene, job_lightings(job), pointers(skies_), job.settings),
+        path_(scene, job_lightings(job), sky_pointers(skies_), job.settings),
         guides_(scene, path_, job) {}
   size_t times() const override { return path_.times(); }
 

@@ -20,14 +20,6 @@ bool starts_inside(const Scene& scene, const vec3& p, const vec3& w, const Surfa
   return sees_inside(scene, p, w, first) || sees_inside(scene, p, -w, scene.intersect(p, -w));
 }
 
-namespace {
-// The bits of `active`, lowest first.
-template <class F>
-void for_each_time(TimeMask active, F&& f) {
-  for (TimeMask m = active; m; m &= m - 1) f(static_cast<size_t>(__builtin_ctzll(m)));
-}
-}  // namespace
-
 TimeLights::TimeLights(const Scene& scene, const LightingSpec& lighting, const Sky& sky_, const BakeSettings& settings,
                        bool sample_emitters, double emitter_power)
     : sky(sky_), local(lighting) {

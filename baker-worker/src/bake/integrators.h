@@ -31,6 +31,12 @@ struct SampleValue {
 // The times of day one pass evaluates (a bit per time, as an index into the integrator's list).
 using TimeMask = uint64_t;
 
+// f(t) for each time t whose bit is set in `active`, lowest first.
+template <class F>
+inline void for_each_time(TimeMask active, F&& f) {
+  for (TimeMask m = active; m; m &= m - 1) f(static_cast<size_t>(__builtin_ctzll(m)));
+}
+
 // One time of day's lights as the path tracer evaluates them at a vertex: its sun, local
 // lights and sky, whether its sky is importance sampled, and its emitters' share (below).
 struct TimeLights {
