@@ -20,7 +20,7 @@
 //   - it is declared invalid: its valid fraction is below min_valid_fraction by a margin that
 //     0 of 3 / min_valid_fraction samples would give (a texel that is almost all inside solid
 //     geometry gets no better by sampling on), or
-//   - it is converged: at least min_samples / 2 valid samples, every batch has valid samples,
+//   - it is converged (only with a target): at least min_samples / 2 valid samples, every batch has valid samples,
 //     light was found (an all-zero start is never "converged": no light found yet is not a
 //     measurement of zero), and the relative standard error of its luminance is at most the
 //     target.
@@ -122,14 +122,17 @@ struct TexelStats {
 
 class AdaptiveRule {
  public:
-  // target <= 0: never stop early (every texel takes max_samples). `granularity`: samples per
+  // target <= 0: a texel never stops as converged; it still stops when declared inside or
+  // invalid (with a fixed sample count too: more samples do not make it valid, and AO at 2,048
+  // samples spent 38 % of its level-0 rays on texels inside solids). `granularity`: samples per
   // round of all batches (K units); checks are multiples of it.
   AdaptiveRule(int max_samples, double target, int min_samples, int granularity = 1, double min_valid_fraction = 0,
                double max_backface_fraction = 1)
       : max_(max_samples),
         target_(target),
         min_valid_fraction_(min_valid_fraction),
-        max_backface_fraction_(max_backface_fraction) {
+        max_backface_fraction_(max_backface_fraction),
+        checks_(target > 0 || min_valid_fraction > 0 || max_backface_fraction < 1) {
     const int g = std::max(1, granularity);
     int m = min_samples > 0 ? min_samples : std::max(16, max_samples / 16);
     m = (m + g - 1) / g * g;  // whole rounds of every batch
@@ -142,7 +145,7 @@ class AdaptiveRule {
 
   // Whether `taken` is a sample count at which the rule looks at the statistics.
   bool is_check(int taken) const {
-    if (!enabled() || taken < min_ || taken >= max_) return false;
+    if (!checks_ || taken < min_ || taken >= max_) return false;
     int c = min_;
     while (c < taken) c *= 2;
     return c == taken;
@@ -166,7 +169,7 @@ class AdaptiveRule {
     // proportionally more samples.
     if (min_valid_fraction_ > 0 && s.valid + 3 + 3 * std::sqrt(static_cast<double>(s.valid)) < min_valid_fraction_ * n)
       return true;
-    if (2 * s.valid < min_ || !s.every_batch_has_valid_samples()) return false;
+    if (!enabled() || 2 * s.valid < min_ || !s.every_batch_has_valid_samples()) return false;
     if (!(s.lum > 0)) return false;  // no light found yet is not "converged"
     return s.lum_standard_error() <= target_ * (s.lum / s.valid);
   }
@@ -176,6 +179,7 @@ class AdaptiveRule {
   double target_;
   int min_ = 1;
   double min_valid_fraction_, max_backface_fraction_;
+  bool checks_;  // whether any stop before max_samples can happen
 };
 
 }  // namespace bakefarm

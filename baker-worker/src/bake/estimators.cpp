@@ -34,8 +34,8 @@ constexpr uint64_t kOppositeStream = 0x0dd5a3e1u;
 
 }  // namespace
 
-TexelEstimator::TexelEstimator(const Scene& scene, const Job& job)
-    : scene_(scene), job_(job), estimator_(make_estimator(scene, job)) {}
+TexelEstimator::TexelEstimator(const Scene& scene, const Job& job, Target target)
+    : scene_(scene), job_(job), target_(target), estimator_(make_estimator(scene, job)) {}
 
 TexelEstimator::~TexelEstimator() = default;
 
@@ -53,8 +53,9 @@ std::vector<TexelStats> TexelEstimator::estimate_times(uint64_t key, int samples
   const bool paired = s.validity == ValidityRule::kPaired;
   const int unit = paired ? 2 : 1;  // samples per sequence point
   const int batches = std::clamp(s.error_batches, 1, kMaxErrorBatches);
-  AdaptiveRule rule(samples, s.target_rel_error, s.min_samples, unit * batches, s.min_valid_fraction,
-                    s.max_backface_fraction);
+  const bool fixed_point = target_ == Target::kPoints && !(s.target_rel_error > 0);
+  AdaptiveRule rule(samples, s.target_rel_error, s.min_samples, unit * batches, fixed_point ? 0 : s.min_valid_fraction,
+                    fixed_point ? 1 : s.max_backface_fraction);
   const bool random = s.sampler == SamplerKind::kRandom;
   const size_t n = estimator_->times();
   CHECK(n >= 1 && n <= kMaxTimesOfDay);
@@ -138,7 +139,7 @@ std::vector<PointEstimate> estimate_points(const Scene& scene, const Job& job, c
                                            int samples) {
   CHECK(job.product != Product::kHeight);
   set_ftz_daz();
-  TexelEstimator estimator(scene, job);
+  TexelEstimator estimator(scene, job, TexelEstimator::Target::kPoints);
   std::vector<PointEstimate> out(points.size());
   tbb::parallel_for(tbb::blocked_range<size_t>(0, points.size(), 1), [&](const tbb::blocked_range<size_t>& r) {
     set_ftz_daz();

@@ -25,7 +25,11 @@ class SampleEstimator;
 // (adaptive.h), order-fixed sums.
 class TexelEstimator {
  public:
-  TexelEstimator(const Scene& scene, const Job& job);
+  // Texels and points differ in one thing: a texel whose valid fraction is confidently below
+  // min_valid_fraction stops early also at a fixed sample count (it will be filled, so more
+  // samples are wasted); a point has no fill, so at a fixed count it takes all its samples.
+  enum class Target { kTexels, kPoints };
+  TexelEstimator(const Scene& scene, const Job& job, Target target = Target::kTexels);
   TexelEstimator(const TexelEstimator&) = delete;
   TexelEstimator& operator=(const TexelEstimator&) = delete;
   ~TexelEstimator();
@@ -41,6 +45,7 @@ class TexelEstimator {
  private:
   const Scene& scene_;
   const Job& job_;
+  Target target_;
   std::unique_ptr<SampleEstimator> estimator_;
 };
 

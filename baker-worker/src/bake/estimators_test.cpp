@@ -66,6 +66,13 @@ TEST(Adaptive, ChecksOnlyAtPowersOfTwoTimesTheMinimum) {
   EXPECT_FALSE(rule.stop(stats_of(1, 128, [](int i) { return i % 2 ? 2.0 : 0.0; })));
   AdaptiveRule off(256, 0, 0);
   EXPECT_FALSE(off.stop(stats_of(1, 16, [](int) { return 1; })));
+  // Without a target a texel is never converged, but one inside solids still stops: 0 valid of
+  // 64 is confidently below a 5 % valid fraction (0 of 32 is not: that needs 3 / 0.05 = 60).
+  AdaptiveRule fixed(2048, 0, 32, 1, 0.05);
+  EXPECT_FALSE(fixed.stop(stats_of(1, 32, [](int) { return -1; })));
+  EXPECT_TRUE(fixed.stop(stats_of(1, 64, [](int) { return -1; })));
+  EXPECT_FALSE(fixed.stop(stats_of(1, 128, [](int) { return 1; })));
+  EXPECT_FALSE(fixed.stop(stats_of(1, 512, [](int i) { return i % 8 ? -1 : 1; })));  // 12.5 % valid
   // The minimum is whole rounds of the batches (8 batches of antithetic pairs: 16 samples).
   EXPECT_EQ(AdaptiveRule(256, 0.05, 40, 16).min_samples(), 48);
 }
