@@ -134,19 +134,28 @@ def _replay(messages: list, receive):
     return replayed
 
 
-async def _heartbeat(scope, receive, send, lease_id: str):
+async def _json_request(scope, receive, model):
+    """``(farm state, worker id, parsed body, None)`` of a JSON request the fast path answers, or
+    ``(None, None, None, receive)`` for one it hands to the full app (not JSON, no known worker,
+    a body the model rejects: the app gives those their exact error answers)."""
     headers = _headers(scope)
     st = scope["app"].state.farm
     if headers.get(b"content-type") != b"application/json":
-        return receive
+        return None, None, None, receive
     worker_id = _worker(st, headers)
     if worker_id is None:
-        return receive
+        return None, None, None, receive
     body, messages = await _read_all(receive)
     try:
-        hb = HeartbeatCreate.model_validate_json(body)
+        return st, worker_id, model.model_validate_json(body), None
     except ValidationError:
-        return _replay(messages, receive)
+        return None, None, None, _replay(messages, receive)
+
+
+async def _heartbeat(scope, receive, send, lease_id: str):
+    st, worker_id, hb, fallback = await _json_request(scope, receive, HeartbeatCreate)
+    if st is None:
+        return fallback
     try:
         action, expiry = await st.run(st.farm.heartbeat, worker_id, lease_id, hb.done, hb.total)
     except FarmError as e:
@@ -157,18 +166,9 @@ async def _heartbeat(scope, receive, send, lease_id: str):
 
 
 async def _heartbeats(scope, receive, send):
-    headers = _headers(scope)
-    st = scope["app"].state.farm
-    if headers.get(b"content-type") != b"application/json":
-        return receive
-    worker_id = _worker(st, headers)
-    if worker_id is None:
-        return receive
-    body, messages = await _read_all(receive)
-    try:
-        batch = HeartbeatBatchCreate.model_validate_json(body)
-    except ValidationError:
-        return _replay(messages, receive)
+    st, worker_id, batch, fallback = await _json_request(scope, receive, HeartbeatBatchCreate)
+    if st is None:
+        return fallback
     out = await heartbeat_batch_answer(st, worker_id, batch)
     await _json(send, 200, out.model_dump_json(by_alias=True))
     return None

@@ -39,6 +39,18 @@ _STATE_PARAMS: dict[str, str] = {
 # Hot paths (lease, heartbeat, result) as prepared text: building and cache-keying Core
 # expressions costs more than the queries themselves.
 _JOB_COLS = ", ".join(f"j.{c.name}" for c in J.c if c.name != "doc")
+# The first CTEs of a PostgreSQL lease, single or batch: whether a lease has expired (then the
+# statement takes nothing and the transaction decides), and the first four bakes in fair-share
+# order with a job this worker may take.
+_LEASE_CANDIDATES_PG = (
+    "WITH exp AS (SELECT 1 AS one FROM jobs WHERE state = :job_leased AND lease_expiry < :now LIMIT 1), "
+    "cand AS (SELECT b.id, b.priority, b.state, b.submitted_by, b.vpass, b.seq FROM bakes b "
+    "WHERE b.state IN (:bake_queued, :bake_running) AND NOT EXISTS (SELECT 1 FROM exp) "
+    "AND EXISTS (SELECT 1 FROM jobs j WHERE j.bake_id = b.id AND j.state = :job_queued AND NOT EXISTS "
+    "(SELECT 1 FROM job_exclusions x WHERE x.job_id = j.id AND x.worker_id = :w)) "
+    "AND NOT EXISTS (SELECT 1 FROM bake_blocks bb WHERE bb.bake_id = b.id AND bb.worker_id = :w) "
+    "ORDER BY b.vpass, b.priority DESC, b.seq LIMIT 4), "
+)
 _Q = {
     "expired_one": ("SELECT id FROM jobs WHERE state = :job_leased AND lease_expiry < :now LIMIT 1"),
     "expired_all": (f"SELECT {_JOB_COLS} FROM jobs j WHERE j.state = :job_leased AND j.lease_expiry < :now"),
@@ -107,14 +119,8 @@ _Q = {
     # with its attempt, the bake's (or the artist's bakes') virtual time advanced, and the
     # worker's last_seen when :touch.  Its row locks last only as long as the statement.
     "lease_pg": (
-        "WITH exp AS (SELECT 1 AS one FROM jobs WHERE state = :job_leased AND lease_expiry < :now LIMIT 1), "
-        "cand AS (SELECT b.id, b.priority, b.state, b.submitted_by, b.vpass, b.seq FROM bakes b "
-        "WHERE b.state IN (:bake_queued, :bake_running) AND NOT EXISTS (SELECT 1 FROM exp) "
-        "AND EXISTS (SELECT 1 FROM jobs j WHERE j.bake_id = b.id AND j.state = :job_queued AND NOT EXISTS "
-        "(SELECT 1 FROM job_exclusions x WHERE x.job_id = j.id AND x.worker_id = :w)) "
-        "AND NOT EXISTS (SELECT 1 FROM bake_blocks bb WHERE bb.bake_id = b.id AND bb.worker_id = :w) "
-        "ORDER BY b.vpass, b.priority DESC, b.seq LIMIT 4), "
-        "pick AS (SELECT c.id AS bake_id, c.priority, c.submitted_by, p.id AS job_id FROM cand c "
+        _LEASE_CANDIDATES_PG
+        + "pick AS (SELECT c.id AS bake_id, c.priority, c.submitted_by, p.id AS job_id FROM cand c "
         "CROSS JOIN LATERAL (SELECT j.id FROM jobs j WHERE j.bake_id = c.id AND j.state = :job_queued "
         "AND NOT EXISTS (SELECT 1 FROM job_exclusions x WHERE x.job_id = j.id AND x.worker_id = :w) "
         "ORDER BY j.seq LIMIT 1 FOR UPDATE SKIP LOCKED) p ORDER BY c.vpass, c.priority DESC, c.seq LIMIT 1), "
@@ -171,14 +177,8 @@ _Q = {
     # -- claimed with their attempts, the bake's (or the artist's bakes') virtual
     # time advanced by one stride per job, the worker's last_seen when :touch
     "lease_many_pg": (
-        "WITH exp AS (SELECT 1 AS one FROM jobs WHERE state = :job_leased AND lease_expiry < :now LIMIT 1), "
-        "cand AS (SELECT b.id, b.priority, b.state, b.submitted_by, b.vpass, b.seq FROM bakes b "
-        "WHERE b.state IN (:bake_queued, :bake_running) AND NOT EXISTS (SELECT 1 FROM exp) "
-        "AND EXISTS (SELECT 1 FROM jobs j WHERE j.bake_id = b.id AND j.state = :job_queued AND NOT EXISTS "
-        "(SELECT 1 FROM job_exclusions x WHERE x.job_id = j.id AND x.worker_id = :w)) "
-        "AND NOT EXISTS (SELECT 1 FROM bake_blocks bb WHERE bb.bake_id = b.id AND bb.worker_id = :w) "
-        "ORDER BY b.vpass, b.priority DESC, b.seq LIMIT 4), "
-        "pick AS (SELECT c.id AS bake_id, c.priority, c.submitted_by, c.vpass, c.seq AS bseq, p.id AS job_id, "
+        _LEASE_CANDIDATES_PG
+        + "pick AS (SELECT c.id AS bake_id, c.priority, c.submitted_by, c.vpass, c.seq AS bseq, p.id AS job_id, "
         "p.seq AS jseq FROM cand c CROSS JOIN LATERAL (SELECT j.id, j.seq FROM jobs j WHERE j.bake_id = c.id "
         "AND j.state = :job_queued AND NOT EXISTS (SELECT 1 FROM job_exclusions x WHERE x.job_id = j.id "
         "AND x.worker_id = :w) ORDER BY j.seq LIMIT :n FOR UPDATE SKIP LOCKED) p), "
