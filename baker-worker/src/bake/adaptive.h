@@ -23,7 +23,10 @@
 //   - it is converged (only with a target): at least min_samples / 2 valid samples, every batch has valid samples,
 //     light was found (an all-zero start is never "converged": no light found yet is not a
 //     measurement of zero), and the relative standard error of its luminance is at most the
-//     target.
+//     target. For a bounded estimator (AO: every sample 0 or 1, `sample_range` 1) the error
+//     counted is at least sample_range / valid, one sample's worth: the batch spread cannot see
+//     below it, and at few samples the stratification can make every batch read the same
+//     (harbour's AO: texels with 16 pairs, each batch 1 of 4 unoccluded, stated 0, real 11 %).
 // Texels are independent, so tiling and thread count cannot change the result.
 #pragma once
 
@@ -126,12 +129,15 @@ class AdaptiveRule {
   // invalid (with a fixed sample count too: more samples do not make it valid, and AO at 2,048
   // samples spent 38 % of its level-0 rays on texels inside solids). `granularity`: samples per
   // round of all batches (K units); checks are multiples of it.
+  // `sample_range`: the most one sample's value can differ from another's (AO: 1), the stated
+  // error's floor per valid sample; 0: unbounded (irradiance), no floor.
   AdaptiveRule(int max_samples, double target, int min_samples, int granularity = 1, double min_valid_fraction = 0,
-               double max_backface_fraction = 1)
+               double max_backface_fraction = 1, double sample_range = 0)
       : max_(max_samples),
         target_(target),
         min_valid_fraction_(min_valid_fraction),
         max_backface_fraction_(max_backface_fraction),
+        sample_range_(sample_range),
         checks_(target > 0 || min_valid_fraction > 0 || max_backface_fraction < 1) {
     const int g = std::max(1, granularity);
     int m = min_samples > 0 ? min_samples : std::max(16, max_samples / 16);
@@ -171,7 +177,8 @@ class AdaptiveRule {
       return true;
     if (!enabled() || 2 * s.valid < min_ || !s.every_batch_has_valid_samples()) return false;
     if (!(s.lum > 0)) return false;  // no light found yet is not "converged"
-    return s.lum_standard_error() <= target_ * (s.lum / s.valid);
+    const double se = std::max(s.lum_standard_error(), sample_range_ / s.valid);
+    return se <= target_ * (s.lum / s.valid);
   }
 
  private:
@@ -179,7 +186,8 @@ class AdaptiveRule {
   double target_;
   int min_ = 1;
   double min_valid_fraction_, max_backface_fraction_;
-  bool checks_;  // whether any stop before max_samples can happen
+  double sample_range_;  // 0: no floor on the stated error
+  bool checks_;          // whether any stop before max_samples can happen
 };
 
 }  // namespace bakefarm

@@ -113,6 +113,51 @@ TEST(Adaptive, NeverStopsOnAnAllZeroStartOrOnTooFewValidSamples) {
   EXPECT_FALSE(AdaptiveRule(256, 0.05, 64, 16, 0).stop(stats_of(8, 128, [](int) { return -1.0; })));
 }
 
+TEST(Adaptive, ABoundedEstimatorsErrorIsAtLeastOneSampleWorth) {
+  // Every batch 2 of its 8 samples unoccluded (AO 0.25): the batches agree, so the spread says 0.
+  auto quarter = [](int i) { return (i / 8) % 4 == 0 ? 1.0 : 0.0; };
+  EXPECT_NEAR(stats_of(8, 64, quarter).lum_standard_error(), 0.0, 1e-12);
+  AdaptiveRule unbounded(2048, 0.01, 64, 16);  // irradiance: no floor, as before
+  EXPECT_TRUE(unbounded.stop(stats_of(8, 64, quarter)));
+  AdaptiveRule ao(2048, 0.01, 64, 16, 0.05, 1, /*sample_range=*/1);
+  // The floor, 1 / 64, is 6 % of 0.25: not converged until 1 / n <= 1 % of 0.25, n >= 400.
+  EXPECT_FALSE(ao.stop(stats_of(8, 64, quarter)));
+  EXPECT_FALSE(ao.stop(stats_of(8, 256, quarter)));
+  EXPECT_TRUE(ao.stop(stats_of(8, 512, quarter)));
+  // Unoccluded everywhere: 1 / 64 > 1 %, 1 / 128 < 1 % (at least 1 / target samples agree).
+  EXPECT_FALSE(ao.stop(stats_of(8, 64, [](int) { return 1.0; })));
+  EXPECT_TRUE(ao.stop(stats_of(8, 128, [](int) { return 1.0; })));
+  // Half the samples invalid: the floor counts valid ones (64 of 128 -> 1 / 64).
+  EXPECT_FALSE(ao.stop(stats_of(8, 128, [](int i) { return (i / 8) % 2 ? -1.0 : 1.0; })));
+  EXPECT_TRUE(ao.stop(stats_of(8, 256, [](int i) { return (i / 8) % 2 ? -1.0 : 1.0; })));
+}
+
+TEST(Adaptive, AoTexelsStopOnlyWithOneSampleWorthBelowTheTarget) {
+  // The street's AO with a 2 % target from 64 samples: a texel stopped before its last sample
+  // has at least 1 / 0.02 = 50 unoccluded valid samples (mean x n), and some texels do stop early.
+  Scene scene;
+  build_street(scene);
+  scene.commit();
+  Job job = testing::street_job(Product::kAo, 1024);
+  job.settings.ao_radius = 10;
+  job.settings.target_rel_error = 0.02;
+  job.settings.min_samples = 64;
+  int early = 0;
+  for (int level = 0; level < 3; ++level) {
+    job.level = level;
+    job.tile = {0, 0, 32 >> level, 32 >> level};
+    TileResult r = bake_tile(scene, job);
+    for (size_t t = 0; t < r.count.size(); ++t) {
+      if (r.valid[t] <= 0) continue;
+      const double taken = r.count[t] / r.valid[t];
+      if (taken > 1023) continue;
+      ++early;
+      EXPECT_GE(r.value[t] * r.count[t], 50.0 * (1 - 1e-3)) << level << " " << t;
+    }
+  }
+  EXPECT_GT(early, 0);
+}
+
 TEST(Adaptive, TheTexelRuleDeclaresInsideOnlyAboveItsThreshold) {
   AdaptiveRule rule(256, 0.05, 64, 16, 0.05, 0.3);
   auto with_backfaces = [](int n, int backface) {
