@@ -2,6 +2,7 @@
 // and the pass traces fewer rays than the jobs one by one (bake.h, integrators.h).
 #include "bake/bake.h"
 #include "bake/test_scenes.h"
+#include "util/scratch_dir.h"
 
 #include <OpenImageIO/imageio.h>
 #include <gtest/gtest.h>
@@ -30,8 +31,7 @@ void expect_same_tile(const TileResult& joint, const TileResult& alone, const st
 // A lat-long EXR sky: dim blue above, a bright 4 x 4 texel sun, dark ground below.
 std::string write_envmap() {
   namespace fs = std::filesystem;
-  fs::path dir = fs::temp_directory_path() / ("bakefarm-times-" + std::to_string(::getpid()));
-  fs::create_directories(dir);
+  static const fs::path dir = scratch_dir("times");
   const std::string path = (dir / "sky.exr").string();
   const int width = 64, height = 32;
   std::vector<float> px(static_cast<size_t>(width) * height * 3);

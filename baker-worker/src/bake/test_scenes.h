@@ -4,6 +4,7 @@
 #include "bake/bake.h"
 #include "bake/job.h"
 #include "bake/scene.h"
+#include "util/scratch_dir.h"
 
 #include <unistd.h>
 
@@ -65,8 +66,7 @@ inline void add_street(Scene& scene, float wall_base = 0) {
 // the code that loads scenes by path.
 inline std::string write_ground_obj(const std::string& name) {
   namespace fs = std::filesystem;
-  fs::path d = fs::temp_directory_path() / ("bakefarm-scenes-" + std::to_string(::getpid()));
-  fs::create_directories(d);
+  static const fs::path d = scratch_dir("scenes");
   fs::path p = d / name;
   std::ofstream(p) << "v -50 0 -50\nv 50 0 -50\nv 50 0 50\nv -50 0 50\nf 1 3 2\nf 1 4 3\n";
   return p.string();

@@ -1,6 +1,7 @@
 // blob_cache_test.cpp: hashing, verified downloads, name validation, zone layout.
 #include "bake/job.h"
 #include "util/check.h"
+#include "util/scratch_dir.h"
 #include "util/sha256.h"
 #include "worker/blob_cache.h"
 
@@ -17,10 +18,7 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 
 fs::path temp_dir(const std::string& name) {
-  fs::path d = fs::temp_directory_path() / ("bakefarm-" + name + "-" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
+  return scratch_dir(name);
 }
 
 std::string read(const fs::path& p) {

@@ -8,6 +8,7 @@
 // rebuild, and an empty or missing folder is a failure, not a pass.
 #include "bake/job.h"
 #include "util/check.h"
+#include "util/scratch_dir.h"
 #include "worker/blob_cache.h"
 
 #include <gtest/gtest.h>
@@ -154,9 +155,7 @@ TEST(JobFixtures, EveryFixtureOfTheSchemaIsReadAsExpectedJsonSays) {
   for (const fs::path& file : files) {
     SCOPED_TRACE(file.string());
     const bool expect_invalid = file.filename().string().rfind("invalid_", 0) == 0;
-    const fs::path cache =
-        fs::temp_directory_path() / ("bakefarm-job-fixture-" + std::to_string(::getpid()) + "-" + file.stem().string());
-    fs::remove_all(cache);
+    const fs::path cache = scratch_dir("job-fixture-" + file.stem().string());
     try {
       Job job = read_fixture(file, cache);
       EXPECT_FALSE(expect_invalid) << "the worker accepted a fixture the schema calls invalid";

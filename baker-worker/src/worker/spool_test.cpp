@@ -1,5 +1,6 @@
 // spool_test.cpp: results survive restarts, half-written ones never look whole, locks keep two
 // daemons apart.
+#include "util/scratch_dir.h"
 #include "util/sha256.h"
 #include "worker/spool.h"
 
@@ -17,10 +18,7 @@ namespace {
 namespace fs = std::filesystem;
 
 fs::path temp_dir(const std::string& name) {
-  fs::path d = fs::temp_directory_path() / ("bakefarm-spool-" + name + "-" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
+  return scratch_dir("spool-" + name);
 }
 
 void write(const std::string& path, const std::string& bytes) {
