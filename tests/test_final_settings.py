@@ -7,7 +7,14 @@ from __future__ import annotations
 import pytest
 from testkit import box, ground, merge, write_zone
 
-from bakefarm.estimators import FINAL_LEVEL_FACTOR, FINAL_MIN_SAMPLES, FINAL_TARGET, level_target, quality_settings
+from bakefarm.estimators import (
+    FINAL_LEVEL_FACTOR,
+    FINAL_MIN_SAMPLES,
+    FINAL_TARGET,
+    level_target,
+    product_settings,
+    quality_settings,
+)
 from bakefarm.plan import plan_jobs
 from bakefarm.zones import AssetError, load_lighting, load_zone
 
@@ -29,8 +36,9 @@ def _targets(zone, quality="final"):
         if j["product"] == "irradiance":
             by_level.setdefault(j["level"], set()).add((j["settings"].get("target_rel_error"),
                                                         j["settings"].get("min_samples")))
-        else:  # ao: no adaptive settings from the quality
-            assert "target_rel_error" not in j["settings"], j["job_id"]
+        else:  # ao: its own adaptive settings at final (estimators.product_settings), never the zone's
+            own = product_settings("ao", quality, j["level"])
+            assert j["settings"].get("target_rel_error") == own.get("target_rel_error"), j["job_id"]
     return {k: v.pop() for k, v in by_level.items() if len(v) == 1}
 
 

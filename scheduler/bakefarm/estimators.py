@@ -90,7 +90,8 @@ sub-zones (docs/results/accuracy.md), so it stays an option (``estimator = "cach
 from __future__ import annotations
 
 __all__ = ["IRRADIANCE_SETTINGS", "IRRADIANCE_DEFAULTS", "FINAL_TARGET", "FINAL_MIN_SAMPLES", "FINAL_LEVEL_FACTOR",
-           "FINAL_SAMPLES", "FINAL_PRODUCT_SAMPLES", "level_target", "product_samples", "quality_settings"]
+           "FINAL_SAMPLES", "FINAL_PRODUCT_SAMPLES", "FINAL_AO_SETTINGS", "level_target", "product_samples",
+           "product_settings", "quality_settings"]
 
 FINAL_TARGET = 0.01              # level 0's target relative standard error
 FINAL_MIN_SAMPLES = 64           # the first check
@@ -99,6 +100,11 @@ FINAL_SAMPLES = 2048             # the most samples a texel takes: a zone's defa
 #: At final quality ao and height take their own samples, each what its own aim needs (the
 #: docstring's "AO and the height map"), at most the zone's [quality.final] samples.
 FINAL_PRODUCT_SAMPLES = {"ao": 2048, "height": 256}
+#: AO at final: adaptive, one error batch (one Sobol sequence a texel, better stratified than 8;
+#: its stated error, the pooled sqrt(var / n), overstates a texel's error, hence the large
+#: target), level k's target ``target_rel_error * FINAL_LEVEL_FACTOR ** k`` as for irradiance,
+#: at most FINAL_PRODUCT_SAMPLES["ao"] (the docstring's "AO and the height map").
+FINAL_AO_SETTINGS = {"target_rel_error": 0.06, "min_samples": 64, "error_batches": 1}
 
 
 def product_samples(product: str, quality: str, samples: int) -> int:
@@ -109,6 +115,15 @@ def product_samples(product: str, quality: str, samples: int) -> int:
     if quality != "final":
         return samples
     return min(samples, FINAL_PRODUCT_SAMPLES.get(product, samples))
+
+
+def product_settings(product: str, quality: str, level: int) -> dict:
+    """Extra job ``settings`` of a geometry product's job at ``quality`` and ``level``: ao at final
+    :data:`FINAL_AO_SETTINGS` with level ``level``'s target; nothing otherwise (preview, height)."""
+    if product != "ao" or quality != "final":
+        return {}
+    target = level_target(FINAL_AO_SETTINGS["target_rel_error"], FINAL_LEVEL_FACTOR, level)
+    return {**FINAL_AO_SETTINGS, "target_rel_error": target}
 
 
 def level_target(target: float, factor: float, level: int) -> float:

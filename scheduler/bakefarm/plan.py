@@ -20,7 +20,7 @@ import json
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from .estimators import IRRADIANCE_DEFAULTS, product_samples, quality_settings
+from .estimators import IRRADIANCE_DEFAULTS, product_samples, product_settings, quality_settings
 from .zones import Lighting, Zone
 
 __all__ = [
@@ -142,7 +142,7 @@ def plan_jobs(
                     "seed": zone.bake.seed,
                     "settings": {**zone.bake.to_job(),
                                  **({**IRRADIANCE_DEFAULTS, **quality_settings(quality, lighting_block, level, zone)}
-                                    if product == "irradiance" else {})},
+                                    if product == "irradiance" else product_settings(product, quality, level))},
                 })
                 jobs.append(job)
     if out_dir is not None:

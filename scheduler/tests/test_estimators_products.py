@@ -1,7 +1,8 @@
 """Each product's own samples at final quality (bakefarm.estimators.product_samples): what the
 planned jobs carry, that a zone asking fewer gets fewer, that an explicit sample count holds for
 every product, and that each product's slices and texture state its own count (as the farm's
-one-product bake of it does)."""
+one-product bake of it does). AO's own adaptive settings at final (FINAL_AO_SETTINGS): what its
+jobs carry, level by level, and that the farm's key follows them."""
 
 from __future__ import annotations
 
@@ -10,8 +11,16 @@ import json
 import OpenImageIO as oiio
 from zonekit import ZONE_TOML, make_zone
 
+from bakefarm import estimators
 from bakefarm.bake import bake, find_worker
-from bakefarm.estimators import FINAL_PRODUCT_SAMPLES, product_samples
+from bakefarm.estimators import (
+    FINAL_AO_SETTINGS,
+    FINAL_LEVEL_FACTOR,
+    FINAL_PRODUCT_SAMPLES,
+    level_target,
+    product_samples,
+)
+from bakefarm.farm.inputs import inputs_key
 from bakefarm.plan import plan_jobs
 from bakefarm.texture import read_description
 from bakefarm.zones import load_lighting, load_zone
@@ -69,3 +78,35 @@ def test_slices_and_textures_state_each_products_own_samples(tmp_path):
                  worker=find_worker(), progress=False)
     assert read_description(alone.textures["height"]) == read_description(res.textures["height"])
     assert json.loads(alone.manifest.read_text())["samples"] == want["height"]
+
+
+def test_final_ao_jobs_carry_their_own_adaptive_settings(tmp_path):
+    zone = load_zone(_zone(tmp_path, 4096))
+    jobs = plan_jobs(zone, load_lighting(zone, "noon"), "irradiance,ao,height", "final")
+    ao = [j for j in jobs if j["product"] == "ao"]
+    assert {j["level"] for j in ao} == set(range(zone.num_levels))
+    for j in ao:
+        target = level_target(FINAL_AO_SETTINGS["target_rel_error"], FINAL_LEVEL_FACTOR, j["level"])
+        assert j["settings"] == {**zone.bake.to_job(), **FINAL_AO_SETTINGS, "target_rel_error": target}
+    # one error batch and a target from 64 samples, at most AO's own samples (the docstring's chart)
+    assert FINAL_AO_SETTINGS == {"target_rel_error": 0.06, "min_samples": 64, "error_batches": 1}
+    assert {j["samples"] for j in ao} == {FINAL_PRODUCT_SAMPLES["ao"]}
+    # height has none of them, irradiance its own; preview plain samples for every product
+    assert all(j["settings"] == zone.bake.to_job() for j in jobs if j["product"] == "height")
+    assert all("error_batches" not in j["settings"] for j in jobs if j["product"] == "irradiance")
+    preview = plan_jobs(zone, load_lighting(zone, "noon"), "ao,height", "preview")
+    assert all(j["settings"] == zone.bake.to_job() for j in preview)
+
+
+def test_the_farm_key_of_ao_follows_its_final_settings(tmp_path, monkeypatch):
+    """A change of AO's final settings changes AO's key (a farm never reuses a texture baked
+    with the old ones) and no other product's."""
+    zone = load_zone(_zone(tmp_path, 4096))
+    lighting = load_lighting(zone, "noon")
+    before = {p: inputs_key(zone, lighting if p == "irradiance" else None, p, quality="final", samples=None)
+              for p in ("irradiance", "ao", "height")}
+    monkeypatch.setitem(estimators.FINAL_AO_SETTINGS, "target_rel_error", 0.05)
+    after = {p: inputs_key(zone, lighting if p == "irradiance" else None, p, quality="final", samples=None)
+             for p in ("irradiance", "ao", "height")}
+    assert after["ao"] != before["ao"]
+    assert after["irradiance"] == before["irradiance"] and after["height"] == before["height"]

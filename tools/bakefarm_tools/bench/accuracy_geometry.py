@@ -6,8 +6,10 @@ a converged bake of the same texels (issue 13: each product the settings its own
   <= 5 %, |AO - AO_ref| / max(AO_ref, 0.05 mean_level(AO_ref)) over the texels valid in both
   (AO multiplies the engine's ambient light, so an AO error is a light error of the same size).
   The reference is 16,384 samples a texel with its own seed (4,096 with --quick); its own median
-  stated relative error is printed beside the figures. Candidates: plain n samples, and adaptive
-  (a target relative standard error from 64 samples, at most n).
+  stated relative error is printed beside the figures. Candidates: plain n samples (8 error
+  batches, the job default, or one), and adaptive (a target relative standard error from 64
+  samples, at most n, with K error batches: one batch states the pooled sqrt(var / n), which
+  overstates a stratified texel's error, so its targets are larger).
 - Height: the highest geometry over the texel's stratified down-rays, against the highest over
   16,384 of them (the reference can only be higher: a max over more points). Per texel the
   difference in metres; the report gives the share of texels lower than the reference by more
@@ -32,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from bakefarm.bake import find_worker
+from bakefarm.estimators import level_target
 from bakefarm.plan import JOB_SCHEMA
 from bakefarm.slices import read_exr
 from bakefarm.zones import load_zone
@@ -43,17 +46,34 @@ NAME = "accuracy_geometry"
 ZONES = ("harbour", "oldtown", "downtown", "delft")
 REF_SPP = 16384
 REF_SEED = 1000003
-AO_FIXED = (64, 128, 256, 512, 1024, 2048)
-AO_ADAPTIVE = ((0.02, 1024), (0.01, 1024), (0.01, 2048), (0.005, 2048))  # (target, most samples), from 64
+AO_FIXED = (64, 128, 256, 512, 1024, 2048)  # 8 error batches (the job default)
+AO_FIXED_ONE_BATCH = (1024, 2048)  # error_batches 1: one Sobol sequence a texel, better stratified
+#: (target, most samples, error batches), from 64 samples; the default (estimators.FINAL_AO_SETTINGS)
+#: is among them
+AO_ADAPTIVE = (
+    (0.01, 2048, 8),
+    (0.01, 2048, 4),
+    (0.0125, 2048, 4),
+    (0.02, 2048, 1),
+    (0.04, 2048, 1),
+    (0.06, 2048, 1),
+    (0.08, 2048, 1),
+)
 HEIGHT_FIXED = (4, 16, 64, 256, 2048)
 NOTHING = -10000.0
 
 
-def _jobs(zb: dict, product: str, samples: int, seed: int, settings: dict, tag: str) -> list[dict]:
+def _jobs(
+    zb: dict, product: str, samples: int, seed: int, settings: dict, tag: str, level_factor: float = 1.0
+) -> list[dict]:
+    """One job a level; with a target, level k's is target x level_factor^k (as the planner's)."""
     levels = [0] if product == "height" else range(len(zb["levels"]))
     out = []
     for k in levels:
         size = zb["resolution"] >> k
+        own = dict(settings)
+        if own.get("target_rel_error"):
+            own["target_rel_error"] = level_target(own["target_rel_error"], level_factor, k)
         out.append(
             {
                 "schema": JOB_SCHEMA,
@@ -64,7 +84,7 @@ def _jobs(zb: dict, product: str, samples: int, seed: int, settings: dict, tag: 
                 "tile": {"x": 0, "y": 0, "width": size, "height": size},
                 "samples": int(samples),
                 "seed": int(seed),
-                "settings": {"max_bounces": 64, "include_direct": False, "ao_radius": 10.0, **settings},
+                "settings": {"max_bounces": 64, "include_direct": False, "ao_radius": 10.0, **own},
             }
         )
     return out
@@ -79,11 +99,12 @@ def bake(
     tag: str,
     seed: int = 1,
     settings: dict | None = None,
+    level_factor: float = 1.0,
 ) -> dict:
     """One worker run of every level of ``product``: per level Y, valid, n (ao), and the CPU time."""
     work.mkdir(parents=True, exist_ok=True)
     tag = "".join(c if c.isalnum() or c in "-_." else "_" for c in tag)
-    jobs = _jobs(zb, product, samples, seed, settings or {}, tag)
+    jobs = _jobs(zb, product, samples, seed, settings or {}, tag, level_factor)
     jp = work / f"{tag}.jsonl"
     jp.write_text("".join(json.dumps(j) + "\n" for j in jobs))
     start = cpu_children()
@@ -150,8 +171,14 @@ def run_zone(worker: Path, assets: Path, zone_name: str, work: Path, quick: bool
     out["ao_ref_noise"] = float(np.median(rel_se))
     out["ao_ref_cpu"] = ref["cpu"] - overhead["ao"]
     cands = [(f"ao {n}", n, {}) for n in AO_FIXED]
+    cands += [(f"ao {n}, 1 batch", n, {"error_batches": 1}) for n in AO_FIXED_ONE_BATCH]
     cands += [
-        (f"ao {t:.2%} from 64, at most {n}", n, {"target_rel_error": t, "min_samples": 64}) for t, n in AO_ADAPTIVE
+        (
+            f"ao {t:.2%} from 64, at most {n}, {k} batch{'es' if k > 1 else ''}",
+            n,
+            {"target_rel_error": t, "min_samples": 64, "error_batches": k},
+        )
+        for t, n, k in AO_ADAPTIVE
     ]
     for name, n, settings in cands:
         b = bake(worker, zb, "ao", n, work, name, settings=settings)
@@ -170,7 +197,7 @@ def run_zone(worker: Path, assets: Path, zone_name: str, work: Path, quick: bool
         }
         out["ao"].append(row)
         log(
-            f"   {name:32s} cpu {row['cpu']:7.2f} s  median {row['median']:.3%}  p95 {row['p95']:.3%}"
+            f"   {name:44s} cpu {row['cpu']:7.2f} s  median {row['median']:.3%}  p95 {row['p95']:.3%}"
             f"  absolute {row['abs_median']:.4f} / {row['abs_p95']:.4f}  mean n {row['mean_n']:.0f}"
         )
     href = bake(worker, zb, "height", ref_spp, work, "height-ref", seed=REF_SEED)
