@@ -70,12 +70,44 @@ same texels (16,384 samples, its own seed):
 
 - AO, aim: irradiance's, median per-texel error <= 1 % and p95 <= 5 % of the texel's value (with
   the same floor, 0.05 x the level mean): AO scales the engine's ambient light, so its relative
-  error is a light error of the same size. Plain n samples (median / p95 %): harbour 1024: 1.31 /
-  6.5, 2048: 0.85 / 4.8; oldtown 1024: 1.45 / 5.2, 2048: 0.91 / 3.4; downtown 512: 0.89 / 3.6
-  (its AO is smoother); so AO keeps 2,048. Adaptive AO (a relative target from 64 samples) stops
-  open texels too early: 1 % at most 2,048 reads p95 5.9 % at harbour. Measured against the
-  unoccluded value instead (an absolute aim, 1 % / 5 % of AO = 1), 512 samples would do (harbour
-  0.63 / 2.0 %): a looser aim, not taken.
+  error is a light error of the same size. Measured against the unoccluded value instead (an
+  absolute aim, 1 % / 5 % of AO = 1), 512 samples would do (harbour 0.63 / 2.0 %): a looser aim,
+  not taken. AO at final is :data:`FINAL_AO_SETTINGS` (session 9, h17ao): adaptive, 6 % x
+  2^(-k/2) from 64 samples, at most 2,048, one error batch. Median / p95 % and rays against plain
+  2,048 with 8 batches (the default before), harbour, oldtown, downtown, delft:
+
+  ===============================  ================  ================  ================  ================
+  candidate                        harbour           oldtown           downtown          delft
+  ===============================  ================  ================  ================  ================
+  plain 2048 (8 batches, before)   0.85 / 4.8  1.00  0.91 / 3.4  1.00  0.27 / 1.3  1.00  0.26 / 1.7  1.00
+  plain 1024                       1.31 / 6.5  0.50  1.45 / 5.2  0.50  0.45 / 2.1  0.50  0.43 / 2.7  0.50
+  plain 2048, 1 batch              0.64 / 4.2  1.00  0.68 / 2.9  1.00  0.13 / 1.0  1.00  0.18 / 1.5  1.00
+  plain 1024, 1 batch              0.94 / 5.7  0.50  1.02 / 4.1  0.50  0.20 / 1.4  0.50  0.28 / 2.1  0.50
+  1 %, 8 batches, no floor         0.94 / 5.9  0.93
+  1 %, 8 batches                   0.93 / 4.8  0.94  0.96 / 3.5  0.93  0.56 / 2.3  0.55  0.51 / 2.3  0.54
+  1 %, 4 batches                   0.92 / 4.4  0.84  0.95 / 3.4  0.84  0.56 / 2.5  0.41  0.56 / 2.5  0.44
+  5 %, 1 batch                     0.90 / 4.4  0.72  0.85 / 3.2  0.76  0.37 / 1.8  0.32  0.45 / 2.2  0.37
+  6 %, 1 batch                     1.01 / 4.5  0.68  1.01 / 3.7  0.57  0.62 / 2.2  0.23  0.65 / 2.6  0.27
+  6 % x 2^(-k/2), 1 batch (now)    0.89 / 4.2  0.75  0.94 / 3.3  0.66  0.54 / 1.8  0.29  0.50 / 2.4  0.31
+  7 % x 2^(-k/2), 1 batch          1.12 / 4.4  0.64  1.09 / 3.7  0.55  0.63 / 2.3  0.22  0.58 / 2.9  0.26
+  ===============================  ================  ================  ================  ================
+
+  Why adaptive AO with 8 batches missed the p95 (1 % from 64: p95 5.9 % at harbour): at 64
+  samples (4 antithetic pairs a batch) the stratification can make every batch read the same, so
+  the stated error is 0; 36 harbour texels stopped there reading AO 0.25, real 0.28 (11 %). The
+  baker now counts an AO texel's stated error as at least one sample's worth, 1 / valid samples
+  (adaptive.h, ``sample_range``), so a texel stops only with 1 / target samples agreeing ("floor"
+  above; irradiance has none). What is left is harbour's dark texels (median AO 0.33): 89 % of
+  its texels run to the cap at 1 %, whatever the rule. One error batch (one Sobol sequence a
+  texel, not 8 interleaved ones) is better stratified (the error at 2,048 falls by a quarter to a half); its
+  stated error is the pooled sqrt(var / n), which overstates (real / stated median 0.2, p95 0.8 at
+  harbour at 6 %), so its target is larger and it still stops only where the error is below it;
+  more batches make the error estimate better and the texels worse (1 % with 32 batches, before
+  the floor: harbour 1.09 / 5.2 %).
+  The finer target up the chain is irradiance's rule (lookups blend the levels; the upper levels
+  are small): 6 % at every level misses the median by 0.01 point in harbour and oldtown. The
+  whole harbour zone's AO at final: 44.6-47.9 CPU s, was 130-132 s (plain 2,048), 0.32 of the
+  samples (docs/results.md, "AO at final, adaptive").
 - Height, aim: the highest geometry over the texel (a shelter for rain, CPU-side), at most 1 % of
   texels more than 1 m below the 16,384-ray reference and its p99 shortfall <= 0.25 m. The
   procedural zones (boxes) need few rays: 64 give the reference's heights at every texel of
