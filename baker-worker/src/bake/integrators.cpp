@@ -59,7 +59,8 @@ IrradianceIntegrator::EmitterNumbers IrradianceIntegrator::emitter_numbers(Sampl
   for_each_time(active, [&](size_t t) { sky |= times_[t].sample_sky; });
   EmitterNumbers u{};
   u.pick = sample_emitters_ ? stream.next_2d() : stream.skip();
-  u.point = sample_emitters_ ? stream.next_2d() : stream.skip();
+  u.stream = &stream;
+  u.point_slot = stream.reserve();
   u.sky = sky ? stream.next_2d() : stream.skip();
   return u;
 }
@@ -70,9 +71,9 @@ vec3 IrradianceIntegrator::emitter_part(float share, const vec3& x, const vec3* 
   // With probability `share` (pick.u0 below it, rescaled to 0..1 for the choice).
   Sample2 pick = u.pick;
   if (!(pick.u0 < share)) return sum;
-  pick.u0 = std::fmin(pick.u0 / share, std::nextafter(1.0f, 0.0f));
-  EmitterDirection e = emitters_.sample(x, pick, u.point);
-  const float pdf_path = normal ? std::fmax(glm::dot(*normal, e.direction), 0.0f) * kInvPi : 0.25f * kInvPi;
+  pick.u0 = min_of(pick.u0 / share, std::nextafter(1.0f, 0.0f));
+  EmitterDirection e = emitters_.sample(x, pick, u.point());
+  const float pdf_path = normal ? max_of(glm::dot(*normal, e.direction), 0.0f) * kInvPi : 0.25f * kInvPi;
   const float pdf_light = share * e.pdf;  // as a strategy of `share` samples
   if (e.pdf > 0 && pdf_path > 0 && max_component(e.radiance) > 0) {
     const float tmax = e.distance - 2 * scene_.ray_epsilon(x + e.direction * e.distance);
@@ -86,7 +87,7 @@ vec3 IrradianceIntegrator::sky_part(size_t t, const vec3& x, const vec3* normal,
   const TimeLights& T = times_[t];
   if (!T.sample_sky) return vec3(0);
   EmitterDirection e = T.sky.sample(u.sky);
-  const float pdf_path = normal ? std::fmax(glm::dot(*normal, e.direction), 0.0f) * kInvPi : 0.25f * kInvPi;
+  const float pdf_path = normal ? max_of(glm::dot(*normal, e.direction), 0.0f) * kInvPi : 0.25f * kInvPi;
   if (e.pdf > 0 && pdf_path > 0 && max_component(e.radiance) > 0 && !scene_.occluded(x, e.direction) &&
       (normal || kept_at_point(x, e.direction)))
     return e.radiance * (pdf_path / e.pdf * power_heuristic(e.pdf, pdf_path));
@@ -114,8 +115,11 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
   // with which it chose `direction`: what an emitter or the sky hit now is weighted against.
   bool mis = w_pdf > 0;
   float path_pdf = w_pdf;
-  bool area_sun = false;
-  for_each_time(active, [&](size_t t) { area_sun |= times_[t].sun && times_[t].sun->sun.angular_radius > 0; });
+  bool area_sun = false, local = false;
+  for_each_time(active, [&](size_t t) {
+    area_sun |= times_[t].sun && times_[t].sun->sun.angular_radius > 0;
+    local |= !times_[t].local.empty();
+  });
   for (int vertex = 0;; ++vertex) {
     if (!hit.hit) {
       for_each_time(active, [&](size_t t) {
@@ -147,7 +151,9 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
     const vec3 brdf = m.albedo * kInvPi;
     // The vertex's six slots, in a fixed order (see the class comment).
     const Sample2 sun_u = area_sun ? stream.next_2d() : stream.skip();
-    const Sample2 light_u = stream.next_2d();  // u0: which local light; u1: Russian roulette
+    // u0: which local light; u1: Russian roulette (from the third vertex): drawn only when used.
+    const uint32_t light_slot = stream.reserve();
+    const Sample2 light_u = local || vertex >= 2 ? stream.at(light_slot) : Sample2{0, 0};
     const EmitterNumbers emitter_u = emitter_numbers(stream, active);
     // Emitters' next event depends on the time only through its share: times of equal share
     // (nights, most often) share the shadow ray.
@@ -193,10 +199,10 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
     Sample2 bounce_u = stream.next_2d();
     direction = cosine_hemisphere(n, bounce_u.u0, bounce_u.u1);
     mis = true;
-    path_pdf = std::fmax(glm::dot(n, direction), 0.0f) * kInvPi;
+    path_pdf = max_of(glm::dot(n, direction), 0.0f) * kInvPi;
     throughput *= m.albedo;
     if (vertex >= 2) {
-      float survive = std::fmin(0.95f, max_component(throughput));
+      float survive = min_of(0.95f, max_component(throughput));
       if (light_u.u1 >= survive) break;
       throughput /= survive;
     }

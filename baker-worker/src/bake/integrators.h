@@ -122,9 +122,14 @@ class IrradianceIntegrator {
   const Sky& sky() const { return times_[0].sky; }
 
  private:
-  // The numbers of one next event of emitters and sky (fixed slots, drawn whether used or not).
+  // The numbers of one next event of emitters and sky (three fixed slots). The emitter's point
+  // is drawn only when the pick samples emitters (by day one vertex in ten): its slot is kept,
+  // and point() computes it from the stream, the same numbers as if drawn in order.
   struct EmitterNumbers {
-    Sample2 pick, point, sky;
+    Sample2 pick, sky;
+    const SampleStream* stream = nullptr;
+    uint32_t point_slot = 0;
+    Sample2 point() const { return stream->at(point_slot); }
   };
   EmitterNumbers emitter_numbers(SampleStream& stream, TimeMask active) const;
   // Next event of emitters and sky from x for time t: the sum over the two strategies of

@@ -5,7 +5,7 @@ namespace bakefarm {
 namespace {
 
 float contribution(const LightSample& s, const vec3& n) {
-  return luminance(s.irradiance) * std::fmax(glm::dot(n, s.direction), 0.0f);
+  return luminance(s.irradiance) * max_of(glm::dot(n, s.direction), 0.0f);
 }
 
 }  // namespace

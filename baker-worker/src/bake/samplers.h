@@ -11,7 +11,7 @@
 
 namespace bakefarm {
 
-inline uint32_t reverse_bits(uint32_t x) {
+constexpr uint32_t reverse_bits(uint32_t x) {
   x = __builtin_bswap32(x);  // bytes reversed; now the bits within each byte
   x = ((x >> 1) & 0x55555555u) | ((x & 0x55555555u) << 1);
   x = ((x >> 2) & 0x33333333u) | ((x & 0x33333333u) << 2);
@@ -57,9 +57,12 @@ inline uint32_t sobol_dim0(uint32_t index) {
 
 // Dimension 1's generator matrix applied a byte at a time: table[b][v] is the XOR of the
 // direction numbers of the set bits of v, for the bits 8b..8b+7 of the index.
+// `reversed` holds the same entries with their bits reversed (reversal commutes with XOR), for
+// the scramble that takes dimension 1 reversed.
 struct SobolDim1Tables {
   uint32_t table[4][256];
-  constexpr SobolDim1Tables() : table() {
+  uint32_t reversed[4][256];
+  constexpr SobolDim1Tables() : table(), reversed() {
     uint32_t direction[32] = {};
     uint32_t v = 1u << 31;
     for (int bit = 0; bit < 32; ++bit, v ^= v >> 1) direction[bit] = v;
@@ -69,6 +72,7 @@ struct SobolDim1Tables {
         for (int k = 0; k < 8; ++k)
           if (byte & (1 << k)) x ^= direction[8 * b + k];
         table[b][byte] = x;
+        reversed[b][byte] = reverse_bits(x);
       }
   }
 };
@@ -77,6 +81,12 @@ inline constexpr SobolDim1Tables kSobolDim1{};
 inline uint32_t sobol_dim1(uint32_t index) {
   return kSobolDim1.table[0][index & 0xFF] ^ kSobolDim1.table[1][(index >> 8) & 0xFF] ^
          kSobolDim1.table[2][(index >> 16) & 0xFF] ^ kSobolDim1.table[3][index >> 24];
+}
+
+// reverse_bits(sobol_dim1(index)), without the reversal.
+inline uint32_t sobol_dim1_reversed(uint32_t index) {
+  return kSobolDim1.reversed[0][index & 0xFF] ^ kSobolDim1.reversed[1][(index >> 8) & 0xFF] ^
+         kSobolDim1.reversed[2][(index >> 16) & 0xFF] ^ kSobolDim1.reversed[3][index >> 24];
 }
 
 inline float to_unit_float(uint32_t x) {
@@ -88,30 +98,33 @@ struct Sample2 {
   float u0, u1;
 };
 
-// Point `index` of the scrambled 2D sequence for dimension pair `pair` of stream `key`.
-inline Sample2 sample_2d(uint64_t key, uint32_t pair, uint32_t index) {
+// sample_2d (below) of the index whose bits are `reversed_index`: a stream draws all its pairs
+// at one index, so it reverses the index once. The same numbers as sample_2d.
+inline Sample2 sample_2d_of_reversed(uint64_t key, uint32_t pair, uint32_t reversed_index) {
   uint64_t h = hash_combine(key, pair);
   uint32_t seed_index = static_cast<uint32_t>(h);
   uint32_t seed_x = static_cast<uint32_t>(h >> 32);
   uint32_t seed_y = static_cast<uint32_t>(mix64(h));
-  uint32_t i = nested_uniform_scramble(index, seed_index);
-  // nested_uniform_scramble(sobol_dim0(i)) without the two reversals that cancel.
+  // nested_uniform_scramble(index, seed_index) with the index reversed beforehand.
+  uint32_t i = reverse_bits(laine_karras_permutation(reversed_index, seed_index));
+  // nested_uniform_scramble(sobol_dim0(i)) without the two reversals that cancel, and
+  // nested_uniform_scramble(sobol_dim1(i)) with the first reversal in the table.
   return {to_unit_float(reverse_bits(laine_karras_permutation(i, seed_x))),
-          to_unit_float(nested_uniform_scramble(sobol_dim1(i), seed_y))};
+          to_unit_float(reverse_bits(laine_karras_permutation(sobol_dim1_reversed(i), seed_y)))};
+}
+
+// Point `index` of the scrambled 2D sequence for dimension pair `pair` of stream `key`.
+inline Sample2 sample_2d(uint64_t key, uint32_t pair, uint32_t index) {
+  return sample_2d_of_reversed(key, pair, reverse_bits(index));
 }
 
 // One texel's stream: sample index fixed, dimension pairs drawn in order.
 // With `random`, independent hashed uniforms instead (a sampler variant for the benchmarks).
 class SampleStream {
  public:
-  SampleStream(uint64_t key, uint32_t index, bool random = false) : key_(key), index_(index), random_(random) {}
-  Sample2 next_2d() {
-    if (random_) {
-      uint64_t h = hash_combine(hash_combine(key_, index_), pair_++);
-      return {to_unit_float(static_cast<uint32_t>(h)), to_unit_float(static_cast<uint32_t>(h >> 32))};
-    }
-    return sample_2d(key_, pair_++, index_);
-  }
+  SampleStream(uint64_t key, uint32_t index, bool random = false)
+      : key_(key), index_(index), reversed_index_(reverse_bits(index)), random_(random) {}
+  Sample2 next_2d() { return at(pair_++); }
   float next_1d() { return next_2d().u0; }
   // Passes over the next pair without computing it (a slot nobody uses this time): the pairs
   // after it are the same as if it had been drawn.
@@ -119,10 +132,22 @@ class SampleStream {
     ++pair_;
     return {0, 0};
   }
+  // Passes over the next pair and returns its slot, for at() to compute later or never (a slot
+  // used only on some paths: a path vertex's emitter point, needed when the emitter pick says so).
+  uint32_t reserve() { return pair_++; }
+  // The pair in `slot`: what next_2d() would have returned there.
+  Sample2 at(uint32_t slot) const {
+    if (random_) {
+      uint64_t h = hash_combine(hash_combine(key_, index_), slot);
+      return {to_unit_float(static_cast<uint32_t>(h)), to_unit_float(static_cast<uint32_t>(h >> 32))};
+    }
+    return sample_2d_of_reversed(key_, slot, reversed_index_);
+  }
 
  private:
   uint64_t key_;
   uint32_t index_;
+  uint32_t reversed_index_;
   bool random_ = false;
   uint32_t pair_ = 0;
 };

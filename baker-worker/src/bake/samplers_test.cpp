@@ -84,3 +84,42 @@ TEST(Samplers, TableSobolMatchesTheBitLoop) {
 }
 
 }  // namespace bakefarm
+
+namespace bakefarm {
+
+TEST(Samplers, PairsOfAReversedIndexAreThoseOfTheFourReversalForm) {
+  // sample_2d as first written (five bit reversals a pair): the shortcuts keep every bit.
+  auto reference = [](uint64_t key, uint32_t pair, uint32_t index) {
+    uint64_t h = hash_combine(key, pair);
+    uint32_t i = nested_uniform_scramble(index, static_cast<uint32_t>(h));
+    return Sample2{to_unit_float(nested_uniform_scramble(sobol_dim0(i), static_cast<uint32_t>(h >> 32))),
+                   to_unit_float(nested_uniform_scramble(sobol_dim1(i), static_cast<uint32_t>(mix64(h))))};
+  };
+  for (uint64_t key : {0ull, 7ull, 0x9e3779b97f4a7c15ull})
+    for (uint32_t pair = 0; pair < 40; ++pair)
+      for (uint32_t index : {0u, 1u, 2u, 3u, 63u, 64u, 1000u, 65537u, 0x12345678u, 0xFFFFFFFFu}) {
+        const Sample2 a = sample_2d(key, pair, index), b = reference(key, pair, index);
+        EXPECT_EQ(a.u0, b.u0) << key << " " << pair << " " << index;
+        EXPECT_EQ(a.u1, b.u1) << key << " " << pair << " " << index;
+        EXPECT_EQ(sobol_dim1_reversed(index), reverse_bits(sobol_dim1(index)));
+      }
+}
+
+TEST(Samplers, AReservedSlotDrawnLaterIsTheSlotDrawnInOrder) {
+  for (bool random : {false, true}) {
+    SampleStream in_order(42, 5, random), lazy(42, 5, random);
+    const Sample2 a0 = in_order.next_2d(), a1 = in_order.next_2d(), a2 = in_order.next_2d();
+    const Sample2 b0 = lazy.next_2d();
+    const uint32_t slot = lazy.reserve();
+    const Sample2 b2 = lazy.next_2d();
+    const Sample2 b1 = lazy.at(slot);
+    EXPECT_EQ(a0.u0, b0.u0);
+    EXPECT_EQ(a1.u0, b1.u0);
+    EXPECT_EQ(a1.u1, b1.u1);
+    EXPECT_EQ(a2.u1, b2.u1);
+    EXPECT_EQ(SampleStream(9, 3, random).next_2d().u1,
+              (random ? SampleStream(9, 3, true) : SampleStream(9, 3)).at(0).u1);
+  }
+}
+
+}  // namespace bakefarm

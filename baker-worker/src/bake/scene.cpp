@@ -121,6 +121,7 @@ void Scene::commit() {
         rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(unsigned), count));
     for (size_t i = 0; i < 3 * count; ++i) ib[i] = static_cast<unsigned>(i);
     rtcCommitGeometry(geom);
+    stored_vertices_ = reinterpret_cast<const vec3*>(vb);  // triangle() reads Embree's copy
     rtcAttachGeometry(scene_, geom);
     rtcReleaseGeometry(geom);
     float extent = std::fmax(max_component(glm::abs(bounds_min_)), max_component(glm::abs(bounds_max_)));
@@ -133,7 +134,7 @@ void Scene::commit() {
 
 float Scene::ray_epsilon(const vec3& p) const {
   // Float spacing at the larger of the point and the scene extent, with a wide safety factor.
-  float m = std::fmax(max_component(glm::abs(p)), scene_scale_);
+  float m = max_of(max_component(glm::abs(p)), scene_scale_);
   return 1e-4f + 4e-6f * m;
 }
 
@@ -206,7 +207,7 @@ bool Scene::back_face_near(const vec3& origin, const vec3& direction, float t, f
   ray.dir_x = direction.x;
   ray.dir_y = direction.y;
   ray.dir_z = direction.z;
-  ray.tnear = std::fmax(0.0f, t - tolerance);
+  ray.tnear = max_of(0.0f, t - tolerance);
   ray.tfar = t + tolerance;
   ray.mask = 0xFFFFFFFFu;
   ray.flags = 0;
@@ -217,8 +218,7 @@ bool Scene::back_face_near(const vec3& origin, const vec3& direction, float t, f
 
 void Scene::triangle(uint32_t primitive, vec3& a, vec3& b, vec3& c) const {
   CHECK(committed_ && primitive < normals_.size());
-  const auto* v =
-      static_cast<const vec3*>(rtcGetGeometryBufferData(rtcGetGeometry(scene_, 0), RTC_BUFFER_TYPE_VERTEX, 0));
+  const vec3* v = stored_vertices_;
   a = v[3 * primitive];
   b = v[3 * primitive + 1];
   c = v[3 * primitive + 2];

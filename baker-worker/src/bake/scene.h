@@ -82,7 +82,8 @@ class Scene {
   std::vector<vec3> normals_;           // per triangle
   std::vector<uint32_t> material_ids_;  // per triangle
   std::vector<Material> materials_;
-  std::vector<vec3> vertices_;  // all triangles, 3 per triangle (one Embree geometry)
+  std::vector<vec3> vertices_;             // all triangles, 3 per triangle (one Embree geometry)
+  const vec3* stored_vertices_ = nullptr;  // Embree's vertex buffer of that geometry (after commit)
   LoadStats stats_;
   vec3 bounds_min_{INFINITY}, bounds_max_{-INFINITY};
   float scene_scale_ = 1;
