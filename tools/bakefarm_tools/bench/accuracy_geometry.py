@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from bakefarm.bake import find_worker
-from bakefarm.estimators import level_target
+from bakefarm.estimators import FINAL_AO_SETTINGS, FINAL_LEVEL_FACTOR, FINAL_PRODUCT_SAMPLES, level_target
 from bakefarm.plan import JOB_SCHEMA
 from bakefarm.slices import read_exr
 from bakefarm.zones import load_zone
@@ -48,16 +48,14 @@ REF_SPP = 16384
 REF_SEED = 1000003
 AO_FIXED = (64, 128, 256, 512, 1024, 2048)  # 8 error batches (the job default)
 AO_FIXED_ONE_BATCH = (1024, 2048)  # error_batches 1: one Sobol sequence a texel, better stratified
-#: (target, most samples, error batches), from 64 samples; the default (estimators.FINAL_AO_SETTINGS)
-#: is among them
+#: (level 0's target, most samples, error batches, level factor), from 64 samples; the final
+#: default (estimators.FINAL_AO_SETTINGS) is added to them
 AO_ADAPTIVE = (
-    (0.01, 2048, 8),
-    (0.01, 2048, 4),
-    (0.0125, 2048, 4),
-    (0.02, 2048, 1),
-    (0.04, 2048, 1),
-    (0.06, 2048, 1),
-    (0.08, 2048, 1),
+    (0.01, 2048, 8, 1.0),
+    (0.01, 2048, 4, 1.0),
+    (0.05, 2048, 1, 1.0),
+    (0.06, 2048, 1, 1.0),
+    (0.07, 2048, 1, FINAL_LEVEL_FACTOR),
 )
 HEIGHT_FIXED = (4, 16, 64, 256, 2048)
 NOTHING = -10000.0
@@ -159,6 +157,14 @@ def height_errors(b: dict, ref: dict) -> dict:
     }
 
 
+def _adaptive_name(n: int, settings: dict, factor: float) -> str:
+    k = settings["error_batches"]
+    return (
+        f"ao {settings['target_rel_error']:.2%}{' x 2^(-k/2)' if factor < 1 else ''} from "
+        f"{settings['min_samples']}, at most {n}, {k} batch{'es' if k > 1 else ''}"
+    )
+
+
 def run_zone(worker: Path, assets: Path, zone_name: str, work: Path, quick: bool, log=print) -> dict:
     zone = load_zone(assets / zone_name)
     zb = subzone(zone)
@@ -170,18 +176,22 @@ def run_zone(worker: Path, assets: Path, zone_name: str, work: Path, quick: bool
     rel_se = np.concatenate([(lv["se"] / np.maximum(lv["value"], 1e-3))[lv["valid"] >= 0.5] for lv in ref["levels"]])
     out["ao_ref_noise"] = float(np.median(rel_se))
     out["ao_ref_cpu"] = ref["cpu"] - overhead["ao"]
-    cands = [(f"ao {n}", n, {}) for n in AO_FIXED]
-    cands += [(f"ao {n}, 1 batch", n, {"error_batches": 1}) for n in AO_FIXED_ONE_BATCH]
-    cands += [
+    cands = [(f"ao {n}", n, {}, 1.0) for n in AO_FIXED]
+    cands += [(f"ao {n}, 1 batch", n, {"error_batches": 1}, 1.0) for n in AO_FIXED_ONE_BATCH]
+    for t, n, k, f in AO_ADAPTIVE:
+        settings = {"target_rel_error": t, "min_samples": 64, "error_batches": k}
+        cands.append((_adaptive_name(n, settings, f), n, settings, f))
+    n = FINAL_PRODUCT_SAMPLES["ao"]
+    cands.append(
         (
-            f"ao {t:.2%} from 64, at most {n}, {k} batch{'es' if k > 1 else ''}",
+            _adaptive_name(n, FINAL_AO_SETTINGS, FINAL_LEVEL_FACTOR) + " (final)",
             n,
-            {"target_rel_error": t, "min_samples": 64, "error_batches": k},
+            FINAL_AO_SETTINGS,
+            FINAL_LEVEL_FACTOR,
         )
-        for t, n, k in AO_ADAPTIVE
-    ]
-    for name, n, settings in cands:
-        b = bake(worker, zb, "ao", n, work, name, settings=settings)
+    )
+    for name, n, settings, factor in cands:
+        b = bake(worker, zb, "ao", n, work, name, settings=settings, level_factor=factor)
         e, d = ao_errors(b, ref)
         row = {
             "name": name,
@@ -197,7 +207,7 @@ def run_zone(worker: Path, assets: Path, zone_name: str, work: Path, quick: bool
         }
         out["ao"].append(row)
         log(
-            f"   {name:44s} cpu {row['cpu']:7.2f} s  median {row['median']:.3%}  p95 {row['p95']:.3%}"
+            f"   {name:56s} cpu {row['cpu']:7.2f} s  median {row['median']:.3%}  p95 {row['p95']:.3%}"
             f"  absolute {row['abs_median']:.4f} / {row['abs_p95']:.4f}  mean n {row['mean_n']:.0f}"
         )
     href = bake(worker, zb, "height", ref_spp, work, "height-ref", seed=REF_SEED)
