@@ -23,7 +23,7 @@ from typing import Any
 
 from . import __version__
 from .error_preview import write_error_preview_png
-from .estimators import quality_settings
+from .estimators import AO_SETTINGS_KEY, product_description, quality_settings
 from .plan import PRODUCTS, group_jobs, join_times, parse_products, plan_jobs, write_jobs
 from .slices import (
     FillResult,
@@ -383,6 +383,9 @@ def manifest_fields(zone, lighting: Lighting | None, products: Sequence[str], qu
             "min_valid_fraction": min_valid_fraction,
             # the estimator of the quality (bakefarm.estimators), irradiance only
             **quality_settings(quality, lit.to_job() if lit is not None else None, None, zone),
+            # AO's own at final (its texture's description takes them)
+            **({AO_SETTINGS_KEY: ao} if "ao" in products and (ao := product_description("ao", quality, zone.num_levels))
+               else {}),
         },
         "baker_version": baker_version,
         "scheduler_version": __version__,

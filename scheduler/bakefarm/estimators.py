@@ -121,9 +121,9 @@ sub-zones (docs/results/accuracy.md), so it stays an option (``estimator = "cach
 
 from __future__ import annotations
 
-__all__ = ["IRRADIANCE_SETTINGS", "IRRADIANCE_DEFAULTS", "FINAL_TARGET", "FINAL_MIN_SAMPLES", "FINAL_LEVEL_FACTOR",
-           "FINAL_SAMPLES", "FINAL_PRODUCT_SAMPLES", "FINAL_AO_SETTINGS", "level_target", "product_samples",
-           "product_settings", "quality_settings"]
+__all__ = ["AO_SETTINGS_KEY", "IRRADIANCE_SETTINGS", "IRRADIANCE_DEFAULTS", "FINAL_TARGET", "FINAL_MIN_SAMPLES",
+           "FINAL_LEVEL_FACTOR", "FINAL_SAMPLES", "FINAL_PRODUCT_SAMPLES", "FINAL_AO_SETTINGS", "level_target",
+           "product_samples", "product_description", "product_settings", "quality_settings"]
 
 FINAL_TARGET = 0.01              # level 0's target relative standard error
 FINAL_MIN_SAMPLES = 64           # the first check
@@ -158,6 +158,17 @@ def product_settings(product: str, quality: str, level: int) -> dict:
     return {**FINAL_AO_SETTINGS, "target_rel_error": target}
 
 
+def product_description(product: str, quality: str, levels: int) -> dict:
+    """What a manifest and a texture's description say of a geometry product's own estimator
+    settings (:func:`product_settings`): level 0's, and ``level_targets`` one a level; empty when
+    the product has none (preview, height)."""
+    first = product_settings(product, quality, 0)
+    if not first:
+        return {}
+    targets = [product_settings(product, quality, k)["target_rel_error"] for k in range(levels)]
+    return {**first, "level_targets": targets}
+
+
 def level_target(target: float, factor: float, level: int) -> float:
     """The adaptive target of ``level`` when level 0's is ``target`` (six significant digits, so
     that job documents stay short and the same on every machine)."""
@@ -168,6 +179,9 @@ def level_target(target: float, factor: float, level: int) -> float:
 #: geometry-only product (ao, height) leaves them out of its description whatever else its bake
 #: baked beside it (a local bake of all products and the farm's one-product bake then agree).
 IRRADIANCE_SETTINGS = ("target_rel_error", "min_samples", "level_targets", "lights_by_contribution")
+#: The manifest's settings key for AO's own estimator settings (:func:`product_description`): the
+#: AO texture's description takes them in place of irradiance's, the other textures leave it out.
+AO_SETTINGS_KEY = "ao_estimator"
 
 #: What every irradiance job carries at every quality.  ``lights_by_contribution``: a path vertex
 #: picks its local light by that light's unshadowed contribution there, not by its power over the

@@ -30,28 +30,13 @@ from typing import Any
 import numpy as np
 import OpenImageIO as oiio
 
-from .estimators import IRRADIANCE_SETTINGS
+from .estimators import AO_SETTINGS_KEY, IRRADIANCE_SETTINGS
 from .slices import HEIGHT_NO_HIT, LevelImage, SliceError, read_slice_exr
 
 __all__ = [
-    "TextureError",
-    "TEXTURE_SCHEMA",
-    "TEXTURE_NAMES",
-    "TEXTURE_CHANNELS",
-    "SliceSet",
-    "AssembleResult",
-    "find_slices",
-    "load_slices",
-    "slice_set",
-    "components_of",
-    "texture_description",
-    "pad_chain",
-    "write_texture_exr",
-    "assemble",
-    "read_texture_levels",
-    "read_description",
-    "ktx2_tool_dir",
-    "export_ktx2",
+    "TextureError", "TEXTURE_SCHEMA", "TEXTURE_NAMES", "TEXTURE_CHANNELS", "SliceSet", "AssembleResult", "find_slices",
+    "load_slices", "slice_set", "components_of", "texture_description", "pad_chain", "write_texture_exr", "assemble",
+    "read_texture_levels", "read_description", "ktx2_tool_dir", "export_ktx2",
 ]
 
 TEXTURE_SCHEMA = "bakefarm.texture/1"
@@ -292,6 +277,8 @@ def texture_description(product: str, s: SliceSet, manifest: Mapping[str, Any] |
         inputs = {k: v for k, v in inputs.items() if not k.startswith(("lighting/", "sky/"))}
         input_hash = {k: v for k, v in input_hash.items() if k == "geometry"}
         settings = {k: v for k, v in settings.items() if k not in IRRADIANCE_SETTINGS}
+    own = settings.pop(AO_SETTINGS_KEY, None) or {}  # AO's own estimator settings, at final
+    settings.update(own if product == "ao" else {})
     d: dict[str, Any] = {
         "schema": TEXTURE_SCHEMA,
         "zone": zone,

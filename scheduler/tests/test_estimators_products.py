@@ -14,10 +14,12 @@ from zonekit import ZONE_TOML, make_zone
 from bakefarm import estimators
 from bakefarm.bake import bake, find_worker
 from bakefarm.estimators import (
+    AO_SETTINGS_KEY,
     FINAL_AO_SETTINGS,
     FINAL_LEVEL_FACTOR,
     FINAL_PRODUCT_SAMPLES,
     level_target,
+    product_description,
     product_samples,
 )
 from bakefarm.farm.inputs import inputs_key
@@ -78,6 +80,15 @@ def test_slices_and_textures_state_each_products_own_samples(tmp_path):
                  worker=find_worker(), progress=False)
     assert read_description(alone.textures["height"]) == read_description(res.textures["height"])
     assert json.loads(alone.manifest.read_text())["samples"] == want["height"]
+    # AO's texture states AO's own estimator settings, not irradiance's; the others leave them out
+    ao = read_description(res.textures["ao"])["settings"]
+    want_ao = product_description("ao", "final", zone.num_levels)
+    assert {k: ao[k] for k in want_ao} == want_ao
+    assert want_ao["level_targets"][0] == FINAL_AO_SETTINGS["target_rel_error"]
+    irradiance = read_description(res.textures["irradiance"])["settings"]
+    assert irradiance["target_rel_error"] != ao["target_rel_error"] and "error_batches" not in irradiance
+    assert AO_SETTINGS_KEY not in irradiance and AO_SETTINGS_KEY not in ao
+    assert AO_SETTINGS_KEY not in read_description(res.textures["height"])["settings"]
 
 
 def test_final_ao_jobs_carry_their_own_adaptive_settings(tmp_path):
