@@ -123,10 +123,13 @@ class LocalLights {
 struct SunSampler {
   Sun sun;
   float cos_radius = 1;
-  explicit SunSampler(const Sun& s) : sun(s), cos_radius(std::cos(s.angular_radius)) {}
+  vec3 tangent{0}, bitangent{0};  // make_basis of the direction, made once
+  explicit SunSampler(const Sun& s) : sun(s), cos_radius(std::cos(s.angular_radius)) {
+    make_basis(sun.direction, tangent, bitangent);
+  }
   vec3 sample_direction(float u0, float u1) const {
     if (sun.angular_radius <= 0) return sun.direction;
-    return uniform_cone(sun.direction, cos_radius, u0, u1);
+    return uniform_cone(sun.direction, tangent, bitangent, cos_radius, u0, u1);
   }
 };
 

@@ -62,14 +62,18 @@ inline vec3 cosine_hemisphere(const vec3& n, float u0, float u1) {
   return glm::normalize(x * t + y * b + z * n);
 }
 
-// Uniform direction in the cone of half-angle acos(cos_max) about unit axis.
-inline vec3 uniform_cone(const vec3& axis, float cos_max, float u0, float u1) {
+// Uniform direction in the cone of half-angle acos(cos_max) about unit axis, whose basis
+// (make_basis) is t, b: a fixed axis (the sun) keeps its basis instead of making it per sample.
+inline vec3 uniform_cone(const vec3& axis, const vec3& t, const vec3& b, float cos_max, float u0, float u1) {
   float cos_t = 1.0f - u0 * (1.0f - cos_max);
   float sin_t = std::sqrt(max_of(0.0f, 1.0f - cos_t * cos_t));
   float phi = 2.0f * kPi * u1;
+  return glm::normalize(sin_t * std::cos(phi) * t + sin_t * std::sin(phi) * b + cos_t * axis);
+}
+inline vec3 uniform_cone(const vec3& axis, float cos_max, float u0, float u1) {
   vec3 t, b;
   make_basis(axis, t, b);
-  return glm::normalize(sin_t * std::cos(phi) * t + sin_t * std::sin(phi) * b + cos_t * axis);
+  return uniform_cone(axis, t, b, cos_max, u0, u1);
 }
 
 }  // namespace bakefarm
