@@ -58,8 +58,9 @@ IrradianceIntegrator::EmitterNumbers IrradianceIntegrator::emitter_numbers(Sampl
   bool sky = false;
   for_each_time(active, [&](size_t t) { sky |= times_[t].sample_sky; });
   EmitterNumbers u{};
-  u.pick = sample_emitters_ ? stream.next_2d() : stream.skip();
   u.stream = &stream;
+  u.pick_slot = stream.reserve();
+  u.choose = sample_emitters_ ? stream.u0_at(u.pick_slot) : 0.0f;
   u.point_slot = stream.reserve();
   u.sky = sky ? stream.next_2d() : stream.skip();
   return u;
@@ -69,8 +70,8 @@ vec3 IrradianceIntegrator::emitter_part(float share, const vec3& x, const vec3* 
   vec3 sum(0);
   if (!sample_emitters_) return sum;
   // With probability `share` (pick.u0 below it, rescaled to 0..1 for the choice).
-  Sample2 pick = u.pick;
-  if (!(pick.u0 < share)) return sum;
+  if (!(u.choose < share)) return sum;
+  Sample2 pick = u.pick();
   pick.u0 = min_of(pick.u0 / share, std::nextafter(1.0f, 0.0f));
   EmitterDirection e = emitters_.sample(x, pick, u.point());
   const float pdf_path = normal ? max_of(glm::dot(*normal, e.direction), 0.0f) * kInvPi : 0.25f * kInvPi;
@@ -153,7 +154,9 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
     const Sample2 sun_u = area_sun ? stream.next_2d() : stream.skip();
     // u0: which local light; u1: Russian roulette (from the third vertex): drawn only when used.
     const uint32_t light_slot = stream.reserve();
-    const Sample2 light_u = local || vertex >= 2 ? stream.at(light_slot) : Sample2{0, 0};
+    Sample2 light_u{0, 0};
+    if (local) light_u = stream.at(light_slot);
+    else if (vertex >= 2) light_u.u1 = stream.u1_at(light_slot);
     const EmitterNumbers emitter_u = emitter_numbers(stream, active);
     // Emitters' next event depends on the time only through its share: times of equal share
     // (nights, most often) share the shadow ray.

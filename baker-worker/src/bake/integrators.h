@@ -122,13 +122,16 @@ class IrradianceIntegrator {
   const Sky& sky() const { return times_[0].sky; }
 
  private:
-  // The numbers of one next event of emitters and sky (three fixed slots). The emitter's point
-  // is drawn only when the pick samples emitters (by day one vertex in ten): its slot is kept,
-  // and point() computes it from the stream, the same numbers as if drawn in order.
+  // The numbers of one next event of emitters and sky (three fixed slots). Whether emitters are
+  // sampled takes the pick's first number; the rest of the pick and the emitter's point are drawn
+  // only when they are (by day one vertex in ten): their slots are kept, and pick() and point()
+  // compute them from the stream, the same numbers as if drawn in order.
   struct EmitterNumbers {
-    Sample2 pick, sky;
+    float choose = 0;  // pick().u0
+    Sample2 sky;
     const SampleStream* stream = nullptr;
-    uint32_t point_slot = 0;
+    uint32_t pick_slot = 0, point_slot = 0;
+    Sample2 pick() const { return stream->at(pick_slot); }
     Sample2 point() const { return stream->at(point_slot); }
   };
   EmitterNumbers emitter_numbers(SampleStream& stream, TimeMask active) const;

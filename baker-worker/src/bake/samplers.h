@@ -100,17 +100,24 @@ struct Sample2 {
 
 // sample_2d (below) of the index whose bits are `reversed_index`: a stream draws all its pairs
 // at one index, so it reverses the index once. The same numbers as sample_2d.
-inline Sample2 sample_2d_of_reversed(uint64_t key, uint32_t pair, uint32_t reversed_index) {
-  uint64_t h = hash_combine(key, pair);
-  uint32_t seed_index = static_cast<uint32_t>(h);
-  uint32_t seed_x = static_cast<uint32_t>(h >> 32);
-  uint32_t seed_y = static_cast<uint32_t>(mix64(h));
+// Its two numbers apart (a slot whose second number is needed only sometimes): h is
+// hash_combine(key, pair), i the scrambled index.
+inline uint32_t scrambled_index(uint64_t h, uint32_t reversed_index) {
   // nested_uniform_scramble(index, seed_index) with the index reversed beforehand.
-  uint32_t i = reverse_bits(laine_karras_permutation(reversed_index, seed_index));
-  // nested_uniform_scramble(sobol_dim0(i)) without the two reversals that cancel, and
+  return reverse_bits(laine_karras_permutation(reversed_index, static_cast<uint32_t>(h)));
+}
+inline float sample_u0(uint64_t h, uint32_t i) {
+  // nested_uniform_scramble(sobol_dim0(i)) without the two reversals that cancel.
+  return to_unit_float(reverse_bits(laine_karras_permutation(i, static_cast<uint32_t>(h >> 32))));
+}
+inline float sample_u1(uint64_t h, uint32_t i) {
   // nested_uniform_scramble(sobol_dim1(i)) with the first reversal in the table.
-  return {to_unit_float(reverse_bits(laine_karras_permutation(i, seed_x))),
-          to_unit_float(reverse_bits(laine_karras_permutation(sobol_dim1_reversed(i), seed_y)))};
+  return to_unit_float(reverse_bits(laine_karras_permutation(sobol_dim1_reversed(i), static_cast<uint32_t>(mix64(h)))));
+}
+inline Sample2 sample_2d_of_reversed(uint64_t key, uint32_t pair, uint32_t reversed_index) {
+  const uint64_t h = hash_combine(key, pair);
+  const uint32_t i = scrambled_index(h, reversed_index);
+  return {sample_u0(h, i), sample_u1(h, i)};
 }
 
 // Point `index` of the scrambled 2D sequence for dimension pair `pair` of stream `key`.
@@ -142,6 +149,17 @@ class SampleStream {
       return {to_unit_float(static_cast<uint32_t>(h)), to_unit_float(static_cast<uint32_t>(h >> 32))};
     }
     return sample_2d_of_reversed(key_, slot, reversed_index_);
+  }
+  // at(slot).u0 and at(slot).u1 alone, each without the other's work.
+  float u0_at(uint32_t slot) const {
+    if (random_) return at(slot).u0;
+    const uint64_t h = hash_combine(key_, slot);
+    return sample_u0(h, scrambled_index(h, reversed_index_));
+  }
+  float u1_at(uint32_t slot) const {
+    if (random_) return at(slot).u1;
+    const uint64_t h = hash_combine(key_, slot);
+    return sample_u1(h, scrambled_index(h, reversed_index_));
   }
 
  private:

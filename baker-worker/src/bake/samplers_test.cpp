@@ -117,6 +117,8 @@ TEST(Samplers, AReservedSlotDrawnLaterIsTheSlotDrawnInOrder) {
     EXPECT_EQ(a1.u0, b1.u0);
     EXPECT_EQ(a1.u1, b1.u1);
     EXPECT_EQ(a2.u1, b2.u1);
+    EXPECT_EQ(lazy.u0_at(slot), a1.u0);
+    EXPECT_EQ(lazy.u1_at(slot), a1.u1);
     EXPECT_EQ(SampleStream(9, 3, random).next_2d().u1,
               (random ? SampleStream(9, 3, true) : SampleStream(9, 3)).at(0).u1);
   }
