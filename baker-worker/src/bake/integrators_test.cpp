@@ -2,6 +2,7 @@
 #include "bake/bake.h"
 #include "bake/integrators.h"
 #include "bake/test_scenes.h"
+#include "util/scratch_dir.h"
 
 #include <gtest/gtest.h>
 
@@ -330,8 +331,7 @@ namespace {
 // A lat-long EXR of a dim sky with a small bright sun (4 x 4 texels) 40 degrees up in the south-west.
 std::string write_sun_sky(int width, int height) {
   namespace fs = std::filesystem;
-  fs::path dir = fs::temp_directory_path() / ("bakefarm-integrators-" + std::to_string(::getpid()));
-  fs::create_directories(dir);
+  static const fs::path dir = scratch_dir("integrators");
   std::string path = (dir / "sunsky.exr").string();
   std::vector<float> px(static_cast<size_t>(width) * height * 3);
   for (int y = 0; y < height; ++y)

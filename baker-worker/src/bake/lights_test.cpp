@@ -1,5 +1,6 @@
 #include "bake/lights.h"
 #include "bake/samplers.h"
+#include "util/scratch_dir.h"
 
 #include <gtest/gtest.h>
 
@@ -154,8 +155,7 @@ namespace {
 // A lat-long EXR: a dim blue-to-orange gradient and a small bright "sun" 30 degrees up in the east.
 std::string write_sky_exr(const std::string& name, int width, int height) {
   namespace fs = std::filesystem;
-  fs::path dir = fs::temp_directory_path() / ("bakefarm-lights-" + std::to_string(::getpid()));
-  fs::create_directories(dir);
+  static const fs::path dir = scratch_dir("lights");
   std::string path = (dir / name).string();
   std::vector<float> pixels(static_cast<size_t>(width) * height * 3);
   for (int y = 0; y < height; ++y)
