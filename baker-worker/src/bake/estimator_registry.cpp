@@ -85,6 +85,7 @@ class AoEstimator : public SampleEstimator {
     out[0] = vec3(first.hit && first.t < radius_ ? 0.0f : 1.0f);
   }
   double watched(const vec3& value) const override { return value.x; }
+  double watched_range() const override { return 1; }
 
  private:
   float radius_;

@@ -43,6 +43,9 @@ class SampleEstimator {
   // The value of a sample the adaptive rule watches (adaptive.h): luminance for irradiance,
   // the unoccluded fraction for AO.
   virtual double watched(const vec3& value) const = 0;
+  // The most two samples' watched values can differ (AO: 1, each is 0 or 1), the floor of the
+  // stated error per valid sample (AdaptiveRule's sample_range); 0: unbounded, no floor.
+  virtual double watched_range() const { return 0; }
 };
 
 // The names settings.estimator may take, in registration order ("path", "cache").

@@ -54,10 +54,8 @@ std::vector<TexelStats> TexelEstimator::estimate_times(uint64_t key, int samples
   const int unit = paired ? 2 : 1;  // samples per sequence point
   const int batches = std::clamp(s.error_batches, 1, kMaxErrorBatches);
   const bool fixed_point = target_ == Target::kPoints && !(s.target_rel_error > 0);
-  // An AO sample is 0 or 1: its stated error is at least one sample's worth (adaptive.h).
-  const double sample_range = job_.product == Product::kAo ? 1.0 : 0.0;
   AdaptiveRule rule(samples, s.target_rel_error, s.min_samples, unit * batches, fixed_point ? 0 : s.min_valid_fraction,
-                    fixed_point ? 1 : s.max_backface_fraction, sample_range);
+                    fixed_point ? 1 : s.max_backface_fraction, estimator_->watched_range());
   const bool random = s.sampler == SamplerKind::kRandom;
   const size_t n = estimator_->times();
   CHECK(n >= 1 && n <= kMaxTimesOfDay);
