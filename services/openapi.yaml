@@ -2298,6 +2298,15 @@ components:
           description: 'adaptive: the first check'
           examples:
           - 2
+        check_steps:
+          type: integer
+          maximum: 8.0
+          minimum: 1.0
+          title: Check Steps
+          description: 'default 1: adaptive: convergence checks per doubling of the samples (2: 256, 384,
+            512, 768 ...)'
+          examples:
+          - 1
         error_batches:
           type: integer
           maximum: 64.0

@@ -8,6 +8,7 @@ import pytest
 from testkit import box, ground, merge, write_zone
 
 from bakefarm.estimators import (
+    FINAL_CHECK_STEPS,
     FINAL_LEVEL_FACTOR,
     FINAL_MIN_SAMPLES,
     FINAL_TARGET,
@@ -68,7 +69,8 @@ def test_a_zone_sets_one_target_a_level(tmp_path):
     assert _targets(zone) == {0: (0.03, FINAL_MIN_SAMPLES), 1: (0.02, FINAL_MIN_SAMPLES), 2: (0.01, FINAL_MIN_SAMPLES)}
     lighting = load_lighting(zone, "noon").to_job()
     manifest = quality_settings("final", lighting, None, zone)
-    assert manifest == {"target_rel_error": 0.03, "min_samples": FINAL_MIN_SAMPLES, "level_targets": [0.03, 0.02, 0.01]}
+    assert manifest == {"target_rel_error": 0.03, "min_samples": FINAL_MIN_SAMPLES, "check_steps": FINAL_CHECK_STEPS,
+                        "level_targets": [0.03, 0.02, 0.01]}
 
 
 @pytest.mark.parametrize(("final", "preview", "field", "why"), [

@@ -1,7 +1,7 @@
 """Which estimator each bake quality uses (docs/job-format.md, "Estimators").
 
 ``preview`` is plain path tracing, as before. ``final`` is the path tracer with adaptive sampling:
-a texel of level k stops at the first check (64, 128 ... samples) where the stated standard error
+a texel of level k stops at the first check (256, 384, 512, 768 ... samples) where the stated standard error
 of its luminance (the spread of 8 independently scrambled batches) is at most
 ``FINAL_TARGET * FINAL_LEVEL_FACTOR ** k`` of its mean, and takes ``FINAL_SAMPLES`` (a zone's
 ``[quality.final] samples``) at most. A zone may set its own level-0 target, one target a level,
@@ -60,6 +60,31 @@ p95 within 0.12 points, CPU within the noise (the upper levels are small; docs/r
   to the cap, adaptive or not). Night bakes get the same settings; that is for light sampling.
 - Cost: 7-8x the CPU of the old final (1 % at every level: 3.74 against 0.46 s at harbour, 10.05
   against 1.46 s at downtown).
+
+The first check at 256 samples and two checks a doubling (session 10; ``FINAL_MIN_SAMPLES``,
+``FINAL_CHECK_STEPS``). Early stops read low: a texel whose first samples miss a rare bright path
+(a thin sunlit facade under a low sun) has batches that agree, so its stated error is small exactly
+when it reads low. With the first check at 64, 44 % of Delft's level-0 texels at dawn stopped
+there, their real error twice what they stated (1.73 against 0.87 %) and 0.66 % low, and the
+level read 0.38 % low. Measured on the
+whole level 0 (``python -m bakefarm_tools.bench.adaptive_level0 BAKE_DIR``: every texel against a
+4,096-sample bake of its own seed; cost in rays, which repeat, where the worker's seconds of one
+work differ by up to 15 % between runs), median / p95 %, bias %, stated / actual error, rays
+against the first check at 64:
+
+===============================  ==========================  ==========================  ==========================
+first check                      harbour noon                downtown noon               Delft dawn
+===============================  ==========================  ==========================  ==========================
+64 (before)                      0.62 / 2.1 -0.08 0.91 1.00  0.76 / 3.1 -0.01 0.95 1.00  0.76 / 2.8 -0.38 0.62 1.00
+256                              0.57 / 2.0 -0.01 0.95 1.06  0.76 / 3.1 -0.01 0.96 1.02  0.54 / 1.9 -0.14 0.82 1.25
+256, 2 steps (now)               0.62 / 2.2 -0.01 0.93 0.95  0.82 / 3.2 -0.02 0.93 0.94  0.57 / 2.0 -0.15 0.82 1.12
+512, 2 steps                     0.52 / 2.0 -0.01 0.96 1.07  0.80 / 3.1 -0.01 0.94 0.96  0.45 / 1.7 -0.05 0.92 1.31
+===============================  ==========================  ==========================  ==========================
+
+The two steps pay for the later first check (checks half-way between the doublings: a texel stops
+nearer the count it needs); together they cost what the first check at 64 did (-5 %, -6 %,
++12 % rays) and remove most of the bias. Fixed counts (no adaptive stop) lose on the p95 where
+texels differ most (downtown, 512 samples: 1.45 / 6.5 %; 1,024: 0.98 / 4.3 % for 0.59 of the rays).
 
 AO and the height map (issue 13; session 8, h16final). On a whole zone at final (harbour noon, 2,048
 samples for every product) irradiance took 279 CPU s, AO 206 s and the height map 94 s: the
@@ -122,11 +147,12 @@ sub-zones (docs/results/accuracy.md), so it stays an option (``estimator = "cach
 from __future__ import annotations
 
 __all__ = ["AO_SETTINGS_KEY", "IRRADIANCE_SETTINGS", "IRRADIANCE_DEFAULTS", "FINAL_TARGET", "FINAL_MIN_SAMPLES",
-           "FINAL_LEVEL_FACTOR", "FINAL_SAMPLES", "FINAL_PRODUCT_SAMPLES", "FINAL_AO_SETTINGS", "level_target",
-           "product_samples", "product_description", "product_settings", "quality_settings"]
+           "FINAL_CHECK_STEPS", "FINAL_LEVEL_FACTOR", "FINAL_SAMPLES", "FINAL_PRODUCT_SAMPLES", "FINAL_AO_SETTINGS",
+           "level_target", "product_samples", "product_description", "product_settings", "quality_settings"]
 
 FINAL_TARGET = 0.01              # level 0's target relative standard error
-FINAL_MIN_SAMPLES = 64           # the first check
+FINAL_MIN_SAMPLES = 256          # the first check
+FINAL_CHECK_STEPS = 2            # convergence checks per doubling of the samples: 256, 384, 512, 768 ...
 FINAL_LEVEL_FACTOR = 2.0**-0.5   # level k's target = FINAL_TARGET * FINAL_LEVEL_FACTOR ** k
 FINAL_SAMPLES = 2048             # the most samples a texel takes: a zone's default [quality.final] samples
 #: At final quality ao and height take their own samples, each what its own aim needs (the
@@ -178,7 +204,7 @@ def level_target(target: float, factor: float, level: int) -> float:
 #: The settings :func:`quality_settings` adds: the irradiance estimator's, so a texture of a
 #: geometry-only product (ao, height) leaves them out of its description whatever else its bake
 #: baked beside it (a local bake of all products and the farm's one-product bake then agree).
-IRRADIANCE_SETTINGS = ("target_rel_error", "min_samples", "level_targets", "lights_by_contribution")
+IRRADIANCE_SETTINGS = ("target_rel_error", "min_samples", "check_steps", "level_targets", "lights_by_contribution")
 #: The manifest's settings key for AO's own estimator settings (:func:`product_description`): the
 #: AO texture's description takes them in place of irradiance's, the other textures leave it out.
 AO_SETTINGS_KEY = "ao_estimator"
@@ -213,4 +239,4 @@ def quality_settings(quality: str, lighting: dict | None, level: int | None = 0,
         base = own.target_rel_error if own is not None and own.target_rel_error else FINAL_TARGET
         target = level_target(base, FINAL_LEVEL_FACTOR, level)
     min_samples = own.min_samples if own is not None and own.min_samples else FINAL_MIN_SAMPLES
-    return {"target_rel_error": target, "min_samples": min_samples}
+    return {"target_rel_error": target, "min_samples": min_samples, "check_steps": FINAL_CHECK_STEPS}

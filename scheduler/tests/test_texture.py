@@ -130,13 +130,13 @@ def test_geometry_products_leave_out_the_irradiance_estimator_settings(tmp_path)
     as the farm's one-product bakes do (same header bytes)."""
     src = texkit.make_bake_dir(tmp_path)
     m = json.loads((src / "manifest.json").read_text())
-    m["settings"].update(target_rel_error=0.01, min_samples=64, level_targets=[0.01, 0.007, 0.005])
+    m["settings"].update(target_rel_error=0.01, min_samples=256, check_steps=2, level_targets=[0.01, 0.007, 0.005])
     (src / "manifest.json").write_text(json.dumps(m))
     res = assemble(src, tmp_path / "tex", previews=False)
     assert read_description(res.textures["irradiance"])["settings"]["level_targets"] == [0.01, 0.007, 0.005]
     for product in ("ao", "height"):
         settings = read_description(res.textures[product])["settings"]
-        assert not {"target_rel_error", "min_samples", "level_targets"} & settings.keys(), product
+        assert not {"target_rel_error", "min_samples", "check_steps", "level_targets"} & settings.keys(), product
         assert settings["ao_radius"] == 5.0
 
 

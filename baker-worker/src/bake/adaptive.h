@@ -13,8 +13,10 @@
 //
 // The stopping rule depends only on the texel's own samples: checks happen at fixed sample counts
 // (min_samples, 2 min_samples, 4 min_samples, ... up to the job's samples, min_samples a multiple
-// of K units, so that each batch's prefix of its Sobol sequence stays a power of two), and a texel
-// stops at the first check where
+// of K units, so that each batch's prefix of its Sobol sequence stays a power of two; with
+// `check_steps` S > 1 the convergence test also runs S - 1 times between two of them, at c + i c / S
+// rounded up to whole rounds, where each batch's prefix is a power of two and part of the next
+// net), and a texel stops at the first check where
 //   - it is declared inside: the share of its sample directions that first meet a back face is
 //     above max_backface_fraction by three binomial standard deviations (the texel rule), or
 //   - it is declared invalid: its valid fraction is below min_valid_fraction by a margin that
@@ -40,6 +42,8 @@ namespace bakefarm {
 
 // At most this many independently scrambled batches per texel or point (settings.error_batches).
 constexpr int kMaxErrorBatches = 64;
+// The most convergence checks per doubling of the samples (job setting `check_steps`).
+constexpr int kMaxCheckSteps = 8;
 
 // Running sums of one texel's (or point's) samples, in double so the order-fixed sum is exact
 // enough; `lum` tracks the channel the adaptive rule watches.
@@ -131,15 +135,22 @@ class AdaptiveRule {
   // round of all batches (K units); checks are multiples of it.
   // `sample_range`: the most one sample's value can differ from another's (AO: 1), the stated
   // error's floor per valid sample; 0: unbounded (irradiance), no floor.
+  // `check_steps`: convergence checks per doubling of the samples (1: at the doubling checks only).
+  // A texel whose error reaches the target between two doublings stops at the next of these
+  // rather than at the doubling (the samples taken past the need fall from 1/ln 2 = 1.44 of it
+  // to about 1.2 at 2); the inside and invalid rules stay at the doublings, so their error rates
+  // are the same whatever the steps.
   AdaptiveRule(int max_samples, double target, int min_samples, int granularity = 1, double min_valid_fraction = 0,
-               double max_backface_fraction = 1, double sample_range = 0)
+               double max_backface_fraction = 1, double sample_range = 0, int check_steps = 1)
       : max_(max_samples),
         target_(target),
+        granularity_(std::max(1, granularity)),
+        check_steps_(std::max(1, check_steps)),
         min_valid_fraction_(min_valid_fraction),
         max_backface_fraction_(max_backface_fraction),
         sample_range_(sample_range),
         checks_(target > 0 || min_valid_fraction > 0 || max_backface_fraction < 1) {
-    const int g = std::max(1, granularity);
+    const int g = granularity_;
     int m = min_samples > 0 ? min_samples : std::max(16, max_samples / 16);
     m = (m + g - 1) / g * g;  // whole rounds of every batch
     min_ = std::clamp(m, 1, std::max(1, max_samples));
@@ -149,12 +160,24 @@ class AdaptiveRule {
   int min_samples() const { return min_; }
   bool enabled() const { return target_ > 0; }
 
-  // Whether `taken` is a sample count at which the rule looks at the statistics.
+  // Whether `taken` is a sample count at which the rule looks at the statistics (a doubling).
   bool is_check(int taken) const {
     if (!checks_ || taken < min_ || taken >= max_) return false;
     int c = min_;
     while (c < taken) c *= 2;
     return c == taken;
+  }
+
+  // Whether `taken` is a count at which the convergence test runs: a doubling, or one of the
+  // check_steps - 1 counts between two doublings, c + i * step with step = c / S rounded up to
+  // whole rounds (fewer in between when rounding makes step * S > c).
+  bool is_convergence_check(int taken) const {
+    if (is_check(taken)) return true;
+    if (check_steps_ == 1 || !enabled() || taken < min_ || taken >= max_) return false;
+    int c = min_;
+    while (2 * c <= taken) c *= 2;  // the doubling just below: c < taken < 2c
+    const int step = (c / check_steps_ + granularity_ - 1) / granularity_ * granularity_;
+    return step > 0 && (taken - c) % step == 0 && taken < 2 * c;
   }
 
   // The texel rule, on all samples taken: more than max_backface_fraction of the sample
@@ -165,7 +188,7 @@ class AdaptiveRule {
 
   bool stop(const TexelStats& s) const {
     if (s.taken >= max_) return true;
-    if (!is_check(s.taken)) return false;
+    if (!is_check(s.taken)) return is_convergence_check(s.taken) && converged(s);
     const double n = s.taken;
     if (max_backface_fraction_ < 1) {
       const double p = s.backface / n;
@@ -175,15 +198,21 @@ class AdaptiveRule {
     // proportionally more samples.
     if (min_valid_fraction_ > 0 && s.valid + 3 + 3 * std::sqrt(static_cast<double>(s.valid)) < min_valid_fraction_ * n)
       return true;
+    return converged(s);
+  }
+
+ private:
+  // The convergence test of a check (the class comment).
+  bool converged(const TexelStats& s) const {
     if (!enabled() || 2 * s.valid < min_ || !s.every_batch_has_valid_samples()) return false;
     if (!(s.lum > 0)) return false;  // no light found yet is not "converged"
     const double se = std::max(s.lum_standard_error(), sample_range_ / s.valid);
     return se <= target_ * (s.lum / s.valid);
   }
 
- private:
   int max_;
   double target_;
+  int granularity_, check_steps_;
   int min_ = 1;
   double min_valid_fraction_, max_backface_fraction_;
   double sample_range_;  // 0: no floor on the stated error

@@ -55,7 +55,7 @@ std::vector<TexelStats> TexelEstimator::estimate_times(uint64_t key, int samples
   const int batches = std::clamp(s.error_batches, 1, kMaxErrorBatches);
   const bool fixed_point = target_ == Target::kPoints && !(s.target_rel_error > 0);
   AdaptiveRule rule(samples, s.target_rel_error, s.min_samples, unit * batches, fixed_point ? 0 : s.min_valid_fraction,
-                    fixed_point ? 1 : s.max_backface_fraction, estimator_->watched_range());
+                    fixed_point ? 1 : s.max_backface_fraction, estimator_->watched_range(), s.check_steps);
   const bool random = s.sampler == SamplerKind::kRandom;
   const size_t n = estimator_->times();
   CHECK(n >= 1 && n <= kMaxTimesOfDay);

@@ -77,6 +77,27 @@ TEST(Adaptive, ChecksOnlyAtPowersOfTwoTimesTheMinimum) {
   EXPECT_EQ(AdaptiveRule(256, 0.05, 40, 16).min_samples(), 48);
 }
 
+TEST(Adaptive, CheckStepsAddConvergenceChecksBetweenTheDoublings) {
+  // 8 batches of pairs (16 samples a round), first check 256, two steps: 256, 384, 512, 768 ...
+  AdaptiveRule rule(2048, 0.05, 256, 16, 0.05, 1, 0, /*check_steps=*/2);
+  for (int n : {256, 384, 512, 768, 1024, 1536}) EXPECT_TRUE(rule.is_convergence_check(n)) << n;
+  for (int n : {128, 272, 320, 640, 1280, 2048}) EXPECT_FALSE(rule.is_convergence_check(n)) << n;
+  EXPECT_FALSE(rule.is_check(384));  // the inside and invalid rules stay at the doublings
+  // Four steps, rounded up to whole rounds: 256 + 64 i, then 512 + 128 i.
+  AdaptiveRule four(2048, 0.05, 256, 16, 0.05, 1, 0, 4);
+  for (int n : {320, 384, 448, 640, 896}) EXPECT_TRUE(four.is_convergence_check(n)) << n;
+  EXPECT_FALSE(four.is_convergence_check(576));
+  // One step: the doublings only, as before.
+  AdaptiveRule one(2048, 0.05, 256, 16);
+  EXPECT_FALSE(one.is_convergence_check(384));
+  // Constant samples converge at an in-between check; all-invalid ones are judged only at doublings.
+  EXPECT_TRUE(rule.stop(stats_of(8, 384, [](int) { return 1.0; })));
+  EXPECT_FALSE(rule.stop(stats_of(8, 384, [](int) { return -1.0; })));
+  EXPECT_TRUE(rule.stop(stats_of(8, 512, [](int) { return -1.0; })));
+  // Without a target there is nothing to converge: no in-between checks.
+  EXPECT_FALSE(AdaptiveRule(2048, 0, 256, 16, 0.05, 1, 0, 2).is_convergence_check(384));
+}
+
 TEST(Adaptive, TheBatchErrorIsTheSpreadOfTheBatchMeans) {
   // Batch b's samples are all b: the batch means 0..7 have standard deviation sqrt(6), so the
   // standard error of their mean is sqrt(6 / 8); the pooled sqrt(var / n) would be far smaller.
@@ -346,6 +367,57 @@ TEST(Adaptive, NoTexelEndsBlackWhereAnotherSeedFindsLight) {
   EXPECT_EQ(black_where_lit, 0);
   // Rare light is noisy: these texels do not reach 5 % and take every sample.
   EXPECT_GT(samples / (3.0 * seeds[0].valid.size()), 256.0);
+}
+
+TEST(Adaptive, EarlyStopsDoNotReadLowWhereLightIsRare) {
+  // A ground plane (albedo 0.5) under a constant sky, and 3 m above it a 1.5 m square lamp facing
+  // down that only chance hits find (no emitter sampling): from the texels below it fills 0.1-2 %
+  // of the directions and adds 0.2-8 % to A. The rest of the light is two constant radiances, so
+  // a texel whose first samples miss the lamp has batches that agree exactly: its stated error is
+  // 0 although it reads low. Stopping there is a bias, not noise: with the first check at 64 the
+  // tile reads 0.77 % low. From 256 (the final's first check) the lamp is seen before a texel may
+  // stop wherever it fills more than a few 1/256 of the directions; the far texels, where it fills
+  // less, still miss it at times: 0.28 % low. No rule on a texel's own samples can see light it
+  // has not found (docs/results.md, "Adaptive stopping reads low where light is rare").
+  Scene scene;
+  Material ground, lamp;
+  ground.albedo = vec3(0.5f);
+  lamp.albedo = vec3(0);
+  lamp.emission = vec3(4);
+  add_horizontal(scene, -200, 200, -200, 200, 0, true, ground);
+  add_horizontal(scene, -0.75f, 0.75f, -0.75f, 0.75f, 4, false, lamp);
+  scene.commit();
+  Job job = make_job(Product::kIrradiance, 8.0, 16, {1}, 0, 2048);
+  job.lighting.sky.radiance = vec3(1);
+  job.settings.sample_emitters = false;
+  const auto sum = [](const TileResult& r) {
+    double total = 0, variance = 0;
+    for (size_t t = 0; t < r.valid.size(); ++t) {
+      total += r.value[t * 3 + 1];
+      variance += double(r.error[t * 3 + 1]) * r.error[t * 3 + 1];
+    }
+    return std::pair(total, std::sqrt(variance));
+  };
+  job.seed = 7;
+  const auto [expected, expected_se] = sum(bake_tile(scene, job));  // 2,048 samples every texel
+  job.seed = 1;
+  job.settings.target_rel_error = 0.01;
+  job.settings.min_samples = 64;
+  const auto [early, early_se] = sum(bake_tile(scene, job));
+  job.settings.min_samples = 256;
+  job.settings.check_steps = 2;
+  const TileResult late_tile = bake_tile(scene, job);
+  const auto [late, late_se] = sum(late_tile);
+  const double early_bias = early / expected - 1, late_bias = late / expected - 1;
+  const double late_z = (late - expected) / std::hypot(late_se, expected_se);
+  RecordProperty("early_bias_percent", std::to_string(100 * early_bias));
+  RecordProperty("late_bias_percent", std::to_string(100 * late_bias));
+  EXPECT_LT(early_bias, -0.005) << "the scene no longer shows the early-stop bias";
+  EXPECT_LT(std::abs(late_bias), 0.004) << "bias " << 100 * late_bias << " %, z " << late_z;
+  EXPECT_LT(std::abs(late_bias), 0.5 * std::abs(early_bias)) << 100 * late_bias << " against " << 100 * early_bias;
+  double samples = 0;
+  for (float c : late_tile.count) samples += c;
+  EXPECT_LT(samples / late_tile.count.size(), 2048.0);  // and it is still adaptive
 }
 
 TEST(Estimators, EmitterSamplingAtThePointAgreesWithChanceHitsInAnOpenShell) {

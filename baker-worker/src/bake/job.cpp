@@ -233,6 +233,11 @@ void parse_estimator_settings(Fields& s, BakeSettings& out) {
     if (m < 1 || m > (1 << 20)) s.fail("min_samples", "must be within 1..1048576");
     out.min_samples = static_cast<int>(m);
   }
+  if (s.has("check_steps")) {
+    long long c = s.integer("check_steps");
+    if (c < 1 || c > kMaxCheckSteps) s.fail("check_steps", "must be within 1.." + std::to_string(kMaxCheckSteps));
+    out.check_steps = static_cast<int>(c);
+  }
   if (s.has("error_batches")) {
     long long k = s.integer("error_batches");
     if (k < 1 || k > kMaxErrorBatches) s.fail("error_batches", "must be within 1.." + std::to_string(kMaxErrorBatches));

@@ -83,6 +83,7 @@ struct BakeSettings {
   std::string estimator = "path";  // a name of estimator_registry.h: "path" (reference), "cache" (two-pass)
   double target_rel_error = 0;     // > 0: adaptive: a texel stops at this relative standard error
   int min_samples = 0;             // adaptive: samples before the first check (0: samples / 16, >= 16)
+  int check_steps = 1;             // adaptive: convergence checks per doubling of the samples (adaptive.h)
   // The standard error of a texel comes from the spread of the means of this many independently
   // scrambled batches of its samples (1: sqrt(var / n), which ignores the stratification).
   int error_batches = 8;

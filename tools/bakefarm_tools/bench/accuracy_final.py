@@ -77,6 +77,13 @@ def candidates(lighting: dict) -> list[Candidate]:
         Candidate("1.50% x 2^(-k/2) from 64, cap 4096", 4096, {"target_rel_error": 0.015, "min_samples": 64}, down),
         Candidate("1.25% x 2^(-k/2) from 64, cap 4096", 4096, {**base, "min_samples": 64}, down),
         Candidate("1.00% x 2^(-k/2) from 64, cap 2048", 2048, {"target_rel_error": 0.01, "min_samples": 64}, down),
+        # the first check later, checks half-way between the doublings (session 10: early stops read low)
+        Candidate("1.00% x 2^(-k/2) from 256, 2 steps, cap 2048", 2048,
+                  {"target_rel_error": 0.01, "min_samples": 256, "check_steps": 2}, down),
+        Candidate("1.00% x 2^(-k/2) from 512, 2 steps, cap 2048", 2048,
+                  {"target_rel_error": 0.01, "min_samples": 512, "check_steps": 2}, down),
+        Candidate("1.00% x 2^(-k/2) from 256, 2 steps, cap 1024", 1024,
+                  {"target_rel_error": 0.01, "min_samples": 256, "check_steps": 2}, down),
         Candidate("1.25% from 32, cap 2048", 2048, {**base, "min_samples": 32}),
         Candidate("1.25% from 128, cap 2048", 2048, {**base, "min_samples": 128}),
         # finer targets up the chain: each level's share of the lookup error alike at least cost when
