@@ -8,9 +8,10 @@ it reads low; a rule that stops it there is biased. Sub-zones and a few hundred 
 are too few to see a bias of a few tenths of a per cent; a whole level of 262,144 texels is not.
 
     python -m bakefarm_tools.bench.adaptive_level0 BAKE_DIR [--ref-samples 4096]
-        [--variant 'NAME={"min_samples": 256, "check_steps": 2}' ...] [--work DIR]
+        [--variant 'NAME={"min_samples": 256, "check_steps": 2}' ...] [--level K] [--work DIR]
 
-BAKE_DIR is a ``bakefarm bake`` output (its jobs/jobs.jsonl). A variant is the jobs' ``settings``
+BAKE_DIR is a ``bakefarm bake`` output (its jobs/jobs.jsonl); ``--level`` takes another level's
+jobs (its target is then the level's, as planned). A variant is the jobs' ``settings``
 with these keys replaced (``null`` removes one; ``"samples"`` sets the job's samples). Without
 --variant: the jobs as planned, and the stopping rules this benchmark compared. Per variant:
 median and p95 of |A - A_ref| / max(A_ref, 0.05 mean A_ref) of the luminance over free texels
@@ -50,14 +51,14 @@ DEFAULT_VARIANTS = {
 }
 
 
-def level0_jobs(bake_dir: Path) -> list[dict]:
+def level_jobs(bake_dir: Path, level: int = 0) -> list[dict]:
     path = bake_dir / "jobs" / "jobs.jsonl"
     if not path.is_file():
         raise SystemExit(f"{path}: not found (BAKE_DIR must be a `bakefarm bake` output folder)")
     jobs = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-    out = [j for j in jobs if j["product"] == "irradiance" and j["level"] == 0]
+    out = [j for j in jobs if j["product"] == "irradiance" and j["level"] == level]
     if not out:
-        raise SystemExit(f"{path}: no level-0 irradiance job")
+        raise SystemExit(f"{path}: no level-{level} irradiance job")
     return out
 
 
@@ -141,6 +142,7 @@ def main(argv=None) -> int:
     p.add_argument("--variant", action="append", default=[], help="NAME=JSON settings (repeatable)")
     p.add_argument("--work", type=Path, help="folder for the tiles (default BAKE_DIR/adaptive-level0)")
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--level", type=int, default=0, help="the level whose jobs are baked (default 0)")
     args = p.parse_args(argv)
     variants = dict(DEFAULT_VARIANTS)
     if args.variant:
@@ -152,11 +154,11 @@ def main(argv=None) -> int:
             except json.JSONDecodeError as e:
                 raise SystemExit(f"--variant {name}: not JSON: {e}") from None
     worker = find_worker()
-    jobs = level0_jobs(args.bake_dir)
-    work = args.work or args.bake_dir / "adaptive-level0"
+    jobs = level_jobs(args.bake_dir, args.level)
+    work = args.work or args.bake_dir / f"adaptive-level{args.level}"
     fixed = {"samples": args.ref_samples, "target_rel_error": None, "min_samples": None, "check_steps": None}
     ref_jobs = with_settings(jobs, fixed, seed=REF_SEED)
-    print(f"reference: {len(jobs)} jobs at {args.ref_samples} samples, seed {REF_SEED}", flush=True)
+    print(f"reference: {len(jobs)} level-{args.level} jobs at {args.ref_samples} samples, seed {REF_SEED}", flush=True)
     ref_cost = run_jobs(worker, ref_jobs, work / "reference", args.threads)
     ref = read_level(work / "reference", ref_jobs)
     print(f"   {ref_cost['rays'] / 1e6:.0f} M rays, {ref_cost['seconds']:.0f} s", flush=True)
