@@ -2303,8 +2303,8 @@ components:
           maximum: 8.0
           minimum: 1.0
           title: Check Steps
-          description: 'default 1: adaptive: convergence checks per doubling of the samples (2: 256, 384,
-            512, 768 ...)'
+          description: 'default 1: adaptive: convergence checks per doubling of the samples (2: 512, 768,
+            1024, 1536)'
           examples:
           - 1
         error_batches:

@@ -50,3 +50,10 @@ def test_the_references_noise_is_taken_out_and_partly_solid_texels_left_out():
 def test_no_free_texel_is_an_error():
     with pytest.raises(ValueError, match="no texel is free"):
         compare(_level([1.0], 0.0, valid=[0.5]), _level([1.0], 0.0))
+
+
+def test_each_variant_has_a_folder_of_its_own():
+    from bakefarm_tools.bench.adaptive_level0 import folder_for
+
+    a, b = {"min_samples": 256, "check_steps": 2}, {"check_steps": 2, "min_samples": 256}
+    assert folder_for(a) == folder_for(b) != folder_for({"min_samples": 512, "check_steps": 2})

@@ -1,7 +1,7 @@
 """Which estimator each bake quality uses (docs/job-format.md, "Estimators").
 
 ``preview`` is plain path tracing, as before. ``final`` is the path tracer with adaptive sampling:
-a texel of level k stops at the first check (256, 384, 512, 768 ... samples) where the stated standard error
+a texel of level k stops at the first check (512, 768, 1,024, 1,536 samples) where the stated standard error
 of its luminance (the spread of 8 independently scrambled batches) is at most
 ``FINAL_TARGET * FINAL_LEVEL_FACTOR ** k`` of its mean, and takes ``FINAL_SAMPLES`` (a zone's
 ``[quality.final] samples``) at most. A zone may set its own level-0 target, one target a level,
@@ -61,30 +61,36 @@ p95 within 0.12 points, CPU within the noise (the upper levels are small; docs/r
 - Cost: 7-8x the CPU of the old final (1 % at every level: 3.74 against 0.46 s at harbour, 10.05
   against 1.46 s at downtown).
 
-The first check at 256 samples and two checks a doubling (session 10; ``FINAL_MIN_SAMPLES``,
-``FINAL_CHECK_STEPS``). Early stops read low: a texel whose first samples miss a rare bright path
-(a thin sunlit facade under a low sun) has batches that agree, so its stated error is small exactly
-when it reads low. With the first check at 64, 44 % of Delft's level-0 texels at dawn stopped
-there, their real error twice what they stated (1.73 against 0.87 %) and 0.66 % low, and the
-level read 0.38 % low. Measured on the
-whole level 0 (``python -m bakefarm_tools.bench.adaptive_level0 BAKE_DIR``: every texel against a
-4,096-sample bake of its own seed; cost in rays, which repeat, where the worker's seconds of one
-work differ by up to 15 % between runs), median / p95 %, bias %, stated / actual error, rays
-against the first check at 64:
+The first check at 512 samples and two checks a doubling (session 10; ``FINAL_MIN_SAMPLES``,
+``FINAL_CHECK_STEPS``). Early stops were biased: a texel whose first samples miss a rare path (a
+thin sunlit facade under a low sun; a dark one at noon) has batches that agree, so its stated error
+is small exactly when its reading is off. With the first check at 64, 44 % of Delft's level-0
+texels at dawn stopped there, their real error twice what they stated (1.73 against 0.87 %) and
+0.66 % low, and the level read 0.38 % low; at noon Delft's levels 0-2 read 0.26-0.51 % high, their
+stated error 0.36-0.70 of the real one. Measured on whole levels (``python -m
+bakefarm_tools.bench.adaptive_level0 BAKE_DIR [--level K]``: every texel against a 4,096-sample
+bake of its own seed; cost in rays, which repeat, where the worker's seconds of one work differ by
+up to 15 % between runs), median / p95 %, bias %, stated / actual error, rays against the first
+check at 64:
 
 ===============================  ==========================  ==========================  ==========================
-first check                      harbour noon                downtown noon               Delft dawn
+first check                      harbour noon L0             downtown noon L0            Delft dawn L0
 ===============================  ==========================  ==========================  ==========================
 64 (before)                      0.62 / 2.1 -0.08 0.91 1.00  0.76 / 3.1 -0.01 0.95 1.00  0.76 / 2.8 -0.38 0.62 1.00
 256                              0.57 / 2.0 -0.01 0.95 1.06  0.76 / 3.1 -0.01 0.96 1.02  0.54 / 1.9 -0.14 0.82 1.25
-256, 2 steps (now)               0.62 / 2.2 -0.01 0.93 0.95  0.82 / 3.2 -0.02 0.93 0.94  0.57 / 2.0 -0.15 0.82 1.12
-512, 2 steps                     0.52 / 2.0 -0.01 0.96 1.07  0.80 / 3.1 -0.01 0.94 0.96  0.45 / 1.7 -0.05 0.92 1.31
+256, 2 steps                     0.62 / 2.2 -0.01 0.93 0.95  0.82 / 3.2 -0.02 0.93 0.94  0.57 / 2.0 -0.15 0.82 1.12
+512, 2 steps (now)               0.52 / 2.0 -0.01 0.96 1.00  0.80 / 3.1 -0.01 0.94 0.93  0.45 / 1.7 -0.05 0.92 1.30
 ===============================  ==========================  ==========================  ==========================
 
-The two steps pay for the later first check (checks half-way between the doublings: a texel stops
-nearer the count it needs); together they cost what the first check at 64 did (-5 %, -6 %,
-+12 % rays) and remove most of the bias. Fixed counts (no adaptive stop) lose on the p95 where
-texels differ most (downtown, 512 samples: 1.45 / 6.5 %; 1,024: 0.98 / 4.3 % for 0.59 of the rays).
+Delft noon, 64 -> 512 with 2 steps: L1 +0.51 -> +0.01 %, stated / actual 0.49 -> 0.95, 1.25x rays;
+L2 +0.50 -> -0.01 %, 0.36 -> 0.87, 1.02x (256 left L2 at 0.73). 512 is the first check that puts
+the stated error within 0.8-1.25 of the real one on every level measured (issue 13's first line)
+and leaves no bias above 0.05 %; the two steps pay for part of it (checks half-way between the
+doublings: a texel stops nearer the count it needs), and the inside and invalid rules keep their
+checks from 64 (a texel inside solids stops as early as before). At level 0 it takes 1.00x, 0.93x
+and 1.30x the rays of the first check at 64 on harbour, downtown and Delft's dawn. Fixed counts (no adaptive stop) lose on the
+p95 where texels differ most (downtown, 512 samples: 1.45 / 6.5 %; 1,024: 0.98 / 4.3 % for 0.59
+of the rays).
 
 AO and the height map (issue 13; session 8, h16final). On a whole zone at final (harbour noon, 2,048
 samples for every product) irradiance took 279 CPU s, AO 206 s and the height map 94 s: the
@@ -151,8 +157,8 @@ __all__ = ["AO_SETTINGS_KEY", "IRRADIANCE_SETTINGS", "IRRADIANCE_DEFAULTS", "FIN
            "level_target", "product_samples", "product_description", "product_settings", "quality_settings"]
 
 FINAL_TARGET = 0.01              # level 0's target relative standard error
-FINAL_MIN_SAMPLES = 256          # the first check
-FINAL_CHECK_STEPS = 2            # convergence checks per doubling of the samples: 256, 384, 512, 768 ...
+FINAL_MIN_SAMPLES = 512          # the first check
+FINAL_CHECK_STEPS = 2            # convergence checks per doubling of the samples: 512, 768, 1,024, 1,536
 FINAL_LEVEL_FACTOR = 2.0**-0.5   # level k's target = FINAL_TARGET * FINAL_LEVEL_FACTOR ** k
 FINAL_SAMPLES = 2048             # the most samples a texel takes: a zone's default [quality.final] samples
 #: At final quality ao and height take their own samples, each what its own aim needs (the

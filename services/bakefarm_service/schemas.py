@@ -218,7 +218,7 @@ class JobSettings(_Doc):
     target_rel_error: float | None = _optional("default 0: no adaptive sampling", ge=0, le=1, examples=[0.05])
     min_samples: int | None = _optional("adaptive: the first check", ge=1, le=1 << 20, examples=[2])
     check_steps: int | None = _optional(
-        "default 1: adaptive: convergence checks per doubling of the samples (2: 256, 384, 512, 768 ...)",
+        "default 1: adaptive: convergence checks per doubling of the samples (2: 512, 768, 1024, 1536)",
         ge=1, le=8, examples=[1],
     )
     error_batches: int | None = _optional(

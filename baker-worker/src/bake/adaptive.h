@@ -16,7 +16,9 @@
 // of K units, so that each batch's prefix of its Sobol sequence stays a power of two; with
 // `check_steps` S > 1 the convergence test also runs S - 1 times between two of them, at c + i c / S
 // rounded up to whole rounds, where each batch's prefix is a power of two and part of the next
-// net), and a texel stops at the first check where
+// net; the inside and invalid rules run at the doublings of min(min_samples, 64), so that a later
+// first convergence check does not keep texels inside solids sampling), and a texel stops at the
+// first check where
 //   - it is declared inside: the share of its sample directions that first meet a back face is
 //     above max_backface_fraction by three binomial standard deviations (the texel rule), or
 //   - it is declared invalid: its valid fraction is below min_valid_fraction by a margin that
@@ -44,6 +46,9 @@ namespace bakefarm {
 constexpr int kMaxErrorBatches = 64;
 // The most convergence checks per doubling of the samples (job setting `check_steps`).
 constexpr int kMaxCheckSteps = 8;
+// The inside and invalid rules' first check when min_samples is larger (samples, rounded up to whole
+// rounds): 64, where they were before the final's first convergence check moved to 512.
+constexpr int kFirstValidityCheck = 64;
 
 // Running sums of one texel's (or point's) samples, in double so the order-fixed sum is exact
 // enough; `lum` tracks the channel the adaptive rule watches.
@@ -138,7 +143,7 @@ class AdaptiveRule {
   // `check_steps`: convergence checks per doubling of the samples (1: at the doubling checks only).
   // A texel whose error reaches the target between two doublings stops at the next of these
   // rather than at the doubling (the samples taken past the need fall from 1/ln 2 = 1.44 of it
-  // to about 1.2 at 2); the inside and invalid rules stay at the doublings, so their error rates
+  // to about 1.2 at 2); the inside and invalid rules keep their own doublings, so their error rates
   // are the same whatever the steps.
   AdaptiveRule(int max_samples, double target, int min_samples, int granularity = 1, double min_valid_fraction = 0,
                double max_backface_fraction = 1, double sample_range = 0, int check_steps = 1)
@@ -154,26 +159,26 @@ class AdaptiveRule {
     int m = min_samples > 0 ? min_samples : std::max(16, max_samples / 16);
     m = (m + g - 1) / g * g;  // whole rounds of every batch
     min_ = std::clamp(m, 1, std::max(1, max_samples));
+    // A later first convergence check must not keep a texel inside solids sampling: the inside and
+    // invalid rules start at kFirstValidityCheck whatever min_samples is (or at min_samples below it).
+    validity_min_ = std::min(min_, (kFirstValidityCheck + g - 1) / g * g);
   }
 
   int max_samples() const { return max_; }
   int min_samples() const { return min_; }
   bool enabled() const { return target_ > 0; }
 
-  // Whether `taken` is a sample count at which the rule looks at the statistics (a doubling).
-  bool is_check(int taken) const {
-    if (!checks_ || taken < min_ || taken >= max_) return false;
-    int c = min_;
-    while (c < taken) c *= 2;
-    return c == taken;
-  }
+  // Whether `taken` is a count at which the inside and invalid rules look at the statistics: the
+  // doublings of the first validity check.
+  bool is_check(int taken) const { return checks_ && is_doubling(validity_min_, taken); }
 
-  // Whether `taken` is a count at which the convergence test runs: a doubling, or one of the
-  // check_steps - 1 counts between two doublings, c + i * step with step = c / S rounded up to
-  // whole rounds (fewer in between when rounding makes step * S > c).
+  // Whether `taken` is a count at which the convergence test runs: a doubling of min_samples, or
+  // one of the check_steps - 1 counts between two doublings, c + i * step with step = c / S
+  // rounded up to whole rounds (fewer in between when rounding makes step * S > c).
   bool is_convergence_check(int taken) const {
-    if (is_check(taken)) return true;
-    if (check_steps_ == 1 || !enabled() || taken < min_ || taken >= max_) return false;
+    if (!enabled() || taken < min_ || taken >= max_) return false;
+    if (is_doubling(min_, taken)) return true;
+    if (check_steps_ == 1) return false;
     int c = min_;
     while (2 * c <= taken) c *= 2;  // the doubling just below: c < taken < 2c
     const int step = (c / check_steps_ + granularity_ - 1) / granularity_ * granularity_;
@@ -189,6 +194,13 @@ class AdaptiveRule {
   bool stop(const TexelStats& s) const {
     if (s.taken >= max_) return true;
     if (!is_check(s.taken)) return is_convergence_check(s.taken) && converged(s);
+    if (invalid(s)) return true;
+    return is_convergence_check(s.taken) && converged(s);
+  }
+
+ private:
+  // The inside and invalid rules of a check (the class comment).
+  bool invalid(const TexelStats& s) const {
     const double n = s.taken;
     if (max_backface_fraction_ < 1) {
       const double p = s.backface / n;
@@ -196,12 +208,17 @@ class AdaptiveRule {
     }
     // Zero valid samples out of 3 / f give a one-sided ~95 % bound below f; more valid ones need
     // proportionally more samples.
-    if (min_valid_fraction_ > 0 && s.valid + 3 + 3 * std::sqrt(static_cast<double>(s.valid)) < min_valid_fraction_ * n)
-      return true;
-    return converged(s);
+    return min_valid_fraction_ > 0 &&
+           s.valid + 3 + 3 * std::sqrt(static_cast<double>(s.valid)) < min_valid_fraction_ * n;
   }
 
- private:
+  bool is_doubling(int first, int taken) const {
+    if (taken < first || taken >= max_) return false;
+    int c = first;
+    while (c < taken) c *= 2;
+    return c == taken;
+  }
+
   // The convergence test of a check (the class comment).
   bool converged(const TexelStats& s) const {
     if (!enabled() || 2 * s.valid < min_ || !s.every_batch_has_valid_samples()) return false;
@@ -213,7 +230,7 @@ class AdaptiveRule {
   int max_;
   double target_;
   int granularity_, check_steps_;
-  int min_ = 1;
+  int min_ = 1, validity_min_ = 1;
   double min_valid_fraction_, max_backface_fraction_;
   double sample_range_;  // 0: no floor on the stated error
   bool checks_;          // whether any stop before max_samples can happen

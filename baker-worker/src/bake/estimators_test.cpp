@@ -94,6 +94,14 @@ TEST(Adaptive, CheckStepsAddConvergenceChecksBetweenTheDoublings) {
   EXPECT_TRUE(rule.stop(stats_of(8, 384, [](int) { return 1.0; })));
   EXPECT_FALSE(rule.stop(stats_of(8, 384, [](int) { return -1.0; })));
   EXPECT_TRUE(rule.stop(stats_of(8, 512, [](int) { return -1.0; })));
+  // The inside and invalid rules keep their own first check: with the first convergence check at
+  // 512, a texel with no valid sample still stops at 64 (0 of 64 is below a 5 % valid fraction),
+  // while constant values wait for 512.
+  AdaptiveRule late(2048, 0.01, 512, 16, 0.05, 1, 0, 2);
+  EXPECT_TRUE(late.stop(stats_of(8, 64, [](int) { return -1.0; })));
+  EXPECT_FALSE(late.stop(stats_of(8, 64, [](int) { return 1.0; })));
+  EXPECT_FALSE(late.stop(stats_of(8, 256, [](int) { return 1.0; })));
+  EXPECT_TRUE(late.stop(stats_of(8, 512, [](int) { return 1.0; })));
   // Without a target there is nothing to converge: no in-between checks.
   EXPECT_FALSE(AdaptiveRule(2048, 0, 256, 16, 0.05, 1, 0, 2).is_convergence_check(384));
 }
@@ -375,10 +383,10 @@ TEST(Adaptive, EarlyStopsDoNotReadLowWhereLightIsRare) {
   // of the directions and adds 0.2-8 % to A. The rest of the light is two constant radiances, so
   // a texel whose first samples miss the lamp has batches that agree exactly: its stated error is
   // 0 although it reads low. Stopping there is a bias, not noise: with the first check at 64 the
-  // tile reads 0.77 % low. From 256 (the final's first check) the lamp is seen before a texel may
-  // stop wherever it fills more than a few 1/256 of the directions; the far texels, where it fills
-  // less, still miss it at times: 0.28 % low. No rule on a texel's own samples can see light it
-  // has not found (docs/results.md, "Adaptive stopping reads low where light is rare").
+  // tile reads 0.77 % low. From 512 (the final's first check) the lamp is seen before a texel may
+  // stop wherever it fills more than a few 1/512 of the directions; the far texels, where it fills
+  // less, still miss it at times: 0.13 % low (0.28 % from 256). No rule on a texel's own samples
+  // can see light it has not found (docs/results.md, "Adaptive stopping reads low where light is rare").
   Scene scene;
   Material ground, lamp;
   ground.albedo = vec3(0.5f);
@@ -404,7 +412,7 @@ TEST(Adaptive, EarlyStopsDoNotReadLowWhereLightIsRare) {
   job.settings.target_rel_error = 0.01;
   job.settings.min_samples = 64;
   const auto [early, early_se] = sum(bake_tile(scene, job));
-  job.settings.min_samples = 256;
+  job.settings.min_samples = 512;  // the final's rule
   job.settings.check_steps = 2;
   const TileResult late_tile = bake_tile(scene, job);
   const auto [late, late_se] = sum(late_tile);
@@ -413,8 +421,8 @@ TEST(Adaptive, EarlyStopsDoNotReadLowWhereLightIsRare) {
   RecordProperty("early_bias_percent", std::to_string(100 * early_bias));
   RecordProperty("late_bias_percent", std::to_string(100 * late_bias));
   EXPECT_LT(early_bias, -0.005) << "the scene no longer shows the early-stop bias";
-  EXPECT_LT(std::abs(late_bias), 0.004) << "bias " << 100 * late_bias << " %, z " << late_z;
-  EXPECT_LT(std::abs(late_bias), 0.5 * std::abs(early_bias)) << 100 * late_bias << " against " << 100 * early_bias;
+  EXPECT_LT(std::abs(late_bias), 0.0025) << "bias " << 100 * late_bias << " %, z " << late_z;
+  EXPECT_LT(std::abs(late_bias), 0.25 * std::abs(early_bias)) << 100 * late_bias << " against " << 100 * early_bias;
   double samples = 0;
   for (float c : late_tile.count) samples += c;
   EXPECT_LT(samples / late_tile.count.size(), 2048.0);  // and it is still adaptive

@@ -24,6 +24,7 @@ are the repeatable cost: the seconds of two runs of the same work differ by up t
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import subprocess
 import sys
@@ -78,6 +79,12 @@ def with_settings(jobs: list[dict], change: dict, seed: int | None = None) -> li
             j["seed"] = seed
         out.append(j)
     return out
+
+
+def folder_for(change: dict) -> str:
+    """A variant's folder under --work, named by its settings: a later run with other variants
+    never reads another variant's tiles."""
+    return "variant-" + hashlib.sha256(json.dumps(change, sort_keys=True).encode()).hexdigest()[:12]
 
 
 def run_jobs(worker: Path, jobs: list[dict], out: Path, threads: int = 2) -> dict:
@@ -159,15 +166,17 @@ def main(argv=None) -> int:
     fixed = {"samples": args.ref_samples, "target_rel_error": None, "min_samples": None, "check_steps": None}
     ref_jobs = with_settings(jobs, fixed, seed=REF_SEED)
     print(f"reference: {len(jobs)} level-{args.level} jobs at {args.ref_samples} samples, seed {REF_SEED}", flush=True)
-    ref_cost = run_jobs(worker, ref_jobs, work / "reference", args.threads)
-    ref = read_level(work / "reference", ref_jobs)
+    ref_dir = work / f"reference-{args.ref_samples}"
+    ref_cost = run_jobs(worker, ref_jobs, ref_dir, args.threads)
+    ref = read_level(ref_dir, ref_jobs)
     print(f"   {ref_cost['rays'] / 1e6:.0f} M rays, {ref_cost['seconds']:.0f} s", flush=True)
     print("| variant | median | p95 | rms | bias | stated / actual | samples | rays | worker s |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
-    for i, (name, change) in enumerate(variants.items()):
+    for name, change in variants.items():
         vjobs = with_settings(jobs, change)
-        cost = run_jobs(worker, vjobs, work / f"variant-{i}", args.threads)
-        c = compare(read_level(work / f"variant-{i}", vjobs), ref)
+        folder = work / folder_for(change)
+        cost = run_jobs(worker, vjobs, folder, args.threads)
+        c = compare(read_level(folder, vjobs), ref)
         print(f"| {name} | {c['median']:.3%} | {c['p95']:.2%} | {c['rms']:.3%} | {c['bias']:+.3%} | "
               f"{c['stated_over_actual']:.3f} | {c['samples'] / 1e6:.1f} M | {cost['rays'] / 1e6:.0f} M | "
               f"{cost['seconds']:.1f} |", flush=True)
