@@ -88,9 +88,9 @@ the stated error within 0.8-1.25 of the real one on every level measured (issue 
 and leaves no bias above 0.05 %; the two steps pay for part of it (checks half-way between the
 doublings: a texel stops nearer the count it needs), and the inside and invalid rules keep their
 checks from 64 (a texel inside solids stops as early as before). At level 0 it takes 1.00x, 0.93x
-and 1.30x the rays of the first check at 64 on harbour, downtown and Delft's dawn. Fixed counts (no adaptive stop) lose on the
-p95 where texels differ most (downtown, 512 samples: 1.45 / 6.5 %; 1,024: 0.98 / 4.3 % for 0.59
-of the rays).
+and 1.30x the rays of the first check at 64 on harbour, downtown and Delft's dawn. Fixed counts
+(no adaptive stop) lose on the p95 where texels differ most (downtown, 512 samples: 1.45 / 6.5 %;
+1,024: 0.98 / 4.3 % for 0.59 of the rays).
 
 AO and the height map (issue 13; session 8, h16final). On a whole zone at final (harbour noon, 2,048
 samples for every product) irradiance took 279 CPU s, AO 206 s and the height map 94 s: the
