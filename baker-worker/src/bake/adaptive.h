@@ -193,8 +193,7 @@ class AdaptiveRule {
 
   bool stop(const TexelStats& s) const {
     if (s.taken >= max_) return true;
-    if (!is_check(s.taken)) return is_convergence_check(s.taken) && converged(s);
-    if (invalid(s)) return true;
+    if (is_check(s.taken) && invalid(s)) return true;
     return is_convergence_check(s.taken) && converged(s);
   }
 

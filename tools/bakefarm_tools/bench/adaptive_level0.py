@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -35,10 +36,9 @@ import numpy as np
 from bakefarm.bake import find_worker
 from bakefarm.slices import read_exr
 
-LUMA = np.array([0.2126, 0.7152, 0.0722])
+from .fullzone import FLOOR, FREE, lum, texel_errors
+
 REF_SEED = 7777
-FREE = 0.999
-FLOOR = 0.05
 #: The stopping rules compared in docs/results.md (session 10), as settings over the planned jobs.
 DEFAULT_VARIANTS = {
     "first check 64 (final before)": {"min_samples": 64, "check_steps": None},
@@ -110,8 +110,8 @@ def read_level(folder: Path, jobs: list[dict]) -> dict[str, np.ndarray]:
     parts: dict[str, list[np.ndarray]] = {"lum": [], "se": [], "valid": [], "n": []}
     for j in jobs:
         ch, _, _ = read_exr(folder / f"{j['job_id']}.exr")
-        parts["lum"].append((np.stack([ch[c] for c in "RGB"], -1) @ LUMA).ravel())
-        parts["se"].append((np.stack([ch[f"se.{c}"] for c in "RGB"], -1) @ LUMA).ravel())
+        parts["lum"].append(lum(np.stack([ch[c] for c in "RGB"], -1)).ravel())
+        parts["se"].append(lum(np.stack([ch[f"se.{c}"] for c in "RGB"], -1)).ravel())
         parts["valid"].append(ch["valid"].ravel())
         parts["n"].append(ch["n"].ravel())
     return {k: np.concatenate(v).astype(np.float64) for k, v in parts.items()}
@@ -123,21 +123,18 @@ def compare(bake: dict[str, np.ndarray], ref: dict[str, np.ndarray]) -> dict:
     if not ok.any():
         raise ValueError("no texel is free in both the bake and the reference")
     r, b = ref["lum"][ok], bake["lum"][ok]
+    e = texel_errors(b, r, ref["se"][ok] ** 2)
     scale = np.maximum(r, FLOOR * r.mean())
-    d2, r2 = ((b - r) / scale) ** 2, (ref["se"][ok] / scale) ** 2
-    mean_sq = max(float(np.mean(d2 - r2)), 0.0)
-    factor = np.sqrt(max(1.0 - r2.sum() / max(d2.sum(), 1e-300), 0.0))
-    e = np.abs(b - r) / scale
     stated = float(np.mean((bake["se"][ok] / scale) ** 2))
     return {
-        "texels": int(ok.sum()),
-        "median": float(np.median(e) * factor),
-        "p95": float(np.percentile(e, 95) * factor),
-        "rms": float(np.sqrt(mean_sq)),
+        "texels": e["texels"],
+        "median": e["median"],
+        "p95": e["p95"],
+        "rms": e["rms"],
         "bias": float((b - r).sum() / r.sum()),
-        "stated_over_actual": float(np.sqrt(stated / mean_sq)) if mean_sq > 0 else float("inf"),
+        "stated_over_actual": math.sqrt(stated) / e["rms"] if e["rms"] > 0 else float("inf"),
         "samples": float(bake["n"][ok].sum()),
-        "ref_rel_se": float(np.median(np.sqrt(r2))),
+        "ref_rel_se": e["ref_se_median"],
     }
 
 

@@ -11,6 +11,7 @@ check and the samples it took).  Reads the slices of any bake folder; bakes noth
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 import numpy as np
@@ -26,8 +27,9 @@ def _lum(c: dict, prefix: str = "") -> np.ndarray:
     return sum(w * c[f"{prefix}{ch}"].astype(np.float64) for w, ch in zip(LUMINANCE, "RGB", strict=True))
 
 
-def level_budget(c: dict, cap: int, target: float) -> dict:
-    """One level's figures from its slice channels ``c`` (R, G, B, n, valid, se.R/G/B)."""
+def level_budget(c: dict, cap: int, target: float, first_check: int = FINAL_MIN_SAMPLES) -> dict:
+    """One level's figures from its slice channels ``c`` (R, G, B, n, valid, se.R/G/B); a texel's
+    floored need is kept within ``first_check`` (the bake's) and the samples it took."""
     n = c["n"].astype(np.float64)
     valid = c["valid"]
     lum, se = _lum(c), _lum(c, "se.")
@@ -37,7 +39,7 @@ def level_budget(c: dict, cap: int, target: float) -> dict:
     floored = np.maximum(lum, FLOOR * mean)
     with np.errstate(divide="ignore", invalid="ignore"):
         need = np.where(free & (floored > 0), n * (se / (target * floored)) ** 2, n)
-    need = np.where(free & (n > FINAL_MIN_SAMPLES), np.clip(need, FINAL_MIN_SAMPLES, n), n)
+    need = np.where(free & (n > first_check), np.clip(need, first_check, n), n)
     rel = np.where(lum > 0, se / np.where(lum > 0, lum, 1), 0)
     return {
         "texels": int(n.size),
@@ -52,14 +54,18 @@ def level_budget(c: dict, cap: int, target: float) -> dict:
 
 
 def budget(bake_dir: Path, target: float = FINAL_TARGET, factor: float = FINAL_LEVEL_FACTOR) -> list[dict]:
-    """Every irradiance level of ``bake_dir/slices`` (the cap: the slices' ``bakefarm:samples``)."""
+    """Every irradiance level of ``bake_dir/slices`` (the cap: the slices' ``bakefarm:samples``; the
+    first check: the manifest's ``settings.min_samples``, the final's default without one)."""
+    manifest = bake_dir / "manifest.json"
+    settings = json.loads(manifest.read_text()).get("settings", {}) if manifest.is_file() else {}
+    first_check = int(settings.get("min_samples") or FINAL_MIN_SAMPLES)
     out = []
     for k in range(64):
         path = bake_dir / "slices" / f"irradiance_L{k}.exr"
         if not path.exists():
             break
         c, attrs, _ = read_exr(path)
-        out.append({"level": k, **level_budget(c, int(attrs["bakefarm:samples"]), target * factor**k)})
+        out.append({"level": k, **level_budget(c, int(attrs["bakefarm:samples"]), target * factor**k, first_check)})
     if not out:
         raise SystemExit(f"{bake_dir / 'slices'}: no irradiance_L*.exr")
     return out
