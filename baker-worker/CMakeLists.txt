@@ -92,6 +92,7 @@ add_executable(bake_tests
   src/bake/validity_test.cpp
   src/bake/guiding_test.cpp
   src/bake/light_pick_test.cpp
+  src/bake/light_connections_test.cpp
 )
 target_link_libraries(bake_tests PRIVATE bakefarm_bake GTest::gtest_main)
 # The third-party test scenes live beside the project (../shared/scenes).

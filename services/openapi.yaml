@@ -2367,6 +2367,20 @@ components:
             not by power'
           examples:
           - false
+        light_connections:
+          type: boolean
+          title: Light Connections
+          description: 'default false: each sample also connects p to where light leaving a local light
+            first lands (MIS)'
+          examples:
+          - false
+        emitters_by_contribution:
+          type: boolean
+          title: Emitters By Contribution
+          description: 'default false: a path vertex picks an emissive triangle by its cluster''s power
+            over distance squared'
+          examples:
+          - false
         sampler:
           type: string
           enum:

@@ -39,7 +39,9 @@ def test_guided_baker_agrees_with_mitsuba_at_night(zones, worker, tmp_path):
         pytest.fail("Mitsuba 3 (llvm_ad_rgb) is not usable: make setup installs it (pip mitsuba, libllvm19)")
     job, points = zone_case(zones / "harbour", "night", n=400)
     job["settings"] = {**job["settings"], **GUIDED}
-    s = run_case(worker, job, points, tmp_path, 4096, 16384)["stats"]
+    # Mitsuba at 65,536 samples: at 16,384 its heavy-tailed night reads low at a few points by more
+    # than the baker's (now small) error allows (tests/test_reference_agreement.py, harbour-night).
+    s = run_case(worker, job, points, tmp_path, 4096, 65536)["stats"]
     print(
         f"\nguided harbour-night: {s['points']} points, relative bias {100 * s['rel_bias']:+.2f} % "
         f"+- {100 * s['rel_bias_se']:.2f} % (z {s['bias_z']:+.2f}), rms z {s['rms_z']:.3f}, "

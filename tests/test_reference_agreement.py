@@ -36,9 +36,14 @@ CASES = [
     # name, spp baker, spp mitsuba
     ("cornell", 4096, 2048),
     ("oldtown-noon", 1024, 1024),
-    # At night Mitsuba's estimate is heavy-tailed (spot lights bounced off small bright patches):
-    # at 1024 samples the summed bias had a standard error of 3.5-3.8 %, above the 2 % it checks.
-    ("harbour-night", 4096, 16384),
+    # At night Mitsuba's estimate is heavy-tailed (spot lights bounced off small bright patches, and
+    # its next event picks one emitter of the zone's signs without regard to distance): at 1024
+    # samples the summed bias had a standard error of 3.5-3.8 %, above the 2 % it checks. Since the
+    # baker picks emitters by distance (emitters_by_contribution) its own error is small enough that
+    # Mitsuba's low readings at 16,384 samples decide the test: 3.7 % of points beyond |z| 3, each
+    # one where Mitsuba reads low and the baker at 262,144 samples and Mitsuba at 1,048,576 agree
+    # with the baker (docs/results.md, "Emitters by distance at night"); at 65,536, 0.4 %.
+    ("harbour-night", 4096, 65536),
     ("delft-dawn", 1024, 1024),
 ]
 

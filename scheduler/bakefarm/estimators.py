@@ -210,7 +210,8 @@ def level_target(target: float, factor: float, level: int) -> float:
 #: The settings :func:`quality_settings` adds: the irradiance estimator's, so a texture of a
 #: geometry-only product (ao, height) leaves them out of its description whatever else its bake
 #: baked beside it (a local bake of all products and the farm's one-product bake then agree).
-IRRADIANCE_SETTINGS = ("target_rel_error", "min_samples", "check_steps", "level_targets", "lights_by_contribution")
+IRRADIANCE_SETTINGS = ("target_rel_error", "min_samples", "check_steps", "level_targets", "lights_by_contribution",
+                       "emitters_by_contribution")
 #: The manifest's settings key for AO's own estimator settings (:func:`product_description`): the
 #: AO texture's description takes them in place of irradiance's, the other textures leave it out.
 AO_SETTINGS_KEY = "ao_estimator"
@@ -220,8 +221,13 @@ AO_SETTINGS_KEY = "ao_estimator"
 #: zone (unbiased; baker-worker/src/bake/light_pick.h).  At night (harbour: 20 point and 13 spot
 #: lights) it reaches the path tracer's error in 1/2.7-1/3.1 of the CPU; without local lights it
 #: changes no bit (docs/results.md, "Path guiding at night").  The same at every time of day, so the
-#: times of a zone still bake in one pass.
-IRRADIANCE_DEFAULTS = {"lights_by_contribution": True}
+#: times of a zone still bake in one pass.  ``emitters_by_contribution``: the same for emissive
+#: triangles, a cluster of them chosen by its power over its squared distance (lights.h,
+#: ``EmissiveTriangles::sample_near``): at harbour's night the signs are most of the variance, and it
+#: cuts it 2.5x at 1.3x the CPU; by day the same error at the same time (docs/results.md, "Emitters
+#: by distance at night").  ``light_connections`` stays off: it paid for itself only on a scene made
+#: for it.
+IRRADIANCE_DEFAULTS = {"lights_by_contribution": True, "emitters_by_contribution": True}
 
 
 def quality_settings(quality: str, lighting: dict | None, level: int | None = 0, zone=None) -> dict:

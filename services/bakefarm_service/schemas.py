@@ -242,6 +242,14 @@ class JobSettings(_Doc):
     lights_by_contribution: bool | None = _optional(
         "default false: a path vertex picks its local light by its contribution there, not by power", examples=[False]
     )
+    light_connections: bool | None = _optional(
+        "default false: each sample also connects p to where light leaving a local light first lands (MIS)",
+        examples=[False],
+    )
+    emitters_by_contribution: bool | None = _optional(
+        "default false: a path vertex picks an emissive triangle by its cluster's power over distance squared",
+        examples=[False],
+    )
     sampler: Literal["sobol", "random"] | None = _optional("default sobol")
     cache_cell: float | None = _optional("metres; default the level-0 texel size", ge=0, examples=[0.5])
     cache_angle: float | None = _optional("default 0.1", ge=0, le=1, examples=[0.1])

@@ -7,6 +7,9 @@
 namespace bakefarm {
 
 namespace {
+// The light connections' stream (SampleStream::derived).
+constexpr uint64_t kConnectionStream = 0xc0111ec7u;
+
 // The nearest surface along the ray shows its inside: a back face, or a front face with a
 // coplanar back face at the same distance (two solids touching there).
 bool sees_inside(const Scene& scene, const vec3& p, const vec3& w, const SurfaceHit& hit) {
@@ -50,6 +53,8 @@ IrradianceIntegrator::IrradianceIntegrator(const Scene& scene, const std::vector
   times_.reserve(lightings.size());
   for (size_t t = 0; t < lightings.size(); ++t)
     times_.emplace_back(scene, *lightings[t], *skies[t], settings, sample_emitters_, emitters_.power());
+  if (settings.light_connections && settings.max_bounces >= 1)
+    for (const TimeLights& T : times_) connect_ |= !T.local.empty();
 }
 
 IrradianceIntegrator::EmitterNumbers IrradianceIntegrator::emitter_numbers(SampleStream& stream,
@@ -73,7 +78,8 @@ vec3 IrradianceIntegrator::emitter_part(float share, const vec3& x, const vec3* 
   if (!(u.choose < share)) return sum;
   Sample2 pick = u.pick();
   pick.u0 = min_of(pick.u0 / share, std::nextafter(1.0f, 0.0f));
-  EmitterDirection e = emitters_.sample(x, pick, u.point());
+  EmitterDirection e = settings_.emitters_by_contribution ? emitters_.sample_near(x, pick, u.point())
+                                                          : emitters_.sample(x, pick, u.point());
   const float pdf_path = normal ? max_of(glm::dot(*normal, e.direction), 0.0f) * kInvPi : 0.25f * kInvPi;
   const float pdf_light = share * e.pdf;  // as a strategy of `share` samples
   if (e.pdf > 0 && pdf_path > 0 && max_component(e.radiance) > 0) {
@@ -107,7 +113,7 @@ vec3 IrradianceIntegrator::emitter_light(size_t t, const vec3& x, const vec3* no
 }
 
 void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, SampleStream& stream, float w_pdf,
-                                    TimeMask active, vec3* out) const {
+                                    TimeMask active, vec3* out, const vec3* origin) const {
   for_each_time(active, [&](size_t t) { out[t] = vec3(0); });
   vec3 throughput(1);
   SurfaceHit hit = first;
@@ -116,6 +122,8 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
   // with which it chose `direction`: what an emitter or the sky hit now is weighted against.
   bool mis = w_pdf > 0;
   float path_pdf = w_pdf;
+  // The point the segment left (the emitters' choice by distance depends on it).
+  vec3 from = origin ? *origin : first.position - w * first.t;
   bool area_sun = false, local = false;
   for_each_time(active, [&](size_t t) {
     area_sun |= times_[t].sun && times_[t].sun->sun.angular_radius > 0;
@@ -134,7 +142,9 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
     // proxy walls have two sides. Closed solids are never entered, so they see no change.
     const Material& m = *hit.material;
     if (!hit.back_face && !settings_.skip_emissive && max_component(m.emission) > 0) {
-      const float area_pdf = mis && sample_emitters_ ? emitters_.pdf_area(hit.primitive) : 0.0f;
+      const float area_pdf = !(mis && sample_emitters_)           ? 0.0f
+                             : settings_.emitters_by_contribution ? emitters_.pdf_area_near(hit.primitive, from)
+                                                                  : emitters_.pdf_area(hit.primitive);
       for_each_time(active, [&](size_t t) {
         float weight = 1.0f;
         if (mis && sample_emitters_) {
@@ -174,12 +184,23 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
       // Next event: one local light, chosen by power (or by its contribution here, light_pick.h).
       LightSample ls;
       float pick_weight = 0;
-      if (!T.local.empty() &&
-          (settings_.lights_by_contribution ? pick_light_by_contribution(T.local, x, n, light_u.u0, ls, pick_weight)
-                                            : T.local.sample(x, light_u.u0, ls, pick_weight))) {
+      size_t light = 0;
+      if (!T.local.empty() && (settings_.lights_by_contribution
+                                   ? pick_light_by_contribution(T.local, x, n, light_u.u0, ls, pick_weight, &light)
+                                   : T.local.sample(x, light_u.u0, ls, pick_weight, &light))) {
         float cos_l = glm::dot(n, ls.direction);
-        if (cos_l > 0 && !scene_.occluded(x, ls.direction, ls.distance * 0.9999f))
-          out[t] += throughput * brdf * ls.irradiance * (cos_l * pick_weight);
+        if (cos_l > 0 && !scene_.occluded(x, ls.direction, ls.distance * 0.9999f)) {
+          float weight = cos_l * pick_weight;
+          if (vertex == 0 && connect_ && origin) {
+            // p -> y -> light is also a light connection's path (connection()).
+            const float cos_p = -glm::dot(direction, n);
+            const float mine = (0.25f * kInvPi) * cos_p / (hit.t * hit.t) / pick_weight;
+            const float theirs = connection_probability(T.local, *origin, light) *
+                                 T.local.emission_pdf(light, -ls.direction) * cos_l / (ls.distance * ls.distance);
+            weight *= power_heuristic(mine, theirs);
+          }
+          out[t] += throughput * brdf * ls.irradiance * weight;
+        }
       }
       // Next event: emissive triangles and an envmap sky, MIS-weighted against the bounce below.
       if (sample_emitters_ || T.sample_sky) {
@@ -210,6 +231,7 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
       throughput /= survive;
     }
     hit = scene_.intersect(x, direction);
+    from = x;
   }
 }
 
@@ -229,9 +251,76 @@ void IrradianceIntegrator::light_at_point(const vec3& p, SampleStream& stream, T
   // (1/4) L / pdf_light = pi * (L * pdf_path / pdf_light) with pdf_path = 1 / 4 pi.
   const EmitterNumbers u = emitter_numbers(stream, active);
   for_each_time(active, [&](size_t t) { out[t] = kPi * emitter_light(t, p, nullptr, u); });
+  if (!connect_) return;
+  const SampleStream numbers = stream.derived(kConnectionStream);
+  for_each_time(active, [&](size_t t) {
+    if (!times_[t].local.empty()) out[t] += connection(t, p, numbers);
+  });
+}
+
+namespace {
+float connection_weight(const LocalLights& lights, const vec3& p, size_t index) {
+  const vec3 d = lights.position(index) - p;
+  return lights.power(index) / max_of(glm::dot(d, d), 1.0f);
+}
+}  // namespace
+
+float IrradianceIntegrator::connection_probability(const LocalLights& lights, const vec3& p, size_t index) const {
+  float total = 0;
+  for (size_t i = 0; i < lights.size(); ++i) total += connection_weight(lights, p, i);
+  return total > 0 ? connection_weight(lights, p, index) / total : 0.0f;
+}
+
+float IrradianceIntegrator::path_area_pdf(const LocalLights& lights, const vec3& x, const vec3& n, size_t index,
+                                          float cos_p, float to_p) const {
+  const float pick = settings_.lights_by_contribution ? light_probability_by_contribution(lights, x, n, index)
+                                                      : lights.pick_probability(index);
+  return (0.25f * kInvPi) * cos_p / (to_p * to_p) * pick;
+}
+
+vec3 IrradianceIntegrator::connection(size_t t, const vec3& p, const SampleStream& numbers) const {
+  const LocalLights& lights = times_[t].local;
+  // The light: the running sum of the weights first past u x total (two passes of the same sums,
+  // as connection_probability adds them).
+  const float u = numbers.u0_at(0);
+  float total = 0;
+  for (size_t i = 0; i < lights.size(); ++i) total += connection_weight(lights, p, i);
+  if (!(total > 0)) return vec3(0);
+  size_t light = lights.size() - 1;
+  float run = 0;
+  for (size_t i = 0; i < lights.size(); ++i) {
+    run += connection_weight(lights, p, i);
+    if (run > u * total) {
+      light = i;
+      break;
+    }
+  }
+  const float pick = connection_weight(lights, p, light) / total;
+  const LocalLights::Emission e = lights.emit(light, numbers.at(1));
+  if (!(pick > 0) || !(e.pdf > 0) || !(max_component(e.intensity) > 0)) return vec3(0);
+  const SurfaceHit y = scene_.intersect(lights.position(light), e.direction);
+  if (!y.hit || y.back_face || max_component(y.material->albedo) <= 0) return vec3(0);
+  // y faces p, and is the first surface p sees along the connection, from a kept direction.
+  const vec3 to_p = p - y.position;
+  const float distance = glm::length(to_p);
+  const float cos_p = glm::dot(y.normal, to_p) / distance;
+  if (!(cos_p > 0)) return vec3(0);
+  const vec3 w = -to_p / distance;
+  const SurfaceHit seen = scene_.intersect(p, w);
+  if (!seen.hit || seen.primitive != y.primitive || sees_inside(scene_, p, w, seen) || !kept_at_point(p, w))
+    return vec3(0);
+  // Densities per unit area at y: the light's (pick x emission pdf x cos / d^2) and the path's.
+  const float cos_light = -glm::dot(y.normal, e.direction);
+  const float theirs = pick * e.pdf * cos_light / (y.t * y.t);
+  const vec3 x = y.position + y.normal * scene_.ray_epsilon(y.position);
+  const float mine_path = path_area_pdf(lights, x, y.normal, light, cos_p, distance);
+  // (1/4) f / pdf with f = (albedo / pi) (I cos_light / d_light^2) cos_p / distance^2 per unit area.
+  const vec3 f_over_pdf = y.material->albedo * kInvPi * e.intensity * (cos_p / (distance * distance) / (pick * e.pdf));
+  return 0.25f * f_over_pdf * power_heuristic(theirs, mine_path);
 }
 
 bool IrradianceIntegrator::samples_at_point() const {
+  if (connect_) return true;
   bool sky = false;
   for (const TimeLights& T : times_) sky |= T.sample_sky;
   return sample_emitters_ || sky;
@@ -274,7 +363,7 @@ void IrradianceIntegrator::values(const vec3& p, const vec3& w, const SurfaceHit
   // term's pair: the order every time sees.
   vec3 light[kMaxTimesOfDay];
   light_at_point(p, stream, active, light);
-  incoming(first, w, stream, 0.25f * kInvPi, active, out);
+  incoming(first, w, stream, 0.25f * kInvPi, active, out, &p);
   for_each_time(active, [&](size_t t) { out[t] = light[t] + kPi * out[t]; });
   if (settings_.include_direct) {
     const Sample2 u = stream.next_2d();

@@ -88,8 +88,10 @@ class IrradianceIntegrator {
   // (set, not added). `w_pdf` > 0: w was drawn with this density (per steradian) and p did next
   // event estimation of emitters and sky (light_at_point), so emitters and sky hit by the first
   // segment are MIS weighted; 0: they count fully (the radiance cache's cell points).
-  void incoming(const SurfaceHit& first, const vec3& w, SampleStream& stream, float w_pdf, TimeMask active,
-                vec3* out) const;
+  // `origin`: the free-space point p the first segment left (values()), for the light
+  // connections' MIS weight at the first vertex; nullptr: none (no connections made from it).
+  void incoming(const SurfaceHit& first, const vec3& w, SampleStream& stream, float w_pdf, TimeMask active, vec3* out,
+                const vec3* origin = nullptr) const;
 
   // Time 0 alone (tests, the reference, the radiance cache):
   SampleValue sample(const vec3& p, SampleStream& stream) const;
@@ -105,10 +107,25 @@ class IrradianceIntegrator {
   // uniform ray and the light sample estimate the same integral, and MIS weights sum to one.
   vec3 light_at_point(const vec3& p, SampleStream& stream) const;
   // The same for every time in `active`, into out[t], from the stream's first three slots (as
-  // values() draws them).
+  // values() draws them), plus the light connections of each time with local lights (below).
   void light_at_point(const vec3& p, SampleStream& stream, TimeMask active, vec3* out) const;
-  // Whether light_at_point is ever non-zero (emitters or some time's sky are sampled).
+  // Whether light_at_point is ever non-zero (emitters, light connections or some time's sky are
+  // sampled).
   bool samples_at_point() const;
+
+  // Light connections (settings.light_connections): at night most of the light at the noisiest
+  // points is a local light's bounce off a small bright patch (a spot light's pool) that the
+  // uniform first direction finds only by chance. Each sample also leaves a local light along a
+  // direction it emits into, and connects the surface it first meets (y) to p by a ray: the
+  // strategy of a light tracer, whose samples fall where the light falls. Its estimate of the
+  // one-bounce path p -> y -> light is combined with the path tracer's (a uniform first
+  // direction, then the light's next event at y) by MIS, power heuristic over their densities
+  // per unit area at y; a connection counts only along a direction the validity rule keeps, and,
+  // like the emitters' next event, every sample adds it (light_at_point). The light is chosen at
+  // p in proportion to its power over the squared distance (at least 1 m^2). Its numbers are two
+  // pairs of a stream of their own (SampleStream::derived), the same for every time of day: the
+  // path's numbers and bytes without local lights do not move.
+  bool connects_lights() const { return connect_; }
   // Direct sun and local light at a free-space point (the include_direct term).
   vec3 direct_at_point(const vec3& p, SampleStream& stream) const;
   // The same for time t, with the one pair of numbers it takes.
@@ -144,11 +161,21 @@ class IrradianceIntegrator {
   // Whether the validity rule keeps direction d at free-space point p, d known to reach a light
   // unoccluded (light_at_point).
   bool kept_at_point(const vec3& p, const vec3& d) const;
+  // The connection of time t's local lights to p (its numbers from `stream`'s first two pairs),
+  // and the probability with which it picks light `index` at p.
+  vec3 connection(size_t t, const vec3& p, const SampleStream& stream) const;
+  float connection_probability(const LocalLights& lights, const vec3& p, size_t index) const;
+  // Density per unit area at y (normal n, front face, at distance `to_p` from p along which the
+  // cosine at y is cos_p) with which the path tracer makes the path p -> y -> light `index`: a
+  // uniform first direction, then the vertex's pick of that light.
+  float path_area_pdf(const LocalLights& lights, const vec3& x, const vec3& n, size_t index, float cos_p,
+                      float to_p) const;
 
   const Scene& scene_;
   BakeSettings settings_;
   EmissiveTriangles emitters_;
   bool sample_emitters_ = false;
+  bool connect_ = false;
   std::vector<TimeLights> times_;
 };
 

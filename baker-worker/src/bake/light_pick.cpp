@@ -11,7 +11,7 @@ float contribution(const LightSample& s, const vec3& n) {
 }  // namespace
 
 bool pick_light_by_contribution(const LocalLights& lights, const vec3& x, const vec3& n, float u, LightSample& out,
-                                float& pick_weight) {
+                                float& pick_weight, size_t* index) {
   // Two passes of the same sums in the same order (no buffer): the total, then the light whose
   // running sum first passes u x total.
   float total = 0;
@@ -33,7 +33,19 @@ bool pick_light_by_contribution(const LocalLights& lights, const vec3& x, const 
   }
   if (chosen == lights.size()) return false;
   pick_weight = total / weight;
+  if (index) *index = chosen;
   return true;
+}
+
+float light_probability_by_contribution(const LocalLights& lights, const vec3& x, const vec3& n, size_t index) {
+  // The same sum, in the same order, as the pick: its probability is its share exactly.
+  float total = 0, mine = 0;
+  for (size_t i = 0; i < lights.size(); ++i) {
+    const float c = contribution(lights.evaluate(i, x), n);
+    total += c;
+    if (i == index) mine = c;
+  }
+  return total > 0 ? mine / total : 0.0f;
 }
 
 }  // namespace bakefarm

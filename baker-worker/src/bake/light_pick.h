@@ -18,6 +18,8 @@ namespace bakefarm {
 // One light for the surface point x with normal n, u in [0, 1): false when no light reaches x
 // unshadowed from the front (then none can add light). `pick_weight` is 1 / its probability.
 bool pick_light_by_contribution(const LocalLights& lights, const vec3& x, const vec3& n, float u, LightSample& out,
-                                float& pick_weight);
+                                float& pick_weight, size_t* index = nullptr);
+// The probability with which pick_light_by_contribution chooses light `index` at x.
+float light_probability_by_contribution(const LocalLights& lights, const vec3& x, const vec3& n, size_t index);
 
 }  // namespace bakefarm

@@ -1,6 +1,7 @@
 // The local light of a vertex chosen by its contribution (light_pick.h): the choice follows the
 // contributions, and on a night street of many lights the path tracer with it agrees with the
-// path tracer picking by power, with less noise.
+// path tracer picking by power, with less noise. The same for emissive triangles chosen by their
+// cluster's distance (lights.h, EmissiveTriangles::sample_near).
 #include "bake/light_pick.h"
 
 #include "bake/estimators.h"
@@ -13,6 +14,7 @@
 
 namespace bakefarm {
 
+using testing::add_box;
 using testing::add_ground;
 using testing::add_horizontal;
 using testing::make_job;
@@ -89,6 +91,83 @@ TEST(LightPick, AgreesWithThePickByPowerOnANightStreetWithLessNoise) {
   std::printf("sum of A: by contribution %.5f, by power at 16x %.5f (z %+.2f); se at equal samples %.5f vs %.5f\n", a,
               b, z, se_a, se_b);
   EXPECT_LT(std::abs(z), 4.0);
+  EXPECT_LT(se_a, 0.6 * se_b);
+}
+
+// Signs: emissive boxes along a 72 m street.
+Scene& sign_street(Scene& scene) {
+  Material ground, sign;
+  ground.albedo = vec3(0.3f);
+  add_ground(scene, 60, 0, ground);
+  for (int i = 0; i < 9; ++i) {
+    sign.emission = vec3(10.0f + 4 * i, 8, 20.0f - 2 * i);
+    sign.albedo = vec3(0.2f);
+    const float x = -36.0f + 9 * i, z = (i % 2 ? 3.0f : -3.0f);
+    add_box(scene, vec3(x - 1, 3, z - 0.2f), vec3(x + 1, 4, z + 0.2f), sign);
+  }
+  scene.commit();
+  return scene;
+}
+
+TEST(LightPick, EmittersNearAReceiverHaveTheDensityTheySampleWith) {
+  Scene scene;
+  const EmissiveTriangles emitters(sign_street(scene));
+  EXPECT_EQ(emitters.size(), 9u * 12);
+  EXPECT_GE(emitters.clusters(), 9u);
+  const vec3 receiver(-30, 1, 0);
+  int near = 0, seen = 0;
+  constexpr int kN = 2000;
+  for (int i = 0; i < kN; ++i) {
+    const Sample2 pick{(i + 0.5f) / kN, 0.5f}, point{0.3f, 0.6f};
+    const EmitterDirection e = emitters.sample_near(receiver, pick, point);
+    if (!(e.pdf > 0)) continue;  // behind the emitting face
+    // The density it reports is the one pdf_area_near gives the triangle it landed on.
+    const SurfaceHit hit = scene.intersect(receiver, e.direction);
+    if (!hit.hit || hit.t < e.distance * 0.999f) continue;
+    const float cos_e = -glm::dot(e.direction, hit.normal);
+    EXPECT_NEAR(e.pdf, EmissiveTriangles::to_solid_angle(emitters.pdf_area_near(hit.primitive, receiver), hit.t, cos_e),
+                1e-3f * e.pdf);
+    near += std::abs(hit.position.x - receiver.x) < 8;
+    ++seen;
+  }
+  // By power the two signs within 8 m hold 12 % of the power.
+  EXPECT_GT(seen, kN / 4);
+  EXPECT_GT(near, seen / 2);
+}
+
+TEST(LightPick, EmittersByContributionAgreeWithThePickByPowerWithLessNoise) {
+  Scene scene;
+  sign_street(scene);
+  Job job = make_job(Product::kIrradiance, 40.0, 64, {1}, 0, 4096);
+  std::vector<vec3> points;
+  for (float x : {-33.0f, -20.0f, -4.0f, 9.0f, 27.0f})
+    for (float z : {-1.5f, 1.5f}) points.push_back({x, 1.5f, z});
+  auto run = [&](bool near, int samples) {
+    Job j = job;
+    j.samples = samples;
+    j.settings.emitters_by_contribution = near;
+    return estimate_points(scene, j, points, samples);
+  };
+  const std::vector<PointEstimate> picked = run(true, 4096), power = run(false, 4096), power64 = run(false, 262144);
+  double a = 0, b = 0, se_a = 0, se_b = 0, se2 = 0, z2 = 0;
+  for (size_t i = 0; i < points.size(); ++i) {
+    const double m = luminance(picked[i].mean), r = luminance(power64[i].mean);
+    const double s2 =
+        std::pow(luminance(picked[i].standard_error), 2) + std::pow(luminance(power64[i].standard_error), 2);
+    a += m;
+    b += r;
+    se2 += s2;
+    z2 += (m - r) * (m - r) / s2;
+    se_a += luminance(picked[i].standard_error);
+    se_b += luminance(power[i].standard_error);
+  }
+  const double z = (a - b) / std::sqrt(se2), rms_z = std::sqrt(z2 / points.size());
+  std::printf(
+      "sum of A: emitters by contribution %.5f, by power at 64x %.5f (z %+.2f, rms z %.2f); se at equal "
+      "samples %.5f vs %.5f (%.2fx)\n",
+      a, b, z, rms_z, se_a, se_b, se_a / se_b);
+  EXPECT_LT(std::abs(z), 4.0);
+  EXPECT_LT(rms_z, 1.6);
   EXPECT_LT(se_a, 0.6 * se_b);
 }
 

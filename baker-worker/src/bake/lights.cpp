@@ -7,6 +7,8 @@
 #include <OpenImageIO/imagebufalgo.h>
 
 #include <algorithm>
+#include <map>
+#include <tuple>
 
 namespace bakefarm {
 
@@ -206,6 +208,112 @@ EmissiveTriangles::EmissiveTriangles(const Scene& scene) : scene_(scene) {
   }
   for (double& x : cdf_) x /= total > 0 ? total : 1.0;
   if (!cdf_.empty()) cdf_.back() = 1.0;
+  build_clusters(power);
+}
+
+void EmissiveTriangles::build_clusters(const std::vector<double>& power) {
+  // Cells by the centroid, in the order of their first triangle (primitives_ is sorted): the
+  // same clusters on every machine.
+  std::map<std::tuple<int, int, int>, size_t> cell_cluster;
+  cluster_of_.resize(primitives_.size());
+  luminance_share_.resize(primitives_.size());
+  std::vector<std::pair<vec3, vec3>> box;
+  for (size_t i = 0; i < primitives_.size(); ++i) {
+    vec3 a, b, c;
+    scene_.triangle(primitives_[i], a, b, c);
+    const vec3 centroid = (a + b + c) / 3.0f;
+    const auto key = std::make_tuple(static_cast<int>(std::floor(centroid.x / kClusterCell)),
+                                     static_cast<int>(std::floor(centroid.y / kClusterCell)),
+                                     static_cast<int>(std::floor(centroid.z / kClusterCell)));
+    auto [it, added] = cell_cluster.emplace(key, clusters_.size());
+    if (added) {
+      clusters_.emplace_back();
+      box.emplace_back(a, a);
+    }
+    const size_t k = it->second;
+    cluster_of_[i] = static_cast<uint32_t>(k);
+    clusters_[k].members.push_back(static_cast<uint32_t>(i));
+    clusters_[k].power += power[i];
+    for (const vec3& v : {a, b, c}) {
+      box[k].first = glm::min(box[k].first, v);
+      box[k].second = glm::max(box[k].second, v);
+    }
+  }
+  for (size_t k = 0; k < clusters_.size(); ++k) {
+    Cluster& cl = clusters_[k];
+    cl.centre = 0.5f * (box[k].first + box[k].second);
+    const vec3 half = 0.5f * (box[k].second - box[k].first);
+    cl.radius2 = std::fmax(glm::dot(half, half), 1e-4f);
+    cl.cdf.assign(cl.members.size() + 1, 0.0);
+    for (size_t m = 0; m < cl.members.size(); ++m) cl.cdf[m + 1] = cl.cdf[m] + power[cl.members[m]];
+    for (double& x : cl.cdf) x /= cl.power;
+    cl.cdf.back() = 1.0;
+    centre_x_.push_back(cl.centre.x);
+    centre_y_.push_back(cl.centre.y);
+    centre_z_.push_back(cl.centre.z);
+    radius2_.push_back(cl.radius2);
+    cluster_power_.push_back(static_cast<float>(cl.power));
+    for (uint32_t i : cl.members) {
+      vec3 a, b, c;
+      scene_.triangle(primitives_[i], a, b, c);
+      const double area = 0.5 * glm::length(glm::cross(b - a, c - a));
+      // Its probability within the cluster over its area: power / cluster power / area.
+      luminance_share_[i] = static_cast<float>(power[i] / cl.power / area);
+    }
+  }
+}
+
+float EmissiveTriangles::cluster_weights(const vec3& receiver, float* weights) const {
+  const size_t n = clusters_.size();
+  for (size_t k = 0; k < n; ++k) {
+    const float dx = centre_x_[k] - receiver.x, dy = centre_y_[k] - receiver.y, dz = centre_z_[k] - receiver.z;
+    weights[k] = cluster_power_[k] / std::fmax(dx * dx + dy * dy + dz * dz, radius2_[k]);
+  }
+  float total = 0;
+  for (size_t k = 0; k < n; ++k) total += weights[k];
+  return total;
+}
+
+EmitterDirection EmissiveTriangles::sample_near(const vec3& receiver, Sample2 pick, Sample2 point) const {
+  if (empty()) return {};
+  // The weights on the stack for up to kOnStack clusters (a zone with more pays an allocation).
+  constexpr size_t kOnStack = 256;
+  float on_stack[kOnStack];
+  std::vector<float> on_heap(clusters_.size() > kOnStack ? clusters_.size() : 0);
+  float* weights = on_heap.empty() ? on_stack : on_heap.data();
+  const float total = cluster_weights(receiver, weights);
+  if (!(total > 0)) return {};
+  const double u = (static_cast<double>(pick.u0) + static_cast<double>(pick.u1) * 0x1p-24) * total;
+  size_t chosen = clusters_.size() - 1;
+  double run = 0, weight = weights[chosen], before = total - weight;
+  for (size_t k = 0; k < clusters_.size(); ++k) {
+    if (run + weights[k] > u) {
+      chosen = k;
+      weight = weights[k];
+      before = run;
+      break;
+    }
+    run += weights[k];
+  }
+  const Cluster& cl = clusters_[chosen];
+  // The rest of the number picks the triangle (stratified within the cluster's share).
+  const double rest = std::clamp((u - before) / weight, 0.0, std::nextafter(1.0, 0.0));
+  double within;
+  const size_t m = invert_cdf(cl.cdf.data(), cl.members.size(), rest, within);
+  const size_t i = cl.members[m];
+  return point_on(i, receiver, point, static_cast<float>(weight / total) * luminance_share_[i]);
+}
+
+float EmissiveTriangles::pdf_area_near(uint32_t primitive, const vec3& receiver) const {
+  auto it = std::lower_bound(primitives_.begin(), primitives_.end(), primitive);
+  if (it == primitives_.end() || *it != primitive) return 0.0f;
+  const size_t i = static_cast<size_t>(it - primitives_.begin());
+  constexpr size_t kOnStack = 256;
+  float on_stack[kOnStack];
+  std::vector<float> on_heap(clusters_.size() > kOnStack ? clusters_.size() : 0);
+  float* weights = on_heap.empty() ? on_stack : on_heap.data();
+  const float total = cluster_weights(receiver, weights);
+  return total > 0 ? weights[cluster_of_[i]] / total * luminance_share_[i] : 0.0f;
 }
 
 float EmissiveTriangles::pdf_area(uint32_t primitive) const {
@@ -215,12 +323,16 @@ float EmissiveTriangles::pdf_area(uint32_t primitive) const {
 }
 
 EmitterDirection EmissiveTriangles::sample(const vec3& receiver, Sample2 pick, Sample2 point) const {
-  EmitterDirection out;
-  if (empty()) return out;
+  if (empty()) return {};
   // Both numbers of `pick` make one of 48 bits: a triangle of tiny power can still be chosen.
   double within;
   const double u = static_cast<double>(pick.u0) + static_cast<double>(pick.u1) * 0x1p-24;
   const size_t i = invert_cdf(cdf_.data(), primitives_.size(), u, within);
+  return point_on(i, receiver, point, pdf_area_[i]);
+}
+
+EmitterDirection EmissiveTriangles::point_on(size_t i, const vec3& receiver, Sample2 point, float pdf_area) const {
+  EmitterDirection out;
   vec3 a, b, c;
   scene_.triangle(primitives_[i], a, b, c);
   // Uniform on the triangle (square-root parameterisation).
@@ -234,7 +346,7 @@ EmitterDirection EmissiveTriangles::sample(const vec3& receiver, Sample2 pick, S
   out.direction = to / out.distance;
   const float cos_e = -glm::dot(out.direction, scene_.normal(primitives_[i]));
   if (!(cos_e > 0)) return out;  // behind the emitting face
-  out.pdf = to_solid_angle(pdf_area_[i], out.distance, cos_e);
+  out.pdf = to_solid_angle(pdf_area, out.distance, cos_e);
   out.radiance = scene_.material(primitives_[i]).emission;
   return out;
 }
@@ -245,14 +357,27 @@ LocalLights::LocalLights(const LightingSpec& spec) {
   for (const auto& s : spec.spot_lights)
     lights_.push_back({s.position, s.direction, s.intensity, s.cos_outer, s.cos_inner, true});
   float total = 0;
-  for (const auto& l : lights_) {
-    // Power-proportional choice: intensity times the solid angle it radiates into.
-    float solid_angle = l.spot ? 2 * kPi * (1 - l.cos_outer) : 4 * kPi;
-    total += std::fmax(luminance(l.intensity) * solid_angle, 1e-12f);
+  for (size_t i = 0; i < lights_.size(); ++i) {
+    total += std::fmax(power(i), 1e-12f);
     cdf_.push_back(total);
   }
   for (float& c : cdf_) c /= total;
   if (!cdf_.empty()) cdf_.back() = 1.0f;
+}
+
+float LocalLights::power(size_t index) const {
+  // Power-proportional choice: intensity times the solid angle it radiates into.
+  const Light& l = lights_[index];
+  const float solid_angle = l.spot ? 2 * kPi * (1 - l.cos_outer) : 4 * kPi;
+  return luminance(l.intensity) * solid_angle;
+}
+
+float LocalLights::falloff(const Light& l, float cos_axis) {
+  if (!l.spot) return 1;
+  if (cos_axis <= l.cos_outer) return 0;
+  if (cos_axis >= l.cos_inner) return 1;
+  const float t = (cos_axis - l.cos_outer) / (l.cos_inner - l.cos_outer);
+  return t * t * (3 - 2 * t);
 }
 
 LightSample LocalLights::evaluate(size_t index, const vec3& receiver) const {
@@ -263,26 +388,44 @@ LightSample LocalLights::evaluate(size_t index, const vec3& receiver) const {
   if (!(d2 > 1e-8f)) return s;
   s.distance = std::sqrt(d2);
   s.direction = to / s.distance;
-  float falloff = 1;
-  if (l.spot) {
-    float c = glm::dot(-s.direction, l.direction);
-    if (c <= l.cos_outer) return s;
-    if (c < l.cos_inner) {
-      float t = (c - l.cos_outer) / (l.cos_inner - l.cos_outer);
-      falloff = t * t * (3 - 2 * t);
-    }
-  }
-  s.irradiance = l.intensity * (falloff / d2);
+  const float f = falloff(l, glm::dot(-s.direction, l.direction));
+  if (!(f > 0)) return s;
+  s.irradiance = l.intensity * (f / d2);
   return s;
 }
 
-bool LocalLights::sample(const vec3& receiver, float u, LightSample& out, float& pick_weight) const {
+LocalLights::Emission LocalLights::emit(size_t index, Sample2 u) const {
+  const Light& l = lights_[index];
+  Emission e;
+  if (l.spot) {
+    e.direction = uniform_cone(l.direction, l.cos_outer, u.u0, u.u1);
+    e.pdf = 1.0f / (2 * kPi * (1 - l.cos_outer));
+  } else {
+    e.direction = uniform_sphere(u.u0, u.u1);
+    e.pdf = 0.25f * kInvPi;
+  }
+  e.intensity = l.intensity * falloff(l, glm::dot(e.direction, l.direction));
+  return e;
+}
+
+float LocalLights::emission_pdf(size_t index, const vec3& direction) const {
+  const Light& l = lights_[index];
+  if (!l.spot) return 0.25f * kInvPi;
+  return glm::dot(direction, l.direction) > l.cos_outer ? 1.0f / (2 * kPi * (1 - l.cos_outer)) : 0.0f;
+}
+
+float LocalLights::pick_probability(size_t index) const {
+  return cdf_[index] - (index ? cdf_[index - 1] : 0.0f);
+}
+
+bool LocalLights::sample(const vec3& receiver, float u, LightSample& out, float& pick_weight, size_t* index) const {
   if (lights_.empty()) return false;
   size_t i = std::lower_bound(cdf_.begin(), cdf_.end(), u) - cdf_.begin();
   i = std::min(i, lights_.size() - 1);
-  float p = cdf_[i] - (i ? cdf_[i - 1] : 0.0f);
+  float p = pick_probability(i);
   if (!(p > 0)) return false;
   pick_weight = 1.0f / p;
+  if (index) *index = i;
   out = evaluate(i, receiver);
   return max_component(out.irradiance) > 0;
 }

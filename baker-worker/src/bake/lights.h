@@ -78,6 +78,19 @@ class EmissiveTriangles {
   // Density per unit area with which sample() chooses a point of triangle `primitive` (0 for a
   // triangle that does not emit).
   float pdf_area(uint32_t primitive) const;
+
+  // The same choice by the receiver's distance (settings.emitters_by_contribution): at night a
+  // zone's signs are most of the light at the points near them, and chosen by power over the
+  // whole zone the sign beside a vertex is picked at one vertex in tens and then weighted tens
+  // of times. The emitters are grouped into clusters (the triangles whose centroids share a
+  // cell of kClusterCell metres); a cluster is chosen in proportion to its power over its
+  // squared distance from the receiver (at least its own radius squared, so that the choice is
+  // bounded), then a triangle within it by power, then a uniform point. Every emitter keeps a
+  // positive probability, so the estimate stays unbiased.
+  EmitterDirection sample_near(const vec3& receiver, Sample2 pick, Sample2 point) const;
+  float pdf_area_near(uint32_t primitive, const vec3& receiver) const;
+  size_t clusters() const { return clusters_.size(); }
+  static constexpr float kClusterCell = 4.0f;
   // The same as a density per steradian seen from a receiver at `distance`, where the direction
   // towards the emitter makes cosine `cos_emitter` with its normal.
   static float to_solid_angle(float pdf_area, float distance, float cos_emitter) {
@@ -85,11 +98,29 @@ class EmissiveTriangles {
   }
 
  private:
+  struct Cluster {
+    vec3 centre{0};
+    float radius2 = 0;
+    double power = 0;
+    std::vector<uint32_t> members;  // entries of primitives_
+    std::vector<double> cdf;        // members.size() + 1, from 0 to 1
+  };
+  void build_clusters(const std::vector<double>& power);
+  // Every cluster's weight seen from the receiver into `weights` (clusters() entries); their sum.
+  float cluster_weights(const vec3& receiver, float* weights) const;
+  // A point on entry i of primitives_, seen from the receiver, with density pdf_area per unit area.
+  EmitterDirection point_on(size_t i, const vec3& receiver, Sample2 point, float pdf_area) const;
+
   const Scene& scene_;
   std::vector<uint32_t> primitives_;  // sorted
   std::vector<double> cdf_;           // size() + 1, from 0 to 1
   std::vector<float> pdf_area_;       // per entry of primitives_
   double power_ = 0;
+  std::vector<Cluster> clusters_;
+  // The clusters' centres, radius^2 and power as arrays of floats (the weights vectorise).
+  std::vector<float> centre_x_, centre_y_, centre_z_, radius2_, cluster_power_;
+  std::vector<uint32_t> cluster_of_;    // per entry of primitives_
+  std::vector<float> luminance_share_;  // per entry: its luminance over its cluster's power
 };
 
 // A point or spot light seen from a receiver: where to aim a shadow ray and what arrives.
@@ -104,10 +135,28 @@ class LocalLights {
   explicit LocalLights(const LightingSpec& spec);
   bool empty() const { return lights_.empty(); }
   size_t size() const { return lights_.size(); }
-  // Pick one light in proportion to its power; `pick_weight` is 1 / its probability.
-  bool sample(const vec3& receiver, float u, LightSample& out, float& pick_weight) const;
+  // Pick one light in proportion to its power; `pick_weight` is 1 / its probability, `index`
+  // (when given) which light.
+  bool sample(const vec3& receiver, float u, LightSample& out, float& pick_weight, size_t* index = nullptr) const;
+  // The probability with which sample() picks light `index`.
+  float pick_probability(size_t index) const;
   // All lights, for the direct term of a free-space point (few lights: evaluated exhaustively).
   LightSample evaluate(size_t index, const vec3& receiver) const;
+
+  // Light leaving a light (light connections, integrators.h): a direction drawn with density
+  // `pdf` per steradian, uniform over a point light's sphere or a spot's outer cone, and the
+  // intensity along it (W/sr, the spot's falloff applied).
+  struct Emission {
+    vec3 direction{0};
+    float pdf = 0;
+    vec3 intensity{0};
+  };
+  Emission emit(size_t index, Sample2 u) const;
+  // The density per steradian with which emit() draws `direction` (unit, away from the light).
+  float emission_pdf(size_t index, const vec3& direction) const;
+  const vec3& position(size_t index) const { return lights_[index].position; }
+  // Luminance of the intensity times the solid angle it radiates into (W, up to a constant).
+  float power(size_t index) const;
 
  private:
   struct Light {
@@ -115,6 +164,7 @@ class LocalLights {
     float cos_outer, cos_inner;
     bool spot;
   };
+  static float falloff(const Light& l, float cos_axis);
   std::vector<Light> lights_;
   std::vector<float> cdf_;
 };

@@ -142,6 +142,9 @@ class SampleStream {
   // Passes over the next pair and returns its slot, for at() to compute later or never (a slot
   // used only on some paths: a path vertex's emitter point, needed when the emitter pick says so).
   uint32_t reserve() { return pair_++; }
+  // A stream of its own for the same sample (another estimator's numbers, which must not move
+  // this stream's slots).
+  SampleStream derived(uint64_t salt) const { return SampleStream(hash_combine(key_, salt), index_, random_); }
   // The pair in `slot`: what next_2d() would have returned there.
   Sample2 at(uint32_t slot) const {
     if (random_) {

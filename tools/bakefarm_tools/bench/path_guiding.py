@@ -35,6 +35,9 @@ LIGHTS = {"lights_by_contribution": True}
 VARIANTS = {
     "path": {},
     "path+lights": LIGHTS,
+    "path+lights+emitters": {**LIGHTS, "emitters_by_contribution": True},
+    "path+lights+connect": {**LIGHTS, "light_connections": True},
+    "path+lights+emitters+connect": {**LIGHTS, "emitters_by_contribution": True, "light_connections": True},
     "guided": {"estimator": "guided"},
     "guided+lights": {"estimator": "guided", **LIGHTS},
 }
