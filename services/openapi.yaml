@@ -2370,8 +2370,8 @@ components:
         light_connections:
           type: boolean
           title: Light Connections
-          description: 'default false: each sample also connects p to where light leaving a local light
-            first lands (MIS)'
+          description: 'default false: each sample also connects p to where light from a local light or
+            an emitter first lands (MIS)'
           examples:
           - false
         emitters_by_contribution:

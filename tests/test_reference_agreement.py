@@ -42,7 +42,7 @@ CASES = [
     # baker picks emitters by distance (emitters_by_contribution) its own error is small enough that
     # Mitsuba's low readings at 16,384 samples decide the test: 3.7 % of points beyond |z| 3, each
     # one where Mitsuba reads low and the baker at 262,144 samples and Mitsuba at 1,048,576 agree
-    # with the baker (docs/results.md, "Emitters by distance at night"); at 65,536, 0.4 %.
+    # with the baker (docs/results.md, "Signs and lamps at night"); at 65,536, 0.4 %.
     ("harbour-night", 4096, 65536),
     ("delft-dawn", 1024, 1024),
 ]

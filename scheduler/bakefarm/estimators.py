@@ -224,9 +224,9 @@ AO_SETTINGS_KEY = "ao_estimator"
 #: times of a zone still bake in one pass.  ``emitters_by_contribution``: the same for emissive
 #: triangles, a cluster of them chosen by its power over its squared distance (lights.h,
 #: ``EmissiveTriangles::sample_near``): at harbour's night the signs are most of the variance, and it
-#: cuts it 2.5x at 1.3x the CPU; by day the same error at the same time (docs/results.md, "Emitters
-#: by distance at night").  ``light_connections`` stays off: it paid for itself only on a scene made
-#: for it.
+#: cuts it 2.5x for 1.03x the rays; by day the same error (docs/results.md, "Signs and lamps at
+#: night").  ``light_connections`` stays off: at night it about pays its own cost, by day it is 5 %
+#: more rays for nothing (the same section).
 IRRADIANCE_DEFAULTS = {"lights_by_contribution": True, "emitters_by_contribution": True}
 
 

@@ -243,7 +243,7 @@ class JobSettings(_Doc):
         "default false: a path vertex picks its local light by its contribution there, not by power", examples=[False]
     )
     light_connections: bool | None = _optional(
-        "default false: each sample also connects p to where light leaving a local light first lands (MIS)",
+        "default false: each sample also connects p to where light from a local light or an emitter first lands (MIS)",
         examples=[False],
     )
     emitters_by_contribution: bool | None = _optional(

@@ -118,23 +118,15 @@ TEST(TimesOfDay, DirectTermAndOtherValidityRulesToo) {
 }
 
 TEST(TimesOfDay, LightConnectionsToo) {
-  // The night's connections draw from a stream of their own, the same for every time: the
-  // other times' bytes are those of their jobs alone, and those without local lights the bytes
-  // of a job without the setting.
+  // The connections draw from a stream of their own, the same for every time, and an emitter's
+  // connection has the same geometry at every time: each time's bytes are those of its job alone
+  // (the street's sign makes every time connect; a lighting without local lights or emitters
+  // keeps its bytes: LightConnections.AddNothingInsideSolidsOrWithoutLocalLights).
   Job job = street_times(64);
   job.settings.lights_by_contribution = true;
+  job.settings.emitters_by_contribution = true;
   job.settings.light_connections = true;
   expect_joint_equals_alone(job, "light connections");
-  Scene scene;
-  add_street(scene);
-  scene.commit();
-  Job plain = job;
-  plain.settings.light_connections = false;
-  const std::vector<TileResult> with = bake_tile_times(scene, job), without = bake_tile_times(scene, plain);
-  for (size_t t = 0; t < job.times.size(); ++t) {
-    const bool local = !job.times[t].lighting.point_lights.empty() || !job.times[t].lighting.spot_lights.empty();
-    EXPECT_EQ(same_bits(with[t].value, without[t].value), !local) << job.times[t].job_id;
-  }
 }
 
 TEST(TimesOfDay, CacheEstimatorSharesTheFirstRay) {

@@ -10,6 +10,14 @@ namespace {
 // The light connections' stream (SampleStream::derived).
 constexpr uint64_t kConnectionStream = 0xc0111ec7u;
 
+// The power heuristic's weight of the strategy of density a among three (any common measure; in
+// double: densities per unit area near an emitter's edge reach 1e20).
+float three_way(double a, double b, double c) {
+  if (!(a > 0)) return 0.0f;
+  if (!std::isfinite(a)) return 1.0f;
+  return static_cast<float>(a * a / (a * a + b * b + c * c));
+}
+
 // The nearest surface along the ray shows its inside: a back face, or a front face with a
 // coplanar back face at the same distance (two solids touching there).
 bool sees_inside(const Scene& scene, const vec3& p, const vec3& w, const SurfaceHit& hit) {
@@ -53,8 +61,10 @@ IrradianceIntegrator::IrradianceIntegrator(const Scene& scene, const std::vector
   times_.reserve(lightings.size());
   for (size_t t = 0; t < lightings.size(); ++t)
     times_.emplace_back(scene, *lightings[t], *skies[t], settings, sample_emitters_, emitters_.power());
-  if (settings.light_connections && settings.max_bounces >= 1)
-    for (const TimeLights& T : times_) connect_ |= !T.local.empty();
+  if (settings.light_connections && settings.max_bounces >= 1) {
+    for (const TimeLights& T : times_) connect_local_ |= !T.local.empty();
+    connect_emitters_ = sample_emitters_;
+  }
 }
 
 IrradianceIntegrator::EmitterNumbers IrradianceIntegrator::emitter_numbers(SampleStream& stream,
@@ -71,7 +81,17 @@ IrradianceIntegrator::EmitterNumbers IrradianceIntegrator::emitter_numbers(Sampl
   return u;
 }
 
-vec3 IrradianceIntegrator::emitter_part(float share, const vec3& x, const vec3* normal, const EmitterNumbers& u) const {
+float IrradianceIntegrator::local_connection_share(size_t t) const {
+  if (!connect_local_ || times_[t].local.empty()) return 0.0f;
+  return connect_emitters_ ? 0.5f : 1.0f;
+}
+
+float IrradianceIntegrator::emitter_pdf_area(uint32_t primitive, const vec3& from) const {
+  return settings_.emitters_by_contribution ? emitters_.pdf_area_near(primitive, from) : emitters_.pdf_area(primitive);
+}
+
+vec3 IrradianceIntegrator::emitter_part(float share, const vec3& x, const vec3* normal, const EmitterNumbers& u,
+                                        const FirstVertex* first) const {
   vec3 sum(0);
   if (!sample_emitters_) return sum;
   // With probability `share` (pick.u0 below it, rescaled to 0..1 for the choice).
@@ -84,8 +104,16 @@ vec3 IrradianceIntegrator::emitter_part(float share, const vec3& x, const vec3* 
   const float pdf_light = share * e.pdf;  // as a strategy of `share` samples
   if (e.pdf > 0 && pdf_path > 0 && max_component(e.radiance) > 0) {
     const float tmax = e.distance - 2 * scene_.ray_epsilon(x + e.direction * e.distance);
-    if (tmax > 0 && !scene_.occluded(x, e.direction, tmax) && (normal || kept_at_point(x, e.direction)))
-      sum += e.radiance * (pdf_path / pdf_light * power_heuristic(pdf_light, pdf_path));
+    if (tmax > 0 && !scene_.occluded(x, e.direction, tmax) && (normal || kept_at_point(x, e.direction))) {
+      float weight = power_heuristic(pdf_light, pdf_path);
+      if (first) {
+        // The connection's density of this path, per steradian at x as the other two.
+        const double theirs = static_cast<double>(share) * first->emitter_share *
+                              emitter_pdf_area(e.primitive, first->p) * pdf_path * first->inverse_pdf;
+        weight = three_way(pdf_light, pdf_path, theirs);
+      }
+      sum += e.radiance * (pdf_path / pdf_light * weight);
+    }
   }
   return sum;
 }
@@ -124,6 +152,9 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
   float path_pdf = w_pdf;
   // The point the segment left (the emitters' choice by distance depends on it).
   vec3 from = origin ? *origin : first.position - w * first.t;
+  // With emitter connections: the first vertex's frame (set at vertex 0, used there and at 1).
+  FirstVertex first_vertex;
+  const bool emitter_mis = connect_emitters_ && origin;
   bool area_sun = false, local = false;
   for_each_time(active, [&](size_t t) {
     area_sun |= times_[t].sun && times_[t].sun->sun.angular_radius > 0;
@@ -148,9 +179,15 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
       for_each_time(active, [&](size_t t) {
         float weight = 1.0f;
         if (mis && sample_emitters_) {
-          const float light_pdf = times_[t].emitter_share *
-                                  EmissiveTriangles::to_solid_angle(area_pdf, hit.t, -glm::dot(direction, hit.normal));
+          const float share = times_[t].emitter_share;
+          const float light_pdf =
+              share * EmissiveTriangles::to_solid_angle(area_pdf, hit.t, -glm::dot(direction, hit.normal));
           weight = power_heuristic(path_pdf, light_pdf);
+          if (emitter_mis && vertex == 1) {
+            const double theirs = static_cast<double>(share) * (1 - local_connection_share(t)) *
+                                  emitter_pdf_area(hit.primitive, first_vertex.p) * path_pdf * first_vertex.inverse_pdf;
+            weight = three_way(path_pdf, light_pdf, theirs);
+          }
         }
         out[t] += throughput * m.emission * weight;
       });
@@ -160,6 +197,11 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
     const vec3 n = hit.back_face ? -hit.normal : hit.normal;
     const vec3 x = hit.position + n * scene_.ray_epsilon(hit.position);
     const vec3 brdf = m.albedo * kInvPi;
+    if (emitter_mis && vertex == 0) {
+      const float cos_p = -glm::dot(direction, n);
+      first_vertex = {*origin, hit.t * hit.t / ((0.25f * kInvPi) * cos_p), 1};
+    }
+    const FirstVertex* frame = emitter_mis && vertex == 0 ? &first_vertex : nullptr;
     // The vertex's six slots, in a fixed order (see the class comment).
     const Sample2 sun_u = area_sun ? stream.next_2d() : stream.skip();
     // u0: which local light; u1: Russian roulette (from the third vertex): drawn only when used.
@@ -170,7 +212,7 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
     const EmitterNumbers emitter_u = emitter_numbers(stream, active);
     // Emitters' next event depends on the time only through its share: times of equal share
     // (nights, most often) share the shadow ray.
-    float shares[kMaxTimesOfDay];
+    float shares[kMaxTimesOfDay], connected_shares[kMaxTimesOfDay];
     vec3 parts[kMaxTimesOfDay];
     int known = 0;
     for_each_time(active, [&](size_t t) {
@@ -191,11 +233,11 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
         float cos_l = glm::dot(n, ls.direction);
         if (cos_l > 0 && !scene_.occluded(x, ls.direction, ls.distance * 0.9999f)) {
           float weight = cos_l * pick_weight;
-          if (vertex == 0 && connect_ && origin) {
+          if (vertex == 0 && connect_local_ && origin) {
             // p -> y -> light is also a light connection's path (connection()).
             const float cos_p = -glm::dot(direction, n);
             const float mine = (0.25f * kInvPi) * cos_p / (hit.t * hit.t) / pick_weight;
-            const float theirs = connection_probability(T.local, *origin, light) *
+            const float theirs = local_connection_share(t) * connection_probability(T.local, *origin, light) *
                                  T.local.emission_pdf(light, -ls.direction) * cos_l / (ls.distance * ls.distance);
             weight *= power_heuristic(mine, theirs);
           }
@@ -206,11 +248,19 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
       if (sample_emitters_ || T.sample_sky) {
         vec3 sum(0);
         if (sample_emitters_) {
+          // With emitter connections the weight also depends on the time's share of them.
+          const float connected = frame ? 1 - local_connection_share(t) : 0.0f;
           int k = 0;
-          while (k < known && shares[k] != T.emitter_share) ++k;
+          while (k < known && (shares[k] != T.emitter_share || connected_shares[k] != connected)) ++k;
           if (k == known) {
             shares[k] = T.emitter_share;
-            parts[k] = emitter_part(T.emitter_share, x, &n, emitter_u);
+            connected_shares[k] = connected;
+            FirstVertex f;
+            if (frame) {
+              f = *frame;
+              f.emitter_share = connected;
+            }
+            parts[k] = emitter_part(T.emitter_share, x, &n, emitter_u, frame ? &f : nullptr);
             ++known;
           }
           sum = parts[k];
@@ -251,10 +301,61 @@ void IrradianceIntegrator::light_at_point(const vec3& p, SampleStream& stream, T
   // (1/4) L / pdf_light = pi * (L * pdf_path / pdf_light) with pdf_path = 1 / 4 pi.
   const EmitterNumbers u = emitter_numbers(stream, active);
   for_each_time(active, [&](size_t t) { out[t] = kPi * emitter_light(t, p, nullptr, u); });
-  if (!connect_) return;
+  if (!connects_lights()) return;
   const SampleStream numbers = stream.derived(kConnectionStream);
+  if (connect_local_) {
+    const float choose = numbers.u0_at(2);
+    for_each_time(active, [&](size_t t) {
+      if (choose < local_connection_share(t)) out[t] += connection(t, p, numbers);
+    });
+  }
+  if (connect_emitters_) emitter_connection(p, numbers, active, out);
+}
+
+void IrradianceIntegrator::emitter_connection(const vec3& p, const SampleStream& numbers, TimeMask active,
+                                              vec3* out) const {
+  // Slots 2-5 of the connections' stream: which kind of connection (u0, against the time's
+  // local_connection_share) and whether (u1, against its emitter_share), the pick, the point,
+  // the direction.
+  const Sample2 choose = numbers.at(2);
+  auto connects = [&](size_t t) {
+    return !(choose.u0 < local_connection_share(t)) && choose.u1 < times_[t].emitter_share;
+  };
+  bool any = false;
+  for_each_time(active, [&](size_t t) { any |= connects(t); });
+  if (!any) return;
+  const EmissiveTriangles::EmitterPoint e =
+      emitters_.point(p, numbers.at(3), numbers.at(4), settings_.emitters_by_contribution);
+  if (!(e.pdf_area > 0) || !(max_component(e.radiance) > 0)) return;
+  const Sample2 d = numbers.at(5);
+  const vec3 start = e.position + e.normal * scene_.ray_epsilon(e.position);
+  const vec3 dir = cosine_hemisphere(e.normal, d.u0, d.u1);
+  const SurfaceHit y = scene_.intersect(start, dir);
+  if (!y.hit || y.back_face || max_component(y.material->albedo) <= 0) return;
+  const vec3 to_p = p - y.position;
+  const float distance = glm::length(to_p);
+  const float cos_p = glm::dot(y.normal, to_p) / distance;
+  if (!(cos_p > 0)) return;
+  const vec3 w = -to_p / distance;
+  const SurfaceHit seen = scene_.intersect(p, w);
+  if (!seen.hit || seen.primitive != y.primitive || sees_inside(scene_, p, w, seen) || !kept_at_point(p, w)) return;
+  // Densities: the connection's per unit area at the emitter point and at y; the path's at y
+  // (uniform first direction), then at the emitter point by the next event from y or y's bounce.
+  const float cos_e = glm::dot(e.normal, dir), cos_y = -glm::dot(y.normal, dir), r2 = y.t * y.t;
+  const vec3 x = y.position + y.normal * scene_.ray_epsilon(y.position);
+  const float y_by_path = (0.25f * kInvPi) * cos_p / (distance * distance);
+  const float y_by_connection = cos_e * kInvPi * cos_y / r2;
+  const float e_by_bounce = cos_y * kInvPi * cos_e / r2;
+  const float e_from_y = emitter_pdf_area(e.primitive, x);
   for_each_time(active, [&](size_t t) {
-    if (!times_[t].local.empty()) out[t] += connection(t, p, numbers);
+    if (!connects(t)) return;
+    const float share = times_[t].emitter_share * (1 - local_connection_share(t));
+    const double mine = static_cast<double>(share) * e.pdf_area * y_by_connection;
+    const double by_event = static_cast<double>(y_by_path) * times_[t].emitter_share * e_from_y;
+    const double by_bounce = static_cast<double>(y_by_path) * e_by_bounce;
+    const float weight = three_way(mine, by_event, by_bounce);
+    // (1/4) f / pdf = (1/4) albedo L_e cos_p / (distance^2 share pdf_area) (integrators.h).
+    out[t] += 0.25f * y.material->albedo * e.radiance * (cos_p / (distance * distance) / (share * e.pdf_area) * weight);
   });
 }
 
@@ -311,16 +412,18 @@ vec3 IrradianceIntegrator::connection(size_t t, const vec3& p, const SampleStrea
     return vec3(0);
   // Densities per unit area at y: the light's (pick x emission pdf x cos / d^2) and the path's.
   const float cos_light = -glm::dot(y.normal, e.direction);
-  const float theirs = pick * e.pdf * cos_light / (y.t * y.t);
+  const float share = local_connection_share(t);
+  const float theirs = share * pick * e.pdf * cos_light / (y.t * y.t);
   const vec3 x = y.position + y.normal * scene_.ray_epsilon(y.position);
   const float mine_path = path_area_pdf(lights, x, y.normal, light, cos_p, distance);
   // (1/4) f / pdf with f = (albedo / pi) (I cos_light / d_light^2) cos_p / distance^2 per unit area.
-  const vec3 f_over_pdf = y.material->albedo * kInvPi * e.intensity * (cos_p / (distance * distance) / (pick * e.pdf));
+  const vec3 f_over_pdf =
+      y.material->albedo * kInvPi * e.intensity * (cos_p / (distance * distance) / (share * pick * e.pdf));
   return 0.25f * f_over_pdf * power_heuristic(theirs, mine_path);
 }
 
 bool IrradianceIntegrator::samples_at_point() const {
-  if (connect_) return true;
+  if (connects_lights()) return true;
   bool sky = false;
   for (const TimeLights& T : times_) sky |= T.sample_sky;
   return sample_emitters_ || sky;

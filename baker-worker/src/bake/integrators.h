@@ -125,7 +125,18 @@ class IrradianceIntegrator {
   // p in proportion to its power over the squared distance (at least 1 m^2). Its numbers are two
   // pairs of a stream of their own (SampleStream::derived), the same for every time of day: the
   // path's numbers and bytes without local lights do not move.
-  bool connects_lights() const { return connect_; }
+  //
+  // Emissive triangles the same way (with emitter next-event estimation on): a point on an
+  // emitter chosen as a vertex's next event would choose it from p (by power, or by its
+  // cluster's distance with emitters_by_contribution), a cosine-weighted direction from it, the
+  // surface y it first meets connected to p. Three strategies make the path p -> y -> emitter:
+  // the next event at y, the bounce from y that hits the emitter, and this one; each is weighted
+  // by the power heuristic over the three densities (per unit area at y and at the emitter). As
+  // the next event, the connection is made with probability `emitter_share` (its own number) and
+  // counts as that many samples; its geometry does not depend on the time of day. Where a time has
+  // both, a sample makes one of the two connections (local_connection_share), each counted as
+  // that share of the samples.
+  bool connects_lights() const { return connect_local_ || connect_emitters_; }
   // Direct sun and local light at a free-space point (the include_direct term).
   vec3 direct_at_point(const vec3& p, SampleStream& stream) const;
   // The same for time t, with the one pair of numbers it takes.
@@ -156,7 +167,23 @@ class IrradianceIntegrator {
   // L * pdf_path(w) / pdf_light(w) * MIS weight, where the path continues with pdf_path = cos / pi
   // about `normal` (a surface) or 1 / 4 pi (normal == nullptr: a free-space point).
   vec3 emitter_light(size_t t, const vec3& x, const vec3* normal, const EmitterNumbers& u) const;
-  vec3 emitter_part(float share, const vec3& x, const vec3* normal, const EmitterNumbers& u) const;
+  // At the first vertex y of a path from p with light connections on: p and 1 / (the density per
+  // unit area at y of the uniform first direction), for the three-way MIS weights.
+  struct FirstVertex {
+    vec3 p{0};
+    float inverse_pdf = 0;
+    float emitter_share = 1;  // of the samples that make an emitter connection (below)
+  };
+  vec3 emitter_part(float share, const vec3& x, const vec3* normal, const EmitterNumbers& u,
+                    const FirstVertex* first = nullptr) const;
+  // The emitters' choice of the setting: its point density per unit area at triangle
+  // `primitive` seen from `from`.
+  float emitter_pdf_area(uint32_t primitive, const vec3& from) const;
+  // The share of time t's samples that connect a local light (the rest connect an emitter): 1
+  // with local lights alone, 0.5 with both, so that a sample pays for one connection.
+  float local_connection_share(size_t t) const;
+  // The connection of an emitter to p for every time in `active` (added into out[t]).
+  void emitter_connection(const vec3& p, const SampleStream& numbers, TimeMask active, vec3* out) const;
   vec3 sky_part(size_t t, const vec3& x, const vec3* normal, const EmitterNumbers& u) const;
   // Whether the validity rule keeps direction d at free-space point p, d known to reach a light
   // unoccluded (light_at_point).
@@ -175,7 +202,7 @@ class IrradianceIntegrator {
   BakeSettings settings_;
   EmissiveTriangles emitters_;
   bool sample_emitters_ = false;
-  bool connect_ = false;
+  bool connect_local_ = false, connect_emitters_ = false;
   std::vector<TimeLights> times_;
 };
 

@@ -274,15 +274,15 @@ float EmissiveTriangles::cluster_weights(const vec3& receiver, float* weights) c
   return total;
 }
 
-EmitterDirection EmissiveTriangles::sample_near(const vec3& receiver, Sample2 pick, Sample2 point) const {
-  if (empty()) return {};
+size_t EmissiveTriangles::choose_near(const vec3& receiver, Sample2 pick, float& pdf_area) const {
+  pdf_area = 0;
   // The weights on the stack for up to kOnStack clusters (a zone with more pays an allocation).
   constexpr size_t kOnStack = 256;
   float on_stack[kOnStack];
   std::vector<float> on_heap(clusters_.size() > kOnStack ? clusters_.size() : 0);
   float* weights = on_heap.empty() ? on_stack : on_heap.data();
   const float total = cluster_weights(receiver, weights);
-  if (!(total > 0)) return {};
+  if (!(total > 0)) return 0;
   const double u = (static_cast<double>(pick.u0) + static_cast<double>(pick.u1) * 0x1p-24) * total;
   size_t chosen = clusters_.size() - 1;
   double run = 0, weight = weights[chosen], before = total - weight;
@@ -301,7 +301,36 @@ EmitterDirection EmissiveTriangles::sample_near(const vec3& receiver, Sample2 pi
   double within;
   const size_t m = invert_cdf(cl.cdf.data(), cl.members.size(), rest, within);
   const size_t i = cl.members[m];
-  return point_on(i, receiver, point, static_cast<float>(weight / total) * luminance_share_[i]);
+  pdf_area = static_cast<float>(weight / total) * luminance_share_[i];
+  return i;
+}
+
+EmitterDirection EmissiveTriangles::sample_near(const vec3& receiver, Sample2 pick, Sample2 point) const {
+  if (empty()) return {};
+  float pdf_area = 0;
+  const size_t i = choose_near(receiver, pick, pdf_area);
+  if (!(pdf_area > 0)) return {};
+  return point_on(i, receiver, point, pdf_area);
+}
+
+EmissiveTriangles::EmitterPoint EmissiveTriangles::point(const vec3& receiver, Sample2 pick, Sample2 point,
+                                                         bool near) const {
+  EmitterPoint out;
+  if (empty()) return out;
+  size_t i = 0;
+  if (near) {
+    i = choose_near(receiver, pick, out.pdf_area);
+  } else {
+    double within;
+    i = invert_cdf(cdf_.data(), primitives_.size(),
+                   static_cast<double>(pick.u0) + static_cast<double>(pick.u1) * 0x1p-24, within);
+    out.pdf_area = pdf_area_[i];
+  }
+  out.primitive = primitives_[i];
+  out.position = uniform_point(i, point);
+  out.normal = scene_.normal(out.primitive);
+  out.radiance = scene_.material(out.primitive).emission;
+  return out;
 }
 
 float EmissiveTriangles::pdf_area_near(uint32_t primitive, const vec3& receiver) const {
@@ -333,12 +362,7 @@ EmitterDirection EmissiveTriangles::sample(const vec3& receiver, Sample2 pick, S
 
 EmitterDirection EmissiveTriangles::point_on(size_t i, const vec3& receiver, Sample2 point, float pdf_area) const {
   EmitterDirection out;
-  vec3 a, b, c;
-  scene_.triangle(primitives_[i], a, b, c);
-  // Uniform on the triangle (square-root parameterisation).
-  const float s = std::sqrt(point.u0);
-  const float b0 = 1 - s, b1 = point.u1 * s;
-  const vec3 y = a * b0 + b * b1 + c * (1 - b0 - b1);
+  const vec3 y = uniform_point(i, point);
   const vec3 to = y - receiver;
   const float d2 = glm::dot(to, to);
   if (!(d2 > 0)) return out;
@@ -348,7 +372,17 @@ EmitterDirection EmissiveTriangles::point_on(size_t i, const vec3& receiver, Sam
   if (!(cos_e > 0)) return out;  // behind the emitting face
   out.pdf = to_solid_angle(pdf_area, out.distance, cos_e);
   out.radiance = scene_.material(primitives_[i]).emission;
+  out.primitive = primitives_[i];
   return out;
+}
+
+vec3 EmissiveTriangles::uniform_point(size_t i, Sample2 point) const {
+  vec3 a, b, c;
+  scene_.triangle(primitives_[i], a, b, c);
+  // Uniform on the triangle (square-root parameterisation).
+  const float s = std::sqrt(point.u0);
+  const float b0 = 1 - s, b1 = point.u1 * s;
+  return a * b0 + b * b1 + c * (1 - b0 - b1);
 }
 
 LocalLights::LocalLights(const LightingSpec& spec) {

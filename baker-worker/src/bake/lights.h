@@ -24,8 +24,9 @@ inline float power_heuristic(float pdf, float other) {
 struct EmitterDirection {
   vec3 direction{0};  // unit, from the receiver
   float distance = INFINITY;
-  vec3 radiance{0};  // arriving along it (before visibility)
-  float pdf = 0;     // per steradian at the receiver
+  vec3 radiance{0};        // arriving along it (before visibility)
+  float pdf = 0;           // per steradian at the receiver
+  uint32_t primitive = 0;  // an emitter's triangle
 };
 
 // Radiance arriving from the sky along a direction (unit, pointing away from the receiver).
@@ -89,6 +90,14 @@ class EmissiveTriangles {
   // positive probability, so the estimate stays unbiased.
   EmitterDirection sample_near(const vec3& receiver, Sample2 pick, Sample2 point) const;
   float pdf_area_near(uint32_t primitive, const vec3& receiver) const;
+  // A point on an emitter chosen as sample_near (or as sample(), by power, with `near` false),
+  // whatever side the receiver is on: the light connections' start (integrators.h).
+  struct EmitterPoint {
+    vec3 position{0}, normal{0}, radiance{0};
+    float pdf_area = 0;
+    uint32_t primitive = 0;
+  };
+  EmitterPoint point(const vec3& receiver, Sample2 pick, Sample2 point, bool near) const;
   size_t clusters() const { return clusters_.size(); }
   static constexpr float kClusterCell = 4.0f;
   // The same as a density per steradian seen from a receiver at `distance`, where the direction
@@ -110,6 +119,9 @@ class EmissiveTriangles {
   float cluster_weights(const vec3& receiver, float* weights) const;
   // A point on entry i of primitives_, seen from the receiver, with density pdf_area per unit area.
   EmitterDirection point_on(size_t i, const vec3& receiver, Sample2 point, float pdf_area) const;
+  // The entry of primitives_ sample_near chooses with `pick`, and its density per unit area.
+  size_t choose_near(const vec3& receiver, Sample2 pick, float& pdf_area) const;
+  vec3 uniform_point(size_t i, Sample2 point) const;
 
   const Scene& scene_;
   std::vector<uint32_t> primitives_;  // sorted

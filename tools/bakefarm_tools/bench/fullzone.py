@@ -392,6 +392,23 @@ def mitsuba_reference(
     return {"prefixes": prefixes, "rest": rest, "full": full, "rel_se": rel}
 
 
+def compare_bake(out: Path, texels: dict, full: TexelSums, weights, log=print) -> dict:
+    """Another bake of the same zone and lighting (other settings) against the same reference
+    at the same texels: its error and rms z (texels it holds partly solid are left out)."""
+    levels = read_levels(out, max(texels["level"].tolist()) + 1)
+    pick = list(zip(texels["level"], texels["row"], texels["col"], strict=True))
+    value = np.array([levels[k]["lum"][r, c] for k, r, c in pick])
+    stated = np.array([levels[k]["se"][r, c] for k, r, c in pick])
+    free = np.array([levels[k]["valid"][r, c] >= FREE for k, r, c in pick])
+    err = texel_errors(value[free], full.mean_lum()[free], full.se2()[free], weights[free])
+    z = (value - full.mean_lum()) / np.sqrt(stated**2 + full.se2() + 1e-300)
+    row = {"texels": int(free.sum()), "median": err["median"], "p95": err["p95"], "rms": err["rms"],
+           "rms_z": float(np.sqrt(np.mean(z[free] ** 2)))}
+    log(f"   compared {out}: {row['texels']} texels, median {100 * row['median']:.2f} %, p95 "
+        f"{100 * row['p95']:.2f} %, rms {100 * row['rms']:.2f} %, rms z {row['rms_z']:.2f}")
+    return row
+
+
 def _copy(s: TexelSums) -> TexelSums:
     return s.merged(TexelSums(len(s.n)))
 
@@ -454,6 +471,7 @@ def run_case(zones_dir: Path, zone_name: str, tod: str, work: Path, worker: Path
             "rms_z": float(np.sqrt(np.mean(z[m] ** 2))),
             "bias_z": float(np.mean(z[m]) * math.sqrt(m.sum())),
         }
+    compared = {str(d): compare_bake(Path(d), texels, full, w, log) for d in (args.compare or [])}
     # Mitsuba's own curve: prefixes against the rest.
     rest = ref["rest"]
     curve = []
@@ -480,6 +498,7 @@ def run_case(zones_dir: Path, zone_name: str, tod: str, work: Path, worker: Path
         "samples": job["samples"],
         "error": err,
         "per_level": per_level,
+        "compared": compared,
         "curve": curve,
         "speed": speed,
         "mitsuba": {
@@ -647,6 +666,9 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, help="append each case's figures as a JSON line to this file")
     p.add_argument("--markdown", type=Path, help="write the tables to this file")
     p.add_argument("--reuse", help="an existing bake folder of the (single) case, not timed (debugging)")
+    p.add_argument("--compare", action="append", metavar="BAKE_DIR",
+                   help="another bake of the (single) case with other settings, checked against the same "
+                   "reference at the same texels (repeatable)")
     p.add_argument(
         "--one-pass",
         nargs="?",
