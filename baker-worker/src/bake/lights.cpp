@@ -267,7 +267,8 @@ float EmissiveTriangles::cluster_weights(const vec3& receiver, float* weights) c
   const size_t n = clusters_.size();
   for (size_t k = 0; k < n; ++k) {
     const float dx = centre_x_[k] - receiver.x, dy = centre_y_[k] - receiver.y, dz = centre_z_[k] - receiver.z;
-    weights[k] = cluster_power_[k] / std::fmax(dx * dx + dy * dy + dz * dz, radius2_[k]);
+    const float d2 = dx * dx + dy * dy + dz * dz;
+    weights[k] = cluster_power_[k] / (d2 > radius2_[k] ? d2 : radius2_[k]);  // (a plain max vectorises)
   }
   float total = 0;
   for (size_t k = 0; k < n; ++k) total += weights[k];
