@@ -31,24 +31,9 @@ Job night_street(Scene& scene) {
   add_ground(scene, 40, 0, ground);
   add_box(scene, vec3(-3, 0, 6), vec3(3, 8, 10), wall);
   Job job = make_job(Product::kIrradiance, 32.0, 64, {1}, 0, 4096);
-  for (int i = 0; i < 6; ++i) {
-    const float x = -20.0f + 8 * i, z = (i % 2 ? 3.0f : -3.0f);
-    add_horizontal(scene, x - 1, x + 1, z - 1, z + 1, 0.01f, /*up=*/true, patch);
-    SpotLight spot;
-    spot.position = vec3(x, 6, z);
-    spot.direction = vec3(0, -1, 0);
-    spot.intensity = vec3(1500);
-    spot.cos_outer = std::cos(0.16f);
-    spot.cos_inner = std::cos(0.12f);
-    job.lighting.spot_lights.push_back(spot);
-  }
-  SpotLight facade;
-  facade.position = vec3(0, 0.5f, 3);
-  facade.direction = glm::normalize(vec3(0, 1, 1));
-  facade.intensity = vec3(400, 300, 200);
-  facade.cos_outer = std::cos(0.5f);
-  facade.cos_inner = std::cos(0.3f);
-  job.lighting.spot_lights.push_back(facade);
+  testing::add_spot_lit_patches(scene, job.lighting, 6, -20.0f, 8.0f, 3.0f, patch);
+  job.lighting.spot_lights.push_back(
+      testing::spot_light(vec3(0, 0.5f, 3), vec3(0, 1, 1), vec3(400, 300, 200), 0.5f, 0.3f));  // the facade
   job.lighting.point_lights = {{vec3(-12, 4, 0), vec3(20)}, {vec3(14, 4, 0), vec3(20, 15, 10)}};
   job.settings.lights_by_contribution = true;
   scene.commit();
@@ -62,37 +47,29 @@ std::vector<PointEstimate> run(const Scene& scene, Job job, const std::vector<ve
   return estimate_points(scene, job, points, samples);
 }
 
+// Points at 1.5 m over the street (x by z), 4,096 samples with connections against the path
+// tracer at 64x the samples; the baseline the path tracer at 4,096.
+testing::Agreement connected_against_path(const Scene& scene, const Job& job, std::initializer_list<float> xs,
+                                          std::initializer_list<float> zs) {
+  std::vector<vec3> points;
+  for (float x : xs)
+    for (float z : zs) points.push_back({x, 1.5f, z});
+  const testing::Agreement a =
+      testing::agreement(run(scene, job, points, 4096, true), run(scene, job, points, 262144, false),
+                         run(scene, job, points, 4096, false));
+  a.print("connected (reference: the path tracer at 64x)");
+  return a;
+}
+
 }  // namespace
 
 TEST(LightConnections, AgreeWithThePathTracerAtNightWithFarLessNoise) {
   Scene scene;
   const Job job = night_street(scene);
-  std::vector<vec3> points;
-  for (float x : {-20.0f, -9.0f, 0.0f, 5.0f, 17.0f})
-    for (float z : {-5.0f, 1.0f, 4.5f}) points.push_back({x, 1.5f, z});
-  const std::vector<PointEstimate> with = run(scene, job, points, 4096, true),
-                                   without = run(scene, job, points, 4096, false),
-                                   reference = run(scene, job, points, 262144, false);
-  double a = 0, b = 0, se_with = 0, se_without = 0, se2 = 0, z2 = 0;
-  for (size_t i = 0; i < points.size(); ++i) {
-    const double m = luminance(with[i].mean), r = luminance(reference[i].mean);
-    const double s2 =
-        std::pow(luminance(with[i].standard_error), 2) + std::pow(luminance(reference[i].standard_error), 2);
-    a += m;
-    b += r;
-    se2 += s2;
-    z2 += (m - r) * (m - r) / s2;
-    se_with += luminance(with[i].standard_error);
-    se_without += luminance(without[i].standard_error);
-  }
-  const double z = (a - b) / std::sqrt(se2), rms_z = std::sqrt(z2 / points.size());
-  std::printf(
-      "sum of A: connected %.5f, path tracer at 64x %.5f (z %+.2f, rms z per point %.2f); se at equal "
-      "samples %.5f vs %.5f (%.2fx)\n",
-      a, b, z, rms_z, se_with, se_without, se_with / se_without);
-  EXPECT_LT(std::abs(z), 4.0);
-  EXPECT_LT(rms_z, 1.6);
-  EXPECT_LT(se_with, 0.5 * se_without);
+  const testing::Agreement a = connected_against_path(scene, job, {-20, -9, 0, 5, 17}, {-5, 1, 4.5f});
+  EXPECT_LT(std::abs(a.z), 4.0);
+  EXPECT_LT(a.rms_z, 1.6);
+  EXPECT_LT(a.se, 0.5 * a.baseline_se);
 }
 
 TEST(LightConnections, OfEmittersAgreeWithThePathTracerWithLessNoise) {
@@ -114,43 +91,15 @@ TEST(LightConnections, OfEmittersAgreeWithThePathTracerWithLessNoise) {
   Job job = make_job(Product::kIrradiance, 32.0, 64, {1}, 0, 4096);
   job.settings.emitters_by_contribution = true;
   // And a spot light's pool on the pavement: a sample connects a light or an emitter, half each.
-  SpotLight spot;
-  spot.position = vec3(-8, 7, 0);
-  spot.direction = vec3(0, -1, 0);
-  spot.intensity = vec3(900);
-  spot.cos_outer = std::cos(0.2f);
-  spot.cos_inner = std::cos(0.15f);
-  job.lighting.spot_lights.push_back(spot);
+  job.lighting.spot_lights.push_back(testing::spot_light(vec3(-8, 7, 0), vec3(0, -1, 0), vec3(900), 0.2f, 0.15f));
   job.settings.lights_by_contribution = true;
-  std::vector<vec3> points;
-  for (float x : {-24.0f, -13.0f, -5.0f, 6.0f, 19.0f})
-    for (float z : {-3.0f, 1.0f, 3.0f}) points.push_back({x, 1.5f, z});
-  const std::vector<PointEstimate> with = run(scene, job, points, 4096, true),
-                                   without = run(scene, job, points, 4096, false),
-                                   reference = run(scene, job, points, 262144, false);
-  double a = 0, b = 0, se_with = 0, se_without = 0, se2 = 0, z2 = 0;
-  for (size_t i = 0; i < points.size(); ++i) {
-    const double m = luminance(with[i].mean), r = luminance(reference[i].mean);
-    const double s2 =
-        std::pow(luminance(with[i].standard_error), 2) + std::pow(luminance(reference[i].standard_error), 2);
-    a += m;
-    b += r;
-    se2 += s2;
-    z2 += (m - r) * (m - r) / s2;
-    se_with += luminance(with[i].standard_error);
-    se_without += luminance(without[i].standard_error);
-  }
-  const double z = (a - b) / std::sqrt(se2), rms_z = std::sqrt(z2 / points.size());
-  std::printf(
-      "sum of A: connected %.5f, path tracer at 64x %.5f (z %+.2f, rms z per point %.2f); se at equal "
-      "samples %.5f vs %.5f (%.2fx)\n",
-      a, b, z, rms_z, se_with, se_without, se_with / se_without);
-  EXPECT_LT(std::abs(z), 4.0);
+  const testing::Agreement a = connected_against_path(scene, job, {-24, -13, -5, 6, 19}, {-3, 1, 3});
+  EXPECT_LT(std::abs(a.z), 4.0);
   // The path tracer's own estimate is heavy-tailed here: at (6, 1.5, 1) its 262,144 samples read
   // 0.2606 +- 0.0019 where 4,194,304 read 0.2560 +- 0.0006 and the connections at 262,144 0.2555
   // +- 0.0003; per point, its stated errors are too small by up to 1.5x.
-  EXPECT_LT(rms_z, 2.0);
-  EXPECT_LT(se_with, 0.5 * se_without);
+  EXPECT_LT(a.rms_z, 2.0);
+  EXPECT_LT(a.se, 0.5 * a.baseline_se);
 }
 
 TEST(LightConnections, AddNothingInsideSolidsOrWithoutLocalLights) {

@@ -56,17 +56,7 @@ TEST(LightPick, AgreesWithThePickByPowerOnANightStreetWithLessNoise) {
   patch.albedo = vec3(0.8f);
   add_ground(scene, 40, 0, ground);
   Job job = make_job(Product::kIrradiance, 32.0, 64, {1}, 0, 4096);
-  for (int i = 0; i < 8; ++i) {
-    const float x = -24.0f + 6.5f * i, z = (i % 2 ? 4.0f : -4.0f);
-    add_horizontal(scene, x - 1, x + 1, z - 1, z + 1, 0.01f, /*up=*/true, patch);
-    SpotLight spot;
-    spot.position = vec3(x, 6, z);
-    spot.direction = vec3(0, -1, 0);
-    spot.intensity = vec3(1500);
-    spot.cos_outer = std::cos(0.16f);
-    spot.cos_inner = std::cos(0.12f);
-    job.lighting.spot_lights.push_back(spot);
-  }
+  testing::add_spot_lit_patches(scene, job.lighting, 8, -24.0f, 6.5f, 4.0f, patch);
   for (int i = 0; i < 4; ++i) job.lighting.point_lights.push_back({vec3(-20.0f + 13 * i, 4, 0), vec3(20)});
   scene.commit();
   std::vector<vec3> points;
@@ -79,19 +69,10 @@ TEST(LightPick, AgreesWithThePickByPowerOnANightStreetWithLessNoise) {
     return estimate_points(scene, j, points, samples);
   };
   const std::vector<PointEstimate> picked = run(true, 4096), power = run(false, 4096), power16 = run(false, 65536);
-  double a = 0, b = 0, se_a = 0, se_b = 0, se2 = 0;
-  for (size_t i = 0; i < points.size(); ++i) {
-    a += luminance(picked[i].mean);
-    b += luminance(power16[i].mean);
-    se_a += luminance(picked[i].standard_error);
-    se_b += luminance(power[i].standard_error);
-    se2 += std::pow(luminance(picked[i].standard_error), 2) + std::pow(luminance(power16[i].standard_error), 2);
-  }
-  const double z = (a - b) / std::sqrt(se2);
-  std::printf("sum of A: by contribution %.5f, by power at 16x %.5f (z %+.2f); se at equal samples %.5f vs %.5f\n", a,
-              b, z, se_a, se_b);
-  EXPECT_LT(std::abs(z), 4.0);
-  EXPECT_LT(se_a, 0.6 * se_b);
+  const testing::Agreement a = testing::agreement(picked, power16, power);
+  a.print("by contribution (reference: by power at 16x)");
+  EXPECT_LT(std::abs(a.z), 4.0);
+  EXPECT_LT(a.se, 0.6 * a.baseline_se);
 }
 
 // Signs: emissive boxes along a 72 m street.
@@ -149,26 +130,11 @@ TEST(LightPick, EmittersByContributionAgreeWithThePickByPowerWithLessNoise) {
     return estimate_points(scene, j, points, samples);
   };
   const std::vector<PointEstimate> picked = run(true, 4096), power = run(false, 4096), power64 = run(false, 262144);
-  double a = 0, b = 0, se_a = 0, se_b = 0, se2 = 0, z2 = 0;
-  for (size_t i = 0; i < points.size(); ++i) {
-    const double m = luminance(picked[i].mean), r = luminance(power64[i].mean);
-    const double s2 =
-        std::pow(luminance(picked[i].standard_error), 2) + std::pow(luminance(power64[i].standard_error), 2);
-    a += m;
-    b += r;
-    se2 += s2;
-    z2 += (m - r) * (m - r) / s2;
-    se_a += luminance(picked[i].standard_error);
-    se_b += luminance(power[i].standard_error);
-  }
-  const double z = (a - b) / std::sqrt(se2), rms_z = std::sqrt(z2 / points.size());
-  std::printf(
-      "sum of A: emitters by contribution %.5f, by power at 64x %.5f (z %+.2f, rms z %.2f); se at equal "
-      "samples %.5f vs %.5f (%.2fx)\n",
-      a, b, z, rms_z, se_a, se_b, se_a / se_b);
-  EXPECT_LT(std::abs(z), 4.0);
-  EXPECT_LT(rms_z, 1.6);
-  EXPECT_LT(se_a, 0.6 * se_b);
+  const testing::Agreement a = testing::agreement(picked, power64, power);
+  a.print("emitters by contribution (reference: by power at 64x)");
+  EXPECT_LT(std::abs(a.z), 4.0);
+  EXPECT_LT(a.rms_z, 1.6);
+  EXPECT_LT(a.se, 0.6 * a.baseline_se);
 }
 
 }  // namespace bakefarm

@@ -2,12 +2,15 @@
 #pragma once
 
 #include "bake/bake.h"
+#include "bake/estimators.h"
 #include "bake/job.h"
 #include "bake/scene.h"
 #include "util/scratch_dir.h"
 
 #include <unistd.h>
 
+#include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <string>
@@ -156,6 +159,62 @@ inline TileResult bake_tiled(const Scene& scene, Job job, int n) {
         }
     }
   return whole;
+}
+
+// A spot light at `position` pointing along `direction`, its cone's half-angles in radians.
+inline SpotLight spot_light(const vec3& position, const vec3& direction, const vec3& intensity, float outer,
+                            float inner) {
+  SpotLight spot;
+  spot.position = position;
+  spot.direction = glm::normalize(direction);
+  spot.intensity = intensity;
+  spot.cos_outer = std::cos(outer);
+  spot.cos_inner = std::cos(inner);
+  return spot;
+}
+
+// `count` bright 2 m patches on the ground along x from x0, dx apart and alternately z_offset to
+// either side, each under a narrow spot light 6 m up: a night street's pools of light.
+inline void add_spot_lit_patches(Scene& scene, LightingSpec& lighting, int count, float x0, float dx, float z_offset,
+                                 const Material& patch) {
+  for (int i = 0; i < count; ++i) {
+    const float x = x0 + dx * i, z = (i % 2 ? z_offset : -z_offset);
+    add_horizontal(scene, x - 1, x + 1, z - 1, z + 1, 0.01f, /*up=*/true, patch);
+    lighting.spot_lights.push_back(spot_light(vec3(x, 6, z), vec3(0, -1, 0), vec3(1500), 0.16f, 0.12f));
+  }
+}
+
+// A sampler variant at points against a reference estimate (another variant at many more
+// samples): the summed luminance of both and its z, the rms of the per-point z, and the summed
+// standard error of the variant and of a third estimate at the variant's samples (the baseline).
+struct Agreement {
+  double sum = 0, reference_sum = 0, z = 0, rms_z = 0, se = 0, baseline_se = 0;
+  void print(const char* what) const {
+    std::printf(
+        "sum of A: %s %.5f, reference %.5f (z %+.2f, rms z per point %.2f); se at equal samples %.5f vs "
+        "%.5f (%.2fx)\n",
+        what, sum, reference_sum, z, rms_z, se, baseline_se, se / baseline_se);
+  }
+};
+
+inline Agreement agreement(const std::vector<PointEstimate>& variant, const std::vector<PointEstimate>& reference,
+                           const std::vector<PointEstimate>& baseline) {
+  Agreement a;
+  double se2 = 0, z2 = 0;
+  for (size_t i = 0; i < variant.size(); ++i) {
+    const double m = luminance(variant[i].mean), r = luminance(reference[i].mean);
+    const double s2 =
+        std::pow(luminance(variant[i].standard_error), 2) + std::pow(luminance(reference[i].standard_error), 2);
+    a.sum += m;
+    a.reference_sum += r;
+    se2 += s2;
+    z2 += (m - r) * (m - r) / s2;
+    a.se += luminance(variant[i].standard_error);
+    a.baseline_se += luminance(baseline[i].standard_error);
+  }
+  a.z = (a.sum - a.reference_sum) / std::sqrt(se2);
+  a.rms_z = std::sqrt(z2 / variant.size());
+  return a;
 }
 
 }  // namespace bakefarm::testing

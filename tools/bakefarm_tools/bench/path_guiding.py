@@ -5,7 +5,10 @@ sub-zone of ``bakefarm_tools.bench.light_sampling`` (64 m, 7 levels, one worker 
 average before and after. By day (``--cases harbour-noon``) the same, for what guiding costs.
 
 Variants: ``path`` (the default), ``path+lights`` (``lights_by_contribution``: a vertex picks its
-local light by its contribution there, light_pick.h), ``guided``, ``guided+lights``. Errors are of
+local light by its contribution there, light_pick.h), ``path+lights+emitters`` (and
+``emitters_by_contribution``: an emissive triangle by its cluster's distance, lights.h; the planner's
+defaults), ``path+lights+connect`` and ``path+lights+emitters+connect`` (and ``light_connections``,
+integrators.h), ``guided``, ``guided+lights``. Errors are of
 the luminance per free-space texel against a reference of another seed (``--ref``, by default
 guided+lights, at ``--ref-spp``; every variant is unbiased; its variance is subtracted from the RMS
 error): relative RMS (the accuracy benchmark's metric) and the median and p95 of the relative
