@@ -211,7 +211,7 @@ def level_target(target: float, factor: float, level: int) -> float:
 #: geometry-only product (ao, height) leaves them out of its description whatever else its bake
 #: baked beside it (a local bake of all products and the farm's one-product bake then agree).
 IRRADIANCE_SETTINGS = ("target_rel_error", "min_samples", "check_steps", "level_targets", "lights_by_contribution",
-                       "emitters_by_contribution")
+                       "emitters_by_contribution", "light_connections")
 #: The manifest's settings key for AO's own estimator settings (:func:`product_description`): the
 #: AO texture's description takes them in place of irradiance's, the other textures leave it out.
 AO_SETTINGS_KEY = "ao_estimator"
@@ -225,9 +225,10 @@ AO_SETTINGS_KEY = "ao_estimator"
 #: triangles, a cluster of them chosen by its power over its squared distance (lights.h,
 #: ``EmissiveTriangles::sample_near``): at harbour's night the signs are most of the variance, and it
 #: cuts it 2.5x for 1.03x the rays; by day the same error (docs/results.md, "Signs and lamps at
-#: night").  ``light_connections`` stays off: at night it about pays its own cost, by day it is 5 %
-#: more rays for nothing (the same section).
-IRRADIANCE_DEFAULTS = {"lights_by_contribution": True, "emitters_by_contribution": True}
+#: night").  ``light_connections``: each sample also starts at a lamp or an emitter and connects the
+#: surface it lights to p (integrators.h): on harbour's whole night 2.6-6.5x less variance per level
+#: for 1.5x the CPU; by day 1.05x the rays for the same error (the same section).
+IRRADIANCE_DEFAULTS = {"lights_by_contribution": True, "emitters_by_contribution": True, "light_connections": True}
 
 
 def quality_settings(quality: str, lighting: dict | None, level: int | None = 0, zone=None) -> dict:

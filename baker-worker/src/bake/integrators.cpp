@@ -61,7 +61,9 @@ IrradianceIntegrator::IrradianceIntegrator(const Scene& scene, const std::vector
   times_.reserve(lightings.size());
   for (size_t t = 0; t < lightings.size(); ++t)
     times_.emplace_back(scene, *lightings[t], *skies[t], settings, sample_emitters_, emitters_.power());
-  if (settings.light_connections && settings.max_bounces >= 1) {
+  // The guided and cache estimators make their first segments otherwise (the connections' MIS
+  // weights are the uniform direction's): for them the setting does nothing.
+  if (settings.light_connections && settings.estimator == "path" && settings.max_bounces >= 1) {
     for (const TimeLights& T : times_) connect_local_ |= !T.local.empty();
     connect_emitters_ = sample_emitters_;
   }

@@ -261,10 +261,6 @@ void parse_estimator_settings(Fields& s, BakeSettings& out) {
   out.lights_by_contribution = s.boolean_or("lights_by_contribution", false);
   out.light_connections = s.boolean_or("light_connections", false);
   out.emitters_by_contribution = s.boolean_or("emitters_by_contribution", false);
-  // The guided and cache estimators make their first segments otherwise, and the connections'
-  // MIS weights are the uniform direction's.
-  if (out.light_connections && out.estimator != "path")
-    s.fail("light_connections", "needs estimator 'path', got '" + out.estimator + "'");
   if (s.has("sampler")) {
     std::string k = s.string("sampler");
     if (k == "sobol") out.sampler = SamplerKind::kSobol;

@@ -60,11 +60,6 @@ TEST(Job, ErrorsNameTheField) {
   EXPECT_EQ(error_field([](auto& d) { d["zone"]["geometry"][0]["pth"] = "x"; }), "zone.geometry[0].pth");
   EXPECT_EQ(error_field([](auto& d) { d.erase("seed"); }), "seed");
   EXPECT_EQ(error_field([](auto& d) { d["product"] = "height"; }), "level");
-  EXPECT_EQ(error_field([](auto& d) {
-              d["settings"]["estimator"] = "guided";
-              d["settings"]["light_connections"] = true;
-            }),
-            "settings.light_connections");
 }
 
 // settings.estimator takes exactly the names of the estimator registry, and a wrong one is
