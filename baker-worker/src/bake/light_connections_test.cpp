@@ -95,9 +95,10 @@ TEST(LightConnections, OfEmittersAgreeWithThePathTracerWithLessNoise) {
   job.settings.lights_by_contribution = true;
   const testing::Agreement a = connected_against_path(scene, job, {-24, -13, -5, 6, 19}, {-3, 1, 3});
   EXPECT_LT(std::abs(a.z), 4.0);
-  // The path tracer's own estimate is heavy-tailed here: at (6, 1.5, 1) its 262,144 samples read
-  // 0.2606 +- 0.0019 where 4,194,304 read 0.2560 +- 0.0006 and the connections at 262,144 0.2555
-  // +- 0.0003; per point, its stated errors are too small by up to 1.5x.
+  // The path tracer's own estimate is heavy-tailed here: with the signs alone, at (6, 1.5, 1) its
+  // 262,144 samples read 0.2606 +- 0.0019 where 4,194,304 read 0.2560 +- 0.0006 and the
+  // connections at 262,144 0.2555 +- 0.0003; per point, its stated errors are too small by up to
+  // 1.5x.
   EXPECT_LT(a.rms_z, 2.0);
   EXPECT_LT(a.se, 0.5 * a.baseline_se);
 }

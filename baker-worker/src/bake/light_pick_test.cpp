@@ -19,6 +19,23 @@ using testing::add_ground;
 using testing::add_horizontal;
 using testing::make_job;
 
+// Points at 1.5 m (x by z) with 4,096 samples and the pick `by_contribution` on, against the pick
+// by power at `reference_samples`; the baseline the pick by power at 4,096.
+testing::Agreement picked_against_power(const Scene& scene, const Job& job, bool BakeSettings::*by_contribution,
+                                        std::initializer_list<float> xs, std::initializer_list<float> zs,
+                                        int reference_samples) {
+  std::vector<vec3> points;
+  for (float x : xs)
+    for (float z : zs) points.push_back({x, 1.5f, z});
+  auto run = [&](bool on, int samples) {
+    Job j = job;
+    j.samples = samples;
+    j.settings.*by_contribution = on;
+    return estimate_points(scene, j, points, samples);
+  };
+  return testing::agreement(run(true, 4096), run(false, reference_samples), run(false, 4096));
+}
+
 TEST(LightPick, ChoosesInProportionToTheContributionAndSkipsLightsThatCannotReach) {
   LightingSpec spec;
   spec.point_lights.push_back({vec3(0, 2, 0), vec3(4)});     // 1 W/m^2 overhead
@@ -59,17 +76,8 @@ TEST(LightPick, AgreesWithThePickByPowerOnANightStreetWithLessNoise) {
   testing::add_spot_lit_patches(scene, job.lighting, 8, -24.0f, 6.5f, 4.0f, patch);
   for (int i = 0; i < 4; ++i) job.lighting.point_lights.push_back({vec3(-20.0f + 13 * i, 4, 0), vec3(20)});
   scene.commit();
-  std::vector<vec3> points;
-  for (float x : {-20.0f, -7.0f, 0.0f, 9.0f, 20.0f})
-    for (float z : {-2.0f, 2.0f}) points.push_back({x, 1.5f, z});
-  auto run = [&](bool by_contribution, int samples) {
-    Job j = job;
-    j.samples = samples;
-    j.settings.lights_by_contribution = by_contribution;
-    return estimate_points(scene, j, points, samples);
-  };
-  const std::vector<PointEstimate> picked = run(true, 4096), power = run(false, 4096), power16 = run(false, 65536);
-  const testing::Agreement a = testing::agreement(picked, power16, power);
+  const testing::Agreement a =
+      picked_against_power(scene, job, &BakeSettings::lights_by_contribution, {-20, -7, 0, 9, 20}, {-2, 2}, 65536);
   a.print("by contribution (reference: by power at 16x)");
   EXPECT_LT(std::abs(a.z), 4.0);
   EXPECT_LT(a.se, 0.6 * a.baseline_se);
@@ -120,17 +128,8 @@ TEST(LightPick, EmittersByContributionAgreeWithThePickByPowerWithLessNoise) {
   Scene scene;
   sign_street(scene);
   Job job = make_job(Product::kIrradiance, 40.0, 64, {1}, 0, 4096);
-  std::vector<vec3> points;
-  for (float x : {-33.0f, -20.0f, -4.0f, 9.0f, 27.0f})
-    for (float z : {-1.5f, 1.5f}) points.push_back({x, 1.5f, z});
-  auto run = [&](bool near, int samples) {
-    Job j = job;
-    j.samples = samples;
-    j.settings.emitters_by_contribution = near;
-    return estimate_points(scene, j, points, samples);
-  };
-  const std::vector<PointEstimate> picked = run(true, 4096), power = run(false, 4096), power64 = run(false, 262144);
-  const testing::Agreement a = testing::agreement(picked, power64, power);
+  const testing::Agreement a = picked_against_power(scene, job, &BakeSettings::emitters_by_contribution,
+                                                    {-33, -20, -4, 9, 27}, {-1.5f, 1.5f}, 262144);
   a.print("emitters by contribution (reference: by power at 64x)");
   EXPECT_LT(std::abs(a.z), 4.0);
   EXPECT_LT(a.rms_z, 1.6);
