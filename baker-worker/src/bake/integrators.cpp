@@ -10,6 +10,12 @@ namespace {
 // The light connections' stream (SampleStream::derived).
 constexpr uint64_t kConnectionStream = 0xc0111ec7u;
 
+// The density per unit area at a surface point, at `distance` from p whose direction to p makes
+// cosine `cos_p` with its normal, of the uniform first direction from p.
+float first_segment_area_pdf(float cos_p, float distance) {
+  return (0.25f * kInvPi) * cos_p / (distance * distance);
+}
+
 // The power heuristic's weight of the strategy of density a among three (any common measure; in
 // double: densities per unit area near an emitter's edge reach 1e20).
 float three_way(double a, double b, double c) {
@@ -93,7 +99,7 @@ float IrradianceIntegrator::emitter_pdf_area(uint32_t primitive, const vec3& fro
 }
 
 vec3 IrradianceIntegrator::emitter_part(float share, const vec3& x, const vec3* normal, const EmitterNumbers& u,
-                                        const FirstVertex* first) const {
+                                        const FirstVertex* first, float connected) const {
   vec3 sum(0);
   if (!sample_emitters_) return sum;
   // With probability `share` (pick.u0 below it, rescaled to 0..1 for the choice).
@@ -110,8 +116,8 @@ vec3 IrradianceIntegrator::emitter_part(float share, const vec3& x, const vec3* 
       float weight = power_heuristic(pdf_light, pdf_path);
       if (first) {
         // The connection's density of this path, per steradian at x as the other two.
-        const double theirs = static_cast<double>(share) * first->emitter_share *
-                              emitter_pdf_area(e.primitive, first->p) * pdf_path * first->inverse_pdf;
+        const double theirs = static_cast<double>(share) * connected * emitter_pdf_area(e.primitive, first->p) *
+                              pdf_path * first->inverse_pdf;
         weight = three_way(pdf_light, pdf_path, theirs);
       }
       sum += e.radiance * (pdf_path / pdf_light * weight);
@@ -175,9 +181,10 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
     // proxy walls have two sides. Closed solids are never entered, so they see no change.
     const Material& m = *hit.material;
     if (!hit.back_face && !settings_.skip_emissive && max_component(m.emission) > 0) {
-      const float area_pdf = !(mis && sample_emitters_)           ? 0.0f
-                             : settings_.emitters_by_contribution ? emitters_.pdf_area_near(hit.primitive, from)
-                                                                  : emitters_.pdf_area(hit.primitive);
+      const float area_pdf = mis && sample_emitters_ ? emitter_pdf_area(hit.primitive, from) : 0.0f;
+      // The emitter connection's choice of this emitter point from p (emitter_connection).
+      const bool connected = emitter_mis && vertex == 1 && mis && sample_emitters_;
+      const float connection_area_pdf = connected ? emitter_pdf_area(hit.primitive, first_vertex.p) : 0.0f;
       for_each_time(active, [&](size_t t) {
         float weight = 1.0f;
         if (mis && sample_emitters_) {
@@ -185,9 +192,9 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
           const float light_pdf =
               share * EmissiveTriangles::to_solid_angle(area_pdf, hit.t, -glm::dot(direction, hit.normal));
           weight = power_heuristic(path_pdf, light_pdf);
-          if (emitter_mis && vertex == 1) {
-            const double theirs = static_cast<double>(share) * (1 - local_connection_share(t)) *
-                                  emitter_pdf_area(hit.primitive, first_vertex.p) * path_pdf * first_vertex.inverse_pdf;
+          if (connected) {
+            const double theirs = static_cast<double>(share) * (1 - local_connection_share(t)) * connection_area_pdf *
+                                  path_pdf * first_vertex.inverse_pdf;
             weight = three_way(path_pdf, light_pdf, theirs);
           }
         }
@@ -201,7 +208,7 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
     const vec3 brdf = m.albedo * kInvPi;
     if (emitter_mis && vertex == 0) {
       const float cos_p = -glm::dot(direction, n);
-      first_vertex = {*origin, hit.t * hit.t / ((0.25f * kInvPi) * cos_p), 1};
+      first_vertex = {*origin, hit.t * hit.t / ((0.25f * kInvPi) * cos_p)};  // 1 / first_segment_area_pdf
     }
     const FirstVertex* frame = emitter_mis && vertex == 0 ? &first_vertex : nullptr;
     // The vertex's six slots, in a fixed order (see the class comment).
@@ -238,7 +245,7 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
           if (vertex == 0 && connect_local_ && origin) {
             // p -> y -> light is also a light connection's path (connection()).
             const float cos_p = -glm::dot(direction, n);
-            const float mine = (0.25f * kInvPi) * cos_p / (hit.t * hit.t) / pick_weight;
+            const float mine = first_segment_area_pdf(cos_p, hit.t) / pick_weight;
             const float theirs = local_connection_share(t) * connection_probability(T.local, *origin, light) *
                                  T.local.emission_pdf(light, -ls.direction) * cos_l / (ls.distance * ls.distance);
             weight *= power_heuristic(mine, theirs);
@@ -257,12 +264,7 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
           if (k == known) {
             shares[k] = T.emitter_share;
             connected_shares[k] = connected;
-            FirstVertex f;
-            if (frame) {
-              f = *frame;
-              f.emitter_share = connected;
-            }
-            parts[k] = emitter_part(T.emitter_share, x, &n, emitter_u, frame ? &f : nullptr);
+            parts[k] = emitter_part(T.emitter_share, x, &n, emitter_u, frame, connected);
             ++known;
           }
           sum = parts[k];
@@ -304,22 +306,30 @@ void IrradianceIntegrator::light_at_point(const vec3& p, SampleStream& stream, T
   const EmitterNumbers u = emitter_numbers(stream, active);
   for_each_time(active, [&](size_t t) { out[t] = kPi * emitter_light(t, p, nullptr, u); });
   if (!connects_lights()) return;
+  // Slot 2 of the connections' stream: which kind (u0, against the time's
+  // local_connection_share) and, for an emitter's, whether (u1, against its emitter_share).
   const SampleStream numbers = stream.derived(kConnectionStream);
-  if (connect_local_) {
-    const float choose = numbers.u0_at(2);
+  const Sample2 choose = numbers.at(2);
+  if (connect_local_)
     for_each_time(active, [&](size_t t) {
-      if (choose < local_connection_share(t)) out[t] += connection(t, p, numbers);
+      if (choose.u0 < local_connection_share(t)) out[t] += connection(t, p, numbers);
     });
-  }
-  if (connect_emitters_) emitter_connection(p, numbers, active, out);
+  if (connect_emitters_) emitter_connection(p, numbers, choose, active, out);
 }
 
-void IrradianceIntegrator::emitter_connection(const vec3& p, const SampleStream& numbers, TimeMask active,
-                                              vec3* out) const {
-  // Slots 2-5 of the connections' stream: which kind of connection (u0, against the time's
-  // local_connection_share) and whether (u1, against its emitter_share), the pick, the point,
-  // the direction.
-  const Sample2 choose = numbers.at(2);
+bool IrradianceIntegrator::sees_first(const vec3& p, const SurfaceHit& y, float& distance, float& cos_p) const {
+  const vec3 to_p = p - y.position;
+  distance = glm::length(to_p);
+  cos_p = glm::dot(y.normal, to_p) / distance;
+  if (!(cos_p > 0)) return false;
+  const vec3 w = -to_p / distance;
+  const SurfaceHit seen = scene_.intersect(p, w);
+  return seen.hit && seen.primitive == y.primitive && !sees_inside(scene_, p, w, seen) && kept_at_point(p, w);
+}
+
+void IrradianceIntegrator::emitter_connection(const vec3& p, const SampleStream& numbers, Sample2 choose,
+                                              TimeMask active, vec3* out) const {
+  // Slots 3-5 of the connections' stream: the pick, the point, the direction.
   auto connects = [&](size_t t) {
     return !(choose.u0 < local_connection_share(t)) && choose.u1 < times_[t].emitter_share;
   };
@@ -333,19 +343,13 @@ void IrradianceIntegrator::emitter_connection(const vec3& p, const SampleStream&
   const vec3 start = e.position + e.normal * scene_.ray_epsilon(e.position);
   const vec3 dir = cosine_hemisphere(e.normal, d.u0, d.u1);
   const SurfaceHit y = scene_.intersect(start, dir);
-  if (!y.hit || y.back_face || max_component(y.material->albedo) <= 0) return;
-  const vec3 to_p = p - y.position;
-  const float distance = glm::length(to_p);
-  const float cos_p = glm::dot(y.normal, to_p) / distance;
-  if (!(cos_p > 0)) return;
-  const vec3 w = -to_p / distance;
-  const SurfaceHit seen = scene_.intersect(p, w);
-  if (!seen.hit || seen.primitive != y.primitive || sees_inside(scene_, p, w, seen) || !kept_at_point(p, w)) return;
+  float distance = 0, cos_p = 0;
+  if (!y.hit || y.back_face || max_component(y.material->albedo) <= 0 || !sees_first(p, y, distance, cos_p)) return;
   // Densities: the connection's per unit area at the emitter point and at y; the path's at y
   // (uniform first direction), then at the emitter point by the next event from y or y's bounce.
   const float cos_e = glm::dot(e.normal, dir), cos_y = -glm::dot(y.normal, dir), r2 = y.t * y.t;
   const vec3 x = y.position + y.normal * scene_.ray_epsilon(y.position);
-  const float y_by_path = (0.25f * kInvPi) * cos_p / (distance * distance);
+  const float y_by_path = first_segment_area_pdf(cos_p, distance);
   const float y_by_connection = cos_e * kInvPi * cos_y / r2;
   const float e_by_bounce = cos_y * kInvPi * cos_e / r2;
   const float e_from_y = emitter_pdf_area(e.primitive, x);
@@ -378,7 +382,7 @@ float IrradianceIntegrator::path_area_pdf(const LocalLights& lights, const vec3&
                                           float cos_p, float to_p) const {
   const float pick = settings_.lights_by_contribution ? light_probability_by_contribution(lights, x, n, index)
                                                       : lights.pick_probability(index);
-  return (0.25f * kInvPi) * cos_p / (to_p * to_p) * pick;
+  return first_segment_area_pdf(cos_p, to_p) * pick;
 }
 
 vec3 IrradianceIntegrator::connection(size_t t, const vec3& p, const SampleStream& numbers) const {
@@ -402,15 +406,8 @@ vec3 IrradianceIntegrator::connection(size_t t, const vec3& p, const SampleStrea
   const LocalLights::Emission e = lights.emit(light, numbers.at(1));
   if (!(pick > 0) || !(e.pdf > 0) || !(max_component(e.intensity) > 0)) return vec3(0);
   const SurfaceHit y = scene_.intersect(lights.position(light), e.direction);
-  if (!y.hit || y.back_face || max_component(y.material->albedo) <= 0) return vec3(0);
-  // y faces p, and is the first surface p sees along the connection, from a kept direction.
-  const vec3 to_p = p - y.position;
-  const float distance = glm::length(to_p);
-  const float cos_p = glm::dot(y.normal, to_p) / distance;
-  if (!(cos_p > 0)) return vec3(0);
-  const vec3 w = -to_p / distance;
-  const SurfaceHit seen = scene_.intersect(p, w);
-  if (!seen.hit || seen.primitive != y.primitive || sees_inside(scene_, p, w, seen) || !kept_at_point(p, w))
+  float distance = 0, cos_p = 0;
+  if (!y.hit || y.back_face || max_component(y.material->albedo) <= 0 || !sees_first(p, y, distance, cos_p))
     return vec3(0);
   // Densities per unit area at y: the light's (pick x emission pdf x cos / d^2) and the path's.
   const float cos_light = -glm::dot(y.normal, e.direction);

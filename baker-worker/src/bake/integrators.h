@@ -172,18 +172,23 @@ class IrradianceIntegrator {
   struct FirstVertex {
     vec3 p{0};
     float inverse_pdf = 0;
-    float emitter_share = 1;  // of the samples that make an emitter connection (below)
   };
+  // `connected`: the share of the samples that make an emitter connection (1 -
+  // local_connection_share).
   vec3 emitter_part(float share, const vec3& x, const vec3* normal, const EmitterNumbers& u,
-                    const FirstVertex* first = nullptr) const;
+                    const FirstVertex* first = nullptr, float connected = 0) const;
   // The emitters' choice of the setting: its point density per unit area at triangle
   // `primitive` seen from `from`.
   float emitter_pdf_area(uint32_t primitive, const vec3& from) const;
   // The share of time t's samples that connect a local light (the rest connect an emitter): 1
   // with local lights alone, 0.5 with both, so that a sample pays for one connection.
   float local_connection_share(size_t t) const;
-  // The connection of an emitter to p for every time in `active` (added into out[t]).
-  void emitter_connection(const vec3& p, const SampleStream& numbers, TimeMask active, vec3* out) const;
+  // The connection of an emitter to p for every time in `active` (added into out[t]); `choose`:
+  // its numbers' slot 2 (light_at_point).
+  void emitter_connection(const vec3& p, const SampleStream& numbers, Sample2 choose, TimeMask active, vec3* out) const;
+  // Whether surface point y (a front face) faces p and is the first surface p sees towards it,
+  // along a direction the validity rule keeps; its distance from p and the cosine at y.
+  bool sees_first(const vec3& p, const SurfaceHit& y, float& distance, float& cos_p) const;
   vec3 sky_part(size_t t, const vec3& x, const vec3* normal, const EmitterNumbers& u) const;
   // Whether the validity rule keeps direction d at free-space point p, d known to reach a light
   // unoccluded (light_at_point).

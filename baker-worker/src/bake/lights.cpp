@@ -233,7 +233,6 @@ void EmissiveTriangles::build_clusters(const std::vector<double>& power) {
     const size_t k = it->second;
     cluster_of_[i] = static_cast<uint32_t>(k);
     clusters_[k].members.push_back(static_cast<uint32_t>(i));
-    clusters_[k].power += power[i];
     for (const vec3& v : {a, b, c}) {
       box[k].first = glm::min(box[k].first, v);
       box[k].second = glm::max(box[k].second, v);
@@ -241,27 +240,38 @@ void EmissiveTriangles::build_clusters(const std::vector<double>& power) {
   }
   for (size_t k = 0; k < clusters_.size(); ++k) {
     Cluster& cl = clusters_[k];
-    cl.centre = 0.5f * (box[k].first + box[k].second);
-    const vec3 half = 0.5f * (box[k].second - box[k].first);
-    cl.radius2 = std::fmax(glm::dot(half, half), 1e-4f);
+    const vec3 centre = 0.5f * (box[k].first + box[k].second), half = 0.5f * (box[k].second - box[k].first);
     cl.cdf.assign(cl.members.size() + 1, 0.0);
     for (size_t m = 0; m < cl.members.size(); ++m) cl.cdf[m + 1] = cl.cdf[m] + power[cl.members[m]];
-    for (double& x : cl.cdf) x /= cl.power;
+    const double cluster_power = cl.cdf.back();
+    for (double& x : cl.cdf) x /= cluster_power;
     cl.cdf.back() = 1.0;
-    centre_x_.push_back(cl.centre.x);
-    centre_y_.push_back(cl.centre.y);
-    centre_z_.push_back(cl.centre.z);
-    radius2_.push_back(cl.radius2);
-    cluster_power_.push_back(static_cast<float>(cl.power));
+    centre_x_.push_back(centre.x);
+    centre_y_.push_back(centre.y);
+    centre_z_.push_back(centre.z);
+    radius2_.push_back(std::fmax(glm::dot(half, half), 1e-4f));
+    cluster_power_.push_back(static_cast<float>(cluster_power));
     for (uint32_t i : cl.members) {
       vec3 a, b, c;
       scene_.triangle(primitives_[i], a, b, c);
       const double area = 0.5 * glm::length(glm::cross(b - a, c - a));
       // Its probability within the cluster over its area: power / cluster power / area.
-      luminance_share_[i] = static_cast<float>(power[i] / cl.power / area);
+      luminance_share_[i] = static_cast<float>(power[i] / cluster_power / area);
     }
   }
 }
+
+namespace {
+// The clusters' weights seen from one receiver: on the stack for up to kOnStack clusters (a zone
+// with more pays an allocation).
+struct WeightBuffer {
+  static constexpr size_t kOnStack = 256;
+  explicit WeightBuffer(size_t n) : heap(n > kOnStack ? n : 0) {}
+  float* data() { return heap.empty() ? stack : heap.data(); }
+  float stack[kOnStack];
+  std::vector<float> heap;
+};
+}  // namespace
 
 float EmissiveTriangles::cluster_weights(const vec3& receiver, float* weights) const {
   const size_t n = clusters_.size();
@@ -277,12 +287,9 @@ float EmissiveTriangles::cluster_weights(const vec3& receiver, float* weights) c
 
 size_t EmissiveTriangles::choose_near(const vec3& receiver, Sample2 pick, float& pdf_area) const {
   pdf_area = 0;
-  // The weights on the stack for up to kOnStack clusters (a zone with more pays an allocation).
-  constexpr size_t kOnStack = 256;
-  float on_stack[kOnStack];
-  std::vector<float> on_heap(clusters_.size() > kOnStack ? clusters_.size() : 0);
-  float* weights = on_heap.empty() ? on_stack : on_heap.data();
-  const float total = cluster_weights(receiver, weights);
+  WeightBuffer buffer(clusters_.size());
+  const float* weights = buffer.data();
+  const float total = cluster_weights(receiver, buffer.data());
   if (!(total > 0)) return 0;
   const double u = (static_cast<double>(pick.u0) + static_cast<double>(pick.u1) * 0x1p-24) * total;
   size_t chosen = clusters_.size() - 1;
@@ -318,15 +325,7 @@ EmissiveTriangles::EmitterPoint EmissiveTriangles::point(const vec3& receiver, S
                                                          bool near) const {
   EmitterPoint out;
   if (empty()) return out;
-  size_t i = 0;
-  if (near) {
-    i = choose_near(receiver, pick, out.pdf_area);
-  } else {
-    double within;
-    i = invert_cdf(cdf_.data(), primitives_.size(),
-                   static_cast<double>(pick.u0) + static_cast<double>(pick.u1) * 0x1p-24, within);
-    out.pdf_area = pdf_area_[i];
-  }
+  const size_t i = near ? choose_near(receiver, pick, out.pdf_area) : choose_by_power(pick, out.pdf_area);
   out.primitive = primitives_[i];
   out.position = uniform_point(i, point);
   out.normal = scene_.normal(out.primitive);
@@ -334,31 +333,38 @@ EmissiveTriangles::EmitterPoint EmissiveTriangles::point(const vec3& receiver, S
   return out;
 }
 
-float EmissiveTriangles::pdf_area_near(uint32_t primitive, const vec3& receiver) const {
+size_t EmissiveTriangles::entry(uint32_t primitive) const {
   auto it = std::lower_bound(primitives_.begin(), primitives_.end(), primitive);
-  if (it == primitives_.end() || *it != primitive) return 0.0f;
-  const size_t i = static_cast<size_t>(it - primitives_.begin());
-  constexpr size_t kOnStack = 256;
-  float on_stack[kOnStack];
-  std::vector<float> on_heap(clusters_.size() > kOnStack ? clusters_.size() : 0);
-  float* weights = on_heap.empty() ? on_stack : on_heap.data();
-  const float total = cluster_weights(receiver, weights);
-  return total > 0 ? weights[cluster_of_[i]] / total * luminance_share_[i] : 0.0f;
+  return it != primitives_.end() && *it == primitive ? static_cast<size_t>(it - primitives_.begin()) : size();
+}
+
+float EmissiveTriangles::pdf_area_near(uint32_t primitive, const vec3& receiver) const {
+  const size_t i = entry(primitive);
+  if (i == size()) return 0.0f;
+  WeightBuffer buffer(clusters_.size());
+  const float total = cluster_weights(receiver, buffer.data());
+  return total > 0 ? buffer.data()[cluster_of_[i]] / total * luminance_share_[i] : 0.0f;
 }
 
 float EmissiveTriangles::pdf_area(uint32_t primitive) const {
-  auto it = std::lower_bound(primitives_.begin(), primitives_.end(), primitive);
-  if (it == primitives_.end() || *it != primitive) return 0.0f;
-  return pdf_area_[static_cast<size_t>(it - primitives_.begin())];
+  const size_t i = entry(primitive);
+  return i == size() ? 0.0f : pdf_area_[i];
 }
 
-EmitterDirection EmissiveTriangles::sample(const vec3& receiver, Sample2 pick, Sample2 point) const {
-  if (empty()) return {};
+size_t EmissiveTriangles::choose_by_power(Sample2 pick, float& pdf_area) const {
   // Both numbers of `pick` make one of 48 bits: a triangle of tiny power can still be chosen.
   double within;
   const double u = static_cast<double>(pick.u0) + static_cast<double>(pick.u1) * 0x1p-24;
   const size_t i = invert_cdf(cdf_.data(), primitives_.size(), u, within);
-  return point_on(i, receiver, point, pdf_area_[i]);
+  pdf_area = pdf_area_[i];
+  return i;
+}
+
+EmitterDirection EmissiveTriangles::sample(const vec3& receiver, Sample2 pick, Sample2 point) const {
+  if (empty()) return {};
+  float pdf_area = 0;
+  const size_t i = choose_by_power(pick, pdf_area);
+  return point_on(i, receiver, point, pdf_area);
 }
 
 EmitterDirection EmissiveTriangles::point_on(size_t i, const vec3& receiver, Sample2 point, float pdf_area) const {

@@ -108,9 +108,6 @@ class EmissiveTriangles {
 
  private:
   struct Cluster {
-    vec3 centre{0};
-    float radius2 = 0;
-    double power = 0;
     std::vector<uint32_t> members;  // entries of primitives_
     std::vector<double> cdf;        // members.size() + 1, from 0 to 1
   };
@@ -119,8 +116,12 @@ class EmissiveTriangles {
   float cluster_weights(const vec3& receiver, float* weights) const;
   // A point on entry i of primitives_, seen from the receiver, with density pdf_area per unit area.
   EmitterDirection point_on(size_t i, const vec3& receiver, Sample2 point, float pdf_area) const;
-  // The entry of primitives_ sample_near chooses with `pick`, and its density per unit area.
+  // The entry of primitives_ sample() / sample_near() chooses with `pick`, and its density per
+  // unit area.
+  size_t choose_by_power(Sample2 pick, float& pdf_area) const;
   size_t choose_near(const vec3& receiver, Sample2 pick, float& pdf_area) const;
+  // The entry of primitives_ of triangle `primitive`, or size() for one that does not emit.
+  size_t entry(uint32_t primitive) const;
   vec3 uniform_point(size_t i, Sample2 point) const;
 
   const Scene& scene_;
@@ -129,7 +130,8 @@ class EmissiveTriangles {
   std::vector<float> pdf_area_;       // per entry of primitives_
   double power_ = 0;
   std::vector<Cluster> clusters_;
-  // The clusters' centres, radius^2 and power as arrays of floats (the weights vectorise).
+  // The clusters' bounding-box centres, half-diagonals^2 (at least 1 cm^2) and power, as arrays of
+  // floats (the weights vectorise).
   std::vector<float> centre_x_, centre_y_, centre_z_, radius2_, cluster_power_;
   std::vector<uint32_t> cluster_of_;    // per entry of primitives_
   std::vector<float> luminance_share_;  // per entry: its luminance over its cluster's power
