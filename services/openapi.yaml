@@ -2374,6 +2374,13 @@ components:
             an emitter first lands (MIS)'
           examples:
           - false
+        first_hit_connections:
+          type: boolean
+          title: First Hit Connections
+          description: 'default false: with light_connections, where that light lands is also connected
+            to the path''s first hit (MIS)'
+          examples:
+          - false
         emitters_by_contribution:
           type: boolean
           title: Emitters By Contribution

@@ -246,6 +246,10 @@ class JobSettings(_Doc):
         "default false: each sample also connects p to where light from a local light or an emitter first lands (MIS)",
         examples=[False],
     )
+    first_hit_connections: bool | None = _optional(
+        "default false: with light_connections, where that light lands is also connected to the path's first hit (MIS)",
+        examples=[False],
+    )
     emitters_by_contribution: bool | None = _optional(
         "default false: a path vertex picks an emissive triangle by its cluster's power over distance squared",
         examples=[False],

@@ -72,6 +72,8 @@ IrradianceIntegrator::IrradianceIntegrator(const Scene& scene, const std::vector
   if (settings.light_connections && settings.estimator == "path" && settings.max_bounces >= 1) {
     for (const TimeLights& T : times_) connect_local_ |= !T.local.empty();
     connect_emitters_ = sample_emitters_;
+    // The path makes p -> x0 -> y -> light only with two bounces.
+    connect_first_hit_ = settings.first_hit_connections && settings.max_bounces >= 2 && connects_lights();
   }
 }
 
@@ -149,7 +151,8 @@ vec3 IrradianceIntegrator::emitter_light(size_t t, const vec3& x, const vec3* no
 }
 
 void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, SampleStream& stream, float w_pdf,
-                                    TimeMask active, vec3* out, const vec3* origin) const {
+                                    TimeMask active, vec3* out, const vec3* origin,
+                                    const LightVertices* vertices) const {
   for_each_time(active, [&](size_t t) { out[t] = vec3(0); });
   vec3 throughput(1);
   SurfaceHit hit = first;
@@ -160,9 +163,13 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
   float path_pdf = w_pdf;
   // The point the segment left (the emitters' choice by distance depends on it).
   vec3 from = origin ? *origin : first.position - w * first.t;
-  // With emitter connections: the first vertex's frame (set at vertex 0, used there and at 1).
+  // With emitter connections: the frame of the vertex a connection reaches (set at vertex 0, used
+  // there and at 1; with first-hit connections set again at 1, used there and at 2).
   FirstVertex first_vertex;
+  int frame_vertex = -1;
   const bool emitter_mis = connect_emitters_ && origin;
+  // Whether the path's second vertex is also a first-hit connection's point.
+  const bool second = connect_first_hit_ && origin && vertices;
   bool area_sun = false, local = false;
   for_each_time(active, [&](size_t t) {
     area_sun |= times_[t].sun && times_[t].sun->sun.angular_radius > 0;
@@ -183,7 +190,7 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
     if (!hit.back_face && !settings_.skip_emissive && max_component(m.emission) > 0) {
       const float area_pdf = mis && sample_emitters_ ? emitter_pdf_area(hit.primitive, from) : 0.0f;
       // The emitter connection's choice of this emitter point from p (emitter_connection).
-      const bool connected = emitter_mis && vertex == 1 && mis && sample_emitters_;
+      const bool connected = emitter_mis && frame_vertex >= 0 && frame_vertex == vertex - 1 && mis && sample_emitters_;
       const float connection_area_pdf = connected ? emitter_pdf_area(hit.primitive, first_vertex.p) : 0.0f;
       for_each_time(active, [&](size_t t) {
         float weight = 1.0f;
@@ -206,11 +213,17 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
     const vec3 n = hit.back_face ? -hit.normal : hit.normal;
     const vec3 x = hit.position + n * scene_.ray_epsilon(hit.position);
     const vec3 brdf = m.albedo * kInvPi;
+    // The path's second vertex is a connection's point only on its front face.
+    const bool second_vertex = second && vertex == 1 && !hit.back_face;
     if (emitter_mis && vertex == 0) {
       const float cos_p = -glm::dot(direction, n);
       first_vertex = {*origin, hit.t * hit.t / ((0.25f * kInvPi) * cos_p)};  // 1 / first_segment_area_pdf
+      frame_vertex = 0;
+    } else if (emitter_mis && second_vertex) {
+      first_vertex = {*origin, hit.t * hit.t / (path_pdf * -glm::dot(direction, n))};
+      frame_vertex = 1;
     }
-    const FirstVertex* frame = emitter_mis && vertex == 0 ? &first_vertex : nullptr;
+    const FirstVertex* frame = emitter_mis && frame_vertex == vertex ? &first_vertex : nullptr;
     // The vertex's six slots, in a fixed order (see the class comment).
     const Sample2 sun_u = area_sun ? stream.next_2d() : stream.skip();
     // u0: which local light; u1: Russian roulette (from the third vertex): drawn only when used.
@@ -242,10 +255,12 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
         float cos_l = glm::dot(n, ls.direction);
         if (cos_l > 0 && !scene_.occluded(x, ls.direction, ls.distance * 0.9999f)) {
           float weight = cos_l * pick_weight;
-          if (vertex == 0 && connect_local_ && origin) {
-            // p -> y -> light is also a light connection's path (connection()).
+          if ((vertex == 0 && connect_local_ && origin) || (second_vertex && connect_local_)) {
+            // p -> y -> light is also a light connection's path (connection()), and p -> x0 ->
+            // y -> light a first-hit connection's (first_hit_connection()).
             const float cos_p = -glm::dot(direction, n);
-            const float mine = first_segment_area_pdf(cos_p, hit.t) / pick_weight;
+            const float mine =
+                (vertex == 0 ? first_segment_area_pdf(cos_p, hit.t) : path_pdf * cos_p / (hit.t * hit.t)) / pick_weight;
             const float theirs = local_connection_share(t) * connection_probability(T.local, *origin, light) *
                                  T.local.emission_pdf(light, -ls.direction) * cos_l / (ls.distance * ls.distance);
             weight *= power_heuristic(mine, theirs);
@@ -272,6 +287,7 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
         if (T.sample_sky) sum += sky_part(t, x, &n, emitter_u);
         out[t] += throughput * m.albedo * sum;
       }
+      if (vertex == 0 && second) out[t] += first_hit_connection(t, x, n, brdf, *vertices);
     });
     // Continue along a cosine-weighted direction: BRDF * cos / pdf = albedo.
     Sample2 bounce_u = stream.next_2d();
@@ -302,6 +318,11 @@ vec3 IrradianceIntegrator::light_at_point(const vec3& p, SampleStream& stream) c
 }
 
 void IrradianceIntegrator::light_at_point(const vec3& p, SampleStream& stream, TimeMask active, vec3* out) const {
+  light_at_point(p, stream, active, out, nullptr);
+}
+
+void IrradianceIntegrator::light_at_point(const vec3& p, SampleStream& stream, TimeMask active, vec3* out,
+                                          LightVertices* vertices) const {
   // (1/4) L / pdf_light = pi * (L * pdf_path / pdf_light) with pdf_path = 1 / 4 pi.
   const EmitterNumbers u = emitter_numbers(stream, active);
   for_each_time(active, [&](size_t t) { out[t] = kPi * emitter_light(t, p, nullptr, u); });
@@ -310,11 +331,12 @@ void IrradianceIntegrator::light_at_point(const vec3& p, SampleStream& stream, T
   // local_connection_share) and, for an emitter's, whether (u1, against its emitter_share).
   const SampleStream numbers = stream.derived(kConnectionStream);
   const Sample2 choose = numbers.at(2);
+  if (vertices) vertices->choose = choose;
   if (connect_local_)
     for_each_time(active, [&](size_t t) {
-      if (choose.u0 < local_connection_share(t)) out[t] += connection(t, p, numbers);
+      if (choose.u0 < local_connection_share(t)) out[t] += connection(t, p, numbers, vertices);
     });
-  if (connect_emitters_) emitter_connection(p, numbers, choose, active, out);
+  if (connect_emitters_) emitter_connection(p, numbers, choose, active, out, vertices);
 }
 
 bool IrradianceIntegrator::sees_first(const vec3& p, const SurfaceHit& y, float& distance, float& cos_p) const {
@@ -327,12 +349,14 @@ bool IrradianceIntegrator::sees_first(const vec3& p, const SurfaceHit& y, float&
   return seen.hit && seen.primitive == y.primitive && !sees_inside(scene_, p, w, seen) && kept_at_point(p, w);
 }
 
+bool IrradianceIntegrator::connects_emitter(size_t t, Sample2 choose) const {
+  return !(choose.u0 < local_connection_share(t)) && choose.u1 < times_[t].emitter_share;
+}
+
 void IrradianceIntegrator::emitter_connection(const vec3& p, const SampleStream& numbers, Sample2 choose,
-                                              TimeMask active, vec3* out) const {
+                                              TimeMask active, vec3* out, LightVertices* vertices) const {
   // Slots 3-5 of the connections' stream: the pick, the point, the direction.
-  auto connects = [&](size_t t) {
-    return !(choose.u0 < local_connection_share(t)) && choose.u1 < times_[t].emitter_share;
-  };
+  auto connects = [&](size_t t) { return connects_emitter(t, choose); };
   bool any = false;
   for_each_time(active, [&](size_t t) { any |= connects(t); });
   if (!any) return;
@@ -343,12 +367,23 @@ void IrradianceIntegrator::emitter_connection(const vec3& p, const SampleStream&
   const vec3 start = e.position + e.normal * scene_.ray_epsilon(e.position);
   const vec3 dir = cosine_hemisphere(e.normal, d.u0, d.u1);
   const SurfaceHit y = scene_.intersect(start, dir);
-  float distance = 0, cos_p = 0;
-  if (!y.hit || y.back_face || max_component(y.material->albedo) <= 0 || !sees_first(p, y, distance, cos_p)) return;
+  if (!y.hit || y.back_face || max_component(y.material->albedo) <= 0) return;
   // Densities: the connection's per unit area at the emitter point and at y; the path's at y
   // (uniform first direction), then at the emitter point by the next event from y or y's bounce.
   const float cos_e = glm::dot(e.normal, dir), cos_y = -glm::dot(y.normal, dir), r2 = y.t * y.t;
   const vec3 x = y.position + y.normal * scene_.ray_epsilon(y.position);
+  if (vertices) {
+    vertices->has_emitter = true;
+    vertices->emitter = {y.position,
+                         y.normal,
+                         y.material->albedo * e.radiance / e.pdf_area,
+                         e.pdf_area * (cos_e * kInvPi * cos_y / r2),
+                         emitter_pdf_area(e.primitive, x),
+                         cos_y * kInvPi * cos_e / r2,
+                         e.primitive};
+  }
+  float distance = 0, cos_p = 0;
+  if (!sees_first(p, y, distance, cos_p)) return;
   const float y_by_path = first_segment_area_pdf(cos_p, distance);
   const float y_by_connection = cos_e * kInvPi * cos_y / r2;
   const float e_by_bounce = cos_y * kInvPi * cos_e / r2;
@@ -385,7 +420,8 @@ float IrradianceIntegrator::path_area_pdf(const LocalLights& lights, const vec3&
   return first_segment_area_pdf(cos_p, to_p) * pick;
 }
 
-vec3 IrradianceIntegrator::connection(size_t t, const vec3& p, const SampleStream& numbers) const {
+vec3 IrradianceIntegrator::connection(size_t t, const vec3& p, const SampleStream& numbers,
+                                      LightVertices* vertices) const {
   const LocalLights& lights = times_[t].local;
   // The light: the running sum of the weights first past u x total (two passes of the same sums,
   // as connection_probability adds them).
@@ -406,19 +442,65 @@ vec3 IrradianceIntegrator::connection(size_t t, const vec3& p, const SampleStrea
   const LocalLights::Emission e = lights.emit(light, numbers.at(1));
   if (!(pick > 0) || !(e.pdf > 0) || !(max_component(e.intensity) > 0)) return vec3(0);
   const SurfaceHit y = scene_.intersect(lights.position(light), e.direction);
-  float distance = 0, cos_p = 0;
-  if (!y.hit || y.back_face || max_component(y.material->albedo) <= 0 || !sees_first(p, y, distance, cos_p))
-    return vec3(0);
+  if (!y.hit || y.back_face || max_component(y.material->albedo) <= 0) return vec3(0);
   // Densities per unit area at y: the light's (pick x emission pdf x cos / d^2) and the path's.
   const float cos_light = -glm::dot(y.normal, e.direction);
+  const vec3 x = y.position + y.normal * scene_.ray_epsilon(y.position);
+  if (vertices) {
+    vertices->lamps |= TimeMask(1) << t;
+    vertices->lamp[t] = {y.position,
+                         y.normal,
+                         y.material->albedo * kInvPi * e.intensity / (pick * e.pdf),
+                         pick * e.pdf * cos_light / (y.t * y.t),
+                         0.0f,
+                         0.0f,
+                         static_cast<uint32_t>(light)};
+  }
+  float distance = 0, cos_p = 0;
+  if (!sees_first(p, y, distance, cos_p)) return vec3(0);
   const float share = local_connection_share(t);
   const float theirs = share * pick * e.pdf * cos_light / (y.t * y.t);
-  const vec3 x = y.position + y.normal * scene_.ray_epsilon(y.position);
   const float mine_path = path_area_pdf(lights, x, y.normal, light, cos_p, distance);
   // (1/4) f / pdf with f = (albedo / pi) (I cos_light / d_light^2) cos_p / distance^2 per unit area.
   const vec3 f_over_pdf =
       y.material->albedo * kInvPi * e.intensity * (cos_p / (distance * distance) / (share * pick * e.pdf));
   return 0.25f * f_over_pdf * power_heuristic(theirs, mine_path);
+}
+
+vec3 IrradianceIntegrator::first_hit_connection(size_t t, const vec3& x, const vec3& n, const vec3& brdf,
+                                                const LightVertices& vertices) const {
+  // One of the two vertices at most (a sample makes one connection of a time).
+  const bool lamp = (vertices.lamps >> t) & 1;
+  const bool emitter = !lamp && vertices.has_emitter && connects_emitter(t, vertices.choose);
+  if (!lamp && !emitter) return vec3(0);
+  const LightVertex& y = lamp ? vertices.lamp[t] : vertices.emitter;
+  const vec3 to_y = y.position - x;
+  const float distance = glm::length(to_y);
+  if (!(distance > 0)) return vec3(0);
+  const vec3 d = to_y / distance;
+  const float cos_x = glm::dot(n, d), cos_y = -glm::dot(y.normal, d);
+  if (!(cos_x > 0) || !(cos_y > 0)) return vec3(0);
+  const float tmax = distance - 2 * scene_.ray_epsilon(y.position);
+  if (!(tmax > 0) || scene_.occluded(x, d, tmax)) return vec3(0);
+  // The path's density per unit area at y: x's cosine bounce.
+  const float y_by_path = cos_x * kInvPi * cos_y / (distance * distance);
+  const vec3 geometry = brdf * (cos_x * cos_y / (distance * distance));
+  if (lamp) {
+    // The path's pick of the lamp at y, as its next event there makes it (incoming()).
+    const LocalLights& lights = times_[t].local;
+    const vec3 at = y.position + y.normal * scene_.ray_epsilon(y.position);
+    const float pick_at_y = settings_.lights_by_contribution
+                                ? light_probability_by_contribution(lights, at, y.normal, y.light)
+                                : lights.pick_probability(y.light);
+    const float share = local_connection_share(t);
+    const float weight = power_heuristic(share * y.light_area_pdf, y_by_path * pick_at_y);
+    return geometry * y.weight * (weight / share);
+  }
+  const float share = times_[t].emitter_share * (1 - local_connection_share(t));
+  const double mine = static_cast<double>(share) * y.light_area_pdf;
+  const double by_event = static_cast<double>(y_by_path) * times_[t].emitter_share * y.e_from_y;
+  const double by_bounce = static_cast<double>(y_by_path) * y.e_by_bounce;
+  return geometry * y.weight * (three_way(mine, by_event, by_bounce) / share);
 }
 
 bool IrradianceIntegrator::samples_at_point() const {
@@ -464,8 +546,14 @@ void IrradianceIntegrator::values(const vec3& p, const vec3& w, const SurfaceHit
   // The point's next event of emitters and sky (three slots), then the path, then the direct
   // term's pair: the order every time sees.
   vec3 light[kMaxTimesOfDay];
-  light_at_point(p, stream, active, light);
-  incoming(first, w, stream, 0.25f * kInvPi, active, out, &p);
+  if (connect_first_hit_) {
+    LightVertices vertices;
+    light_at_point(p, stream, active, light, &vertices);
+    incoming(first, w, stream, 0.25f * kInvPi, active, out, &p, &vertices);
+  } else {
+    light_at_point(p, stream, active, light);
+    incoming(first, w, stream, 0.25f * kInvPi, active, out, &p);
+  }
   for_each_time(active, [&](size_t t) { out[t] = light[t] + kPi * out[t]; });
   if (settings_.include_direct) {
     const Sample2 u = stream.next_2d();

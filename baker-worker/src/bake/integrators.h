@@ -73,6 +73,31 @@ struct TimeLights {
 // or with others.
 class IrradianceIntegrator {
  public:
+  // The surface points one sample's light connections reached (light_at_point), for the
+  // first-hit connections. Lamp vertices per time of day (each time its own lights), the
+  // emitter's shared (its geometry is the same for every time).
+  // The surface point y a light connection reached (light_at_point), kept for the first-hit
+  // connections (below).
+  struct LightVertex {
+    vec3 position, normal;
+    // The light leaving y towards any point, over the density that made y: lamp
+    // albedo / pi * I / (pick * emission pdf); emitter albedo * L_e / pdf_area (shares left out).
+    vec3 weight;
+    // The connection's density per unit area at y (its share left out); for an emitter, its
+    // point's density from y and that of y's bounce reaching it; for a lamp, which one.
+    float light_area_pdf, e_from_y, e_by_bounce;
+    uint32_t light;
+  };
+  // One sample's: a lamp's per time of day (each time its own lights; bit t of `lamps` when
+  // set), the emitter's for all (its geometry is the same for every time). Left uninitialised
+  // but for the flags: a sample makes one.
+  struct LightVertices {
+    Sample2 choose{0, 0};
+    TimeMask lamps = 0;
+    bool has_emitter = false;
+    LightVertex lamp[kMaxTimesOfDay];
+    LightVertex emitter;
+  };
   // One time of day.
   IrradianceIntegrator(const Scene& scene, const LightingSpec& lighting, const Sky& sky, const BakeSettings& settings);
   // Several (at most kMaxTimesOfDay): lightings[t] lit under skies[t].
@@ -90,8 +115,9 @@ class IrradianceIntegrator {
   // segment are MIS weighted; 0: they count fully (the radiance cache's cell points).
   // `origin`: the free-space point p the first segment left (values()), for the light
   // connections' MIS weight at the first vertex; nullptr: none (no connections made from it).
+  // `vertices`: the sample's light connections (light_at_point), connected to the first hit.
   void incoming(const SurfaceHit& first, const vec3& w, SampleStream& stream, float w_pdf, TimeMask active, vec3* out,
-                const vec3* origin = nullptr) const;
+                const vec3* origin = nullptr, const LightVertices* vertices = nullptr) const;
 
   // Time 0 alone (tests, the reference, the radiance cache):
   SampleValue sample(const vec3& p, SampleStream& stream) const;
@@ -136,7 +162,18 @@ class IrradianceIntegrator {
   // counts as that many samples; its geometry does not depend on the time of day. Where a time has
   // both, a sample makes one of the two connections (local_connection_share), each counted as
   // that share of the samples.
+  //
+  // First-hit connections (settings.first_hit_connections, with light_connections): the same
+  // surface point y is also connected to the path's first surface point x0, by a shadow ray,
+  // which makes the two-bounce path p -> x0 -> y -> light of a light tracer. Where light reaches
+  // p only over two bounces (a lit pool seen in a wall beside p) that path is most of the noise,
+  // and the path tracer finds y only when x0's bounce lands in the pool. Weighted by MIS against
+  // the path's next event at its second vertex (and, for emitters, its bounce from there that
+  // hits the emitter), as the connection to p is against the first vertex's.
   bool connects_lights() const { return connect_local_ || connect_emitters_; }
+
+  // light_at_point, also keeping the connections' surface points in `vertices` (when not null).
+  void light_at_point(const vec3& p, SampleStream& stream, TimeMask active, vec3* out, LightVertices* vertices) const;
   // Direct sun and local light at a free-space point (the include_direct term).
   vec3 direct_at_point(const vec3& p, SampleStream& stream) const;
   // The same for time t, with the one pair of numbers it takes.
@@ -185,7 +222,14 @@ class IrradianceIntegrator {
   float local_connection_share(size_t t) const;
   // The connection of an emitter to p for every time in `active` (added into out[t]); `choose`:
   // its numbers' slot 2 (light_at_point).
-  void emitter_connection(const vec3& p, const SampleStream& numbers, Sample2 choose, TimeMask active, vec3* out) const;
+  void emitter_connection(const vec3& p, const SampleStream& numbers, Sample2 choose, TimeMask active, vec3* out,
+                          LightVertices* vertices) const;
+  // Whether time t makes the emitter connection of a sample whose slot 2 is `choose`.
+  bool connects_emitter(size_t t, Sample2 choose) const;
+  // Time t's first-hit connections at surface point x (normal n, BRDF brdf), the first hit of a
+  // path from p: an estimate of the incoming radiance at p along the path's first direction.
+  vec3 first_hit_connection(size_t t, const vec3& x, const vec3& n, const vec3& brdf,
+                            const LightVertices& vertices) const;
   // Whether surface point y (a front face) faces p and is the first surface p sees towards it,
   // along a direction the validity rule keeps; its distance from p and the cosine at y.
   bool sees_first(const vec3& p, const SurfaceHit& y, float& distance, float& cos_p) const;
@@ -195,7 +239,7 @@ class IrradianceIntegrator {
   bool kept_at_point(const vec3& p, const vec3& d) const;
   // The connection of time t's local lights to p (its numbers from `stream`'s first two pairs),
   // and the probability with which it picks light `index` at p.
-  vec3 connection(size_t t, const vec3& p, const SampleStream& stream) const;
+  vec3 connection(size_t t, const vec3& p, const SampleStream& stream, LightVertices* vertices) const;
   float connection_probability(const LocalLights& lights, const vec3& p, size_t index) const;
   // Density per unit area at y (normal n, front face, at distance `to_p` from p along which the
   // cosine at y is cos_p) with which the path tracer makes the path p -> y -> light `index`: a
@@ -207,7 +251,7 @@ class IrradianceIntegrator {
   BakeSettings settings_;
   EmissiveTriangles emitters_;
   bool sample_emitters_ = false;
-  bool connect_local_ = false, connect_emitters_ = false;
+  bool connect_local_ = false, connect_emitters_ = false, connect_first_hit_ = false;
   std::vector<TimeLights> times_;
 };
 

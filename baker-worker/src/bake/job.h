@@ -96,6 +96,7 @@ struct BakeSettings {
   bool lights_by_contribution = false;            // a vertex picks its local light by contribution there (light_pick.h)
   bool light_connections = false;                 // light leaving local lights connected to p (integrators.h)
   bool emitters_by_contribution = false;          // an emitter picked by its cluster's power / d^2 (lights.h)
+  bool first_hit_connections = false;             // light connections also to the path's first hit (integrators.h)
   SamplerKind sampler = SamplerKind::kSobol;
   double cache_cell = 0;     // cache: surface cell size, metres (0: the level-0 texel size)
   int cache_samples = 16;    // cache: path samples per surface cell

@@ -41,24 +41,71 @@ Job night_street(Scene& scene) {
 }
 
 std::vector<PointEstimate> run(const Scene& scene, Job job, const std::vector<vec3>& points, int samples,
-                               bool connections) {
+                               bool connections, bool first_hit = false) {
   job.samples = samples;
   job.settings.light_connections = connections;
+  job.settings.first_hit_connections = first_hit;
   return estimate_points(scene, job, points, samples);
+}
+
+std::vector<vec3> street_points(std::initializer_list<float> xs, std::initializer_list<float> zs) {
+  std::vector<vec3> points;
+  for (float x : xs)
+    for (float z : zs) points.push_back({x, 1.5f, z});
+  return points;
 }
 
 // Points at 1.5 m over the street (x by z), 4,096 samples with connections against the path
 // tracer at 64x the samples; the baseline the path tracer at 4,096.
 testing::Agreement connected_against_path(const Scene& scene, const Job& job, std::initializer_list<float> xs,
                                           std::initializer_list<float> zs) {
-  std::vector<vec3> points;
-  for (float x : xs)
-    for (float z : zs) points.push_back({x, 1.5f, z});
+  const std::vector<vec3> points = street_points(xs, zs);
   const testing::Agreement a =
       testing::agreement(run(scene, job, points, 4096, true), run(scene, job, points, 262144, false),
                          run(scene, job, points, 4096, false));
   a.print("connected (reference: the path tracer at 64x)");
   return a;
+}
+
+// The same with first-hit connections too, 16,384 samples against the connections to p alone
+// at 16x the samples (checked against the path tracer above; the path tracer's own estimate of
+// light over two bounces is too noisy here to bound a bias of a few per cent); the baseline the
+// connections to p at 16,384. At 4,096 both read a few per cent low at some points (a heavy
+// tail); at 65,536 against 1,048,576: z +0.07 and -0.30, rms z 1.11 and 0.97.
+testing::Agreement first_hit_against_connected(const Scene& scene, const Job& job, const std::vector<vec3>& points) {
+  const testing::Agreement a =
+      testing::agreement(run(scene, job, points, 16384, true, true), run(scene, job, points, 262144, true),
+                         run(scene, job, points, 16384, true));
+  a.print("first-hit connections (reference and baseline: connections to p, at 16x and 1x)");
+  return a;
+}
+
+// A courtyard lit only over two bounces: spot-lit pools on the pavement of a street behind a
+// wall, seen from the points through the light the opposite facade throws back.
+Job courtyard(Scene& scene, bool signs) {
+  Material ground, patch, wall, sign;
+  ground.albedo = vec3(0.2f);
+  patch.albedo = vec3(0.8f);
+  wall.albedo = vec3(0.6f, 0.55f, 0.5f);
+  add_ground(scene, 40, 0, ground);
+  add_box(scene, vec3(-20, 0, 0), vec3(20, 2.5f, 0.5f), wall);  // the low wall between
+  add_box(scene, vec3(-20, 0, 8), vec3(20, 12, 12), wall);      // the facade beyond the street
+  Job job = make_job(Product::kIrradiance, 32.0, 64, {1}, 0, 4096);
+  for (int i = 0; i < 4; ++i) {
+    const float x = -15.0f + 10 * i;
+    add_horizontal(scene, x - 3.5f, x + 3.5f, 1.0f, 8.0f, 0.005f, /*up=*/true, patch);
+    job.lighting.spot_lights.push_back(
+        testing::spot_light(vec3(x, 6, 4.5f), vec3(0, -1, 0), vec3(600, 500, 400), 0.6f, 0.5f));
+  }
+  if (signs) {
+    sign.emission = vec3(30.0f, 14.0f, 6);
+    sign.albedo = vec3(0.1f);
+    for (float x : {-10.0f, 10.0f}) add_box(scene, vec3(x - 0.6f, 0.3f, 7.6f), vec3(x + 0.6f, 0.8f, 8.0f), sign);
+    job.settings.emitters_by_contribution = true;
+  }
+  job.settings.lights_by_contribution = true;
+  scene.commit();
+  return job;
 }
 
 }  // namespace
@@ -103,6 +150,25 @@ TEST(LightConnections, OfEmittersAgreeWithThePathTracerWithLessNoise) {
   EXPECT_LT(a.se, 0.5 * a.baseline_se);
 }
 
+TEST(LightConnections, ToTheFirstHitAgreeWhereLightComesOverTwoBounces) {
+  Scene scene;
+  const Job job = courtyard(scene, false);
+  const testing::Agreement a = first_hit_against_connected(scene, job, street_points({-12, -4, 3, 11}, {-6, -3, -1}));
+  EXPECT_LT(std::abs(a.z), 4.0);
+  EXPECT_LT(a.rms_z, 1.6);
+  EXPECT_LT(a.se, 0.8 * a.baseline_se);
+}
+
+TEST(LightConnections, ToTheFirstHitOfEmittersAgree) {
+  // Signs low on the facade beyond the wall: a sample connects a spot or a sign, half each.
+  Scene scene;
+  const Job job = courtyard(scene, true);
+  const testing::Agreement a = first_hit_against_connected(scene, job, street_points({-12, -4, 3, 11}, {-6, -3, -1}));
+  EXPECT_LT(std::abs(a.z), 4.0);
+  EXPECT_LT(a.rms_z, 1.6);
+  EXPECT_LT(a.se, 0.8 * a.baseline_se);
+}
+
 TEST(LightConnections, AddNothingInsideSolidsOrWithoutLocalLights) {
   Scene scene;
   Job job = night_street(scene);
@@ -117,7 +183,8 @@ TEST(LightConnections, AddNothingInsideSolidsOrWithoutLocalLights) {
   job.lighting.point_lights.clear();
   job.lighting.sun = Sun{glm::normalize(vec3(0.3f, 1, 0.2f)), vec3(500), 0};
   const std::vector<vec3> points = {{-9, 1.5f, 1}, {5, 1.5f, 4.5f}};
-  const std::vector<PointEstimate> on = run(scene, job, points, 256, true), off = run(scene, job, points, 256, false);
+  const std::vector<PointEstimate> on = run(scene, job, points, 256, true, true),
+                                   off = run(scene, job, points, 256, false);
   for (size_t i = 0; i < points.size(); ++i) {
     EXPECT_EQ(std::memcmp(&on[i].mean, &off[i].mean, sizeof(vec3)), 0);
     EXPECT_EQ(std::memcmp(&on[i].standard_error, &off[i].standard_error, sizeof(vec3)), 0);

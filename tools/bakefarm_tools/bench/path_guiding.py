@@ -8,7 +8,8 @@ Variants: ``path`` (the default), ``path+lights`` (``lights_by_contribution``: a
 local light by its contribution there, light_pick.h), ``path+lights+emitters`` (and
 ``emitters_by_contribution``: an emissive triangle by its cluster's distance, lights.h; the planner's
 defaults), ``path+lights+connect`` and ``path+lights+emitters+connect`` (and ``light_connections``,
-integrators.h), ``guided``, ``guided+lights``. Errors are of
+integrators.h), ``path+lights+emitters+connect+first`` (and ``first_hit_connections``: the planner's
+defaults), ``guided``, ``guided+lights``. Errors are of
 the luminance per free-space texel against a reference of another seed (``--ref``, by default
 guided+lights, at ``--ref-spp``; every variant is unbiased; its variance is subtracted from the RMS
 error): relative RMS (the accuracy benchmark's metric) and the median and p95 of the relative
@@ -41,6 +42,8 @@ VARIANTS = {
     "path+lights+emitters": {**LIGHTS, "emitters_by_contribution": True},
     "path+lights+connect": {**LIGHTS, "light_connections": True},
     "path+lights+emitters+connect": {**LIGHTS, "emitters_by_contribution": True, "light_connections": True},
+    "path+lights+emitters+connect+first": {**LIGHTS, "emitters_by_contribution": True, "light_connections": True,
+                                           "first_hit_connections": True},
     "guided": {"estimator": "guided"},
     "guided+lights": {"estimator": "guided", **LIGHTS},
 }
