@@ -12,6 +12,16 @@ exactly).
 
     python -m bakefarm_tools.bench.light_variance --zone harbour --tod night [--points 60] [--samples 1024]
         [--height 1.0] [--set '{"emitters_by_contribution": false}']
+
+``--versus JSON``: instead of the parts, the whole at the same points with and without these
+settings (on top of ``--set``): per point the relative standard error (stated se over the
+light), its median, p90 and p95 over the points free in both, the median ratio of the variances,
+the summed relative variances' ratio, and the worker's seconds of each. The benchmark metric is
+relative per texel, so this is what a setting does to it; the parts' sums are absolute, which
+the brightest points rule.
+
+    python -m bakefarm_tools.bench.light_variance --zone harbour --tod night --points 120 --samples 4096
+        --versus '{"first_hit_connections": false}'
 """
 
 from __future__ import annotations
@@ -29,7 +39,7 @@ from ..examples import create_examples
 from ..reference.points import baker_points, job_for_zone
 from .accuracy import LUMA
 
-__all__ = ["PARTS", "part_job", "shares", "main"]
+__all__ = ["PARTS", "part_job", "shares", "relative_errors", "main"]
 
 #: name -> (lighting without local lights, settings on top of the job's)
 PARTS = {
@@ -68,6 +78,25 @@ def shares(results: dict, base: str = "all") -> dict:
     return out
 
 
+def relative_errors(results: dict, base: str) -> dict:
+    """Per setting: quantiles of the relative standard error over the points free in all, and its
+    variance against ``base``'s. ``results``: name -> {"mean", "stderr", "valid"} as in shares."""
+    ok = np.logical_and.reduce([np.asarray(r["valid"]) >= 0.999 for r in results.values()])
+    def rel_var(r):
+        light = np.asarray(r["mean"])[ok] @ LUMA
+        return ((np.asarray(r["stderr"])[ok] @ LUMA) / np.where(light > 0, light, np.inf)) ** 2
+    base_var = rel_var(results[base])
+    out = {}
+    for name, r in results.items():
+        v = rel_var(r)
+        rel = np.sqrt(v)
+        out[name] = {"points": int(ok.sum()), "median": float(np.median(rel)), "p90": float(np.percentile(rel, 90)),
+                     "p95": float(np.percentile(rel, 95)),
+                     "variance_ratio_median": float(np.median(v[base_var > 0] / base_var[base_var > 0])),
+                     "summed_ratio": float(v.sum() / base_var.sum()) if base_var.sum() > 0 else float("nan")}
+    return out
+
+
 def _points(zone, n: int, height: float, seed: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
     b = zone.bounds
@@ -86,8 +115,11 @@ def main(argv=None) -> int:
     p.add_argument("--height", type=float, default=1.0, help="metres above y = 0 (default 1)")
     p.add_argument("--seed", type=int, default=5, help="of the points (default 5)")
     p.add_argument("--set", default="{}", help="JSON job settings on top of the defaults, e.g. '{\"x\": true}'")
+    p.add_argument("--versus", help="JSON settings: the whole with and without them (relative errors), not the parts")
     args = p.parse_args(argv)
     extra = json.loads(args.set)
+    if args.versus:
+        return _versus(args, extra, json.loads(args.versus))
     worker = os.environ.get("BAKEFARM_WORKER", "build/baker-worker/bakefarm-worker")
     with tempfile.TemporaryDirectory(prefix="light-variance-") as tmp:
         create_examples(Path(tmp) / "assets")
@@ -105,6 +137,29 @@ def main(argv=None) -> int:
     for name, r in rows.items():
         print(f"| {name} | {r['light']:.4f} | {r['variance']:.3e} | {100 * r['light_share']:.0f} % | "
               f"{100 * r['variance_share']:.0f} % |")
+    return 0
+
+
+def _versus(args, extra: dict, versus: dict) -> int:
+    from bakefarm.zones import load_lighting, load_zone
+
+    worker = os.environ.get("BAKEFARM_WORKER", "build/baker-worker/bakefarm-worker")
+    names = {"defaults": extra, json.dumps(versus): {**extra, **versus}}
+    with tempfile.TemporaryDirectory(prefix="light-variance-") as tmp:
+        create_examples(Path(tmp) / "assets")
+        zone = load_zone(Path(tmp) / "assets" / "zones" / args.zone)
+        job = job_for_zone(zone, load_lighting(zone, args.tod))
+        points = _points(zone, args.points, args.height, args.seed)
+        results = {name: baker_points(worker, part_job(job, "all", s), points, args.samples, Path(tmp), tag=f"v{i}")
+                   for i, (name, s) in enumerate(names.items())}
+    rows = relative_errors(results, "defaults")
+    print(f"{args.zone} {args.tod}: {args.points} points at {args.height} m, {args.samples} samples, settings "
+          f"{json.dumps(extra)}; {rows['defaults']['points']} free in both")
+    print("| settings | relative se median | p90 | p95 | variance / defaults (median) | summed | seconds |\n"
+          "|---|---:|---:|---:|---:|---:|---:|")
+    for name, r in rows.items():
+        print(f"| {name} | {100 * r['median']:.2f} % | {100 * r['p90']:.2f} % | {100 * r['p95']:.2f} % | "
+              f"{r['variance_ratio_median']:.3f} | {r['summed_ratio']:.3f} | {results[name]['seconds']:.2f} |")
     return 0
 
 
