@@ -50,6 +50,7 @@ add_library(bakefarm_bake STATIC
   src/bake/scene.cpp
   src/bake/lights.cpp
   src/bake/integrators.cpp
+  src/bake/light_connections.cpp
   src/bake/estimator_registry.cpp
   src/bake/estimators.cpp
   src/bake/guiding.cpp
