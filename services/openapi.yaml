@@ -2374,13 +2374,15 @@ components:
             an emitter first lands (MIS)'
           examples:
           - false
-        first_hit_connections:
-          type: boolean
-          title: First Hit Connections
-          description: 'default false: with light_connections, where that light lands is also connected
-            to the path''s first hit (MIS)'
+        connected_vertices:
+          type: integer
+          maximum: 4.0
+          minimum: 0.0
+          title: Connected Vertices
+          description: 'default 0: with light_connections, where that light lands is also connected to
+            the path''s first N hits (MIS)'
           examples:
-          - false
+          - 0
         emitters_by_contribution:
           type: boolean
           title: Emitters By Contribution

@@ -211,7 +211,7 @@ def level_target(target: float, factor: float, level: int) -> float:
 #: geometry-only product (ao, height) leaves them out of its description whatever else its bake
 #: baked beside it (a local bake of all products and the farm's one-product bake then agree).
 IRRADIANCE_SETTINGS = ("target_rel_error", "min_samples", "check_steps", "level_targets", "lights_by_contribution",
-                       "emitters_by_contribution", "light_connections", "first_hit_connections")
+                       "emitters_by_contribution", "light_connections", "connected_vertices")
 #: The manifest's settings key for AO's own estimator settings (:func:`product_description`): the
 #: AO texture's description takes them in place of irradiance's, the other textures leave it out.
 AO_SETTINGS_KEY = "ao_estimator"
@@ -228,12 +228,14 @@ AO_SETTINGS_KEY = "ao_estimator"
 #: night").  ``light_connections``: each sample also starts at a lamp or an emitter and connects the
 #: surface it lights to p (integrators.h): on harbour's whole night 2.6-6.5x less variance per level
 #: for 1.5x the CPU; by day 1.05x the rays for the same error (the same section).
-#: ``first_hit_connections``: the same light's point also connected to the path's first hit, the
-#: two-bounce path a light tracer makes: at night the noisiest points' light comes over two
-#: bounces; 120 random points of each night: relative error's p95 0.72-0.86x, median 0.85-0.91x,
-#: for about the same time (docs/results.md, "First-hit connections"); by day no bit changes.
+#: ``connected_vertices``: the same light's point also connected to the path's first N surface
+#: points, the paths of a light tracer with 1 .. N bounces more: at night the noisiest points'
+#: light comes over two and three bounces; on harbour's night sub-zone N = 3 takes the RMS error
+#: 3.61 -> 2.33 % and the p95 7.04 -> 5.28 % at 4,096 samples for 1.055x the rays (N = 1: 3.26 /
+#: 6.20 %, N = 2: 2.46 / 5.57 %; docs/results.md, "Connections to the path's vertices"); by day no
+#: bit changes.
 IRRADIANCE_DEFAULTS = {"lights_by_contribution": True, "emitters_by_contribution": True, "light_connections": True,
-                       "first_hit_connections": True}
+                       "connected_vertices": 3}
 
 
 def quality_settings(quality: str, lighting: dict | None, level: int | None = 0, zone=None) -> dict:

@@ -72,7 +72,7 @@ def test_plan_products_levels_tiles(zone_and_light):
         assert ("lighting" in j) == (j["product"] == "irradiance")
         assert j["samples"] == 4 and j["seed"] == 7
         irradiance_defaults = {"lights_by_contribution": True, "emitters_by_contribution": True,  # IRRADIANCE_DEFAULTS
-                               "light_connections": True, "first_hit_connections": True}
+                               "light_connections": True, "connected_vertices": 3}
         own = irradiance_defaults if j["product"] == "irradiance" else {}
         assert j["settings"] == {"max_bounces": 16, "include_direct": False, "ao_radius": 5.0, **own}
         size = 32 >> j["level"]

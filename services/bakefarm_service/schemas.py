@@ -246,9 +246,9 @@ class JobSettings(_Doc):
         "default false: each sample also connects p to where light from a local light or an emitter first lands (MIS)",
         examples=[False],
     )
-    first_hit_connections: bool | None = _optional(
-        "default false: with light_connections, where that light lands is also connected to the path's first hit (MIS)",
-        examples=[False],
+    connected_vertices: int | None = _optional(
+        "default 0: with light_connections, where that light lands is also connected to the path's first N hits (MIS)",
+        ge=0, le=4, examples=[0],
     )
     emitters_by_contribution: bool | None = _optional(
         "default false: a path vertex picks an emissive triangle by its cluster's power over distance squared",

@@ -55,8 +55,8 @@ IrradianceIntegrator::IrradianceIntegrator(const Scene& scene, const std::vector
   if (settings.light_connections && settings.estimator == "path" && settings.max_bounces >= 1) {
     for (const TimeLights& T : times_) connect_local_ |= !T.local.empty();
     connect_emitters_ = sample_emitters_;
-    // The path makes p -> x0 -> y -> light only with two bounces.
-    connect_first_hit_ = settings.first_hit_connections && settings.max_bounces >= 2 && connects_lights();
+    // The path makes p -> x0 ... x(k-1) -> y -> light only with k + 1 bounces.
+    if (connects_lights()) connected_vertices_ = std::min(settings.connected_vertices, settings.max_bounces - 1);
   }
 }
 
@@ -146,8 +146,9 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
   FirstVertex first_vertex;
   int frame_vertex = -1;
   const bool emitter_mis = connect_emitters_ && origin;
-  // Whether the path's second vertex is also a first-hit connection's point.
-  const bool second = connect_first_hit_ && origin && vertices;
+  // Whether the path's vertices 0 .. connected_vertices_ - 1 connect to the light's point (and so
+  // vertices 1 .. connected_vertices_ are also such connections' points).
+  const bool path_connected = connected_vertices_ > 0 && origin && vertices;
   bool area_sun = false, local = false;
   for_each_time(active, [&](size_t t) {
     area_sun |= times_[t].sun && times_[t].sun->sun.angular_radius > 0;
@@ -191,15 +192,15 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
     const vec3 n = hit.back_face ? -hit.normal : hit.normal;
     const vec3 x = hit.position + n * scene_.ray_epsilon(hit.position);
     const vec3 brdf = m.albedo * kInvPi;
-    // The path's second vertex is a connection's point only on its front face.
-    const bool second_vertex = second && vertex == 1 && !hit.back_face;
+    // A later vertex is a connection's point only on its front face.
+    const bool connection_point = path_connected && vertex >= 1 && vertex <= connected_vertices_ && !hit.back_face;
     if (emitter_mis && vertex == 0) {
       const float cos_p = -glm::dot(direction, n);
       first_vertex = {*origin, hit.t * hit.t / ((0.25f * kInvPi) * cos_p)};  // 1 / first_segment_area_pdf
       frame_vertex = 0;
-    } else if (emitter_mis && second_vertex) {
+    } else if (emitter_mis && connection_point) {
       first_vertex = {*origin, hit.t * hit.t / (path_pdf * -glm::dot(direction, n))};
-      frame_vertex = 1;
+      frame_vertex = vertex;
     }
     const FirstVertex* frame = emitter_mis && frame_vertex == vertex ? &first_vertex : nullptr;
     // The vertex's six slots, in a fixed order (see the class comment).
@@ -233,9 +234,9 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
         float cos_l = glm::dot(n, ls.direction);
         if (cos_l > 0 && !scene_.occluded(x, ls.direction, ls.distance * 0.9999f)) {
           float weight = cos_l * pick_weight;
-          if ((vertex == 0 && connect_local_ && origin) || (second_vertex && connect_local_)) {
-            // p -> y -> light is also a light connection's path (connection()), and p -> x0 ->
-            // y -> light a first-hit connection's (first_hit_connection()).
+          if ((vertex == 0 && connect_local_ && origin) || (connection_point && connect_local_)) {
+            // p -> y -> light is also a light connection's path (connection()), and p -> x0 ..
+            // -> y -> light a connection's to the vertex before (vertex_connection()).
             const float cos_p = -glm::dot(direction, n);
             const float mine =
                 (vertex == 0 ? first_segment_area_pdf(cos_p, hit.t) : path_pdf * cos_p / (hit.t * hit.t)) / pick_weight;
@@ -265,7 +266,8 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
         if (T.sample_sky) sum += sky_part(t, x, &n, emitter_u);
         out[t] += throughput * m.albedo * sum;
       }
-      if (vertex == 0 && second) out[t] += first_hit_connection(t, x, n, brdf, *vertices);
+      if (path_connected && vertex < connected_vertices_)
+        out[t] += throughput * vertex_connection(t, x, n, brdf, *vertices);
     });
     // Continue along a cosine-weighted direction: BRDF * cos / pdf = albedo.
     Sample2 bounce_u = stream.next_2d();
@@ -360,7 +362,7 @@ void IrradianceIntegrator::values(const vec3& p, const vec3& w, const SurfaceHit
   // The point's next event of emitters and sky (three slots), then the path, then the direct
   // term's pair: the order every time sees.
   vec3 light[kMaxTimesOfDay];
-  if (connect_first_hit_) {
+  if (connected_vertices_ > 0) {
     LightVertices vertices;
     light_at_point(p, stream, active, light, &vertices);
     incoming(first, w, stream, 0.25f * kInvPi, active, out, &p, &vertices);

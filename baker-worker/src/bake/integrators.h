@@ -77,7 +77,7 @@ class IrradianceIntegrator {
   // first-hit connections. Lamp vertices per time of day (each time its own lights), the
   // emitter's shared (its geometry is the same for every time).
   // The surface point y a light connection reached (light_at_point), kept for the first-hit
-  // connections (below).
+  // connections to the path's vertices (below).
   struct LightVertex {
     vec3 position, normal;
     // The light leaving y towards any point, over the density that made y: lamp
@@ -163,13 +163,15 @@ class IrradianceIntegrator {
   // both, a sample makes one of the two connections (local_connection_share), each counted as
   // that share of the samples.
   //
-  // First-hit connections (settings.first_hit_connections, with light_connections): the same
-  // surface point y is also connected to the path's first surface point x0, by a shadow ray,
-  // which makes the two-bounce path p -> x0 -> y -> light of a light tracer. Where light reaches
-  // p only over two bounces (a lit pool seen in a wall beside p) that path is most of the noise,
-  // and the path tracer finds y only when x0's bounce lands in the pool. Weighted by MIS against
-  // the path's next event at its second vertex (and, for emitters, its bounce from there that
-  // hits the emitter), as the connection to p is against the first vertex's.
+  // Connected vertices (settings.connected_vertices = N, with light_connections): the same
+  // surface point y is also connected to each of the path's first N surface points x0 .. x(N-1),
+  // by a shadow ray each, which makes the paths p -> x0 .. xk -> y -> light of a light tracer.
+  // Where light reaches p only over two bounces (a lit pool seen in a wall beside p) that path is
+  // most of the noise, and the path tracer finds y only when x0's bounce lands in the pool. The
+  // connection at xk is weighted by MIS against the path's next event at its vertex k + 1 (and,
+  // for emitters, its bounce from there that hits the emitter), as the connection to p is against
+  // the first vertex's; Russian roulette (from the third vertex) is left out of all of these
+  // weights alike, so they still sum to one.
   bool connects_lights() const { return connect_local_ || connect_emitters_; }
 
   // light_at_point, also keeping the connections' surface points in `vertices` (when not null).
@@ -226,10 +228,10 @@ class IrradianceIntegrator {
                           LightVertices* vertices) const;
   // Whether time t makes the emitter connection of a sample whose slot 2 is `choose`.
   bool connects_emitter(size_t t, Sample2 choose) const;
-  // Time t's first-hit connections at surface point x (normal n, BRDF brdf), the first hit of a
-  // path from p: an estimate of the incoming radiance at p along the path's first direction.
-  vec3 first_hit_connection(size_t t, const vec3& x, const vec3& n, const vec3& brdf,
-                            const LightVertices& vertices) const;
+  // Time t's connection of the light's point to surface point x (normal n, BRDF brdf), a vertex
+  // of a path from p: the radiance it sends from x back along the path, over the path's
+  // throughput to x.
+  vec3 vertex_connection(size_t t, const vec3& x, const vec3& n, const vec3& brdf, const LightVertices& vertices) const;
   // Whether surface point y (a front face) faces p and is the first surface p sees towards it,
   // along a direction the validity rule keeps; its distance from p and the cosine at y.
   bool sees_first(const vec3& p, const SurfaceHit& y, float& distance, float& cos_p) const;
@@ -251,7 +253,8 @@ class IrradianceIntegrator {
   BakeSettings settings_;
   EmissiveTriangles emitters_;
   bool sample_emitters_ = false;
-  bool connect_local_ = false, connect_emitters_ = false, connect_first_hit_ = false;
+  bool connect_local_ = false, connect_emitters_ = false;
+  int connected_vertices_ = 0;
   std::vector<TimeLights> times_;
 };
 

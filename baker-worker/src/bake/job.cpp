@@ -261,7 +261,12 @@ void parse_estimator_settings(Fields& s, BakeSettings& out) {
   out.lights_by_contribution = s.boolean_or("lights_by_contribution", false);
   out.light_connections = s.boolean_or("light_connections", false);
   out.emitters_by_contribution = s.boolean_or("emitters_by_contribution", false);
-  out.first_hit_connections = s.boolean_or("first_hit_connections", false);
+  if (s.has("connected_vertices")) {
+    long long v = s.integer("connected_vertices");
+    if (v < 0 || v > kMaxConnectedVertices)
+      s.fail("connected_vertices", "must be within 0.." + std::to_string(kMaxConnectedVertices));
+    out.connected_vertices = static_cast<int>(v);
+  }
   if (s.has("sampler")) {
     std::string k = s.string("sampler");
     if (k == "sobol") out.sampler = SamplerKind::kSobol;

@@ -75,6 +75,7 @@ struct Tile {
 // Which estimator fills a texel (docs/job-format.md, "Estimators"); every field is optional in
 // the job and its default is the plain path tracer, so older job documents bake as before.
 enum class SamplerKind { kSobol, kRandom };
+constexpr int kMaxConnectedVertices = 4;
 
 struct BakeSettings {
   int max_bounces = 64;
@@ -96,7 +97,7 @@ struct BakeSettings {
   bool lights_by_contribution = false;            // a vertex picks its local light by contribution there (light_pick.h)
   bool light_connections = false;                 // light leaving local lights connected to p (integrators.h)
   bool emitters_by_contribution = false;          // an emitter picked by its cluster's power / d^2 (lights.h)
-  bool first_hit_connections = false;             // light connections also to the path's first hit (integrators.h)
+  int connected_vertices = 0;                     // light connections also to the path's first N hits (integrators.h)
   SamplerKind sampler = SamplerKind::kSobol;
   double cache_cell = 0;     // cache: surface cell size, metres (0: the level-0 texel size)
   int cache_samples = 16;    // cache: path samples per surface cell

@@ -1,5 +1,6 @@
 // light_connections.cpp: the light connections of the path tracer (integrators.h): a light's
-// first surface point connected to p and to the path's first hit, and their MIS densities.
+// first surface point connected to p and to the path's first surface points, and their MIS
+// densities.
 #include "bake/integrators.h"
 #include "bake/light_pick.h"
 #include "bake/path_densities.h"
@@ -143,8 +144,8 @@ vec3 IrradianceIntegrator::connection(size_t t, const vec3& p, const SampleStrea
   return 0.25f * f_over_pdf * power_heuristic(theirs, mine_path);
 }
 
-vec3 IrradianceIntegrator::first_hit_connection(size_t t, const vec3& x, const vec3& n, const vec3& brdf,
-                                                const LightVertices& vertices) const {
+vec3 IrradianceIntegrator::vertex_connection(size_t t, const vec3& x, const vec3& n, const vec3& brdf,
+                                             const LightVertices& vertices) const {
   // One of the two vertices at most (a sample makes one connection of a time).
   const bool lamp = (vertices.lamps >> t) & 1;
   const bool emitter = !lamp && vertices.has_emitter && connects_emitter(t, vertices.choose);

@@ -41,10 +41,10 @@ Job night_street(Scene& scene) {
 }
 
 std::vector<PointEstimate> run(const Scene& scene, Job job, const std::vector<vec3>& points, int samples,
-                               bool connections, bool first_hit = false) {
+                               bool connections, int connected_vertices = 0) {
   job.samples = samples;
   job.settings.light_connections = connections;
-  job.settings.first_hit_connections = first_hit;
+  job.settings.connected_vertices = connected_vertices;
   return estimate_points(scene, job, points, samples);
 }
 
@@ -67,16 +67,18 @@ testing::Agreement connected_against_path(const Scene& scene, const Job& job, st
   return a;
 }
 
-// The same with first-hit connections too, 16,384 samples against the connections to p alone
+// The same with connections to the path's vertices too, 16,384 samples against the connections to p alone
 // at 16x the samples (checked against the path tracer above; the path tracer's own estimate of
 // light over two bounces is too noisy here to bound a bias of a few per cent); the baseline the
 // connections to p at 16,384. At 4,096 both read a few per cent low at some points (a heavy
 // tail); at 65,536 against 1,048,576: z +0.07 and -0.30, rms z 1.11 and 0.97.
-testing::Agreement first_hit_against_connected(const Scene& scene, const Job& job, const std::vector<vec3>& points) {
+testing::Agreement vertices_against_connected(const Scene& scene, const Job& job, const std::vector<vec3>& points,
+                                              int connected_vertices) {
   const testing::Agreement a =
-      testing::agreement(run(scene, job, points, 16384, true, true), run(scene, job, points, 262144, true),
-                         run(scene, job, points, 16384, true));
-  a.print("first-hit connections (reference and baseline: connections to p, at 16x and 1x)");
+      testing::agreement(run(scene, job, points, 16384, true, connected_vertices),
+                         run(scene, job, points, 262144, true), run(scene, job, points, 16384, true));
+  std::printf("connected vertices %d: ", connected_vertices);
+  a.print("(reference and baseline: connections to p alone, 16x and 1x the samples)");
   return a;
 }
 
@@ -150,20 +152,23 @@ TEST(LightConnections, OfEmittersAgreeWithThePathTracerWithLessNoise) {
   EXPECT_LT(a.se, 0.5 * a.baseline_se);
 }
 
-TEST(LightConnections, ToTheFirstHitAgreeWhereLightComesOverTwoBounces) {
+TEST(LightConnections, ToThePathsVerticesAgreeWhereLightComesOverTwoBounces) {
   Scene scene;
   const Job job = courtyard(scene, false);
-  const testing::Agreement a = first_hit_against_connected(scene, job, street_points({-12, -4, 3, 11}, {-6, -3, -1}));
-  EXPECT_LT(std::abs(a.z), 4.0);
-  EXPECT_LT(a.rms_z, 1.6);
-  EXPECT_LT(a.se, 0.8 * a.baseline_se);
+  for (int vertices : {1, 2, 3}) {
+    const testing::Agreement a =
+        vertices_against_connected(scene, job, street_points({-12, -4, 3, 11}, {-6, -3, -1}), vertices);
+    EXPECT_LT(std::abs(a.z), 4.0);
+    EXPECT_LT(a.rms_z, 1.6);
+    EXPECT_LT(a.se, 0.8 * a.baseline_se);
+  }
 }
 
-TEST(LightConnections, ToTheFirstHitOfEmittersAgree) {
+TEST(LightConnections, ToThePathsVerticesOfEmittersAgree) {
   // Signs low on the facade beyond the wall: a sample connects a spot or a sign, half each.
   Scene scene;
   const Job job = courtyard(scene, true);
-  const testing::Agreement a = first_hit_against_connected(scene, job, street_points({-12, -4, 3, 11}, {-6, -3, -1}));
+  const testing::Agreement a = vertices_against_connected(scene, job, street_points({-12, -4, 3, 11}, {-6, -3, -1}), 3);
   EXPECT_LT(std::abs(a.z), 4.0);
   EXPECT_LT(a.rms_z, 1.6);
   EXPECT_LT(a.se, 0.8 * a.baseline_se);
@@ -183,7 +188,7 @@ TEST(LightConnections, AddNothingInsideSolidsOrWithoutLocalLights) {
   job.lighting.point_lights.clear();
   job.lighting.sun = Sun{glm::normalize(vec3(0.3f, 1, 0.2f)), vec3(500), 0};
   const std::vector<vec3> points = {{-9, 1.5f, 1}, {5, 1.5f, 4.5f}};
-  const std::vector<PointEstimate> on = run(scene, job, points, 256, true, true),
+  const std::vector<PointEstimate> on = run(scene, job, points, 256, true, kMaxConnectedVertices),
                                    off = run(scene, job, points, 256, false);
   for (size_t i = 0; i < points.size(); ++i) {
     EXPECT_EQ(std::memcmp(&on[i].mean, &off[i].mean, sizeof(vec3)), 0);

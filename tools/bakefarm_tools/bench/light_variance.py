@@ -21,7 +21,7 @@ relative per texel, so this is what a setting does to it; the parts' sums are ab
 the brightest points rule.
 
     python -m bakefarm_tools.bench.light_variance --zone harbour --tod night --points 120 --samples 4096
-        --versus '{"first_hit_connections": false}'
+        --versus '{"connected_vertices": 0}'
 """
 
 from __future__ import annotations

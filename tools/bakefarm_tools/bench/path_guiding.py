@@ -8,8 +8,9 @@ Variants: ``path`` (the default), ``path+lights`` (``lights_by_contribution``: a
 local light by its contribution there, light_pick.h), ``path+lights+emitters`` (and
 ``emitters_by_contribution``: an emissive triangle by its cluster's distance, lights.h; the planner's
 defaults), ``path+lights+connect`` and ``path+lights+emitters+connect`` (and ``light_connections``,
-integrators.h), ``path+lights+emitters+connect+first`` (and ``first_hit_connections``: the planner's
-defaults), ``guided``, ``guided+lights``. Errors are of
+integrators.h), ``path+lights+emitters+connect+vN`` (and ``connected_vertices`` N: the light's point
+also connected to the path's first N surface points; N = 3 the planner's defaults), ``guided``,
+``guided+lights``. Errors are of
 the luminance per free-space texel against a reference of another seed (``--ref``, by default
 guided+lights, at ``--ref-spp``; every variant is unbiased; its variance is subtracted from the RMS
 error): relative RMS (the accuracy benchmark's metric) and the median and p95 of the relative
@@ -42,8 +43,12 @@ VARIANTS = {
     "path+lights+emitters": {**LIGHTS, "emitters_by_contribution": True},
     "path+lights+connect": {**LIGHTS, "light_connections": True},
     "path+lights+emitters+connect": {**LIGHTS, "emitters_by_contribution": True, "light_connections": True},
-    "path+lights+emitters+connect+first": {**LIGHTS, "emitters_by_contribution": True, "light_connections": True,
-                                           "first_hit_connections": True},
+    "path+lights+emitters+connect+v1": {**LIGHTS, "emitters_by_contribution": True, "light_connections": True,
+                                        "connected_vertices": 1},
+    "path+lights+emitters+connect+v2": {**LIGHTS, "emitters_by_contribution": True, "light_connections": True,
+                                        "connected_vertices": 2},
+    "path+lights+emitters+connect+v3": {**LIGHTS, "emitters_by_contribution": True, "light_connections": True,
+                                        "connected_vertices": 3},
     "guided": {"estimator": "guided"},
     "guided+lights": {"estimator": "guided", **LIGHTS},
 }

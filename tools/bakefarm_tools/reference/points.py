@@ -74,7 +74,9 @@ def baker_points(worker, job: dict, points, samples: int, workdir: Path | str,
     if threads is not None:
         cmd += ["--threads", str(int(threads))]
     start, cpu0 = time.perf_counter(), _cpu_children()
-    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:  # the worker names the job file and field; say it, not just the exit code
+        raise RuntimeError(f"{' '.join(cmd)} failed ({done.returncode}): {done.stderr.strip() or done.stdout.strip()}")
     wall, cpu = time.perf_counter() - start, _cpu_children() - cpu0
     res = json.loads(rp.read_text())
     pts = res["points"]
