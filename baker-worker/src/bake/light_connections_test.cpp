@@ -110,6 +110,18 @@ Job courtyard(Scene& scene, bool signs) {
   return job;
 }
 
+// The courtyard's points with the light's point connected to the path's first `vertices`
+// surface points: the same light as the connections to p alone, with less noise.
+void expect_vertices_agree(bool signs, int vertices) {
+  Scene scene;
+  const Job job = courtyard(scene, signs);
+  const testing::Agreement a =
+      vertices_against_connected(scene, job, street_points({-12, -4, 3, 11}, {-6, -3, -1}), vertices);
+  EXPECT_LT(std::abs(a.z), 4.0);
+  EXPECT_LT(a.rms_z, 1.6);
+  EXPECT_LT(a.se, 0.8 * a.baseline_se);
+}
+
 }  // namespace
 
 TEST(LightConnections, AgreeWithThePathTracerAtNightWithFarLessNoise) {
@@ -153,25 +165,12 @@ TEST(LightConnections, OfEmittersAgreeWithThePathTracerWithLessNoise) {
 }
 
 TEST(LightConnections, ToThePathsVerticesAgreeWhereLightComesOverTwoBounces) {
-  Scene scene;
-  const Job job = courtyard(scene, false);
-  for (int vertices : {1, 2, 3}) {
-    const testing::Agreement a =
-        vertices_against_connected(scene, job, street_points({-12, -4, 3, 11}, {-6, -3, -1}), vertices);
-    EXPECT_LT(std::abs(a.z), 4.0);
-    EXPECT_LT(a.rms_z, 1.6);
-    EXPECT_LT(a.se, 0.8 * a.baseline_se);
-  }
+  for (int vertices : {1, 2, 3}) expect_vertices_agree(false, vertices);
 }
 
 TEST(LightConnections, ToThePathsVerticesOfEmittersAgree) {
   // Signs low on the facade beyond the wall: a sample connects a spot or a sign, half each.
-  Scene scene;
-  const Job job = courtyard(scene, true);
-  const testing::Agreement a = vertices_against_connected(scene, job, street_points({-12, -4, 3, 11}, {-6, -3, -1}), 3);
-  EXPECT_LT(std::abs(a.z), 4.0);
-  EXPECT_LT(a.rms_z, 1.6);
-  EXPECT_LT(a.se, 0.8 * a.baseline_se);
+  expect_vertices_agree(true, 3);
 }
 
 TEST(LightConnections, AddNothingInsideSolidsOrWithoutLocalLights) {
