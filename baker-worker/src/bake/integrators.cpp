@@ -141,8 +141,9 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
   float path_pdf = w_pdf;
   // The point the segment left (the emitters' choice by distance depends on it).
   vec3 from = origin ? *origin : first.position - w * first.t;
-  // With emitter connections: the frame of the vertex a connection reaches (set at vertex 0, used
-  // there and at 1; with first-hit connections set again at 1, used there and at 2).
+  // With emitter connections: the frame of the vertex a connection reaches (set at vertex 0, and
+  // at each vertex 1 .. connected_vertices_; used at that vertex's next event and at the next
+  // vertex's chance hit).
   FirstVertex first_vertex;
   int frame_vertex = -1;
   const bool emitter_mis = connect_emitters_ && origin;
@@ -194,11 +195,11 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
     const vec3 brdf = m.albedo * kInvPi;
     // A later vertex is a connection's point only on its front face.
     const bool connection_point = path_connected && vertex >= 1 && vertex <= connected_vertices_ && !hit.back_face;
-    if (emitter_mis && vertex == 0) {
-      const float cos_p = -glm::dot(direction, n);
-      first_vertex = {*origin, hit.t * hit.t / ((0.25f * kInvPi) * cos_p)};  // 1 / first_segment_area_pdf
-      frame_vertex = 0;
-    } else if (emitter_mis && connection_point) {
+    // Whether a light connection reaches this vertex (to p at vertex 0, to the vertex before).
+    const bool connection_reaches = origin && (vertex == 0 || connection_point);
+    if (emitter_mis && connection_reaches) {
+      // 1 / the density per unit area of this vertex from the last (at vertex 0 path_pdf is the
+      // uniform 1 / 4 pi: 1 / first_segment_area_pdf).
       first_vertex = {*origin, hit.t * hit.t / (path_pdf * -glm::dot(direction, n))};
       frame_vertex = vertex;
     }
@@ -234,12 +235,11 @@ void IrradianceIntegrator::incoming(const SurfaceHit& first, const vec3& w, Samp
         float cos_l = glm::dot(n, ls.direction);
         if (cos_l > 0 && !scene_.occluded(x, ls.direction, ls.distance * 0.9999f)) {
           float weight = cos_l * pick_weight;
-          if ((vertex == 0 && connect_local_ && origin) || (connection_point && connect_local_)) {
+          if (connect_local_ && connection_reaches) {
             // p -> y -> light is also a light connection's path (connection()), and p -> x0 ..
             // -> y -> light a connection's to the vertex before (vertex_connection()).
             const float cos_p = -glm::dot(direction, n);
-            const float mine =
-                (vertex == 0 ? first_segment_area_pdf(cos_p, hit.t) : path_pdf * cos_p / (hit.t * hit.t)) / pick_weight;
+            const float mine = path_pdf * cos_p / (hit.t * hit.t) / pick_weight;
             const float theirs = local_connection_share(t) * connection_probability(T.local, *origin, light) *
                                  T.local.emission_pdf(light, -ls.direction) * cos_l / (ls.distance * ls.distance);
             weight *= power_heuristic(mine, theirs);

@@ -49,22 +49,18 @@ void IrradianceIntegrator::emitter_connection(const vec3& p, const SampleStream&
   // (uniform first direction), then at the emitter point by the next event from y or y's bounce.
   const float cos_e = glm::dot(e.normal, dir), cos_y = -glm::dot(y.normal, dir), r2 = y.t * y.t;
   const vec3 x = y.position + y.normal * scene_.ray_epsilon(y.position);
+  const float y_by_connection = cos_e * kInvPi * cos_y / r2;
+  const float e_by_bounce = cos_y * kInvPi * cos_e / r2;
+  const float e_from_y = emitter_pdf_area(e.primitive, x);
   if (vertices) {
     vertices->has_emitter = true;
-    vertices->emitter = {y.position,
-                         y.normal,
-                         y.material->albedo * e.radiance / e.pdf_area,
-                         e.pdf_area * (cos_e * kInvPi * cos_y / r2),
-                         emitter_pdf_area(e.primitive, x),
-                         cos_y * kInvPi * cos_e / r2,
-                         e.primitive};
+    vertices->emitter = {
+        y.position,  y.normal,   y.material->albedo * e.radiance / e.pdf_area, e.pdf_area * y_by_connection, e_from_y,
+        e_by_bounce, e.primitive};
   }
   float distance = 0, cos_p = 0;
   if (!sees_first(p, y, distance, cos_p)) return;
   const float y_by_path = first_segment_area_pdf(cos_p, distance);
-  const float y_by_connection = cos_e * kInvPi * cos_y / r2;
-  const float e_by_bounce = cos_y * kInvPi * cos_e / r2;
-  const float e_from_y = emitter_pdf_area(e.primitive, x);
   for_each_time(active, [&](size_t t) {
     if (!connects(t)) return;
     const float share = times_[t].emitter_share * (1 - local_connection_share(t));

@@ -103,9 +103,22 @@ def _points(zone, n: int, height: float, seed: int) -> np.ndarray:
     return np.column_stack([rng.uniform(b.x0, b.x1, n), np.full(n, height), rng.uniform(b.z0, b.z1, n)])
 
 
-def main(argv=None) -> int:
+def _bake(args, jobs_of) -> dict:
+    """The random points of ``args``' zone baked once per job of ``jobs_of(job)`` (name -> job),
+    ``job`` the zone's own at ``args.tod``."""
     from bakefarm.zones import load_lighting, load_zone
 
+    worker = os.environ.get("BAKEFARM_WORKER", "build/baker-worker/bakefarm-worker")
+    with tempfile.TemporaryDirectory(prefix="light-variance-") as tmp:
+        create_examples(Path(tmp) / "assets")
+        zone = load_zone(Path(tmp) / "assets" / "zones" / args.zone)
+        job = job_for_zone(zone, load_lighting(zone, args.tod))
+        points = _points(zone, args.points, args.height, args.seed)
+        return {name: baker_points(worker, j, points, args.samples, Path(tmp), tag=f"run{i}")
+                for i, (name, j) in enumerate(jobs_of(job).items())}
+
+
+def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m bakefarm_tools.bench.light_variance",
                                 description=__doc__.split("\n\n")[0])
     p.add_argument("--zone", default="harbour", help="an example zone (default harbour)")
@@ -120,16 +133,7 @@ def main(argv=None) -> int:
     extra = json.loads(args.set)
     if args.versus:
         return _versus(args, extra, json.loads(args.versus))
-    worker = os.environ.get("BAKEFARM_WORKER", "build/baker-worker/bakefarm-worker")
-    with tempfile.TemporaryDirectory(prefix="light-variance-") as tmp:
-        create_examples(Path(tmp) / "assets")
-        zone = load_zone(Path(tmp) / "assets" / "zones" / args.zone)
-        job = job_for_zone(zone, load_lighting(zone, args.tod))
-        points = _points(zone, args.points, args.height, args.seed)
-        results = {}
-        for part in PARTS:
-            results[part] = baker_points(worker, part_job(job, part, extra), points, args.samples, Path(tmp),
-                                         tag="".join(c if c.isalnum() else "-" for c in part))
+    results = _bake(args, lambda job: {part: part_job(job, part, extra) for part in PARTS})
     rows = shares(results)
     print(f"{args.zone} {args.tod}: {args.points} points at {args.height} m, {args.samples} samples, settings "
           f"{json.dumps(extra)}; {rows['all']['points']} free in every part")
@@ -141,17 +145,8 @@ def main(argv=None) -> int:
 
 
 def _versus(args, extra: dict, versus: dict) -> int:
-    from bakefarm.zones import load_lighting, load_zone
-
-    worker = os.environ.get("BAKEFARM_WORKER", "build/baker-worker/bakefarm-worker")
     names = {"defaults": extra, json.dumps(versus): {**extra, **versus}}
-    with tempfile.TemporaryDirectory(prefix="light-variance-") as tmp:
-        create_examples(Path(tmp) / "assets")
-        zone = load_zone(Path(tmp) / "assets" / "zones" / args.zone)
-        job = job_for_zone(zone, load_lighting(zone, args.tod))
-        points = _points(zone, args.points, args.height, args.seed)
-        results = {name: baker_points(worker, part_job(job, "all", s), points, args.samples, Path(tmp), tag=f"v{i}")
-                   for i, (name, s) in enumerate(names.items())}
+    results = _bake(args, lambda job: {name: part_job(job, "all", s) for name, s in names.items()})
     rows = relative_errors(results, "defaults")
     print(f"{args.zone} {args.tod}: {args.points} points at {args.height} m, {args.samples} samples, settings "
           f"{json.dumps(extra)}; {rows['defaults']['points']} free in both")
